@@ -1,0 +1,1 @@
+"""The seam between the controller and hardware: one Drive interface, several drives."""

@@ -1,0 +1,33 @@
+"""The plant as a drive with no bus in between: same sampling, delay and hold as the twin.
+
+Used for fast in-process studies and as the reference the bus loop is compared with.
+"""
+
+from __future__ import annotations
+
+from drivers.base import Drive
+
+
+class DirectDrive(Drive):
+    name = "direct"
+
+    def __init__(self, plant, period_s: float):
+        self.plant = plant
+        self.period_s = period_s
+        self._started = False
+        self._active_N = 0.0      # force applied from the last SYNC on
+        self._target_N = 0.0      # last force written by the controller
+
+    def read(self, t_s: float) -> tuple[float, float]:
+        plant = self.plant
+        if self._started:
+            plant.advance(self._active_N, self.period_s)   # [t_{k-1}, t_k) under the held force
+        self._started = True
+        self._active_N = self._target_N                   # the command written at k-1 takes effect
+        return plant.encoder_position_m(), plant.applied_force_N
+
+    def write(self, force_N: float) -> None:
+        self._target_N = force_N
+
+    def disable(self) -> None:
+        self._target_N = self._active_N = 0.0

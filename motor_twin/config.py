@@ -1,0 +1,463 @@
+"""Session configuration: YAML -> frozen, validated dataclasses in SI units.
+
+Every key a user can write is a dataclass field here; the dotted path of a field
+(``motor.ripple.amplitude``) is the name used in error messages and in ``--set``.
+Unknown keys, wrong types and out-of-range values raise :class:`ConfigError` with
+that path and what is allowed. Only ``yaml.safe_load`` is used.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """A bad configuration value; the message names the dotted key and what is allowed."""
+
+
+def _spec(default: Any = dataclasses.MISSING, *, lo: float | None = None, hi: float | None = None,
+          lo_open: bool = False, choices: tuple | None = None, unit: str = "", doc: str = "",
+          factory: Any = dataclasses.MISSING):
+    """A dataclass field with its allowed range, unit and one-line meaning."""
+    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "unit": unit, "doc": doc}
+    if factory is not dataclasses.MISSING:
+        return field(default_factory=factory, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+# --------------------------------------------------------------------------- motor
+
+@dataclass(frozen=True)
+class Harmonic:
+    order: int = _spec(1, lo=1, hi=50, doc="multiple of the fundamental spatial frequency")
+    amplitude: float = _spec(0.0, lo=0.0, hi=1e4, unit="N")
+    phase: float = _spec(0.0, lo=-10.0, hi=10.0, unit="rad")
+
+
+@dataclass(frozen=True)
+class Ripple:
+    """Position-periodic force ripple / cogging: sum of a sin(2 pi order x / period + phase)."""
+    amplitude: float = _spec(0.0, lo=0.0, hi=1e4, unit="N", doc="fundamental amplitude")
+    period: float = _spec(0.06, lo=1e-4, hi=10.0, lo_open=True, unit="m")
+    harmonics: tuple[Harmonic, ...] = _spec(factory=tuple, doc="extra harmonics")
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """One additive force disturbance d(t)."""
+    kind: str = _spec("constant", choices=("constant", "step", "sine", "random"))
+    value: float = _spec(0.0, lo=-1e5, hi=1e5, unit="N", doc="constant or step size")
+    at_s: float = _spec(0.0, lo=0.0, hi=1e6, unit="s", doc="step time")
+    amplitude: float = _spec(0.0, lo=0.0, hi=1e5, unit="N", doc="sine amplitude / random rms")
+    frequency_hz: float = _spec(1.0, lo=0.0, hi=1e4, unit="Hz", doc="sine frequency")
+    phase: float = _spec(0.0, lo=-10.0, hi=10.0, unit="rad")
+    bandwidth_hz: float = _spec(10.0, lo=0.0, hi=1e4, lo_open=True, unit="Hz",
+                                doc="random: first-order band limit")
+
+
+@dataclass(frozen=True)
+class PayloadChange:
+    at_s: float = _spec(1e9, lo=0.0, hi=1e9, unit="s", doc="when the moving mass changes")
+    mass: float = _spec(2.75, lo=0.0, hi=1e4, lo_open=True, unit="kg", doc="new moving mass")
+
+
+@dataclass(frozen=True)
+class Motor:
+    """True parameters of the twin; for a real drive, the nominal model."""
+    model: str = _spec("rigid", choices=("rigid",), doc="rigid body, force input")
+    mass: float = _spec(2.75, lo=0.0, hi=1e4, lo_open=True, unit="kg")
+    viscous: float = _spec(11.25, lo=0.0, hi=1e5, unit="N*s/m")
+    coulomb: float = _spec(6.25, lo=0.0, hi=1e5, unit="N")
+    offset: float = _spec(5.0, lo=-1e5, hi=1e5, unit="N", doc="constant force dn")
+    force_limit: float = _spec(500.0, lo=0.0, hi=1e6, lo_open=True, unit="N")
+    friction_shape: str = _spec("tanh", choices=("tanh", "atan"), doc="smooth sign Sf")
+    friction_velocity: float = _spec(1e-3, lo=0.0, hi=1.0, lo_open=True, unit="m/s",
+                                     doc="velocity scale of Sf: tanh(v/scale)")
+    ripple: Ripple = _spec(factory=Ripple)
+    disturbances: tuple[Disturbance, ...] = _spec(factory=tuple)
+    payload_change: PayloadChange | None = _spec(None)
+    substeps: int = _spec(4, lo=1, hi=1000, doc="RK4 steps per control sample")
+
+    @property
+    def true_parameters(self) -> tuple[float, float, float, float]:
+        return (self.mass, self.viscous, self.coulomb, self.offset)
+
+
+@dataclass(frozen=True)
+class Encoder:
+    resolution: float = _spec(1e-6, lo=0.0, hi=1e-2, lo_open=True, unit="m")
+
+
+# --------------------------------------------------------------------------- controller
+
+PARAMETER_NAMES = ("mass", "viscous", "coulomb", "offset")
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Known bounds of the physical parameters (paper Assumption 1)."""
+    mass: tuple[float, float] = _spec((1.25, 4.25), unit="kg")
+    viscous: tuple[float, float] = _spec((5.0, 17.5), unit="N*s/m")
+    coulomb: tuple[float, float] = _spec((2.5, 10.0), unit="N")
+    offset: tuple[float, float] = _spec((-50.0, 50.0), unit="N")
+
+    def as_lists(self) -> tuple[list[float], list[float]]:
+        pairs = [getattr(self, n) for n in PARAMETER_NAMES]
+        return [p[0] for p in pairs], [p[1] for p in pairs]
+
+
+@dataclass(frozen=True)
+class Initial:
+    """Initial parameter estimates (must lie inside the bounds)."""
+    mass: float = _spec(2.0, unit="kg")
+    viscous: float = _spec(8.0, unit="N*s/m")
+    coulomb: float = _spec(4.0, unit="N")
+    offset: float = _spec(0.0, unit="N")
+
+    def as_list(self) -> list[float]:
+        return [getattr(self, n) for n in PARAMETER_NAMES]
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """Indirect estimator of section 3.3 (used by DIARC and IARC)."""
+    kind: str = _spec("least_squares", choices=("least_squares", "gradient"))
+    filter_hz: float = _spec(20.0, lo=0.1, hi=1e4, unit="Hz",
+                             doc="bandwidth of the regressor filters (34)")
+    forgetting: float = _spec(0.2, lo=0.0, hi=1e3, unit="1/s", doc="alpha of eq. (42)")
+    rho0: float = _spec(100.0, lo=0.0, hi=1e12, lo_open=True, doc="Gamma reset value, eq. (42)")
+    rho1: float = _spec(1e-3, lo=0.0, hi=1e12, lo_open=True, doc="Gamma lower limit, eq. (42)")
+    rho_max: float = _spec(1e4, lo=0.0, hi=1e12, lo_open=True, doc="Gamma upper limit, eq. (44)")
+    gamma: tuple[float, ...] = _spec((2.0, 20.0, 20.0, 200.0),
+                                     doc="gradient: diagonal Gamma (41), or full p x p rows")
+    rate_limit: float = _spec(1e3, lo=0.0, hi=1e12, lo_open=True,
+                              doc="theta_dot_M of eq. (4), norm of the parameter rate")
+    min_speed: float = _spec(0.02, lo=0.0, hi=100.0, unit="m/s",
+                             doc="excitation gate: no update below this filtered speed")
+
+
+@dataclass(frozen=True)
+class Controller:
+    kind: str = _spec("diarc", choices=("diarc", "iarc", "darc", "pid"))
+    k1: float = _spec(300.0, lo=0.0, hi=1e5, lo_open=True, unit="1/s",
+                      doc="z2 = dz1/dt + k1 z1")
+    k2: float = _spec(1000.0, lo=0.0, hi=1e7, lo_open=True, unit="N*s/m", doc="k_s1 of eq. (20)")
+    ks2: float = _spec(500.0, lo=0.0, hi=1e7, unit="N*s/m",
+                       doc="robust gain k_s2 of eq. (20); the attenuation it buys is reported")
+    gamma_d: float = _spec(2.5e5, lo=0.0, hi=1e9, unit="N/(m/s)/s",
+                           doc="fast adaptation rate of dc_hat, eq. (21)")
+    dc_max: float = _spec(50.0, lo=0.0, hi=1e6, unit="N", doc="projection bound d_cM of eq. (21)")
+    darc_gamma: tuple[float, ...] = _spec((0.05, 5.0, 5.0, 2000.0),
+                                          doc="DARC: diagonal adaptation rates")
+    pid_integral_hz: float = _spec(10.0, lo=0.0, hi=1e4, unit="Hz",
+                                   doc="PID: integral corner frequency")
+    velocity_filter_hz: float = _spec(1000.0, lo=1.0, hi=1e5, unit="Hz",
+                                      doc="low-pass on the differenced velocity")
+    preview_samples: float = _spec(1.5, lo=0.0, hi=10.0, unit="samples",
+                                   doc="feed-forward preview: command delay + ZOH")
+    bounds: Bounds = _spec(factory=Bounds)
+    initial: Initial = _spec(factory=Initial)
+    estimator: Estimator = _spec(factory=Estimator)
+
+
+# --------------------------------------------------------------------------- trajectory
+
+@dataclass(frozen=True)
+class Trajectory:
+    kind: str = _spec("point_to_point", choices=("point_to_point", "sine", "multisine", "csv"))
+    distance: float = _spec(0.4, lo=0.0, hi=100.0, lo_open=True, unit="m")
+    v_max: float = _spec(1.0, lo=0.0, hi=100.0, lo_open=True, unit="m/s")
+    a_max: float = _spec(12.0, lo=0.0, hi=1e4, lo_open=True, unit="m/s^2")
+    j_max: float = _spec(1200.0, lo=0.0, hi=1e7, lo_open=True, unit="m/s^3")
+    dwell_s: float = _spec(0.4, lo=0.0, hi=1e4, unit="s")
+    cycles: int = _spec(5, lo=1, hi=100000, doc="back-and-forth cycles")
+    amplitude: float = _spec(0.1, lo=0.0, hi=100.0, lo_open=True, unit="m")
+    frequency_hz: float = _spec(1.0, lo=0.0, hi=1e3, lo_open=True, unit="Hz")
+    frequencies_hz: tuple[float, ...] = _spec((0.5, 1.3, 2.9), doc="multisine components")
+    amplitudes: tuple[float, ...] = _spec((0.1, 0.03, 0.01), unit="m",
+                                          doc="multisine amplitudes")
+    file: str = _spec("", doc="csv: columns t_s,position_m")
+
+
+# --------------------------------------------------------------------------- bus, drive, telemetry
+
+@dataclass(frozen=True)
+class Bus:
+    """The CAN bus, passed to python-can's ``can.Bus(interface=..., channel=...)``."""
+    interface: str = _spec("virtual", doc="python-can interface: virtual, socketcan, remote, ...")
+    channel: str = _spec("motor_twin", doc="virtual channel name, vcan0, can0, ws://host:port/")
+    bitrate: int = _spec(1_000_000, lo=10_000, hi=1_000_000, unit="bit/s")
+    worst_case_stuffing: bool = _spec(False, doc="timing model: worst-case bit stuffing")
+
+
+@dataclass(frozen=True)
+class Drive:
+    kind: str = _spec("twin", choices=("twin", "cia402"),
+                      doc="twin: the simulated drive on the bus; cia402: any drive that answers")
+    node_id: int = _spec(1, lo=1, hi=127)
+    watchdog_cycles: int = _spec(5, lo=1, hi=10000,
+                                 doc="SYNC/RPDO missing this many cycles -> fault")
+    following_error_limit: float = _spec(0.01, lo=0.0, hi=100.0, lo_open=True, unit="m")
+    position_limits: tuple[float, float] = _spec((-1.0, 1.0), unit="m")
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    rerun: tuple[str, ...] = _spec(("off",),
+                                   doc="off | spawn | connect[=URL] | save=PATH.rrd (several allowed)")
+
+
+# --------------------------------------------------------------------------- session
+
+@dataclass(frozen=True)
+class Session:
+    rate_hz: float = _spec(2000.0, lo=0.0, hi=1e6, lo_open=True, unit="Hz")
+    duration_s: float | None = _spec(None, lo=0.0, hi=1e7, lo_open=True, unit="s",
+                                     doc="default: the trajectory's own length")
+    seed: int = _spec(1, lo=0, hi=2**32 - 1)
+    motor: Motor = _spec(factory=Motor)
+    encoder: Encoder = _spec(factory=Encoder)
+    controller: Controller = _spec(factory=Controller)
+    trajectory: Trajectory = _spec(factory=Trajectory)
+    clock: str = _spec("lockstep", choices=("lockstep", "realtime"),
+                       doc="lockstep: virtual time, deterministic; realtime: wall clock")
+    bus: Bus = _spec(factory=Bus)
+    drive: Drive = _spec(factory=Drive)
+    telemetry: Telemetry = _spec(factory=Telemetry)
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+# --------------------------------------------------------------------------- loading
+
+def load_session(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Session:
+    """Read a session YAML (or the defaults), apply ``key=value`` overrides, validate."""
+    data: dict = {}
+    base = Path(".")
+    if path is not None:
+        path = Path(path)
+        base = path.parent
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+        try:
+            data = yaml.safe_load(text) or {}
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+            problem = getattr(exc, "problem", None) or "not valid YAML"
+            raise ConfigError(f"{path}: malformed YAML{where}: {problem}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: the top level must be a mapping of keys, got {type(data).__name__}")
+    for item in overrides:
+        _apply_override(data, item)
+    session = build(Session, data, "")
+    if session.trajectory.kind == "csv" and session.trajectory.file:
+        csv_path = Path(session.trajectory.file)
+        if not csv_path.is_absolute():
+            csv_path = base / csv_path
+        session = dataclasses.replace(
+            session, trajectory=dataclasses.replace(session.trajectory, file=str(csv_path)))
+    check_consistency(session)
+    return session
+
+
+def _apply_override(data: dict, item: str) -> None:
+    key, sep, raw = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"--set {item!r}: expected key=value, e.g. --set motor.mass=3.0")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError:
+        raise ConfigError(f"--set {key}: value {raw!r} is not valid YAML") from None
+    node = data
+    parts = key.split(".")
+    for i, part in enumerate(parts[:-1]):
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        if not isinstance(child, dict):
+            raise ConfigError(f"--set {key}: {'.'.join(parts[:i + 1])} is not a mapping")
+        node = child
+    node[parts[-1]] = value
+
+
+def _type_name(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(tp) if a is not type(None))
+    if origin is tuple:
+        return "a list"
+    if dataclasses.is_dataclass(tp):
+        return "a mapping"
+    return {float: "a number", int: "an integer", str: "a string", bool: "true/false"}.get(tp, str(tp))
+
+
+def build(cls: type, data: Any, path: str):
+    """Build dataclass ``cls`` from plain YAML data, checking every key against its field."""
+    where = path or "the session"
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: expected a mapping of keys, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        name = f"{path}.{unknown[0]}" if path else str(unknown[0])
+        raise ConfigError(f"{name}: unknown key; allowed here: {', '.join(fields)}")
+    values = {}
+    for name, f in fields.items():
+        if name in data:
+            values[name] = _convert(hints[name], data[name], f"{path}.{name}" if path else name, f.metadata)
+    return cls(**values)
+
+
+def _convert(tp: Any, value: Any, path: str, meta: Any):
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _convert(args[0], value, path, meta)
+    if dataclasses.is_dataclass(tp):
+        return build(tp, value, path)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{path}: expected a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{path}[{i}]", {}) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{path}: expected a list of {len(args)} values, got {len(value)}")
+        out = tuple(_convert(a, v, f"{path}[{i}]", {}) for i, (a, v) in enumerate(zip(args, value)))
+        if len(out) == 2 and all(isinstance(v, float) for v in out) and not out[0] < out[1]:
+            raise ConfigError(f"{path}: expected [min, max] with min < max, got {list(value)}")
+        return out
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            value = _number_from_string(value, path)
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{path}: must be a finite number, got {value}")
+    elif tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise ConfigError(f"{path}: expected an integer, got {value!r}")
+    elif tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path}: expected true or false, got {value!r}")
+    elif tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path}: expected a string, got {value!r}")
+    _check_range(value, path, meta or {})
+    return value
+
+
+def _number_from_string(value: Any, path: str) -> float:
+    # YAML 1.1 reads "1e-6" (no dot) as a string; accept it as the number it plainly is.
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            pass
+    raise ConfigError(f"{path}: expected a number, got {value!r}")
+
+
+def _check_range(value: Any, path: str, meta: dict) -> None:
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        raise ConfigError(f"{path}: {value!r} is not allowed; choose one of {', '.join(choices)}")
+    lo, hi, unit = meta.get("lo"), meta.get("hi"), meta.get("unit", "")
+    if lo is None or not isinstance(value, (int, float)):
+        return
+    low_bad = value <= lo if meta.get("lo_open") else value < lo
+    if low_bad or (hi is not None and value > hi):
+        left = "(" if meta.get("lo_open") else "["
+        unit_txt = f" {unit}" if unit else ""
+        raise ConfigError(f"{path}: {value:g} is out of range; allowed {left}{lo:g}, {hi:g}]{unit_txt}")
+
+
+def check_consistency(s: Session) -> None:
+    """Rules that tie several keys together (paper Assumption 1, positive definite Gamma...)."""
+    c = s.controller
+    lows, highs = c.bounds.as_lists()
+    for name, lo, hi, init, true in zip(PARAMETER_NAMES, lows, highs, c.initial.as_list(),
+                                        s.motor.true_parameters):
+        if not lo <= init <= hi:
+            raise ConfigError(f"controller.initial.{name}: {init:g} lies outside "
+                              f"controller.bounds.{name} [{lo:g}, {hi:g}]")
+        if not lo <= true <= hi:
+            raise ConfigError(f"controller.bounds.{name}: [{lo:g}, {hi:g}] does not contain the "
+                              f"nominal motor.{name} {true:g} (paper Assumption 1)")
+    if lows[0] <= 0:
+        raise ConfigError(f"controller.bounds.mass: lower bound must be > 0 (a known-sign input "
+                          f"gain, Assumption 1), got {lows[0]:g}")
+    e = c.estimator
+    if not e.rho1 < e.rho0 < e.rho_max:
+        raise ConfigError(f"controller.estimator: need rho1 < rho0 < rho_max (eq. 42-44), got "
+                          f"{e.rho1:g}, {e.rho0:g}, {e.rho_max:g}")
+    gamma_matrix(e.gamma, "controller.estimator.gamma")
+    gamma_matrix(c.darc_gamma, "controller.darc_gamma")
+    nyquist = s.rate_hz / 2.0
+    if e.filter_hz >= nyquist:
+        raise ConfigError(f"controller.estimator.filter_hz: {e.filter_hz:g} Hz must be below the "
+                          f"Nyquist frequency {nyquist:g} Hz")
+    if s.motor.payload_change is not None:
+        m = s.motor.payload_change.mass
+        if not lows[0] <= m <= highs[0]:
+            raise ConfigError(f"motor.payload_change.mass: {m:g} kg lies outside controller.bounds.mass "
+                              f"[{lows[0]:g}, {highs[0]:g}] (paper Assumption 1)")
+    t = s.trajectory
+    if t.kind == "multisine" and len(t.frequencies_hz) != len(t.amplitudes):
+        raise ConfigError(f"trajectory.amplitudes: {len(t.amplitudes)} values for "
+                          f"{len(t.frequencies_hz)} trajectory.frequencies_hz; give one each")
+    if t.kind == "csv" and not t.file:
+        raise ConfigError("trajectory.file: required when trajectory.kind is csv")
+
+
+def gamma_matrix(values: tuple[float, ...], path: str) -> list[list[float]]:
+    """Gamma as a p x p matrix from p diagonal entries or p*p row-major entries; must be SPD."""
+    p = len(PARAMETER_NAMES)
+    if len(values) == p:
+        g = [[values[i] if i == j else 0.0 for j in range(p)] for i in range(p)]
+    elif len(values) == p * p:
+        g = [list(values[i * p:(i + 1) * p]) for i in range(p)]
+    else:
+        raise ConfigError(f"{path}: give {p} diagonal entries or {p * p} matrix entries, got {len(values)}")
+    import numpy as np
+
+    arr = np.array(g)
+    if not np.allclose(arr, arr.T) or np.linalg.eigvalsh(arr).min() <= 0:
+        raise ConfigError(f"{path}: must be symmetric positive definite, got {list(values)}")
+    return g
+
+
+def describe(obj: Any, prefix: str = "") -> list[tuple[str, Any]]:
+    """Flatten a config into (dotted key, value) rows for ``motor-twin check``."""
+    rows: list[tuple[str, Any]] = []
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        key = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value):
+            rows.extend(describe(value, key + "."))
+        elif isinstance(value, tuple) and value and dataclasses.is_dataclass(value[0]):
+            for i, item in enumerate(value):
+                rows.extend(describe(item, f"{key}[{i}]."))
+        else:
+            rows.append((key + (f" [{f.metadata['unit']}]" if f.metadata.get("unit") else ""), value))
+    return rows

@@ -1,0 +1,51 @@
+"""Direct ARC for the linear motor (paper ref. [2], [5]): the comparison design.
+
+Same feedback and model compensation as DIARC, no fast term, and the parameters adapted
+by the tracking-error-driven law of the direct design through the same rate-limited
+projection (5):
+
+    M z2' = -(k2 + ks2) z2 + phi_c' theta_tilde + Delta,   V = M z2^2/2 + theta_tilde' G^-1 theta_tilde/2
+    => tau = -phi_c z2,   theta_hat' = sat(Proj(G tau))
+
+The adaptation is driven by z2, which a good controller keeps near the encoder
+resolution: that is why its estimates drift (the paper's motivation, trap 7).
+"""
+
+from __future__ import annotations
+
+from motor_twin.control.base import PARAMETER_NAMES, Controller
+from motor_twin.control.projection import adapt_step
+
+
+class DARC(Controller):
+    kind = "darc"
+    parameter_names = PARAMETER_NAMES
+
+    def __init__(self, trajectory, period_s, cfg, force_limit_N, gamma, theta0, lo, hi,
+                 rate_limit, smooth_sign):
+        super().__init__(trajectory, period_s, cfg, force_limit_N)
+        self.k1, self.k2, self.ks2 = cfg.k1, cfg.k2, cfg.ks2
+        self.gamma = gamma
+        self.theta = list(theta0)
+        self.lo, self.hi = list(lo), list(hi)
+        self.rate_limit = rate_limit
+        self._sf = smooth_sign
+        self.gamma_trace = sum(gamma[i][i] for i in range(len(gamma)))
+
+    def step(self, t, position_m, force_actual_N):
+        tr = self.track
+        tr.update(t, position_m)
+        z1 = tr.z1
+        z2 = tr.dz1 + self.k1 * z1
+        _, vd, ad, _ = tr.ff
+        phi = (ad - self.k1 * tr.dz1, vd, self._sf(vd), -1.0)
+        th = self.theta
+        u = phi[0] * th[0] + phi[1] * th[1] + phi[2] * th[2] + phi[3] * th[3] - (self.k2 + self.ks2) * z2
+        u = self.limit(u)
+        g = self.gamma
+        zeta = [-z2 * (g[i][0] * phi[0] + g[i][1] * phi[1] + g[i][2] * phi[2] + g[i][3] * phi[3])
+                for i in range(4)]                                    # Gamma tau, tau = -phi z2
+        adapt_step(th, zeta, g, self.lo, self.hi, self.rate_limit, self.dt)
+        self.z1, self.z2, self.u = z1, z2, u
+        self.adapting = True
+        return u

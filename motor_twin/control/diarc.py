@@ -1,0 +1,77 @@
+"""DIARC and IARC for the linear motor (paper section 3.2 with n = 2).
+
+In the form (1): x1 = position, x2 = velocity, x1' = x2 (b1 = 1 known, no uncertainty in
+the first channel), M x2' = u - B x2 - Af Sf(x2) + dn + Delta. Step 1 gives the virtual
+control alpha_1 = x1d' - k1 z1, so z2 = x2 - alpha_1 = z1' + k1 z1 (eq. 8 with no
+unknowns). Step 2 (eq. 20 with i = n = 2, in force units) and the input (27):
+
+    u = u_a1 + u_a2 + u_s1 + u_s2
+    u_a1 = phi_c' theta_hat,   phi_c = [x1d'' - k1 z1', x1d', Sf(x1d'), -1]  model compensation
+    u_a2 = -dc_hat                                  fast dynamic compensation, eq. (20)
+    u_s1 = -k2 z2,  u_s2 = -ks2 z2                  robust feedback, eq. (20)
+    dc_hat' = Proj(gamma_d z2), |dc_hat| <= d_cM    eq. (21)
+
+With V = M z2^2 / 2 the fast term enters M z2' = ... - dc_hat + d_c, so its adaptation
+sign is +gamma_d z2 (trap 6). The model compensation uses the desired trajectory at the
+preview instant (desired compensation, which keeps quantization noise out of the
+friction term; trap 8). theta_hat comes from the indirect estimator of section 3.3;
+IARC is the same law without u_a2.
+
+k_s2 is a constant: on the operating range the lumped uncertainty of (22) is bounded by
+h (see control.robust), and -ks2 z2^2 + h |z2| <= h^2 / (4 ks2), so (22) holds with
+eps_c = h^2 / (4 ks2); the session reports that attenuation for the configured gains.
+"""
+
+from __future__ import annotations
+
+from motor_twin.control.base import PARAMETER_NAMES, Controller
+from motor_twin.control.estimator import MotorRegressor
+
+
+class DIARC(Controller):
+    kind = "diarc"
+    parameter_names = PARAMETER_NAMES
+    fast_adaptation = True
+
+    def __init__(self, trajectory, period_s, cfg, force_limit_N, estimator, smooth_sign):
+        super().__init__(trajectory, period_s, cfg, force_limit_N)
+        self.k1, self.k2, self.ks2 = cfg.k1, cfg.k2, cfg.ks2
+        self.gamma_d = cfg.gamma_d if self.fast_adaptation else 0.0
+        self.dc_max = cfg.dc_max
+        self.estimator = estimator
+        self.theta = estimator.theta          # shared list: the estimator updates it in place
+        self.regressor = MotorRegressor(period_s, cfg.estimator.filter_hz, smooth_sign)
+        self._sf = smooth_sign
+
+    def step(self, t, position_m, force_actual_N):
+        tr = self.track
+        tr.update(t, position_m)
+        z1 = tr.z1
+        z2 = tr.dz1 + self.k1 * z1                                    # z2 = x2 - alpha_1
+        _, vd, ad, _ = tr.ff
+        th = self.theta
+        u_a1 = ((ad - self.k1 * tr.dz1) * th[0] + vd * th[1]
+                + self._sf(vd) * th[2] - th[3])                       # alpha_2a1, eq. (20)
+        u = u_a1 - self.dc_hat - (self.k2 + self.ks2) * z2            # eq. (20), (27)
+        u = self.limit(u)
+        # fast adaptation, eq. (21): projection keeps |dc_hat| <= d_cM
+        dc = self.dc_hat + self.dt * self.gamma_d * z2
+        self.dc_hat = self.dc_max if dc > self.dc_max else -self.dc_max if dc < -self.dc_max else dc
+        # indirect estimation from the actual dynamics, section 3.3
+        reg = self.regressor
+        reg.update(position_m, force_actual_N)
+        est = self.estimator
+        est.update(reg)
+        self.z1, self.z2, self.u = z1, z2, u
+        self.eps = est.eps
+        self.adapting = est.adapting
+        self.excitation = est.excitation
+        self.gamma_trace = est.trace()
+        return u
+
+
+class IARC(DIARC):
+    """Indirect ARC (ref. [9]): the DIARC law without the fast term u_a2."""
+
+    kind = "iarc"
+    fast_adaptation = False

@@ -1,0 +1,200 @@
+"""Indirect parameter estimation of section 3.3, for the linear motor.
+
+The motor is written in force form so the physical parameters enter linearly (the
+"improved estimation model" of ref. [10]):
+
+    u = M a + B v + Af Sf(v) - dn,      theta_b = [M, B, Af, dn],  phi = [a, v, Sf(v), -1]
+
+Regressor filters (discrete counterpart of eq. 34): every channel -- a, v, Sf(v), -1 and
+the applied force u -- passes through the *same* stable low-pass filter, so the relation
+holds exactly between the filtered signals and the prediction error (39)
+
+    eps = phi_f' theta_hat - u_f
+
+is a static linear model (40). All channels are aligned on one instant, t_{k-1}: from
+quantized positions x_k, x_{k-1}, x_{k-2} and the forces the drive actually applied over
+[t_{k-2}, t_{k-1}) and [t_{k-1}, t_k) (reported by the drive, so limits and delay are
+seen, trap 3 of the engineering notes). For a rigid body under a piecewise-constant
+force the second difference of position equals the mean of the two forces over M
+exactly, so no continuous-time approximation biases the mass (trap 2).
+"""
+
+from __future__ import annotations
+
+import math
+
+from motor_twin.control.projection import adapt_step
+
+
+class MotorRegressor:
+    """Builds the filtered regressor phi_f and filtered force u_f once per sample."""
+
+    N_CHANNELS = 5  # a, v, Sf(v), -1, u
+
+    def __init__(self, period_s: float, filter_hz: float, smooth_sign):
+        self._ts = period_s
+        self._sf = smooth_sign
+        # Two cascaded first-order sections: -40 dB/decade, enough to bury the
+        # quantization noise of a second difference (which rises 40 dB/decade).
+        self._c = 1.0 - math.exp(-2.0 * math.pi * filter_hz * period_s)
+        self._s1 = [0.0] * self.N_CHANNELS
+        self._s2 = [0.0] * self.N_CHANNELS
+        self._x1 = self._x2 = 0.0   # x_{k-1}, x_{k-2}
+        self._f1 = 0.0              # force over [t_{k-2}, t_{k-1})
+        self._count = 0
+        self.phi = [0.0, 0.0, 0.0, -1.0]   # filtered regressor at t_{k-1}
+        self.force = 0.0                   # filtered applied force at t_{k-1}
+        self.speed = 0.0                   # |filtered v|, for the excitation gate
+
+    @property
+    def ready(self) -> bool:
+        return self._count >= 3
+
+    def update(self, x: float, force_prev: float) -> None:
+        """x = position at t_k; force_prev = force applied over [t_{k-1}, t_k)."""
+        ts = self._ts
+        self._count += 1
+        if self._count >= 3:
+            raw = ((x - 2.0 * self._x1 + self._x2) / (ts * ts),
+                   (x - self._x2) / (2.0 * ts),
+                   0.0,
+                   -1.0,
+                   0.5 * (self._f1 + force_prev))
+            raw = (raw[0], raw[1], self._sf(raw[1]), -1.0, raw[4])
+            c, s1, s2 = self._c, self._s1, self._s2
+            if self._count == 3:         # start the filters at rest on the first value
+                for i in range(5):
+                    s1[i] = s2[i] = raw[i]
+            else:
+                for i in range(5):
+                    s1[i] += c * (raw[i] - s1[i])
+                    s2[i] += c * (s1[i] - s2[i])
+            self.phi = [s2[0], s2[1], s2[2], s2[3]]
+            self.force = s2[4]
+            self.speed = abs(s2[1])
+        self._x2, self._x1 = self._x1, x
+        self._f1 = force_prev
+
+
+class _IndirectEstimator:
+    """Shared state and the rate-limited projection law (5) of the indirect estimators."""
+
+    def __init__(self, theta0, lo, hi, rate_limit, period_s, min_speed):
+        self.theta = list(theta0)
+        self.lo, self.hi = list(lo), list(hi)
+        self.rate_limit = rate_limit
+        self.dt = period_s
+        self.min_speed = min_speed
+        self.eps = 0.0             # prediction error (39), N
+        self.adapting = False      # excitation gate open this sample
+        self.rate_limited = False
+        self.excitation = 0.0      # running mean of ||phi_f||^2 (excitation monitor)
+        self._exc_c = min(1.0, period_s / 0.2)
+
+    def prediction_error(self, reg: MotorRegressor) -> float:
+        phi, th = reg.phi, self.theta
+        return phi[0] * th[0] + phi[1] * th[1] + phi[2] * th[2] + phi[3] * th[3] - reg.force
+
+    def _monitor(self, reg: MotorRegressor) -> bool:
+        phi = reg.phi
+        n2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] + phi[3] * phi[3]
+        self.excitation += self._exc_c * (n2 - self.excitation)
+        # On-line excitation monitoring: below min_speed the Coulomb term is ill-defined
+        # (quantized velocity flips Sf) and only the offset is excited; adapt nothing.
+        self.adapting = reg.ready and reg.speed >= self.min_speed
+        return self.adapting
+
+
+class LeastSquaresEstimator(_IndirectEstimator):
+    """Least squares with forgetting, resetting and windup freeze, eq. (42)-(44).
+
+    Discretized with nu = Ts in the normalization of (42)/(43): the explicit step is then
+    exactly the recursive least squares update, which keeps Gamma positive definite
+    (trap 4; nu = 0 can make an Euler step of (42) indefinite).
+    Bounds: lambda_max(Gamma) <= trace(Gamma) is used for the freeze of (44), and
+    lambda_min(Gamma) >= 1 / trace(Gamma^-1) for the reset of (42); trace(Gamma^-1) is
+    propagated exactly by Sherman-Morrison. Both tests are conservative, so
+    rho1 I <= Gamma <= rho_max I holds at every sample.
+    """
+
+    kind = "least_squares"
+
+    def __init__(self, theta0, lo, hi, rate_limit, period_s, min_speed,
+                 forgetting, rho0, rho1, rho_max):
+        super().__init__(theta0, lo, hi, rate_limit, period_s, min_speed)
+        self.alpha = forgetting
+        self.rho0, self.rho1, self.rho_max = rho0, rho1, rho_max
+        p = len(self.theta)
+        self.gamma = [[rho0 if i == j else 0.0 for j in range(p)] for i in range(p)]
+        self._trace_inv = p / rho0
+        self.resets = 0
+        self.frozen = False
+
+    def trace(self) -> float:
+        g = self.gamma
+        return g[0][0] + g[1][1] + g[2][2] + g[3][3]
+
+    def update(self, reg: MotorRegressor) -> None:
+        self.eps = eps = self.prediction_error(reg)
+        if not self._monitor(reg):
+            return
+        dt, g, phi = self.dt, self.gamma, reg.phi
+        gphi = [g[i][0] * phi[0] + g[i][1] * phi[1] + g[i][2] * phi[2] + g[i][3] * phi[3]
+                for i in range(4)]
+        phi_g_phi = phi[0] * gphi[0] + phi[1] * gphi[1] + phi[2] * gphi[2] + phi[3] * gphi[3]
+        norm = 1.0 + dt * phi_g_phi                       # 1 + nu tr(Omega' Gamma Omega)
+        scale = -eps / norm                               # tau = -Omega eps / norm   (43)
+        zeta = [gp * scale for gp in gphi]                # Gamma tau
+        self.rate_limited, _ = adapt_step(self.theta, zeta, g, self.lo, self.hi,
+                                          self.rate_limit, dt)                      # (5)
+        # (44): freeze Gamma when it is at its upper bound or the rate limit is active.
+        grow = 1.0 + self.alpha * dt                      # forgetting term alpha Gamma
+        self.frozen = self.trace() * grow > self.rho_max or self.rate_limited
+        if self.frozen:
+            return
+        k = dt / norm
+        for i in range(4):
+            gi = gphi[i]
+            row = g[i]
+            for j in range(4):
+                row[j] = grow * (row[j] - k * gi * gphi[j])                         # (42)
+        n2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] + phi[3] * phi[3]
+        self._trace_inv = (self._trace_inv + dt * n2) / grow
+        if 1.0 / self._trace_inv <= self.rho1:            # covariance resetting at t_r
+            for i in range(4):
+                for j in range(4):
+                    g[i][j] = self.rho0 if i == j else 0.0
+            self._trace_inv = 4 / self.rho0
+            self.resets += 1
+
+
+class GradientEstimator(_IndirectEstimator):
+    """Normalized gradient estimator, eq. (41), through the law (5)."""
+
+    kind = "gradient"
+
+    def __init__(self, theta0, lo, hi, rate_limit, period_s, min_speed, gamma, nu=1.0):
+        super().__init__(theta0, lo, hi, rate_limit, period_s, min_speed)
+        self.gamma = [row[:] for row in gamma]
+        self.nu = nu
+        self.frozen = False
+        self.resets = 0
+
+    def trace(self) -> float:
+        g = self.gamma
+        return g[0][0] + g[1][1] + g[2][2] + g[3][3]
+
+    def update(self, reg: MotorRegressor) -> None:
+        self.eps = eps = self.prediction_error(reg)
+        if not self._monitor(reg):
+            return
+        phi, g = reg.phi, self.gamma
+        n2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] + phi[3] * phi[3]
+        scale = -eps / (1.0 + self.nu * n2)               # tau of (41)
+        zeta = [scale * (g[i][0] * phi[0] + g[i][1] * phi[1] + g[i][2] * phi[2]
+                         + g[i][3] * phi[3]) for i in range(4)]
+        self.rate_limited, _ = adapt_step(self.theta, zeta, g, self.lo, self.hi,
+                                          self.rate_limit, self.dt)
+
+
+__all__ = ["MotorRegressor", "LeastSquaresEstimator", "GradientEstimator"]

@@ -1,0 +1,186 @@
+"""Desired trajectories x_1d(t) with derivatives to order 3 (position, velocity, acceleration, jerk).
+
+Each trajectory has ``at(t) -> (x, v, a, j)`` in plain floats, its natural ``duration_s``
+and ``last_cycle_start_s`` (where the final motion cycle begins, for the e_F index).
+"""
+
+from __future__ import annotations
+
+import bisect
+import csv
+import math
+from pathlib import Path
+
+
+class TrajectoryError(ValueError):
+    """A trajectory that cannot be built (names the key or file line)."""
+
+
+class PiecewiseCubic:
+    """x(t) = c0 + c1 s + c2 s^2 + c3 s^3 on [t_i, t_{i+1}), s = t - t_i; held after the end."""
+
+    def __init__(self, breaks: list[float], coeffs: list[tuple[float, float, float, float]],
+                 last_cycle_start_s: float):
+        self.breaks = breaks
+        self.coeffs = coeffs
+        self.duration_s = breaks[-1]
+        self.last_cycle_start_s = last_cycle_start_s
+        self._i = 0
+        c0, c1, c2, c3 = coeffs[-1]
+        s = breaks[-1] - breaks[-2]
+        self._end = c0 + c1 * s + c2 * s * s + c3 * s * s * s
+
+    def at(self, t: float) -> tuple[float, float, float, float]:
+        b = self.breaks
+        if t >= b[-1]:
+            return (self._end, 0.0, 0.0, 0.0)
+        if t < b[0]:
+            t = b[0]
+        i = self._i
+        if not (b[i] <= t < b[i + 1]):       # cursor miss: time jumped, search
+            i = bisect.bisect_right(b, t) - 1
+            self._i = i
+        c0, c1, c2, c3 = self.coeffs[i]
+        s = t - b[i]
+        return (c0 + s * (c1 + s * (c2 + s * c3)),
+                c1 + s * (2.0 * c2 + 3.0 * s * c3),
+                2.0 * c2 + 6.0 * s * c3,
+                6.0 * c3)
+
+
+def _scurve_times(distance: float, v_max: float, a_max: float, j_max: float):
+    """Durations (Tj, Ta, Tv) of a symmetric 7-segment jerk-limited move and its peak a."""
+    def accel_phase(v):
+        # time to reach v from rest, and the peak acceleration used
+        if v * j_max >= a_max * a_max:
+            return a_max / j_max, v / a_max - a_max / j_max, a_max
+        a = math.sqrt(v * j_max)
+        return a / j_max, 0.0, a
+
+    def travel(v):  # distance of accelerate-to-v plus decelerate-from-v
+        tj, ta, _ = accel_phase(v)
+        return v * (2.0 * tj + ta)
+
+    v = v_max
+    if travel(v) > distance:            # v_max not reached: find the peak speed
+        lo, hi = 0.0, v_max
+        for _ in range(100):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if travel(mid) < distance else (lo, mid)
+        v = lo
+    tj, ta, a = accel_phase(v)
+    tv = (distance - travel(v)) / v
+    return tj, ta, max(tv, 0.0), a
+
+
+def point_to_point(distance: float, v_max: float, a_max: float, j_max: float,
+                   dwell_s: float, cycles: int) -> PiecewiseCubic:
+    """Back-and-forth jerk-limited moves 0 -> distance -> 0 with dwells, ``cycles`` times."""
+    tj, ta, tv, a = _scurve_times(distance, v_max, a_max, j_max)
+    j = a / tj
+    pattern = [(tj, j), (ta, 0.0), (tj, -j), (tv, 0.0), (tj, -j), (ta, 0.0), (tj, j)]
+    breaks, coeffs = [0.0], []
+    x = v_ = acc = 0.0
+    t = 0.0
+    cycle_starts = []
+
+    def add(duration, jerk):
+        nonlocal x, v_, acc, t
+        if duration <= 0.0:
+            return
+        coeffs.append((x, v_, acc / 2.0, jerk / 6.0))
+        s = duration
+        x, v_, acc = (x + v_ * s + acc * s * s / 2.0 + jerk * s ** 3 / 6.0,
+                      v_ + acc * s + jerk * s * s / 2.0,
+                      acc + jerk * s)
+        t += duration
+        breaks.append(t)
+
+    for _ in range(cycles):
+        cycle_starts.append(t)
+        for direction in (1.0, -1.0):
+            for duration, jerk in pattern:
+                add(duration, direction * jerk)
+            v_ = acc = 0.0                      # exact rest: no round-off creep between moves
+            x = distance if direction > 0 else 0.0
+            add(dwell_s, 0.0)
+    return PiecewiseCubic(breaks, coeffs, cycle_starts[-1])
+
+
+class Sinusoid:
+    """Sum of sines x = sum A_i sin(2 pi f_i t): one component is the plain sine."""
+
+    def __init__(self, amplitudes, frequencies_hz, duration_s: float):
+        self._terms = [(a, 2.0 * math.pi * f) for a, f in zip(amplitudes, frequencies_hz)]
+        self.duration_s = duration_s
+        self.last_cycle_start_s = max(0.0, duration_s - 1.0 / min(frequencies_hz))
+
+    def at(self, t: float) -> tuple[float, float, float, float]:
+        x = v = a = j = 0.0
+        for amp, w in self._terms:
+            s, c = math.sin(w * t), math.cos(w * t)
+            x += amp * s
+            v += amp * w * c
+            a -= amp * w * w * s
+            j -= amp * w * w * w * c
+        return (x, v, a, j)
+
+
+def from_csv(path: str) -> PiecewiseCubic:
+    """A position profile from a CSV file with columns t_s, position_m (header optional).
+
+    Interpolated by a C2 cubic spline (so jerk exists and is piecewise constant). The
+    samples must be evenly spaced: a gap (a step over 1.5x the median) is refused.
+    """
+    from scipy.interpolate import CubicSpline
+
+    p = Path(path)
+    try:
+        lines = p.read_text().splitlines()
+    except OSError as exc:
+        raise TrajectoryError(f"trajectory.file: cannot read {path} ({exc.strerror})") from None
+    ts, xs = [], []
+    for lineno, row in enumerate(csv.reader(lines), start=1):
+        if not row or all(not c.strip() for c in row):
+            continue
+        try:
+            t, x = float(row[0]), float(row[1])
+        except (ValueError, IndexError):
+            if lineno == 1 and not ts:
+                continue                         # header
+            raise TrajectoryError(f"{path}:{lineno}: expected two numbers t_s,position_m, "
+                                  f"got {','.join(row)!r}") from None
+        if not (math.isfinite(t) and math.isfinite(x)):
+            raise TrajectoryError(f"{path}:{lineno}: values must be finite numbers")
+        if ts and t <= ts[-1]:
+            raise TrajectoryError(f"{path}:{lineno}: time {t:g} s does not increase "
+                                  f"(previous {ts[-1]:g} s)")
+        ts.append(t)
+        xs.append(x)
+    if len(ts) < 4:
+        raise TrajectoryError(f"{path}: need at least 4 samples, got {len(ts)}")
+    steps = sorted(b - a for a, b in zip(ts, ts[1:]))
+    median = steps[len(steps) // 2]
+    for i in range(1, len(ts)):
+        if ts[i] - ts[i - 1] > 1.5 * median:
+            raise TrajectoryError(f"{path}: gap of {ts[i] - ts[i - 1]:g} s before t = {ts[i]:g} s; "
+                                  f"samples must be evenly spaced ({median:g} s)")
+    spline = CubicSpline(ts, xs, bc_type="clamped")   # starts and ends at rest
+    c = spline.c                                      # c[k, i] multiplies s^(3-k)
+    coeffs = [(c[3, i], c[2, i], c[1, i], c[0, i]) for i in range(c.shape[1])]
+    breaks = [float(b) - ts[0] for b in spline.x]
+    duration = breaks[-1]
+    return PiecewiseCubic(breaks, [tuple(map(float, k)) for k in coeffs], 0.75 * duration)
+
+
+def build_trajectory(cfg, default_duration_s: float = 10.0):
+    """The trajectory of a session's ``trajectory`` section."""
+    if cfg.kind == "point_to_point":
+        return point_to_point(cfg.distance, cfg.v_max, cfg.a_max, cfg.j_max, cfg.dwell_s, cfg.cycles)
+    if cfg.kind == "sine":
+        return Sinusoid([cfg.amplitude], [cfg.frequency_hz], default_duration_s)
+    if cfg.kind == "multisine":
+        return Sinusoid(cfg.amplitudes, cfg.frequencies_hz, default_duration_s)
+    if cfg.kind == "csv":
+        return from_csv(cfg.file)
+    raise TrajectoryError(f"trajectory.kind: unknown {cfg.kind!r}")

@@ -1,0 +1,88 @@
+"""Rigid-body epoxy-core linear motor with friction, ripple and disturbances.
+
+    M x'' = u - B x' - Af Sf(x') + dn + Fr(x) + d(t)
+
+(the motor model of the paper's application, ref. [10]), in SI units: u is the force
+applied by the drive in N after its force limit, Sf a smooth sign, Fr a position-periodic
+ripple. Between control samples the force is held (zero-order hold) and the state is
+advanced by fixed-step RK4.
+"""
+
+from __future__ import annotations
+
+import math
+
+from motor_twin.friction import smooth_sign
+from motor_twin.plant.disturbance import DisturbanceSum
+
+
+class LinearMotor:
+    """The plant. ``advance(force_N, dt_s)`` integrates; ``encoder_position_m()`` samples."""
+
+    def __init__(self, motor, encoder, period_s: float, seed: int = 0):
+        self.mass_kg = motor.mass
+        self.viscous = motor.viscous
+        self.coulomb = motor.coulomb
+        self.offset_N = motor.offset
+        self.force_limit_N = motor.force_limit
+        self._sf = smooth_sign(motor.friction_shape, motor.friction_velocity)
+        k = 2.0 * math.pi / motor.ripple.period
+        self._ripple = []           # (amplitude_N, wavenumber_rad_m, phase_rad)
+        if motor.ripple.amplitude:
+            self._ripple.append((motor.ripple.amplitude, k, 0.0))
+        for h in motor.ripple.harmonics:
+            self._ripple.append((h.amplitude, k * h.order, h.phase))
+        self._disturbance = DisturbanceSum(motor.disturbances, period_s, seed)
+        self._payload = motor.payload_change
+        self._substeps = motor.substeps
+        self.resolution_m = encoder.resolution
+        self.t_s = 0.0
+        self.position_m = 0.0
+        self.velocity_m_s = 0.0
+        self.applied_force_N = 0.0
+
+    @property
+    def true_parameters(self) -> list[float]:
+        """[mass, viscous, coulomb, offset] now (the mass may change with the payload)."""
+        return [self.mass_kg, self.viscous, self.coulomb, self.offset_N]
+
+    def clamp(self, force_N: float) -> float:
+        lim = self.force_limit_N
+        return lim if force_N > lim else -lim if force_N < -lim else force_N
+
+    def acceleration(self, t: float, x: float, v: float, u: float) -> float:
+        f = u - self.viscous * v - self.coulomb * self._sf(v) + self.offset_N + self._disturbance(t)
+        for amp, k, ph in self._ripple:
+            f += amp * math.sin(k * x + ph)
+        return f / self.mass_kg
+
+    def advance(self, force_N: float, dt_s: float) -> None:
+        """Hold the (limited) force for dt_s and integrate with fixed-step RK4."""
+        if self._payload is not None and self.t_s >= self._payload.at_s:
+            self.mass_kg = self._payload.mass
+            self._payload = None
+        u = self.clamp(force_N)
+        self.applied_force_N = u
+        self._disturbance.advance()
+        acc = self.acceleration
+        h = dt_s / self._substeps
+        t, x, v = self.t_s, self.position_m, self.velocity_m_s
+        for _ in range(self._substeps):
+            a1 = acc(t, x, v, u)
+            x2, v2 = x + 0.5 * h * v, v + 0.5 * h * a1
+            a2 = acc(t + 0.5 * h, x2, v2, u)
+            x3, v3 = x + 0.5 * h * v2, v + 0.5 * h * a2
+            a3 = acc(t + 0.5 * h, x3, v3, u)
+            x4, v4 = x + h * v3, v + h * a3
+            a4 = acc(t + h, x4, v4, u)
+            x += h * (v + 2.0 * v2 + 2.0 * v3 + v4) / 6.0
+            v += h * (a1 + 2.0 * a2 + 2.0 * a3 + a4) / 6.0
+            t += h
+        self.t_s, self.position_m, self.velocity_m_s = t, x, v
+
+    def encoder_counts(self) -> int:
+        """Quantized position in encoder increments (floor, like an incremental counter)."""
+        return math.floor(self.position_m / self.resolution_m + 1e-9)
+
+    def encoder_position_m(self) -> float:
+        return self.encoder_counts() * self.resolution_m
