@@ -132,7 +132,7 @@ class Estimator:
     kind: str = _spec("least_squares", choices=("least_squares", "gradient"))
     filter_hz: float = _spec(20.0, lo=0.1, hi=1e4, unit="Hz",
                              doc="bandwidth of the regressor filters (34)")
-    forgetting: float = _spec(0.2, lo=0.0, hi=1e3, unit="1/s", doc="alpha of eq. (42)")
+    forgetting: float = _spec(1.0, lo=0.0, hi=1e3, unit="1/s", doc="alpha of eq. (42)")
     rho0: float = _spec(100.0, lo=0.0, hi=1e12, lo_open=True, doc="Gamma reset value, eq. (42)")
     rho1: float = _spec(1e-3, lo=0.0, hi=1e12, lo_open=True, doc="Gamma lower limit, eq. (42)")
     rho_max: float = _spec(1e4, lo=0.0, hi=1e12, lo_open=True, doc="Gamma upper limit, eq. (44)")
@@ -155,7 +155,7 @@ class Controller:
     gamma_d: float = _spec(2.5e5, lo=0.0, hi=1e9, unit="N/(m/s)/s",
                            doc="fast adaptation rate of dc_hat, eq. (21)")
     dc_max: float = _spec(50.0, lo=0.0, hi=1e6, unit="N", doc="projection bound d_cM of eq. (21)")
-    darc_gamma: tuple[float, ...] = _spec((0.05, 5.0, 5.0, 2000.0),
+    darc_gamma: tuple[float, ...] = _spec((200.0, 2000.0, 2000.0, 2.5e5),
                                           doc="DARC: diagonal adaptation rates")
     pid_integral_hz: float = _spec(10.0, lo=0.0, hi=1e4, unit="Hz",
                                    doc="PID: integral corner frequency")
@@ -398,12 +398,12 @@ def check_consistency(s: Session) -> None:
     lows, highs = c.bounds.as_lists()
     for name, lo, hi, init, true in zip(PARAMETER_NAMES, lows, highs, c.initial.as_list(),
                                         s.motor.true_parameters):
-        if not lo <= init <= hi:
-            raise ConfigError(f"controller.initial.{name}: {init:g} lies outside "
-                              f"controller.bounds.{name} [{lo:g}, {hi:g}]")
         if not lo <= true <= hi:
             raise ConfigError(f"controller.bounds.{name}: [{lo:g}, {hi:g}] does not contain the "
                               f"nominal motor.{name} {true:g} (paper Assumption 1)")
+        if not lo <= init <= hi:
+            raise ConfigError(f"controller.initial.{name}: {init:g} lies outside "
+                              f"controller.bounds.{name} [{lo:g}, {hi:g}]")
     if lows[0] <= 0:
         raise ConfigError(f"controller.bounds.mass: lower bound must be > 0 (a known-sign input "
                           f"gain, Assumption 1), got {lows[0]:g}")

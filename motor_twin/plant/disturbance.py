@@ -33,6 +33,7 @@ class DisturbanceSum:
                 b = d.amplitude * math.sqrt(1.0 - a * a)
                 self._randoms.append([a, b, 0.0])
         self._held_random = 0.0
+        self.has_sines = bool(self._sines)
         self.is_zero = not (self._constant or self._steps or self._sines or self._randoms)
 
     def advance(self) -> None:
@@ -42,6 +43,13 @@ class DisturbanceSum:
             r[2] = r[0] * r[2] + r[1] * self._rng.gauss(0.0, 1.0)
             total += r[2]
         self._held_random = total
+
+    def step_times(self) -> list[float]:
+        return [at for at, _ in self._steps]
+
+    def constant_part(self, t: float) -> float:
+        """The constant and step components active at t (what an offset estimate sees)."""
+        return self._constant + sum(v for at, v in self._steps if t >= at)
 
     def __call__(self, t: float) -> float:
         f = self._constant + self._held_random

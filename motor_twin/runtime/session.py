@@ -48,7 +48,7 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
         plant = plant or LinearMotor(session.motor, session.encoder, ts, session.seed)
         drive = DirectDrive(plant, ts)
     rec = Recorder(n, ctrl.parameter_names)
-    truth = plant.true_parameters if plant is not None else [float("nan")] * len(ctrl.parameter_names)
+    nan_truth = [float("nan")] * len(ctrl.parameter_names)
 
     drive.configure()
     drive.enable()
@@ -63,9 +63,8 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
                 u = ctrl.step(t, x, f_applied)
                 c1 = clock()
                 drive.write(u)
-                if plant is not None and plant.mass_kg != truth[0]:
-                    truth = plant.true_parameters          # payload change
-                rec.store(k, t, ctrl, f_applied, (c1 - c0) * 1e-3, truth)
+                rec.store(k, t, ctrl, f_applied, (c1 - c0) * 1e-3,
+                          plant.true_parameters if plant is not None else nan_truth)
     finally:
         drive.disable()
     wall = time.perf_counter() - wall0
@@ -92,7 +91,7 @@ def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive:
     if ctrl.parameter_names and rec.count:
         lo, hi = session.controller.bounds.as_lists()
         report["parameters"] = parameter_errors(
-            ctrl.parameter_names, rec.theta_true[rec.count - 1], rec.theta[rec.count - 1],
+            ctrl.parameter_names, rec.theta_true()[-1], rec.theta()[-1],
             [h - l for l, h in zip(lo, hi)])
     if drive is not None and drive.stats():
         report["drive"] = drive.stats()

@@ -1,10 +1,14 @@
 """Preallocated per-cycle signal buffers, written by the control loop.
 
-The loop only stores floats into arrays sized for the whole run (no allocation, no
-logging); ``count`` tells readers (progress line, Rerun thread) how far it has got.
+The loop only stores floats into buffers sized for the whole run (no allocation, no
+logging); ``count`` tells readers (the progress line, the Rerun thread) how far it has
+got. Buffers are ``array('d')`` -- item assignment is about twice as fast as into a numpy
+array -- and readers get zero-copy numpy views of them.
 """
 
 from __future__ import annotations
+
+from array import array
 
 import numpy as np
 
@@ -15,34 +19,54 @@ SCALARS = ("t_s", "position_m", "desired_m", "z1_m", "z2_m_s", "force_cmd_N", "f
 class Recorder:
     def __init__(self, cycles: int, parameter_names: tuple[str, ...]):
         self.cycles = cycles
-        self.parameter_names = parameter_names
+        self.parameter_names = tuple(parameter_names)
         self.count = 0
-        self.data = {name: np.zeros(cycles) for name in SCALARS}
-        p = len(parameter_names)
-        self.theta = np.zeros((cycles, p))        # estimates
-        self.theta_true = np.zeros((cycles, p))   # truth (twin only; NaN for a real drive)
+        self._buf = {name: array("d", bytes(8 * cycles)) for name in SCALARS}
+        p = len(self.parameter_names)
+        self._theta = [array("d", bytes(8 * cycles)) for _ in range(p)]
+        self._truth = [array("d", bytes(8 * cycles)) for _ in range(p)]
+        b = self._buf
+        self._t, self._x, self._xd, self._z1, self._z2 = (b["t_s"], b["position_m"], b["desired_m"],
+                                                          b["z1_m"], b["z2_m_s"])
+        self._u, self._fa, self._dc, self._eps = (b["force_cmd_N"], b["force_applied_N"],
+                                                  b["dc_hat_N"], b["eps_N"])
+        self._gt, self._exc, self._ad, self._cu = (b["gamma_trace"], b["excitation"],
+                                                   b["adapting"], b["compute_us"])
 
     def store(self, k: int, t: float, ctrl, force_applied: float, compute_us: float, truth) -> None:
-        d = self.data
         tr = ctrl.track
-        d["t_s"][k] = t
-        d["position_m"][k] = tr.x
-        d["desired_m"][k] = tr.xd
-        d["z1_m"][k] = ctrl.z1
-        d["z2_m_s"][k] = ctrl.z2
-        d["force_cmd_N"][k] = ctrl.u
-        d["force_applied_N"][k] = force_applied
-        d["dc_hat_N"][k] = ctrl.dc_hat
-        d["eps_N"][k] = ctrl.eps
-        d["gamma_trace"][k] = ctrl.gamma_trace
-        d["excitation"][k] = ctrl.excitation
-        d["adapting"][k] = ctrl.adapting
-        d["compute_us"][k] = compute_us
-        if ctrl.theta:
-            self.theta[k] = ctrl.theta
-            self.theta_true[k] = truth
+        self._t[k] = t
+        self._x[k] = tr.x
+        self._xd[k] = tr.xd
+        self._z1[k] = ctrl.z1
+        self._z2[k] = ctrl.z2
+        self._u[k] = ctrl.u
+        self._fa[k] = force_applied
+        self._dc[k] = ctrl.dc_hat
+        self._eps[k] = ctrl.eps
+        self._gt[k] = ctrl.gamma_trace
+        self._exc[k] = ctrl.excitation
+        self._ad[k] = ctrl.adapting
+        self._cu[k] = compute_us
+        th = ctrl.theta
+        for i, buf in enumerate(self._theta):
+            buf[k] = th[i]
+            self._truth[i][k] = truth[i]
         self.count = k + 1
 
-    def view(self, name: str) -> np.ndarray:
-        """The recorded part of one signal."""
-        return self.data[name][: self.count]
+    def view(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Zero-copy numpy view of one signal over [start, stop) (default: all recorded)."""
+        stop = self.count if stop is None else stop
+        return np.frombuffer(self._buf[name], dtype=np.float64)[start:stop]
+
+    def theta(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Parameter estimates, shape (cycles, p)."""
+        stop = self.count if stop is None else stop
+        return np.stack([np.frombuffer(b, dtype=np.float64)[start:stop] for b in self._theta], axis=1) \
+            if self._theta else np.zeros((stop - start, 0))
+
+    def theta_true(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """True parameters (twin only; NaN for a real drive), shape (cycles, p)."""
+        stop = self.count if stop is None else stop
+        return np.stack([np.frombuffer(b, dtype=np.float64)[start:stop] for b in self._truth], axis=1) \
+            if self._truth else np.zeros((stop - start, 0))
