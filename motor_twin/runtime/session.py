@@ -38,8 +38,14 @@ def default_trajectory(session):
 
 
 def run_session(session, kind: str | None = None, drive: Drive | None = None,
-                plant: LinearMotor | None = None, label: str | None = None) -> RunResult:
-    """Run one session. Without ``drive``, the twin plant is driven in-process (DirectDrive)."""
+                plant: LinearMotor | None = None, label: str | None = None,
+                observers=()) -> RunResult:
+    """Run one session. Without ``drive``, the twin plant is driven in-process (DirectDrive).
+
+    ``observers`` are background readers of the recorder (e.g. a Rerun streamer): each
+    has ``start(recorder, info)`` called before the first cycle and ``stop()`` after the
+    last, and runs in its own thread; the loop never calls them.
+    """
     trajectory = default_trajectory(session)
     ctrl = build_controller(session, trajectory, kind)
     ts = session.period_s
@@ -50,11 +56,17 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
     rec = Recorder(n, ctrl.parameter_names)
     nan_truth = [float("nan")] * len(ctrl.parameter_names)
 
+    info = {"controller": ctrl.kind, "session": session, "trajectory": trajectory,
+            "label": label or ctrl.kind}
     drive.configure()
     drive.enable()
+    started = []
     clock = time.perf_counter_ns
     wall0 = time.perf_counter()
     try:
+        for obs in observers:
+            obs.start(rec, info)
+            started.append(obs)
         with Progress(label or ctrl.kind, rec, n):
             for k in range(n):
                 t = k * ts
@@ -67,6 +79,8 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
                           plant.true_parameters if plant is not None else nan_truth)
     finally:
         drive.disable()
+        for obs in reversed(started):
+            obs.stop()
     wall = time.perf_counter() - wall0
     report = build_report(session, ctrl, rec, trajectory, wall, drive)
     return RunResult(report, rec, trajectory)
