@@ -14,7 +14,7 @@ motor:                   # true parameters of the twin (for a real drive: the no
   friction_velocity: 0.001
   ripple: {amplitude: 0.0, period: 0.06}   # N, m
   disturbances: []       # e.g. [{kind: step, at_s: 4.3, value: 15}]
-  substeps: 4            # RK4 steps per control sample
+  substeps: 2            # RK4 steps per control sample (5 nm from a tight solve_ivp)
 
 encoder:
   resolution: 1.0e-6     # m per increment

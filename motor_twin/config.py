@@ -84,7 +84,7 @@ class Motor:
     ripple: Ripple = _spec(factory=Ripple)
     disturbances: tuple[Disturbance, ...] = _spec(factory=tuple)
     payload_change: PayloadChange | None = _spec(None)
-    substeps: int = _spec(4, lo=1, hi=1000, doc="RK4 steps per control sample")
+    substeps: int = _spec(2, lo=1, hi=1000, doc="RK4 steps per control sample (2: ~5 nm from solve_ivp)")
 
     @property
     def true_parameters(self) -> tuple[float, float, float, float]:

@@ -74,8 +74,6 @@ class LinearMotor:
 
     def advance(self, force_N: float, dt_s: float) -> None:
         """Hold the (limited) force for dt_s and integrate with fixed-step RK4."""
-        if self.t_s >= self._next_event_s:
-            self._update_truth()
         u = self.clamp(force_N)
         self.applied_force_N = u
         self._disturbance.advance()
@@ -98,6 +96,8 @@ class LinearMotor:
                 t += h
         self.t_s += dt_s
         self.position_m, self.velocity_m_s = x, v
+        if self.t_s >= self._next_event_s:       # a payload change or a step is now in force
+            self._update_truth()
 
     def _rk4_fast(self, x, v, c, h):
         """The same RK4 as the general path, written out for the common case.
