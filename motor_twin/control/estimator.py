@@ -55,21 +55,19 @@ class MotorRegressor:
         ts = self._ts
         self._count += 1
         if self._count >= 3:
-            raw = ((x - 2.0 * self._x1 + self._x2) / (ts * ts),
-                   (x - self._x2) / (2.0 * ts),
-                   0.0,
-                   -1.0,
-                   0.5 * (self._f1 + force_prev))
-            raw = (raw[0], raw[1], self._sf(raw[1]), -1.0, raw[4])
+            a = (x - 2.0 * self._x1 + self._x2) / (ts * ts)      # second difference at t_{k-1}
+            v = (x - self._x2) / (2.0 * ts)                        # central difference at t_{k-1}
+            raw = (a, v, self._sf(v), -1.0, 0.5 * (self._f1 + force_prev))
             c, s1, s2 = self._c, self._s1, self._s2
             if self._count == 3:         # start the filters at rest on the first value
-                for i in range(5):
-                    s1[i] = s2[i] = raw[i]
+                s1[:] = raw
+                s2[:] = raw
             else:
-                for i in range(5):
-                    s1[i] += c * (raw[i] - s1[i])
-                    s2[i] += c * (s1[i] - s2[i])
-            self.phi = [s2[0], s2[1], s2[2], s2[3]]
+                for i, r in enumerate(raw):
+                    y1 = s1[i] + c * (r - s1[i])
+                    s1[i] = y1
+                    s2[i] += c * (y1 - s2[i])
+            self.phi = s2[:4]
             self.force = s2[4]
             self.speed = abs(s2[1])
         self._x2, self._x1 = self._x1, x
@@ -139,27 +137,36 @@ class LeastSquaresEstimator(_IndirectEstimator):
         if not self._monitor(reg):
             return
         dt, g, phi = self.dt, self.gamma, reg.phi
-        gphi = [g[i][0] * phi[0] + g[i][1] * phi[1] + g[i][2] * phi[2] + g[i][3] * phi[3]
-                for i in range(4)]
-        phi_g_phi = phi[0] * gphi[0] + phi[1] * gphi[1] + phi[2] * gphi[2] + phi[3] * gphi[3]
-        norm = 1.0 + dt * phi_g_phi                       # 1 + nu tr(Omega' Gamma Omega)
-        scale = -eps / norm                               # tau = -Omega eps / norm   (43)
-        zeta = [gp * scale for gp in gphi]                # Gamma tau
+        p0, p1, p2, p3 = phi
+        g0, g1, g2, g3 = g
+        # Written out for p = 4 (the hot path): q = Gamma phi, Gamma symmetric.
+        q0 = g0[0] * p0 + g0[1] * p1 + g0[2] * p2 + g0[3] * p3
+        q1 = g1[0] * p0 + g1[1] * p1 + g1[2] * p2 + g1[3] * p3
+        q2 = g2[0] * p0 + g2[1] * p1 + g2[2] * p2 + g2[3] * p3
+        q3 = g3[0] * p0 + g3[1] * p1 + g3[2] * p2 + g3[3] * p3
+        norm = 1.0 + dt * (p0 * q0 + p1 * q1 + p2 * q2 + p3 * q3)   # 1 + nu tr(Omega' Gamma Omega)
+        scale = -eps / norm                                         # tau = -Omega eps / norm  (43)
+        zeta = [q0 * scale, q1 * scale, q2 * scale, q3 * scale]     # Gamma tau
         self.rate_limited, _ = adapt_step(self.theta, zeta, g, self.lo, self.hi,
-                                          self.rate_limit, dt)                      # (5)
+                                          self.rate_limit, dt)                          # (5)
+        grow = 1.0 + self.alpha * dt                                # forgetting term alpha Gamma
         # (44): freeze Gamma when it is at its upper bound or the rate limit is active.
-        grow = 1.0 + self.alpha * dt                      # forgetting term alpha Gamma
-        self.frozen = self.trace() * grow > self.rho_max or self.rate_limited
+        self.frozen = (g0[0] + g1[1] + g2[2] + g3[3]) * grow > self.rho_max or self.rate_limited
         if self.frozen:
             return
-        k = dt / norm
-        for i in range(4):
-            gi = gphi[i]
-            row = g[i]
-            for j in range(4):
-                row[j] = grow * (row[j] - k * gi * gphi[j])                         # (42)
-        n2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] + phi[3] * phi[3]
-        self._trace_inv = (self._trace_inv + dt * n2) / grow
+        k = dt / norm                                               # (42), one RLS step
+        a0, a1, a2, a3 = k * q0, k * q1, k * q2, k * q3
+        g0[0] = grow * (g0[0] - a0 * q0)
+        g1[1] = grow * (g1[1] - a1 * q1)
+        g2[2] = grow * (g2[2] - a2 * q2)
+        g3[3] = grow * (g3[3] - a3 * q3)
+        g0[1] = g1[0] = grow * (g0[1] - a0 * q1)
+        g0[2] = g2[0] = grow * (g0[2] - a0 * q2)
+        g0[3] = g3[0] = grow * (g0[3] - a0 * q3)
+        g1[2] = g2[1] = grow * (g1[2] - a1 * q2)
+        g1[3] = g3[1] = grow * (g1[3] - a1 * q3)
+        g2[3] = g3[2] = grow * (g2[3] - a2 * q3)
+        self._trace_inv = (self._trace_inv + dt * (p0 * p0 + p1 * p1 + p2 * p2 + p3 * p3)) / grow
         if 1.0 / self._trace_inv <= self.rho1:            # covariance resetting at t_r
             for i in range(4):
                 for j in range(4):
