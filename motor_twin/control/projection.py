@@ -10,41 +10,60 @@ several times faster than small numpy arrays.
 from __future__ import annotations
 
 import math
+from itertools import combinations
 
 
 def proj(theta: list[float], zeta: list[float], gamma: list[list[float]],
          lo: list[float], hi: list[float]) -> list[float]:
     """Proj_theta(zeta) of eq. (3), where zeta = Gamma tau.
 
-    Returns zeta unchanged in the interior or when it points inward; otherwise removes
-    the outward components along the active normals n in the Gamma metric:
-    zeta - Gamma N (N' Gamma N)^-1 N' zeta.
+    Returns zeta itself in the interior, or on the boundary when it points inward
+    (n' zeta <= 0 for every face the estimate is on). Otherwise returns the projection of
+    zeta, in the Gamma^-1 metric, onto the tangent cone of the box at theta:
+
+        d = zeta - Gamma N y,   N = outward normals of the faces held,  y >= 0,
+
+    which on a single face is exactly the second case of (3), and at an edge or corner
+    is the form for which P2 (eq. 6) still holds. The faces held are found by checking
+    the KKT conditions over subsets of the faces theta is on (at most 2^p, only when
+    projection acts at all).
     """
-    active: list[int] = []
+    faces = []                                  # (index, outward sign)
+    pushing = False
     for i, th in enumerate(theta):
-        if (th >= hi[i] and zeta[i] > 0.0) or (th <= lo[i] and zeta[i] < 0.0):
-            active.append(i)
-    if not active:
+        if th >= hi[i]:
+            faces.append((i, 1.0))
+            pushing = pushing or zeta[i] > 0.0
+        elif th <= lo[i]:
+            faces.append((i, -1.0))
+            pushing = pushing or zeta[i] < 0.0
+    if not pushing:
         return zeta
-    out = zeta
-    # Removing one normal can turn another face's component outward; repeat until stable.
-    while True:
-        out = _remove_normals(zeta, gamma, active)
-        more = [i for i, th in enumerate(theta) if i not in active and
-                ((th >= hi[i] and out[i] > 1e-15) or (th <= lo[i] and out[i] < -1e-15))]
-        if not more:
-            return out
-        active.extend(more)
+    m = len(faces)
+    for size in range(1, m + 1):
+        for held in combinations(range(m), size):
+            d, y = _hold_faces(zeta, gamma, [faces[h] for h in held])
+            if min(y) < -1e-12:
+                continue                         # a face pulling inward must be released
+            if all(sign * d[i] <= 1e-12 * (1.0 + abs(zeta[i]))
+                   for j, (i, sign) in enumerate(faces) if j not in held):
+                return d
+    raise ArithmeticError("projection found no KKT point: Gamma is not positive definite")
 
 
-def _remove_normals(zeta, gamma, active):
-    # Solve (N' Gamma N) y = N' zeta, with N the unit vectors of the active faces.
-    m = len(active)
-    a = [[gamma[i][j] for j in active] for i in active]
-    b = [zeta[i] for i in active]
+def _hold_faces(zeta, gamma, held):
+    """d = zeta - Gamma N y with N' d = 0 on the held faces; returns (d, y)."""
+    idx = [i for i, _ in held]
+    sg = [s for _, s in held]
+    m = len(held)
+    # (N' Gamma N) y = N' zeta, N = columns sign_i e_i
+    a = [[sg[r] * sg[c] * gamma[idx[r]][idx[c]] for c in range(m)] for r in range(m)]
+    b = [sg[r] * zeta[idx[r]] for r in range(m)]
     y = _solve(a, b, m)
-    p = len(zeta)
-    return [zeta[r] - sum(gamma[r][active[c]] * y[c] for c in range(m)) for r in range(p)]
+    d = [zeta[r] - sum(gamma[r][idx[c]] * sg[c] * y[c] for c in range(m)) for r in range(len(zeta))]
+    for i in idx:
+        d[i] = 0.0                               # exactly on the face (no round-off creep)
+    return d, y
 
 
 def _solve(a, b, m):
