@@ -108,12 +108,18 @@ def point_to_point(distance: float, v_max: float, a_max: float, j_max: float,
 
 
 class Sinusoid:
-    """Sum of sines x = sum A_i sin(2 pi f_i t): one component is the plain sine."""
+    """Sum of sines x = e(t) * sum A_i sin(2 pi f_i t); one component is the plain sine.
+
+    e(t) fades the motion in over the slowest period with a C3 smoothstep
+    (35 s^4 - 84 s^5 + 70 s^6 - 20 s^7), so the trajectory starts at rest with continuous
+    jerk: a sine that starts at full speed would ask the motor for an impossible step.
+    """
 
     def __init__(self, amplitudes, frequencies_hz, duration_s: float):
         self._terms = [(a, 2.0 * math.pi * f) for a, f in zip(amplitudes, frequencies_hz)]
         self.duration_s = duration_s
-        self.last_cycle_start_s = max(0.0, duration_s - 1.0 / min(frequencies_hz))
+        self.ramp_s = 1.0 / min(frequencies_hz)
+        self.last_cycle_start_s = max(self.ramp_s, duration_s - self.ramp_s)
 
     def at(self, t: float) -> tuple[float, float, float, float]:
         x = v = a = j = 0.0
@@ -123,7 +129,21 @@ class Sinusoid:
             v += amp * w * c
             a -= amp * w * w * s
             j -= amp * w * w * w * c
-        return (x, v, a, j)
+        if t >= self.ramp_s:
+            return (x, v, a, j)
+        if t <= 0.0:
+            return (0.0, 0.0, 0.0, 0.0)
+        r = 1.0 / self.ramp_s
+        u = t * r
+        u2, u3 = u * u, u * u * u
+        e0 = u2 * u2 * (35.0 - 84.0 * u + 70.0 * u2 - 20.0 * u3)
+        e1 = r * u3 * (140.0 - 420.0 * u + 420.0 * u2 - 140.0 * u3)
+        e2 = r * r * u2 * (420.0 - 1680.0 * u + 2100.0 * u2 - 840.0 * u3)
+        e3 = r * r * r * u * (840.0 - 5040.0 * u + 8400.0 * u2 - 4200.0 * u3)
+        return (e0 * x,
+                e1 * x + e0 * v,
+                e2 * x + 2.0 * e1 * v + e0 * a,
+                e3 * x + 3.0 * e2 * v + 3.0 * e1 * a + e0 * j)
 
 
 def from_csv(path: str) -> PiecewiseCubic:

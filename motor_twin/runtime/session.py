@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from drivers.base import Drive
 from drivers.direct import DirectDrive
 from motor_twin.control.registry import build_controller
+from motor_twin.control.robust import theorem1_report
 from motor_twin.control.trajectory import build_trajectory
 from motor_twin.plant.motor import LinearMotor
 from motor_twin.runtime.progress import Progress
@@ -107,6 +108,9 @@ def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive:
         report["parameters"] = parameter_errors(
             ctrl.parameter_names, rec.theta_true()[-1], rec.theta()[-1],
             [h - l for l, h in zip(lo, hi)])
+    if ctrl.kind in ("diarc", "iarc", "darc"):
+        report["robust"] = theorem1_report(session, trajectory, t, rec.view("z1_m"), rec.view("z2_m_s"),
+                                           fast_term=ctrl.kind == "diarc")
     if drive is not None and drive.stats():
         report["drive"] = drive.stats()
     return report

@@ -1,0 +1,39 @@
+"""The motor-twin command as a user runs it: tables, report JSON, check."""
+
+import json
+
+from motor_twin.cli import main
+
+REPORT_KEYS = {"controller", "rate_hz", "duration_s", "metrics", "parameters", "loop", "wall_s"}
+METRIC_KEYS = {"e_max_m", "e_final_max_m", "e_rms_m", "u_rms", "c_u"}
+
+
+def test_run_writes_the_documented_report(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert main(["run", "--set", "duration_s=1", "--report", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert "diarc" in table and "e_rms um" in table and "simulated s per wall s" in table
+    r = json.loads(out.read_text())
+    assert REPORT_KEYS <= set(r) and METRIC_KEYS <= set(r["metrics"])
+    assert set(r["parameters"]) == {"names", "true", "final", "error_pct"}
+    assert r["parameters"]["names"] == ["mass", "viscous", "coulomb", "offset"]
+    assert {"cycles", "compute_p50_us", "compute_p99_us"} <= set(r["loop"])
+    assert r["loop"]["cycles"] == 2000 and r["duration_s"] == 1.0
+
+
+def test_compare_runs_each_controller_on_the_same_scenario(tmp_path, capsys):
+    out = tmp_path / "c.json"
+    assert main(["compare", "--set", "duration_s=1", "--controllers", "diarc,pid", "--report", str(out)]) == 0
+    runs = json.loads(out.read_text())["runs"]
+    assert [r["controller"] for r in runs] == ["diarc", "pid"]
+    assert runs[1]["parameters"] is None
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[2].startswith("diarc") and lines[3].startswith("pid")
+
+
+def test_check_prints_resolved_values_with_units(capsys):
+    assert main(["check", "configs/disturbed.yaml"]) == 0
+    out = capsys.readouterr().out
+    assert "motor.ripple.amplitude [N]" in out and "2.5" in out
+    assert "motor.disturbances[0].at_s [s]" in out
+    assert out.rstrip().endswith("configs/disturbed.yaml: valid")
