@@ -9,6 +9,7 @@ from pathlib import Path
 
 from motor_twin.config import ConfigError, describe, load_session
 from motor_twin.control.trajectory import TrajectoryError
+from motor_twin.control.tuning import gain_warning
 from motor_twin.runtime.session import run_session
 
 EXIT_BAD_INPUT = 2
@@ -83,6 +84,12 @@ def _loop_line(r: dict) -> str:
             f"{sim_rate:.1f} simulated s per wall s")
 
 
+def _warn_about_gains(session) -> None:
+    message = gain_warning(session)
+    if message:
+        print(f"motor-twin: {message}", file=sys.stderr)
+
+
 def _write_report(path: str | None, payload: dict) -> None:
     if path:
         Path(path).write_text(json.dumps(payload, indent=2) + "\n")
@@ -94,6 +101,7 @@ def cmd_run(args) -> int:
     if args.controller:
         overrides.append(f"controller.kind={args.controller}")
     session = load_session(args.session, overrides)
+    _warn_about_gains(session)
     result = run_session(session)
     print(format_table([result.report]))
     print(_loop_line(result.report))
@@ -104,6 +112,7 @@ def cmd_run(args) -> int:
 def cmd_compare(args) -> int:
     kinds = _parse_controllers(args.controllers)
     session = load_session(args.session, args.overrides)
+    _warn_about_gains(session)
     reports = []
     for kind in kinds:
         reports.append(run_session(session, kind).report)

@@ -111,3 +111,15 @@ def test_other_trajectories_track_within_micrometres(kind):
     s = load_session(None, [f"trajectory.kind={kind}", "duration_s=4"])
     r = run_session(s, "diarc").report
     assert r["metrics"]["e_rms_m"] < 5e-6, r["metrics"]
+
+
+def test_gain_warning_flags_the_2khz_gains_at_1khz_and_the_1khz_session_tracks():
+    from motor_twin.control.tuning import gain_warning
+
+    assert gain_warning(load_session(None)) is None
+    assert "rate_hz 1000" in gain_warning(load_session(None, ["rate_hz=1000"]))
+    s = load_session("configs/1khz.yaml")
+    assert gain_warning(s) is None
+    reports = {k: run_session(s, k).report for k in ("diarc", "iarc", "darc")}
+    assert reports["diarc"]["metrics"]["e_rms_m"] < 3e-6
+    assert reports["diarc"]["metrics"]["e_rms_m"] < min(reports[k]["metrics"]["e_rms_m"] for k in ("iarc", "darc"))
