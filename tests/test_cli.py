@@ -1,6 +1,7 @@
 """The motor-twin command as a user runs it: tables, report JSON, check."""
 
 import json
+from pathlib import Path
 
 from motor_twin.cli import main
 
@@ -32,8 +33,9 @@ def test_compare_runs_each_controller_on_the_same_scenario(tmp_path, capsys):
 
 
 def test_check_prints_resolved_values_with_units(capsys):
-    assert main(["check", "configs/disturbed.yaml"]) == 0
+    path = Path(__file__).parent.parent / "configs" / "disturbed.yaml"
+    assert main(["check", str(path)]) == 0
     out = capsys.readouterr().out
     assert "motor.ripple.amplitude [N]" in out and "2.5" in out
     assert "motor.disturbances[0].at_s [s]" in out
-    assert out.rstrip().endswith("configs/disturbed.yaml: valid")
+    assert out.rstrip().endswith(f"{path}: valid")

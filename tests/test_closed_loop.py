@@ -1,5 +1,7 @@
 """Closed loop on the twin: the paper's claims, Theorems 1 and 2, and what a user relies on."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -118,7 +120,7 @@ def test_gain_warning_flags_the_2khz_gains_at_1khz_and_the_1khz_session_tracks()
 
     assert gain_warning(load_session(None)) is None
     assert "rate_hz 1000" in gain_warning(load_session(None, ["rate_hz=1000"]))
-    s = load_session("configs/1khz.yaml")
+    s = load_session(Path(__file__).parent.parent / "configs" / "1khz.yaml")
     assert gain_warning(s) is None
     reports = {k: run_session(s, k).report for k in ("diarc", "iarc", "darc")}
     assert reports["diarc"]["metrics"]["e_rms_m"] < 3e-6
