@@ -10,7 +10,7 @@ from pathlib import Path
 from motor_twin.config import ConfigError, describe, load_session
 from motor_twin.control.trajectory import TrajectoryError
 from motor_twin.control.tuning import gain_warning
-from motor_twin.runtime.session import run_session
+from motor_twin.runtime.session import default_trajectory, run_session
 
 EXIT_BAD_INPUT = 2
 CONTROLLER_KINDS = ("diarc", "iarc", "darc", "pid")
@@ -125,6 +125,7 @@ def cmd_compare(args) -> int:
 
 def cmd_check(args) -> int:
     session = load_session(args.session, args.overrides)
+    default_trajectory(session)          # a CSV trajectory is read and checked here too
     for key, value in describe(session):
         print(f"{key:<48} {value}")
     print(f"{args.session}: valid")

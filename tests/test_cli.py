@@ -39,3 +39,11 @@ def test_check_prints_resolved_values_with_units(capsys):
     assert "motor.ripple.amplitude [N]" in out and "2.5" in out
     assert "motor.disturbances[0].at_s [s]" in out
     assert out.rstrip().endswith(f"{path}: valid")
+
+
+def test_check_reads_the_csv_trajectory_and_refuses_a_gap(tmp_path, capsys):
+    (tmp_path / "t.csv").write_text("0,0\n0.01,0\n0.02,0\n0.09,0\n0.10,0\n")
+    (tmp_path / "s.yaml").write_text("trajectory: {kind: csv, file: t.csv}\n")
+    assert main(["check", str(tmp_path / "s.yaml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("motor-twin: error: ") and "t.csv: gap of 0.07 s" in err
