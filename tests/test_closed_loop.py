@@ -125,3 +125,15 @@ def test_gain_warning_flags_the_2khz_gains_at_1khz_and_the_1khz_session_tracks()
     reports = {k: run_session(s, k).report for k in ("diarc", "iarc", "darc")}
     assert reports["diarc"]["metrics"]["e_rms_m"] < 3e-6
     assert reports["diarc"]["metrics"]["e_rms_m"] < min(reports[k]["metrics"]["e_rms_m"] for k in ("iarc", "darc"))
+
+
+def test_fast_term_absorbs_a_constant_disturbance_with_the_right_sign():
+    """Eq. (21): with the estimator frozen at the truth, dc_hat settles at the disturbance."""
+    s = load_session(None, ["controller.initial={mass: 2.75, viscous: 11.25, coulomb: 6.25, offset: 5}",
+                            "controller.estimator.min_speed=100", "duration_s=3",
+                            "motor.disturbances=[{kind: constant, value: 12}]"])
+    r = run_session(s, "diarc")
+    dc = r.recorder.view("dc_hat_N")
+    assert abs(dc[-200:].mean() - 12.0) < 1.0           # u contains -dc_hat: +12 N pushes dc_hat to +12
+    assert np.max(np.abs(dc)) <= s.controller.dc_max    # projection bound of (21)
+    assert r.report["metrics"]["e_rms_m"] < 2e-6

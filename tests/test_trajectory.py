@@ -33,6 +33,8 @@ def test_point_to_point_respects_limits_and_returns_home():
     at_top = y[(y[:, 0] > 0.4 - 1e-12)]
     assert len(at_top) > 0.35 / 1e-4 and np.all(np.abs(at_top[:, 1]) < 1e-9)
     assert traj.last_cycle_start_s == pytest.approx(traj.duration_s / 2)
+    assert traj.last_cycle_start(traj.duration_s) == traj.last_cycle_start_s
+    assert traj.last_cycle_start(0.9 * traj.duration_s) == 0.0     # only the first cycle is complete
 
 
 def test_short_move_lowers_the_peak_speed_but_still_arrives():

@@ -20,15 +20,22 @@ class PiecewiseCubic:
     """x(t) = c0 + c1 s + c2 s^2 + c3 s^3 on [t_i, t_{i+1}), s = t - t_i; held after the end."""
 
     def __init__(self, breaks: list[float], coeffs: list[tuple[float, float, float, float]],
-                 last_cycle_start_s: float):
+                 cycle_starts_s: list[float]):
         self.breaks = breaks
         self.coeffs = coeffs
         self.duration_s = breaks[-1]
-        self.last_cycle_start_s = last_cycle_start_s
+        self.cycle_starts_s = cycle_starts_s
+        self.last_cycle_start_s = cycle_starts_s[-1]
         self._i = 0
         c0, c1, c2, c3 = coeffs[-1]
         s = breaks[-1] - breaks[-2]
         self._end = c0 + c1 * s + c2 * s * s + c3 * s * s * s
+
+    def last_cycle_start(self, duration_s: float) -> float:
+        """Start of the last motion cycle that is complete within ``duration_s`` (else 0)."""
+        ends = self.cycle_starts_s[1:] + [self.duration_s]
+        done = [s for s, e in zip(self.cycle_starts_s, ends) if e <= duration_s + 1e-9]
+        return done[-1] if done else 0.0
 
     def at(self, t: float) -> tuple[float, float, float, float]:
         b = self.breaks
@@ -104,7 +111,7 @@ def point_to_point(distance: float, v_max: float, a_max: float, j_max: float,
             v_ = acc = 0.0                      # exact rest: no round-off creep between moves
             x = distance if direction > 0 else 0.0
             add(dwell_s, 0.0)
-    return PiecewiseCubic(breaks, coeffs, cycle_starts[-1])
+    return PiecewiseCubic(breaks, coeffs, cycle_starts)
 
 
 class Sinusoid:
@@ -119,7 +126,12 @@ class Sinusoid:
         self._terms = [(a, 2.0 * math.pi * f) for a, f in zip(amplitudes, frequencies_hz)]
         self.duration_s = duration_s
         self.ramp_s = 1.0 / min(frequencies_hz)
-        self.last_cycle_start_s = max(self.ramp_s, duration_s - self.ramp_s)
+        self.last_cycle_start_s = self.last_cycle_start(duration_s)
+
+    def last_cycle_start(self, duration_s: float) -> float:
+        """Start of the last full period of the slowest component (after the fade-in)."""
+        start = duration_s - self.ramp_s
+        return start if start >= self.ramp_s else 0.0
 
     def at(self, t: float) -> tuple[float, float, float, float]:
         x = v = a = j = 0.0
@@ -190,7 +202,8 @@ def from_csv(path: str) -> PiecewiseCubic:
     coeffs = [(c[3, i], c[2, i], c[1, i], c[0, i]) for i in range(c.shape[1])]
     breaks = [float(b) - ts[0] for b in spline.x]
     duration = breaks[-1]
-    return PiecewiseCubic(breaks, [tuple(map(float, k)) for k in coeffs], 0.75 * duration)
+    # one cycle: the file; its last quarter stands for "the last motion cycle"
+    return PiecewiseCubic(breaks, [tuple(map(float, k)) for k in coeffs], [0.0, 0.75 * duration])
 
 
 def build_trajectory(cfg, default_duration_s: float = 10.0):

@@ -90,7 +90,7 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
 def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive: Drive | None = None) -> dict:
     t = rec.view("t_s")
     metrics = tracking_metrics(t, rec.view("z1_m"), rec.view("force_cmd_N"),
-                               trajectory.last_cycle_start_s)
+                               trajectory.last_cycle_start(rec.count / session.rate_hz))
     compute = rec.view("compute_us")
     report = {
         "controller": ctrl.kind,
