@@ -88,6 +88,13 @@ class _IndirectEstimator:
         self.rate_limited = False
         self.excitation = 0.0      # running mean of ||phi_f||^2 (excitation monitor)
         self._exc_c = min(1.0, period_s / 0.2)
+        self.gamma: list[list[float]] = []
+        self.frozen = False        # Gamma held by the windup freeze (44)
+        self.resets = 0            # covariance resets (42)
+
+    def trace(self) -> float:
+        g = self.gamma
+        return g[0][0] + g[1][1] + g[2][2] + g[3][3]
 
     def prediction_error(self, reg: MotorRegressor) -> float:
         phi, th = reg.phi, self.theta
@@ -125,12 +132,6 @@ class LeastSquaresEstimator(_IndirectEstimator):
         p = len(self.theta)
         self.gamma = [[rho0 if i == j else 0.0 for j in range(p)] for i in range(p)]
         self._trace_inv = p / rho0
-        self.resets = 0
-        self.frozen = False
-
-    def trace(self) -> float:
-        g = self.gamma
-        return g[0][0] + g[1][1] + g[2][2] + g[3][3]
 
     def update(self, reg: MotorRegressor) -> None:
         self.eps = eps = self.prediction_error(reg)
@@ -184,12 +185,6 @@ class GradientEstimator(_IndirectEstimator):
         super().__init__(theta0, lo, hi, rate_limit, period_s, min_speed)
         self.gamma = [row[:] for row in gamma]
         self.nu = nu
-        self.frozen = False
-        self.resets = 0
-
-    def trace(self) -> float:
-        g = self.gamma
-        return g[0][0] + g[1][1] + g[2][2] + g[3][3]
 
     def update(self, reg: MotorRegressor) -> None:
         self.eps = eps = self.prediction_error(reg)
