@@ -215,6 +215,59 @@ class Telemetry:
                                    doc="off | spawn | connect[=URL] | save=PATH.rrd (several allowed)")
 
 
+DEFAULT_RERUN_URL = "rerun+http://127.0.0.1:9876/proxy"
+_RERUN_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
+
+
+@dataclass(frozen=True)
+class RerunMode:
+    """One parsed ``telemetry.rerun`` entry: kind is spawn, connect or save; target a URL or a path."""
+    kind: str
+    target: str = ""
+
+
+def parse_rerun_modes(values: tuple[str, ...] | list[str], path: str = "telemetry.rerun") -> tuple[RerunMode, ...]:
+    """``("off",)`` -> (); else one RerunMode per entry. Bad entries raise ConfigError naming ``path``.
+
+    Lives here (not in the telemetry package) so that ``motor-twin check`` and the loading of a
+    session reject a bad mode before anything runs, with the same message as ``--rerun``.
+    """
+    allowed = "off, spawn, connect, connect=URL, save=PATH.rrd"
+    if isinstance(values, str):
+        values = (values,)
+    modes: list[RerunMode] = []
+    for i, raw in enumerate(values):
+        where = f"{path}[{i}]" if path.startswith("telemetry") else path
+        text = str(raw).strip()
+        kind, sep, target = text.partition("=")
+        kind, target = kind.strip(), target.strip()
+        if kind == "off" and not sep:
+            continue
+        if kind == "spawn" and not sep:
+            modes.append(RerunMode("spawn"))
+        elif kind == "connect":
+            url = target if sep else DEFAULT_RERUN_URL
+            if not url.startswith(_RERUN_SCHEMES) or not url.rstrip("/").endswith("/proxy"):
+                raise ConfigError(f"{where}: {text!r}: the viewer URL must look like "
+                                  f"{DEFAULT_RERUN_URL} (scheme {', '.join(s[:-3] for s in _RERUN_SCHEMES)}, "
+                                  f"path /proxy)")
+            modes.append(RerunMode("connect", url))
+        elif kind == "save" and sep:
+            if not target.endswith(".rrd") or target == ".rrd":
+                raise ConfigError(f"{where}: {text!r}: the recording path must end in .rrd, e.g. save=out/run.rrd")
+            modes.append(RerunMode("save", target))
+        else:
+            raise ConfigError(f"{where}: {text!r} is not a Rerun mode; choose from {allowed}")
+    if modes and any(str(v).strip() == "off" for v in values):
+        raise ConfigError(f"{path}: 'off' cannot be combined with other modes, got {list(values)}")
+    seen = set()
+    for m in modes:           # rerun's set_sinks refuses duplicate sinks; say so in our words
+        if (m.kind, m.target) in seen:
+            raise ConfigError(f"{path}: {m.kind}{'=' + m.target if m.target else ''} is given twice")
+        seen.add((m.kind, m.target))
+    return tuple(modes)
+
+
 # --------------------------------------------------------------------------- session
 
 @dataclass(frozen=True)
@@ -428,6 +481,7 @@ def check_consistency(s: Session) -> None:
                           f"{len(t.frequencies_hz)} trajectory.frequencies_hz; give one each")
     if t.kind == "csv" and not t.file:
         raise ConfigError("trajectory.file: required when trajectory.kind is csv")
+    parse_rerun_modes(s.telemetry.rerun, "telemetry.rerun")
 
 
 def gamma_matrix(values: tuple[float, ...], path: str) -> list[list[float]]:

@@ -17,7 +17,7 @@ from motor_twin.control.robust import theorem1_report
 from motor_twin.control.trajectory import build_trajectory
 from motor_twin.plant.motor import LinearMotor
 from motor_twin.runtime.progress import Progress
-from motor_twin.telemetry.metrics import parameter_errors, percentile_us, tracking_metrics
+from motor_twin.telemetry.report import assemble_report
 from motor_twin.telemetry.recorder import Recorder
 
 
@@ -45,7 +45,11 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
 
     ``observers`` are background readers of the recorder (e.g. a Rerun streamer): each
     has ``start(recorder, info)`` called before the first cycle and ``stop()`` after the
-    last, and runs in its own thread; the loop never calls them.
+    last, and runs in its own thread; the loop never calls them. An observer may also have
+    ``finish(report)``: called with the finished report just before ``stop()`` when the
+    run completed (so a recording can carry what is not in the signals, e.g. wall time).
+    A drive with ``attach_recorder(recorder)`` gets the recorder before the loop, to add
+    its own channels (bus load, lateness) and events (state changes, faults, EMCY).
     """
     trajectory = default_trajectory(session)
     ctrl = build_controller(session, trajectory, kind)
@@ -59,9 +63,12 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
 
     info = {"controller": ctrl.kind, "session": session, "trajectory": trajectory,
             "label": label or ctrl.kind}
+    if hasattr(drive, "attach_recorder"):
+        drive.attach_recorder(rec)
     drive.configure()
     drive.enable()
     started = []
+    report = None
     clock = time.perf_counter_ns
     wall0 = time.perf_counter()
     try:
@@ -78,39 +85,34 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
                 drive.write(u)
                 rec.store(k, t, ctrl, f_applied, (c1 - c0) * 1e-3,
                           plant.true_parameters if plant is not None else nan_truth)
-    finally:
         drive.disable()
+        # wall time of the loop only: telemetry shutdown (file flush, viewer) is not counted
+        report = build_report(session, ctrl, rec, trajectory, time.perf_counter() - wall0, drive)
+    finally:
+        if report is None:           # the loop raised: leave the drive safe all the same
+            drive.disable()
         for obs in reversed(started):
-            obs.stop()
-    wall = time.perf_counter() - wall0
-    report = build_report(session, ctrl, rec, trajectory, wall, drive)
+            try:
+                if report is not None and hasattr(obs, "finish"):
+                    obs.finish(report)
+            finally:
+                obs.stop()
     return RunResult(report, rec, trajectory)
 
 
 def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive: Drive | None = None) -> dict:
     t = rec.view("t_s")
-    metrics = tracking_metrics(t, rec.view("z1_m"), rec.view("force_cmd_N"),
-                               trajectory.last_cycle_start(rec.count / session.rate_hz))
-    compute = rec.view("compute_us")
-    report = {
-        "controller": ctrl.kind,
-        "rate_hz": session.rate_hz,
-        "duration_s": rec.count / session.rate_hz,
-        "metrics": metrics,
-        "parameters": None,
-        "loop": {"cycles": rec.count,
-                 "compute_p50_us": percentile_us(compute, 50),
-                 "compute_p99_us": percentile_us(compute, 99)},
-        "wall_s": wall_s,
-    }
-    if ctrl.parameter_names and rec.count:
-        lo, hi = session.controller.bounds.as_lists()
-        report["parameters"] = parameter_errors(
-            ctrl.parameter_names, rec.theta_true()[-1], rec.theta()[-1],
-            [h - l for l, h in zip(lo, hi)])
+    lo, hi = session.controller.bounds.as_lists()
+    has_params = bool(ctrl.parameter_names) and rec.count > 0
+    robust = None
     if ctrl.kind in ("diarc", "iarc", "darc"):
-        report["robust"] = theorem1_report(session, trajectory, t, rec.view("z1_m"), rec.view("z2_m_s"),
-                                           fast_term=ctrl.kind == "diarc")
-    if drive is not None and drive.stats():
-        report["drive"] = drive.stats()
-    return report
+        robust = theorem1_report(session, trajectory, t, rec.view("z1_m"), rec.view("z2_m_s"),
+                                 fast_term=ctrl.kind == "diarc")
+    return assemble_report(
+        controller=ctrl.kind, rate_hz=session.rate_hz, t_s=t, z1_m=rec.view("z1_m"),
+        force_cmd_N=rec.view("force_cmd_N"), compute_us=rec.view("compute_us"),
+        last_cycle_start_s=trajectory.last_cycle_start(rec.count / session.rate_hz),
+        parameter_names=ctrl.parameter_names,
+        theta_final=rec.theta()[-1] if has_params else [], truth_final=rec.theta_true()[-1] if has_params else [],
+        bounds_lo=lo, bounds_hi=hi, wall_s=wall_s, robust=robust,
+        drive_stats=drive.stats() if drive is not None else None)

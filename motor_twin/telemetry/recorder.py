@@ -8,6 +8,7 @@ array -- and readers get zero-copy numpy views of them.
 
 from __future__ import annotations
 
+import threading
 from array import array
 
 import numpy as np
@@ -32,6 +33,30 @@ class Recorder:
                                                   b["dc_hat_N"], b["eps_N"])
         self._gt, self._exc, self._ad, self._cu = (b["gamma_trace"], b["excitation"],
                                                    b["adapting"], b["compute_us"])
+        self.channels: dict[str, array] = {}     # extra scalar channels, see add_channel
+        self.events: list[tuple[int, str, str]] = []   # (cycle, level, text), see event
+        self._events_lock = threading.Lock()
+
+    def add_channel(self, name: str) -> array:
+        """A preallocated per-cycle buffer for a signal this module does not know (bus load,
+        lateness, ...): the owner writes ``buf[k]`` during cycle k, before ``store(k)``.
+        ``name`` carries its unit (``bus_load_pct``, ``lateness_us``). Register before the loop."""
+        if name in self._buf or name in self.channels:
+            raise ValueError(f"recorder channel {name!r} exists already")
+        buf = self.channels[name] = array("d", bytes(8 * self.cycles))
+        return buf
+
+    def event(self, level: str, text: str) -> None:
+        """A rare text event (drive state change, fault, EMCY) stamped with the current cycle.
+
+        Allocates (a tuple): for events, never for per-cycle data. ``level`` is a Rerun
+        TextLog level: TRACE, DEBUG, INFO, WARN, ERROR, CRITICAL."""
+        with self._events_lock:
+            self.events.append((self.count, level, text))
+
+    def events_since(self, index: int) -> list[tuple[int, str, str]]:
+        with self._events_lock:
+            return self.events[index:]
 
     def store(self, k: int, t: float, ctrl, force_applied: float, compute_us: float, truth) -> None:
         tr = ctrl.track
@@ -55,9 +80,11 @@ class Recorder:
         self.count = k + 1
 
     def view(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
-        """Zero-copy numpy view of one signal over [start, stop) (default: all recorded)."""
+        """Zero-copy numpy view of one signal (or extra channel) over [start, stop)
+        (default: all recorded)."""
         stop = self.count if stop is None else stop
-        return np.frombuffer(self._buf[name], dtype=np.float64)[start:stop]
+        buf = self._buf[name] if name in self._buf else self.channels[name]
+        return np.frombuffer(buf, dtype=np.float64)[start:stop]
 
     def theta(self, start: int = 0, stop: int | None = None) -> np.ndarray:
         """Parameter estimates, shape (cycles, p)."""
