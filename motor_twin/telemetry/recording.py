@@ -1,0 +1,201 @@
+"""Reading a motor_twin recording (.rrd) back: signals, metadata, the run's report.
+
+Uses Rerun's chunk reader (``rerun.chunk.RrdReader``, pyarrow record batches). Every
+check that can fail on user input -- not a recording, a truncated one, one written by
+another application -- raises :class:`RecordingError` with one line that says which.
+The report is rebuilt from the recorded signals with the same function the session uses
+(``telemetry.report.assemble_report``), so ``inspect`` and ``run`` agree by construction.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from motor_twin.telemetry import schema
+from motor_twin.telemetry.report import assemble_report
+
+
+class RecordingError(Exception):
+    """A file that cannot be read as a motor_twin recording; the message says why."""
+
+
+@dataclass
+class RecordedRun:
+    """One run of a recording: metadata and per-cycle signals (SI units, as the recorder)."""
+    source: str
+    label: str
+    meta: dict
+    summary: dict
+    cycle: np.ndarray                                    # cycle numbers k, int64
+    signals: dict[str, np.ndarray] = field(default_factory=dict)   # recorder signal name -> values
+    estimates: dict[str, np.ndarray] = field(default_factory=dict)  # parameter -> per-cycle estimate
+    truth: dict[str, np.ndarray] = field(default_factory=dict)      # parameter -> per-cycle truth (ffill)
+    channels: dict[str, np.ndarray] = field(default_factory=dict)   # extra channels
+    events: list[tuple[int, str, str]] = field(default_factory=list)
+
+    @property
+    def t_s(self) -> np.ndarray:
+        # t = k * Ts exactly as the session loop computes it (bit-identical, so e_F's
+        # "t >= last_cycle_start_s" selects the same cycles as in the run).
+        return self.cycle * self.meta["period_s"]
+
+    def report(self) -> dict:
+        names = [p["name"] for p in self.meta["parameters"]]
+        have = bool(names) and len(self.cycle) > 0
+        return assemble_report(
+            controller=self.meta["controller"], rate_hz=self.meta["rate_hz"], t_s=self.t_s,
+            z1_m=self.signals["z1_m"], force_cmd_N=self.signals["force_cmd_N"],
+            compute_us=self.signals["compute_us"], last_cycle_start_s=self.meta["last_cycle_start_s"],
+            parameter_names=names,
+            theta_final=[self.estimates[n][-1] for n in names] if have else [],
+            truth_final=[self.truth[n][-1] for n in names] if have else [],
+            bounds_lo=[p["lo"] for p in self.meta["parameters"]],
+            bounds_hi=[p["hi"] for p in self.meta["parameters"]],
+            wall_s=self.summary.get("wall_s") or 0.0, drive_stats=self.summary.get("drive"))
+
+    def table(self) -> dict[str, np.ndarray]:
+        """Every per-cycle column, named with units, for CSV / Parquet export."""
+        cols = {"cycle": self.cycle, "t_s": self.t_s}
+        cols.update(self.signals)
+        for n, v in self.estimates.items():
+            cols[f"theta_{n}"] = v
+        for n, v in self.truth.items():
+            cols[f"true_{n}"] = v
+        cols.update(self.channels)
+        return cols
+
+
+def _text(batch, column: str) -> str:
+    return batch.column(column).to_pylist()[0][0]
+
+
+def _scalars(batches) -> tuple[np.ndarray, np.ndarray]:
+    """(cycle, values) of a Scalars entity from its chunks, sorted by cycle; values 1-D for a
+    single series, (n, series) for several."""
+    cyc, vals = [], []
+    for b in batches:
+        if "Scalars:scalars" not in b.schema.names or schema.CYCLE not in b.schema.names:
+            continue                     # the static SeriesLines style of the same entity
+        col = b.column("Scalars:scalars")
+        width = len(col[0]) if len(col) else 1
+        flat = col.flatten().to_numpy(zero_copy_only=False)
+        cyc.append(b.column(schema.CYCLE).to_numpy())
+        vals.append(flat.reshape(-1, width) if width > 1 else flat)
+    if not cyc:
+        return np.zeros(0, dtype=np.int64), np.zeros(0)
+    cycle = np.concatenate(cyc)
+    values = np.concatenate(vals)
+    order = np.argsort(cycle, kind="stable")
+    return cycle[order], values[order]
+
+
+def _read_chunks(path: Path):
+    """{entity path: [record batches]} of the first motor_twin recording in the file."""
+    try:
+        from rerun.chunk import RrdReader
+    except ImportError as exc:   # pragma: no cover - rerun-sdk is a dependency
+        raise RecordingError(f"{path}: cannot read recordings without rerun-sdk ({exc})") from None
+    if not path.exists():
+        raise RecordingError(f"{path}: no such file")
+    if path.is_dir():
+        raise RecordingError(f"{path}: is a directory, not a recording")
+    with warnings.catch_warnings():
+        # a file cut short has no footer: Rerun warns and scans; our own checks say "truncated"
+        warnings.simplefilter("ignore")
+        try:
+            reader = RrdReader(path)
+            stores = reader.recordings()
+            if not stores:
+                raise RecordingError(f"{path}: a Rerun file without any recording in it")
+            ours = [s for s in stores if s.application_id == schema.APPLICATION_ID]
+            if not ours:
+                raise RecordingError(f"{path}: a Rerun recording of another application "
+                                     f"({stores[0].application_id!r}), not of motor_twin")
+            entities: dict[str, list] = {}
+            for chunk in reader.stream(store=ours[0]):
+                entities.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+        except RecordingError:
+            raise
+        except Exception as exc:       # Rerun says RuntimeError / ValueError with its reason
+            reason = str(exc).split(": ", 1)[-1] if "Failed to read RRD" in str(exc) else str(exc)
+            if "FourCC" in reason or "too small" in reason:
+                raise RecordingError(f"{path}: not a Rerun recording ({reason})") from None
+            raise RecordingError(f"{path}: unreadable or truncated recording ({reason})") from None
+    return entities
+
+
+def read_recording(path: str | Path) -> list[RecordedRun]:
+    """All runs in a motor_twin recording, in the order they were logged."""
+    path = Path(path)
+    entities = _read_chunks(path)
+    runs = []
+    for ent, batches in entities.items():
+        if not ent.endswith("/" + schema.SESSION_DOC):
+            continue
+        prefix = ent[: -len(schema.SESSION_DOC) - 1]
+        try:
+            meta = json.loads(_text(batches[-1], "TextDocument:text"))
+        except (KeyError, IndexError, ValueError):
+            raise RecordingError(f"{path}: {ent}: session metadata is not readable") from None
+        if meta.get("format") != schema.FORMAT:
+            raise RecordingError(f"{path}: {ent} is not motor_twin session metadata")
+        if meta.get("version") != schema.FORMAT_VERSION:
+            raise RecordingError(f"{path}: recording format version {meta.get('version')}; this "
+                                 f"motor_twin reads version {schema.FORMAT_VERSION}")
+        summary_batches = entities.get(f"{prefix}/{schema.SUMMARY_DOC}")
+        if not summary_batches:
+            raise RecordingError(f"{path}: truncated recording: run {prefix[1:]!r} has no "
+                                 f"end-of-session record (cut short, or still being written)")
+        summary = json.loads(_text(summary_batches[-1], "TextDocument:text"))
+        runs.append(_assemble_run(path, prefix, meta, summary, entities))
+    if not runs:
+        raise RecordingError(f"{path}: a Rerun recording without motor_twin session metadata")
+    return runs
+
+
+def _assemble_run(path, prefix, meta, summary, entities) -> RecordedRun:
+    expected = summary.get("cycles")
+    cycle_ref = None
+    run = RecordedRun(str(path), prefix[1:], meta, summary, np.zeros(0, dtype=np.int64))
+
+    def dense(entity):
+        nonlocal cycle_ref
+        cycle, values = _scalars(entities.get(f"{prefix}/{entity}", []))
+        if cycle_ref is None:
+            cycle_ref = cycle
+        if len(cycle) != len(cycle_ref) or (expected is not None and len(cycle) != expected) \
+                or not np.array_equal(cycle, cycle_ref):
+            raise RecordingError(f"{path}: truncated recording: {prefix}/{entity} has {len(cycle)} of "
+                                 f"{expected} cycles")
+        return values
+
+    for d in schema.DENSE:
+        values = dense(d.path)
+        for i, sig in enumerate(d.signals):
+            col = values[:, i] if values.ndim == 2 else values
+            run.signals[sig] = col / d.scale if d.scale != 1.0 else col
+    for p in meta["parameters"]:
+        n = p["name"]
+        run.estimates[n] = dense(schema.estimate_path(n))
+        tc, tv = _scalars(entities.get(f"{prefix}/{schema.truth_path(n)}", []))
+        if len(tc):    # piecewise constant: forward-fill onto every cycle
+            idx = np.clip(np.searchsorted(tc, cycle_ref, side="right") - 1, 0, len(tc) - 1)
+            run.truth[n] = tv[idx]
+        else:
+            run.truth[n] = np.full(len(cycle_ref), math.nan)
+    for name in meta.get("extra_channels", []):
+        run.channels[name] = dense(schema.EXTRA_PREFIX + name)
+    for b in entities.get(f"{prefix}/{schema.EVENTS}", []):
+        if "TextLog:text" not in b.schema.names:
+            continue
+        for k, text, level in zip(b.column(schema.CYCLE).to_pylist(), b.column("TextLog:text").to_pylist(),
+                                  b.column("TextLog:level").to_pylist()):
+            run.events.append((k, level[0] if level else "", text[0]))
+    run.cycle = cycle_ref if cycle_ref is not None else np.zeros(0, dtype=np.int64)
+    return run
