@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from motor_twin.config import ConfigError, describe, load_session
+from motor_twin.config import PARAMETER_NAMES, ConfigError, describe, load_session, parse_rerun_modes
 from motor_twin.control.trajectory import TrajectoryError
 from motor_twin.control.tuning import gain_warning
 from motor_twin.runtime.session import default_trajectory, run_session
@@ -33,6 +33,37 @@ def _session_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--report", metavar="OUT.json", help="write the report as JSON")
 
 
+def add_rerun_option(p: argparse.ArgumentParser) -> None:
+    """``--rerun MODE`` (repeatable) for any command that runs a session (run, compare, drive)."""
+    p.add_argument("--rerun", dest="rerun", action="append", metavar="MODE",
+                   help="Rerun telemetry: off | spawn | connect[=URL] | save=PATH.rrd; repeatable "
+                        "(viewer and file at once); default: telemetry.rerun of the session")
+
+
+def open_rerun(args, session, labels):
+    """The command's Rerun telemetry (None when off): ``--rerun`` replaces telemetry.rerun.
+
+    Imports Rerun only when it is used: the SDK is large and ``off`` must cost nothing."""
+    if args.rerun:
+        modes = parse_rerun_modes(args.rerun, "--rerun")
+    else:
+        modes = parse_rerun_modes(session.telemetry.rerun, "telemetry.rerun")
+    if not modes:
+        return None
+    from motor_twin.telemetry.rerun_sink import RerunTelemetry
+
+    params = PARAMETER_NAMES if any(k != "pid" for k in labels) else ()
+    return RerunTelemetry(modes, labels, params)
+
+
+def close_rerun(telemetry) -> None:
+    if telemetry is None:
+        return
+    telemetry.close()
+    for path in telemetry.files:
+        print(f"recording written to {path} (inspect: motor-twin inspect {path}; view: rerun {path})")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="motor-twin", description=__doc__.split(":")[0] + ": a linear-motor drive "
                      "twin with Yao's DIARC controller.")
@@ -40,13 +71,20 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run one drive session")
     _session_args(run)
     run.add_argument("--controller", choices=CONTROLLER_KINDS, help="shorthand for --set controller.kind=...")
+    add_rerun_option(run)
     cmp_ = sub.add_parser("compare", help="run the same scenario under several controllers")
     _session_args(cmp_)
     cmp_.add_argument("--controllers", default=",".join(CONTROLLER_KINDS),
                       help="comma-separated list (default: %(default)s)")
+    add_rerun_option(cmp_)
     chk = sub.add_parser("check", help="validate a session file and print the resolved values")
     chk.add_argument("session", help="session YAML")
     chk.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    ins = sub.add_parser("inspect", help="read Rerun recordings back: metadata, metrics, export")
+    ins.add_argument("recordings", nargs="+", metavar="RUN.rrd", help="recordings of run/compare")
+    ins.add_argument("--report", metavar="OUT.json", help="write the recomputed report as JSON")
+    ins.add_argument("--csv", metavar="OUT.csv", help="export every per-cycle signal as CSV")
+    ins.add_argument("--parquet", metavar="OUT.parquet", help="export every per-cycle signal as Parquet")
     return parser
 
 
@@ -59,13 +97,15 @@ def _parse_controllers(text: str) -> list[str]:
     return kinds
 
 
-def format_table(reports: list[dict]) -> str:
-    head = (f"{'controller':<10} {'e_M um':>8} {'e_F um':>8} {'e_rms um':>9} {'u_rms N':>8} "
+def format_table(reports: list[dict], labels: list[str] | None = None) -> str:
+    labels = labels or [r["controller"] for r in reports]
+    width = max([10] + [len(x) for x in labels])
+    head = (f"{'controller':<{width}} {'e_M um':>8} {'e_F um':>8} {'e_rms um':>9} {'u_rms N':>8} "
             f"{'c_u':>6}  parameter error % (final estimate)")
     lines = [head, "-" * len(head)]
-    for r in reports:
+    for r, label in zip(reports, labels):
         m = r["metrics"]
-        row = (f"{r['controller']:<10} {m['e_max_m'] * 1e6:8.2f} {m['e_final_max_m'] * 1e6:8.2f} "
+        row = (f"{label:<{width}} {m['e_max_m'] * 1e6:8.2f} {m['e_final_max_m'] * 1e6:8.2f} "
                f"{m['e_rms_m'] * 1e6:9.3f} {m['u_rms']:8.2f} {m['c_u']:6.3f}  ")
         p = r.get("parameters")
         if p:
@@ -102,7 +142,11 @@ def cmd_run(args) -> int:
         overrides.append(f"controller.kind={args.controller}")
     session = load_session(args.session, overrides)
     _warn_about_gains(session)
-    result = run_session(session)
+    telemetry = open_rerun(args, session, [session.controller.kind])
+    try:
+        result = run_session(session, observers=[telemetry.streamer()] if telemetry else ())
+    finally:
+        close_rerun(telemetry)
     print(format_table([result.report]))
     print(_loop_line(result.report))
     _write_report(args.report, result.report)
@@ -113,9 +157,15 @@ def cmd_compare(args) -> int:
     kinds = _parse_controllers(args.controllers)
     session = load_session(args.session, args.overrides)
     _warn_about_gains(session)
+    # one recording, one entity tree per controller: the runs overlay in the same plots
+    telemetry = open_rerun(args, session, kinds)
     reports = []
-    for kind in kinds:
-        reports.append(run_session(session, kind).report)
+    try:
+        for kind in kinds:
+            observers = [telemetry.streamer(label=kind)] if telemetry else ()
+            reports.append(run_session(session, kind, label=kind, observers=observers).report)
+    finally:
+        close_rerun(telemetry)
     print(format_table(reports))
     for r in reports:
         print(_loop_line(r))
@@ -132,14 +182,55 @@ def cmd_check(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "compare": cmd_compare, "check": cmd_check}
+def cmd_inspect(args) -> int:
+    from motor_twin.telemetry.recording import read_recording
+    from motor_twin.telemetry.export import write_csv, write_parquet
+
+    runs = [run for path in args.recordings for run in read_recording(path)]
+    for run in runs:
+        m = run.meta
+        state = "complete" if run.summary.get("completed") else "ended early (the session raised)"
+        print(f"{run.source}: {run.label}: {m['controller']} at {m['rate_hz']:g} Hz, {len(run.cycle)} cycles "
+              f"({len(run.cycle) / m['rate_hz']:g} s), trajectory {m['config']['trajectory']['kind']}, "
+              f"{len(run.events)} events, {state}")
+    several_files = len(args.recordings) > 1
+    labels = [f"{Path(r.source).stem}:{r.label}" if several_files else r.label for r in runs]
+    reports = [r.report() for r in runs]
+    print(format_table(reports, labels))
+    for r in reports:
+        print(_loop_line(r))
+    _write_report(args.report, reports[0] if len(reports) == 1 else {"runs": reports})
+    if args.csv:
+        write_csv(args.csv, runs)
+        print(f"signals written to {args.csv}")
+    if args.parquet:
+        write_parquet(args.parquet, runs)
+        print(f"signals written to {args.parquet}")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect}
+
+
+def _bad_input_errors() -> tuple[type[Exception], ...]:
+    errors: list[type[Exception]] = [ConfigError, TrajectoryError, UsageError]
+    # Only if already imported: `off` and `check` must not pay for importing Rerun.
+    rs = sys.modules.get("motor_twin.telemetry.rerun_sink")
+    rd = sys.modules.get("motor_twin.telemetry.recording")
+    if rs is not None:
+        errors.append(rs.TelemetryError)
+    if rd is not None:
+        errors.append(rd.RecordingError)
+    return tuple(errors)
 
 
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         return COMMANDS[args.command](args)
-    except (ConfigError, TrajectoryError, UsageError) as exc:
+    except Exception as exc:
+        if not isinstance(exc, _bad_input_errors()):
+            raise
         print(f"motor-twin: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

@@ -156,7 +156,7 @@ def read_recording(path: str | Path) -> list[RecordedRun]:
         runs.append(_assemble_run(path, prefix, meta, summary, entities))
     if not runs:
         raise RecordingError(f"{path}: a Rerun recording without motor_twin session metadata")
-    return runs
+    return sorted(runs, key=lambda r: r.meta.get("run_order", 0))
 
 
 def _assemble_run(path, prefix, meta, summary, entities) -> RecordedRun:

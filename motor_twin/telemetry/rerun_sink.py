@@ -18,7 +18,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import socket
 import sys
 import threading
@@ -29,14 +28,11 @@ from urllib.parse import urlparse
 
 import numpy as np
 
-# Rerun's Rust side logs connection trouble on stderr, several lines per failure; our own
-# one-line warnings say what matters. RUST_LOG=warn (set by the user) brings them back.
-os.environ.setdefault("RUST_LOG", "off")
-import rerun as rr  # noqa: E402  (after RUST_LOG: the Rust logger reads it at import)
+import rerun as rr  # after motor_twin.telemetry has set RUST_LOG (see its __init__)
 
-from motor_twin.config import PARAMETER_NAMES, Bounds, RerunMode  # noqa: E402
-from motor_twin.telemetry import schema  # noqa: E402
-from motor_twin.telemetry.blueprint import default_blueprint  # noqa: E402
+from motor_twin.config import PARAMETER_NAMES, Bounds, RerunMode
+from motor_twin.telemetry import schema
+from motor_twin.telemetry.blueprint import default_blueprint
 
 FLUSH_TIMEOUT_S = 3.0        # bound on waiting for a slow or vanished viewer at the end
 PROBE_TIMEOUT_S = 1.0        # TCP probe of a connect target before it becomes a sink
@@ -195,6 +191,8 @@ class RerunStreamer:
         meta = {
             "format": schema.FORMAT, "version": schema.FORMAT_VERSION,
             "label": self.prefix[1:], "controller": info["controller"],
+            "run_order": self.tel.labels.index(self.prefix[1:]) if self.prefix[1:] in self.tel.labels
+            else len(self.tel.labels),
             "rate_hz": session.rate_hz, "period_s": session.period_s,
             "cycles_planned": recorder.cycles,
             "last_cycle_start_s": info["trajectory"].last_cycle_start_s,

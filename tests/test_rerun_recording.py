@@ -1,0 +1,193 @@
+"""A session saved to .rrd reads back with the same samples and the same report as the run."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from drivers.direct import DirectDrive
+from motor_twin.plant.motor import LinearMotor
+from motor_twin.telemetry.recorder import SCALARS
+from motor_twin.telemetry.recording import RecordingError, read_recording
+from rerun_helpers import assert_same_report, record, short_session
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rrd") / "run.rrd"
+    # a payload change makes the true mass step: the sparse truth must follow it
+    session = short_session("motor.payload_change={at_s: 0.9, mass: 3.5}")
+    (result,) = record(path, session)
+    return path, result
+
+
+def test_every_logged_sample_reads_back(saved):
+    path, result = saved
+    (run,) = read_recording(path)
+    rec = result.recorder
+    assert run.label == "diarc" and len(run.cycle) == rec.count == 3000
+    assert np.array_equal(run.cycle, np.arange(rec.count))
+    assert np.array_equal(run.t_s, rec.view("t_s"))          # t = k Ts, bit for bit
+    for name in SCALARS:
+        if name == "t_s":
+            continue
+        if name == "z1_m":   # logged in um: one rounding each way
+            np.testing.assert_allclose(run.signals[name], rec.view(name), rtol=1e-12, atol=1e-18)
+        else:
+            assert np.array_equal(run.signals[name], rec.view(name)), name
+    theta = np.stack([run.estimates[n] for n in rec.parameter_names], axis=1)
+    truth = np.stack([run.truth[n] for n in rec.parameter_names], axis=1)
+    assert np.array_equal(theta, rec.theta())
+    assert np.array_equal(truth, rec.theta_true())
+    assert truth[0, 0] == 2.75 and truth[-1, 0] == 3.5        # the step is in the recording
+
+
+def test_recomputed_report_equals_the_runs_own(saved):
+    path, result = saved
+    (run,) = read_recording(path)
+    assert_same_report(run.report(), result.report)
+
+
+def test_a_changed_sample_changes_the_recomputed_report(saved):
+    # the comparison above can fail: corrupt one recorded sample and it must differ
+    path, result = saved
+    (run,) = read_recording(path)
+    run.signals["z1_m"] = run.signals["z1_m"].copy()
+    run.signals["z1_m"][100] = 1e-3
+    with pytest.raises(AssertionError):
+        assert_same_report(run.report(), result.report)
+
+
+def test_metadata_carries_what_inspect_needs(saved):
+    path, result = saved
+    (run,) = read_recording(path)
+    m = run.meta
+    assert m["controller"] == "diarc" and m["rate_hz"] == 2000.0
+    assert m["last_cycle_start_s"] == result.trajectory.last_cycle_start_s
+    assert [p["name"] for p in m["parameters"]] == ["mass", "viscous", "coulomb", "offset"]
+    assert m["parameters"][0]["lo"] == 1.25 and m["parameters"][0]["unit"] == "kg"
+    assert m["config"]["motor"]["payload_change"]["mass"] == 3.5
+    assert run.summary["completed"] is True and run.summary["wall_s"] == result.report["wall_s"]
+
+
+def test_compare_runs_share_one_recording_in_their_own_trees(tmp_path):
+    path = tmp_path / "cmp.rrd"
+    results = record(path, short_session("duration_s=0.5"), kinds=("diarc", "pid"))
+    runs = read_recording(path)
+    assert [r.label for r in runs] == ["diarc", "pid"]
+    for run, res in zip(runs, results):
+        assert_same_report(run.report(), res.report)
+    assert runs[1].report()["parameters"] is None
+
+
+class _BusLikeDrive(DirectDrive):
+    """A drive that adds its own channel and events, as the CAN drive will (bus load, EMCY)."""
+
+    def attach_recorder(self, rec):
+        self.rec = rec
+        self.load = rec.add_channel("bus_load_pct")
+        self.k = 0
+
+    def enable(self):
+        self.rec.event("INFO", "operation enabled")
+
+    def read(self, t_s):
+        self.load[self.k] = 28.5 + (self.k % 7)
+        if self.k == 500:
+            self.rec.event("ERROR", "EMCY 0x8611 following error")
+        self.k += 1
+        return super().read(t_s)
+
+
+def test_extra_channels_and_events_from_a_drive_are_recorded(tmp_path):
+    path = tmp_path / "bus.rrd"
+    session = short_session("duration_s=0.5")
+
+    def drive(s):
+        return _BusLikeDrive(LinearMotor(s.motor, s.encoder, s.period_s, s.seed), s.period_s)
+
+    (result,) = record(path, session, drive_factory=drive)
+    (run,) = read_recording(path)
+    assert np.array_equal(run.channels["bus_load_pct"], result.recorder.view("bus_load_pct"))
+    assert run.events == [(0, "INFO", "operation enabled"), (500, "ERROR", "EMCY 0x8611 following error")]
+
+
+def test_csv_export_holds_the_recorded_values(saved, tmp_path):
+    from motor_twin.telemetry.export import write_csv
+
+    path, result = saved
+    out = tmp_path / "run.csv"
+    write_csv(str(out), read_recording(path))
+    with open(out) as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == result.recorder.count
+    got = np.array([float(r["position_m"]) for r in rows])
+    assert np.array_equal(got, result.recorder.view("position_m"))
+    assert float(rows[-1]["true_mass"]) == 3.5
+
+
+def test_parquet_export_reads_back(saved, tmp_path):
+    import pyarrow.parquet as pq
+
+    from motor_twin.telemetry.export import write_parquet
+
+    path, result = saved
+    out = tmp_path / "run.parquet"
+    write_parquet(str(out), read_recording(path))
+    table = pq.read_table(out)
+    assert table.num_rows == result.recorder.count
+    assert np.array_equal(table.column("theta_mass").to_numpy(), result.recorder.theta()[:, 0])
+
+
+# ------------------------------------------------------------------ bad input
+
+def test_truncated_recordings_are_refused(saved, tmp_path):
+    path, _ = saved
+    data = path.read_bytes()
+    for fraction in (0.05, 0.3, 0.6, 0.9, 0.99):
+        cut = tmp_path / f"cut{fraction}.rrd"
+        cut.write_bytes(data[: int(len(data) * fraction)])
+        with pytest.raises(RecordingError, match="truncated"):
+            read_recording(cut)
+
+
+def test_a_recording_without_its_end_record_is_truncated(tmp_path):
+    # what a crash mid-session leaves: data and metadata, but no end-of-session summary
+    from motor_twin.config import parse_rerun_modes
+    from motor_twin.runtime.session import default_trajectory
+    from motor_twin.telemetry.recorder import Recorder
+    from motor_twin.telemetry.rerun_sink import RerunTelemetry
+
+    path = tmp_path / "open.rrd"
+    session = short_session()
+    tel = RerunTelemetry(parse_rerun_modes([f"save={path}"]), ["diarc"])
+    streamer = tel.streamer()
+    rec = Recorder(10, ())
+    streamer.start(rec, {"controller": "pid", "session": session, "label": "diarc",
+                         "trajectory": default_trajectory(session)})
+    streamer._stop.set()
+    streamer._thread.join()
+    tel.close()
+    with pytest.raises(RecordingError, match="truncated recording: run 'diarc' has no end-of-session"):
+        read_recording(path)
+
+
+def test_a_file_that_is_not_a_recording_is_refused(tmp_path):
+    junk = tmp_path / "notes.rrd"
+    junk.write_text("these are my notes, not a recording\n" * 20)
+    with pytest.raises(RecordingError, match="not a Rerun recording"):
+        read_recording(junk)
+    with pytest.raises(RecordingError, match="no such file"):
+        read_recording(tmp_path / "missing.rrd")
+
+
+def test_a_recording_of_another_application_is_refused(tmp_path):
+    import rerun as rr
+
+    path = tmp_path / "other.rrd"
+    other = rr.RecordingStream("someone_elses_robot")
+    other.set_sinks(rr.FileSink(str(path)))
+    other.log("arm/joint", rr.Scalars(1.0))
+    other.disconnect()
+    with pytest.raises(RecordingError, match="another application .'someone_elses_robot'"):
+        read_recording(path)
