@@ -347,6 +347,18 @@ def _apply_override(data: dict, item: str) -> None:
     node[parts[-1]] = value
 
 
+def _yaml_rerun_modes(value: Any) -> Any:
+    # YAML 1.1 reads a bare `off` as false: `rerun: [off]` or `rerun: off` means the mode
+    # "off", nothing else. A single mode may be written without the list brackets.
+    if value is False:
+        return ["off"]
+    if isinstance(value, str):
+        return [value]
+    if isinstance(value, list):
+        return ["off" if v is False else v for v in value]
+    return value
+
+
 def _type_name(tp: Any) -> str:
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
@@ -371,6 +383,8 @@ def build(cls: type, data: Any, path: str):
     if unknown:
         name = f"{path}.{unknown[0]}" if path else str(unknown[0])
         raise ConfigError(f"{name}: unknown key; allowed here: {', '.join(fields)}")
+    if cls is Telemetry and "rerun" in data:
+        data = {**data, "rerun": _yaml_rerun_modes(data["rerun"])}
     values = {}
     for name, f in fields.items():
         if name in data:
