@@ -1,0 +1,79 @@
+#!/usr/bin/env python3
+"""Benchmark: control-step compute p99 with Rerun telemetry on vs off, and recording size.
+
+Same command, same process, same session: runs alternate off / on (save to a temporary
+.rrd, the background streamer active) ``--repeats`` times, and the p99 of the control
+step over all cycles of each mode is compared as a ratio (target <= 1.10). These VMs
+freeze their vCPU now and then (engineering notes, section 6), so alternating runs and
+pooling them is what makes the two figures comparable. The size is that of the last
+recording written, for ``--duration`` seconds at the session rate (default 60 s, 2 kHz).
+
+    .venv/bin/python tools/bench_telemetry.py                 # 60 s at 2 kHz, 3 repeats
+    .venv/bin/python tools/bench_telemetry.py --duration 10   # shorter
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from motor_twin.config import load_session, parse_rerun_modes  # noqa: E402
+from motor_twin.runtime.session import run_session  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--duration", type=float, default=60.0, help="session length in s (default 60)")
+    ap.add_argument("--rate", type=float, default=2000.0, help="control rate in Hz (default 2000)")
+    ap.add_argument("--repeats", type=int, default=3, help="off/on pairs (default 3)")
+    ap.add_argument("--controller", default="diarc")
+    args = ap.parse_args(argv)
+    from motor_twin.telemetry.rerun_sink import RerunTelemetry
+
+    session = load_session(None, [f"duration_s={args.duration}", f"rate_hz={args.rate}",
+                                  f"controller.kind={args.controller}"])
+    compute = {"off": [], "on": []}
+    wall = {"off": [], "on": []}
+    size_mb = 0.0
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.rrd"
+        for i in range(args.repeats):
+            for mode in ("off", "on"):
+                t0 = time.perf_counter()
+                if mode == "off":
+                    result = run_session(session)
+                else:
+                    tel = RerunTelemetry(parse_rerun_modes([f"save={path}"]), [args.controller])
+                    streamer = tel.streamer()
+                    try:
+                        result = run_session(session, observers=[streamer])
+                    finally:
+                        tel.close()
+                    size_mb = path.stat().st_size / 1e6
+                wall[mode].append(time.perf_counter() - t0)
+                compute[mode].append(result.recorder.view("compute_us").copy())
+                print(f"run {i + 1}/{args.repeats} telemetry {mode:>3}: p99 "
+                      f"{np.percentile(compute[mode][-1], 99):6.2f} us, wall {wall[mode][-1]:.2f} s"
+                      + (f", {streamer.batches} batches, longest send {streamer.send_s_max * 1e3:.1f} ms"
+                         if mode == "on" else ""), flush=True)
+    p99 = {m: float(np.percentile(np.concatenate(v), 99)) for m, v in compute.items()}
+    p50 = {m: float(np.percentile(np.concatenate(v), 50)) for m, v in compute.items()}
+    ratio = p99["on"] / p99["off"]
+    cycles = int(round(args.duration * args.rate))
+    print(f"control step p50: off {p50['off']:.2f} us, on {p50['on']:.2f} us")
+    print(f"control step p99: off {p99['off']:.2f} us, on {p99['on']:.2f} us, ratio on/off {ratio:.3f} "
+          f"({'within' if ratio <= 1.10 else 'OUTSIDE'} the 10 % target)")
+    print(f"recording of {args.duration:g} s at {args.rate:g} Hz ({cycles} cycles): {size_mb:.1f} MB "
+          f"({size_mb * 1e6 / cycles:.0f} bytes per cycle)")
+    return 0 if ratio <= 1.10 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
