@@ -191,3 +191,16 @@ def test_a_recording_of_another_application_is_refused(tmp_path):
     other.disconnect()
     with pytest.raises(RecordingError, match="another application .'someone_elses_robot'"):
         read_recording(path)
+
+
+def test_covariance_eigenvalues_are_logged_and_stay_in_the_bounds_of_eq_42_44(saved):
+    path, result = saved
+    (run,) = read_recording(path)
+    cycles, lam_min, lam_max = run.gamma_eig
+    sampled, gamma = result.recorder.covariance()
+    assert np.array_equal(cycles, sampled) and len(cycles) == 3000 // 8
+    eig = np.linalg.eigvalsh(gamma)
+    assert np.allclose(lam_min, eig[:, 0]) and np.allclose(lam_max, eig[:, -1])
+    est = short_session().controller.estimator
+    assert lam_min.min() >= est.rho1 * (1 - 1e-9) and lam_max.max() <= est.rho_max * (1 + 1e-9)
+    assert lam_max.max() > lam_min.min()          # not a constant: Gamma adapts

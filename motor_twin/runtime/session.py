@@ -58,7 +58,7 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
     if drive is None:
         plant = plant or LinearMotor(session.motor, session.encoder, ts, session.seed)
         drive = DirectDrive(plant, ts)
-    rec = Recorder(n, ctrl.parameter_names)
+    rec = Recorder(n, ctrl.parameter_names, covariance=_covariance_of(ctrl))
     nan_truth = [float("nan")] * len(ctrl.parameter_names)
 
     info = {"controller": ctrl.kind, "session": session, "trajectory": trajectory,
@@ -98,6 +98,14 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
             finally:
                 obs.stop()
     return RunResult(report, rec, trajectory)
+
+
+def _covariance_of(ctrl):
+    """The adaptation gain matrix Gamma the controller updates in place (LS), or holds (DARC,
+    gradient); None for PID."""
+    gamma = getattr(getattr(ctrl, "estimator", None), "gamma", None) or getattr(ctrl, "gamma", None)
+    ok = isinstance(gamma, list) and gamma and all(isinstance(row, list) for row in gamma)
+    return gamma if ok else None
 
 
 def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive: Drive | None = None) -> dict:

@@ -17,8 +17,14 @@ SCALARS = ("t_s", "position_m", "desired_m", "z1_m", "z2_m_s", "force_cmd_N", "f
            "dc_hat_N", "eps_N", "gamma_trace", "excitation", "adapting", "compute_us")
 
 
+COV_EVERY = 8   # covariance sampled every 8th cycle (4 ms at 2 kHz): enough to plot, ~0.1 us/cycle
+
+
 class Recorder:
-    def __init__(self, cycles: int, parameter_names: tuple[str, ...]):
+    def __init__(self, cycles: int, parameter_names: tuple[str, ...], covariance=None):
+        """``covariance``: the estimator's Gamma (p x p list of lists, updated in place), or
+        None. Its upper triangle is sampled every COV_EVERY cycles so that a reader can
+        compute eigenvalues off the loop; the loop itself computes none."""
         self.cycles = cycles
         self.parameter_names = tuple(parameter_names)
         self.count = 0
@@ -33,6 +39,11 @@ class Recorder:
                                                   b["dc_hat_N"], b["eps_N"])
         self._gt, self._exc, self._ad, self._cu = (b["gamma_trace"], b["excitation"],
                                                    b["adapting"], b["compute_us"])
+        self._cov = covariance
+        p_cov = len(covariance) if covariance is not None else 0
+        self._cov_pairs = [(i, j) for i in range(p_cov) for j in range(i, p_cov)]
+        n_cov = (cycles + COV_EVERY - 1) // COV_EVERY if p_cov else 0
+        self._cov_buf = [array("d", bytes(8 * n_cov)) for _ in self._cov_pairs]
         self.channels: dict[str, array] = {}     # extra scalar channels, see add_channel
         self.events: list[tuple[int, str, str]] = []   # (cycle, level, text), see event
         self._events_lock = threading.Lock()
@@ -77,7 +88,23 @@ class Recorder:
         for i, buf in enumerate(self._theta):
             buf[k] = th[i]
             self._truth[i][k] = truth[i]
+        if self._cov is not None and k % COV_EVERY == 0:
+            g, j = self._cov, k // COV_EVERY
+            for buf, (r, c) in zip(self._cov_buf, self._cov_pairs):
+                buf[j] = g[r][c]
         self.count = k + 1
+
+    def covariance(self, start: int = 0, stop: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(cycles, Gamma samples of shape (m, p, p)) for the sampled cycles in [start, stop)."""
+        stop = self.count if stop is None else stop
+        if self._cov is None:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 0, 0))
+        j0, j1 = -(-start // COV_EVERY), -(-stop // COV_EVERY)
+        p = len(self._cov)
+        out = np.empty((j1 - j0, p, p))
+        for buf, (r, c) in zip(self._cov_buf, self._cov_pairs):
+            out[:, r, c] = out[:, c, r] = np.frombuffer(buf, dtype=np.float64)[j0:j1]
+        return np.arange(j0, j1, dtype=np.int64) * COV_EVERY, out
 
     def view(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
         """Zero-copy numpy view of one signal (or extra channel) over [start, stop)

@@ -38,6 +38,8 @@ class RecordedRun:
     truth: dict[str, np.ndarray] = field(default_factory=dict)      # parameter -> per-cycle truth (ffill)
     channels: dict[str, np.ndarray] = field(default_factory=dict)   # extra channels
     events: list[tuple[int, str, str]] = field(default_factory=list)
+    # (cycles, lambda_min, lambda_max) of Gamma at its sampled cycles; empty for PID
+    gamma_eig: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0))
 
     @property
     def t_s(self) -> np.ndarray:
@@ -191,6 +193,9 @@ def _assemble_run(path, prefix, meta, summary, entities) -> RecordedRun:
             run.truth[n] = np.full(len(cycle_ref), math.nan)
     for name in meta.get("extra_channels", []):
         run.channels[name] = dense(schema.EXTRA_PREFIX + name)
+    ec, ev = _scalars(entities.get(f"{prefix}/{schema.COV_EIG.path}", []))
+    if len(ec):
+        run.gamma_eig = (ec, ev[:, 0], ev[:, 1])
     for b in entities.get(f"{prefix}/{schema.EVENTS}", []):
         if "TextLog:text" not in b.schema.names:
             continue

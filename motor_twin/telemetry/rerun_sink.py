@@ -204,7 +204,7 @@ class RerunStreamer:
         rec, p = self.rec, self.prefix
         rec.log(f"{p}/{schema.SESSION_DOC}",
                 rr.TextDocument(json.dumps(meta, indent=1)), static=True)
-        for d in schema.DENSE:
+        for d in (*schema.DENSE, schema.COV_EIG):
             rec.log(f"{p}/{d.path}", rr.SeriesLines(names=[f"{p[1:]} {n}" for n in d.names]), static=True)
         for n in names:
             unit = f" [{_unit_of(n)}]" if _unit_of(n) else ""
@@ -295,6 +295,13 @@ class RerunStreamer:
                              rr.Scalars.columns(scalars=r.view(name, start, stop)), strict=True)
         if r.parameter_names:
             self._send_estimates(start, stop, index)
+        cov_cycles, gamma = r.covariance(start, stop)
+        if len(cov_cycles):        # eigenvalues here, in the thread: never in the loop
+            eig = np.linalg.eigvalsh(gamma)
+            rec.send_columns(f"{p}/{schema.COV_EIG.path}",
+                             [rr.TimeColumn(schema.TIMELINE, duration=r.view("t_s")[cov_cycles]),
+                              rr.TimeColumn(schema.CYCLE, sequence=cov_cycles)],
+                             rr.Scalars.columns(scalars=np.stack([eig[:, 0], eig[:, -1]], axis=1)), strict=True)
         self._send_events()
 
     def _send_estimates(self, start: int, stop: int, index) -> None:
