@@ -63,7 +63,7 @@ def test_metadata_carries_what_inspect_needs(saved):
     (run,) = read_recording(path)
     m = run.meta
     assert m["controller"] == "diarc" and m["rate_hz"] == 2000.0
-    assert m["last_cycle_start_s"] == result.trajectory.last_cycle_start_s
+    assert run.summary["last_cycle_start_s"] == result.trajectory.last_cycle_start(1.5)
     assert [p["name"] for p in m["parameters"]] == ["mass", "viscous", "coulomb", "offset"]
     assert m["parameters"][0]["lo"] == 1.25 and m["parameters"][0]["unit"] == "kg"
     assert m["config"]["motor"]["payload_change"]["mass"] == 3.5

@@ -53,13 +53,38 @@ class RecordedRun:
         return assemble_report(
             controller=self.meta["controller"], rate_hz=self.meta["rate_hz"], t_s=self.t_s,
             z1_m=self.signals["z1_m"], force_cmd_N=self.signals["force_cmd_N"],
-            compute_us=self.signals["compute_us"], last_cycle_start_s=self.meta["last_cycle_start_s"],
+            compute_us=self.signals["compute_us"], last_cycle_start_s=self.summary["last_cycle_start_s"],
             parameter_names=names,
             theta_final=[self.estimates[n][-1] for n in names] if have else [],
             truth_final=[self.truth[n][-1] for n in names] if have else [],
             bounds_lo=[p["lo"] for p in self.meta["parameters"]],
             bounds_hi=[p["hi"] for p in self.meta["parameters"]],
-            wall_s=self.summary.get("wall_s") or 0.0, drive_stats=self.summary.get("drive"))
+            wall_s=self.summary.get("wall_s") or 0.0, robust=self._robust(),
+            drive_stats=self.summary.get("drive"))
+
+    def session(self):
+        """The run's Session, rebuilt from the resolved config stored in the recording."""
+        from motor_twin.config import Session, build, check_consistency
+
+        session = build(Session, self.meta["config"], "")
+        check_consistency(session)
+        return session
+
+    def _robust(self) -> dict | None:
+        # The Theorem 1 section, recomputed from the recorded z1, z2 with the run's own
+        # config and trajectory, exactly as the session computes it.
+        kind = self.meta["controller"]
+        if kind not in ("diarc", "iarc", "darc"):
+            return None
+        from motor_twin.control.robust import theorem1_report
+        from motor_twin.control.trajectory import build_trajectory
+
+        session = self.session()
+        # the session's own default: the trajectory spans duration_s, else 10 s
+        trajectory = build_trajectory(session.trajectory,
+                                      session.duration_s if session.duration_s is not None else 10.0)
+        return theorem1_report(session, trajectory, self.t_s, self.signals["z1_m"],
+                               self.signals["z2_m_s"], fast_term=kind == "diarc")
 
     def table(self) -> dict[str, np.ndarray]:
         """Every per-cycle column, named with units, for CSV / Parquet export."""

@@ -181,6 +181,7 @@ class RerunStreamer:
         if not self.tel.enabled:
             return
         self._recorder = recorder
+        self._trajectory = info["trajectory"]
         session = info["session"]
         self.prefix = "/" + schema.entity_label(self.label or info["label"])
         self._period_s = session.period_s
@@ -195,7 +196,6 @@ class RerunStreamer:
             else len(self.tel.labels),
             "rate_hz": session.rate_hz, "period_s": session.period_s,
             "cycles_planned": recorder.cycles,
-            "last_cycle_start_s": info["trajectory"].last_cycle_start_s,
             "parameters": [{"name": n, "unit": _unit_of(n), "lo": b[0], "hi": b[1]}
                            for n, b in zip(names, self._bounds)],
             "extra_channels": list(recorder.channels),
@@ -229,7 +229,10 @@ class RerunStreamer:
         self._thread.join()
         self._thread = None
         self._send_available(final=True)
-        summary = {"cycles": self._recorder.count, "completed": self._report is not None,
+        count = self._recorder.count
+        # e_F's window depends on how many cycles ran: known only now
+        summary = {"cycles": count, "completed": self._report is not None,
+                   "last_cycle_start_s": self._trajectory.last_cycle_start(count * self._period_s),
                    "wall_s": self._report["wall_s"] if self._report else None,
                    "drive": self._report.get("drive") if self._report else None}
         try:
