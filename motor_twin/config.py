@@ -72,7 +72,8 @@ class PayloadChange:
 @dataclass(frozen=True)
 class Motor:
     """True parameters of the twin; for a real drive, the nominal model."""
-    model: str = _spec("rigid", choices=("rigid",), doc="rigid body, force input")
+    model: str = _spec("rigid", choices=("rigid", "electrical"),
+                       doc="rigid: force input (n = 2); electrical: voltage input, L di/dt = u - R i - Ke v (n = 3)")
     mass: float = _spec(2.75, lo=0.0, hi=1e4, lo_open=True, unit="kg")
     viscous: float = _spec(11.25, lo=0.0, hi=1e5, unit="N*s/m")
     coulomb: float = _spec(6.25, lo=0.0, hi=1e5, unit="N")
@@ -85,10 +86,23 @@ class Motor:
     disturbances: tuple[Disturbance, ...] = _spec(factory=tuple)
     payload_change: PayloadChange | None = _spec(None)
     substeps: int = _spec(2, lo=1, hi=1000, doc="RK4 steps per control sample (2: ~5 nm from solve_ivp)")
+    # electrical model only (motor.model: electrical)
+    inductance: float = _spec(4e-3, lo=0.0, hi=10.0, lo_open=True, unit="H", doc="winding inductance L")
+    resistance: float = _spec(4.0, lo=0.0, hi=1e4, lo_open=True, unit="Ohm", doc="winding resistance R")
+    back_emf: float = _spec(50.0, lo=0.0, hi=1e5, lo_open=True, unit="V*s/m", doc="back-EMF constant Ke")
+    force_constant: float = _spec(50.0, lo=0.0, hi=1e5, lo_open=True, unit="N/A",
+                                  doc="force constant Kf (known to the controller)")
+    voltage_limit: float = _spec(300.0, lo=0.0, hi=1e5, lo_open=True, unit="V", doc="drive output voltage limit")
+    current_resolution: float = _spec(1e-3, lo=0.0, hi=10.0, unit="A",
+                                      doc="current sensor quantization step (0: exact)")
 
     @property
     def true_parameters(self) -> tuple[float, float, float, float]:
         return (self.mass, self.viscous, self.coulomb, self.offset)
+
+    @property
+    def true_electrical(self) -> tuple[float, float, float]:
+        return (self.inductance, self.resistance, self.back_emf)
 
 
 @dataclass(frozen=True)
@@ -99,6 +113,7 @@ class Encoder:
 # --------------------------------------------------------------------------- controller
 
 PARAMETER_NAMES = ("mass", "viscous", "coulomb", "offset")
+ELECTRICAL_NAMES = ("inductance", "resistance", "back_emf")   # estimated when motor.model is electrical
 
 
 @dataclass(frozen=True)
@@ -108,9 +123,12 @@ class Bounds:
     viscous: tuple[float, float] = _spec((5.0, 17.5), unit="N*s/m")
     coulomb: tuple[float, float] = _spec((2.5, 10.0), unit="N")
     offset: tuple[float, float] = _spec((-50.0, 50.0), unit="N")
+    inductance: tuple[float, float] = _spec((2e-3, 8e-3), unit="H")
+    resistance: tuple[float, float] = _spec((2.0, 8.0), unit="Ohm")
+    back_emf: tuple[float, float] = _spec((25.0, 75.0), unit="V*s/m")
 
-    def as_lists(self) -> tuple[list[float], list[float]]:
-        pairs = [getattr(self, n) for n in PARAMETER_NAMES]
+    def as_lists(self, names: tuple[str, ...] = PARAMETER_NAMES) -> tuple[list[float], list[float]]:
+        pairs = [getattr(self, n) for n in names]
         return [p[0] for p in pairs], [p[1] for p in pairs]
 
 
@@ -121,9 +139,12 @@ class Initial:
     viscous: float = _spec(8.0, unit="N*s/m")
     coulomb: float = _spec(4.0, unit="N")
     offset: float = _spec(0.0, unit="N")
+    inductance: float = _spec(3e-3, unit="H")
+    resistance: float = _spec(3.0, unit="Ohm")
+    back_emf: float = _spec(40.0, unit="V*s/m")
 
-    def as_list(self) -> list[float]:
-        return [getattr(self, n) for n in PARAMETER_NAMES]
+    def as_list(self, names: tuple[str, ...] = PARAMETER_NAMES) -> list[float]:
+        return [getattr(self, n) for n in names]
 
 
 @dataclass(frozen=True)
@@ -138,6 +159,8 @@ class Estimator:
     rho_max: float = _spec(1e4, lo=0.0, hi=1e12, lo_open=True, doc="Gamma upper limit, eq. (44)")
     gamma: tuple[float, ...] = _spec((2.0, 20.0, 20.0, 200.0),
                                      doc="gradient: diagonal Gamma (41), or full p x p rows")
+    gamma_electrical: tuple[float, ...] = _spec((1e-6, 20.0, 100.0),
+                                                doc="gradient, electrical motor: diagonal Gamma of L, R, Ke")
     rate_limit: float = _spec(1e3, lo=0.0, hi=1e12, lo_open=True,
                               doc="theta_dot_M of eq. (4), norm of the parameter rate")
     min_speed: float = _spec(0.02, lo=0.0, hi=100.0, unit="m/s",
@@ -155,6 +178,13 @@ class Controller:
     gamma_d: float = _spec(2.5e5, lo=0.0, hi=1e9, unit="N/(m/s)/s",
                            doc="fast adaptation rate of dc_hat, eq. (21)")
     dc_max: float = _spec(50.0, lo=0.0, hi=1e6, unit="N", doc="projection bound d_cM of eq. (21)")
+    k3: float = _spec(4.0, lo=0.0, hi=1e5, lo_open=True, unit="V/A",
+                      doc="electrical: k_3s1 of eq. (20), current-error feedback")
+    ks3: float = _spec(2.0, lo=0.0, hi=1e5, unit="V/A", doc="electrical: robust gain k_3s2")
+    gamma_d3: float = _spec(2e4, lo=0.0, hi=1e9, unit="V/A/s", doc="electrical: fast adaptation rate, eq. (21)")
+    dc3_max: float = _spec(20.0, lo=0.0, hi=1e5, unit="V", doc="electrical: bound d_c3M of eq. (21)")
+    darc_gamma_electrical: tuple[float, ...] = _spec((1e-6, 20.0, 100.0),
+                                                     doc="DARC, electrical: rates of L, R, Ke")
     darc_gamma: tuple[float, ...] = _spec((200.0, 2000.0, 2000.0, 2.5e5),
                                           doc="DARC: diagonal adaptation rates")
     pid_integral_hz: float = _spec(10.0, lo=0.0, hi=1e4, unit="Hz",
@@ -474,6 +504,8 @@ def check_consistency(s: Session) -> None:
     if lows[0] <= 0:
         raise ConfigError(f"controller.bounds.mass: lower bound must be > 0 (a known-sign input "
                           f"gain, Assumption 1), got {lows[0]:g}")
+    if s.motor.model == "electrical":
+        _check_electrical(s)
     e = c.estimator
     if not e.rho1 < e.rho0 < e.rho_max:
         raise ConfigError(f"controller.estimator: need rho1 < rho0 < rho_max (eq. 42-44), got "
@@ -496,6 +528,39 @@ def check_consistency(s: Session) -> None:
     if t.kind == "csv" and not t.file:
         raise ConfigError("trajectory.file: required when trajectory.kind is csv")
     parse_rerun_modes(s.telemetry.rerun, "telemetry.rerun")
+
+
+def _check_electrical(s: Session) -> None:
+    """Assumption 1 for L, R, Ke, and a drive able to push its rated current."""
+    c, m = s.controller, s.motor
+    lows, highs = c.bounds.as_lists(ELECTRICAL_NAMES)
+    for name, lo, hi, init, true in zip(ELECTRICAL_NAMES, lows, highs,
+                                        c.initial.as_list(ELECTRICAL_NAMES), m.true_electrical):
+        if not lo < hi:
+            raise ConfigError(f"controller.bounds.{name}: expected [min, max] with min < max, got [{lo:g}, {hi:g}]")
+        if not lo <= true <= hi:
+            raise ConfigError(f"controller.bounds.{name}: [{lo:g}, {hi:g}] does not contain the "
+                              f"nominal motor.{name} {true:g} (paper Assumption 1)")
+        if not lo <= init <= hi:
+            raise ConfigError(f"controller.initial.{name}: {init:g} lies outside "
+                              f"controller.bounds.{name} [{lo:g}, {hi:g}]")
+    if lows[0] <= 0:
+        raise ConfigError(f"controller.bounds.inductance: lower bound must be > 0 (a known-sign "
+                          f"gain of the current channel, Assumption 1), got {lows[0]:g}")
+    stall_V = m.resistance * m.force_limit / m.force_constant
+    if m.voltage_limit <= stall_V:
+        raise ConfigError(f"motor.voltage_limit: {m.voltage_limit:g} V cannot drive the rated current "
+                          f"motor.force_limit / motor.force_constant = {m.force_limit / m.force_constant:g} A "
+                          f"through motor.resistance ({stall_V:g} V needed)")
+    if len(c.estimator.gamma_electrical) != 3:
+        raise ConfigError(f"controller.estimator.gamma_electrical: give 3 diagonal entries (L, R, Ke), "
+                          f"got {len(c.estimator.gamma_electrical)}")
+    if len(c.darc_gamma_electrical) != 3:
+        raise ConfigError(f"controller.darc_gamma_electrical: give 3 diagonal entries (L, R, Ke), "
+                          f"got {len(c.darc_gamma_electrical)}")
+    if any(g <= 0 for g in c.estimator.gamma_electrical + c.darc_gamma_electrical):
+        raise ConfigError("controller.estimator.gamma_electrical / controller.darc_gamma_electrical: "
+                          "entries must be > 0 (positive definite Gamma)")
 
 
 def gamma_matrix(values: tuple[float, ...], path: str) -> list[list[float]]:

@@ -22,6 +22,7 @@ class TrackingSignals:
         self._inv_ts = 1.0 / period_s
         self._c = 1.0 - math.exp(-2.0 * math.pi * velocity_filter_hz * period_s)
         self._preview_s = preview_samples * period_s
+        self.preview_s = self._preview_s   # s, t_p - t_k: where the feed-forward is evaluated
         self._x_prev = None
         self._xd_prev = 0.0
         self.v_f = 0.0     # filtered measured velocity, m/s
@@ -31,9 +32,11 @@ class TrackingSignals:
         self.z1 = 0.0      # position error, m
         self.dz1 = 0.0     # its filtered derivative, m/s
         self.ff = (0.0, 0.0, 0.0, 0.0)   # desired (x, v, a, j) at the preview instant
+        self.now = (0.0, 0.0, 0.0, 0.0)  # desired (x, v, a, j) at t_k
 
     def update(self, t: float, x: float) -> None:
-        xd = self._traj.at(t)[0]
+        self.now = self._traj.at(t)
+        xd = self.now[0]
         if self._x_prev is None:
             self._x_prev, self._xd_prev = x, xd
         c = self._c

@@ -1,0 +1,111 @@
+"""Build a general-design controller for the session's motor (rigid n = 2, electrical n = 3).
+
+The symbolic derivation depends only on the declaration's structure and constants, so it
+is cached per system; the gains are bound at compile time. Both happen once, at load.
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+
+from motor_twin.config import ELECTRICAL_NAMES, PARAMETER_NAMES, gamma_matrix
+from motor_twin.control.general.controller import GeneralDARC, GeneralDIARC, GeneralIARC
+from motor_twin.control.general.derive import compile_design, derive
+from motor_twin.control.general.estimator import GeneralGradient, GeneralLeastSquares
+from motor_twin.control.general.motors import motor_system
+
+GENERAL = {"diarc": GeneralDIARC, "iarc": GeneralIARC, "darc": GeneralDARC}
+
+
+def parameter_names(session) -> tuple[str, ...]:
+    return PARAMETER_NAMES + (ELECTRICAL_NAMES if session.motor.model == "electrical" else ())
+
+
+_CACHE: dict = {}
+
+
+def _derivation(system, compensation):
+    """derive() once per declaration structure (functions compared by what they produce)."""
+    probe = sp.Symbol("v", real=True)
+    key = (repr(system.channels), repr(system.parameters), tuple(sorted(system.constants.items())),
+           tuple((name, str(fn(probe))) for name, fn in sorted(system.functions.items())),
+           system.input, system.gate_state, compensation)
+    if key not in _CACHE:
+        _CACHE[key] = derive(system, compensation)
+    return _CACHE[key]
+
+
+def gains(session):
+    """(k_is1, k_is2, gamma_di, d_ciM) per channel, from the controller config.
+
+    Channel 1 (position) carries no uncertainty (x' = v exactly): k_1 = k1, no robust or
+    fast term. Channel 2 uses the force-unit gains of the n = 2 law; channel 3 the
+    electrical ones (V/A).
+    """
+    c = session.controller
+    k = [c.k1, c.k2]
+    ks = [0.0, c.ks2]
+    gd = [0.0, c.gamma_d]
+    dm = [0.0, c.dc_max]
+    if session.motor.model == "electrical":
+        k.append(c.k3)
+        ks.append(c.ks3)
+        gd.append(c.gamma_d3)
+        dm.append(c.dc3_max)
+    return k, ks, gd, dm
+
+
+def compiled_design(session, compensation: str = "desired", with_direct: bool = True):
+    system = motor_system(session)
+    d = _derivation(system, compensation)
+    k, ks, _, _ = gains(session)
+    return compile_design(d, k, ks, with_direct)
+
+
+def build_general_estimator(session, names):
+    c = session.controller
+    e = c.estimator
+    lo, hi = c.bounds.as_lists(names)
+    theta0 = c.initial.as_list(names)
+    if e.kind == "least_squares":
+        return GeneralLeastSquares(theta0, lo, hi, e.rate_limit, session.period_s, e.min_speed,
+                                   e.forgetting, e.rho0, e.rho1, e.rho_max)
+    diag = list(gamma_matrix(e.gamma, "controller.estimator.gamma"))
+    p = len(names)
+    g = [[0.0] * p for _ in range(p)]
+    for i in range(4):
+        g[i][:4] = diag[i]
+    for i, v in enumerate(e.gamma_electrical if p > 4 else ()):
+        g[4 + i][4 + i] = v
+    return GeneralGradient(theta0, lo, hi, e.rate_limit, session.period_s, e.min_speed, g)
+
+
+def command_limit(session) -> float:
+    m = session.motor
+    return m.voltage_limit if m.model == "electrical" else m.force_limit
+
+
+def build_general(session, trajectory, kind: str):
+    """A general-design controller of ``kind`` (diarc | iarc | darc) for the session's motor."""
+    if kind not in GENERAL:
+        raise ValueError(f"controller.kind: {kind!r} is not available for the general design; "
+                         f"choose one of {', '.join(GENERAL)}")
+    c = session.controller
+    names = parameter_names(session)
+    compiled = compiled_design(session, with_direct=(kind == "darc"))
+    limit = command_limit(session)
+    _, _, gd, dm = gains(session)
+    if kind == "darc":
+        lo, hi = c.bounds.as_lists(names)
+        diag = [g for g in gamma_matrix(c.darc_gamma, "controller.darc_gamma")]
+        p = len(names)
+        gm = [[0.0] * p for _ in range(p)]
+        for i in range(4):
+            gm[i][:4] = diag[i]
+        for i, v in enumerate(c.darc_gamma_electrical if p > 4 else ()):
+            gm[4 + i][4 + i] = v
+        return GeneralDARC(trajectory, session.period_s, c, limit, compiled, names, gm,
+                           c.initial.as_list(names), lo, hi, c.estimator.rate_limit)
+    return GENERAL[kind](trajectory, session.period_s, c, limit, compiled,
+                         build_general_estimator(session, names), names, gd, dm,
+                         c.estimator.filter_hz)

@@ -1,0 +1,221 @@
+"""Section 3.3 built from the declaration: filtered regressor (32)-(34), prediction error (39),
+gradient (41) or least squares (42)-(44), through the rate-limited projection (5).
+
+Force form of (32): each channel with unknowns gives one row of a static model,
+
+    r_i = m_i x_i' - b_i x_{i+1} - f0_i - phi_i' theta = 0   ->   F_i' theta_b = y_i
+
+with F_i = d r_i / d theta_b (eq. 33, derived symbolically) and y_i the known part. Both
+sides pass through the same stable filter H (the filters 34: H = two cascaded first-order
+low-passes, i.e. A = -a I twice), so F_f' theta_b = y_f holds between filtered signals and
+
+    eps_i = F_f,i' theta_hat - y_f,i                                   (39), (40)
+
+Derivatives are never formed by continuous formulas (trap 2): every signal is aligned on
+t_{k-1}. A sampled state s (encoder position, reported current) gives s_{k-1} and the
+central difference (s_k - s_{k-2}) / 2Ts; a state obtained by difference of the previous
+one (velocity) gives that central difference and the second difference
+(x_k - 2 x_{k-1} + x_{k-2}) / Ts^2, which for a rigid body under piecewise-constant force
+equals the mean of the two applied forces over M exactly. The input u at t_{k-1} is the
+mean of the inputs actually applied over [t_{k-2}, t_{k-1}) and [t_{k-1}, t_k) (trap 3).
+For the rigid motor this is exactly what control/estimator.py's MotorRegressor does, to
+round-off (tests/test_general.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+from motor_twin.control.projection import adapt_step
+
+
+class GeneralRegressor:
+    """Filtered F_f (rows x p) and y_f (rows) at t_{k-1}, once per sample."""
+
+    def __init__(self, compiled, period_s: float, filter_hz: float):
+        d = compiled.derivation
+        sys_ = d.parsed.system
+        self._fn = compiled.regressor
+        self._ts = period_s
+        self._n = sys_.n
+        self._p = len(d.theta)
+        self._rows = len(d.rows)
+        self._sensor = [c.sensor for c in sys_.channels]
+        self._gate = (sys_.gate_state - 1) if sys_.gate_state else None
+        self._c = 1.0 - math.exp(-2.0 * math.pi * filter_hz * period_s)
+        nch = self._rows * self._p + self._rows + 1          # F, y, gate state
+        self._s1 = [0.0] * nch
+        self._s2 = [0.0] * nch
+        self._hist = [[0.0, 0.0] for _ in range(self._n)]    # s_{k-1}, s_{k-2} per sampled state
+        self._u1 = 0.0
+        self._count = 0
+        self.F = [[0.0] * self._p for _ in range(self._rows)]
+        self.y = [0.0] * self._rows
+        self.speed = 0.0
+
+    @property
+    def ready(self) -> bool:
+        return self._count >= 3
+
+    def update(self, samples, u_prev: float, t_prev: float) -> None:
+        """samples[j] = value of sampled state j at t_k (None for difference states);
+        u_prev = input applied over [t_{k-1}, t_k); t_prev = t_{k-1}."""
+        ts, n = self._ts, self._n
+        self._count += 1
+        if self._count >= 3:
+            val, der = [0.0] * n, [0.0] * n
+            for j in range(n):
+                if self._sensor[j] == "difference":
+                    s0, (s1, s2) = samples[j - 1], self._hist[j - 1]
+                    val[j] = (s0 - s2) / (2.0 * ts)
+                    der[j] = (s0 - 2.0 * s1 + s2) / (ts * ts)
+                else:
+                    s0, (s1, s2) = samples[j], self._hist[j]
+                    val[j] = s1
+                    der[j] = (s0 - s2) / (2.0 * ts)
+            u = 0.5 * (self._u1 + u_prev)
+            raw = self._fn(*val, *der, u, t_prev)
+            raw.append(val[self._gate] if self._gate is not None else 1.0)
+            c, s1_, s2_ = self._c, self._s1, self._s2
+            if self._count == 3:              # start the filters at rest on the first value
+                for i, r in enumerate(raw):
+                    s1_[i] = s2_[i] = r
+            else:
+                for i, r in enumerate(raw):
+                    s1_[i] += c * (r - s1_[i])
+                    s2_[i] += c * (s1_[i] - s2_[i])
+            p = self._p
+            for r in range(self._rows):
+                self.F[r] = s2_[r * p:(r + 1) * p]
+            off = self._rows * p
+            self.y = s2_[off:off + self._rows]
+            self.speed = abs(s2_[-1])
+        for j in range(n):
+            if samples[j] is not None:
+                h = self._hist[j]
+                h[1], h[0] = h[0], samples[j]
+        self._u1 = u_prev
+
+
+class _Estimator:
+    def __init__(self, theta0, lo, hi, rate_limit, period_s, min_speed):
+        self.theta = list(theta0)
+        self.lo, self.hi = list(lo), list(hi)
+        self.rate_limit = rate_limit
+        self.dt = period_s
+        self.min_speed = min_speed
+        self.p = len(self.theta)
+        self.eps = 0.0               # prediction error (39) of the first row
+        self.eps_rows: list[float] = []
+        self.adapting = False
+        self.rate_limited = False
+        self.excitation = 0.0        # running mean of ||Omega||_F^2
+        self._exc_c = min(1.0, period_s / 0.2)
+
+    def _errors(self, reg):
+        th, p = self.theta, self.p
+        e = [sum(row[j] * th[j] for j in range(p)) - yr for row, yr in zip(reg.F, reg.y)]
+        self.eps_rows = e
+        self.eps = e[0] if e else 0.0
+        return e
+
+    def _monitor(self, reg, fro2) -> bool:
+        self.excitation += self._exc_c * (fro2 - self.excitation)
+        self.adapting = reg.ready and reg.speed >= self.min_speed
+        return self.adapting
+
+
+def _fro2(F):
+    return sum(v * v for row in F for v in row)
+
+
+class GeneralLeastSquares(_Estimator):
+    """Least squares (42)-(44) with nu = Ts; one joint Gamma over theta_b.
+
+    The Euler step of (42) with nu = Ts is Gamma - Ts Gamma Omega Omega' Gamma / (1 + Ts tr),
+    which stays positive definite (Cauchy-Schwarz) and for one row is exactly the recursive
+    least squares update. For several rows, 1/(1 + Ts tr) I <= (I + Ts Omega' Gamma Omega)^-1,
+    so Gamma_new >= (Gamma^-1 + Ts Omega Omega')^-1: propagating tr(Gamma^-1) with
+    + Ts ||Omega||_F^2 over-estimates it, and the resetting test lambda_min >= 1/tr(Gamma^-1)
+    stays conservative; the freeze of (44) uses lambda_max <= tr(Gamma).
+    """
+
+    kind = "least_squares"
+
+    def __init__(self, theta0, lo, hi, rate_limit, period_s, min_speed, forgetting, rho0, rho1, rho_max):
+        super().__init__(theta0, lo, hi, rate_limit, period_s, min_speed)
+        self.alpha = forgetting
+        self.rho0, self.rho1, self.rho_max = rho0, rho1, rho_max
+        p = self.p
+        self.gamma = [[rho0 if i == j else 0.0 for j in range(p)] for i in range(p)]
+        self._trace_inv = p / rho0
+        self.resets = 0
+        self.frozen = False
+
+    def trace(self) -> float:
+        return sum(self.gamma[i][i] for i in range(self.p))
+
+    def update(self, reg) -> None:
+        eps = self._errors(reg)
+        fro2 = _fro2(reg.F)
+        if not self._monitor(reg, fro2):
+            return
+        dt, g, p = self.dt, self.gamma, self.p
+        gphis = [[sum(g[i][j] * phi[j] for j in range(p)) for i in range(p)] for phi in reg.F]
+        tr = sum(sum(phi[i] * gp[i] for i in range(p)) for phi, gp in zip(reg.F, gphis))
+        norm = 1.0 + dt * tr                                   # 1 + nu tr(Omega' Gamma Omega)
+        zeta = [0.0] * p                                       # Gamma tau, tau of (43)
+        for gp, e in zip(gphis, eps):
+            s = -e / norm
+            for i in range(p):
+                zeta[i] += gp[i] * s
+        self.rate_limited, _ = adapt_step(self.theta, zeta, g, self.lo, self.hi, self.rate_limit, dt)  # (5)
+        grow = 1.0 + self.alpha * dt
+        self.frozen = self.trace() * grow > self.rho_max or self.rate_limited                    # (44)
+        if self.frozen:
+            return
+        k = dt / norm
+        for i in range(p):
+            row = g[i]
+            for j in range(p):
+                acc = row[j]
+                for gp in gphis:
+                    acc -= k * gp[i] * gp[j]
+                row[j] = grow * acc                                                            # (42)
+        self._trace_inv = (self._trace_inv + dt * fro2) / grow
+        if 1.0 / self._trace_inv <= self.rho1:                 # covariance resetting at t_r
+            for i in range(p):
+                for j in range(p):
+                    g[i][j] = self.rho0 if i == j else 0.0
+            self._trace_inv = p / self.rho0
+            self.resets += 1
+
+
+class GeneralGradient(_Estimator):
+    """Normalized gradient (41) through (5); Gamma constant diagonal."""
+
+    kind = "gradient"
+
+    def __init__(self, theta0, lo, hi, rate_limit, period_s, min_speed, gamma, nu=1.0):
+        super().__init__(theta0, lo, hi, rate_limit, period_s, min_speed)
+        self.gamma = [row[:] for row in gamma]
+        self.nu = nu
+        self.frozen = False
+        self.resets = 0
+
+    def trace(self) -> float:
+        return sum(self.gamma[i][i] for i in range(self.p))
+
+    def update(self, reg) -> None:
+        eps = self._errors(reg)
+        fro2 = _fro2(reg.F)
+        if not self._monitor(reg, fro2):
+            return
+        p, g = self.p, self.gamma
+        scale = 1.0 / (1.0 + self.nu * fro2)
+        tau = [0.0] * p
+        for phi, e in zip(reg.F, eps):
+            for i in range(p):
+                tau[i] -= phi[i] * e * scale                                                  # (41)
+        zeta = [sum(g[i][j] * tau[j] for j in range(p)) for i in range(p)]
+        self.rate_limited, _ = adapt_step(self.theta, zeta, g, self.lo, self.hi, self.rate_limit, self.dt)
