@@ -74,8 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_rerun_option(run)
     cmp_ = sub.add_parser("compare", help="run the same scenario under several controllers")
     _session_args(cmp_)
-    cmp_.add_argument("--controllers", default=",".join(CONTROLLER_KINDS),
-                      help="comma-separated list (default: %(default)s)")
+    cmp_.add_argument("--controllers", default=None,
+                      help=f"comma-separated list (default: {','.join(CONTROLLER_KINDS)}; "
+                           f"without pid for motor.model electrical)")
     add_rerun_option(cmp_)
     chk = sub.add_parser("check", help="validate a session file and print the resolved values")
     chk.add_argument("session", help="session YAML")
@@ -154,8 +155,15 @@ def cmd_run(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    kinds = _parse_controllers(args.controllers)
     session = load_session(args.session, args.overrides)
+    electrical = session.motor.model == "electrical"
+    if args.controllers is None:
+        kinds = [k for k in CONTROLLER_KINDS if not (electrical and k == "pid")]
+    else:
+        kinds = _parse_controllers(args.controllers)
+        if electrical and "pid" in kinds:
+            raise UsageError("--controllers: pid drives a force, not a voltage; with motor.model "
+                             "electrical choose from diarc, iarc, darc")
     _warn_about_gains(session)
     # one recording, one entity tree per controller: the runs overlay in the same plots
     telemetry = open_rerun(args, session, kinds)

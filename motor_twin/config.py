@@ -170,6 +170,9 @@ class Estimator:
 @dataclass(frozen=True)
 class Controller:
     kind: str = _spec("diarc", choices=("diarc", "iarc", "darc", "pid"))
+    design: str = _spec("hand", choices=("hand", "general"),
+                        doc="hand: the hand-written n = 2 law; general: derived from the declaration "
+                            "(always used for motor.model electrical)")
     k1: float = _spec(300.0, lo=0.0, hi=1e5, lo_open=True, unit="1/s",
                       doc="z2 = dz1/dt + k1 z1")
     k2: float = _spec(1000.0, lo=0.0, hi=1e7, lo_open=True, unit="N*s/m", doc="k_s1 of eq. (20)")
@@ -178,10 +181,10 @@ class Controller:
     gamma_d: float = _spec(2.5e5, lo=0.0, hi=1e9, unit="N/(m/s)/s",
                            doc="fast adaptation rate of dc_hat, eq. (21)")
     dc_max: float = _spec(50.0, lo=0.0, hi=1e6, unit="N", doc="projection bound d_cM of eq. (21)")
-    k3: float = _spec(4.0, lo=0.0, hi=1e5, lo_open=True, unit="V/A",
+    k3: float = _spec(2.0, lo=0.0, hi=1e5, lo_open=True, unit="V/A",
                       doc="electrical: k_3s1 of eq. (20), current-error feedback")
-    ks3: float = _spec(2.0, lo=0.0, hi=1e5, unit="V/A", doc="electrical: robust gain k_3s2")
-    gamma_d3: float = _spec(2e4, lo=0.0, hi=1e9, unit="V/A/s", doc="electrical: fast adaptation rate, eq. (21)")
+    ks3: float = _spec(1.0, lo=0.0, hi=1e5, unit="V/A", doc="electrical: robust gain k_3s2")
+    gamma_d3: float = _spec(3e3, lo=0.0, hi=1e9, unit="V/A/s", doc="electrical: fast adaptation rate, eq. (21)")
     dc3_max: float = _spec(20.0, lo=0.0, hi=1e5, unit="V", doc="electrical: bound d_c3M of eq. (21)")
     darc_gamma_electrical: tuple[float, ...] = _spec((1e-6, 20.0, 100.0),
                                                      doc="DARC, electrical: rates of L, R, Ke")
@@ -506,6 +509,9 @@ def check_consistency(s: Session) -> None:
                           f"gain, Assumption 1), got {lows[0]:g}")
     if s.motor.model == "electrical":
         _check_electrical(s)
+        if c.kind == "pid":
+            raise ConfigError("controller.kind: pid drives a force, not a voltage; with "
+                              "motor.model electrical choose diarc, iarc or darc")
     e = c.estimator
     if not e.rho1 < e.rho0 < e.rho_max:
         raise ConfigError(f"controller.estimator: need rho1 < rho0 < rho_max (eq. 42-44), got "

@@ -5,6 +5,7 @@ from __future__ import annotations
 from motor_twin.config import gamma_matrix
 from motor_twin.control.darc import DARC
 from motor_twin.control.diarc import DIARC, IARC
+from motor_twin.control.general.build import build_general
 from motor_twin.control.estimator import GradientEstimator, LeastSquaresEstimator
 from motor_twin.control.pid import PID
 from motor_twin.friction import smooth_sign
@@ -28,6 +29,11 @@ def build_controller(session, trajectory, kind: str | None = None):
     """The controller of ``session`` (or of ``kind``), tracking ``trajectory``."""
     c = session.controller
     kind = kind or c.kind
+    if session.motor.model == "electrical" or (c.design == "general" and kind != "pid"):
+        if kind == "pid":
+            raise ValueError("controller.kind: pid drives a force, not a voltage; with "
+                             "motor.model electrical choose diarc, iarc or darc")
+        return build_general(session, trajectory, kind)
     ts = session.period_s
     limit = session.motor.force_limit
     # The controller's friction shape is its model of Sf; here it is told the motor's.

@@ -15,6 +15,7 @@ from drivers.direct import DirectDrive
 from motor_twin.control.registry import build_controller
 from motor_twin.control.robust import theorem1_report
 from motor_twin.control.trajectory import build_trajectory
+from motor_twin.plant.electrical import ElectricalMotor
 from motor_twin.plant.motor import LinearMotor
 from motor_twin.runtime.progress import Progress
 from motor_twin.telemetry.report import assemble_report
@@ -31,6 +32,12 @@ class RunResult:
 def session_cycles(session, trajectory) -> int:
     duration = session.duration_s if session.duration_s is not None else trajectory.duration_s
     return max(1, int(round(duration * session.rate_hz)))
+
+
+def build_plant(session):
+    """The twin of ``motor.model``: rigid (force input) or electrical (voltage input)."""
+    cls = ElectricalMotor if session.motor.model == "electrical" else LinearMotor
+    return cls(session.motor, session.encoder, session.period_s, session.seed)
 
 
 def default_trajectory(session):
@@ -56,7 +63,7 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
     ts = session.period_s
     n = session_cycles(session, trajectory)
     if drive is None:
-        plant = plant or LinearMotor(session.motor, session.encoder, ts, session.seed)
+        plant = plant or build_plant(session)
         drive = DirectDrive(plant, ts)
     rec = Recorder(n, ctrl.parameter_names, covariance=_covariance_of(ctrl))
     nan_truth = [float("nan")] * len(ctrl.parameter_names)
@@ -110,10 +117,11 @@ def _covariance_of(ctrl):
 
 def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive: Drive | None = None) -> dict:
     t = rec.view("t_s")
-    lo, hi = session.controller.bounds.as_lists()
+    lo, hi = session.controller.bounds.as_lists(ctrl.parameter_names)
     has_params = bool(ctrl.parameter_names) and rec.count > 0
     robust = None
-    if ctrl.kind in ("diarc", "iarc", "darc"):
+    # The n = 2 report of control.robust; the n = 3 bound is control.general.robust.theorem1.
+    if ctrl.kind in ("diarc", "iarc", "darc") and session.motor.model != "electrical":
         robust = theorem1_report(session, trajectory, t, rec.view("z1_m"), rec.view("z2_m_s"),
                                  fast_term=ctrl.kind == "diarc")
     return assemble_report(

@@ -59,6 +59,8 @@ class GeneralDIARC(Controller):
         if estimator is not None:
             self.theta = estimator.theta            # shared list, updated in place
             self.regressor = GeneralRegressor(compiled, period_s, filter_hz)
+            if hasattr(estimator, "set_supports"):
+                estimator.set_supports(self.regressor.supports)
         self._u_hist = [0.0, 0.0]                   # commands of steps k-1, k-2
         self._t_prev = 0.0
 

@@ -43,7 +43,11 @@ class GeneralRegressor:
         self._sensor = [c.sensor for c in sys_.channels]
         self._gate = (sys_.gate_state - 1) if sys_.gate_state else None
         self._c = 1.0 - math.exp(-2.0 * math.pi * filter_hz * period_s)
+        # Columns of F that can be non-zero; the others are skipped everywhere.
+        self.supports = [[j for j, f in enumerate(row) if f != 0] for row in d.residual_F]
+        self._live = [r * self._p + j for r, sup in enumerate(self.supports) for j in sup]
         nch = self._rows * self._p + self._rows + 1          # F, y, gate state
+        self._live += list(range(self._rows * self._p, nch))
         self._s1 = [0.0] * nch
         self._s2 = [0.0] * nch
         self._hist = [[0.0, 0.0] for _ in range(self._n)]    # s_{k-1}, s_{k-2} per sampled state
@@ -78,11 +82,11 @@ class GeneralRegressor:
             raw.append(val[self._gate] if self._gate is not None else 1.0)
             c, s1_, s2_ = self._c, self._s1, self._s2
             if self._count == 3:              # start the filters at rest on the first value
-                for i, r in enumerate(raw):
-                    s1_[i] = s2_[i] = r
+                for i in self._live:
+                    s1_[i] = s2_[i] = raw[i]
             else:
-                for i, r in enumerate(raw):
-                    s1_[i] += c * (r - s1_[i])
+                for i in self._live:
+                    s1_[i] += c * (raw[i] - s1_[i])
                     s2_[i] += c * (s1_[i] - s2_[i])
             p = self._p
             for r in range(self._rows):
@@ -113,8 +117,13 @@ class _Estimator:
         self._exc_c = min(1.0, period_s / 0.2)
 
     def _errors(self, reg):
-        th, p = self.theta, self.p
-        e = [sum(row[j] * th[j] for j in range(p)) - yr for row, yr in zip(reg.F, reg.y)]
+        th = self.theta
+        e = []
+        for row, yr, sup in zip(reg.F, reg.y, reg.supports):
+            acc = 0.0
+            for j in sup:
+                acc += row[j] * th[j]
+            e.append(acc - yr)
         self.eps_rows = e
         self.eps = e[0] if e else 0.0
         return e
@@ -126,7 +135,11 @@ class _Estimator:
 
 
 def _fro2(F):
-    return sum(v * v for row in F for v in row)
+    acc = 0.0
+    for row in F:
+        for v in row:
+            acc += v * v
+    return acc
 
 
 class GeneralLeastSquares(_Estimator):
@@ -153,7 +166,23 @@ class GeneralLeastSquares(_Estimator):
         self.frozen = False
 
     def trace(self) -> float:
-        return sum(self.gamma[i][i] for i in range(self.p))
+        g, acc = self.gamma, 0.0
+        for i in range(self.p):
+            acc += g[i][i]
+        return acc
+
+    def set_supports(self, supports) -> None:
+        """Columns where each row of F can be non-zero (from the derivation).
+
+        When the rows touch disjoint parameter sets (the motor: mechanical row, electrical
+        row) a diagonal Gamma stays block diagonal under (42) -- g_r = Gamma phi_r lives in
+        row r's block -- so only those blocks are computed; the result is the same numbers.
+        """
+        flat = [j for sup in supports for j in sup]
+        if len(flat) == len(set(flat)):
+            self._blocks = [list(sup) for sup in supports]
+
+    _blocks = None
 
     def update(self, reg) -> None:
         eps = self._errors(reg)
@@ -161,27 +190,49 @@ class GeneralLeastSquares(_Estimator):
         if not self._monitor(reg, fro2):
             return
         dt, g, p = self.dt, self.gamma, self.p
-        gphis = [[sum(g[i][j] * phi[j] for j in range(p)) for i in range(p)] for phi in reg.F]
-        tr = sum(sum(phi[i] * gp[i] for i in range(p)) for phi, gp in zip(reg.F, gphis))
+        full = list(range(p))
+        blocks = self._blocks or [full] * len(reg.F)
+        gphis = []                                             # (block, Gamma phi_r on it)
+        tr = 0.0
+        for phi, blk in zip(reg.F, blocks):
+            outer = blk if self._blocks else full
+            gp = []
+            for i in outer:
+                gi = g[i]
+                acc = 0.0
+                for j in blk:
+                    acc += gi[j] * phi[j]
+                gp.append(acc)
+            for a, i in zip(gp, outer):
+                tr += phi[i] * a
+            gphis.append((outer, gp))
         norm = 1.0 + dt * tr                                   # 1 + nu tr(Omega' Gamma Omega)
         zeta = [0.0] * p                                       # Gamma tau, tau of (43)
-        for gp, e in zip(gphis, eps):
+        for (outer, gp), e in zip(gphis, eps):
             s = -e / norm
-            for i in range(p):
-                zeta[i] += gp[i] * s
+            for a, i in zip(gp, outer):
+                zeta[i] += a * s
         self.rate_limited, _ = adapt_step(self.theta, zeta, g, self.lo, self.hi, self.rate_limit, dt)  # (5)
         grow = 1.0 + self.alpha * dt
         self.frozen = self.trace() * grow > self.rho_max or self.rate_limited                    # (44)
         if self.frozen:
             return
         k = dt / norm
-        for i in range(p):
-            row = g[i]
-            for j in range(p):
-                acc = row[j]
-                for gp in gphis:
-                    acc -= k * gp[i] * gp[j]
-                row[j] = grow * acc                                                            # (42)
+        if self._blocks:
+            for outer, gp in gphis:
+                for a, i in zip(gp, outer):
+                    row = g[i]
+                    ka = k * a
+                    for b, j in zip(gp, outer):
+                        row[j] = grow * (row[j] - ka * b)                                      # (42)
+        else:
+            for i in range(p):
+                row = g[i]
+                for j in range(p):
+                    acc = row[j]
+                    for _, gp in gphis:
+                        acc -= k * gp[i] * gp[j]
+                    row[j] = grow * acc                                                        # (42)
         self._trace_inv = (self._trace_inv + dt * fro2) / grow
         if 1.0 / self._trace_inv <= self.rho1:                 # covariance resetting at t_r
             for i in range(p):
@@ -204,7 +255,10 @@ class GeneralGradient(_Estimator):
         self.resets = 0
 
     def trace(self) -> float:
-        return sum(self.gamma[i][i] for i in range(self.p))
+        g, acc = self.gamma, 0.0
+        for i in range(self.p):
+            acc += g[i][i]
+        return acc
 
     def update(self, reg) -> None:
         eps = self._errors(reg)
