@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,12 +18,12 @@ from motor_twin.control.general.robust import theorem1
 from motor_twin.control.projection import adapt_step
 from motor_twin.runtime.session import build_plant, default_trajectory, run_session
 
-ELECTRICAL = ["motor.model=electrical"]
+CONFIG = str(Path(__file__).resolve().parents[1] / "configs" / "electrical.yaml")
 
 
 @pytest.fixture(scope="module")
 def diarc_run():
-    return run_session(load_session("configs/electrical.yaml"), "diarc")
+    return run_session(load_session(CONFIG), "diarc")
 
 
 def test_n3_closed_loop_tracks(diarc_run):
@@ -34,7 +35,7 @@ def test_n3_closed_loop_tracks(diarc_run):
 
 def test_n3_estimates_of_physical_parameters_converge(diarc_run):
     p = diarc_run.report["parameters"]
-    theta0 = load_session("configs/electrical.yaml").controller.initial
+    theta0 = load_session(CONFIG).controller.initial
     names = p["names"]
     assert names[-3:] == ["inductance", "resistance", "back_emf"]
     for name, true, err in zip(names, p["true"], p["error_pct"]):
@@ -46,7 +47,7 @@ def test_n3_estimates_of_physical_parameters_converge(diarc_run):
 
 def test_n3_estimates_keep_lemma1_bounds_and_rate(diarc_run):
     rec = diarc_run.recorder
-    s = load_session("configs/electrical.yaml")
+    s = load_session(CONFIG)
     lo, hi = s.controller.bounds.as_lists(parameter_names(s))
     th = rec.theta()
     assert (th >= np.array(lo) - 1e-12).all() and (th <= np.array(hi) + 1e-12).all()   # P1
@@ -69,7 +70,7 @@ def _run_with_z(session, cycles):
 
 def test_n3_tracking_error_within_theorem1_bound_under_uncertain_nonlinearities():
     ripple_N, step_N = 2.5, 15.0
-    s = load_session("configs/electrical.yaml", [
+    s = load_session(CONFIG, [
         f"motor.ripple.amplitude={ripple_N}",
         f"motor.disturbances=[{{kind: step, at_s: 1.0, value: {step_N}}}]"])
     k, ks, gd, dm = gains(s)
@@ -89,7 +90,7 @@ def test_n3_tracking_error_within_theorem1_bound_under_uncertain_nonlinearities(
 
 
 def test_condition_28_fails_for_a_too_weak_current_loop():
-    s = load_session("configs/electrical.yaml", ["controller.k3=0.01"])
+    s = load_session(CONFIG, ["controller.k3=0.01"])
     k, ks, gd, dm = gains(s)
     names = parameter_names(s)
     lo, hi = s.controller.bounds.as_lists(names)
@@ -121,7 +122,7 @@ def test_lemma1_P1_P3_for_the_vector_law(case):
 
 
 def test_compare_runs_on_the_electrical_motor(capsys):
-    assert main(["compare", "configs/electrical.yaml", "--controllers", "diarc,iarc,darc",
+    assert main(["compare", CONFIG, "--controllers", "diarc,iarc,darc",
                  "--set", "trajectory.cycles=1"]) == 0
     out = capsys.readouterr().out
     for kind in ("diarc", "iarc", "darc"):
