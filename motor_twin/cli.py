@@ -101,7 +101,7 @@ def _parse_controllers(text: str) -> list[str]:
 def format_table(reports: list[dict], labels: list[str] | None = None) -> str:
     labels = labels or [r["controller"] for r in reports]
     width = max([10] + [len(x) for x in labels])
-    head = (f"{'controller':<{width}} {'e_M um':>8} {'e_F um':>8} {'e_rms um':>9} {'u_rms N':>8} "
+    head = (f"{'controller':<{width}} {'e_M um':>8} {'e_F um':>8} {'e_rms um':>9} {'u_rms':>8} "
             f"{'c_u':>6}  parameter error % (final estimate)")
     lines = [head, "-" * len(head)]
     for r, label in zip(reports, labels):
