@@ -496,14 +496,7 @@ def check_consistency(s: Session) -> None:
     """Rules that tie several keys together (paper Assumption 1, positive definite Gamma...)."""
     c = s.controller
     lows, highs = c.bounds.as_lists()
-    for name, lo, hi, init, true in zip(PARAMETER_NAMES, lows, highs, c.initial.as_list(),
-                                        s.motor.true_parameters):
-        if not lo <= true <= hi:
-            raise ConfigError(f"controller.bounds.{name}: [{lo:g}, {hi:g}] does not contain the "
-                              f"nominal motor.{name} {true:g} (paper Assumption 1)")
-        if not lo <= init <= hi:
-            raise ConfigError(f"controller.initial.{name}: {init:g} lies outside "
-                              f"controller.bounds.{name} [{lo:g}, {hi:g}]")
+    _check_parameter_box(PARAMETER_NAMES, lows, highs, c.initial.as_list(), s.motor.true_parameters)
     if lows[0] <= 0:
         raise ConfigError(f"controller.bounds.mass: lower bound must be > 0 (a known-sign input "
                           f"gain, Assumption 1), got {lows[0]:g}")
@@ -536,12 +529,9 @@ def check_consistency(s: Session) -> None:
     parse_rerun_modes(s.telemetry.rerun, "telemetry.rerun")
 
 
-def _check_electrical(s: Session) -> None:
-    """Assumption 1 for L, R, Ke, and a drive able to push its rated current."""
-    c, m = s.controller, s.motor
-    lows, highs = c.bounds.as_lists(ELECTRICAL_NAMES)
-    for name, lo, hi, init, true in zip(ELECTRICAL_NAMES, lows, highs,
-                                        c.initial.as_list(ELECTRICAL_NAMES), m.true_electrical):
+def _check_parameter_box(names, lows, highs, initials, nominals) -> None:
+    """Assumption 1: each bound is an interval holding the nominal value and the initial estimate."""
+    for name, lo, hi, init, true in zip(names, lows, highs, initials, nominals):
         if not lo < hi:
             raise ConfigError(f"controller.bounds.{name}: expected [min, max] with min < max, got [{lo:g}, {hi:g}]")
         if not lo <= true <= hi:
@@ -550,6 +540,14 @@ def _check_electrical(s: Session) -> None:
         if not lo <= init <= hi:
             raise ConfigError(f"controller.initial.{name}: {init:g} lies outside "
                               f"controller.bounds.{name} [{lo:g}, {hi:g}]")
+
+
+def _check_electrical(s: Session) -> None:
+    """Assumption 1 for L, R, Ke, and a drive able to push its rated current."""
+    c, m = s.controller, s.motor
+    lows, highs = c.bounds.as_lists(ELECTRICAL_NAMES)
+    _check_parameter_box(ELECTRICAL_NAMES, lows, highs, c.initial.as_list(ELECTRICAL_NAMES),
+                         m.true_electrical)
     if lows[0] <= 0:
         raise ConfigError(f"controller.bounds.inductance: lower bound must be > 0 (a known-sign "
                           f"gain of the current channel, Assumption 1), got {lows[0]:g}")
