@@ -14,6 +14,7 @@ from drivers.direct import DirectDrive
 from motor_twin.cli import main
 from motor_twin.config import load_session
 from motor_twin.control.general.build import build_general, compiled_design, gains, parameter_names
+from motor_twin.control.general.estimator import GeneralRegressor
 from motor_twin.control.general.robust import theorem1
 from motor_twin.control.projection import adapt_step
 from motor_twin.runtime.session import build_plant, default_trajectory, run_session
@@ -42,7 +43,41 @@ def test_n3_estimates_of_physical_parameters_converge(diarc_run):
         start = abs(getattr(theta0, name) - true) / (abs(true) or 1.0) * 100
         if name != "offset":
             assert start > 10.0, f"{name} started close to the truth: the test would prove nothing"
-        assert err < 3.0, f"{name}: final error {err:.2f} %"
+        # 0.2 %: what the Hermite quadrature of the current achieves (worst 0.07 %, Coulomb);
+        # with the current's samples alone (trapezoids) inductance ended 1.0 % off, mass 0.5 %.
+        assert err < 0.2, f"{name}: final error {err:.3f} %"
+
+
+def test_n3_regressor_rows_are_exact_for_the_twin_data():
+    """Batch LS of the filtered rows, fed the true theta for the quadrature, on noise-free
+    sensors: any bias left is the discrete relation's, not the estimator's or the sensors'."""
+    s = load_session(CONFIG, ["motor.current_resolution=0", "encoder.resolution=1e-9"])
+    ctrl = build_general(s, default_trajectory(s), "diarc")
+    reg = GeneralRegressor(ctrl.compiled, s.period_s, s.controller.estimator.filter_hz)
+    drive = DirectDrive(build_plant(s), s.period_s)
+    truth = list(s.motor.true_parameters) + list(s.motor.true_electrical)
+    rows, ys = [[], []], [[], []]
+    for k in range(6000):
+        t = k * s.period_s
+        x, f = drive.read(t)
+        applied_V = ctrl._u_hist[1]             # the voltage held over [t_{k-1}, t_k)
+        drive.write(ctrl.step(t, x, f))
+        reg.update([x, None, f / s.motor.force_constant], applied_V, t - s.period_s, truth)
+        if reg.ready and reg.speed > s.controller.estimator.min_speed:
+            for r in range(2):
+                rows[r].append(reg.F[r])
+                ys[r].append(reg.y[r])
+    names = parameter_names(s)
+    errors = {}
+    for r, sup in enumerate(reg.supports):
+        fit = np.linalg.lstsq(np.array(rows[r])[:, sup], np.array(ys[r]), rcond=None)[0]
+        for j, v in zip(sup, fit):
+            errors[names[j]] = abs(v - truth[j]) / abs(truth[j]) * 100
+    # Trapezoids on the current gave mass 0.48 %, inductance 2.9 %, resistance 0.42 %.
+    for name in ("mass", "inductance", "resistance", "back_emf", "offset"):
+        assert errors[name] < 0.01, errors
+    # Sf of the mean velocity is the mean of Sf only to second order (0.05 %, 0.09 %).
+    assert errors["viscous"] < 0.15 and errors["coulomb"] < 0.15, errors
 
 
 def test_n3_estimates_keep_lemma1_bounds_and_rate(diarc_run):

@@ -114,7 +114,7 @@ class GeneralDIARC(Controller):
         if est is None:
             return
         reg = self.regressor
-        reg.update(samples, self._applied_input(force_actual_N), t - self.dt)
+        reg.update(samples, self._applied_input(force_actual_N), t - self.dt, self.theta)
         est.update(reg)
         self.eps = est.eps
         self.adapting = est.adapting

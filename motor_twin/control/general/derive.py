@@ -65,6 +65,7 @@ class Derivation:
     residual_F: list   # estimator: F rows (channels with unknowns) x p
     residual_y: list   # estimator: known part of each row
     rows: list         # channel index of each estimator row
+    rates: list        # model x_i' = (b_i x_{i+1} + f0_i + phi_i' theta) / m_i at the true states
     seconds: float
 
 
@@ -116,17 +117,18 @@ def derive(system: System, compensation: str = "desired") -> Derivation:
     # Estimator of section 3.3 in force form: r_i = m_i x_i' - b_i x_{i+1} - f0_i - phi_i' theta = 0
     # with the true states; F = dr/dtheta (eq. 33), y = -r(theta = 0) (eq. 32, known part).
     xd_sym = [sp.Symbol(f"dot_{s.name}", real=True) for s in x]
-    F, y, rows = [], [], []
+    F, y, rows, rates = [], [], [], []
     for i, ch in enumerate(ps.channels):
         nxt = x[i + 1] if i + 1 < n else ps.u
         r = ch.inertia * xd_sym[i] - ch.gain * nxt - ch.rest
+        rates.append((ch.gain * nxt + ch.rest) / ch.inertia)
         Fi = [sp.expand(sp.diff(r, p)) for p in th]
         if all(f == 0 for f in Fi):
             continue                                     # channel without unknowns: no row
         F.append(Fi)
         y.append(sp.expand(-r.subs({p: 0 for p in th})))
         rows.append(i)
-    return Derivation(ps, x, th, dc, yd, k, ks, z, alpha, x_des[:n], w, F, y, rows,
+    return Derivation(ps, x, th, dc, yd, k, ks, z, alpha, x_des[:n], w, F, y, rows, rates,
                       time.perf_counter() - t0)
 
 
@@ -143,6 +145,8 @@ class CompiledDesign:
     desired(theta, yd_0..yd_n, t) -> [x_1d..x_nd]
     regressor(x_1..x_n, xdot_1..xdot_n, u, t) -> [F row-major (rows x p)..., y rows...]
     law_w(...) -> [u, z_1..z_n, w (n x p row-major)...] for the direct design.
+    rates(x_1..x_n, theta, u, t) -> [x_1'..x_n'] of the model, for the estimator's
+        within-sample quadrature of sampled states (estimator.py).
     """
     derivation: Derivation
     law: object
@@ -150,6 +154,7 @@ class CompiledDesign:
     regressor: object
     law_w: object
     weights: object      # (x..., theta..., yd..., t) -> w only
+    rates: object
     seconds: float       # compile time (the derivation time is derivation.seconds)
 
 
@@ -165,9 +170,10 @@ def compile_design(d: Derivation, k_is1, k_is2, with_direct: bool = True) -> Com
     xd_sym = [sp.Symbol(f"dot_{s.name}", real=True) for s in d.x]
     flat_F = [f for row in d.residual_F for f in row]
     regressor = lambdify([*d.x, *xd_sym, ps.u, ps.t], [*flat_F, *d.residual_y], ns)
+    rates = lambdify([*d.x, *d.theta, ps.u, ps.t], d.rates, ns)
     law_w = weights = None
     if with_direct:
         flat_w = [wij for wi in d.w for wij in wi]
         law_w = lambdify(law_args, [d.alpha[-1], *d.z, *flat_w], ns)
         weights = lambdify([*d.x, *d.theta, *d.yd, ps.t], flat_w, ns)
-    return CompiledDesign(d, law, desired, regressor, law_w, weights, time.perf_counter() - t0)
+    return CompiledDesign(d, law, desired, regressor, law_w, weights, rates, time.perf_counter() - t0)

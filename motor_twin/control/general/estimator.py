@@ -11,15 +11,36 @@ low-passes, i.e. A = -a I twice), so F_f' theta_b = y_f holds between filtered s
 
     eps_i = F_f,i' theta_hat - y_f,i                                   (39), (40)
 
-Derivatives are never formed by continuous formulas (trap 2): every signal is aligned on
-t_{k-1}. A sampled state s (encoder position, reported current) gives s_{k-1} and the
-central difference (s_k - s_{k-2}) / 2Ts; a state obtained by difference of the previous
-one (velocity) gives that central difference and the second difference
-(x_k - 2 x_{k-1} + x_{k-2}) / Ts^2, which for a rigid body under piecewise-constant force
-equals the mean of the two applied forces over M exactly. The input u at t_{k-1} is the
-mean of the inputs actually applied over [t_{k-2}, t_{k-1}) and [t_{k-1}, t_k) (trap 3).
-For the rigid motor this is exactly what control/estimator.py's MotorRegressor does, to
-round-off (tests/test_general.py).
+Derivatives are never formed by continuous formulas (trap 2). Each row is a weighted mean
+of its channel equation over [t_{k-2}, t_k] (centred on t_{k-1}), with the weight that
+makes the derivative term exact for the data:
+
+  * a ``difference`` channel (velocity from positions): the hat weight
+    (Ts - |t - t_{k-1}|) / Ts^2, since (x_k - 2 x_{k-1} + x_{k-2}) / Ts^2 is exactly the
+    hat mean of x''. Held inputs: the mean of the two applied over [t_{k-2}, t_{k-1}) and
+    [t_{k-1}, t_k) (trap 3). This is control/estimator.py's MotorRegressor, to round-off.
+  * a sampled channel (encoder, reported current): the uniform weight 1 / 2Ts, since
+    (s_k - s_{k-2}) / 2Ts is exactly the mean of s'. Held inputs: the same two-input mean;
+    the velocity: (x_k - x_{k-2}) / 2Ts, its exact mean.
+
+What is left is the mean of a *sampled state* inside a row (the current in R i, and in
+Kf i of the force row). It is not piecewise linear between samples: under a held voltage
+it relaxes with L/R, comparable to Ts, so any rule on the samples alone is biased by
+O((Ts R/L)^2) -- 2 % on L with trapezoids (about 0.5 % on M and R through the coupling),
+the bias this replaces. The state is smooth inside each sample (the input is held), so
+Hermite quadrature per interval with the one-sided model rates s'(t+), s'(t-) is exact for
+cubics (error O(Ts^4)):
+
+    uniform, one interval:  int s = Ts (s0 + s1) / 2 + Ts^2 (s0' - s1') / 12
+    hat, one interval:      int (1 - t/Ts) s = Ts (7 s0 + 3 s1) / 20 + Ts^2 (s0' / 20 - s1' / 30)
+
+The rates come from the declared model at the current estimates (compiled ``rates``);
+an error in theta_hat enters only through the Ts^2 correction (about 3 % of it), so the
+estimates converge to the fixed point theta_hat = theta. Velocity at the nodes: the central
+difference at t_{k-1}, +/- Ts times the second difference at t_k, t_{k-2} (inside the
+correction, so its error is O(Ts^3)). The regressor is affine in the current, so the mean
+of the regressor is the regressor of the mean; for a state entering non-linearly the rule
+is second order only.
 """
 
 from __future__ import annotations
@@ -36,6 +57,7 @@ class GeneralRegressor:
         d = compiled.derivation
         sys_ = d.parsed.system
         self._fn = compiled.regressor
+        self._rates = compiled.rates
         self._ts = period_s
         self._n = sys_.n
         self._p = len(d.theta)
@@ -43,6 +65,13 @@ class GeneralRegressor:
         self._sensor = [c.sensor for c in sys_.channels]
         self._gate = (sys_.gate_state - 1) if sys_.gate_state else None
         self._c = 1.0 - math.exp(-2.0 * math.pi * filter_hz * period_s)
+        # The weight of each row (see the module docstring): hat for a differenced channel.
+        self._hat_row = [sys_.channels[i].sensor == "difference" for i in d.rows]
+        # Sampled states that enter a row: only they need the within-sample quadrature.
+        used = set().union(*(e.free_symbols for e in (*(f for r in d.residual_F for f in r),
+                                                      *d.residual_y)))
+        self._quadrature = [j for j, xs in enumerate(d.x)
+                            if self._sensor[j] != "difference" and xs in used]
         # Columns of F that can be non-zero; the others are skipped everywhere.
         self.supports = [[j for j, f in enumerate(row) if f != 0] for row in d.residual_F]
         self._live = [r * self._p + j for r, sup in enumerate(self.supports) for j in sup]
@@ -61,24 +90,58 @@ class GeneralRegressor:
     def ready(self) -> bool:
         return self._count >= 3
 
-    def update(self, samples, u_prev: float, t_prev: float) -> None:
-        """samples[j] = value of sampled state j at t_k (None for difference states);
-        u_prev = input applied over [t_{k-1}, t_k); t_prev = t_{k-1}."""
+    def _means(self, samples, u_prev, t_prev, theta):
+        """Hat and uniform means over [t_{k-2}, t_k] of every state, and the derivatives."""
         ts, n = self._ts, self._n
+        val, der, hat = [0.0] * n, [0.0] * n, [0.0] * n       # val: uniform mean
+        acc = 0.0
+        for j in range(n):
+            if self._sensor[j] == "difference":
+                s0, (s1, s2) = samples[j - 1], self._hist[j - 1]
+                val[j] = hat[j] = (s0 - s2) / (2.0 * ts)
+                acc = (s0 - 2.0 * s1 + s2) / (ts * ts)
+                der[j] = acc
+            else:
+                s0, (s1, s2) = samples[j], self._hist[j]
+                val[j] = 0.25 * (s2 + 2.0 * s1 + s0)           # trapezoids, corrected below
+                hat[j] = 0.7 * s1 + 0.15 * (s0 + s2)
+                der[j] = (s0 - s2) / (2.0 * ts)
+        if self._quadrature:
+            # Node states: sampled exactly; a differenced state from its central value.
+            mid = [self._hist[j][0] if samples[j] is not None else val[j] for j in range(n)]
+            ahead = [samples[j] if samples[j] is not None else val[j] + ts * der[j] for j in range(n)]
+            back = [self._hist[j][1] if samples[j] is not None else val[j] - ts * der[j] for j in range(n)]
+            u_left, u_right = self._u1, u_prev                # held over the two intervals
+            left0 = self._rates(*back, *theta, u_left, t_prev - ts)     # s'(t_{k-2}+)
+            left1 = self._rates(*mid, *theta, u_left, t_prev)           # s'(t_{k-1}-)
+            right0 = self._rates(*mid, *theta, u_right, t_prev)         # s'(t_{k-1}+)
+            right1 = self._rates(*ahead, *theta, u_right, t_prev + ts)  # s'(t_k-)
+            for j in self._quadrature:
+                val[j] += ts / 24.0 * (left0[j] - left1[j] + right0[j] - right1[j])
+                hat[j] += ts * ((left0[j] - right1[j]) / 30.0 + (right0[j] - left1[j]) / 20.0)
+        return val, der, hat
+
+    def update(self, samples, u_prev: float, t_prev: float, theta) -> None:
+        """samples[j] = value of sampled state j at t_k (None for difference states);
+        u_prev = input applied over [t_{k-1}, t_k); t_prev = t_{k-1}; theta = theta_hat."""
         self._count += 1
         if self._count >= 3:
-            val, der = [0.0] * n, [0.0] * n
-            for j in range(n):
-                if self._sensor[j] == "difference":
-                    s0, (s1, s2) = samples[j - 1], self._hist[j - 1]
-                    val[j] = (s0 - s2) / (2.0 * ts)
-                    der[j] = (s0 - 2.0 * s1 + s2) / (ts * ts)
-                else:
-                    s0, (s1, s2) = samples[j], self._hist[j]
-                    val[j] = s1
-                    der[j] = (s0 - s2) / (2.0 * ts)
+            val, der, hat = self._means(samples, u_prev, t_prev, theta)
             u = 0.5 * (self._u1 + u_prev)
-            raw = self._fn(*val, *der, u, t_prev)
+            # Evaluate the compiled rows once per weight in use (the rigid motor: hat only).
+            raw_hat = self._fn(*hat, *der, u, t_prev) if any(self._hat_row) else None
+            raw_uni = None if raw_hat is not None and all(self._hat_row) else self._fn(*val, *der, u, t_prev)
+            if raw_hat is None:
+                raw = raw_uni
+            elif raw_uni is None:
+                raw = raw_hat
+            else:                                             # each row from its own weight
+                p, off = self._p, self._rows * self._p
+                raw = raw_uni
+                for r, is_hat in enumerate(self._hat_row):
+                    if is_hat:
+                        raw[r * p:(r + 1) * p] = raw_hat[r * p:(r + 1) * p]
+                        raw[off + r] = raw_hat[off + r]
             raw.append(val[self._gate] if self._gate is not None else 1.0)
             c, s1_, s2_ = self._c, self._s1, self._s2
             if self._count == 3:              # start the filters at rest on the first value
@@ -94,7 +157,7 @@ class GeneralRegressor:
             off = self._rows * p
             self.y = s2_[off:off + self._rows]
             self.speed = abs(s2_[-1])
-        for j in range(n):
+        for j in range(self._n):
             if samples[j] is not None:
                 h = self._hist[j]
                 h[1], h[0] = h[0], samples[j]
