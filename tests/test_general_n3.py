@@ -15,7 +15,7 @@ from motor_twin.cli import main
 from motor_twin.config import load_session
 from motor_twin.control.general.build import build_general, compiled_design, gains, parameter_names
 from motor_twin.control.general.estimator import GeneralRegressor
-from motor_twin.control.general.robust import theorem1
+from motor_twin.control.robust import theorem1
 from motor_twin.control.projection import adapt_step
 from motor_twin.runtime.session import build_plant, default_trajectory, run_session
 
@@ -132,6 +132,23 @@ def test_condition_28_fails_for_a_too_weak_current_loop():
     truth = list(s.motor.true_parameters) + list(s.motor.true_electrical)
     traj = default_trajectory(s)
     assert theorem1(compiled_design(s), truth, lo, hi, k, ks, gd, dm, [0, 0, 0], traj, 1.0).lambda_v <= 0
+
+
+def test_every_electrical_arc_report_carries_theorem1():
+    s = load_session(CONFIG, ["trajectory.cycles=1"])
+    robust = {kind: run_session(s, kind).report["robust"] for kind in ("diarc", "iarc", "darc")}
+    for kind, r in robust.items():
+        assert r["lambda_v_1_s"] > 0 and r["within_bound"], (kind, r)
+        assert r["z1_max_m"] < r["z1_bound_m"], (kind, r)
+    # Only DIARC has the fast terms: its h counts their bounds d_ciM of (21), IARC's does not.
+    extra = [a - b for a, b in zip(robust["diarc"]["h_max"], robust["iarc"]["h_max"])]
+    assert extra == pytest.approx([0.0, s.controller.dc_max, s.controller.dc3_max])
+
+
+def test_electrical_report_says_when_condition_28_fails():
+    robust = run_session(load_session(CONFIG, ["controller.k3=0.01", "duration_s=0.05"]),
+                         "diarc").report["robust"]
+    assert robust["lambda_v_1_s"] <= 0 and not robust["within_bound"]
 
 
 @settings(max_examples=200, deadline=None)

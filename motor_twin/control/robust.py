@@ -1,6 +1,14 @@
-"""The robust performance condition (13)/(22) and the bound (29) of Theorem 1, for the motor.
+"""The robust performance condition (13)/(22) and the bound of Theorem 1: the one module.
 
-With the force-form error dynamics of the ARC designs,
+Every ARC report carries a ``robust`` section computed here (``theorem1_report``). Two
+methods, chosen by the order of the design:
+
+* n = 2, the rigid motor (hand-written or derived law: the same law) -- a run-time bound
+  from the recorded signals, below;
+* any n, here the electrical motor (n = 3) -- the a priori bound (28)-(29) from the
+  compiled design (``theorem1``), checked on the recorded errors.
+
+n = 2. With the force-form error dynamics of the ARC designs,
 
     M z2' = -(k2 + ks2) z2 + w,    |w| <= h,
     w = -phi_c' theta_tilde - dc_tilde + Delta*   (parameter, fast-term and model errors)
@@ -24,6 +32,7 @@ are not in it, so the check is meaningful only where the bound is not tight.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -64,7 +73,14 @@ def lumped_uncertainty_N(session, trajectory, t: np.ndarray, z1: np.ndarray, z2:
 
 
 def theorem1_report(session, trajectory, t, z1, z2, fast_term: bool) -> dict:
-    """The attenuation bought by k_s2 and the resulting bounds, next to what was measured."""
+    """The Theorem 1 section of a report: the bound, next to what was measured."""
+    if session.motor.model == "electrical":
+        return _order_n_report(session, trajectory, t, z1, z2, fast_term)
+    return _rigid_report(session, trajectory, t, z1, z2, fast_term)
+
+
+def _rigid_report(session, trajectory, t, z1, z2, fast_term: bool) -> dict:
+    """n = 2: the attenuation bought by k_s2 and the resulting bounds (run-time h)."""
     c = session.controller
     if c.ks2 <= 0 or len(t) == 0:
         return {}
@@ -86,4 +102,150 @@ def theorem1_report(session, trajectory, t, z1, z2, fast_term: bool) -> dict:
         "z1_max_m": float(np.max(np.abs(z1))),
         "within_bound": bool(np.all(np.abs(z2) <= z2_bound * (1 + 1e-9))
                              and np.all(np.abs(z1) <= z1_bound * (1 + 1e-9))),
+    }
+
+
+# ---- any n: the a priori bound (28)-(29) of a compiled design ----------------------------
+# Robust gains and the guaranteed bound of Theorem 1 for a compiled design.
+#
+# (22): on the operating range the lumped term of step i is bounded by h_i, and with a
+# constant k_is2, z_i [lumped - k_is2 z_i] <= h_i^2 / (4 k_is2) =: eps_ci (the attenuation
+# reported; as for the hand-written n = 2 law). h_i is bounded a priori from the
+# declaration: |w_i' theta_tilde| <= sum_j |w_ij| (theta_j,max - theta_j,min) (P1), plus
+# d_ciM (21), plus delta_i (Assumption 2), with w_i the derived regressor of theta_tilde,
+# evaluated along the desired trajectory (the operating range). Not counted: the
+# d alpha/d theta_hat theta_hat' terms (bounded by P3; small at the rates that occur) and the
+# desired-compensation difference phi(x) - phi(x_d), which is proportional to z and is left
+# to k_is1 -- so this is the continuous-time bound of the paper, checked on the twin.
+#
+# (28)-(29) in force form: V = 1/2 sum c_i m_i z_i^2 with weights c_i > 0 (c = 1 is the
+# paper's V_n; a weight on the current channel lets the coupling b_2 z_2 z_3 be dominated
+# with realistic gains). Then V' <= -|z|' Q |z| + sum c_i eps_ci, with
+# Q_ii = c_i k_is1 and Q_i,i+1 = -(c_i b_i + c_{i+1} m_{i+1} gamma_di / b_i) / 2 (the M_s of (28)),
+# so V' <= -lambda_v V + eps_v with lambda_v = 2 lambda_min(D^-1/2 Q D^-1/2), D = diag(c_i m_i),
+# and V(t) <= exp(-lambda_v t) V(0) + eps_v / lambda_v (1 - exp(-lambda_v t))     (29).
+
+
+@dataclass
+class Theorem1:
+    h: list            # lumped-term bound per channel
+    eps_c: list        # attenuation h^2 / (4 k_is2) per channel
+    weights: list      # c_i
+    inertia: list      # m_i used in V
+    lambda_v: float    # 1/s; <= 0 means (28) does not hold for these gains
+    eps_v: float
+
+    def bound_V(self, t_s: float, v0: float) -> float:
+        if self.lambda_v <= 0:
+            return math.inf
+        e = math.exp(-self.lambda_v * t_s)
+        return e * v0 + self.eps_v / self.lambda_v * (1.0 - e)
+
+    def V(self, z) -> float:
+        return 0.5 * sum(c * m * zi * zi for c, m, zi in zip(self.weights, self.inertia, z))
+
+
+def theorem1(compiled, theta_true, lo, hi, k_is1, k_is2, gamma_d, dc_max, delta, trajectory,
+             duration_s, sample_s=1e-3) -> Theorem1:
+    d = compiled.derivation
+    ps = d.parsed
+    n, p = ps.system.n, len(d.theta)
+    width = [h - l for l, h in zip(lo, hi)]
+    h = [0.0] * n
+    steps = max(2, int(duration_s / sample_s))
+    for s in range(steps):
+        t = s * sample_s
+        yd = list(trajectory.at(t))[: n + 1]
+        xd = compiled.desired(*theta_true, *yd, t)
+        w = compiled.weights(*xd, *theta_true, *yd, t)
+        for i in range(n):
+            acc = sum(abs(w[i * p + j]) * width[j] for j in range(p))
+            h[i] = max(h[i], acc)
+    h = [hi_ + dm + de for hi_, dm, de in zip(h, dc_max, delta)]
+    eps_c = []
+    for i in range(n):
+        if h[i] > 0 and k_is2[i] <= 0:
+            eps_c.append(math.inf)
+        else:
+            eps_c.append(h[i] * h[i] / (4.0 * k_is2[i]) if h[i] > 0 else 0.0)
+    subs = dict(zip(d.theta, theta_true))
+    subs.update(ps.constants)
+    m = [float(ch.inertia.subs(subs)) for ch in ps.channels]
+    b = [float(ch.gain.subs(subs)) for ch in ps.channels]
+    best = None
+    for logr in np.linspace(-4, 4, 161):          # weight of the last channel
+        c = [1.0] * n
+        if n >= 3:
+            c[-1] = 10.0 ** logr
+        q = np.diag([c[i] * k_is1[i] for i in range(n)])
+        for i in range(n - 1):
+            off = -0.5 * (c[i] * b[i] + c[i + 1] * m[i + 1] * gamma_d[i] / b[i])
+            q[i, i + 1] = q[i + 1, i] = off
+        dm = np.diag([1.0 / math.sqrt(c[i] * m[i]) for i in range(n)])
+        lam = 2.0 * float(np.linalg.eigvalsh(dm @ q @ dm).min())
+        eps_v = sum(ci * e for ci, e in zip(c, eps_c))
+        if best is None or lam > best.lambda_v:
+            best = Theorem1(h, eps_c, c, m, lam, eps_v)
+        if n < 3:
+            break
+    return best
+
+
+def _initial_errors(compiled, session, trajectory, theta0, z1_0, z2_0):
+    """z(0) of the derived law: the twin starts at rest with zero current, dc_hat = 0.
+
+    z1(0), z2(0) are recorded; z3 is not, so it is recomputed from the law's inputs at t = 0
+    exactly as controller.GeneralDIARC._states forms them (x_j = x_jd(t_p) + e_j).
+    """
+    from motor_twin.control.general.build import gains   # general.build imports the controllers
+
+    n = compiled.derivation.parsed.system.n
+    k = gains(session)[0]
+    preview_s = session.controller.preview_samples * session.period_s
+    yd_p = list(trajectory.at(preview_s))[: n + 1]
+    yd_0 = list(trajectory.at(0.0))[: n + 1]
+    xd_p = compiled.desired(*theta0, *yd_p, preview_s)
+    xd_0 = compiled.desired(*theta0, *yd_0, 0.0)
+    x = [xd_p[0] + z1_0, xd_p[1] + (z2_0 - k[0] * z1_0)]          # z2 = D[e1] + k1 z1
+    x += [xd_p[j] + (0.0 - xd_0[j]) for j in range(2, n)]          # reported states start at 0
+    return compiled.law(*x, *theta0, *([0.0] * n), *yd_p, preview_s)[1:1 + n]
+
+
+def _order_n_report(session, trajectory, t, z1, z2, fast_term: bool) -> dict:
+    """Any n (the electrical motor): (28)-(29) a priori, checked on the recorded z1, z2.
+
+    Only z1 and z2 are recorded, so the check is on their part of V, which V bounds from
+    above: c_1 m_1 z1^2 / 2 + c_2 m_2 z2^2 / 2 <= V(t) <= bound (29).
+    """
+    from motor_twin.control.general.build import compiled_design, gains, parameter_names
+
+    if len(t) == 0:
+        return {}
+    m, c = session.motor, session.controller
+    names = parameter_names(session)
+    k, ks, gd, dm = gains(session)
+    if not fast_term:                     # IARC, DARC: no dc_hat, so neither (21) nor its bound
+        gd, dm = [0.0] * len(gd), [0.0] * len(dm)
+    lo, hi = c.bounds.as_lists(names)
+    truth = list(m.true_parameters) + list(m.true_electrical)
+    compiled = compiled_design(session)
+    n = compiled.derivation.parsed.system.n
+    delta = [0.0, disturbance_bound_N(m)] + [0.0] * (n - 2)          # no voltage disturbance
+    th1 = theorem1(compiled, truth, lo, hi, k, ks, gd, dm, delta, trajectory, trajectory.duration_s)
+    # per channel, in the channel's force unit (N, V) and power unit (W, V^2/Ohm-like for i)
+    report = {"lambda_v_1_s": th1.lambda_v, "eps_v_W": th1.eps_v, "h_max": list(th1.h),
+              "eps_c": list(th1.eps_c), "weights": list(th1.weights),
+              "z2_max_m_s": float(np.max(np.abs(z2))), "z1_max_m": float(np.max(np.abs(z1)))}
+    if th1.lambda_v <= 0:                                             # (28) fails: no bound
+        return report | {"z1_bound_m": math.inf, "z2_bound_m_s": math.inf, "within_bound": False}
+    v0 = th1.V(_initial_errors(compiled, session, trajectory, c.initial.as_list(names),
+                               float(z1[0]), float(z2[0])))
+    e = np.exp(-th1.lambda_v * np.asarray(t))
+    bound = e * v0 + th1.eps_v / th1.lambda_v * (1.0 - e)            # (29)
+    c1m1, c2m2 = th1.weights[0] * th1.inertia[0], th1.weights[1] * th1.inertia[1]
+    part = 0.5 * (c1m1 * np.asarray(z1) ** 2 + c2m2 * np.asarray(z2) ** 2)
+    return report | {
+        "z1_bound_m": float(np.sqrt(2.0 * bound.max() / c1m1)),
+        "z2_bound_m_s": float(np.sqrt(2.0 * bound.max() / c2m2)),
+        "within_bound": bool(np.all(part <= bound * (1 + 1e-9))),
     }

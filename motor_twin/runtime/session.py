@@ -120,8 +120,8 @@ def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive:
     lo, hi = session.controller.bounds.as_lists(ctrl.parameter_names)
     has_params = bool(ctrl.parameter_names) and rec.count > 0
     robust = None
-    # The n = 2 report of control.robust; the n = 3 bound is control.general.robust.theorem1.
-    if ctrl.kind in ("diarc", "iarc", "darc") and session.motor.model != "electrical":
+    # control.robust owns the Theorem 1 section for every ARC design (n = 2 and any n).
+    if ctrl.kind in ("diarc", "iarc", "darc"):
         robust = theorem1_report(session, trajectory, t, rec.view("z1_m"), rec.view("z2_m_s"),
                                  fast_term=ctrl.kind == "diarc")
     return assemble_report(

@@ -20,7 +20,7 @@ NOT compensated (as in the paper): (22) makes k_is2 dominate them, and (28) acco
 the dc_hat' one. The partials are exact (sympy.diff); nothing is derived in the loop.
 
 Robust gains: k_is2 is a constant per channel; on the operating range the lumped term of
-(22) is bounded by h_i (robust.py), and -k_is2 z_i^2 + h_i |z_i| <= h_i^2 / (4 k_is2), so
+(22) is bounded by h_i (control/robust.py), and -k_is2 z_i^2 + h_i |z_i| <= h_i^2 / (4 k_is2), so
 (22) holds with eps_ci = h_i^2 / (4 k_is2) -- the figure reported, as for n = 2.
 
 Where the regressors are evaluated (``compensation``):
