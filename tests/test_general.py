@@ -96,3 +96,48 @@ def test_declaration_accepts_the_b_form_and_derives_its_recursion():
 def test_declaration_rejects_what_is_not_form_1(over, message):
     with pytest.raises(DeclarationError, match=message):
         parse(_toy(**over))
+
+
+@pytest.mark.parametrize("entries, blocks", [
+    ([(0, 0), (0, 1), (0, 2), (0, 3), (0, None), (1, 4), (1, 5), (1, 6), (1, None)], True),   # the motor
+    ([(0, 0), (0, 2), (0, None), (1, 1), (1, 2), (1, None)], False),                          # shared column
+])
+def test_generated_ls_step_is_the_ls_update(entries, blocks):
+    """rls.py's written-out step against (39), (42), (43) in matrix form."""
+    import numpy as np
+
+    from motor_twin.control.general.rls import compile_rls
+
+    rng = np.random.default_rng(3)
+    p = 1 + max(c for _, c in entries if c is not None)
+    rows = 1 + max(r for r, _ in entries)
+    G = np.zeros((p, p))
+    if blocks:                                   # block diagonal, as (42) keeps it
+        for r in range(rows):
+            idx = [c for r2, c in entries if r2 == r and c is not None]
+            A = rng.normal(size=(len(idx), len(idx)))
+            G[np.ix_(idx, idx)] = A @ A.T + np.eye(len(idx))
+    else:
+        A = rng.normal(size=(p, p))
+        G = A @ A.T + np.eye(p)
+    v = rng.normal(size=len(entries)).tolist()
+    th = rng.normal(size=p).tolist()
+    F = np.zeros((rows, p))
+    y = np.zeros(rows)
+    for (r, c), val in zip(entries, v):
+        if c is None:
+            y[r] = val
+        else:
+            F[r, c] = val
+    dt, grow = 5e-4, 1.0005
+    gain, covariance, trace = compile_rls(p, entries, blocks)
+    g = G.tolist()
+    eps, fro2, norm, zeta, q = gain(g, v, th, dt)
+    eps_ref = F @ np.array(th) - y
+    norm_ref = 1.0 + dt * np.trace(F @ G @ F.T)
+    assert np.allclose(eps, eps_ref) and np.isclose(fro2, (F ** 2).sum()) and np.isclose(norm, norm_ref)
+    assert np.allclose(zeta, -G @ F.T @ eps_ref / norm_ref)
+    covariance(g, q, dt / norm, grow)
+    G_ref = grow * (G - dt / norm_ref * (G @ F.T) @ (F @ G))
+    assert np.allclose(np.array(g), G_ref, rtol=1e-12, atol=1e-12)
+    assert np.isclose(trace(g), np.trace(G_ref))

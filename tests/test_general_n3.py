@@ -65,7 +65,7 @@ def test_n3_regressor_rows_are_exact_for_the_twin_data():
         reg.update([x, None, f / s.motor.force_constant], applied_V, t - s.period_s, truth)
         if reg.ready and reg.speed > s.controller.estimator.min_speed:
             for r in range(2):
-                rows[r].append(reg.F[r])
+                rows[r].append(list(reg.F[r]))        # F is updated in place
                 ys[r].append(reg.y[r])
     names = parameter_names(s)
     errors = {}

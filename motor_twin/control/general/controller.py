@@ -45,8 +45,7 @@ class GeneralDIARC(Controller):
             if ch.sensor == "difference" and j != 1:
                 raise ValueError(f"{sys_.name}: a difference sensor is supported for x_2 only")
         self.compiled = compiled
-        self._law = compiled.law
-        self._desired = compiled.desired
+        self._law = compiled.step_law
         self._sensor = [c.sensor for c in sys_.channels]
         self._gain = [c.reported_gain for c in sys_.channels]
         self._reported = any(s == "reported" for s in self._sensor)
@@ -64,31 +63,29 @@ class GeneralDIARC(Controller):
         self._u_hist = [0.0, 0.0]                   # commands of steps k-1, k-2
         self._t_prev = 0.0
 
-    def _states(self, t, position_m, force_actual_N):
-        """Law inputs x_j = x_jd(t_p) + e_j and the sampled states for the estimator."""
+    def _inputs(self, t, position_m, force_actual_N):
+        """The step law's arguments (derive.py: step_law) and the sampled states for the estimator."""
         tr = self.track
         tr.update(t, position_m)
-        th = self.theta
-        yd_p = tr.ff[: self.n + 1]
-        xd_p = self._desired(*th, *yd_p, t + tr.preview_s)
-        xd_now = self._desired(*th, *tr.now[: self.n + 1], t) if self._reported else None
-        x = [0.0] * self.n
-        samples = [None] * self.n
+        n = self.n
+        head = [0.0] * n
+        samples = [None] * n
         for j, sensor in enumerate(self._sensor):
             if sensor == "position":
-                x[j] = xd_p[j] + tr.z1
+                head[j] = tr.z1                       # e_1 = x_1 - x_1d(t_k)
                 samples[j] = position_m
             elif sensor == "difference":
-                x[j] = xd_p[j] + tr.dz1
+                head[j] = tr.dz1                      # D[x_1] - D[x_1d] (trap 1)
             else:
-                meas = force_actual_N / self._gain[j]
-                x[j] = xd_p[j] + (meas - xd_now[j])
-                samples[j] = meas
-        return x, yd_p, samples
+                head[j] = samples[j] = force_actual_N / self._gain[j]
+        args = [*head, *self.theta, *self.dc, *tr.ff[: n + 1], t + tr.preview_s]
+        if self._reported:
+            args += [*tr.now[: n + 1], t]
+        return args, samples
 
     def step(self, t, position_m, force_actual_N):
-        x, yd_p, samples = self._states(t, position_m, force_actual_N)
-        out = self._law(*x, *self.theta, *self.dc, *yd_p, t + self.track.preview_s)   # (20), (27)
+        args, samples = self._inputs(t, position_m, force_actual_N)
+        out = self._law(*args)                                                          # (20), (27)
         u = self.limit(out[0])
         self._fast(out)
         self._estimate(t, samples, force_actual_N)
@@ -157,13 +154,13 @@ class GeneralDARC(GeneralDIARC):
         self.lo, self.hi = list(lo), list(hi)
         self.gamma = gamma
         self.rate_limit = rate_limit
-        self._law_w = compiled.law_w
+        self._law_w = compiled.step_law_w
         self.gamma_trace = sum(gamma[i][i] for i in range(len(gamma)))
         self.adapting = True
 
     def step(self, t, position_m, force_actual_N):
-        x, yd_p, _ = self._states(t, position_m, force_actual_N)
-        out = self._law_w(*x, *self.theta, *self.dc, *yd_p, t + self.track.preview_s)
+        args, _ = self._inputs(t, position_m, force_actual_N)
+        out = self._law_w(*args)
         u = self.limit(out[0])
         n, p, g = self.n, len(self.theta), self.gamma
         base = 1 + n

@@ -65,7 +65,7 @@ class Derivation:
     residual_F: list   # estimator: F rows (channels with unknowns) x p
     residual_y: list   # estimator: known part of each row
     rows: list         # channel index of each estimator row
-    rates: list        # model x_i' = (b_i x_{i+1} + f0_i + phi_i' theta) / m_i at the true states
+    rates: list        # model x_i' = (b_i x_{i+1} + f0_i + phi_i' theta) / m_i (sampled.py's quadrature)
     seconds: float
 
 
@@ -145,8 +145,12 @@ class CompiledDesign:
     desired(theta, yd_0..yd_n, t) -> [x_1d..x_nd]
     regressor(x_1..x_n, xdot_1..xdot_n, u, t) -> [F row-major (rows x p)..., y rows...]
     law_w(...) -> [u, z_1..z_n, w (n x p row-major)...] for the direct design.
-    rates(x_1..x_n, theta, u, t) -> [x_1'..x_n'] of the model, for the estimator's
-        within-sample quadrature of sampled states (estimator.py).
+    step_law(e_1..e_n, theta, dc, yd_0..yd_n, t_p[, yd_0..yd_n at t_k, t_k]) -> [u, z_1..z_n]
+        the law on the controller's measurements (controller.py, step 2): x_j = x_jd(t_p) + e_j
+        with e_j the measured error (encoder, differenced state) or, for a reported state,
+        its measurement (then e_j = meas_j - x_jd(t_k)); the desired chain is inside, so
+        one call per step. The arguments at t_k are present only with a reported state.
+    step_law_w: the same with the w rows appended, for the direct design.
     """
     derivation: Derivation
     law: object
@@ -154,7 +158,8 @@ class CompiledDesign:
     regressor: object
     law_w: object
     weights: object      # (x..., theta..., yd..., t) -> w only
-    rates: object
+    step_law: object
+    step_law_w: object
     seconds: float       # compile time (the derivation time is derivation.seconds)
 
 
@@ -170,10 +175,34 @@ def compile_design(d: Derivation, k_is1, k_is2, with_direct: bool = True) -> Com
     xd_sym = [sp.Symbol(f"dot_{s.name}", real=True) for s in d.x]
     flat_F = [f for row in d.residual_F for f in row]
     regressor = lambdify([*d.x, *xd_sym, ps.u, ps.t], [*flat_F, *d.residual_y], ns)
-    rates = lambdify([*d.x, *d.theta, ps.u, ps.t], d.rates, ns)
-    law_w = weights = None
+    carried, step_args = _measured_states(d)
+    step_law = lambdify(step_args, [e.xreplace(carried) for e in (d.alpha[-1], *d.z)], ns)
+    law_w = weights = step_law_w = None
     if with_direct:
         flat_w = [wij for wi in d.w for wij in wi]
         law_w = lambdify(law_args, [d.alpha[-1], *d.z, *flat_w], ns)
         weights = lambdify([*d.x, *d.theta, *d.yd, ps.t], flat_w, ns)
-    return CompiledDesign(d, law, desired, regressor, law_w, weights, rates, time.perf_counter() - t0)
+        step_law_w = lambdify(step_args, [e.xreplace(carried) for e in (d.alpha[-1], *d.z, *flat_w)], ns)
+    return CompiledDesign(d, law, desired, regressor, law_w, weights, step_law, step_law_w,
+                          time.perf_counter() - t0)
+
+
+def _measured_states(d: Derivation):
+    """x_j in terms of the controller's measurements, and the step law's arguments."""
+    ps = d.parsed
+    n = ps.system.n
+    sensors = [c.sensor for c in ps.system.channels]
+    inputs = [sp.Symbol(f"{'meas' if s == 'reported' else 'e'}_{x.name}", real=True)
+              for s, x in zip(sensors, d.x)]
+    yd_now = [sp.Symbol(f"yd_now_{k}", real=True) for k in range(n + 1)]
+    t_now = sp.Symbol("t_now", real=True)
+    at_now = dict(zip(d.yd, yd_now))
+    at_now[ps.t] = t_now
+    carried = {}
+    for j, (sensor, v) in enumerate(zip(sensors, inputs)):
+        error = v - d.x_desired[j].xreplace(at_now) if sensor == "reported" else v
+        carried[d.x[j]] = d.x_desired[j] + error
+    args = [*inputs, *d.theta, *d.dc, *d.yd, ps.t]
+    if "reported" in sensors:
+        args += [*yd_now, t_now]
+    return carried, args

@@ -34,7 +34,8 @@ cubics (error O(Ts^4)):
     uniform, one interval:  int s = Ts (s0 + s1) / 2 + Ts^2 (s0' - s1') / 12
     hat, one interval:      int (1 - t/Ts) s = Ts (7 s0 + 3 s1) / 20 + Ts^2 (s0' / 20 - s1' / 30)
 
-The rates come from the declared model at the current estimates (compiled ``rates``);
+The rates come from the declared model at the current estimates (sampled.py builds
+and compiles these relations with the rows);
 an error in theta_hat enters only through the Ts^2 correction (about 3 % of it), so the
 estimates converge to the fixed point theta_hat = theta. Velocity at the nodes: the central
 difference at t_{k-1}, +/- Ts times the second difference at t_k, t_{k-2} (inside the
@@ -47,120 +48,77 @@ from __future__ import annotations
 
 import math
 
+from motor_twin.control.general.rls import compile_rls
+from motor_twin.control.general.sampled import sampled_rows
 from motor_twin.control.projection import adapt_step
 
 
 class GeneralRegressor:
-    """Filtered F_f (rows x p) and y_f (rows) at t_{k-1}, once per sample."""
+    """Filtered F_f (rows x p) and y_f (rows) at t_{k-1}, once per sample.
+
+    The rows on the raw samples are one compiled call (sampled.py); here they are filtered.
+    """
 
     def __init__(self, compiled, period_s: float, filter_hz: float):
         d = compiled.derivation
-        sys_ = d.parsed.system
-        self._fn = compiled.regressor
-        self._rates = compiled.rates
-        self._ts = period_s
-        self._n = sys_.n
+        rows = sampled_rows(compiled, period_s)
+        self._fn = rows.fn
+        self._sampled = rows.sampled
         self._p = len(d.theta)
-        self._rows = len(d.rows)
-        self._sensor = [c.sensor for c in sys_.channels]
-        self._gate = (sys_.gate_state - 1) if sys_.gate_state else None
         self._c = 1.0 - math.exp(-2.0 * math.pi * filter_hz * period_s)
-        # The weight of each row (see the module docstring): hat for a differenced channel.
-        self._hat_row = [sys_.channels[i].sensor == "difference" for i in d.rows]
-        # Sampled states that enter a row: only they need the within-sample quadrature.
-        used = set().union(*(e.free_symbols for e in (*(f for r in d.residual_F for f in r),
-                                                      *d.residual_y)))
-        self._quadrature = [j for j, xs in enumerate(d.x)
-                            if self._sensor[j] != "difference" and xs in used]
         # Columns of F that can be non-zero; the others are skipped everywhere.
         self.supports = [[j for j, f in enumerate(row) if f != 0] for row in d.residual_F]
-        self._live = [r * self._p + j for r, sup in enumerate(self.supports) for j in sup]
-        nch = self._rows * self._p + self._rows + 1          # F, y, gate state
-        self._live += list(range(self._rows * self._p, nch))
-        self._s1 = [0.0] * nch
-        self._s2 = [0.0] * nch
-        self._hist = [[0.0, 0.0] for _ in range(self._n)]    # s_{k-1}, s_{k-2} per sampled state
+        self.entries = rows.entries                           # layout of ``values``
+        self.values = [0.0] * (len(rows.entries) + 1)         # filtered entries, then the gate
+        self._s1 = [0.0] * len(self.values)
+        self._hist = [[0.0, 0.0] for _ in self._sampled]    # s_{k-1}, s_{k-2} per sampled state
         self._u1 = 0.0
         self._count = 0
-        self.F = [[0.0] * self._p for _ in range(self._rows)]
-        self.y = [0.0] * self._rows
+        self._rows = len(d.rows)
         self.speed = 0.0
+
+    @property
+    def F(self) -> list[list[float]]:
+        """Filtered F_f, rows x p (built on demand; the LS step reads ``values``)."""
+        F = [[0.0] * self._p for _ in range(self._rows)]
+        for (r, col), v in zip(self.entries, self.values):
+            if col is not None:
+                F[r][col] = v
+        return F
+
+    @property
+    def y(self) -> list[float]:
+        y = [0.0] * self._rows
+        for (r, col), v in zip(self.entries, self.values):
+            if col is None:
+                y[r] = v
+        return y
 
     @property
     def ready(self) -> bool:
         return self._count >= 3
 
-    def _means(self, samples, u_prev, t_prev, theta):
-        """Hat and uniform means over [t_{k-2}, t_k] of every state, and the derivatives."""
-        ts, n = self._ts, self._n
-        val, der, hat = [0.0] * n, [0.0] * n, [0.0] * n       # val: uniform mean
-        acc = 0.0
-        for j in range(n):
-            if self._sensor[j] == "difference":
-                s0, (s1, s2) = samples[j - 1], self._hist[j - 1]
-                val[j] = hat[j] = (s0 - s2) / (2.0 * ts)
-                acc = (s0 - 2.0 * s1 + s2) / (ts * ts)
-                der[j] = acc
-            else:
-                s0, (s1, s2) = samples[j], self._hist[j]
-                val[j] = 0.25 * (s2 + 2.0 * s1 + s0)           # trapezoids, corrected below
-                hat[j] = 0.7 * s1 + 0.15 * (s0 + s2)
-                der[j] = (s0 - s2) / (2.0 * ts)
-        if self._quadrature:
-            # Node states: sampled exactly; a differenced state from its central value.
-            mid = [self._hist[j][0] if samples[j] is not None else val[j] for j in range(n)]
-            ahead = [samples[j] if samples[j] is not None else val[j] + ts * der[j] for j in range(n)]
-            back = [self._hist[j][1] if samples[j] is not None else val[j] - ts * der[j] for j in range(n)]
-            u_left, u_right = self._u1, u_prev                # held over the two intervals
-            left0 = self._rates(*back, *theta, u_left, t_prev - ts)     # s'(t_{k-2}+)
-            left1 = self._rates(*mid, *theta, u_left, t_prev)           # s'(t_{k-1}-)
-            right0 = self._rates(*mid, *theta, u_right, t_prev)         # s'(t_{k-1}+)
-            right1 = self._rates(*ahead, *theta, u_right, t_prev + ts)  # s'(t_k-)
-            for j in self._quadrature:
-                val[j] += ts / 24.0 * (left0[j] - left1[j] + right0[j] - right1[j])
-                hat[j] += ts * ((left0[j] - right1[j]) / 30.0 + (right0[j] - left1[j]) / 20.0)
-        return val, der, hat
-
     def update(self, samples, u_prev: float, t_prev: float, theta) -> None:
         """samples[j] = value of sampled state j at t_k (None for difference states);
         u_prev = input applied over [t_{k-1}, t_k); t_prev = t_{k-1}; theta = theta_hat."""
         self._count += 1
+        hist = self._hist
         if self._count >= 3:
-            val, der, hat = self._means(samples, u_prev, t_prev, theta)
-            u = 0.5 * (self._u1 + u_prev)
-            # Evaluate the compiled rows once per weight in use (the rigid motor: hat only).
-            raw_hat = self._fn(*hat, *der, u, t_prev) if any(self._hat_row) else None
-            raw_uni = None if raw_hat is not None and all(self._hat_row) else self._fn(*val, *der, u, t_prev)
-            if raw_hat is None:
-                raw = raw_uni
-            elif raw_uni is None:
-                raw = raw_hat
-            else:                                             # each row from its own weight
-                p, off = self._p, self._rows * self._p
-                raw = raw_uni
-                for r, is_hat in enumerate(self._hat_row):
-                    if is_hat:
-                        raw[r * p:(r + 1) * p] = raw_hat[r * p:(r + 1) * p]
-                        raw[off + r] = raw_hat[off + r]
-            raw.append(val[self._gate] if self._gate is not None else 1.0)
-            c, s1_, s2_ = self._c, self._s1, self._s2
+            args = []
+            for j, h in zip(self._sampled, hist):
+                args += (samples[j], h[0], h[1])
+            raw = self._fn(*args, *theta, self._u1, u_prev, t_prev)
             if self._count == 3:              # start the filters at rest on the first value
-                for i in self._live:
-                    s1_[i] = s2_[i] = raw[i]
+                s1, s2 = raw, list(raw)
             else:
-                for i in self._live:
-                    s1_[i] += c * (raw[i] - s1_[i])
-                    s2_[i] += c * (s1_[i] - s2_[i])
-            p = self._p
-            for r in range(self._rows):
-                self.F[r] = s2_[r * p:(r + 1) * p]
-            off = self._rows * p
-            self.y = s2_[off:off + self._rows]
-            self.speed = abs(s2_[-1])
-        for j in range(self._n):
-            if samples[j] is not None:
-                h = self._hist[j]
-                h[1], h[0] = h[0], samples[j]
+                c = self._c
+                s1 = [a + c * (r - a) for a, r in zip(self._s1, raw)]
+                s2 = [b + c * (a - b) for b, a in zip(self.values, s1)]
+            self._s1, self.values = s1, s2
+            self.speed = abs(s2[-1])
+        for j, h in zip(self._sampled, hist):
+            h[1] = h[0]
+            h[0] = samples[j]
         self._u1 = u_prev
 
 
@@ -179,10 +137,10 @@ class _Estimator:
         self.excitation = 0.0        # running mean of ||Omega||_F^2
         self._exc_c = min(1.0, period_s / 0.2)
 
-    def _errors(self, reg):
+    def _errors(self, F, y, supports):
         th = self.theta
         e = []
-        for row, yr, sup in zip(reg.F, reg.y, reg.supports):
+        for row, yr, sup in zip(F, y, supports):
             acc = 0.0
             for j in sup:
                 acc += row[j] * th[j]
@@ -229,75 +187,44 @@ class GeneralLeastSquares(_Estimator):
         self.frozen = False
 
     def trace(self) -> float:
-        g, acc = self.gamma, 0.0
-        for i in range(self.p):
-            acc += g[i][i]
-        return acc
+        return self._trace(self.gamma) if self._trace else sum(self.gamma[i][i] for i in range(self.p))
+
+    _gain = _covariance = _trace = None
 
     def set_supports(self, supports) -> None:
-        """Columns where each row of F can be non-zero (from the derivation).
+        """Columns where each row of F can be non-zero (from the derivation); the step is
+        generated for them at the first update (rls.py).
 
         When the rows touch disjoint parameter sets (the motor: mechanical row, electrical
         row) a diagonal Gamma stays block diagonal under (42) -- g_r = Gamma phi_r lives in
         row r's block -- so only those blocks are computed; the result is the same numbers.
         """
         flat = [j for sup in supports for j in sup]
-        if len(flat) == len(set(flat)):
-            self._blocks = [list(sup) for sup in supports]
+        blocks = len(flat) == len(set(flat))
+        self._blocks = blocks
 
     _blocks = None
 
     def update(self, reg) -> None:
-        eps = self._errors(reg)
-        fro2 = _fro2(reg.F)
+        if self._gain is None:                 # generated once, for the regressor's layout
+            if self._blocks is None:
+                self.set_supports(reg.supports)
+            self._gain, self._covariance, self._trace = compile_rls(self.p, reg.entries, self._blocks)
+        dt, g = self.dt, self.gamma
+        eps, fro2, norm, zeta, q = self._gain(g, reg.values, self.theta, dt)      # (39), (43)
+        self.eps_rows = eps
+        self.eps = eps[0] if eps else 0.0
         if not self._monitor(reg, fro2):
             return
-        dt, g, p = self.dt, self.gamma, self.p
-        full = list(range(p))
-        blocks = self._blocks or [full] * len(reg.F)
-        gphis = []                                             # (block, Gamma phi_r on it)
-        tr = 0.0
-        for phi, blk in zip(reg.F, blocks):
-            outer = blk if self._blocks else full
-            gp = []
-            for i in outer:
-                gi = g[i]
-                acc = 0.0
-                for j in blk:
-                    acc += gi[j] * phi[j]
-                gp.append(acc)
-            for a, i in zip(gp, outer):
-                tr += phi[i] * a
-            gphis.append((outer, gp))
-        norm = 1.0 + dt * tr                                   # 1 + nu tr(Omega' Gamma Omega)
-        zeta = [0.0] * p                                       # Gamma tau, tau of (43)
-        for (outer, gp), e in zip(gphis, eps):
-            s = -e / norm
-            for a, i in zip(gp, outer):
-                zeta[i] += a * s
         self.rate_limited, _ = adapt_step(self.theta, zeta, g, self.lo, self.hi, self.rate_limit, dt)  # (5)
         grow = 1.0 + self.alpha * dt
-        self.frozen = self.trace() * grow > self.rho_max or self.rate_limited                    # (44)
+        self.frozen = self._trace(g) * grow > self.rho_max or self.rate_limited                  # (44)
         if self.frozen:
             return
-        k = dt / norm
-        if self._blocks:
-            for outer, gp in gphis:
-                for a, i in zip(gp, outer):
-                    row = g[i]
-                    ka = k * a
-                    for b, j in zip(gp, outer):
-                        row[j] = grow * (row[j] - ka * b)                                      # (42)
-        else:
-            for i in range(p):
-                row = g[i]
-                for j in range(p):
-                    acc = row[j]
-                    for _, gp in gphis:
-                        acc -= k * gp[i] * gp[j]
-                    row[j] = grow * acc                                                        # (42)
+        self._covariance(g, q, dt / norm, grow)                                                # (42)
         self._trace_inv = (self._trace_inv + dt * fro2) / grow
         if 1.0 / self._trace_inv <= self.rho1:                 # covariance resetting at t_r
+            p = self.p
             for i in range(p):
                 for j in range(p):
                     g[i][j] = self.rho0 if i == j else 0.0
@@ -324,14 +251,15 @@ class GeneralGradient(_Estimator):
         return acc
 
     def update(self, reg) -> None:
-        eps = self._errors(reg)
-        fro2 = _fro2(reg.F)
+        F = reg.F                               # built on demand: read once
+        eps = self._errors(F, reg.y, reg.supports)
+        fro2 = _fro2(F)
         if not self._monitor(reg, fro2):
             return
         p, g = self.p, self.gamma
         scale = 1.0 / (1.0 + self.nu * fro2)
         tau = [0.0] * p
-        for phi, e in zip(reg.F, eps):
+        for phi, e in zip(F, eps):
             for i in range(p):
                 tau[i] -= phi[i] * e * scale                                                  # (41)
         zeta = [sum(g[i][j] * tau[j] for j in range(p)) for i in range(p)]

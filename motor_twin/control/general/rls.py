@@ -1,0 +1,76 @@
+"""The least-squares step (42)-(43) written out for the declared parameters and rows.
+
+GeneralLeastSquares (estimator.py) runs the same arithmetic for any p; as loops over
+nested lists it cost 10-16 us per sample in CPython, most of the derived step. The
+supports of the rows (which columns of F can be non-zero) are known from the derivation,
+so the products can be written out once, like the hand-written p = 4 step in
+control/estimator.py, and compiled with ``exec``. Generated functions:
+
+    gain(g, v, theta, dt) -> (eps rows, ||F||_F^2, norm, Gamma tau, q)
+        v: the regressor's filtered entries (GeneralRegressor.values, laid out as
+        ``entries``: (row, column) of F, or (row, None) for y)
+        eps_r = F_r' theta - y_r (39); q_r = Gamma F_r; norm = 1 + dt sum_r F_r' q_r;
+        Gamma tau = -sum_r q_r eps_r / norm (43)
+    covariance(g, q, k, grow) -> None, in place:
+        Gamma <- grow (Gamma - k sum_r q_r q_r'),   k = dt / norm            (42)
+    trace(g) -> tr(Gamma)
+
+``blocks``: the rows touch disjoint columns, so a diagonal Gamma stays block diagonal under
+(42) and only the blocks are written (off-block entries stay exactly zero).
+"""
+
+from __future__ import annotations
+
+
+def compile_rls(p: int, entries, blocks: bool):
+    nrows = 1 + max((r for r, _ in entries), default=-1)
+    rows = range(nrows)
+    supports = [[c for r2, c in entries if r2 == r and c is not None] for r in rows]
+    where = {e: k for k, e in enumerate(entries)}
+    outer = [list(sup) if blocks else list(range(p)) for sup in supports]   # where q_r lives
+    need = sorted({i for o in outer for i in o} | {j for s in supports for j in s})
+    lines = ["def gain(g, v, th, dt):"]
+    lines += [f"    g{i} = g[{i}]" for i in need]
+    for r in rows:
+        lines += [f"    f{r}_{j} = v[{where[(r, j)]}]" for j in supports[r]]
+    for r in rows:
+        terms = " + ".join(f"f{r}_{j} * th[{j}]" for j in supports[r]) or "0.0"
+        lines.append(f"    e{r} = {terms} - v[{where[(r, None)]}]")
+    fro = " + ".join(f"f{r}_{j} * f{r}_{j}" for r in rows for j in supports[r]) or "0.0"
+    lines.append(f"    fro2 = {fro}")
+    for r in rows:
+        for i in outer[r]:
+            terms = " + ".join(f"g{i}[{j}] * f{r}_{j}" for j in supports[r]) or "0.0"
+            lines.append(f"    q{r}_{i} = {terms}")
+    tr = " + ".join(f"f{r}_{i} * q{r}_{i}" for r in rows for i in supports[r]) or "0.0"
+    lines.append(f"    norm = 1.0 + dt * ({tr})")
+    lines += [f"    s{r} = -e{r} / norm" for r in rows]
+    zeta = []
+    for i in range(p):
+        terms = " + ".join(f"q{r}_{i} * s{r}" for r in rows if i in outer[r])
+        zeta.append(terms or "0.0")
+    q_all = [f"q{r}_{i}" for r in rows for i in outer[r]]
+    lines.append(f"    return [{', '.join(f'e{r}' for r in rows)}], fro2, norm, "
+                 f"[{', '.join(zeta)}], ({', '.join(q_all)}{',' if len(q_all) == 1 else ''})")
+
+    lines.append("def covariance(g, q, k, grow):")
+    if q_all:
+        lines.append(f"    {', '.join(q_all)}{',' if len(q_all) == 1 else ''} = q")
+    pairs = sorted({(i, j) for o in outer for i in o for j in o if i <= j}) if blocks else \
+        [(i, j) for i in range(p) for j in range(i, p)]
+    lines += [f"    g{i} = g[{i}]" for i in sorted({i for pr in pairs for i in pr})]
+    for i, j in pairs:
+        terms = [f"q{r}_{i} * q{r}_{j}" for r in rows if i in outer[r] and j in outer[r]]
+        if len(terms) == 1:              # (k q_i) q_j: the hand-written p = 4 order of operations
+            new = f"grow * (g{i}[{j}] - k * {terms[0]})"
+        elif terms:
+            new = f"grow * (g{i}[{j}] - k * ({' + '.join(terms)}))"
+        else:
+            new = f"grow * g{i}[{j}]"
+        lines.append(f"    g{i}[{j}] = {new}" if i == j else f"    g{i}[{j}] = g{j}[{i}] = {new}")
+    lines.append("    return None")
+    lines.append("def trace(g):")
+    lines.append(f"    return {' + '.join(f'g[{i}][{i}]' for i in range(p)) or '0.0'}")
+    namespace: dict = {}
+    exec(compile("\n".join(lines), f"<rls p={p}>", "exec"), namespace)   # noqa: S102 (own source)
+    return namespace["gain"], namespace["covariance"], namespace["trace"]
