@@ -6,7 +6,8 @@
 Prints, for the hand-written n = 2 DIARC, the derived n = 2 DIARC and the derived n = 3
 DIARC (electrical motor), the p50 / p99 / max compute time of ``step`` measured in a
 closed loop on the twin (the session's own timing method), and the time to derive
-(sympy, Lemma 2) and compile (lambdify) each design when the system is loaded.
+(sympy, Lemma 2) and compile (lambdify: law, estimator rows; the written-out LS step)
+each design when the system is loaded.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from motor_twin.config import load_session  # noqa: E402
 from motor_twin.control.general.build import gains  # noqa: E402
 from motor_twin.control.general.derive import compile_design, derive  # noqa: E402
 from motor_twin.control.general.motors import motor_system  # noqa: E402
+from motor_twin.control.general.rls import compile_rls  # noqa: E402
+from motor_twin.control.general.sampled import sampled_rows  # noqa: E402
 from motor_twin.control.registry import build_controller  # noqa: E402
 from motor_twin.runtime.session import build_plant, default_trajectory  # noqa: E402
 
@@ -53,7 +56,9 @@ def derivation_s(session):
     d = derive(system)
     t1 = time.perf_counter()
     k, ks, _, _ = gains(session)
-    compile_design(d, k, ks, with_direct=False)
+    compiled = compile_design(d, k, ks, with_direct=False)
+    rows = sampled_rows(compiled, session.period_s)        # the estimator's rows, compiled at build
+    compile_rls(len(d.theta), rows.entries, blocks=True)    # and its written-out LS step
     return t1 - t0, time.perf_counter() - t1
 
 

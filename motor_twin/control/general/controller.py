@@ -9,7 +9,8 @@ One step at t_k (same interface and timing as the hand-written n = 2 law):
 2. The command is applied over [t_{k+1}, t_{k+2}), so the law is evaluated at the preview
    instant t_p = t_k + preview * Ts with the errors carried: x_j = x_jd(t_p) + e_j. For the
    rigid motor this is exactly the hand-written law (u_a1 with x1d'', x1d', Sf(x1d') at
-   t_p; z1, z2 from the measured errors).
+   t_p; z1, z2 from the measured errors). Steps 2-3 are one compiled call (derive.py's
+   step_law: the desired chain x_jd at t_p and t_k is inside it).
 3. u, z_1..z_n = compiled law (eq. 20, 27); u limited to the drive's output range.
 4. Fast terms dc_hat_i += Ts * Proj(gamma_di z_i), |dc_hat_i| <= d_ciM (eq. 21).
 5. Indirect estimator (section 3.3) on the actual dynamics; DARC instead adapts theta_hat
