@@ -29,8 +29,12 @@ class Drive(ABC):
         """Cycle k: (position in m at t_k, force in N applied over [t_{k-1}, t_k))."""
 
     @abstractmethod
-    def write(self, force_N: float) -> None:
-        """Cycle k: target force, applied from t_{k+1} on."""
+    def write(self, force_N: float, demand_m: float | None = None) -> None:
+        """Cycle k: target force, applied from t_{k+1} on.
+
+        ``demand_m`` is the desired position at t_k, for drives that monitor the following
+        error (CiA 402 0x607A / 0x6065); a drive may ignore it.
+        """
 
     def disable(self) -> None:
         """Leave the drive safe (no force), whatever happened."""

@@ -26,7 +26,7 @@ class DirectDrive(Drive):
         self._active_N = self._target_N                   # the command written at k-1 takes effect
         return plant.encoder_position_m(), plant.applied_force_N
 
-    def write(self, force_N: float) -> None:
+    def write(self, force_N: float, demand_m: float | None = None) -> None:
         self._target_N = force_N
 
     def disable(self) -> None:

@@ -240,6 +240,9 @@ class Drive:
                                  doc="SYNC/RPDO missing this many cycles -> fault")
     following_error_limit: float = _spec(0.01, lo=0.0, hi=100.0, lo_open=True, unit="m")
     position_limits: tuple[float, float] = _spec((-1.0, 1.0), unit="m")
+    rated_force: float = _spec(100.0, lo=0.0, hi=1e6, lo_open=True, unit="N",
+                               doc="0x6076: force commands are per mille of it (resolution rated/1000)")
+    eds: str = _spec("", doc="EDS of the drive for the master (default: the twin's shipped EDS)")
 
 
 @dataclass(frozen=True)
@@ -520,6 +523,12 @@ def check_consistency(s: Session) -> None:
         if not lows[0] <= m <= highs[0]:
             raise ConfigError(f"motor.payload_change.mass: {m:g} kg lies outside controller.bounds.mass "
                               f"[{lows[0]:g}, {highs[0]:g}] (paper Assumption 1)")
+    if s.clock == "lockstep" and (s.drive.kind != "twin" or s.bus.interface != "virtual"):
+        raise ConfigError(f"clock: lockstep runs the twin in this process on the virtual bus; with "
+                          f"drive.kind {s.drive.kind} on bus.interface {s.bus.interface} use clock: realtime")
+    if s.motor.force_limit / s.drive.rated_force * 1000.0 > 32767:
+        raise ConfigError(f"drive.rated_force: {s.drive.rated_force:g} N is too small for motor.force_limit "
+                          f"{s.motor.force_limit:g} N (per mille commands are INT16: at most 32.767 x rated)")
     t = s.trajectory
     if t.kind == "multisine" and len(t.frequencies_hz) != len(t.amplitudes):
         raise ConfigError(f"trajectory.amplitudes: {len(t.amplitudes)} values for "

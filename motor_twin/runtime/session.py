@@ -17,6 +17,7 @@ from motor_twin.control.robust import theorem1_report
 from motor_twin.control.trajectory import build_trajectory
 from motor_twin.plant.electrical import ElectricalMotor
 from motor_twin.plant.motor import LinearMotor
+from motor_twin.runtime.clock import LockstepClock
 from motor_twin.runtime.progress import Progress
 from motor_twin.telemetry.report import assemble_report
 from motor_twin.telemetry.recorder import Recorder
@@ -47,7 +48,7 @@ def default_trajectory(session):
 
 def run_session(session, kind: str | None = None, drive: Drive | None = None,
                 plant: LinearMotor | None = None, label: str | None = None,
-                observers=()) -> RunResult:
+                observers=(), clock=None) -> RunResult:
     """Run one session. Without ``drive``, the twin plant is driven in-process (DirectDrive).
 
     ``observers`` are background readers of the recorder (e.g. a Rerun streamer): each
@@ -57,6 +58,9 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
     run completed (so a recording can carry what is not in the signals, e.g. wall time).
     A drive with ``attach_recorder(recorder)`` gets the recorder before the loop, to add
     its own channels (bus load, lateness) and events (state changes, faults, EMCY).
+
+    ``clock`` paces the loop (``motor_twin.runtime.clock``; default lockstep: no waiting).
+    A realtime clock may skip cycles it missed: the recorder then holds fewer rows.
     """
     trajectory = default_trajectory(session)
     ctrl = build_controller(session, trajectory, kind)
@@ -72,29 +76,40 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
             "label": label or ctrl.kind}
     if hasattr(drive, "attach_recorder"):
         drive.attach_recorder(rec)
-    drive.configure()
-    drive.enable()
     started = []
     report = None
-    clock = time.perf_counter_ns
+    ns = time.perf_counter_ns
+    pace = clock or LockstepClock()
     wall0 = time.perf_counter()
     try:
+        drive.configure()            # inside the try: a drive half-way enabled is disabled too
+        drive.enable()
         for obs in observers:
             obs.start(rec, info)
             started.append(obs)
         with Progress(label or ctrl.kind, rec, n):
-            for k in range(n):
+            pace.start(ts, n)
+            wait, track = pace.wait, ctrl.track
+            k = i = 0
+            while True:
+                k = wait(k)
+                if k >= n:
+                    break
                 t = k * ts
                 x, f_applied = drive.read(t)
-                c0 = clock()
+                c0 = ns()
                 u = ctrl.step(t, x, f_applied)
-                c1 = clock()
-                drive.write(u)
-                rec.store(k, t, ctrl, f_applied, (c1 - c0) * 1e-3,
+                c1 = ns()
+                drive.write(u, track.xd)
+                rec.store(i, t, ctrl, f_applied, (c1 - c0) * 1e-3,
                           plant.true_parameters if plant is not None else nan_truth)
+                i += 1
+                k += 1
         drive.disable()
         # wall time of the loop only: telemetry shutdown (file flush, viewer) is not counted
         report = build_report(session, ctrl, rec, trajectory, time.perf_counter() - wall0, drive)
+        if pace.stats():
+            report["clock"] = pace.stats()
     finally:
         if report is None:           # the loop raised: leave the drive safe all the same
             drive.disable()

@@ -1,0 +1,1 @@
+"""CiA 402 (CANopen drive profile): the master side, and the profile shared with the twin node."""

@@ -1,0 +1,399 @@
+"""The CiA 402 master: the Drive the control loop uses against ANY CiA 402 drive on a CAN bus.
+
+configure(): object dictionary from the EDS, NMT pre-operational, SDO writes (mode 10 =
+cyclic synchronous torque, cycle period 0x1006 / 0x60C2, max force 0x6072, position
+limits 0x607D, following-error window 0x6065, PDO mapping 0x1400/0x1600/0x1800/0x1A00 as
+the EDS defaults describe them), and a check of the drive's rated force 0x6076 against
+the config (wrong scaling is a safety problem, so it stops here).
+enable(): NMT start, then the 402 state walk by SDO to operation enabled.
+read(t) / write(force): SYNC, TPDO in, RPDO out, every cycle; hand-encoded with
+precompiled ``struct`` formats (canopen's PDO classes cost far more per frame than a
+2 kHz cycle has, see ``tools/bench_bus.py``). disable(): RPDO "shutdown" with zero force,
+a last SYNC so it takes effect, NMT pre-operational -- whatever happened before.
+
+canopen serves the acyclic part (EDS parsing, SdoClient over RemoteNode, NMT). With an
+in-process ``peer`` (the twin node in lockstep), every frame the master sends is followed
+by ``peer.poll()`` and a drain of the master's own queue: no thread, no waiting, the
+same frames in the same order on every run. Without a peer, a canopen notifier thread
+serves the SDO phase and the cyclic phase waits on the bus with a deadline.
+"""
+
+from __future__ import annotations
+
+import time
+
+import can
+import canopen
+from canopen.sdo import SdoAbortedError, SdoCommunicationError
+
+from drivers.base import Drive, DriveFault
+from drivers.cia402 import profile as p
+from drivers.cia402.frame import Frame
+from drivers.cia402.pdo import COB_DISABLED, default_maps
+
+_MISSING_OBJECT = (0x06020000, 0x06090011)     # object / sub-index does not exist
+# objects the master fills in each RPDO: index -> slot in (controlword, target ‰, target inc, offset ‰)
+_RPDO_SLOTS = {p.CONTROLWORD: 0, p.TARGET_TORQUE: 1, p.TARGET_POSITION: 2, p.TORQUE_OFFSET: 3}
+
+
+class _PumpedNetwork(canopen.Network):
+    """canopen Network for an in-process peer: each send is answered before it returns."""
+
+    def __init__(self, bus, pump):
+        super().__init__(bus)
+        self._pump = pump
+
+    def send_message(self, can_id, data, remote=False):
+        super().send_message(can_id, data, remote)
+        self._pump()
+
+
+class Cia402Drive(Drive):
+    name = "cia402"
+
+    def __init__(self, bus, session, timing, *, peer=None, eds_path: str | None = None,
+                 state_timeout_s: float = 1.0):
+        d = session.drive
+        self.bus = bus
+        self.node_id = d.node_id
+        self.period_s = session.period_s
+        self.resolution_m = session.encoder.resolution
+        self.rated_force_N = d.rated_force
+        self.max_force_N = session.motor.force_limit
+        self.position_limits_m = d.position_limits
+        self.following_error_m = d.following_error_limit
+        self.watchdog_cycles = d.watchdog_cycles
+        self.timing = timing
+        self.peer = peer
+        self.eds_path = eds_path or d.eds or p.twin_eds_path()
+        self.state_timeout_s = state_timeout_s
+        self.where = f"{session.bus.interface}:{session.bus.channel}"
+        self._network = None
+        self._cyclic = False
+        self._fault: str | None = None
+        self.skipped_objects: list[str] = []
+        self.emcy_log: list[tuple[float, int, int]] = []
+        self.counts = {"sync": 0, "tpdo": 0, "rpdo": 0, "emcy": 0, "heartbeat": 0, "unknown": 0,
+                       "late_tpdo": 0, "tpdo_missing": 0, "malformed": 0}
+        self._bits = 0
+        self._cycles = 0
+        self._arrival_s = 0.0
+
+    # ------------------------------------------------------------------ acyclic: SDO / NMT
+
+    def _pump(self) -> None:
+        self.peer.poll()
+        recv, notify = self.bus.recv, self._network.notify
+        msg = recv(0)
+        while msg is not None:
+            self._count_bits(msg.dlc)
+            notify(msg.arbitration_id, msg.data, msg.timestamp)
+            msg = recv(0)
+
+    def _sdo_write(self, index, sub, value, optional=False):
+        try:
+            obj = self._node.sdo[index]
+            (obj if hasattr(obj, "raw") else obj[sub]).raw = value
+        except SdoAbortedError as exc:
+            if optional and exc.code in _MISSING_OBJECT:
+                self.skipped_objects.append(f"0x{index:04X}:{sub}")
+                return
+            raise DriveFault(f"node {self.node_id} refused SDO write 0x{index:04X}:{sub} = {value}: {exc}") from None
+        except SdoCommunicationError as exc:
+            raise self._no_answer(index, exc) from None
+
+    def _sdo_read(self, index, sub=0):
+        try:
+            obj = self._node.sdo[index]
+            return (obj if hasattr(obj, "raw") else obj[sub]).raw
+        except SdoAbortedError as exc:
+            raise DriveFault(f"node {self.node_id} refused SDO read 0x{index:04X}:{sub}: {exc}") from None
+        except SdoCommunicationError as exc:
+            raise self._no_answer(index, exc) from None
+
+    def _no_answer(self, index, exc) -> DriveFault:
+        return DriveFault(f"node {self.node_id} does not answer SDO 0x{index:04X} on {self.where} ({exc}); "
+                          f"check that the drive is powered and that drive.node_id and bus.bitrate match it")
+
+    def _nmt(self, command: int) -> None:
+        self._network.send_message(p.NMT_COB, bytes([command, self.node_id]))
+
+    def configure(self) -> None:
+        od = canopen.import_od(self.eds_path, self.node_id)
+        self._rpdos = [m for m in default_maps(od, "RPDO")]
+        self._tpdos = [m for m in default_maps(od, "TPDO")]
+        if self.peer is not None:
+            self._network = _PumpedNetwork(self.bus, self._pump)
+        else:
+            self._network = canopen.Network(self.bus)
+            self._network.notifier = can.Notifier(self.bus, self._network.listeners, 0.05)
+        self._node = canopen.RemoteNode(self.node_id, od)
+        self._network.add_node(self._node)
+        self._nmt(p.NMT_PREOP)
+        res = self.resolution_m
+        self._sdo_write(p.MODES_OF_OPERATION, 0, p.MODE_CST)
+        period_us = round(self.period_s * 1e6)
+        self._sdo_write(p.CYCLE_PERIOD, 0, period_us, optional=True)
+        value, exponent = _interpolation_period(period_us)
+        self._sdo_write(p.INTERPOLATION_PERIOD, 1, value, optional=True)
+        self._sdo_write(p.INTERPOLATION_PERIOD, 2, exponent, optional=True)
+        rated_mN = self._sdo_read(p.RATED_TORQUE)
+        if abs(rated_mN * 1e-3 - self.rated_force_N) > 1e-3 * self.rated_force_N:
+            raise DriveFault(f"node {self.node_id} reports rated force 0x6076 = {rated_mN * 1e-3:g} N but "
+                             f"drive.rated_force is {self.rated_force_N:g} N: fix the config (force scaling)")
+        self._max_permille = min(32767, round(self.max_force_N / self.rated_force_N * 1000.0))
+        self._sdo_write(p.MAX_TORQUE, 0, min(65535, self._max_permille), optional=True)
+        lo, hi = self.position_limits_m
+        self._sdo_write(p.SOFTWARE_POSITION_LIMIT, 1, round(lo / res), optional=True)
+        self._sdo_write(p.SOFTWARE_POSITION_LIMIT, 2, round(hi / res), optional=True)
+        self._sdo_write(p.FOLLOWING_ERROR_WINDOW, 0, round(self.following_error_m / res), optional=True)
+        for m in self._rpdos + self._tpdos:
+            self._write_mapping(m)
+        self._compile()
+
+    def _write_mapping(self, m) -> None:
+        """CiA 301 mapping procedure: disable, clear, fill, set count, set type, enable."""
+        self._sdo_write(m.comm_index, 1, m.cob_id | COB_DISABLED)
+        if not m.enabled:
+            return
+        self._sdo_write(m.map_index, 0, 0)
+        for i, e in enumerate(m.entries, 1):
+            self._sdo_write(m.map_index, i, e.word)
+        self._sdo_write(m.map_index, 0, len(m.entries))
+        self._sdo_write(m.comm_index, 2, m.transmission)
+        self._sdo_write(m.comm_index, 1, m.cob_id)
+
+    def _compile(self) -> None:
+        rpdo = next((m for m in self._rpdos if m.enabled), None)
+        tpdos = [m for m in self._tpdos if m.enabled]
+        if rpdo is None or not tpdos:
+            raise DriveFault(f"{self.eds_path}: needs one enabled RPDO and at least one TPDO")
+        unknown = [f"0x{e.index:04X}" for e in rpdo.entries if e.index not in _RPDO_SLOTS]
+        if unknown:
+            raise DriveFault(f"{rpdo.name} maps {', '.join(unknown)}, which the master does not drive")
+        mapped = {e.index for m in tpdos for e in m.entries}
+        for need in (p.STATUSWORD, p.POSITION_ACTUAL):
+            if need not in mapped:
+                raise DriveFault(f"the TPDOs must map 0x{need:04X}")
+        self._rpdo_struct = rpdo.struct()
+        self._rpdo_order = tuple(_RPDO_SLOTS[e.index] for e in rpdo.entries)
+        self._rpdo_msg = Frame(rpdo.cob_id, rpdo.dlc)
+        self._sync_msg = Frame(p.SYNC_COB, 0)
+        self._tpdo_slots = {m.cob_id: (m.struct(), m.keys, m.dlc) for m in tpdos}
+        self._n_tpdo = len(tpdos)
+        self._values = {k: 0 for m in tpdos for k in m.keys}
+        self._values.setdefault((p.TORQUE_ACTUAL, 0), 0)
+        t = self.timing
+        self._d_sync = t.frame_time_s(0)
+        self._d_rpdo = t.frame_time_s(rpdo.dlc)
+        self._bits_sync = t.frame_bits(0)
+        self._bits_rpdo = t.frame_bits(rpdo.dlc)
+        self.cycle_bus_time_s = self._d_sync + self._d_rpdo + sum(t.frame_time_s(m.dlc) for m in tpdos)
+        self._permille_per_N = 1000.0 / self.rated_force_N
+        self._N_per_permille = self.rated_force_N * 1e-3
+        self._cob_emcy = p.EMCY_BASE + self.node_id
+        self._cob_heartbeat = p.HEARTBEAT_BASE + self.node_id
+
+    def enable(self) -> None:
+        self._nmt(p.NMT_START)
+        self._sdo_write(p.TARGET_TORQUE, 0, 0)
+        state = p.state_of(self._sdo_read(p.STATUSWORD))
+        if state in (p.FAULT, p.FAULT_REACTION_ACTIVE):
+            self._sdo_write(p.CONTROLWORD, 0, 0)
+            self._sdo_write(p.CONTROLWORD, 0, p.CW_FAULT_RESET)      # rising edge of bit 7
+            self._wait_state(p.SWITCH_ON_DISABLED)
+        elif state not in (p.SWITCH_ON_DISABLED, p.READY_TO_SWITCH_ON):
+            self._sdo_write(p.CONTROLWORD, 0, p.CW_DISABLE_VOLTAGE)
+            self._wait_state(p.SWITCH_ON_DISABLED)
+        for cw, want in ((p.CW_SHUTDOWN, p.READY_TO_SWITCH_ON), (p.CW_SWITCH_ON, p.SWITCHED_ON),
+                         (p.CW_ENABLE_OPERATION, p.OPERATION_ENABLED)):
+            self._sdo_write(p.CONTROLWORD, 0, cw)
+            self._wait_state(want)
+        if self._network.notifier is not None:                # the cyclic phase reads the bus itself
+            self._network.notifier.stop(1.0)
+            self._network.notifier = None
+        self._position_inc = self._sdo_read(p.POSITION_ACTUAL)
+        self._drain()
+        self._bits = 0                  # bus load counts the cyclic phase only
+        self._cyclic = True
+
+    def _wait_state(self, want: str) -> None:
+        deadline = time.monotonic() + self.state_timeout_s
+        while True:
+            sw = self._sdo_read(p.STATUSWORD)
+            if p.state_of(sw) == want:
+                return
+            if time.monotonic() > deadline:
+                raise DriveFault(f"node {self.node_id} did not reach '{want}' within {self.state_timeout_s:g} s "
+                                 f"(statusword 0x{sw:04X}: {p.state_of(sw)})")
+            time.sleep(0.002)
+
+    def _drain(self) -> None:
+        recv = self.bus.recv
+        msg = recv(0)
+        while msg is not None:
+            self._other(msg, 0.0)
+            msg = recv(0)
+
+    # ------------------------------------------------------------------ cyclic
+
+    def _count_bits(self, dlc: int) -> None:
+        self._bits += self.timing.frame_bits(dlc)
+
+    def _other(self, msg, t_s: float) -> None:
+        """A frame that is not an expected TPDO: EMCY, heartbeat, a late TPDO, or unknown."""
+        cid = msg.arbitration_id
+        self._bits += self.timing.frame_bits(msg.dlc)
+        if cid == self._cob_emcy:
+            self.counts["emcy"] += 1
+            data = bytes(msg.data) + bytes(8)
+            code, register = data[0] | data[1] << 8, data[2]
+            self.emcy_log.append((t_s, code, register))
+        elif cid == self._cob_heartbeat:
+            self.counts["heartbeat"] += 1
+        elif cid in self._tpdo_slots:
+            self.counts["late_tpdo"] += 1
+        else:
+            self.counts["unknown"] += 1
+
+    def read(self, t_s: float) -> tuple[float, float]:
+        bus, peer = self.bus, self.peer
+        if peer is None:
+            self._drain_stale(t_s)
+        sync = self._sync_msg
+        sync.timestamp = t_s + self._d_sync
+        bus.send(sync)
+        self._bits += self._bits_sync
+        self.counts["sync"] += 1
+        self._cycles += 1
+        if peer is not None:
+            peer.poll()
+        need = self._n_tpdo
+        slots, values, recv = self._tpdo_slots, self._values, bus.recv
+        if peer is None:
+            timeout = 0.9 * self.period_s
+            deadline = time.monotonic() + timeout
+        else:
+            timeout = 0.0
+        while need:
+            msg = recv(timeout)
+            if msg is None:
+                if peer is not None:
+                    break
+                timeout = deadline - time.monotonic()
+                if timeout <= 0:
+                    break
+                continue
+            slot = slots.get(msg.arbitration_id)
+            if slot is None or msg.dlc != slot[2]:
+                if slot is not None:
+                    self.counts["malformed"] += 1
+                self._other(msg, t_s)
+                continue
+            st, keys, dlc = slot
+            for key, value in zip(keys, st.unpack_from(msg.data)):
+                values[key] = value
+            self._bits += self.timing.frame_bits(dlc)
+            self._arrival_s = msg.timestamp
+            need -= 1
+        if need:
+            self.counts["tpdo_missing"] += 1
+            self._missing = getattr(self, "_missing", 0) + 1
+            if self._missing >= self.watchdog_cycles:
+                raise self._set_fault(f"no TPDO from node {self.node_id} for {self._missing} cycles "
+                                      f"(t = {t_s:.4f} s) on {self.where}")
+        else:
+            self._missing = 0
+            self.counts["tpdo"] += self._n_tpdo
+            sw = values[(p.STATUSWORD, 0)]
+            if sw & 0x6F != 0x27:                  # not "operation enabled"
+                raise self._set_fault(self._state_text(sw, t_s))
+        self._position_inc = values[(p.POSITION_ACTUAL, 0)]
+        return self._position_inc * self.resolution_m, values[(p.TORQUE_ACTUAL, 0)] * self._N_per_permille
+
+    def _drain_stale(self, t_s: float) -> None:
+        recv = self.bus.recv
+        msg = recv(0)
+        while msg is not None:
+            self._other(msg, t_s)
+            msg = recv(0)
+
+    def write(self, force_N: float, demand_m: float | None = None) -> None:
+        q = round(force_N * self._permille_per_N)
+        m = self._max_permille
+        q = m if q > m else -m if q < -m else q
+        pos = self._position_inc if demand_m is None else round(demand_m / self.resolution_m)
+        self._send_rpdo(p.CW_ENABLE_OPERATION, q, pos)
+
+    def _send_rpdo(self, cw: int, q: int, pos: int) -> None:
+        slots = (cw, q, pos, 0)
+        msg = self._rpdo_msg
+        self._rpdo_struct.pack_into(msg.data, 0, *[slots[i] for i in self._rpdo_order])
+        msg.timestamp = self._arrival_s + self._d_rpdo
+        self.bus.send(msg)
+        self._bits += self._bits_rpdo
+        self.counts["rpdo"] += 1
+
+    def _state_text(self, sw: int, t_s: float) -> str:
+        state = p.state_of(sw)
+        text = f"node {self.node_id} left operation enabled at t = {t_s:.4f} s: {state} (statusword 0x{sw:04X})"
+        self._drain_stale(t_s)
+        if self.emcy_log:
+            _, code, _ = self.emcy_log[-1]
+            text += f", EMCY 0x{code:04X} {p.emcy_text(code)}"
+        return text
+
+    def _set_fault(self, text: str) -> DriveFault:
+        self._fault = text
+        return DriveFault(text)
+
+    def disable(self) -> None:
+        """Zero force, shutdown, NMT pre-operational; never raises (the drive may be gone)."""
+        try:
+            if self._cyclic:
+                self._send_rpdo(p.CW_SHUTDOWN, 0, getattr(self, "_position_inc", 0))
+                self._sync_msg.timestamp = self._arrival_s + self._d_rpdo + self._d_sync
+                self.bus.send(self._sync_msg)
+                if self.peer is not None:
+                    self.peer.poll()
+            if self._network is not None:
+                self._nmt(p.NMT_PREOP)
+        except Exception:       # noqa: BLE001 - leaving the drive safe must not mask the first error
+            pass
+        finally:
+            self._cyclic = False
+            if self._network is not None and self._network.notifier is not None:
+                self._network.notifier.stop(1.0)
+                self._network.notifier = None
+            if self.peer is not None or self._network is not None:
+                try:
+                    self._drain()
+                except Exception:   # noqa: BLE001
+                    pass
+
+    @property
+    def fault(self) -> str | None:
+        return self._fault
+
+    def stats(self) -> dict:
+        elapsed_s = self._cycles * self.period_s
+        load = 100.0 * self._bits / (self.timing.bitrate * elapsed_s) if elapsed_s else 0.0
+        out = {"kind": "cia402", "bus": self.where, "bitrate": self.timing.bitrate,
+               "worst_case_stuffing": self.timing.worst_case, "node_id": self.node_id,
+               "bus_load_pct": load, "cycle_bus_time_us": getattr(self, "cycle_bus_time_s", 0.0) * 1e6,
+               "pdo_path": "hand-encoded (struct)", "frames": dict(self.counts),
+               "emcy": [{"t_s": t, "code": f"0x{c:04X}", "text": p.emcy_text(c)} for t, c, _ in self.emcy_log]}
+        if self.skipped_objects:
+            out["objects_not_on_drive"] = self.skipped_objects
+        if self.peer is not None and hasattr(self.peer, "stats"):
+            out["twin"] = self.peer.stats()
+        return out
+
+
+def _interpolation_period(period_us: int) -> tuple[int, int]:
+    """0x60C2: value (UNSIGNED8) * 10**index s; the finest index that fits."""
+    for exponent in range(-6, 1):
+        scale = 10 ** (exponent + 6)
+        if period_us % scale == 0 and period_us // scale <= 255:
+            return period_us // scale, exponent
+    return min(255, round(period_us * 1e-3)), -3

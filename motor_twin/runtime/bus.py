@@ -1,0 +1,41 @@
+"""Opening the CAN bus from config: ``can.Bus(interface=..., channel=..., bitrate=...)``.
+
+Any python-can interface works (virtual, socketcan for vcan0/can0, remote from
+python-can-remote, vendor adapters). In lockstep the virtual bus keeps the timestamps the
+timing model puts on the frames. A bus that cannot be opened raises :class:`BusError`
+with one line saying which bus and why (e.g. errno 97: no CAN in this kernel).
+"""
+
+from __future__ import annotations
+
+import can
+
+
+class BusError(RuntimeError):
+    """The configured bus cannot be opened or used; the message is one line."""
+
+
+def describe(bus_cfg) -> str:
+    return f"{bus_cfg.interface}:{bus_cfg.channel}"
+
+
+def open_bus(bus_cfg, lockstep: bool = False):
+    kwargs = {"interface": bus_cfg.interface, "channel": bus_cfg.channel}
+    if bus_cfg.interface == "virtual":
+        kwargs["preserve_timestamps"] = lockstep
+    else:
+        kwargs["bitrate"] = bus_cfg.bitrate
+    try:
+        return can.Bus(**kwargs)
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        raise BusError(bus_error_text(bus_cfg, exc)) from None
+
+
+def bus_error_text(bus_cfg, exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    hint = ""
+    if getattr(exc, "errno", None) == 97 or "Address family not supported" in text:
+        hint = " -- this kernel has no CAN support (errno 97); use bus.interface virtual or remote"
+    elif bus_cfg.interface == "socketcan":
+        hint = f" -- is {bus_cfg.channel} up? (tools/setup-vcan creates vcan0)"
+    return f"bus {describe(bus_cfg)}: cannot open: {text}{hint}"

@@ -1,0 +1,92 @@
+"""The two clocks of a session: the same loop, the same frames, different waiting.
+
+``LockstepClock``: virtual time, no waiting at all; the cycle index is the time.
+``RealtimeClock``: absolute deadlines t0 + k*Ts on the monotonic clock (no drift from
+accumulating sleeps). ``method="hybrid"`` sleeps until ``spin_s`` before the deadline and
+spins for the rest (the OS sleep overshoots by ~100 us on these machines, the spin by
+well under 1 us); ``method="sleep"`` is the plain ``time.sleep`` loop it is compared with.
+A cycle whose deadline has passed by a whole period or more is skipped and counted, not
+run in a burst to catch up (engineering notes, section 6). Lateness of every cycle that
+runs is stored in a preallocated buffer: the loop allocates nothing here.
+"""
+
+from __future__ import annotations
+
+import time
+from array import array
+
+import numpy as np
+
+
+class LockstepClock:
+    kind = "lockstep"
+
+    def start(self, period_s: float, cycles: int) -> None:
+        pass
+
+    def wait(self, k: int) -> int:
+        return k
+
+    def stats(self) -> dict:
+        return {}
+
+
+class RealtimeClock:
+    kind = "realtime"
+
+    def __init__(self, method: str = "hybrid", spin_s: float = 150e-6,
+                 now=time.perf_counter, sleep=time.sleep):
+        if method not in ("hybrid", "sleep"):
+            raise ValueError(f"unknown realtime wait method {method!r}")
+        self.method = method
+        self.spin_s = spin_s if method == "hybrid" else 0.0
+        self._now = now
+        self._sleep = sleep
+        self.missed = 0
+        self.count = 0
+
+    def start(self, period_s: float, cycles: int) -> None:
+        self.period_s = period_s
+        self._late = array("d", bytes(8 * max(cycles, 1)))
+        self.count = 0
+        self.missed = 0
+        self._t0 = self._now() + period_s          # first deadline one period from now
+
+    def wait(self, k: int) -> int:
+        """Wait for cycle k's deadline; return the cycle to run (> k when cycles were missed)."""
+        now, ts = self._now, self.period_s
+        deadline = self._t0 + k * ts
+        t = now()
+        if t - deadline >= ts:                      # overran by a period or more: skip, count
+            skip = int((t - deadline) / ts)
+            self.missed += skip
+            k += skip
+            deadline += skip * ts
+        remaining = deadline - t - self.spin_s
+        if remaining > 0:
+            self._sleep(remaining)
+        if self.spin_s:
+            while now() < deadline:
+                pass
+        i = self.count
+        if i < len(self._late):
+            self._late[i] = now() - deadline
+            self.count = i + 1
+        return k
+
+    def lateness_s(self) -> np.ndarray:
+        return np.frombuffer(self._late, dtype=np.float64)[:self.count]
+
+    def stats(self) -> dict:
+        late_us = self.lateness_s() * 1e6
+        if not late_us.size:
+            return {"method": self.method, "cycles": 0, "missed": self.missed}
+        return {"method": self.method, "cycles": int(late_us.size), "missed": self.missed,
+                "late_p50_us": float(np.percentile(late_us, 50)),
+                "late_p99_us": float(np.percentile(late_us, 99)),
+                "late_max_us": float(late_us.max()),
+                "late_over_100us": int((late_us > 100.0).sum())}
+
+
+def make_clock(kind: str, method: str = "hybrid"):
+    return LockstepClock() if kind == "lockstep" else RealtimeClock(method)
