@@ -7,10 +7,14 @@ import json
 import sys
 from pathlib import Path
 
+from drivers.base import DriveFault
 from motor_twin.config import PARAMETER_NAMES, ConfigError, describe, load_session, parse_rerun_modes
 from motor_twin.control.trajectory import TrajectoryError
 from motor_twin.control.tuning import gain_warning
+from motor_twin.runtime.bus import BusError
 from motor_twin.runtime.session import default_trajectory, run_session
+
+EXIT_RUN_FAILED = 1
 
 EXIT_BAD_INPUT = 2
 CONTROLLER_KINDS = ("diarc", "iarc", "darc", "pid")
@@ -64,6 +68,14 @@ def close_rerun(telemetry) -> None:
         print(f"recording written to {path} (inspect: motor-twin inspect {path}; view: rerun {path})")
 
 
+def _bus_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--drive", choices=("twin", "cia402"),
+                   help="shorthand for --set drive.kind=...: the twin on the bus, or any CiA 402 drive")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), help="shorthand for --set clock=...")
+    p.add_argument("--in-process", action="store_true",
+                   help="no bus: drive the plant directly (same timing; for comparisons and benchmarks)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="motor-twin", description=__doc__.split(":")[0] + ": a linear-motor drive "
                      "twin with Yao's DIARC controller.")
@@ -72,12 +84,21 @@ def build_parser() -> argparse.ArgumentParser:
     _session_args(run)
     run.add_argument("--controller", choices=CONTROLLER_KINDS, help="shorthand for --set controller.kind=...")
     add_rerun_option(run)
+    _bus_args(run)
+    run.add_argument("--frames", metavar="OUT.log",
+                     help="log every bus frame (.log candump, .asc, .blf, ... by suffix)")
     cmp_ = sub.add_parser("compare", help="run the same scenario under several controllers")
     _session_args(cmp_)
     cmp_.add_argument("--controllers", default=None,
                       help=f"comma-separated list (default: {','.join(CONTROLLER_KINDS)}; "
                            f"without pid for motor.model electrical)")
     add_rerun_option(cmp_)
+    _bus_args(cmp_)
+    drv = sub.add_parser("drive", help="run the twin drive node alone on the configured bus "
+                         "(for a controller in another process or a third-party CANopen master)")
+    _session_args(drv)
+    drv.add_argument("--frames", metavar="OUT.log", help="log every bus frame")
+    drv.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
     chk = sub.add_parser("check", help="validate a session file and print the resolved values")
     chk.add_argument("session", help="session YAML")
     chk.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
@@ -137,25 +158,73 @@ def _write_report(path: str | None, payload: dict) -> None:
         print(f"report written to {path}")
 
 
+def _bus_line(r: dict) -> str | None:
+    d = r.get("drive")
+    if not d:
+        return None
+    f = d["frames"]
+    line = (f"bus {d['bus']} at {d['bitrate'] / 1e6:g} Mbit/s: load {d['bus_load_pct']:.1f} %, "
+            f"{d['cycle_bus_time_us']:.0f} us of frames per cycle, {f['sync']} SYNC / {f['tpdo']} TPDO / "
+            f"{f['rpdo']} RPDO, {f['emcy']} EMCY, {f['unknown']} unknown")
+    c = r.get("clock")
+    if c and c.get("cycles"):
+        line += (f"\nclock realtime ({c['method']}): lateness p50 {c['late_p50_us']:.1f} us, p99 "
+                 f"{c['late_p99_us']:.1f} us, max {c['late_max_us']:.0f} us, {c['late_over_100us']} cycles "
+                 f"> 100 us late, {c['missed']} missed")
+    return line
+
+
+def _session_from(args, extra=()) -> object:
+    overrides = list(args.overrides) + list(extra)
+    if getattr(args, "drive", None):
+        overrides.append(f"drive.kind={args.drive}")
+    if getattr(args, "clock", None):
+        overrides.append(f"clock={args.clock}")
+    return load_session(args.session, overrides)
+
+
+def _run_one(session, args, kind=None, label=None, observers=(), frames=None):
+    """One session: over the configured bus (default) or in-process (``--in-process``)."""
+    if args.in_process:
+        if session.drive.kind != "twin":
+            raise UsageError("--in-process runs the twin plant without a bus; it cannot drive a cia402 drive")
+        from motor_twin.runtime.clock import make_clock
+
+        return run_session(session, kind, label=label, observers=observers, clock=make_clock(session.clock))
+    from motor_twin.runtime.hil import run_over_bus
+
+    return run_over_bus(session, kind, frames=frames, label=label, observers=observers)
+
+
+def _print_runs(reports: list[dict]) -> None:
+    print(format_table(reports))
+    for r in reports:
+        print(_loop_line(r))
+        line = _bus_line(r)
+        if line:
+            print(line)
+
+
 def cmd_run(args) -> int:
-    overrides = list(args.overrides)
-    if args.controller:
-        overrides.append(f"controller.kind={args.controller}")
-    session = load_session(args.session, overrides)
+    session = _session_from(args, [f"controller.kind={args.controller}"] if args.controller else [])
+    if args.frames and args.in_process:
+        raise UsageError("--frames needs the bus; drop --in-process")
     _warn_about_gains(session)
     telemetry = open_rerun(args, session, [session.controller.kind])
     try:
-        result = run_session(session, observers=[telemetry.streamer()] if telemetry else ())
+        result = _run_one(session, args, observers=[telemetry.streamer()] if telemetry else (),
+                          frames=args.frames)
     finally:
         close_rerun(telemetry)
-    print(format_table([result.report]))
-    print(_loop_line(result.report))
+    _print_runs([result.report])
+    if args.frames:
+        print(f"frames written to {args.frames}")
     _write_report(args.report, result.report)
     return 0
 
 
 def cmd_compare(args) -> int:
-    session = load_session(args.session, args.overrides)
+    session = _session_from(args)
     electrical = session.motor.model == "electrical"
     if args.controllers is None:
         kinds = [k for k in CONTROLLER_KINDS if not (electrical and k == "pid")]
@@ -171,13 +240,40 @@ def cmd_compare(args) -> int:
     try:
         for kind in kinds:
             observers = [telemetry.streamer(label=kind)] if telemetry else ()
-            reports.append(run_session(session, kind, label=kind, observers=observers).report)
+            reports.append(_run_one(session, args, kind, label=kind, observers=observers).report)
     finally:
         close_rerun(telemetry)
-    print(format_table(reports))
-    for r in reports:
-        print(_loop_line(r))
+    _print_runs(reports)
     _write_report(args.report, {"runs": reports})
+    return 0
+
+
+def cmd_drive(args) -> int:
+    import threading
+
+    from motor_twin.runtime.hil import serve_drive
+
+    session = _session_from(args, ["clock=realtime"])
+    stop = threading.Event()
+
+    def ready(twin, where):
+        print(f"twin drive node {twin.node_id} on {where} at {session.bus.bitrate} bit/s "
+              f"({'Ctrl-C to stop' if args.duration is None else f'for {args.duration:g} s'})", flush=True)
+        if args.duration is not None:
+            threading.Timer(args.duration, stop.set).start()
+
+    try:
+        stats = serve_drive(session, stop, frames=args.frames, ready=ready)
+    except KeyboardInterrupt:
+        stop.set()
+        print("motor-twin: drive stopped", file=sys.stderr)
+        return 0
+    f = stats["frames"]
+    print(f"drive stopped: NMT {stats['nmt']}, {stats['state']}; {f['sync']} SYNC, {f['rpdo']} RPDO, "
+          f"{f['tpdo']} TPDO, {f['sdo']} SDO, {f['emcy']} EMCY, {f['ignored']} ignored, {f['malformed']} malformed")
+    for fault in stats["faults"]:
+        print(f"fault at {fault['t_s']:.4f} s: EMCY {fault['emcy']} {fault['text']}")
+    _write_report(args.report, stats)
     return 0
 
 
@@ -217,11 +313,12 @@ def cmd_inspect(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect}
+COMMANDS = {"run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect,
+            "drive": cmd_drive}
 
 
 def _bad_input_errors() -> tuple[type[Exception], ...]:
-    errors: list[type[Exception]] = [ConfigError, TrajectoryError, UsageError]
+    errors: list[type[Exception]] = [ConfigError, TrajectoryError, UsageError, BusError]
     # Only if already imported: `off` and `check` must not pay for importing Rerun.
     rs = sys.modules.get("motor_twin.telemetry.rerun_sink")
     rd = sys.modules.get("motor_twin.telemetry.recording")
@@ -236,6 +333,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         return COMMANDS[args.command](args)
+    except DriveFault as exc:
+        print(f"motor-twin: drive fault: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
     except Exception as exc:
         if not isinstance(exc, _bad_input_errors()):
             raise

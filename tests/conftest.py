@@ -6,3 +6,19 @@ from motor_twin.config import load_session
 @pytest.fixture
 def default_session():
     return load_session(None)
+
+
+@pytest.fixture
+def pair_factory():
+    from bus_helpers import Pair
+
+    made = []
+
+    def make(*overrides, enable=True):
+        pair = Pair(*overrides, enable=enable)
+        made.append(pair)
+        return pair
+
+    yield make
+    for pair in made:
+        pair.close()

@@ -20,6 +20,7 @@ serves the SDO phase and the cyclic phase waits on the bus with a deadline.
 
 from __future__ import annotations
 
+import math
 import time
 
 import can
@@ -37,14 +38,24 @@ _RPDO_SLOTS = {p.CONTROLWORD: 0, p.TARGET_TORQUE: 1, p.TARGET_POSITION: 2, p.TOR
 
 
 class _PumpedNetwork(canopen.Network):
-    """canopen Network for an in-process peer: each send is answered before it returns."""
+    """canopen Network for an in-process peer: each send is answered before it returns.
 
-    def __init__(self, bus, pump):
+    Frames get virtual timestamps (``now_s`` advances by each frame's bus time), so the
+    configuration phase sits on the same time line as the cyclic one that follows it.
+    """
+
+    def __init__(self, bus, pump, frame_time_s):
         super().__init__(bus)
         self._pump = pump
+        self._frame_time_s = frame_time_s
+        self.now_s = 0.0
 
     def send_message(self, can_id, data, remote=False):
-        super().send_message(can_id, data, remote)
+        data = bytes(data)
+        self.now_s += self._frame_time_s(len(data))
+        msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False, timestamp=self.now_s)
+        with self.send_lock:
+            self.bus.send(msg)
         self._pump()
 
 
@@ -78,22 +89,27 @@ class Cia402Drive(Drive):
         self._bits = 0
         self._cycles = 0
         self._arrival_s = 0.0
+        self.t0_s = 0.0                # virtual time of cycle 0 (after the configuration frames)
 
     # ------------------------------------------------------------------ acyclic: SDO / NMT
 
     def _pump(self) -> None:
         self.peer.poll()
-        recv, notify = self.bus.recv, self._network.notify
+        net = self._network
+        recv, notify = self.bus.recv, net.notify
         msg = recv(0)
         while msg is not None:
-            self._count_bits(msg.dlc)
+            net.now_s = max(net.now_s, msg.timestamp)
             notify(msg.arbitration_id, msg.data, msg.timestamp)
             msg = recv(0)
 
+    def _sdo_var(self, index, sub):
+        obj = self._node.sdo[index]          # (no hasattr(obj, "raw"): reading .raw is an upload)
+        return obj if isinstance(obj, canopen.sdo.base.SdoVariable) else obj[sub]
+
     def _sdo_write(self, index, sub, value, optional=False):
         try:
-            obj = self._node.sdo[index]
-            (obj if hasattr(obj, "raw") else obj[sub]).raw = value
+            self._sdo_var(index, sub).raw = value
         except SdoAbortedError as exc:
             if optional and exc.code in _MISSING_OBJECT:
                 self.skipped_objects.append(f"0x{index:04X}:{sub}")
@@ -104,8 +120,7 @@ class Cia402Drive(Drive):
 
     def _sdo_read(self, index, sub=0):
         try:
-            obj = self._node.sdo[index]
-            return (obj if hasattr(obj, "raw") else obj[sub]).raw
+            return self._sdo_var(index, sub).raw
         except SdoAbortedError as exc:
             raise DriveFault(f"node {self.node_id} refused SDO read 0x{index:04X}:{sub}: {exc}") from None
         except SdoCommunicationError as exc:
@@ -123,7 +138,7 @@ class Cia402Drive(Drive):
         self._rpdos = [m for m in default_maps(od, "RPDO")]
         self._tpdos = [m for m in default_maps(od, "TPDO")]
         if self.peer is not None:
-            self._network = _PumpedNetwork(self.bus, self._pump)
+            self._network = _PumpedNetwork(self.bus, self._pump, self.timing.frame_time_s)
         else:
             self._network = canopen.Network(self.bus)
             self._network.notifier = can.Notifier(self.bus, self._network.listeners, 0.05)
@@ -179,7 +194,7 @@ class Cia402Drive(Drive):
         self._rpdo_order = tuple(_RPDO_SLOTS[e.index] for e in rpdo.entries)
         self._rpdo_msg = Frame(rpdo.cob_id, rpdo.dlc)
         self._sync_msg = Frame(p.SYNC_COB, 0)
-        self._tpdo_slots = {m.cob_id: (m.struct(), m.keys, m.dlc) for m in tpdos}
+        self._tpdo_slots = {m.cob_id: (m.struct(), m.keys, self.timing.frame_bits(m.dlc), m.dlc) for m in tpdos}
         self._n_tpdo = len(tpdos)
         self._values = {k: 0 for m in tpdos for k in m.keys}
         self._values.setdefault((p.TORQUE_ACTUAL, 0), 0)
@@ -215,6 +230,9 @@ class Cia402Drive(Drive):
         self._position_inc = self._sdo_read(p.POSITION_ACTUAL)
         self._drain()
         self._bits = 0                  # bus load counts the cyclic phase only
+        # cycle 0 starts at the first whole period after the configuration frames (virtual time)
+        busy_s = getattr(self._network, "now_s", 0.0)
+        self.t0_s = math.ceil(busy_s / self.period_s + 1e-9) * self.period_s
         self._cyclic = True
 
     def _wait_state(self, want: str) -> None:
@@ -261,7 +279,7 @@ class Cia402Drive(Drive):
         if peer is None:
             self._drain_stale(t_s)
         sync = self._sync_msg
-        sync.timestamp = t_s + self._d_sync
+        sync.timestamp = self.t0_s + t_s + self._d_sync
         bus.send(sync)
         self._bits += self._bits_sync
         self.counts["sync"] += 1
@@ -285,15 +303,14 @@ class Cia402Drive(Drive):
                     break
                 continue
             slot = slots.get(msg.arbitration_id)
-            if slot is None or msg.dlc != slot[2]:
+            if slot is None or msg.dlc != slot[3]:
                 if slot is not None:
                     self.counts["malformed"] += 1
                 self._other(msg, t_s)
                 continue
-            st, keys, dlc = slot
-            for key, value in zip(keys, st.unpack_from(msg.data)):
-                values[key] = value
-            self._bits += self.timing.frame_bits(dlc)
+            st, keys, bits, _ = slot
+            values.update(zip(keys, st.unpack_from(msg.data)))
+            self._bits += bits
             self._arrival_s = msg.timestamp
             need -= 1
         if need:
@@ -357,6 +374,9 @@ class Cia402Drive(Drive):
                 if self.peer is not None:
                     self.peer.poll()
             if self._network is not None:
+                if hasattr(self._network, "now_s"):
+                    if self._cyclic:         # after the last SYNC and its TPDO
+                        self._network.now_s = self._sync_msg.timestamp + self.timing.frame_time_s(8)
                 self._nmt(p.NMT_PREOP)
         except Exception:       # noqa: BLE001 - leaving the drive safe must not mask the first error
             pass

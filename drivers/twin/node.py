@@ -416,8 +416,7 @@ class TwinNode:
         obj[K_VEL] = round(plant.velocity_m_s * self._inc_per_m)
         obj[K_TQ] = round(plant.applied_force_N * self._permille_per_N)
         if pending is not None:                 # the RPDO received since SYNC k-1 takes effect
-            for key, value in zip(self._rpdo_keys, pending):
-                obj[key] = value
+            obj.update(zip(self._rpdo_keys, pending))
             if obj[K_CW] != self._prev_cw:
                 self._apply_controlword(obj[K_CW])
             if self.state == p.OPERATION_ENABLED:
@@ -434,12 +433,12 @@ class TwinNode:
         else:
             self._active_N = 0.0
         self._update_statusword(limited)
+        get = obj.__getitem__
         for st, keys, ranges, msg, duration in self._tpdos:
-            values = [obj[k] for k in keys]
             try:
-                st.pack_into(msg.data, 0, *values)
+                st.pack_into(msg.data, 0, *map(get, keys))
             except struct.error:              # a value outside its type: clamp, never crash
-                st.pack_into(msg.data, 0, *[max(lo, min(hi, int(v))) for v, (lo, hi) in zip(values, ranges)])
+                st.pack_into(msg.data, 0, *[max(lo, min(hi, int(get(k)))) for k, (lo, hi) in zip(keys, ranges)])
             self._send_msg(msg, duration)
         self.counts["tpdo"] += len(self._tpdos)
 

@@ -1,0 +1,101 @@
+"""Lockstep over the virtual bus: frame contents, frame timing, one-cycle delay, determinism,
+and the closed loop over the bus against the in-process loop."""
+
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from drivers.cia402 import profile as p
+from drivers.direct import DirectDrive
+from motor_twin.config import load_session
+from motor_twin.plant.motor import LinearMotor
+from motor_twin.runtime.hil import run_over_bus
+from motor_twin.runtime.session import run_session
+from motor_twin.runtime.timing import BusTiming
+
+from bus_helpers import channel
+
+
+def test_frame_bit_lengths_are_those_of_classical_can():
+    nominal, worst = BusTiming(1_000_000), BusTiming(1_000_000, worst_case_stuffing=True)
+    assert [nominal.frame_bits(n) for n in (0, 4, 8)] == [47, 79, 111]
+    assert [worst.frame_bits(n) for n in (0, 4, 8)] == [55, 95, 135]
+    assert worst.frame_time_s(8) == pytest.approx(135e-6)
+    assert BusTiming(500_000).frame_time_s(0) == pytest.approx(94e-6)
+
+
+def test_each_cycle_is_sync_then_tpdo_then_rpdo_at_frame_times(pair_factory):
+    pair = pair_factory()
+    m, ts = pair.master, pair.ts
+    for k in range(5):
+        m.read(k * ts)
+        m.write(12.3, 0.0)
+    frames = pair.frames()
+    assert [f.arbitration_id for f in frames] == [0x080, 0x181, 0x201] * 5
+    d0, d8 = 47e-6, 111e-6
+    for k in range(5):
+        sync, tpdo, rpdo = frames[3 * k:3 * k + 3]
+        t_k = m.t0_s + k * ts
+        assert sync.dlc == 0 and sync.timestamp == pytest.approx(t_k + d0, abs=1e-12)
+        assert tpdo.timestamp == pytest.approx(t_k + d0 + d8, abs=1e-12)      # SYNC + TPDO time
+        assert rpdo.timestamp == pytest.approx(t_k + d0 + 2 * d8, abs=1e-12)  # + RPDO time
+        sw, pos, force = struct.unpack("<Hih", tpdo.data)
+        assert sw & 0x6F == 0x27 and sw & p.SW_TARGET_USED      # operation enabled, CST following
+        cw, target, demand = struct.unpack("<Hhi", rpdo.data)
+        assert (cw, target, demand) == (0x0F, 123, 0)             # 12.3 N = 123 per mille of 100 N
+    assert m.stats()["bus_load_pct"] == pytest.approx(100 * (47 + 111 + 111) / 500)
+
+
+def test_worst_case_stuffing_makes_the_frames_longer(pair_factory):
+    pair = pair_factory("bus.worst_case_stuffing=true")
+    pair.master.read(0.0)
+    pair.master.write(0.0)
+    sync, tpdo, rpdo = pair.frames()
+    assert tpdo.timestamp - sync.timestamp == pytest.approx(135e-6)
+    assert pair.master.stats()["cycle_bus_time_us"] == pytest.approx(55 + 135 + 135)
+
+
+def test_command_is_applied_one_cycle_later_exactly_like_the_in_process_drive(pair_factory):
+    pair = pair_factory()
+    s, m = pair.session, pair.master
+    direct = DirectDrive(LinearMotor(s.motor, s.encoder, s.period_s, s.seed), s.period_s)
+    forces = [round(40.0 * math.sin(k / 7.0) * 10) * 0.1 for k in range(60)]   # multiples of 0.1 N
+    reported = []
+    for k, f in enumerate(forces):
+        x_bus, f_bus = m.read(k * s.period_s)
+        x_dir, f_dir = direct.read(k * s.period_s)
+        assert x_bus == x_dir and f_bus == pytest.approx(f_dir, abs=1e-9)
+        reported.append(f_bus)
+        m.write(f)
+        direct.write(f)
+    # reported at SYNC k: the force applied over [t_{k-1}, t_k), i.e. the one written in cycle k-2
+    assert reported[2:] == pytest.approx(forces[:-2], abs=1e-9)
+    assert reported[:2] == [0.0, 0.0]
+    assert pair.twin.plant.position_m != 0.0
+
+
+def test_closed_loop_over_the_bus_matches_the_in_process_loop():
+    s = load_session(None, [f"bus.channel={channel()}"])
+    bus = run_over_bus(s).report
+    ref = run_session(s).report
+    # Force commands travel as per mille of the 100 N rated force (0.1 N steps): the two loops
+    # are not bit-identical, the tracking figures agree within 10 %.
+    for key in ("e_rms_m", "e_max_m"):
+        assert bus["metrics"][key] == pytest.approx(ref["metrics"][key], rel=0.10)
+    assert bus["metrics"]["u_rms"] == pytest.approx(ref["metrics"]["u_rms"], rel=0.01)
+    assert max(bus["parameters"]["error_pct"]) < 1.0
+    d = bus["drive"]
+    assert d["frames"]["tpdo_missing"] == 0 and d["frames"]["emcy"] == 0
+    assert d["bus_load_pct"] == pytest.approx(53.8, abs=0.1)
+
+
+def test_lockstep_reruns_are_bit_identical_frames_included(tmp_path):
+    s = load_session(None, [f"bus.channel={channel()}", "duration_s=1.0", "motor.disturbances=[{kind: random, amplitude: 3}]"])
+    a = run_over_bus(s, frames=str(tmp_path / "a.log"))
+    b = run_over_bus(s, frames=str(tmp_path / "b.log"))
+    for name in ("position_m", "force_cmd_N", "force_applied_N", "z1_m"):
+        assert np.array_equal(a.recorder.view(name), b.recorder.view(name))
+    text_a, text_b = (tmp_path / "a.log").read_text(), (tmp_path / "b.log").read_text()
+    assert text_a == text_b and text_a.count(" 080#") >= 2000
