@@ -90,6 +90,7 @@ class Cia402Drive(Drive):
         self._cycles = 0
         self._arrival_s = 0.0
         self.t0_s = 0.0                # virtual time of cycle 0 (after the configuration frames)
+        self.origin_inc = 0            # drive position at enable = controller's zero
 
     # ------------------------------------------------------------------ acyclic: SDO / NMT
 
@@ -224,10 +225,12 @@ class Cia402Drive(Drive):
                          (p.CW_ENABLE_OPERATION, p.OPERATION_ENABLED)):
             self._sdo_write(p.CONTROLWORD, 0, cw)
             self._wait_state(want)
+        # The position at enable is the origin of the controller's coordinates (the trajectory
+        # starts there); the drive's own limits stay absolute.
+        self.origin_inc = self._position_inc = self._sdo_read(p.POSITION_ACTUAL)
         if self._network.notifier is not None:                # the cyclic phase reads the bus itself
             self._network.notifier.stop(1.0)
             self._network.notifier = None
-        self._position_inc = self._sdo_read(p.POSITION_ACTUAL)
         self._drain()
         self._bits = 0                  # bus load counts the cyclic phase only
         # cycle 0 starts at the first whole period after the configuration frames (virtual time)
@@ -326,7 +329,8 @@ class Cia402Drive(Drive):
             if sw & 0x6F != 0x27:                  # not "operation enabled"
                 raise self._set_fault(self._state_text(sw, t_s))
         self._position_inc = values[(p.POSITION_ACTUAL, 0)]
-        return self._position_inc * self.resolution_m, values[(p.TORQUE_ACTUAL, 0)] * self._N_per_permille
+        return ((self._position_inc - self.origin_inc) * self.resolution_m,
+                values[(p.TORQUE_ACTUAL, 0)] * self._N_per_permille)
 
     def _drain_stale(self, t_s: float) -> None:
         recv = self.bus.recv
@@ -339,7 +343,7 @@ class Cia402Drive(Drive):
         q = round(force_N * self._permille_per_N)
         m = self._max_permille
         q = m if q > m else -m if q < -m else q
-        pos = self._position_inc if demand_m is None else round(demand_m / self.resolution_m)
+        pos = self._position_inc if demand_m is None else round(demand_m / self.resolution_m) + self.origin_inc
         self._send_rpdo(p.CW_ENABLE_OPERATION, q, pos)
 
     def _send_rpdo(self, cw: int, q: int, pos: int) -> None:

@@ -7,8 +7,10 @@ What a master sees on the bus (node id N, CiA 301 predefined connection set):
 - SDO server (0x600+N -> 0x580+N) over the object dictionary of ``motor_twin.eds``
   (canopen's LocalNode/SdoServer does the protocol; live objects are served from here).
 - CiA 402 state machine (0x6040 / 0x6041), cyclic synchronous torque mode (10).
-- On SYNC (0x080), in NMT operational: advance the plant over the elapsed period with the
-  force that became active at the previous SYNC, sample the encoder, run the protections,
+- On SYNC (0x080), in NMT operational: advance the plant by one cycle period (0x1006) with
+  the force that became active at the previous SYNC (the drive's cycle is SYNC-driven, so
+  plant time does not depend on frame jitter; a SYNC the master skipped is time the plant
+  does not see), sample the encoder, run the protections,
   apply the RPDO received since the previous SYNC (synchronous RPDO: it takes effect at
   this SYNC, so a command written after SYNC k-1 drives the plant from SYNC k on -- the
   timing of ``drivers.direct.DirectDrive``), then send the TPDOs.
@@ -394,14 +396,8 @@ class TwinNode:
             self._compile_pdos()
         obj, plant = self.obj, self.plant
         period = self._period_s
-        last = self._last_sync_s
-        if last is not None:      # plant time follows SYNC time: whole periods since the last SYNC
-            steps = round((now - last) / period)
-            if steps <= 1:
-                plant.advance(self._active_N, period)
-            else:
-                for _ in range(min(steps, self._wd_cycles + 1)):
-                    plant.advance(self._active_N, period)
+        if self._last_sync_s is not None:   # one cycle period (0x1006) per SYNC: the drive's cycle
+            plant.advance(self._active_N, period)
         self._last_sync_s = now
         pending, self._pending = self._pending, None
         if self._armed and self.state == p.OPERATION_ENABLED:          # RPDO watchdog

@@ -1,0 +1,74 @@
+"""The command line over the bus: default run prints the bus figures, frames are logged in
+python-can formats, bus and config problems are one line with exit code 2."""
+
+import json
+
+import can
+import pytest
+
+from motor_twin.cli import main
+
+from bus_helpers import channel
+
+
+def test_run_goes_over_the_bus_by_default_and_reports_bus_load(capsys, tmp_path):
+    ch = channel()
+    rc = main(["run", "--set", "duration_s=0.25", "--set", f"bus.channel={ch}", "--report", str(tmp_path / "r.json")])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert f"bus virtual:{ch} at 1 Mbit/s: load 53.8 %, 269 us of frames per cycle, 500 SYNC / 500 TPDO" in out
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["drive"]["bus_load_pct"] == pytest.approx(53.8, abs=0.05)
+    assert report["drive"]["twin"]["faults"] == []
+
+
+def test_in_process_run_has_no_bus(capsys):
+    assert main(["run", "--in-process", "--set", "duration_s=0.1"]) == 0
+    assert "bus " not in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])
+def test_frames_are_logged_in_python_can_formats(capsys, tmp_path, suffix):
+    path = tmp_path / f"frames{suffix}"
+    assert main(["run", "--set", "duration_s=0.05", "--set", f"bus.channel={channel()}", "--frames", str(path)]) == 0
+    frames = list(can.LogReader(str(path)))
+    ids = [f.arbitration_id for f in frames]
+    assert ids[0] == 0x701                              # boot-up first
+    assert ids.count(0x080) == 101                      # 100 cycles + the SYNC of the clean disable
+    assert ids.count(0x181) == 101 and ids.count(0x201) == 101
+    assert 0x601 in ids and 0x581 in ids                # the SDO configuration is there too
+
+
+def _one_line_error(capsys, argv, rc_expected=2):
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc == rc_expected
+    assert err.startswith("motor-twin: ") and err.count("\n") == 1
+    return err
+
+
+def test_unavailable_socketcan_is_one_line_exit_2(capsys):
+    err = _one_line_error(capsys, ["run", "--clock", "realtime", "--set", "bus.interface=socketcan",
+                                   "--set", "bus.channel=nosuchcan0"])
+    assert "bus socketcan:nosuchcan0: cannot open" in err
+
+
+def test_lockstep_with_an_external_drive_is_refused(capsys):
+    err = _one_line_error(capsys, ["run", "--drive", "cia402"])
+    assert "clock: lockstep runs the twin in this process" in err
+
+
+def test_bitrate_too_low_for_the_cycle_is_refused(capsys):
+    err = _one_line_error(capsys, ["run", "--set", "bus.bitrate=125000", "--set", f"bus.channel={channel()}"])
+    assert "bus.bitrate: at 125000 bit/s one cycle's frames take 2152 us, more than the 500 us period" in err
+
+
+def test_drive_command_refuses_the_in_process_virtual_bus(capsys):
+    err = _one_line_error(capsys, ["drive"])
+    assert "bus.interface: virtual reaches only this process" in err
+
+
+def test_no_drive_answering_is_a_drive_fault_line(capsys):
+    err = _one_line_error(capsys, ["run", "--drive", "cia402", "--clock", "realtime", "--set",
+                                   f"bus.channel={channel()}", "--set", "duration_s=0.1"], rc_expected=1)
+    assert "does not answer SDO" in err and "drive.node_id" in err

@@ -1,0 +1,57 @@
+"""The realtime clock's bookkeeping, with a fake time source (no timed assertions)."""
+
+import pytest
+
+from motor_twin.runtime.clock import LockstepClock, RealtimeClock
+
+
+class FakeTime:
+    def __init__(self):
+        self.t = 0.0
+        self.sleeps = []
+
+    def now(self):
+        self.t += 1e-6                # every reading of the clock costs 1 us
+        return self.t
+
+    def sleep(self, dt):
+        self.sleeps.append(dt)
+        self.t += dt + 80e-6          # the OS oversleeps by 80 us
+
+
+def test_hybrid_wait_sleeps_short_of_the_deadline_then_spins_to_it():
+    ft = FakeTime()
+    clock = RealtimeClock("hybrid", spin_s=150e-6, now=ft.now, sleep=ft.sleep)
+    clock.start(1e-3, 10)
+    assert clock.wait(0) == 0
+    assert ft.sleeps == [pytest.approx(1e-3 - 150e-6, abs=3e-6)]
+    assert 0.0 <= clock.lateness_s()[0] <= 2e-6
+
+
+def test_plain_sleep_is_late_by_the_oversleep():
+    ft = FakeTime()
+    clock = RealtimeClock("sleep", now=ft.now, sleep=ft.sleep)
+    clock.start(1e-3, 10)
+    clock.wait(0)
+    assert clock.lateness_s()[0] == pytest.approx(80e-6, abs=3e-6)
+    assert clock.stats()["late_over_100us"] == 0
+
+
+def test_missed_cycles_are_skipped_and_counted_not_run_in_a_burst():
+    ft = FakeTime()
+    clock = RealtimeClock("hybrid", now=ft.now, sleep=ft.sleep)
+    clock.start(1e-3, 100)
+    assert clock.wait(0) == 0
+    ft.t += 3.5e-3                    # a 3.5 ms stall (hypervisor) during cycle 0
+    k = clock.wait(1)
+    # now ~4.5 ms: deadlines 2 and 3 ms are more than a period gone (skipped); the 4 ms one is
+    # less than a period late, so cycle 3 runs at once, late
+    assert k == 3 and clock.missed == 2
+    assert clock.lateness_s()[1] == pytest.approx(0.5e-3, abs=5e-6)
+    assert clock.stats()["missed"] == 2 and clock.stats()["cycles"] == 2
+
+
+def test_lockstep_never_waits():
+    clock = LockstepClock()
+    clock.start(5e-4, 3)
+    assert [clock.wait(k) for k in range(3)] == [0, 1, 2] and clock.stats() == {}

@@ -1,0 +1,173 @@
+"""The twin's protections, fault reaction and fault reset, and bad frames: counted, never a crash."""
+
+import struct
+
+import can
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from drivers.base import DriveFault
+from drivers.cia402 import profile as p
+from drivers.twin.state_machine import next_state
+
+
+def _emcy_codes(frames):
+    return [struct.unpack_from("<H", f.data)[0] for f in frames if f.arbitration_id == 0x81]
+
+
+@pytest.mark.parametrize("cycles", [1, 5, 20])
+def test_rpdo_watchdog_trips_after_the_configured_cycles_when_the_controller_stops(pair_factory, cycles):
+    pair = pair_factory(f"drive.watchdog_cycles={cycles}")
+    m, ts = pair.master, pair.ts
+    for k in range(10):
+        m.read(k * ts)
+        m.write(3.0)
+    faulted_at = None
+    for k in range(10, 10 + cycles + 3):          # the controller stops writing; SYNC goes on
+        try:
+            m.read(k * ts)
+        except DriveFault as exc:
+            faulted_at, text = k, str(exc)
+            break
+    assert faulted_at == 10 + cycles               # the last RPDO (cycle 9) was used at SYNC 10
+    assert "EMCY 0x8250 RPDO timeout" in text
+    assert _emcy_codes(pair.frames()) == [p.EMCY_RPDO_TIMEOUT]
+    assert pair.twin.state == p.FAULT and pair.twin._active_N == 0.0
+
+
+def test_sync_watchdog_trips_when_sync_stops(pair_factory):
+    pair = pair_factory()
+    m, ts, twin = pair.master, pair.ts, pair.twin
+    for k in range(3):
+        m.read(k * ts)
+        m.write(1.0)
+    last_sync = twin._last_sync_s
+    twin.tick(last_sync + 4.99 * ts)               # within the tolerance: still fine
+    assert twin.state == p.OPERATION_ENABLED
+    twin.tick(last_sync + 5.01 * ts)
+    assert twin.state == p.FAULT and twin.faults[-1][1] == p.EMCY_SYNC_LOST
+
+
+def test_following_error_faults_and_zeroes_the_force(pair_factory):
+    pair = pair_factory("drive.following_error_limit=0.0005")
+    m, ts = pair.master, pair.ts
+    with pytest.raises(DriveFault, match="0x8611 following error"):
+        for k in range(2000):
+            m.read(k * ts)
+            m.write(40.0, 0.0)                     # pushes away from a demand that stays at 0
+    x = pair.twin.plant.position_m
+    assert 0.0005 < x < 0.0005 + 0.001             # tripped within a cycle of crossing the window
+    assert pair.twin._active_N == 0.0
+
+
+def test_position_limit_faults(pair_factory):
+    pair = pair_factory("drive.position_limits=[-0.002, 0.002]", "drive.following_error_limit=1.0")
+    m, ts = pair.master, pair.ts
+    with pytest.raises(DriveFault, match="0x8612 position limit"):
+        for k in range(4000):
+            x, _ = m.read(k * ts)
+            m.write(-30.0, x)
+    assert pair.twin.plant.position_m < -0.002
+
+
+def test_target_above_max_force_faults_and_fault_reset_recovers(pair_factory):
+    pair = pair_factory()
+    m, ts, twin = pair.master, pair.ts, pair.twin
+    m.read(0.0)
+    m._send_rpdo(0x0F, 5001, 0)                    # max force 0x6072 is 5000 per mille (500 N)
+    with pytest.raises(DriveFault, match="0x8311"):
+        m.read(ts)
+    m._send_rpdo(0x80, 0, 0)                       # fault reset: rising edge of bit 7
+    m.bus.send(m._sync_msg)
+    twin.poll()
+    assert twin.state == p.SWITCH_ON_DISABLED and twin.obj[(p.ERROR_CODE, 0)] == 0
+    assert _emcy_codes(pair.frames()) == [p.EMCY_EXCESS_FORCE, p.EMCY_NO_ERROR]
+
+
+def test_quick_stop_zeroes_the_force_and_enable_resumes(pair_factory):
+    pair = pair_factory()
+    m, ts, twin = pair.master, pair.ts, pair.twin
+    m.read(0.0)
+    m._send_rpdo(p.CW_QUICK_STOP, 200, 0)
+    with pytest.raises(DriveFault, match="quick stop active"):
+        m.read(ts)
+    assert twin._active_N == 0.0
+    m._send_rpdo(p.CW_ENABLE_OPERATION, 200, 0)
+    m.read(2 * ts)
+    assert twin.state == p.OPERATION_ENABLED and twin._active_N == pytest.approx(20.0)
+
+
+def test_nmt_stop_while_enabled_disables_the_drive(pair_factory):
+    pair = pair_factory()
+    pair.master.read(0.0)
+    pair.master.write(50.0)
+    pair.master._nmt(p.NMT_STOP)
+    assert pair.twin.nmt_state == p.NMT_STOPPED
+    assert pair.twin.state == p.SWITCH_ON_DISABLED and pair.twin._active_N == 0.0
+
+
+def test_clean_disable_leaves_the_drive_switched_off(pair_factory):
+    pair = pair_factory()
+    pair.master.read(0.0)
+    pair.master.write(50.0)
+    pair.master.disable()
+    assert pair.twin.state == p.READY_TO_SWITCH_ON and pair.twin.nmt_state == p.NMT_PRE_OPERATIONAL
+    assert pair.twin._active_N == 0.0
+
+
+@pytest.mark.parametrize("state, cw, prev, expected", [
+    (p.SWITCH_ON_DISABLED, 0x06, 0, p.READY_TO_SWITCH_ON),
+    (p.SWITCH_ON_DISABLED, 0x0F, 0, p.SWITCH_ON_DISABLED),
+    (p.READY_TO_SWITCH_ON, 0x0F, 0x06, p.OPERATION_ENABLED),
+    (p.OPERATION_ENABLED, 0x06, 0x0F, p.READY_TO_SWITCH_ON),
+    (p.OPERATION_ENABLED, 0x00, 0x0F, p.SWITCH_ON_DISABLED),
+    (p.QUICK_STOP_ACTIVE, 0x00, 0x02, p.SWITCH_ON_DISABLED),
+    (p.FAULT, 0x80, 0x80, p.FAULT),                 # no edge: no reset
+    (p.FAULT, 0x80, 0x00, p.SWITCH_ON_DISABLED),
+    (p.FAULT, 0x0F, 0x00, p.FAULT),
+])
+def test_state_machine_transitions(state, cw, prev, expected):
+    assert next_state(state, cw, prev) == expected
+
+
+def test_bad_frames_are_counted_and_answered_never_a_crash(pair_factory):
+    pair = pair_factory()
+    m, twin, bus = pair.master, pair.twin, pair.master_bus
+    m.read(0.0)
+    m.write(1.0)
+    before = dict(twin.counts)
+    bus.send(can.Message(arbitration_id=0x555, data=b"\x01", is_extended_id=False))      # unknown
+    bus.send(can.Message(arbitration_id=0x201, data=b"\x0f\x00\x01", is_extended_id=False))  # short RPDO
+    bus.send(can.Message(arbitration_id=0x601, data=b"\x40\x00\x10", is_extended_id=False))  # short SDO
+    bus.send(can.Message(arbitration_id=0x601, data=b"\xe0" + bytes(7), is_extended_id=False))  # bad ccs
+    bus.send(can.Message(arbitration_id=0x000, data=b"\x01", is_extended_id=False))        # short NMT
+    twin.poll()
+    replies = [f for f in pair.frames() if f.arbitration_id in (0x81, 0x581)]
+    assert twin.counts["ignored"] == before["ignored"] + 1
+    assert twin.counts["malformed"] == before["malformed"] + 3
+    assert struct.unpack_from("<H", replies[0].data)[0] == p.EMCY_PDO_LENGTH
+    assert [r.data[0] for r in replies[1:]] == [0x80, 0x80]         # SDO aborts
+    assert struct.unpack_from("<I", replies[2].data, 4)[0] == 0x05040001
+    assert twin.state == p.OPERATION_ENABLED                       # a bad frame is not a fault
+
+
+@settings(max_examples=300, deadline=None)
+@given(frames=st.lists(st.tuples(st.integers(0, 0x7FF), st.binary(max_size=8)), max_size=20))
+def test_random_frames_never_crash_the_twin(frames):
+    from bus_helpers import Pair
+
+    pair = test_random_frames_never_crash_the_twin.pair
+    for cob, data in frames:
+        pair.twin.handle(can.Message(arbitration_id=cob, data=data, is_extended_id=False, timestamp=0.0))
+    pair.frames()
+    assert pair.twin.stats()["frames"]["sync"] >= 0
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _fuzz_pair():
+    from bus_helpers import Pair
+
+    pair = Pair()
+    test_random_frames_never_crash_the_twin.pair = pair
+    yield
+    pair.close()
