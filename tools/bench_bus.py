@@ -1,0 +1,120 @@
+#!/usr/bin/env python3
+"""Bus benchmarks, printed as ratios measured in this one command.
+
+1. Lockstep over the virtual bus (default session: DIARC, 2 kHz, 1 Mbit/s): cycles per
+   second and the ratio to real time, next to the in-process loop.
+2. The cyclic PDO path: canopen's PDO classes (RemoteNode.rpdo[1] variables + transmit)
+   against the hand-encoded struct path the master uses, per frame.
+3. Realtime closed loop over the bus at 1 kHz and 2 kHz: hybrid sleep-then-spin clock next
+   to a plain time.sleep loop, same session, same command: p50 / p99 / max lateness,
+   cycles more than 100 us late, missed cycles.
+
+    .venv/bin/python tools/bench_bus.py               # 60 s per realtime run (4 runs)
+    .venv/bin/python tools/bench_bus.py --seconds 10  # shorter
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import can  # noqa: E402
+import canopen  # noqa: E402
+
+from drivers.cia402.frame import Frame  # noqa: E402
+from drivers.cia402.profile import twin_eds_path  # noqa: E402
+from motor_twin.config import load_session  # noqa: E402
+from motor_twin.runtime.hil import run_over_bus  # noqa: E402
+from motor_twin.runtime.session import run_session  # noqa: E402
+
+# The default gains are tuned for 2 kHz; at 1 kHz they limit-cycle, so the 1 kHz runs use gains
+# that are stable there (the figure measured is the clock, not the controller).
+GAINS_1KHZ = ["controller.k1=150", "controller.k2=500", "controller.gamma_d=50000"]
+
+
+def lockstep(repeats: int) -> None:
+    s = load_session(None, ["bus.channel=bench_lockstep"])
+    bus, direct = [], []
+    for _ in range(repeats):
+        r = run_over_bus(s).report
+        bus.append(r["loop"]["cycles"] / r["wall_s"])
+        r = run_session(s).report
+        direct.append(r["loop"]["cycles"] / r["wall_s"])
+    b, d = statistics.median(bus), statistics.median(direct)
+    print(f"lockstep over the bus : {b:8.0f} cycles/s = {b / s.rate_hz:5.1f} x real time at "
+          f"{s.rate_hz:g} Hz (median of {repeats}; target >= 10 x)")
+    print(f"lockstep in process   : {d:8.0f} cycles/s = {d / s.rate_hz:5.1f} x real time; "
+          f"bus / in-process = {b / d:.2f}")
+
+
+def pdo_path(n: int = 20000) -> None:
+    ch = "bench_pdo"
+    tx = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
+    rx = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
+    net = canopen.Network(tx)
+    node = net.add_node(1, twin_eds_path())
+    node.rpdo.read(from_od=True)
+    pdo = node.rpdo[1]
+    target, control = pdo["Target torque"], pdo["Controlword"]
+    t0 = time.perf_counter()
+    for i in range(n):
+        control.raw = 0x0F
+        target.raw = i % 1000
+        pdo.transmit()
+        rx.recv(0)
+    canopen_us = (time.perf_counter() - t0) / n * 1e6
+    import struct
+
+    st, msg = struct.Struct("<Hhi"), Frame(0x201, 8)
+    t0 = time.perf_counter()
+    for i in range(n):
+        st.pack_into(msg.data, 0, 0x0F, i % 1000, 0)
+        tx.send(msg)
+        rx.recv(0)
+    struct_us = (time.perf_counter() - t0) / n * 1e6
+    print(f"RPDO encode+send+recv : canopen PDO classes {canopen_us:6.1f} us/frame, hand-encoded struct "
+          f"{struct_us:5.1f} us/frame (canopen / struct = {canopen_us / struct_us:.1f})")
+    tx.shutdown()
+    rx.shutdown()
+
+
+def realtime(seconds: float) -> None:
+    print(f"realtime closed loop over the virtual bus, {seconds:g} s per run "
+          f"(this is a VM: stalls of ms happen; compare the two methods, not absolutes)")
+    print(f"{'rate':>6} {'method':>7} {'p50 us':>8} {'p99 us':>8} {'max us':>8} {'>100us':>7} {'missed':>7}")
+    for rate in (1000, 2000):
+        extra = GAINS_1KHZ if rate == 1000 else []
+        s = load_session(None, ["clock=realtime", f"rate_hz={rate}", f"duration_s={seconds}",
+                                f"bus.channel=bench_rt_{rate}", *extra])
+        got = {}
+        for method in ("hybrid", "sleep"):
+            c = run_over_bus(s, clock_method=method).report["clock"]
+            got[method] = c
+            print(f"{rate:>6} {method:>7} {c['late_p50_us']:8.1f} {c['late_p99_us']:8.1f} {c['late_max_us']:8.0f} "
+                  f"{c['late_over_100us']:7d} {c['missed']:7d}")
+        h, p = got["hybrid"], got["sleep"]
+        fewer = p["late_over_100us"] / max(h["late_over_100us"], 1)
+        print(f"{rate:>6}   ratio: p50 sleep / hybrid = {p['late_p50_us'] / max(h['late_p50_us'], 1e-3):.0f} x, "
+              f"cycles > 100 us late: {fewer:.1f} x fewer with hybrid (targets: hybrid p50 <= 10 us, >= 5 x fewer)")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=60.0, help="duration of each realtime run (default 60)")
+    ap.add_argument("--repeats", type=int, default=3, help="lockstep repetitions (median)")
+    ap.add_argument("--skip-realtime", action="store_true")
+    args = ap.parse_args()
+    lockstep(args.repeats)
+    pdo_path()
+    if not args.skip_realtime:
+        realtime(args.seconds)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
