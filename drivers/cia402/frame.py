@@ -32,3 +32,26 @@ class Frame(can.Message):
         new.bitrate_switch = False
         new.error_state_indicator = False
         return new
+
+
+def nonblocking_recv(bus):
+    """``recv(0)`` for the lockstep path: a function returning the next frame or None.
+
+    On python-can's VirtualBus it reads the bus's own receive queue (``bus.queue``) directly:
+    the same frames in the same order, without BusABC.recv's filter and logging layers
+    (no filters are set on these buses), about a microsecond less per frame. Any other bus
+    goes through ``bus.recv(0)``.
+    """
+    q = getattr(bus, "queue", None)
+    if q is None or not hasattr(q, "get_nowait"):
+        return lambda: bus.recv(0)
+    import queue as _queue
+
+    get, empty = q.get_nowait, _queue.Empty
+
+    def recv():
+        try:
+            return get()
+        except empty:
+            return None
+    return recv

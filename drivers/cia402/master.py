@@ -29,7 +29,7 @@ from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
 from drivers.base import Drive, DriveFault
 from drivers.cia402 import profile as p
-from drivers.cia402.frame import Frame
+from drivers.cia402.frame import Frame, nonblocking_recv
 from drivers.cia402.pdo import COB_DISABLED, default_maps
 
 _MISSING_OBJECT = (0x06020000, 0x06090011)     # object / sub-index does not exist
@@ -66,6 +66,7 @@ class Cia402Drive(Drive):
                  state_timeout_s: float = 1.0):
         d = session.drive
         self.bus = bus
+        self._recv0 = nonblocking_recv(bus)
         self.node_id = d.node_id
         self.period_s = session.period_s
         self.resolution_m = session.encoder.resolution
@@ -290,14 +291,15 @@ class Cia402Drive(Drive):
         if peer is not None:
             peer.poll()
         need = self._n_tpdo
-        slots, values, recv = self._tpdo_slots, self._values, bus.recv
+        slots, values = self._tpdo_slots, self._values
         if peer is None:
             timeout = 0.9 * self.period_s
             deadline = time.monotonic() + timeout
+            recv = bus.recv
         else:
-            timeout = 0.0
+            recv0 = self._recv0
         while need:
-            msg = recv(timeout)
+            msg = recv0() if peer is not None else recv(timeout)
             if msg is None:
                 if peer is not None:
                     break

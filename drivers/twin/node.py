@@ -38,7 +38,7 @@ import can
 from canopen.sdo import SdoAbortedError
 
 from drivers.cia402 import profile as p
-from drivers.cia402.frame import Frame
+from drivers.cia402.frame import Frame, nonblocking_recv
 from drivers.cia402.pdo import MappingError, entry_from_word, read_map
 from drivers.twin.state_machine import next_state
 from motor_twin.plant.motor import LinearMotor
@@ -104,6 +104,7 @@ class TwinNode:
     def __init__(self, bus, session, *, frame_time_s=None, plant: LinearMotor | None = None,
                  eds_path: str | None = None):
         self.bus = bus
+        self._recv0 = nonblocking_recv(bus)
         self.node_id = session.drive.node_id
         self.plant = plant or LinearMotor(session.motor, session.encoder, session.period_s, session.seed)
         self.resolution_m = session.encoder.resolution
@@ -345,13 +346,13 @@ class TwinNode:
         Stops after a SYNC: in lockstep the master sends nothing after it until it has the
         TPDO, so looking for more would only cost an empty read per cycle.
         """
-        recv, handle = self.bus.recv, self.handle
-        msg = recv(0)
+        recv, handle = self._recv0, self.handle
+        msg = recv()
         while msg is not None:
             handle(msg)
             if msg.arbitration_id == p.SYNC_COB:
                 return
-            msg = recv(0)
+            msg = recv()
 
     def tick(self, now_s: float) -> None:
         """Time passes without frames: SYNC watchdog and heartbeat."""
