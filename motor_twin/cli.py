@@ -185,6 +185,12 @@ def _session_from(args, extra=()) -> object:
 
 def _run_one(session, args, kind=None, label=None, observers=(), frames=None):
     """One session: over the configured bus (default) or in-process (``--in-process``)."""
+    if session.motor.model == "electrical" and not args.in_process:
+        if frames:
+            raise UsageError("--frames: motor.model electrical runs in-process only (no bus)")
+        print("motor-twin: motor.model electrical runs in-process: the twin's CiA 402 profile carries "
+              "a force command, not a voltage", file=sys.stderr)
+        args.in_process = True
     if args.in_process:
         if session.drive.kind != "twin":
             raise UsageError("--in-process runs the twin plant without a bus; it cannot drive a cia402 drive")

@@ -29,6 +29,12 @@ from motor_twin.runtime.session import run_session
 from motor_twin.runtime.timing import BusTiming
 
 
+def check_bus_model(session) -> None:
+    if session.motor.model != "rigid":
+        raise ConfigError(f"motor.model: {session.motor.model} runs in-process only; the twin's CiA 402 "
+                          f"profile carries a force command (0x6071), not a voltage")
+
+
 def check_bus_budget(session, timing: BusTiming) -> float:
     """Bus time of one cycle (SYNC + enabled TPDOs + RPDO) in s; it must fit in the period."""
     import canopen
@@ -47,6 +53,7 @@ def run_over_bus(session, kind=None, frames: str | None = None, label=None, obse
                  clock_method: str = "hybrid"):
     lockstep = session.clock == "lockstep"
     timing = BusTiming(session.bus.bitrate, session.bus.worst_case_stuffing)
+    check_bus_model(session)
     check_bus_budget(session, timing)
     with ExitStack() as stack:
         log = None
@@ -83,6 +90,7 @@ def serve_drive(session, stop: threading.Event, frames: str | None = None, ready
         raise ConfigError("bus.interface: virtual reaches only this process; to serve a controller in "
                           "another process use socketcan (vcan0, tools/setup-vcan) or remote")
     timing = BusTiming(session.bus.bitrate, session.bus.worst_case_stuffing)
+    check_bus_model(session)
     with ExitStack() as stack:
         bus = open_bus(session.bus, False)
         stack.callback(bus.shutdown)
