@@ -92,6 +92,19 @@ class Cia402Drive(Drive):
         self._arrival_s = 0.0
         self.t0_s = 0.0                # virtual time of cycle 0 (after the configuration frames)
         self.origin_inc = 0            # drive position at enable = controller's zero
+        self._recorder = None          # the session's recorder, for loop-health channels/events
+        self._load_buf = None          # per-cycle bus load, % (recorder channel)
+        self._bits_at_sync = 0
+
+    def attach_recorder(self, recorder) -> None:
+        """Loop health for telemetry: bus load per cycle as a channel; state changes, faults
+        and EMCY frames as text events (rare, so they may allocate)."""
+        self._recorder = recorder
+        self._load_buf = recorder.add_channel("bus_load_pct")
+
+    def _event(self, level: str, text: str) -> None:
+        if self._recorder is not None:
+            self._recorder.event(level, text)
 
     # ------------------------------------------------------------------ acyclic: SDO / NMT
 
@@ -210,6 +223,7 @@ class Cia402Drive(Drive):
         self._N_per_permille = self.rated_force_N * 1e-3
         self._cob_emcy = p.EMCY_BASE + self.node_id
         self._cob_heartbeat = p.HEARTBEAT_BASE + self.node_id
+        self._load_per_bit = 100.0 / (self.timing.bitrate * self.period_s)
 
     def enable(self) -> None:
         self._nmt(p.NMT_START)
@@ -238,6 +252,9 @@ class Cia402Drive(Drive):
         busy_s = getattr(self._network, "now_s", 0.0)
         self.t0_s = math.ceil(busy_s / self.period_s + 1e-9) * self.period_s
         self._cyclic = True
+        self._bits_at_sync = 0
+        self._event("INFO", f"node {self.node_id} on {self.where}: operation enabled, "
+                            f"cyclic synchronous torque at {1.0 / self.period_s:g} Hz")
 
     def _wait_state(self, want: str) -> None:
         deadline = time.monotonic() + self.state_timeout_s
@@ -271,6 +288,8 @@ class Cia402Drive(Drive):
             data = bytes(msg.data) + bytes(8)
             code, register = data[0] | data[1] << 8, data[2]
             self.emcy_log.append((t_s, code, register))
+            self._event("ERROR", f"EMCY 0x{code:04X} from node {self.node_id} at t = {t_s:.4f} s: "
+                                 f"{p.emcy_text(code)} (error register 0x{register:02X})")
         elif cid == self._cob_heartbeat:
             self.counts["heartbeat"] += 1
         elif cid in self._tpdo_slots:
@@ -282,6 +301,9 @@ class Cia402Drive(Drive):
         bus, peer = self.bus, self.peer
         if peer is None:
             self._drain_stale(t_s)
+        if self._load_buf is not None:    # row k shows the bus time of cycle k-1's frames
+            self._load_buf[self._recorder.count] = (self._bits - self._bits_at_sync) * self._load_per_bit
+            self._bits_at_sync = self._bits
         sync = self._sync_msg
         sync.timestamp = self.t0_s + t_s + self._d_sync
         bus.send(sync)
@@ -368,12 +390,14 @@ class Cia402Drive(Drive):
 
     def _set_fault(self, text: str) -> DriveFault:
         self._fault = text
+        self._event("CRITICAL", text)
         return DriveFault(text)
 
     def disable(self) -> None:
         """Zero force, shutdown, NMT pre-operational; never raises (the drive may be gone)."""
         try:
             if self._cyclic:
+                self._event("INFO", f"node {self.node_id}: shutdown, zero force, NMT pre-operational")
                 self._send_rpdo(p.CW_SHUTDOWN, 0, getattr(self, "_position_inc", 0))
                 self._sync_msg.timestamp = self._arrival_s + self._d_rpdo + self._d_sync
                 self.bus.send(self._sync_msg)

@@ -44,10 +44,21 @@ class RealtimeClock:
         self._sleep = sleep
         self.missed = 0
         self.count = 0
+        self._late = array("d")
+        self._missed_buf = None
+
+    def attach_recorder(self, recorder) -> None:
+        """Lateness (us) and the running count of missed cycles become the recorder's
+        channels ``lateness_us`` / ``missed_cycles`` (row i = the i-th cycle run), so
+        telemetry shows them live. Call before ``start``; without it the clock keeps its
+        own buffer."""
+        self._late = recorder.add_channel("lateness_us")
+        self._missed_buf = recorder.add_channel("missed_cycles")
 
     def start(self, period_s: float, cycles: int) -> None:
         self.period_s = period_s
-        self._late = array("d", bytes(8 * max(cycles, 1)))
+        if self._missed_buf is None:
+            self._late = array("d", bytes(8 * max(cycles, 1)))
         self.count = 0
         self.missed = 0
         self._t0 = self._now() + period_s          # first deadline one period from now
@@ -70,12 +81,14 @@ class RealtimeClock:
                 pass
         i = self.count
         if i < len(self._late):
-            self._late[i] = now() - deadline
+            self._late[i] = (now() - deadline) * 1e6
+            if self._missed_buf is not None:
+                self._missed_buf[i] = self.missed
             self.count = i + 1
         return k
 
     def lateness_s(self) -> np.ndarray:
-        return np.frombuffer(self._late, dtype=np.float64)[:self.count]
+        return np.frombuffer(self._late, dtype=np.float64)[:self.count] * 1e-6
 
     def stats(self) -> dict:
         late_us = self.lateness_s() * 1e6

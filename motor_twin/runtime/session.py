@@ -80,6 +80,8 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
     report = None
     ns = time.perf_counter_ns
     pace = clock or LockstepClock()
+    if hasattr(pace, "attach_recorder"):     # lateness and missed cycles as live channels
+        pace.attach_recorder(rec)
     wall0 = time.perf_counter()
     try:
         drive.configure()            # inside the try: a drive half-way enabled is disabled too
