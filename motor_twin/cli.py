@@ -99,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     _session_args(drv)
     drv.add_argument("--frames", metavar="OUT.log", help="log every bus frame")
     drv.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    add_rerun_option(drv)
     chk = sub.add_parser("check", help="validate a session file and print the resolved values")
     chk.add_argument("session", help="session YAML")
     chk.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
@@ -261,6 +262,13 @@ def cmd_drive(args) -> int:
 
     session = _session_from(args, ["clock=realtime"])
     stop = threading.Event()
+    telemetry = open_rerun(args, session, ["drive"])
+    monitor = None
+    if telemetry is not None:
+        from motor_twin.telemetry.drive_monitor import DriveMonitor
+
+        def monitor(twin):
+            return DriveMonitor(telemetry, twin)
 
     def ready(twin, where):
         print(f"twin drive node {twin.node_id} on {where} at {session.bus.bitrate} bit/s "
@@ -269,11 +277,13 @@ def cmd_drive(args) -> int:
             threading.Timer(args.duration, stop.set).start()
 
     try:
-        stats = serve_drive(session, stop, frames=args.frames, ready=ready)
+        stats = serve_drive(session, stop, frames=args.frames, ready=ready, monitor=monitor)
     except KeyboardInterrupt:
         stop.set()
         print("motor-twin: drive stopped", file=sys.stderr)
         return 0
+    finally:
+        close_rerun(telemetry)
     f = stats["frames"]
     print(f"drive stopped: NMT {stats['nmt']}, {stats['state']}; {f['sync']} SYNC, {f['rpdo']} RPDO, "
           f"{f['tpdo']} TPDO, {f['sdo']} SDO, {f['emcy']} EMCY, {f['ignored']} ignored, {f['malformed']} malformed")

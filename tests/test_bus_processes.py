@@ -1,6 +1,7 @@
 """Across processes: the twin drive node in one process, the controller in another, through
 python-can-remote bound to 127.0.0.1; socketcan where the kernel has CAN (skipped here)."""
 
+import contextlib
 import socket
 import subprocess
 import sys
@@ -38,6 +39,12 @@ def _wait_port(port: int, proc, timeout_s: float = 15.0) -> None:
 @pytest.fixture
 def remote_drive():
     """A can_remote server on loopback and `motor-twin drive` as a second process on it."""
+    with _remote_drive(["--duration", "60"]) as pair:
+        yield pair
+
+
+@contextlib.contextmanager
+def _remote_drive(drive_args):
     port = _free_port()
     server = subprocess.Popen([sys.executable, "-m", "can_remote", "--interface=virtual",
                                f"--channel=remote_{port}", "--host", "127.0.0.1", f"--port={port}"],
@@ -47,7 +54,7 @@ def remote_drive():
         _wait_port(port, server)
         url = f"ws://127.0.0.1:{port}/"
         drive = subprocess.Popen([sys.executable, "-m", "motor_twin.cli", "drive", "--set", "bus.interface=remote",
-                                  "--set", f"bus.channel={url}", "--duration", "60"],
+                                  "--set", f"bus.channel={url}", *drive_args],
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         line = []
         reader = threading.Thread(target=lambda: line.append(drive.stdout.readline()), daemon=True)
@@ -88,6 +95,32 @@ def test_second_process_serves_sdo_and_a_realtime_closed_loop_over_python_can_re
     drive.terminate()
     out, _ = drive.communicate(timeout=10)
     assert "drive stopped" in out or drive.returncode is not None
+
+
+def test_drive_with_rerun_records_motor_state_and_drive_events(tmp_path):
+    """`motor-twin drive --rerun save=...`: the twin's state and its NMT / 402 changes."""
+    from rerun.chunk import RrdReader
+
+    rrd = tmp_path / "drive.rrd"
+    with _remote_drive(["--duration", "3", "--rerun", f"save={rrd}"]) as (url, drive):
+        s = load_session(None, ["drive.kind=cia402", "clock=realtime", "bus.interface=remote",
+                                f"bus.channel={url}", "rate_hz=1000", "duration_s=0.5", "controller.k1=150",
+                                "controller.k2=500", "controller.gamma_d=50000"])
+        run_over_bus(s)
+        out, err = drive.communicate(timeout=30)
+    assert drive.returncode == 0, err
+    assert f"recording written to {rrd}" in out
+    reader = RrdReader(str(rrd))
+    paths, texts = set(), []
+    for store in reader.recordings():
+        for chunk in reader.stream(store=store):
+            paths.add(chunk.entity_path)
+            if chunk.entity_path == "/drive/loop/events":
+                batch = chunk.to_record_batch()
+                col = [c for c in batch.schema.names if c.endswith(":text")][0]
+                texts += [v[0] for v in batch.column(col).to_pylist()]
+    assert {"/drive/tracking/position_m", "/drive/force_N", "/drive/estimates/mass/true"} <= paths
+    assert any("operation enabled" in t for t in texts), texts
 
 
 def _kernel_can_reason() -> str | None:

@@ -84,8 +84,12 @@ def run_over_bus(session, kind=None, frames: str | None = None, label=None, obse
             raise BusError(bus_error_text(session.bus, exc)) from None
 
 
-def serve_drive(session, stop: threading.Event, frames: str | None = None, ready=None) -> dict:
-    """Run the twin node alone on the configured bus until ``stop`` is set; its stats."""
+def serve_drive(session, stop: threading.Event, frames: str | None = None, ready=None,
+                monitor=None) -> dict:
+    """Run the twin node alone on the configured bus until ``stop`` is set; its stats.
+
+    ``monitor(twin)``, if given, returns a context manager that watches the node while it
+    serves (the Rerun drive monitor)."""
     if session.bus.interface == "virtual":
         raise ConfigError("bus.interface: virtual reaches only this process; to serve a controller in "
                           "another process use socketcan (vcan0, tools/setup-vcan) or remote")
@@ -100,6 +104,8 @@ def serve_drive(session, stop: threading.Event, frames: str | None = None, ready
         twin = TwinNode(bus, session, frame_time_s=timing.frame_time_s)
         if ready is not None:
             ready(twin, describe(session.bus))
+        if monitor is not None:
+            stack.enter_context(monitor(twin))
         try:
             twin.serve(stop)
         except can.CanError as exc:
