@@ -34,6 +34,10 @@ from motor_twin.config import PARAMETER_NAMES, Bounds, RerunMode
 from motor_twin.telemetry import schema
 from motor_twin.telemetry.blueprint import default_blueprint
 
+# Each batch holds the GIL for a few ms inside Rerun/Arrow, whatever its size: measured at
+# 2 kHz realtime over 10 s, batches of 100 cycles made ~900 cycles >100 us late, batches of
+# 0.5 s ~150 (telemetry off: ~90). The live view still scrolls twice a second.
+BATCH_S = 0.5
 FLUSH_TIMEOUT_S = 3.0        # bound on waiting for a slow or vanished viewer at the end
 PROBE_TIMEOUT_S = 1.0        # TCP probe of a connect target before it becomes a sink
 SPAWN_PORT = 9876
@@ -155,15 +159,18 @@ class RerunStreamer:
     """Session observer: streams one run's recorder into a :class:`RerunTelemetry`.
 
     ``start`` (before the first cycle) logs the static metadata and warms Rerun up (its
-    first calls take ~200 ms); the thread then sends every ``min_batch_cycles`` or more
+    first calls take ~200 ms); the thread then sends every ``batch_s`` of session time (or
+    ``min_batch_cycles``) or more
     recorded cycles; ``stop`` sends the rest and the end-of-session summary, which the
     reader uses to tell a complete recording from a truncated one.
     """
 
-    def __init__(self, telemetry: RerunTelemetry, *, min_batch_cycles: int = 100, label: str | None = None):
+    def __init__(self, telemetry: RerunTelemetry, *, batch_s: float = BATCH_S,
+                 min_batch_cycles: int | None = None, label: str | None = None):
         self.tel = telemetry
         self.rec = telemetry.rec
-        self.min_batch = max(1, min_batch_cycles)
+        self.batch_s = batch_s
+        self.min_batch = min_batch_cycles          # None: batch_s of session time, set at start
         self.label = label
         self.sent = 0                 # cycles sent so far
         self.batches = 0
@@ -215,7 +222,9 @@ class RerunStreamer:
                                                                       colors=[[200, 60, 60], [200, 60, 60]]),
                     static=True)
         self._warm_up()
-        self._poll_s = min(0.2, max(0.02, self.min_batch * session.period_s))
+        if self.min_batch is None:
+            self.min_batch = max(1, round(self.batch_s * session.rate_hz))
+        self._poll_s = min(0.1, max(0.02, self.min_batch * session.period_s / 2))
         self._thread = threading.Thread(target=self._run, name=f"rerun-{p[1:]}", daemon=True)
         self._thread.start()
 
