@@ -74,8 +74,8 @@ class MotorRegressor:
         self._f1 = force_prev
 
 
-class _IndirectEstimator:
-    """Shared state and the rate-limited projection law (5) of the indirect estimators."""
+class EstimatorBase:
+    """Shared state of the indirect estimators (here and in control.general)."""
 
     def __init__(self, theta0, lo, hi, rate_limit, period_s, min_speed):
         self.theta = list(theta0)
@@ -110,7 +110,7 @@ class _IndirectEstimator:
         return self.adapting
 
 
-class LeastSquaresEstimator(_IndirectEstimator):
+class LeastSquaresEstimator(EstimatorBase):
     """Least squares with forgetting, resetting and windup freeze, eq. (42)-(44).
 
     Discretized with nu = Ts in the normalization of (42)/(43): the explicit step is then
@@ -176,7 +176,7 @@ class LeastSquaresEstimator(_IndirectEstimator):
             self.resets += 1
 
 
-class GradientEstimator(_IndirectEstimator):
+class GradientEstimator(EstimatorBase):
     """Normalized gradient estimator, eq. (41), through the law (5)."""
 
     kind = "gradient"

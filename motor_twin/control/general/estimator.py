@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import math
 
+from motor_twin.control.estimator import EstimatorBase
 from motor_twin.control.general.rls import compile_rls
 from motor_twin.control.general.sampled import sampled_rows
 from motor_twin.control.projection import adapt_step
@@ -122,20 +123,13 @@ class GeneralRegressor:
         self._u1 = u_prev
 
 
-class _Estimator:
+class _Estimator(EstimatorBase):
+    """The shared estimator state, for p parameters and several rows."""
+
     def __init__(self, theta0, lo, hi, rate_limit, period_s, min_speed):
-        self.theta = list(theta0)
-        self.lo, self.hi = list(lo), list(hi)
-        self.rate_limit = rate_limit
-        self.dt = period_s
-        self.min_speed = min_speed
+        super().__init__(theta0, lo, hi, rate_limit, period_s, min_speed)
         self.p = len(self.theta)
-        self.eps = 0.0               # prediction error (39) of the first row
-        self.eps_rows: list[float] = []
-        self.adapting = False
-        self.rate_limited = False
-        self.excitation = 0.0        # running mean of ||Omega||_F^2
-        self._exc_c = min(1.0, period_s / 0.2)
+        self.eps_rows: list[float] = []   # prediction error (39) of every row; eps is row 0's
 
     def _errors(self, F, y, supports):
         th = self.theta
@@ -183,8 +177,6 @@ class GeneralLeastSquares(_Estimator):
         p = self.p
         self.gamma = [[rho0 if i == j else 0.0 for j in range(p)] for i in range(p)]
         self._trace_inv = p / rho0
-        self.resets = 0
-        self.frozen = False
 
     def trace(self) -> float:
         return self._trace(self.gamma) if self._trace else sum(self.gamma[i][i] for i in range(self.p))
@@ -241,14 +233,9 @@ class GeneralGradient(_Estimator):
         super().__init__(theta0, lo, hi, rate_limit, period_s, min_speed)
         self.gamma = [row[:] for row in gamma]
         self.nu = nu
-        self.frozen = False
-        self.resets = 0
 
     def trace(self) -> float:
-        g, acc = self.gamma, 0.0
-        for i in range(self.p):
-            acc += g[i][i]
-        return acc
+        return sum(self.gamma[i][i] for i in range(self.p))
 
     def update(self, reg) -> None:
         F = reg.F                               # built on demand: read once
