@@ -23,13 +23,13 @@ def channel() -> str:
 class Pair:
     """Master + twin node + a listening bus (what candump would see), lockstep virtual bus."""
 
-    def __init__(self, *overrides, enable=True):
+    def __init__(self, *overrides, enable=True, lockstep=True):
         self.channel = channel()
         self.session = load_session(None, [f"bus.channel={self.channel}", *overrides])
         self.timing = BusTiming(self.session.bus.bitrate, self.session.bus.worst_case_stuffing)
-        self.sniffer = open_bus(self.session.bus, lockstep=True)
-        self.master_bus = open_bus(self.session.bus, lockstep=True)
-        self.twin_bus = open_bus(self.session.bus, lockstep=True)
+        self.sniffer = open_bus(self.session.bus, lockstep=lockstep)
+        self.master_bus = open_bus(self.session.bus, lockstep=lockstep)
+        self.twin_bus = open_bus(self.session.bus, lockstep=lockstep)
         self.twin = TwinNode(self.twin_bus, self.session, frame_time_s=self.timing.frame_time_s)
         self.master = Cia402Drive(self.master_bus, self.session, self.timing, peer=self.twin)
         if enable:

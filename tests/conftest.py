@@ -14,8 +14,8 @@ def pair_factory():
 
     made = []
 
-    def make(*overrides, enable=True):
-        pair = Pair(*overrides, enable=enable)
+    def make(*overrides, enable=True, lockstep=True):
+        pair = Pair(*overrides, enable=enable, lockstep=lockstep)
         made.append(pair)
         return pair
 

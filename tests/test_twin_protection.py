@@ -171,3 +171,20 @@ def _fuzz_pair():
     test_random_frames_never_crash_the_twin.pair = pair
     yield
     pair.close()
+
+
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_a_skipped_sync_still_advances_the_motor_by_the_time_that_passed(pair_factory, lockstep):
+    """Realtime skips late cycles: the twin lives through the skipped period (force held).
+
+    lockstep=False: the virtual bus stamps wall time (as in realtime), arriving here within
+    microseconds; the in-process twin must still count the scheduled periods."""
+    pair = pair_factory(lockstep=lockstep)
+    m, ts, twin = pair.master, pair.ts, pair.twin
+    for k in (0, 1, 2):
+        m.read(k * ts)
+        m.write(20.0)
+    t_before = twin.plant.t_s
+    m.read(5 * ts)                                  # cycles 3 and 4 skipped by the master
+    assert twin.plant.t_s == pytest.approx(t_before + 3 * ts)
+    assert twin.plant.applied_force_N == pytest.approx(20.0, abs=0.1)

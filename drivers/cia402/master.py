@@ -311,7 +311,7 @@ class Cia402Drive(Drive):
         self.counts["sync"] += 1
         self._cycles += 1
         if peer is not None:
-            peer.poll()
+            peer.poll(sync.timestamp)          # the scheduled time, also in realtime
         need = self._n_tpdo
         slots, values = self._tpdo_slots, self._values
         if peer is None:

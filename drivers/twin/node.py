@@ -164,6 +164,7 @@ class TwinNode:
         self._armed = False
         self._rpdo_missed = 0
         self._last_sync_s = None
+        self._sync_origin_s, self._periods_run = 0.0, 0
         self._next_heartbeat_s = None
         self._maps_dirty = True
         self._rpdo_cob = -1
@@ -340,8 +341,11 @@ class TwinNode:
         self.counts["rpdo"] += 1
         self._pending = self._rpdo_struct.unpack_from(data)
 
-    def poll(self) -> None:
-        """Handle the frames waiting on the bus, stamped with their own (virtual) time.
+    def poll(self, now_s: float | None = None) -> None:
+        """Handle the frames waiting on the bus, stamped with their own (virtual) time, or
+        with ``now_s``: the in-process master passes its cycle's scheduled SYNC time, so in
+        realtime (where the virtual bus stamps wall time) the twin still lives exactly the
+        periods that passed, skipped cycles included.
 
         Stops after a SYNC: in lockstep the master sends nothing after it until it has the
         TPDO, so looking for more would only cost an empty read per cycle.
@@ -349,7 +353,7 @@ class TwinNode:
         recv, handle = self._recv0, self.handle
         msg = recv()
         while msg is not None:
-            handle(msg)
+            handle(msg, now_s)
             if msg.arbitration_id == p.SYNC_COB:
                 return
             msg = recv()
@@ -397,8 +401,18 @@ class TwinNode:
             self._compile_pdos()
         obj, plant = self.obj, self.plant
         period = self._period_s
-        if self._last_sync_s is not None:   # one cycle period (0x1006) per SYNC: the drive's cycle
-            plant.advance(self._active_N, period)
+        last = self._last_sync_s
+        if last is None or now - last > self._wd_cycles * period:
+            self._sync_origin_s, self._periods_run = now, 0      # first SYNC, or SYNC came back
+        else:
+            # Advance by the whole cycle periods (0x1006) since the first SYNC, holding the
+            # force: a SYNC the master skipped is time the motor still lives through. Counting
+            # from the origin means jitter in the arrival time (wall clock over a websocket)
+            # is rounded away and never accumulates; lockstep timestamps are exact.
+            due = round((now - self._sync_origin_s) / period)
+            for _ in range(due - self._periods_run):
+                plant.advance(self._active_N, period)
+            self._periods_run = max(due, self._periods_run)
         self._last_sync_s = now
         pending, self._pending = self._pending, None
         if self._armed and self.state == p.OPERATION_ENABLED:          # RPDO watchdog
@@ -411,7 +425,8 @@ class TwinNode:
         counts = plant.encoder_counts()
         obj[K_POS] = counts                 # out-of-range values are clamped when packed
         obj[K_VEL] = round(plant.velocity_m_s * self._inc_per_m)
-        obj[K_TQ] = round(plant.applied_force_N * self._permille_per_N)
+        # force actual: what the drive held since the last SYNC (its limit applied)
+        obj[K_TQ] = round(plant.clamp(self._active_N) * self._permille_per_N)
         if pending is not None:                 # the RPDO received since SYNC k-1 takes effect
             obj.update(zip(self._rpdo_keys, pending))
             if obj[K_CW] != self._prev_cw:
