@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -132,7 +133,8 @@ def format_table(reports: list[dict], labels: list[str] | None = None) -> str:
                f"{m['e_rms_m'] * 1e6:9.3f} {m['u_rms']:8.2f} {m['c_u']:6.3f}  ")
         p = r.get("parameters")
         if p:
-            row += "  ".join(f"{n} {e:.2f} ({f:.4g})" for n, e, f in zip(p["names"], p["error_pct"], p["final"]))
+            row += "  ".join(f"{n} {e:.2f} ({f:.4g})" if math.isfinite(e) else f"{n} - ({f:.4g})"
+                             for n, e, f in zip(p["names"], p["error_pct"], p["final"]))
         else:
             row += "-"
         lines.append(row)
@@ -153,9 +155,20 @@ def _warn_about_gains(session) -> None:
         print(f"motor-twin: {message}", file=sys.stderr)
 
 
+def _json_safe(value):
+    """NaN (a truth the run cannot know: a real drive) as null, so the file is strict JSON."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
 def _write_report(path: str | None, payload: dict) -> None:
     if path:
-        Path(path).write_text(json.dumps(payload, indent=2) + "\n")
+        Path(path).write_text(json.dumps(_json_safe(payload), indent=2, allow_nan=False) + "\n")
         print(f"report written to {path}")
 
 
@@ -345,9 +358,24 @@ def _bad_input_errors() -> tuple[type[Exception], ...]:
     return tuple(errors)
 
 
+OUTPUT_FLAGS = ("report", "csv", "parquet", "frames")
+
+
+def _check_output_paths(args) -> None:
+    """Refuse an output file whose directory is missing before any run starts: a session
+    must not be lost to a typo in where its report goes."""
+    for flag in OUTPUT_FLAGS:
+        path = getattr(args, flag, None)
+        if path:
+            parent = Path(path).resolve().parent
+            if not parent.is_dir():
+                raise UsageError(f"--{flag} {path}: directory {parent} does not exist")
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
+        _check_output_paths(args)
         return COMMANDS[args.command](args)
     except DriveFault as exc:
         print(f"motor-twin: drive fault: {exc}", file=sys.stderr)

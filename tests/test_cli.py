@@ -47,3 +47,23 @@ def test_check_reads_the_csv_trajectory_and_refuses_a_gap(tmp_path, capsys):
     assert main(["check", str(tmp_path / "s.yaml")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("motor-twin: error: ") and "t.csv: gap of 0.07 s" in err
+
+
+def test_a_report_path_in_a_missing_directory_is_refused_before_the_run(tmp_path, capsys):
+    assert main(["run", "--report", str(tmp_path / "nope" / "r.json")]) == 2
+    err = capsys.readouterr()
+    assert "--report" in err.err and "does not exist" in err.err
+    assert "e_rms" not in err.out                      # refused before the session ran
+
+
+def test_unknown_truth_is_null_in_the_json_and_a_dash_in_the_table(tmp_path):
+    import math
+
+    from motor_twin.cli import _json_safe, format_table
+
+    report = {"controller": "diarc", "metrics": {"e_max_m": 1e-6, "e_final_max_m": 1e-6, "e_rms_m": 1e-6,
+                                                 "u_rms": 1.0, "c_u": 0.1},
+              "parameters": {"names": ["mass"], "true": [math.nan], "final": [2.5], "error_pct": [math.nan]}}
+    assert "mass - (2.5)" in format_table([report])
+    assert _json_safe(report)["parameters"]["error_pct"] == [None]
+    json.dumps(_json_safe(report), allow_nan=False)
