@@ -78,7 +78,7 @@ def _bus_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="motor-twin", description=__doc__.split(":")[0] + ": a linear-motor drive "
+    parser = _Parser(prog="motor-twin", description="motor-twin: a linear-motor drive "
                      "twin with Yao's DIARC controller.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = sub.add_parser("run", help="run one drive session")
@@ -103,7 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_rerun_option(drv)
     chk = sub.add_parser("check", help="validate a session file and print the resolved values")
     chk.add_argument("session", help="session YAML")
-    chk.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    chk.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a config key by its dotted name (as for run); repeatable")
     ins = sub.add_parser("inspect", help="read Rerun recordings back: metadata, metrics, export")
     ins.add_argument("recordings", nargs="+", metavar="RUN.rrd", help="recordings of run/compare")
     ins.add_argument("--report", metavar="OUT.json", help="write the recomputed report as JSON")
@@ -202,7 +203,7 @@ def _run_one(session, args, kind=None, label=None, observers=(), frames=None):
     if session.motor.model == "electrical" and not args.in_process:
         if frames:
             raise UsageError("--frames: motor.model electrical runs in-process only (no bus)")
-        print("motor-twin: motor.model electrical runs in-process: the twin's CiA 402 profile carries "
+        print("motor-twin: note: motor.model electrical runs in-process: the twin's CiA 402 profile carries "
               "a force command, not a voltage", file=sys.stderr)
         args.in_process = True
     if args.in_process:
