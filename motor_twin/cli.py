@@ -379,7 +379,7 @@ def main(argv: list[str] | None = None) -> int:
         _check_output_paths(args)
         return COMMANDS[args.command](args)
     except DriveFault as exc:
-        print(f"motor-twin: drive fault: {exc}", file=sys.stderr)
+        print(f"motor-twin: drive: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
     except Exception as exc:
         if not isinstance(exc, _bad_input_errors()):

@@ -20,6 +20,7 @@ serves the SDO phase and the cyclic phase waits on the bus with a deadline.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 
@@ -31,6 +32,10 @@ from drivers.base import Drive, DriveFault
 from drivers.cia402 import profile as p
 from drivers.cia402.frame import Frame, nonblocking_recv
 from drivers.cia402.pdo import COB_DISABLED, default_maps
+
+# canopen logs an SDO timeout (as an error) before raising it; the master turns the
+# exception into one line of its own, so the library's copy would only be noise.
+logging.getLogger("canopen").setLevel(logging.CRITICAL)
 
 _MISSING_OBJECT = (0x06020000, 0x06090011)     # object / sub-index does not exist
 # objects the master fills in each RPDO: index -> slot in (controlword, target ‰, target inc, offset ‰)
