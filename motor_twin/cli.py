@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -66,7 +67,9 @@ def close_rerun(telemetry) -> None:
         return
     telemetry.close()
     for path in telemetry.files:
-        print(f"recording written to {path} (inspect: motor-twin inspect {path}; view: rerun {path})")
+        bin_dir = Path(os.path.relpath(Path(sys.executable).parent))
+        print(f"recording written to {path} (inspect: {bin_dir / 'motor-twin'} inspect {path}; "
+              f"view: {bin_dir / 'rerun'} {path})")
 
 
 def _bus_args(p: argparse.ArgumentParser) -> None:
@@ -235,9 +238,11 @@ def cmd_run(args) -> int:
     try:
         result = _run_one(session, args, observers=[telemetry.streamer()] if telemetry else (),
                           frames=args.frames)
-    finally:
+    except BaseException:
         close_rerun(telemetry)
+        raise
     _print_runs([result.report])
+    close_rerun(telemetry)
     if args.frames:
         print(f"frames written to {args.frames}")
     _write_report(args.report, result.report)
@@ -324,7 +329,8 @@ def cmd_inspect(args) -> int:
     for run in runs:
         m = run.meta
         state = "complete" if run.summary.get("completed") else "ended early (the session raised)"
-        print(f"{run.source}: {run.label}: {m['controller']} at {m['rate_hz']:g} Hz, {len(run.cycle)} cycles "
+        who = run.label if run.label == m["controller"] else f"{run.label} ({m['controller']})"
+        print(f"{run.source}: {who} at {m['rate_hz']:g} Hz, {len(run.cycle)} cycles "
               f"({len(run.cycle) / m['rate_hz']:g} s), trajectory {m['config']['trajectory']['kind']}, "
               f"{len(run.events)} events, {state}")
     several_files = len(args.recordings) > 1
