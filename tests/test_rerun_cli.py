@@ -41,7 +41,7 @@ def test_run_saves_and_inspect_prints_the_same_table_and_report(tmp_path):
     assert "recording written to run.rrd" in run.stdout
     ins = cli("inspect", "run.rrd", "--report", "inspect.json", "--csv", "run.csv", cwd=tmp_path)
     assert ins.returncode == 0, ins.stderr
-    assert "run.rrd: diarc: diarc at 2000 Hz, 2000 cycles (1 s)" in ins.stdout
+    assert "run.rrd: diarc at 2000 Hz, 2000 cycles (1 s)" in ins.stdout
     table = [line for line in run.stdout.splitlines() if line.startswith("diarc ")]
     assert table and table[0] in ins.stdout          # the same metrics row, digit for digit
     from rerun_helpers import assert_same_report
