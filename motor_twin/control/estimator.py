@@ -96,6 +96,16 @@ class EstimatorBase:
         g = self.gamma
         return g[0][0] + g[1][1] + g[2][2] + g[3][3]
 
+    def reset_covariance(self) -> None:
+        """Gamma(t_r+) = rho0 I, eq. (42), in place (the recorder holds a reference)."""
+        g, n = self.gamma, len(self.gamma)
+        for i in range(n):
+            row = g[i]
+            for j in range(n):
+                row[j] = self.rho0 if i == j else 0.0
+        self._trace_inv = n / self.rho0
+        self.resets += 1
+
     def prediction_error(self, reg: MotorRegressor) -> float:
         phi, th = reg.phi, self.theta
         return phi[0] * th[0] + phi[1] * th[1] + phi[2] * th[2] + phi[3] * th[3] - reg.force
@@ -169,11 +179,7 @@ class LeastSquaresEstimator(EstimatorBase):
         g2[3] = g3[2] = grow * (g2[3] - a2 * q3)
         self._trace_inv = (self._trace_inv + dt * (p0 * p0 + p1 * p1 + p2 * p2 + p3 * p3)) / grow
         if 1.0 / self._trace_inv <= self.rho1:            # covariance resetting at t_r
-            for i in range(4):
-                for j in range(4):
-                    g[i][j] = self.rho0 if i == j else 0.0
-            self._trace_inv = 4 / self.rho0
-            self.resets += 1
+            self.reset_covariance()
 
 
 class GradientEstimator(EstimatorBase):

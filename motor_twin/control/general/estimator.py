@@ -216,12 +216,7 @@ class GeneralLeastSquares(_Estimator):
         self._covariance(g, q, dt / norm, grow)                                                # (42)
         self._trace_inv = (self._trace_inv + dt * fro2) / grow
         if 1.0 / self._trace_inv <= self.rho1:                 # covariance resetting at t_r
-            p = self.p
-            for i in range(p):
-                for j in range(p):
-                    g[i][j] = self.rho0 if i == j else 0.0
-            self._trace_inv = p / self.rho0
-            self.resets += 1
+            self.reset_covariance()
 
 
 class GeneralGradient(_Estimator):
