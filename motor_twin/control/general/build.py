@@ -70,14 +70,21 @@ def build_general_estimator(session, names):
     if e.kind == "least_squares":
         return GeneralLeastSquares(theta0, lo, hi, e.rate_limit, session.period_s, e.min_speed,
                                    e.forgetting, e.rho0, e.rho1, e.rho_max)
-    diag = list(gamma_matrix(e.gamma, "controller.estimator.gamma"))
+    g = _gamma_for(names, e.gamma, "controller.estimator.gamma", e.gamma_electrical)
+    return GeneralGradient(theta0, lo, hi, e.rate_limit, session.period_s, e.min_speed, g)
+
+
+def _gamma_for(names, rigid, path: str, electrical) -> list[list[float]]:
+    """The p x p adaptation gain: the rigid motor's 4 x 4 block (validated at ``path``) and,
+    for the electrical motor, its diagonal entries for L, R, Ke."""
+    block = gamma_matrix(rigid, path)
     p = len(names)
     g = [[0.0] * p for _ in range(p)]
     for i in range(4):
-        g[i][:4] = diag[i]
-    for i, v in enumerate(e.gamma_electrical if p > 4 else ()):
+        g[i][:4] = block[i]
+    for i, v in enumerate(electrical if p > 4 else ()):
         g[4 + i][4 + i] = v
-    return GeneralGradient(theta0, lo, hi, e.rate_limit, session.period_s, e.min_speed, g)
+    return g
 
 
 def command_limit(session) -> float:
@@ -97,13 +104,7 @@ def build_general(session, trajectory, kind: str):
     _, _, gd, dm = gains(session)
     if kind == "darc":
         lo, hi = c.bounds.as_lists(names)
-        diag = [g for g in gamma_matrix(c.darc_gamma, "controller.darc_gamma")]
-        p = len(names)
-        gm = [[0.0] * p for _ in range(p)]
-        for i in range(4):
-            gm[i][:4] = diag[i]
-        for i, v in enumerate(c.darc_gamma_electrical if p > 4 else ()):
-            gm[4 + i][4 + i] = v
+        gm = _gamma_for(names, c.darc_gamma, "controller.darc_gamma", c.darc_gamma_electrical)
         return GeneralDARC(trajectory, session.period_s, c, limit, compiled, names, gm,
                            c.initial.as_list(names), lo, hi, c.estimator.rate_limit)
     return GENERAL[kind](trajectory, session.period_s, c, limit, compiled,
