@@ -99,3 +99,37 @@ def test_lockstep_reruns_are_bit_identical_frames_included(tmp_path):
         assert np.array_equal(a.recorder.view(name), b.recorder.view(name))
     text_a, text_b = (tmp_path / "a.log").read_text(), (tmp_path / "b.log").read_text()
     assert text_a == text_b and text_a.count(" 080#") >= 2000
+
+
+def test_virtual_buses_opened_from_config_deliver_every_frame_to_every_other_listener():
+    """open_bus gives python-can's VirtualBus a lighter receive queue; a bus opened by
+    anyone else on the channel must see exactly what it saw before, and shutting down
+    takes our bus off the channel."""
+    import queue
+
+    import can
+
+    from motor_twin.runtime.bus import open_bus
+
+    session = load_session(None, [f"bus.channel={channel()}"])
+    ours_a, ours_b = open_bus(session.bus, True), open_bus(session.bus, True)
+    theirs = can.Bus(interface="virtual", channel=session.bus.channel, preserve_timestamps=True)
+    try:
+        assert type(ours_a.queue) is queue.SimpleQueue and type(theirs.queue) is queue.Queue
+        sent = [can.Message(arbitration_id=0x180 + i, data=[i] * (i % 9), timestamp=1.0 + i,
+                            is_extended_id=False) for i in range(20)]
+        for msg in sent:
+            (ours_a if msg.arbitration_id % 2 else theirs).send(msg)
+        for bus, senders in ((ours_b, (0, 1)), (ours_a, (0,)), (theirs, (1,))):
+            got = [bus.recv(0) for _ in range(sum(1 for m in sent if m.arbitration_id % 2 in senders))]
+            want = [m for m in sent if m.arbitration_id % 2 in senders]
+            assert [(m.arbitration_id, bytes(m.data), m.timestamp) for m in got] == \
+                   [(m.arbitration_id, bytes(m.data), m.timestamp) for m in want]
+            assert bus.recv(0) is None
+        ours_b.shutdown()
+        theirs.send(sent[0])
+        assert ours_a.recv(0).arbitration_id == sent[0].arbitration_id
+        assert len(ours_a.channel) == 2
+    finally:
+        for bus in (ours_a, ours_b, theirs):
+            bus.shutdown()
