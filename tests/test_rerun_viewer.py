@@ -6,6 +6,7 @@ No GUI: ``spawn`` is never exercised here. The connected case uses a headless
 """
 
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -60,7 +61,16 @@ def headless_viewer():
     port = free_port()
     proc = subprocess.Popen([str(rerun_bin), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            env={**os.environ, "RUST_LOG": "off"})
+                            env={**os.environ, "RUST_LOG": "off"}, start_new_session=True)
+
+    def stop():
+        # .venv/bin/rerun is a Python launcher that runs the real server as its child:
+        # kill the whole process group, or the server outlives the test.
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
     deadline = time.monotonic() + 20.0
     while True:
         try:
@@ -68,13 +78,11 @@ def headless_viewer():
             break
         except OSError:
             if proc.poll() is not None or time.monotonic() > deadline:
-                proc.kill()
+                stop()
                 pytest.skip("headless rerun server did not start here")
             time.sleep(0.05)
-    yield proc, f"rerun+http://127.0.0.1:{port}/proxy"
-    if proc.poll() is None:
-        proc.kill()
-    proc.wait()
+    yield stop, f"rerun+http://127.0.0.1:{port}/proxy"
+    stop()
 
 
 def test_streams_to_a_headless_viewer_without_warnings(tmp_path, headless_viewer):
@@ -92,14 +100,13 @@ def test_a_viewer_that_goes_away_mid_session_does_not_stop_it(tmp_path, headless
     from motor_twin.runtime.session import run_session
     from motor_twin.telemetry.rerun_sink import RerunTelemetry
 
-    proc, url = headless_viewer
+    stop_viewer, url = headless_viewer
     warnings = []
     session = short_session("duration_s=3")
     t0 = time.monotonic()
     tel = RerunTelemetry(parse_rerun_modes([f"save={tmp_path / 'run.rrd'}", f"connect={url}"]), ["diarc"],
                          warn=warnings.append)
-    proc.kill()                      # the viewer closes after the session connected to it
-    proc.wait()
+    stop_viewer()                    # the viewer closes after the session connected to it
     try:
         result = run_session(session, observers=[tel.streamer()])
     finally:
