@@ -188,3 +188,51 @@ def test_a_skipped_sync_still_advances_the_motor_by_the_time_that_passed(pair_fa
     m.read(5 * ts)                                  # cycles 3 and 4 skipped by the master
     assert twin.plant.t_s == pytest.approx(t_before + 3 * ts)
     assert twin.plant.applied_force_N == pytest.approx(20.0, abs=0.1)
+
+
+def test_settings_written_by_sdo_while_enabled_act_from_the_next_sync(pair_factory):
+    pair = pair_factory()
+    m, ts, twin = pair.master, pair.ts, pair.twin
+    m.read(0.0)
+    m.write(20.0)
+    m.read(ts)
+    assert twin._active_N == pytest.approx(20.0)
+    assert twin.obj[(p.STATUSWORD, 0)] & p.SW_TARGET_USED
+    m._sdo_write(p.MODES_OF_OPERATION, 0, 0)           # no mode: the drive holds no force
+    m.write(20.0)
+    m.read(2 * ts)
+    assert twin._active_N == 0.0 and not twin.obj[(p.STATUSWORD, 0)] & p.SW_TARGET_USED
+    m._sdo_write(p.MODES_OF_OPERATION, 0, p.MODE_CST)
+    m._sdo_write(p.MAX_TORQUE, 0, 100)                 # 10 N: the 20 N command is now too much
+    m.write(20.0)
+    with pytest.raises(DriveFault, match="0x8311"):
+        m.read(3 * ts)
+
+
+def test_a_setting_mapped_into_the_rpdo_acts_in_the_same_cycle(pair_factory):
+    """RPDO1 remapped (CiA 301 procedure, by SDO) to controlword, target force and max force
+    0x6072: the max force it carries is the one the protection checks at that SYNC."""
+    pair = pair_factory()
+    m, ts, twin = pair.master, pair.ts, pair.twin
+    words = [p.CONTROLWORD << 16 | 16, p.TARGET_TORQUE << 16 | 16, p.MAX_TORQUE << 16 | 16]
+    cob = 0x200 + 1                                     # RPDO1 of node 1
+    m._sdo_write(p.RPDO_COMM, 1, cob | 0x80000000)
+    m._sdo_write(p.RPDO_MAP, 0, 0)
+    for i, w in enumerate(words, 1):
+        m._sdo_write(p.RPDO_MAP, i, w)
+    m._sdo_write(p.RPDO_MAP, 0, len(words))
+    m._sdo_write(p.RPDO_COMM, 1, cob)
+
+    def cycle(k, target, max_permille):
+        m.bus.send(can.Message(arbitration_id=cob, data=struct.pack("<HhH", 0x0F, target, max_permille),
+                               is_extended_id=False, timestamp=k * ts))
+        twin.poll()
+        m.bus.send(can.Message(arbitration_id=p.SYNC_COB, data=b"", is_extended_id=False,
+                               timestamp=k * ts + 1e-4))
+        twin.poll()
+
+    cycle(1, 200, 5000)
+    assert twin.state == p.OPERATION_ENABLED and twin._active_N == pytest.approx(20.0)
+    cycle(2, 200, 100)
+    assert twin.state == p.FAULT
+    assert _emcy_codes(pair.frames())[-1] == p.EMCY_EXCESS_FORCE

@@ -69,6 +69,17 @@ class PdoMap:
         return (index, subindex) in self.keys
 
 
+def picker(keys):
+    """``pick(values)``: the tuple ``(values[k] for k in keys)``, in one C call
+    (``operator.itemgetter``), for packing a PDO from a dict or a tuple of values."""
+    from operator import itemgetter
+
+    if len(keys) == 1:
+        (key,) = keys
+        return lambda values: (values[key],)
+    return itemgetter(*keys)
+
+
 def entry_from_word(word: int, od) -> PdoEntry:
     """Decode and check one mapping word against the object dictionary ``od``."""
     index, subindex, bits = word >> 16, (word >> 8) & 0xFF, word & 0xFF

@@ -39,7 +39,7 @@ from canopen.sdo import SdoAbortedError
 
 from drivers.cia402 import profile as p
 from drivers.cia402.frame import Frame, nonblocking_recv
-from drivers.cia402.pdo import MappingError, entry_from_word, read_map
+from drivers.cia402.pdo import MappingError, entry_from_word, picker, read_map
 from drivers.twin.state_machine import next_state
 from motor_twin.plant.motor import LinearMotor
 
@@ -64,6 +64,8 @@ K_ERRREG = (p.ERROR_REGISTER, 0)
 K_MODED = (p.MODES_DISPLAY, 0)
 K_PMIN, K_PMAX = (p.SOFTWARE_POSITION_LIMIT, 1), (p.SOFTWARE_POSITION_LIMIT, 2)
 
+# what an RPDO carries each cycle; anything else it maps is a setting (see _compile_pdos)
+_RPDO_COMMANDS = (K_CW, K_TARGET, K_OFFSET, K_TPOS)
 _ABORT_GENERAL = 0x08000000
 _ABORT_RANGE = 0x06090030
 _ABORT_TOO_LOW = 0x06090032
@@ -170,7 +172,6 @@ class TwinNode:
         self._rpdo_cob = -1
         self._tpdos = []
         self._derive()
-        self._update_statusword(False)
 
     def _boot(self) -> None:
         """INITIALISING -> boot-up message -> PRE-OPERATIONAL (CiA 301)."""
@@ -211,7 +212,7 @@ class TwinNode:
         """NMT left operational: abort connection option 0x6007 = 2, disable voltage."""
         if self.nmt_state == p.NMT_OPERATIONAL and self.state in (p.OPERATION_ENABLED, p.QUICK_STOP_ACTIVE):
             self.state = p.SWITCH_ON_DISABLED
-            self._update_statusword(False)
+            self._update_statusword()
         self._active_N = 0.0
         self._pending = None
         self._last_sync_s = None
@@ -237,6 +238,10 @@ class TwinNode:
             self._rpdo_dlc = rpdo.dlc
             self._rpdo_struct = rpdo.struct()
             self._rpdo_keys = rpdo.keys
+        # following error is checked against 0x607A only when the master sends it
+        self._follows_position = K_TPOS in self._rpdo_keys
+        # an RPDO may also map settings (0x6060 mode, 0x6072 max force): re-derive after it
+        self._rpdo_sets_config = any(k not in _RPDO_COMMANDS for k in self._rpdo_keys)
         self._tpdos = []
         for n in range(1, 3):
             try:
@@ -246,7 +251,7 @@ class TwinNode:
             if m.enabled and 1 <= m.transmission <= 240:
                 msg = Frame(m.cob_id, m.dlc)
                 ranges = tuple(_int_range(e.bits, e.signed) for e in m.entries)
-                self._tpdos.append((m.struct(), m.keys, ranges, msg, self._frame_time_s(m.dlc)))
+                self._tpdos.append((m.struct(), m.keys, picker(m.keys), ranges, msg, self._frame_time_s(m.dlc)))
         self._maps_dirty = False
 
     # ------------------------------------------------------------------ SDO callbacks
@@ -272,7 +277,6 @@ class TwinNode:
         self.obj[key] = value
         if index == p.CONTROLWORD:                       # acyclic controlword: acts at once
             self._apply_controlword(value)
-            self._update_statusword(False)
         if index == p.HEARTBEAT_TIME:
             self._next_heartbeat_s = None
         self._derive()
@@ -395,6 +399,11 @@ class TwinNode:
         self._permille_per_N = 1000.0 / rated_N
         self._inc_per_m = 1.0 / self.resolution_m
         self._hb_s = obj[K_HB] * 1e-3
+        self._pos_lo, self._pos_hi = obj[K_PMIN], obj[K_PMAX]
+        self._following_window = obj[K_FEW]
+        self._max_permille = obj[K_MAX]
+        self._cst = obj[K_MODE] == p.MODE_CST
+        self._update_statusword()               # bit 12 follows the mode
 
     def _on_sync(self, now: float) -> None:
         if self._maps_dirty:
@@ -429,40 +438,46 @@ class TwinNode:
         obj[K_TQ] = round(plant.clamp(self._active_N) * self._permille_per_N)
         if pending is not None:                 # the RPDO received since SYNC k-1 takes effect
             obj.update(zip(self._rpdo_keys, pending))
+            if self._rpdo_sets_config:
+                self._derive()
             if obj[K_CW] != self._prev_cw:
                 self._apply_controlword(obj[K_CW])
             if self.state == p.OPERATION_ENABLED:
                 self._armed = True
         limited = False
         if self.state == p.OPERATION_ENABLED:
-            self._protect(counts)
-            if self.state == p.OPERATION_ENABLED and obj[K_MODE] == p.MODE_CST:
-                force = (obj[K_TARGET] + obj[K_OFFSET]) * self._N_per_permille
+            target = obj[K_TARGET] + obj[K_OFFSET]            # per mille of 0x6076
+            fault = self._protection_fault(counts, target)
+            if fault:
+                self._fault(fault)
+            elif self._cst:
+                force = target * self._N_per_permille
                 self._active_N = force
                 limited = force > plant.force_limit_N or -force > plant.force_limit_N
             else:
                 self._active_N = 0.0
         else:
             self._active_N = 0.0
-        self._update_statusword(limited)
-        get = obj.__getitem__
-        for st, keys, ranges, msg, duration in self._tpdos:
+        sw = self._statusword
+        obj[K_SW] = sw | p.SW_INTERNAL_LIMIT if limited else sw
+        for st, keys, pick, ranges, msg, duration in self._tpdos:
             try:
-                st.pack_into(msg.data, 0, *map(get, keys))
+                st.pack_into(msg.data, 0, *pick(obj))
             except struct.error:              # a value outside its type: clamp, never crash
-                st.pack_into(msg.data, 0, *[max(lo, min(hi, int(get(k)))) for k, (lo, hi) in zip(keys, ranges)])
+                st.pack_into(msg.data, 0, *[max(lo, min(hi, int(obj[k]))) for k, (lo, hi) in zip(keys, ranges)])
             self._send_msg(msg, duration)
         self.counts["tpdo"] += len(self._tpdos)
 
-    def _protect(self, counts: int) -> None:
-        obj = self.obj
-        if not obj[K_PMIN] <= counts <= obj[K_PMAX]:
-            self._fault(p.EMCY_POSITION_LIMIT)
-        elif K_TPOS in self._rpdo_keys and self._armed and \
-                abs(counts - obj[K_TPOS]) > obj[K_FEW]:
-            self._fault(p.EMCY_FOLLOWING_ERROR)
-        elif abs(obj[K_TARGET] + obj[K_OFFSET]) > obj[K_MAX]:
-            self._fault(p.EMCY_EXCESS_FORCE)
+    def _protection_fault(self, counts: int, target_permille: int) -> int:
+        """The EMCY code of the protection that trips this cycle, or 0."""
+        if not self._pos_lo <= counts <= self._pos_hi:
+            return p.EMCY_POSITION_LIMIT
+        if self._follows_position and self._armed and \
+                abs(counts - self.obj[K_TPOS]) > self._following_window:
+            return p.EMCY_FOLLOWING_ERROR
+        if abs(target_permille) > self._max_permille:
+            return p.EMCY_EXCESS_FORCE
+        return 0
 
     def _apply_controlword(self, cw: int) -> None:
         old = self.state
@@ -475,6 +490,7 @@ class TwinNode:
             self._active_N = 0.0
             self._armed = False
             self._rpdo_missed = 0
+        self._update_statusword()
         if old == p.FAULT:                                 # fault reset: EMCY "error reset"
             self.obj[K_ERR] = 0
             self.obj[K_ERRREG] = 0
@@ -491,22 +507,22 @@ class TwinNode:
         self.obj[K_ERRREG] = register
         self.faults.append((self._now, code, p.emcy_text(code)))
         self._emcy(code, register, fault=True)
-        self._update_statusword(False)
+        self._update_statusword()
 
     def _emcy(self, code: int, register: int, fault: bool) -> None:
         self.counts["emcy"] += 1
         self.send(self.cob_emcy, struct.pack("<HB5x", code, register))
 
-    def _update_statusword(self, limited: bool) -> None:
+    def _update_statusword(self) -> None:
+        """0x6041 from the state and the mode; called whenever either changes. The SYNC path
+        adds bit 11 (internal limit) for the cycle it applies to."""
         state = self.state
         sw = p.STATE_BITS[state] | p.SW_REMOTE
         if state in (p.SWITCHED_ON, p.OPERATION_ENABLED, p.QUICK_STOP_ACTIVE):
             sw |= p.SW_VOLTAGE_ENABLED
-        if state == p.OPERATION_ENABLED and self.obj[K_MODE] == p.MODE_CST:
+        if state == p.OPERATION_ENABLED and self._cst:
             sw |= p.SW_TARGET_USED
-        if limited:
-            sw |= p.SW_INTERNAL_LIMIT
-        self.obj[K_SW] = sw
+        self._statusword = self.obj[K_SW] = sw
 
     def _heartbeat(self, now: float) -> None:
         period = self._hb_s
