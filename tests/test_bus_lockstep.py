@@ -133,3 +133,22 @@ def test_virtual_buses_opened_from_config_deliver_every_frame_to_every_other_lis
     finally:
         for bus in (ours_a, ours_b, theirs):
             bus.shutdown()
+
+
+def test_a_cyclic_frame_is_shared_by_its_receivers_and_never_changed_by_the_next_send():
+    from drivers.cia402.frame import Frame
+    from motor_twin.runtime.bus import open_bus
+
+    session = load_session(None, [f"bus.channel={channel()}"])
+    tx, rx1, rx2 = (open_bus(session.bus, True) for _ in range(3))
+    try:
+        for k in range(3):
+            tx.send(Frame(0x181, bytearray([k] * 8), timestamp=0.5 * k))
+        got1 = [rx1.recv(0) for _ in range(3)]
+        got2 = [rx2.recv(0) for _ in range(3)]
+        assert all(a is b for a, b in zip(got1, got2))           # one object for every receiver
+        assert [(bytes(f.data), f.timestamp, f.dlc, f.is_rx) for f in got1] == \
+               [(bytes([k] * 8), 0.5 * k, 8, True) for k in range(3)]
+    finally:
+        for bus in (tx, rx1, rx2):
+            bus.shutdown()

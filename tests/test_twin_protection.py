@@ -78,7 +78,7 @@ def test_target_above_max_force_faults_and_fault_reset_recovers(pair_factory):
     with pytest.raises(DriveFault, match="0x8311"):
         m.read(ts)
     m._send_rpdo(0x80, 0, 0)                       # fault reset: rising edge of bit 7
-    m.bus.send(m._sync_msg)
+    m.send_sync(2 * ts)
     twin.poll()
     assert twin.state == p.SWITCH_ON_DISABLED and twin.obj[(p.ERROR_CODE, 0)] == 0
     assert _emcy_codes(pair.frames()) == [p.EMCY_EXCESS_FORCE, p.EMCY_NO_ERROR]

@@ -70,11 +70,12 @@ def pdo_path(n: int = 20000) -> None:
     canopen_us = (time.perf_counter() - t0) / n * 1e6
     import struct
 
-    st, msg = struct.Struct("<Hhi"), Frame(0x201, 8)
+    st = struct.Struct("<Hhi")
     t0 = time.perf_counter()
     for i in range(n):
-        st.pack_into(msg.data, 0, 0x0F, i % 1000, 0)
-        tx.send(msg)
+        data = bytearray(8)
+        st.pack_into(data, 0, 0x0F, i % 1000, 0)
+        tx.send(Frame(0x201, data))
         rx.recv(0)
     struct_us = (time.perf_counter() - t0) / n * 1e6
     print(f"RPDO encode+send+recv : canopen PDO classes {canopen_us:6.1f} us/frame, hand-encoded struct "

@@ -1,9 +1,14 @@
-"""A can.Message that python-can's virtual bus can copy cheaply.
+"""The cyclic frames (SYNC, RPDO, TPDO): ``can.Message`` values that are never changed once sent.
 
-The virtual bus deep-copies every frame for every receiver; ``can.Message.__deepcopy__``
-goes through the checking constructor and a generic bytearray deepcopy (~5.7 us here,
-three times per cycle). A cyclic frame only needs its fields and a fresh data buffer.
-Other interfaces never copy, so the class changes nothing there.
+python-can's virtual bus deep-copies every frame for every receiver. For a general
+``can.Message`` that goes through the checking constructor, a bytearray deepcopy and
+``copy.deepcopy``'s memo bookkeeping (which raises and catches a KeyError on every call):
+about a sixth of the instructions of a whole bus cycle here, three frames a cycle.
+
+A ``Frame`` is built fresh for every send and nobody changes it afterwards, so, like a
+tuple, it is its own deep copy: every receiver on the channel gets the same object.
+VirtualBus still stamps it on the way (timestamp, channel, is_rx); those stamps are the
+same for every receiver of one send. Other interfaces never copy, so nothing changes there.
 """
 
 from __future__ import annotations
@@ -14,24 +19,24 @@ import can
 class Frame(can.Message):
     __slots__ = ()
 
-    def __init__(self, arbitration_id: int, dlc: int):
-        super().__init__(arbitration_id=arbitration_id, data=bytearray(dlc), is_extended_id=False)
+    def __init__(self, arbitration_id: int, data: bytearray, timestamp: float = 0.0):
+        # the fields can.Message's constructor would check and set, without the checks:
+        # the cyclic path only builds frames from its own compiled PDO mappings
+        self.timestamp = timestamp
+        self.arbitration_id = arbitration_id
+        self.is_extended_id = False
+        self.is_remote_frame = False
+        self.is_error_frame = False
+        self.channel = None
+        self.dlc = len(data)
+        self.data = data
+        self.is_fd = False
+        self.is_rx = False
+        self.bitrate_switch = False
+        self.error_state_indicator = False
 
-    def __deepcopy__(self, memo) -> can.Message:
-        new = can.Message.__new__(can.Message)
-        new.timestamp = self.timestamp
-        new.arbitration_id = self.arbitration_id
-        new.is_extended_id = False
-        new.is_remote_frame = False
-        new.is_error_frame = False
-        new.channel = self.channel
-        new.dlc = self.dlc
-        new.data = bytearray(self.data)
-        new.is_fd = False
-        new.is_rx = True
-        new.bitrate_switch = False
-        new.error_state_indicator = False
-        return new
+    def __deepcopy__(self, memo) -> "Frame":
+        return self            # never changed once sent (see the module docstring)
 
 
 def nonblocking_recv(bus):

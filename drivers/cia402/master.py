@@ -31,7 +31,7 @@ from canopen.sdo import SdoAbortedError, SdoCommunicationError
 from drivers.base import Drive, DriveFault
 from drivers.cia402 import profile as p
 from drivers.cia402.frame import Frame, nonblocking_recv
-from drivers.cia402.pdo import COB_DISABLED, default_maps
+from drivers.cia402.pdo import COB_DISABLED, default_maps, picker
 
 # canopen logs an SDO timeout (as an error) before raising it; the master turns the
 # exception into one line of its own, so the library's copy would only be noise.
@@ -40,6 +40,7 @@ logging.getLogger("canopen").setLevel(logging.CRITICAL)
 _MISSING_OBJECT = (0x06020000, 0x06090011)     # object / sub-index does not exist
 # objects the master fills in each RPDO: index -> slot in (controlword, target ‰, target inc, offset ‰)
 _RPDO_SLOTS = {p.CONTROLWORD: 0, p.TARGET_TORQUE: 1, p.TARGET_POSITION: 2, p.TORQUE_OFFSET: 3}
+_K_SW, _K_POS, _K_TQ = (p.STATUSWORD, 0), (p.POSITION_ACTUAL, 0), (p.TORQUE_ACTUAL, 0)
 
 
 class _PumpedNetwork(canopen.Network):
@@ -95,6 +96,8 @@ class Cia402Drive(Drive):
         self._bits = 0
         self._cycles = 0
         self._arrival_s = 0.0
+        self._missing = 0              # consecutive cycles without all TPDOs
+        self._last_sync_s = 0.0
         self.t0_s = 0.0                # virtual time of cycle 0 (after the configuration frames)
         self.origin_inc = 0            # drive position at enable = controller's zero
         self._recorder = None          # the session's recorder, for loop-health channels/events
@@ -211,13 +214,12 @@ class Cia402Drive(Drive):
             if need not in mapped:
                 raise DriveFault(f"the TPDOs must map 0x{need:04X}")
         self._rpdo_struct = rpdo.struct()
-        self._rpdo_order = tuple(_RPDO_SLOTS[e.index] for e in rpdo.entries)
-        self._rpdo_msg = Frame(rpdo.cob_id, rpdo.dlc)
-        self._sync_msg = Frame(p.SYNC_COB, 0)
+        self._rpdo_pick = picker(tuple(_RPDO_SLOTS[e.index] for e in rpdo.entries))
+        self._rpdo_cob, self._rpdo_dlc = rpdo.cob_id, rpdo.dlc
         self._tpdo_slots = {m.cob_id: (m.struct(), m.keys, self.timing.frame_bits(m.dlc), m.dlc) for m in tpdos}
         self._n_tpdo = len(tpdos)
         self._values = {k: 0 for m in tpdos for k in m.keys}
-        self._values.setdefault((p.TORQUE_ACTUAL, 0), 0)
+        self._values.setdefault(_K_TQ, 0)
         t = self.timing
         self._d_sync = t.frame_time_s(0)
         self._d_rpdo = t.frame_time_s(rpdo.dlc)
@@ -303,37 +305,46 @@ class Cia402Drive(Drive):
             self.counts["unknown"] += 1
 
     def read(self, t_s: float) -> tuple[float, float]:
-        bus, peer = self.bus, self.peer
+        peer = self.peer
         if peer is None:
             self._drain_stale(t_s)
         if self._load_buf is not None:    # row k shows the bus time of cycle k-1's frames
             self._load_buf[self._recorder.count] = (self._bits - self._bits_at_sync) * self._load_per_bit
             self._bits_at_sync = self._bits
-        sync = self._sync_msg
-        sync.timestamp = self.t0_s + t_s + self._d_sync
-        bus.send(sync)
+        sync_s = self.t0_s + t_s + self._d_sync
+        self.send_sync(sync_s)
         self._bits += self._bits_sync
-        self.counts["sync"] += 1
         self._cycles += 1
         if peer is not None:
-            peer.poll(sync.timestamp)          # the scheduled time, also in realtime
+            peer.poll(sync_s)                  # the scheduled time, also in realtime
+            missing = self._take_tpdos(self._recv0, t_s)
+        else:
+            missing = self._wait_tpdos(t_s)
+        values = self._values
+        if missing:
+            self.counts["tpdo_missing"] += 1
+            self._missing += 1
+            if self._missing >= self.watchdog_cycles:
+                raise self._set_fault(f"no TPDO from node {self.node_id} for {self._missing} cycles "
+                                      f"(t = {t_s:.4f} s) on {self.where}")
+        else:
+            self._missing = 0
+            sw = values[_K_SW]
+            if sw & 0x6F != 0x27:                  # not "operation enabled"
+                raise self._set_fault(self._state_text(sw, t_s))
+        self._position_inc = values[_K_POS]
+        return ((self._position_inc - self.origin_inc) * self.resolution_m,
+                values[_K_TQ] * self._N_per_permille)
+
+    def _take_tpdos(self, recv, t_s: float) -> int:
+        """Unpack this cycle's TPDOs as ``recv()`` returns them, until all have come or it
+        returns None; how many are missing. Any other frame goes to ``_other``."""
         need = self._n_tpdo
         slots, values = self._tpdo_slots, self._values
-        if peer is None:
-            timeout = 0.9 * self.period_s
-            deadline = time.monotonic() + timeout
-            recv = bus.recv
-        else:
-            recv0 = self._recv0
         while need:
-            msg = recv0() if peer is not None else recv(timeout)
+            msg = recv()
             if msg is None:
-                if peer is not None:
-                    break
-                timeout = deadline - time.monotonic()
-                if timeout <= 0:
-                    break
-                continue
+                break
             slot = slots.get(msg.arbitration_id)
             if slot is None or msg.dlc != slot[3]:
                 if slot is not None:
@@ -344,22 +355,25 @@ class Cia402Drive(Drive):
             values.update(zip(keys, st.unpack_from(msg.data)))
             self._bits += bits
             self._arrival_s = msg.timestamp
+            self.counts["tpdo"] += 1
             need -= 1
-        if need:
-            self.counts["tpdo_missing"] += 1
-            self._missing = getattr(self, "_missing", 0) + 1
-            if self._missing >= self.watchdog_cycles:
-                raise self._set_fault(f"no TPDO from node {self.node_id} for {self._missing} cycles "
-                                      f"(t = {t_s:.4f} s) on {self.where}")
-        else:
-            self._missing = 0
-            self.counts["tpdo"] += self._n_tpdo
-            sw = values[(p.STATUSWORD, 0)]
-            if sw & 0x6F != 0x27:                  # not "operation enabled"
-                raise self._set_fault(self._state_text(sw, t_s))
-        self._position_inc = values[(p.POSITION_ACTUAL, 0)]
-        return ((self._position_inc - self.origin_inc) * self.resolution_m,
-                values[(p.TORQUE_ACTUAL, 0)] * self._N_per_permille)
+        return need
+
+    def _wait_tpdos(self, t_s: float) -> int:
+        """A drive on a real bus: wait for the TPDOs until 90 % of the period has passed."""
+        deadline = time.monotonic() + 0.9 * self.period_s
+        recv = self.bus.recv
+
+        def recv_until_deadline():
+            while True:
+                timeout = deadline - time.monotonic()
+                if timeout <= 0:
+                    return None
+                msg = recv(timeout)
+                if msg is not None:
+                    return msg
+
+        return self._take_tpdos(recv_until_deadline, t_s)
 
     def _drain_stale(self, t_s: float) -> None:
         recv = self.bus.recv
@@ -376,13 +390,16 @@ class Cia402Drive(Drive):
         self._send_rpdo(p.CW_ENABLE_OPERATION, q, pos)
 
     def _send_rpdo(self, cw: int, q: int, pos: int) -> None:
-        slots = (cw, q, pos, 0)
-        msg = self._rpdo_msg
-        self._rpdo_struct.pack_into(msg.data, 0, *[slots[i] for i in self._rpdo_order])
-        msg.timestamp = self._arrival_s + self._d_rpdo
-        self.bus.send(msg)
+        data = bytearray(self._rpdo_dlc)
+        self._rpdo_struct.pack_into(data, 0, *self._rpdo_pick((cw, q, pos, 0)))
+        self.bus.send(Frame(self._rpdo_cob, data, self._arrival_s + self._d_rpdo))
         self._bits += self._bits_rpdo
         self.counts["rpdo"] += 1
+
+    def send_sync(self, timestamp_s: float) -> None:
+        """A SYNC frame, stamped with the end of its transmission (virtual time in lockstep)."""
+        self.bus.send(Frame(p.SYNC_COB, bytearray(), timestamp_s))
+        self._last_sync_s = timestamp_s
 
     def _state_text(self, sw: int, t_s: float) -> str:
         state = p.state_of(sw)
@@ -404,14 +421,13 @@ class Cia402Drive(Drive):
             if self._cyclic:
                 self._event("INFO", f"node {self.node_id}: shutdown, zero force, NMT pre-operational")
                 self._send_rpdo(p.CW_SHUTDOWN, 0, getattr(self, "_position_inc", 0))
-                self._sync_msg.timestamp = self._arrival_s + self._d_rpdo + self._d_sync
-                self.bus.send(self._sync_msg)
+                self.send_sync(self._arrival_s + self._d_rpdo + self._d_sync)
                 if self.peer is not None:
                     self.peer.poll()
             if self._network is not None:
                 if hasattr(self._network, "now_s"):
                     if self._cyclic:         # after the last SYNC and its TPDO
-                        self._network.now_s = self._sync_msg.timestamp + self.timing.frame_time_s(8)
+                        self._network.now_s = self._last_sync_s + self.timing.frame_time_s(8)
                 self._nmt(p.NMT_PREOP)
         except Exception:       # noqa: BLE001 - leaving the drive safe must not mask the first error
             pass
@@ -436,7 +452,7 @@ class Cia402Drive(Drive):
         out = {"kind": "cia402", "bus": self.where, "bitrate": self.timing.bitrate,
                "worst_case_stuffing": self.timing.worst_case, "node_id": self.node_id,
                "bus_load_pct": load, "cycle_bus_time_us": getattr(self, "cycle_bus_time_s", 0.0) * 1e6,
-               "pdo_path": "hand-encoded (struct)", "frames": dict(self.counts),
+               "pdo_path": "hand-encoded (struct)", "frames": {**self.counts, "sync": self._cycles},
                "emcy": [{"t_s": t, "code": f"0x{c:04X}", "text": p.emcy_text(c)} for t, c, _ in self.emcy_log]}
         if self.skipped_objects:
             out["objects_not_on_drive"] = self.skipped_objects

@@ -249,9 +249,8 @@ class TwinNode:
             except MappingError:
                 continue
             if m.enabled and 1 <= m.transmission <= 240:
-                msg = Frame(m.cob_id, m.dlc)
                 ranges = tuple(_int_range(e.bits, e.signed) for e in m.entries)
-                self._tpdos.append((m.struct(), m.keys, picker(m.keys), ranges, msg, self._frame_time_s(m.dlc)))
+                self._tpdos.append((m.struct(), m.keys, picker(m.keys), ranges, m.cob_id, self._frame_time_s(m.dlc)))
         self._maps_dirty = False
 
     # ------------------------------------------------------------------ SDO callbacks
@@ -460,12 +459,12 @@ class TwinNode:
             self._active_N = 0.0
         sw = self._statusword
         obj[K_SW] = sw | p.SW_INTERNAL_LIMIT if limited else sw
-        for st, keys, pick, ranges, msg, duration in self._tpdos:
+        for st, keys, pick, ranges, cob_id, duration in self._tpdos:
             try:
-                st.pack_into(msg.data, 0, *pick(obj))
+                data = bytearray(st.pack(*pick(obj)))
             except struct.error:              # a value outside its type: clamp, never crash
-                st.pack_into(msg.data, 0, *[max(lo, min(hi, int(obj[k]))) for k, (lo, hi) in zip(keys, ranges)])
-            self._send_msg(msg, duration)
+                data = bytearray(st.pack(*[max(lo, min(hi, int(obj[k]))) for k, (lo, hi) in zip(keys, ranges)]))
+            self._send_msg(Frame(cob_id, data), duration)
         self.counts["tpdo"] += len(self._tpdos)
 
     def _protection_fault(self, counts: int, target_permille: int) -> int:
