@@ -55,3 +55,26 @@ def test_lockstep_never_waits():
     clock = LockstepClock()
     clock.start(5e-4, 3)
     assert [clock.wait(k) for k in range(3)] == [0, 1, 2] and clock.stats() == {}
+
+
+def test_the_loop_runs_with_everything_built_before_it_frozen_out_of_the_collector():
+    """A full collection walks every object; frozen, the run's set-up (tens of thousands of
+    objects) is not walked in the middle of a realtime run. Unfrozen again afterwards."""
+    import gc
+
+    from drivers.direct import DirectDrive
+    from motor_twin.config import load_session
+    from motor_twin.runtime.session import build_plant, run_session
+
+    session = load_session(None, ["duration_s=0.01"])
+    frozen = []
+
+    class WatchingDrive(DirectDrive):
+        def read(self, t_s):
+            frozen.append(gc.get_freeze_count())
+            return super().read(t_s)
+
+    plant = build_plant(session)
+    run_session(session, drive=WatchingDrive(plant, session.period_s), plant=plant)
+    assert frozen and min(frozen) > 1000
+    assert gc.get_freeze_count() == 0

@@ -7,6 +7,7 @@ on. The loop stores into preallocated buffers and calls nothing else.
 
 from __future__ import annotations
 
+import gc
 import time
 from dataclasses import dataclass
 
@@ -89,6 +90,10 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
         for obs in observers:
             obs.start(rec, info)
             started.append(obs)
+        # Everything built so far lives for the whole run: frozen, the cyclic collector no
+        # longer walks it (tens of thousands of objects: a full pass here took ~28 ms, 56
+        # cycles at 2 kHz, in the middle of a realtime run).
+        gc.freeze()
         with Progress(label or ctrl.kind, rec, n):
             pace.start(ts, n)
             wait, track = pace.wait, ctrl.track
@@ -113,6 +118,7 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
         if pace.stats():
             report["clock"] = pace.stats()
     finally:
+        gc.unfreeze()
         if report is None:           # the loop raised: leave the drive safe all the same
             drive.disable()
         for obs in reversed(started):
