@@ -78,3 +78,46 @@ def test_the_loop_runs_with_everything_built_before_it_frozen_out_of_the_collect
     run_session(session, drive=WatchingDrive(plant, session.period_s), plant=plant)
     assert frozen and min(frozen) > 1000
     assert gc.get_freeze_count() == 0
+
+
+class OversleepingTime(FakeTime):
+    def __init__(self, oversleep_s):
+        super().__init__()
+        self.oversleep_s = oversleep_s
+
+    def sleep(self, dt):
+        self.sleeps.append(dt)
+        self.t += dt + self.oversleep_s
+
+
+def test_hybrid_margin_grows_to_what_the_os_oversleeps_and_is_capped_by_the_period():
+    ft = OversleepingTime(300e-6)           # a noisy host: every sleep wakes 300 us late
+    clock = RealtimeClock("hybrid", spin_s=150e-6, window=16, guard_s=50e-6, now=ft.now, sleep=ft.sleep)
+    clock.start(1e-3, 100)
+    for k in range(16):
+        clock.wait(k)
+    late = clock.lateness_s()
+    assert late[:16].min() > 100e-6                             # 150 us of margin is not enough
+    assert clock.spin_s == pytest.approx(350e-6, abs=5e-6)      # 300 us oversleep + 50 us guard
+    for k in range(16, 32):
+        clock.wait(k)
+    assert clock.lateness_s()[16:32].max() < 5e-6               # now on time
+    assert clock.stats()["spin_us"] == pytest.approx(350, abs=5)
+
+    ft = OversleepingTime(2e-3)             # worse than the period: spin at most 60 % of it
+    clock = RealtimeClock("hybrid", window=16, now=ft.now, sleep=ft.sleep)
+    clock.start(1e-3, 1000)
+    k = 0
+    while k < 1000 and clock.spin_s < 0.6e-3:
+        k = clock.wait(k) + 1                # as the session loop does (skips included)
+    assert clock.spin_s == pytest.approx(0.6e-3)
+
+
+def test_hybrid_margin_stays_at_its_minimum_on_a_quiet_host():
+    ft = FakeTime()                          # 80 us oversleep: under the 150 us minimum
+    clock = RealtimeClock("hybrid", spin_s=150e-6, window=16, now=ft.now, sleep=ft.sleep)
+    clock.start(1e-3, 100)
+    for k in range(48):
+        clock.wait(k)
+    assert clock.spin_s == pytest.approx(150e-6)
+    assert clock.lateness_s().max() < 5e-6

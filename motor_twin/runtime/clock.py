@@ -2,9 +2,13 @@
 
 ``LockstepClock``: virtual time, no waiting at all; the cycle index is the time.
 ``RealtimeClock``: absolute deadlines t0 + k*Ts on the monotonic clock (no drift from
-accumulating sleeps). ``method="hybrid"`` sleeps until ``spin_s`` before the deadline and
-spins for the rest (the OS sleep overshoots by ~100 us on these machines, the spin by
-well under 1 us); ``method="sleep"`` is the plain ``time.sleep`` loop it is compared with.
+accumulating sleeps). ``method="hybrid"`` sleeps until a margin before the deadline and
+spins for the rest (the spin overshoots by well under 1 us). The margin follows the OS:
+it is the 99.9th percentile of how late the last ``window`` sleeps woke, plus a guard,
+never below ``spin_s`` and never above ``max_spin_fraction`` of the period (on these VMs
+the sleep's tail swings between ~150 and ~450 us from one minute to the next: a fixed
+150 us margin left 2.7-4.5 % of 2 kHz cycles over 100 us late in a noisy phase).
+``method="sleep"`` is the plain ``time.sleep`` loop it is compared with.
 A cycle whose deadline has passed by a whole period or more is skipped and counted, not
 run in a burst to catch up (engineering notes, section 6). Lateness of every cycle that
 runs is stored in a preallocated buffer: the loop allocates nothing here.
@@ -34,12 +38,18 @@ class LockstepClock:
 class RealtimeClock:
     kind = "realtime"
 
-    def __init__(self, method: str = "hybrid", spin_s: float = 150e-6,
+    def __init__(self, method: str = "hybrid", spin_s: float = 150e-6, *, window: int = 1024,
+                 quantile: float = 0.999, guard_s: float = 50e-6, max_spin_fraction: float = 0.6,
                  now=time.perf_counter, sleep=time.sleep):
         if method not in ("hybrid", "sleep"):
             raise ValueError(f"unknown realtime wait method {method!r}")
         self.method = method
-        self.spin_s = spin_s if method == "hybrid" else 0.0
+        self.min_spin_s = self.spin_s = spin_s if method == "hybrid" else 0.0
+        self.max_spin_fraction = max_spin_fraction
+        self.quantile = quantile
+        self.guard_s = guard_s
+        self._oversleep = array("d", bytes(8 * window))      # ring: how late each sleep woke
+        self._sleeps = 0
         self._now = now
         self._sleep = sleep
         self.missed = 0
@@ -61,6 +71,7 @@ class RealtimeClock:
             self._late = array("d", bytes(8 * max(cycles, 1)))
         self.count = 0
         self.missed = 0
+        self.spin_s, self._sleeps = self.min_spin_s, 0
         self._t0 = self._now() + period_s          # first deadline one period from now
 
     def wait(self, k: int) -> int:
@@ -76,6 +87,10 @@ class RealtimeClock:
         remaining = deadline - t - self.spin_s
         if remaining > 0:
             self._sleep(remaining)
+            if self.spin_s:
+                ring = self._oversleep
+                ring[self._sleeps % len(ring)] = now() - t - remaining
+                self._sleeps += 1
         if self.spin_s:
             while now() < deadline:
                 pass
@@ -85,7 +100,18 @@ class RealtimeClock:
             if self._missed_buf is not None:
                 self._missed_buf[i] = self.missed
             self.count = i + 1
+        if self.spin_s and self._sleeps and self._sleeps % len(self._oversleep) == 0:
+            self._adapt_margin()          # after the deadline: its cost is the cycle's, not lateness
         return k
+
+    def _adapt_margin(self) -> None:
+        """Spin for as long as the OS has lately overslept (a high quantile, plus a guard)."""
+        ring = np.frombuffer(self._oversleep, dtype=np.float64)
+        i = int(self.quantile * (ring.size - 1))
+        late = float(np.partition(ring, i)[i])
+        cap = self.max_spin_fraction * self.period_s
+        self.spin_s = min(cap, max(self.min_spin_s, late + self.guard_s))
+        self._sleeps = 0
 
     def lateness_s(self) -> np.ndarray:
         return np.frombuffer(self._late, dtype=np.float64)[:self.count] * 1e-6
@@ -95,6 +121,7 @@ class RealtimeClock:
         if not late_us.size:
             return {"method": self.method, "cycles": 0, "missed": self.missed}
         return {"method": self.method, "cycles": int(late_us.size), "missed": self.missed,
+                "spin_us": self.spin_s * 1e6,
                 "late_p50_us": float(np.percentile(late_us, 50)),
                 "late_p99_us": float(np.percentile(late_us, 99)),
                 "late_max_us": float(late_us.max()),
