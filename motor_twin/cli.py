@@ -188,7 +188,8 @@ def _bus_line(r: dict) -> str | None:
     if c and c.get("cycles"):
         line += (f"\nclock realtime ({c['method']}): lateness p50 {c['late_p50_us']:.1f} us, p99 "
                  f"{c['late_p99_us']:.1f} us, max {c['late_max_us']:.0f} us, {c['late_over_100us']} cycles "
-                 f"> 100 us late, {c['missed']} missed")
+                 f"> 100 us late, {c['missed']} missed"
+                 + (f"; spin margin {c['spin_us']:.0f} us" if c.get("spin_us") else ""))
     return line
 
 

@@ -22,6 +22,13 @@ def test_run_goes_over_the_bus_by_default_and_reports_bus_load(capsys, tmp_path)
     assert report["drive"]["twin"]["faults"] == []
 
 
+def test_realtime_run_prints_its_lateness_and_the_spin_margin_it_used(capsys):
+    rc = main(["run", "--clock", "realtime", "--set", "duration_s=0.2", "--set", f"bus.channel={channel()}"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "clock realtime (hybrid): lateness p50 " in out and " us; spin margin " in out
+
+
 def test_in_process_run_has_no_bus(capsys):
     assert main(["run", "--in-process", "--set", "duration_s=0.1"]) == 0
     assert "bus " not in capsys.readouterr().out

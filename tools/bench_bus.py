@@ -7,7 +7,8 @@
    against the hand-encoded struct path the master uses, per frame.
 3. Realtime closed loop over the bus at 1 kHz and 2 kHz: hybrid sleep-then-spin clock next
    to a plain time.sleep loop, same session, same command: p50 / p99 / max lateness,
-   cycles more than 100 us late, missed cycles.
+   cycles more than 100 us late, missed cycles, and the spin margin the hybrid clock
+   settled on (it follows the OS's oversleep).
 
     .venv/bin/python tools/bench_bus.py               # 60 s per realtime run (4 runs)
     .venv/bin/python tools/bench_bus.py --seconds 10  # shorter
@@ -87,7 +88,8 @@ def pdo_path(n: int = 20000) -> None:
 def realtime(seconds: float) -> None:
     print(f"realtime closed loop over the virtual bus, {seconds:g} s per run "
           f"(this is a VM: stalls of ms happen; compare the two methods, not absolutes)")
-    print(f"{'rate':>6} {'method':>7} {'p50 us':>8} {'p99 us':>8} {'max us':>8} {'>100us':>7} {'missed':>7}")
+    print(f"{'rate':>6} {'method':>7} {'p50 us':>8} {'p99 us':>8} {'max us':>8} {'>100us':>7} {'missed':>7} "
+          f"{'spin us':>8}")
     for rate in (1000, 2000):
         extra = GAINS_1KHZ if rate == 1000 else []
         s = load_session(None, ["clock=realtime", f"rate_hz={rate}", f"duration_s={seconds}",
@@ -97,7 +99,7 @@ def realtime(seconds: float) -> None:
             c = run_over_bus(s, clock_method=method).report["clock"]
             got[method] = c
             print(f"{rate:>6} {method:>7} {c['late_p50_us']:8.1f} {c['late_p99_us']:8.1f} {c['late_max_us']:8.0f} "
-                  f"{c['late_over_100us']:7d} {c['missed']:7d}")
+                  f"{c['late_over_100us']:7d} {c['missed']:7d} {c.get('spin_us', 0.0):8.0f}")
         h, p = got["hybrid"], got["sleep"]
         fewer = p["late_over_100us"] / max(h["late_over_100us"], 1)
         print(f"{rate:>6}   ratio: p50 sleep / hybrid = {p['late_p50_us'] / max(h['late_p50_us'], 1e-3):.0f} x, "
