@@ -26,7 +26,7 @@ def test_realtime_run_prints_its_lateness_and_the_spin_margin_it_used(capsys):
     rc = main(["run", "--clock", "realtime", "--set", "duration_s=0.2", "--set", f"bus.channel={channel()}"])
     out = capsys.readouterr().out
     assert rc == 0
-    assert "clock realtime (hybrid): lateness p50 " in out and " us; spin margin " in out
+    assert "clock realtime (hybrid): lateness p50 " in out and " missed; spin margin " in out
 
 
 def test_in_process_run_has_no_bus(capsys):
