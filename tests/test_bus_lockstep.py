@@ -29,10 +29,11 @@ def test_frame_bit_lengths_are_those_of_classical_can():
 def test_each_cycle_is_sync_then_tpdo_then_rpdo_at_frame_times(pair_factory):
     pair = pair_factory()
     m, ts = pair.master, pair.ts
+    commands_N = [12.3, -4.0, 7.5, 0.0, 20.1]
     for k in range(5):
         m.read(k * ts)
-        m.write(12.3, 0.0)
-    frames = pair.frames()
+        m.write(commands_N[k], 0.0)
+    frames = pair.frames()                 # all five cycles, read back only now
     assert [f.arbitration_id for f in frames] == [0x080, 0x181, 0x201] * 5
     d0, d8 = 47e-6, 111e-6
     for k in range(5):
@@ -43,8 +44,10 @@ def test_each_cycle_is_sync_then_tpdo_then_rpdo_at_frame_times(pair_factory):
         assert rpdo.timestamp == pytest.approx(t_k + d0 + 2 * d8, abs=1e-12)  # + RPDO time
         sw, pos, force = struct.unpack("<Hih", tpdo.data)
         assert sw & 0x6F == 0x27 and sw & p.SW_TARGET_USED      # operation enabled, CST following
+        # force actual at SYNC k: what was held since SYNC k-1, i.e. the command of cycle k-2
+        assert force == (round(commands_N[k - 2] * 10) if k >= 2 else 0)
         cw, target, demand = struct.unpack("<Hhi", rpdo.data)
-        assert (cw, target, demand) == (0x0F, 123, 0)             # 12.3 N = 123 per mille of 100 N
+        assert (cw, target, demand) == (0x0F, round(commands_N[k] * 10), 0)   # per mille of 100 N
     assert m.stats()["bus_load_pct"] == pytest.approx(100 * (47 + 111 + 111) / 500)
 
 
@@ -135,7 +138,7 @@ def test_virtual_buses_opened_from_config_deliver_every_frame_to_every_other_lis
             bus.shutdown()
 
 
-def test_a_cyclic_frame_is_shared_by_its_receivers_and_never_changed_by_the_next_send():
+def test_a_cyclic_frame_is_shared_by_its_receivers_and_read_only():
     from drivers.cia402.frame import Frame
     from motor_twin.runtime.bus import open_bus
 
@@ -143,12 +146,14 @@ def test_a_cyclic_frame_is_shared_by_its_receivers_and_never_changed_by_the_next
     tx, rx1, rx2 = (open_bus(session.bus, True) for _ in range(3))
     try:
         for k in range(3):
-            tx.send(Frame(0x181, bytearray([k] * 8), timestamp=0.5 * k))
+            tx.send(Frame(0x181, bytes([k] * 8), timestamp=0.5 * k))
         got1 = [rx1.recv(0) for _ in range(3)]
         got2 = [rx2.recv(0) for _ in range(3)]
         assert all(a is b for a, b in zip(got1, got2))           # one object for every receiver
         assert [(bytes(f.data), f.timestamp, f.dlc, f.is_rx) for f in got1] == \
                [(bytes([k] * 8), 0.5 * k, 8, True) for k in range(3)]
+        with pytest.raises(TypeError):
+            got1[0].data[0] = 0xFF                             # one receiver cannot change it for all
     finally:
         for bus in (tx, rx1, rx2):
             bus.shutdown()

@@ -104,7 +104,7 @@ def test_hybrid_margin_grows_to_what_the_os_oversleeps_and_is_capped_by_the_peri
     assert clock.lateness_s()[16:32].max() < 5e-6               # now on time
     assert clock.stats()["spin_us"] == pytest.approx(350, abs=5)
 
-    ft = OversleepingTime(2e-3)             # worse than the period: spin at most 60 % of it
+    ft = OversleepingTime(800e-6)           # most of the period: spin at most 60 % of it
     clock = RealtimeClock("hybrid", window=16, now=ft.now, sleep=ft.sleep)
     clock.start(1e-3, 1000)
     k = 0
@@ -121,3 +121,77 @@ def test_hybrid_margin_stays_at_its_minimum_on_a_quiet_host():
         clock.wait(k)
     assert clock.spin_s == pytest.approx(150e-6)
     assert clock.lateness_s().max() < 5e-6
+
+
+def test_hybrid_margin_comes_back_down_when_the_os_calms_down():
+    ft = OversleepingTime(300e-6)
+    clock = RealtimeClock("hybrid", spin_s=150e-6, window=16, now=ft.now, sleep=ft.sleep)
+    clock.start(1e-3, 200)
+    for k in range(16):
+        clock.wait(k)
+    assert clock.spin_s == pytest.approx(350e-6, abs=5e-6)
+    ft.oversleep_s = 20e-6
+    for k in range(16, 32):
+        clock.wait(k)
+    assert clock.spin_s == pytest.approx(150e-6)
+
+
+def test_hybrid_margin_halves_after_a_window_without_sleeps():
+    """Cycles whose work leaves less than the margin never sleep, so they say nothing about
+    the OS: the margin is lowered instead of holding the core at its cap for good."""
+    ft = OversleepingTime(400e-6)
+    clock = RealtimeClock("hybrid", spin_s=150e-6, window=16, now=ft.now, sleep=ft.sleep)
+    clock.start(0.5e-3, 200)
+    for k in range(16):
+        clock.wait(k)
+    assert clock.spin_s == pytest.approx(300e-6)              # capped: 60 % of 500 us
+    for k in range(16, 32):
+        clock.wait(k)
+        ft.t += 250e-6                                       # 250 us of work: never sleeps now
+    assert clock.spin_s == pytest.approx(150e-6)
+
+
+def test_hybrid_minimum_margin_wins_over_the_cap_at_high_rates():
+    ft = OversleepingTime(300e-6)
+    clock = RealtimeClock("hybrid", spin_s=150e-6, window=16, now=ft.now, sleep=ft.sleep)
+    clock.start(0.2e-3, 200)                                 # 5 kHz: 60 % of the period is 120 us
+    k = 0
+    while k < 64:
+        k = clock.wait(k) + 1
+    assert clock.spin_s == pytest.approx(150e-6)
+
+
+def test_a_callers_own_freeze_is_left_alone_and_a_failed_run_unfreezes():
+    import gc
+
+    from motor_twin.config import load_session
+    from motor_twin.runtime.session import run_session
+
+    session = load_session(None, ["duration_s=0.01"])
+    gc.freeze()
+    try:
+        before = gc.get_freeze_count()
+        run_session(session)
+        assert gc.get_freeze_count() >= before
+    finally:
+        gc.unfreeze()
+
+    class FailingDrive:
+        def attach_recorder(self, rec):
+            pass
+
+        def configure(self):
+            pass
+
+        def enable(self):
+            pass
+
+        def read(self, t_s):
+            raise RuntimeError("drive gone")
+
+        def disable(self):
+            pass
+
+    with pytest.raises(RuntimeError, match="drive gone"):
+        run_session(session, drive=FailingDrive())
+    assert gc.get_freeze_count() == 0

@@ -236,3 +236,55 @@ def test_a_setting_mapped_into_the_rpdo_acts_in_the_same_cycle(pair_factory):
     cycle(2, 200, 100)
     assert twin.state == p.FAULT
     assert _emcy_codes(pair.frames())[-1] == p.EMCY_EXCESS_FORCE
+
+
+def test_an_enabled_tpdo_with_nothing_mapped_is_sent_empty_never_a_crash(pair_factory):
+    pair = pair_factory()
+    m, ts, twin = pair.master, pair.ts, pair.twin
+    cob = 0x280 + 1                                        # TPDO2 of node 1
+    m._sdo_write(p.TPDO_COMM + 1, 1, cob | 0x80000000)
+    m._sdo_write(p.TPDO_MAP + 1, 0, 0)
+    m._sdo_write(p.TPDO_COMM + 1, 2, 1)
+    m._sdo_write(p.TPDO_COMM + 1, 1, cob)
+    m.read(0.0)
+    m.write(5.0)
+    m.read(ts)
+    empty = [f for f in pair.frames() if f.arbitration_id == cob]
+    assert len(empty) == 2 and all(f.dlc == 0 for f in empty)
+
+
+def test_an_sdo_write_keeps_the_internal_limit_bit_of_the_last_sync(pair_factory):
+    pair = pair_factory("motor.force_limit=5.0")
+    m, ts, twin = pair.master, pair.ts, pair.twin
+    m._sdo_write(p.MAX_TORQUE, 0, 5000)                    # the drive allows 500 N ...
+    m.read(0.0)
+    m._send_rpdo(p.CW_ENABLE_OPERATION, 200, 0)            # ... the motor only 5 N: limited
+    m.read(ts)
+    m._send_rpdo(p.CW_ENABLE_OPERATION, 200, 0)
+    m.read(2 * ts)
+    assert twin.obj[(p.STATUSWORD, 0)] & p.SW_INTERNAL_LIMIT
+    m._sdo_write(p.HEARTBEAT_TIME, 0, 0)
+    assert twin.obj[(p.STATUSWORD, 0)] & p.SW_INTERNAL_LIMIT
+
+
+def test_a_mode_the_drive_does_not_have_sent_by_rpdo_is_dropped_and_counted(pair_factory):
+    pair = pair_factory()
+    m, ts, twin = pair.master, pair.ts, pair.twin
+    words = [p.CONTROLWORD << 16 | 16, p.TARGET_TORQUE << 16 | 16, p.MODES_OF_OPERATION << 16 | 8]
+    cob = 0x200 + 1
+    m._sdo_write(p.RPDO_COMM, 1, cob | 0x80000000)
+    m._sdo_write(p.RPDO_MAP, 0, 0)
+    for i, w in enumerate(words, 1):
+        m._sdo_write(p.RPDO_MAP, i, w)
+    m._sdo_write(p.RPDO_MAP, 0, len(words))
+    m._sdo_write(p.RPDO_COMM, 1, cob)
+    for k, mode in ((1, 7), (2, 0)):
+        m.bus.send(can.Message(arbitration_id=cob, data=struct.pack("<Hhb", 0x0F, 200, mode),
+                               is_extended_id=False, timestamp=k * ts))
+        m.send_sync(k * ts + 1e-4)
+        twin.poll()
+        if mode == 7:                                      # not a mode of this drive: CST stays
+            assert twin.obj[(p.MODES_OF_OPERATION, 0)] == twin.obj[(p.MODES_DISPLAY, 0)] == p.MODE_CST
+            assert twin._active_N == pytest.approx(20.0) and twin.counts["malformed"] == 1
+        else:                                              # mode 0: no mode, no force
+            assert twin.obj[(p.MODES_DISPLAY, 0)] == 0 and twin._active_N == 0.0

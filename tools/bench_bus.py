@@ -74,9 +74,7 @@ def pdo_path(n: int = 20000) -> None:
     st = struct.Struct("<Hhi")
     t0 = time.perf_counter()
     for i in range(n):
-        data = bytearray(8)
-        st.pack_into(data, 0, 0x0F, i % 1000, 0)
-        tx.send(Frame(0x201, data))
+        tx.send(Frame(0x201, st.pack(0x0F, i % 1000, 0)))
         rx.recv(0)
     struct_us = (time.perf_counter() - t0) / n * 1e6
     print(f"RPDO encode+send+recv : canopen PDO classes {canopen_us:6.1f} us/frame, hand-encoded struct "

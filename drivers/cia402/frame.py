@@ -5,10 +5,12 @@ python-can's virtual bus deep-copies every frame for every receiver. For a gener
 ``copy.deepcopy``'s memo bookkeeping (which raises and catches a KeyError on every call):
 about a sixth of the instructions of a whole bus cycle here, three frames a cycle.
 
-A ``Frame`` is built fresh for every send and nobody changes it afterwards, so, like a
-tuple, it is its own deep copy: every receiver on the channel gets the same object.
-VirtualBus still stamps it on the way (timestamp, channel, is_rx); those stamps are the
-same for every receiver of one send. Other interfaces never copy, so nothing changes there.
+A ``Frame`` is built fresh for every send, its data is immutable ``bytes``, and nobody
+changes it afterwards, so, like a tuple, it is its own deep copy: every receiver on the
+channel gets the same object, to read. VirtualBus still stamps it on the way (timestamp,
+channel, is_rx); those stamps are the same for every receiver of one send (no bus here
+receives its own frames). A listener that wants to change a frame must build its own
+``can.Message``. Other interfaces never copy, so nothing changes there.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import can
 class Frame(can.Message):
     __slots__ = ()
 
-    def __init__(self, arbitration_id: int, data: bytearray, timestamp: float = 0.0):
+    def __init__(self, arbitration_id: int, data: bytes, timestamp: float = 0.0):
         # the fields can.Message's constructor would check and set, without the checks:
         # the cyclic path only builds frames from its own compiled PDO mappings
         self.timestamp = timestamp
@@ -29,7 +31,7 @@ class Frame(can.Message):
         self.is_error_frame = False
         self.channel = None
         self.dlc = len(data)
-        self.data = data
+        self.data = data              # bytes: a receiver cannot change what the others see
         self.is_fd = False
         self.is_rx = False
         self.bitrate_switch = False

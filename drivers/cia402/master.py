@@ -91,7 +91,7 @@ class Cia402Drive(Drive):
         self._fault: str | None = None
         self.skipped_objects: list[str] = []
         self.emcy_log: list[tuple[float, int, int]] = []
-        self.counts = {"sync": 0, "tpdo": 0, "rpdo": 0, "emcy": 0, "heartbeat": 0, "unknown": 0,
+        self.counts = {"tpdo": 0, "rpdo": 0, "emcy": 0, "heartbeat": 0, "unknown": 0,
                        "late_tpdo": 0, "tpdo_missing": 0, "malformed": 0}
         self._bits = 0
         self._cycles = 0
@@ -215,7 +215,7 @@ class Cia402Drive(Drive):
                 raise DriveFault(f"the TPDOs must map 0x{need:04X}")
         self._rpdo_struct = rpdo.struct()
         self._rpdo_pick = picker(tuple(_RPDO_SLOTS[e.index] for e in rpdo.entries))
-        self._rpdo_cob, self._rpdo_dlc = rpdo.cob_id, rpdo.dlc
+        self._rpdo_cob = rpdo.cob_id
         self._tpdo_slots = {m.cob_id: (m.struct(), m.keys, self.timing.frame_bits(m.dlc), m.dlc) for m in tpdos}
         self._n_tpdo = len(tpdos)
         self._values = {k: 0 for m in tpdos for k in m.keys}
@@ -390,15 +390,14 @@ class Cia402Drive(Drive):
         self._send_rpdo(p.CW_ENABLE_OPERATION, q, pos)
 
     def _send_rpdo(self, cw: int, q: int, pos: int) -> None:
-        data = bytearray(self._rpdo_dlc)
-        self._rpdo_struct.pack_into(data, 0, *self._rpdo_pick((cw, q, pos, 0)))
+        data = self._rpdo_struct.pack(*self._rpdo_pick((cw, q, pos, 0)))
         self.bus.send(Frame(self._rpdo_cob, data, self._arrival_s + self._d_rpdo))
         self._bits += self._bits_rpdo
         self.counts["rpdo"] += 1
 
     def send_sync(self, timestamp_s: float) -> None:
         """A SYNC frame, stamped with the end of its transmission (virtual time in lockstep)."""
-        self.bus.send(Frame(p.SYNC_COB, bytearray(), timestamp_s))
+        self.bus.send(Frame(p.SYNC_COB, b"", timestamp_s))
         self._last_sync_s = timestamp_s
 
     def _state_text(self, sw: int, t_s: float) -> str:

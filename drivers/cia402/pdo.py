@@ -74,6 +74,8 @@ def picker(keys):
     (``operator.itemgetter``), for packing a PDO from a dict or a tuple of values."""
     from operator import itemgetter
 
+    if not keys:                       # a PDO enabled with nothing mapped: an empty frame
+        return lambda values: ()
     if len(keys) == 1:
         (key,) = keys
         return lambda values: (values[key],)

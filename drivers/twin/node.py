@@ -171,6 +171,7 @@ class TwinNode:
         self._maps_dirty = True
         self._rpdo_cob = -1
         self._tpdos = []
+        self._cst = None
         self._derive()
 
     def _boot(self) -> None:
@@ -401,8 +402,10 @@ class TwinNode:
         self._pos_lo, self._pos_hi = obj[K_PMIN], obj[K_PMAX]
         self._following_window = obj[K_FEW]
         self._max_permille = obj[K_MAX]
-        self._cst = obj[K_MODE] == p.MODE_CST
-        self._update_statusword()               # bit 12 follows the mode
+        cst = obj[K_MODE] == p.MODE_CST
+        if cst != self._cst:
+            self._cst = cst
+            self._update_statusword()           # bit 12 follows the mode
 
     def _on_sync(self, now: float) -> None:
         if self._maps_dirty:
@@ -438,7 +441,7 @@ class TwinNode:
         if pending is not None:                 # the RPDO received since SYNC k-1 takes effect
             obj.update(zip(self._rpdo_keys, pending))
             if self._rpdo_sets_config:
-                self._derive()
+                self._settings_from_rpdo()
             if obj[K_CW] != self._prev_cw:
                 self._apply_controlword(obj[K_CW])
             if self.state == p.OPERATION_ENABLED:
@@ -461,11 +464,22 @@ class TwinNode:
         obj[K_SW] = sw | p.SW_INTERNAL_LIMIT if limited else sw
         for st, keys, pick, ranges, cob_id, duration in self._tpdos:
             try:
-                data = bytearray(st.pack(*pick(obj)))
+                data = st.pack(*pick(obj))
             except struct.error:              # a value outside its type: clamp, never crash
-                data = bytearray(st.pack(*[max(lo, min(hi, int(obj[k]))) for k, (lo, hi) in zip(keys, ranges)]))
+                data = st.pack(*[max(lo, min(hi, int(obj[k]))) for k, (lo, hi) in zip(keys, ranges)])
             self._send_msg(Frame(cob_id, data), duration)
         self.counts["tpdo"] += len(self._tpdos)
+
+    def _settings_from_rpdo(self) -> None:
+        """An RPDO that maps settings: the same rules as an SDO write, but a PDO cannot be
+        refused, so a mode other than 0 / 10 is dropped (the previous one stays), counted."""
+        obj = self.obj
+        if obj[K_MODE] in (0, p.MODE_CST):
+            obj[K_MODED] = obj[K_MODE]
+        else:
+            obj[K_MODE] = obj[K_MODED]
+            self.counts["malformed"] += 1
+        self._derive()
 
     def _protection_fault(self, counts: int, target_permille: int) -> int:
         """The EMCY code of the protection that trips this cycle, or 0."""

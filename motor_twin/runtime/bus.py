@@ -39,10 +39,13 @@ def _lighter_receive_queue(bus) -> None:
 
     VirtualBus keeps one unbounded ``queue.Queue`` per bus in its channel's list and calls
     only ``put(item, block, timeout)`` and ``get(block, timeout)`` on it; ``SimpleQueue``
-    has exactly those, is just as thread-safe, and is written in C: a frame crosses the
-    bus about 1.5 us sooner (3.3 -> 1.8 us per send + receive here), three frames a cycle. The frames,
-    their order and every other listener on the channel are unchanged. A bus without
-    these attributes (another python-can version) keeps its own queue.
+    has exactly those, is just as thread-safe, and is written in C: a frame crosses the bus
+    about 1.5 us sooner (3.3 -> 1.8 us per send + receive here), three frames a cycle.
+    Every other listener on the channel keeps its own queue and sees the same frames.
+    Precondition: no traffic on the channel while a bus is being opened (VirtualBus.send
+    walks the channel's list without its lock, so a frame sent during the swap could land
+    in the old queue). Sessions open every bus before the first frame. A bus without these
+    attributes (another python-can version) keeps its own queue.
     """
     import queue
 
@@ -56,8 +59,6 @@ def _lighter_receive_queue(bus) -> None:
     with lock:
         channel[channel.index(old)] = new
         bus.queue = new
-    while not old.empty():             # a frame another thread sent while we swapped
-        new.put(old.get_nowait())
 
 
 def bus_error_text(bus_cfg, exc: BaseException) -> str:

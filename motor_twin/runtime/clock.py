@@ -4,18 +4,20 @@
 ``RealtimeClock``: absolute deadlines t0 + k*Ts on the monotonic clock (no drift from
 accumulating sleeps). ``method="hybrid"`` sleeps until a margin before the deadline and
 spins for the rest (the spin overshoots by well under 1 us). The margin follows the OS:
-it is the 99.9th percentile of how late the last ``window`` sleeps woke, plus a guard,
-never below ``spin_s`` and never above ``max_spin_fraction`` of the period (on these VMs
-the sleep's tail swings between ~150 and ~450 us from one minute to the next: a fixed
-150 us margin left 2.7-4.5 % of 2 kHz cycles over 100 us late in a noisy phase).
-``method="sleep"`` is the plain ``time.sleep`` loop it is compared with.
-A cycle whose deadline has passed by a whole period or more is skipped and counted, not
-run in a burst to catch up (engineering notes, section 6). Lateness of every cycle that
-runs is stored in a preallocated buffer: the loop allocates nothing here.
+after every ``window`` cycles it becomes the 99.9th percentile of how late that window's
+sleeps woke, plus a guard, never below ``spin_s`` and otherwise never above
+``max_spin_fraction`` of the period (on these VMs the sleep's tail swings between ~150
+and ~450 us from one minute to the next: a fixed 150 us margin left 2.7-4.5 % of 2 kHz
+cycles over 100 us late in a noisy phase). ``method="sleep"`` is the plain
+``time.sleep`` loop it is compared with. A cycle whose deadline has passed by a whole
+period or more is skipped and counted, not run in a burst to catch up (engineering
+notes, section 6). Lateness of every cycle that runs is stored in a preallocated buffer:
+the loop allocates nothing per cycle (the quantile, once per window, is the exception).
 """
 
 from __future__ import annotations
 
+import math
 import time
 from array import array
 
@@ -48,8 +50,9 @@ class RealtimeClock:
         self.max_spin_fraction = max_spin_fraction
         self.quantile = quantile
         self.guard_s = guard_s
-        self._oversleep = array("d", bytes(8 * window))      # ring: how late each sleep woke
-        self._sleeps = 0
+        self.window = window
+        self._oversleep = array("d", bytes(8 * window))      # how late each sleep of this window woke
+        self._sleeps = self._window_cycles = 0
         self._now = now
         self._sleep = sleep
         self.missed = 0
@@ -71,7 +74,7 @@ class RealtimeClock:
             self._late = array("d", bytes(8 * max(cycles, 1)))
         self.count = 0
         self.missed = 0
-        self.spin_s, self._sleeps = self.min_spin_s, 0
+        self.spin_s, self._sleeps, self._window_cycles = self.min_spin_s, 0, 0
         self._t0 = self._now() + period_s          # first deadline one period from now
 
     def wait(self, k: int) -> int:
@@ -88,8 +91,7 @@ class RealtimeClock:
         if remaining > 0:
             self._sleep(remaining)
             if self.spin_s:
-                ring = self._oversleep
-                ring[self._sleeps % len(ring)] = now() - t - remaining
+                self._oversleep[self._sleeps] = now() - t - remaining
                 self._sleeps += 1
         if self.spin_s:
             while now() < deadline:
@@ -100,18 +102,27 @@ class RealtimeClock:
             if self._missed_buf is not None:
                 self._missed_buf[i] = self.missed
             self.count = i + 1
-        if self.spin_s and self._sleeps and self._sleeps % len(self._oversleep) == 0:
-            self._adapt_margin()          # after the deadline: its cost is the cycle's, not lateness
+        if self.spin_s:
+            self._window_cycles += 1
+            if self._window_cycles == self.window:
+                self._adapt_margin()      # after the deadline: its cost is the cycle's, not lateness
         return k
 
     def _adapt_margin(self) -> None:
-        """Spin for as long as the OS has lately overslept (a high quantile, plus a guard)."""
-        ring = np.frombuffer(self._oversleep, dtype=np.float64)
-        i = int(self.quantile * (ring.size - 1))
-        late = float(np.partition(ring, i)[i])
-        cap = self.max_spin_fraction * self.period_s
-        self.spin_s = min(cap, max(self.min_spin_s, late + self.guard_s))
-        self._sleeps = 0
+        """At the end of each window of cycles: spin for as long as the OS lately overslept
+        (a high quantile, plus a guard). A window with almost no sleeps (the margin, or the
+        cycle's own work, took the whole wait) has nothing to learn from: the margin halves,
+        so a margin raised in a noisy minute does not hold the core for good."""
+        n = self._sleeps
+        if n >= max(8, self.window // 32):
+            i = min(n - 1, math.ceil(self.quantile * (n - 1)))
+            late = float(np.partition(np.frombuffer(self._oversleep, dtype=np.float64)[:n], i)[i])
+            margin = late + self.guard_s
+        else:
+            margin = 0.5 * self.spin_s
+        cap = max(self.min_spin_s, self.max_spin_fraction * self.period_s)   # the minimum wins
+        self.spin_s = min(cap, max(self.min_spin_s, margin))
+        self._sleeps = self._window_cycles = 0
 
     def lateness_s(self) -> np.ndarray:
         return np.frombuffer(self._late, dtype=np.float64)[:self.count] * 1e-6

@@ -79,6 +79,7 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
         drive.attach_recorder(rec)
     started = []
     report = None
+    froze = False
     ns = time.perf_counter_ns
     pace = clock or LockstepClock()
     if hasattr(pace, "attach_recorder"):     # lateness and missed cycles as live channels
@@ -92,8 +93,11 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
             started.append(obs)
         # Everything built so far lives for the whole run: frozen, the cyclic collector no
         # longer walks it (tens of thousands of objects: a full pass here took ~28 ms, 56
-        # cycles at 2 kHz, in the middle of a realtime run).
-        gc.freeze()
+        # cycles at 2 kHz, in the middle of a realtime run). A caller that froze its own
+        # objects (or an outer session) keeps its freeze; only ours is undone at the end.
+        if gc.get_freeze_count() == 0:
+            gc.freeze()
+            froze = True
         with Progress(label or ctrl.kind, rec, n):
             pace.start(ts, n)
             wait, track = pace.wait, ctrl.track
@@ -118,7 +122,8 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
         if pace.stats():
             report["clock"] = pace.stats()
     finally:
-        gc.unfreeze()
+        if froze:
+            gc.unfreeze()
         if report is None:           # the loop raised: leave the drive safe all the same
             drive.disable()
         for obs in reversed(started):
