@@ -116,3 +116,67 @@ def test_a_viewer_that_goes_away_mid_session_does_not_stop_it(tmp_path, headless
     assert len(warnings) <= 1       # at most one line about the viewer
     (run,) = read_recording(tmp_path / "run.rrd")
     assert_same_report(run.report(), result.report)
+
+
+@pytest.fixture
+def fake_viewer(tmp_path, monkeypatch):
+    """What ``--rerun spawn`` starts, without a display: a stand-in for the viewer binary
+    that runs the wheel's real server headless on the port it is given."""
+    import rerun_cli
+
+    from motor_twin.telemetry import rerun_sink
+
+    real = Path(rerun_cli.__file__).parent / "rerun"
+    if not real.exists():
+        pytest.skip("the rerun binary of the rerun-sdk wheel is not installed here")
+    pidfile, argfile = tmp_path / "viewer.pid", tmp_path / "viewer.args"
+    script = tmp_path / "fake-rerun"
+    script.write_text(
+        f"#!{sys.executable}\n"
+        "import os, sys\n"
+        f"open({str(argfile)!r}, 'w').write(' '.join(sys.argv[1:]))\n"
+        f"open({str(pidfile)!r}, 'w').write(str(os.getpid()))\n"
+        "port = next(a.split('=', 1)[1] for a in sys.argv if a.startswith('--port='))\n"
+        f"os.execv({str(real)!r}, [{str(real)!r}, '--serve-grpc', '--bind', '127.0.0.1', '--port', port])\n")
+    script.chmod(0o755)
+    port = free_port()
+    monkeypatch.setattr(rerun_sink, "_rerun_executable", lambda: str(script))
+    monkeypatch.setattr(rerun_sink, "SPAWN_PORT", port)
+    monkeypatch.setenv("RUST_LOG", "off")
+    monkeypatch.setenv("DISPLAY", ":0")            # the stand-in needs none; spawn checks for one
+    yield port, argfile
+    if pidfile.exists():
+        try:
+            os.kill(int(pidfile.read_text()), signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+def test_spawn_starts_the_viewer_and_streams_to_it(tmp_path, fake_viewer, capsys):
+    from motor_twin.cli import main
+
+    port, argfile = fake_viewer
+    rc = main(["run", "--in-process", "--set", "duration_s=0.2", "--rerun", "spawn",
+               "--rerun", f"save={tmp_path / 'run.rrd'}"])
+    err = capsys.readouterr().err
+    assert rc == 0
+    assert f"--port={port}" in argfile.read_text()          # the viewer was started, on our port
+    assert "warning" not in err.lower(), err
+    (run,) = read_recording(tmp_path / "run.rrd")
+    assert run.signals["position_m"].size == 400
+
+
+def test_spawn_without_a_display_is_one_warning_and_the_file_is_still_written(tmp_path, monkeypatch, capsys):
+    from motor_twin.cli import main
+
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(var, raising=False)
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the display check is for Linux")
+    rc = main(["run", "--in-process", "--set", "duration_s=0.1", "--rerun", "spawn",
+               "--rerun", f"save={tmp_path / 'run.rrd'}"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 0
+    assert len(err) == 1 and "no display for the Rerun viewer" in err[0] and "data still saved to" in err[0]
+    (run,) = read_recording(tmp_path / "run.rrd")
+    assert run.signals["position_m"].size == 200

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import socket
 import sys
 import threading
@@ -119,8 +120,17 @@ class RerunTelemetry:
         return f"; data still saved to {', '.join(self.files)}" if self.files else ""
 
     def _spawn(self) -> str | None:
+        if sys.platform.startswith("linux") and not any(
+                os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET")):
+            self.warn("no display for the Rerun viewer (DISPLAY / WAYLAND_DISPLAY not set); the session "
+                      "runs without it; use --rerun save=PATH and open the file where there is a screen"
+                      + self._file_note())
+            return None
         try:
-            rr.spawn(port=SPAWN_PORT, connect=False, executable_path=_rerun_executable())
+            # recording=: without it rr.spawn looks for a global recording, finds none and
+            # silently starts nothing ("Rerun is disabled - spawn() call ignored")
+            rr.spawn(port=SPAWN_PORT, connect=False, executable_path=_rerun_executable(),
+                     recording=self.rec)
         except Exception as exc:  # no display, no binary, ...: the session must still run
             self.warn(f"could not start the Rerun viewer ({exc}); the session runs without it"
                       + self._file_note())
