@@ -170,9 +170,18 @@ def _json_safe(value):
     return value
 
 
+def _writing(flag: str, path: str, write) -> None:
+    """Write an output file; a failure is one line naming the flag (the results are printed)."""
+    try:
+        write()
+    except OSError as exc:
+        raise UsageError(f"--{flag} {path}: cannot write: {exc.strerror or exc}") from None
+
+
 def _write_report(path: str | None, payload: dict) -> None:
     if path:
-        Path(path).write_text(json.dumps(_json_safe(payload), indent=2, allow_nan=False) + "\n")
+        text = json.dumps(_json_safe(payload), indent=2, allow_nan=False) + "\n"
+        _writing("report", path, lambda: Path(path).write_text(text))
         print(f"report written to {path}")
 
 
@@ -316,6 +325,10 @@ def cmd_drive(args) -> int:
 def cmd_check(args) -> int:
     session = load_session(args.session, args.overrides)
     default_trajectory(session)          # a CSV trajectory is read and checked here too
+    if session.drive.eds:                # so is a drive's EDS
+        from drivers.cia402.profile import import_eds
+
+        import_eds(session.drive.eds, session.drive.node_id)
     for key, value in describe(session):
         print(f"{key:<48} {value}")
     print(f"{args.session}: valid")
@@ -342,10 +355,10 @@ def cmd_inspect(args) -> int:
         print(_loop_line(r))
     _write_report(args.report, reports[0] if len(reports) == 1 else {"runs": reports})
     if args.csv:
-        write_csv(args.csv, runs)
+        _writing("csv", args.csv, lambda: write_csv(args.csv, runs))
         print(f"signals written to {args.csv}")
     if args.parquet:
-        write_parquet(args.parquet, runs)
+        _writing("parquet", args.parquet, lambda: write_parquet(args.parquet, runs))
         print(f"signals written to {args.parquet}")
     return 0
 
@@ -369,15 +382,28 @@ def _bad_input_errors() -> tuple[type[Exception], ...]:
 OUTPUT_FLAGS = ("report", "csv", "parquet", "frames")
 
 
+def output_path_problem(path: str) -> str | None:
+    """Why ``path`` cannot be written as an output file, or None."""
+    p = Path(path)
+    parent = p.resolve().parent
+    if p.is_dir():
+        return "is a directory; give a file name"
+    if not parent.is_dir():
+        return f"{parent} is not a directory" if parent.exists() else f"directory {parent} does not exist"
+    if not os.access(p if p.exists() else parent, os.W_OK):
+        return "not writable here"
+    return None
+
+
 def _check_output_paths(args) -> None:
-    """Refuse an output file whose directory is missing before any run starts: a session
-    must not be lost to a typo in where its report goes."""
+    """Refuse an output file that cannot be written before any run starts: a session must
+    not be lost to a typo in where its report goes."""
     for flag in OUTPUT_FLAGS:
         path = getattr(args, flag, None)
         if path:
-            parent = Path(path).resolve().parent
-            if not parent.is_dir():
-                raise UsageError(f"--{flag} {path}: directory {parent} does not exist")
+            problem = output_path_problem(path)
+            if problem:
+                raise UsageError(f"--{flag} {path}: {problem}")
 
 
 def main(argv: list[str] | None = None) -> int:

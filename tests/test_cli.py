@@ -1,3 +1,4 @@
+import pytest
 """The motor-twin command as a user runs it: tables, report JSON, check."""
 
 import json
@@ -54,6 +55,37 @@ def test_a_report_path_in_a_missing_directory_is_refused_before_the_run(tmp_path
     err = capsys.readouterr()
     assert "--report" in err.err and "does not exist" in err.err
     assert "e_rms" not in err.out                      # refused before the session ran
+
+
+@pytest.mark.parametrize("argv, expect", [
+    (["run", "--in-process", "--report", "{d}"], "--report {d}: is a directory; give a file name"),
+    (["run", "--in-process", "--report", "{f}/r.json"], "--report {f}/r.json: {f} is not a directory"),
+    (["compare", "--report", "{d}"], "--report {d}: is a directory"),
+    (["run", "--in-process", "--rerun", "save={d}.rrd"], "save={d}.rrd: is a directory; give a file name"),
+])
+def test_an_output_path_that_cannot_be_a_file_is_refused_before_the_run(tmp_path, capsys, argv, expect):
+    d, f = tmp_path / "adir", tmp_path / "afile"
+    d.mkdir()
+    (tmp_path / "adir.rrd").mkdir()
+    f.write_text("x")
+    argv = [a.format(d=d, f=f) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr()
+    assert err.err.startswith("motor-twin: error: ") and expect.format(d=d, f=f) in err.err
+    assert len(err.err.strip().splitlines()) == 1 and "e_rms" not in err.out
+
+
+def test_an_output_that_fails_while_written_is_one_line_after_the_printed_results(tmp_path, capsys, monkeypatch):
+    from pathlib import Path
+
+    def refuse(self, *a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(Path, "write_text", refuse)
+    assert main(["run", "--in-process", "--set", "duration_s=0.05", "--report", str(tmp_path / "r.json")]) == 2
+    err = capsys.readouterr()
+    assert "e_rms" in err.out                                   # the results were printed first
+    assert err.err.strip() == f"motor-twin: error: --report {tmp_path / 'r.json'}: cannot write: No space left on device"
 
 
 def test_unknown_truth_is_null_in_the_json_and_a_dash_in_the_table(tmp_path):

@@ -2,6 +2,7 @@
 python-can formats, bus and config problems are one line with exit code 2."""
 
 import json
+from pathlib import Path
 
 import can
 import pytest
@@ -79,3 +80,19 @@ def test_no_drive_answering_is_a_drive_fault_line(capsys):
     err = _one_line_error(capsys, ["run", "--drive", "cia402", "--clock", "realtime", "--set",
                                    f"bus.channel={channel()}", "--set", "duration_s=0.1"], rc_expected=1)
     assert "does not answer SDO" in err and "drive.node_id" in err
+
+
+@pytest.mark.parametrize("command", ["run", "check"])
+@pytest.mark.parametrize("content, expect", [
+    (None, "drive.eds: {path}: no such file"),
+    ("this is not an EDS\n", "drive.eds: {path}: not a readable EDS"),
+])
+def test_a_missing_or_broken_eds_is_one_line_naming_drive_eds(tmp_path, capsys, command, content, expect):
+    path = tmp_path / "drive.eds"
+    if content is not None:
+        path.write_text(content)
+    session = [str(Path(__file__).parent.parent / "configs" / "default.yaml")] if command == "check" else []
+    rc = main([command, *session, "--set", f"drive.eds={path}", "--set", f"bus.channel={channel()}"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert err.startswith("motor-twin: error: ") and expect.format(path=path) in err and "\n" not in err

@@ -157,7 +157,7 @@ class Cia402Drive(Drive):
         self._network.send_message(p.NMT_COB, bytes([command, self.node_id]))
 
     def configure(self) -> None:
-        od = canopen.import_od(self.eds_path, self.node_id)
+        od = p.import_eds(self.eds_path, self.node_id)
         self._rpdos = [m for m in default_maps(od, "RPDO")]
         self._tpdos = [m for m in default_maps(od, "TPDO")]
         if self.peer is not None:

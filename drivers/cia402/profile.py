@@ -124,3 +124,19 @@ def emcy_text(code: int) -> str:
 def twin_eds_path() -> str:
     """The EDS shipped with the twin drive node (package data)."""
     return str(resources.files("drivers.twin").joinpath("motor_twin.eds"))
+
+
+def import_eds(path: str | None, node_id: int):
+    """canopen's object dictionary from an EDS (the twin's own when ``path`` is empty); a
+    file that is missing or is not an EDS is a ConfigError naming ``drive.eds``."""
+    import canopen
+
+    from motor_twin.config import ConfigError
+
+    try:
+        return canopen.import_od(path or twin_eds_path(), node_id)
+    except FileNotFoundError:
+        raise ConfigError(f"drive.eds: {path}: no such file") from None
+    except Exception as exc:      # configparser errors, bad values: canopen raises many kinds
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ConfigError(f"drive.eds: {path}: not a readable EDS ({first})") from None

@@ -111,7 +111,7 @@ class TwinNode:
         self.plant = plant or LinearMotor(session.motor, session.encoder, session.period_s, session.seed)
         self.resolution_m = session.encoder.resolution
         self._frame_time_s = frame_time_s or (lambda dlc: 0.0)
-        self.od = canopen.import_od(eds_path or p.twin_eds_path(), self.node_id)
+        self.od = p.import_eds(eds_path, self.node_id)
         self.network = _NodeNetwork(bus, self)
         self.local = canopen.LocalNode(self.node_id, self.od)
         self.network.add_node(self.local)

@@ -19,7 +19,7 @@ import can
 from drivers.base import DriveFault
 from drivers.cia402.master import Cia402Drive
 from drivers.cia402.pdo import default_maps
-from drivers.cia402.profile import twin_eds_path
+from drivers.cia402.profile import import_eds
 from drivers.twin.node import TwinNode
 from motor_twin.config import ConfigError
 from motor_twin.runtime.bus import BusError, bus_error_text, describe, open_bus
@@ -37,9 +37,7 @@ def check_bus_model(session) -> None:
 
 def check_bus_budget(session, timing: BusTiming) -> float:
     """Bus time of one cycle (SYNC + enabled TPDOs + RPDO) in s; it must fit in the period."""
-    import canopen
-
-    od = canopen.import_od(session.drive.eds or twin_eds_path(), session.drive.node_id)
+    od = import_eds(session.drive.eds, session.drive.node_id)
     dlcs = [0] + [m.dlc for kind in ("RPDO", "TPDO") for m in default_maps(od, kind) if m.enabled]
     busy_s = sum(timing.frame_time_s(n) for n in dlcs)
     if busy_s >= session.period_s:

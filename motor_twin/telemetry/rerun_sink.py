@@ -88,6 +88,8 @@ class RerunTelemetry:
         self.files = [m.target for m in modes if m.kind == "save"]
         for path in self.files:
             parent = Path(path).resolve().parent
+            if Path(path).is_dir():
+                raise TelemetryError(f"telemetry.rerun: save={path}: is a directory; give a file name")
             if not parent.is_dir():
                 raise TelemetryError(f"telemetry.rerun: save={path}: directory {parent} does not exist")
         self.viewers: list[str] = []
