@@ -211,6 +211,17 @@ def _session_from(args, extra=()) -> object:
     return load_session(args.session, overrides)
 
 
+def _check_where_it_runs(session, args) -> None:
+    """Before any output is opened: an in-process run needs the twin; a run over the bus
+    needs a bus it can use (electrical runs in-process whatever the flags say)."""
+    if args.in_process and session.drive.kind != "twin":
+        raise UsageError("--in-process runs the twin plant without a bus; it cannot drive a cia402 drive")
+    if not args.in_process and session.motor.model == "rigid":
+        from motor_twin.runtime.bus import check_bus_use
+
+        check_bus_use(session)
+
+
 def _run_one(session, args, kind=None, label=None, observers=(), frames=None):
     """One session: over the configured bus (default) or in-process (``--in-process``)."""
     if session.motor.model == "electrical" and not args.in_process:
@@ -243,6 +254,7 @@ def cmd_run(args) -> int:
     session = _session_from(args, [f"controller.kind={args.controller}"] if args.controller else [])
     if args.frames and args.in_process:
         raise UsageError("--frames needs the bus; drop --in-process")
+    _check_where_it_runs(session, args)
     _warn_about_gains(session)
     telemetry = open_rerun(args, session, [session.controller.kind])
     try:
@@ -269,6 +281,7 @@ def cmd_compare(args) -> int:
         if electrical and "pid" in kinds:
             raise UsageError("--controllers: pid drives a force, not a voltage; with motor.model "
                              "electrical choose from diarc, iarc, darc")
+    _check_where_it_runs(session, args)
     _warn_about_gains(session)
     # one recording, one entity tree per controller: the runs overlay in the same plots
     telemetry = open_rerun(args, session, kinds)
@@ -329,6 +342,10 @@ def cmd_check(args) -> int:
         from drivers.cia402.profile import import_eds
 
         import_eds(session.drive.eds, session.drive.node_id)
+    if session.motor.model == "rigid":  # and the bus it would run on (electrical runs in-process)
+        from motor_twin.runtime.bus import check_bus_use
+
+        check_bus_use(session)
     for key, value in describe(session):
         print(f"{key:<48} {value}")
     print(f"{args.session}: valid")

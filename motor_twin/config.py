@@ -523,9 +523,6 @@ def check_consistency(s: Session) -> None:
         if not lows[0] <= m <= highs[0]:
             raise ConfigError(f"motor.payload_change.mass: {m:g} kg lies outside controller.bounds.mass "
                               f"[{lows[0]:g}, {highs[0]:g}] (paper Assumption 1)")
-    if s.clock == "lockstep" and (s.drive.kind != "twin" or s.bus.interface != "virtual"):
-        raise ConfigError(f"clock: lockstep runs the twin in this process on the virtual bus; with "
-                          f"drive.kind {s.drive.kind} on bus.interface {s.bus.interface} use clock: realtime")
     if s.motor.force_limit / s.drive.rated_force * 1000.0 > 32767:
         raise ConfigError(f"drive.rated_force: {s.drive.rated_force:g} N is too small for motor.force_limit "
                           f"{s.motor.force_limit:g} N (per mille commands are INT16: at most 32.767 x rated)")

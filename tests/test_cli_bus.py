@@ -66,6 +66,22 @@ def test_lockstep_with_an_external_drive_is_refused(capsys):
     assert "clock: lockstep runs the twin in this process" in err
 
 
+@pytest.mark.parametrize("argv, expect", [
+    (["check", "{default}", "--set", "bus.interface=socketcan"], "clock: lockstep runs the twin in this process"),
+    (["run", "--set", "bus.interface=nonsense", "--clock", "realtime"], "bus.interface: 'nonsense' is not a python-can interface"),
+    (["check", "{default}", "--set", "bus.interface=nonsense", "--set", "clock=realtime"], "bus.interface: 'nonsense' is not"),
+    (["run", "--in-process", "--drive", "cia402"], "--in-process runs the twin plant without a bus"),
+])
+def test_bus_settings_are_checked_where_a_bus_is_used(capsys, argv, expect):
+    default = str(Path(__file__).parent.parent / "configs" / "default.yaml")
+    err = _one_line_error(capsys, [a.format(default=default) for a in argv])
+    assert expect in err
+
+
+def test_an_in_process_run_ignores_the_bus_settings(capsys):
+    assert main(["run", "--in-process", "--set", "duration_s=0.05", "--set", "bus.interface=socketcan"]) == 0
+
+
 def test_bitrate_too_low_for_the_cycle_is_refused(capsys):
     err = _one_line_error(capsys, ["run", "--set", "bus.bitrate=125000", "--set", f"bus.channel={channel()}"])
     assert "bus.bitrate: at 125000 bit/s one cycle's frames take 2152 us, more than the 500 us period" in err

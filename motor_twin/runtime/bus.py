@@ -15,6 +15,21 @@ class BusError(RuntimeError):
     """The configured bus cannot be opened or used; the message is one line."""
 
 
+def check_bus_use(session) -> None:
+    """What only matters when the session goes over a bus (not for ``--in-process``): the
+    interface is one python-can knows, and lockstep has the twin on the virtual bus."""
+    from motor_twin.config import ConfigError
+
+    known = getattr(can.interfaces, "VALID_INTERFACES", None)
+    if known and session.bus.interface not in known:
+        raise ConfigError(f"bus.interface: {session.bus.interface!r} is not a python-can interface; "
+                          f"choose from {', '.join(sorted(known))}")
+    if session.clock == "lockstep" and (session.drive.kind != "twin" or session.bus.interface != "virtual"):
+        raise ConfigError(f"clock: lockstep runs the twin in this process on the virtual bus; with "
+                          f"drive.kind {session.drive.kind} on bus.interface {session.bus.interface} "
+                          f"use clock: realtime")
+
+
 def describe(bus_cfg) -> str:
     return f"{bus_cfg.interface}:{bus_cfg.channel}"
 

@@ -22,7 +22,7 @@ from drivers.cia402.pdo import default_maps
 from drivers.cia402.profile import import_eds
 from drivers.twin.node import TwinNode
 from motor_twin.config import ConfigError
-from motor_twin.runtime.bus import BusError, bus_error_text, describe, open_bus
+from motor_twin.runtime.bus import BusError, bus_error_text, check_bus_use, describe, open_bus
 from motor_twin.runtime.clock import make_clock
 from motor_twin.runtime.frames import FrameLog
 from motor_twin.runtime.session import run_session
@@ -51,6 +51,7 @@ def run_over_bus(session, kind=None, frames: str | None = None, label=None, obse
                  clock_method: str = "hybrid"):
     lockstep = session.clock == "lockstep"
     timing = BusTiming(session.bus.bitrate, session.bus.worst_case_stuffing)
+    check_bus_use(session)
     check_bus_model(session)
     check_bus_budget(session, timing)
     with ExitStack() as stack:
@@ -91,6 +92,7 @@ def serve_drive(session, stop: threading.Event, frames: str | None = None, ready
     if session.bus.interface == "virtual":
         raise ConfigError("bus.interface: virtual reaches only this process; to serve a controller in "
                           "another process use socketcan (vcan0, tools/setup-vcan) or remote")
+    check_bus_use(session)
     timing = BusTiming(session.bus.bitrate, session.bus.worst_case_stuffing)
     check_bus_model(session)
     with ExitStack() as stack:
