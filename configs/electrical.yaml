@@ -1,5 +1,5 @@
 # Linear motor with electrical dynamics (n = 3): voltage input, L di/dt = u - R i - Ke v,
-# force Kf i. DIARC/IARC/DARC come from the general design (docs/general.md).
+# force Kf i. DIARC/IARC/DARC come from the general design (README: "Other systems").
 # Try: motor-twin compare configs/electrical.yaml
 motor:
   model: electrical

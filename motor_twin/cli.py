@@ -122,6 +122,9 @@ def _parse_controllers(text: str) -> list[str]:
     if bad or not kinds:
         raise UsageError(f"--controllers: {bad[0] if bad else text!r} is not a controller; "
                          f"choose from {', '.join(CONTROLLER_KINDS)}")
+    twice = next((k for i, k in enumerate(kinds) if k in kinds[:i]), None)
+    if twice:
+        raise UsageError(f"--controllers: {twice} is given twice; each controller runs once")
     return kinds
 
 

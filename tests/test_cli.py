@@ -99,3 +99,13 @@ def test_unknown_truth_is_null_in_the_json_and_a_dash_in_the_table(tmp_path):
     assert "mass - (2.5)" in format_table([report])
     assert _json_safe(report)["parameters"]["error_pct"] == [None]
     json.dumps(_json_safe(report), allow_nan=False)
+
+
+@pytest.mark.parametrize("text, expect", [
+    ("diarc,diarc", "--controllers: diarc is given twice"),
+    ("diarc,lqr", "--controllers: 'lqr' is not a controller; choose from diarc, iarc, darc, pid"),
+])
+def test_controllers_list_mistakes_are_one_line(capsys, text, expect):
+    assert main(["compare", "--controllers", text]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and expect in err
