@@ -14,7 +14,7 @@ from motor_twin.config import PARAMETER_NAMES, ConfigError, describe, load_sessi
 from motor_twin.control.trajectory import TrajectoryError
 from motor_twin.control.tuning import gain_warning
 from motor_twin.runtime.bus import BusError
-from motor_twin.runtime.session import default_trajectory, run_session
+from motor_twin.runtime.session import default_trajectory, run_session, session_cycles
 
 EXIT_RUN_FAILED = 1
 
@@ -160,6 +160,15 @@ def _warn_about_gains(session) -> None:
     message = gain_warning(session)
     if message:
         print(f"motor-twin: {message}", file=sys.stderr)
+    change = session.motor.payload_change
+    if change is not None:
+        end_s = session_cycles(session, default_trajectory(session)) / session.rate_hz
+        if change.at_s >= end_s:
+            print(f"motor-twin: warning: motor.payload_change.at_s {change.at_s:g} s is not before the "
+                  f"session ends ({end_s:g} s): the mass never changes; set at_s", file=sys.stderr)
+        elif change.mass == session.motor.mass:
+            print(f"motor-twin: warning: motor.payload_change.mass {change.mass:g} kg equals motor.mass: "
+                  f"nothing changes at {change.at_s:g} s; set mass", file=sys.stderr)
 
 
 def _json_safe(value):
@@ -196,13 +205,17 @@ def _bus_line(r: dict) -> str | None:
     line = (f"bus {d['bus']} at {d['bitrate'] / 1e6:g} Mbit/s: load {d['bus_load_pct']:.1f} %, "
             f"{d['cycle_bus_time_us']:.0f} us of frames per cycle, {f['sync']} SYNC / {f['tpdo']} TPDO / "
             f"{f['rpdo']} RPDO, {f['emcy']} EMCY, {f['unknown']} unknown")
-    c = r.get("clock")
-    if c and c.get("cycles"):
-        line += (f"\nclock realtime ({c['method']}): lateness p50 {c['late_p50_us']:.1f} us, p99 "
-                 f"{c['late_p99_us']:.1f} us, max {c['late_max_us']:.0f} us, {c['late_over_100us']} cycles "
-                 f"> 100 us late, {c['missed']} missed"
-                 + (f"; spin margin {c['spin_us']:.0f} us" if c.get("spin_us") else ""))
     return line
+
+
+def _clock_line(r: dict) -> str | None:
+    c = r.get("clock")
+    if not (c and c.get("cycles")):
+        return None
+    return (f"clock realtime ({c['method']}): lateness p50 {c['late_p50_us']:.1f} us, p99 "
+            f"{c['late_p99_us']:.1f} us, max {c['late_max_us']:.0f} us, {c['late_over_100us']} cycles "
+            f"> 100 us late, {c['missed']} missed"
+            + (f"; spin margin {c['spin_us']:.0f} us" if c.get("spin_us") else ""))
 
 
 def _session_from(args, extra=()) -> object:
@@ -248,9 +261,9 @@ def _print_runs(reports: list[dict]) -> None:
     print(format_table(reports))
     for r in reports:
         print(_loop_line(r))
-        line = _bus_line(r)
-        if line:
-            print(line)
+        for line in (_bus_line(r), _clock_line(r)):
+            if line:
+                print(line)
 
 
 def cmd_run(args) -> int:
@@ -426,14 +439,33 @@ def _check_output_paths(args) -> None:
                 raise UsageError(f"--{flag} {path}: {problem}")
 
 
+def _stdout_reader_gone() -> bool:
+    try:
+        import select
+
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(ev & select.POLLERR for _, ev in poller.poll(0))
+    except (AttributeError, OSError, ValueError):   # no poll() here, or no real stdout
+        return True
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         _check_output_paths(args)
-        return COMMANDS[args.command](args)
+        rc = COMMANDS[args.command](args)
+        sys.stdout.flush()               # a closed pipe shows here, where it is handled
+        return rc
     except DriveFault as exc:
         print(f"motor-twin: drive: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
+    except BrokenPipeError:              # `motor-twin check ... | head`: the reader left
+        if not _stdout_reader_gone():
+            raise                        # a broken pipe elsewhere (a bus, a socket) is not ours to hide
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())   # no second error when Python flushes stdout
+        return 1
     except Exception as exc:
         if not isinstance(exc, _bad_input_errors()):
             raise

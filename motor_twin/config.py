@@ -492,7 +492,9 @@ def _check_range(value: Any, path: str, meta: dict) -> None:
     if low_bad or (hi is not None and value > hi):
         left = "(" if meta.get("lo_open") else "["
         unit_txt = f" {unit}" if unit else ""
-        raise ConfigError(f"{path}: {value:g} is out of range; allowed {left}{lo:g}, {hi:g}]{unit_txt}")
+        def num(x):                        # integers as integers: 4294967295, not 4.29497e+09
+            return str(x) if isinstance(x, int) else f"{x:g}"
+        raise ConfigError(f"{path}: {num(value)} is out of range; allowed {left}{num(lo)}, {num(hi)}]{unit_txt}")
 
 
 def check_consistency(s: Session) -> None:

@@ -109,3 +109,28 @@ def test_controllers_list_mistakes_are_one_line(capsys, text, expect):
     assert main(["compare", "--controllers", text]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and expect in err
+
+
+@pytest.mark.parametrize("setting, expect", [
+    ("motor.payload_change.mass=3.5", "motor.payload_change.at_s 1e+09 s is not before the session ends (0.1 s)"),
+    ("motor.payload_change.at_s=0.05", "motor.payload_change.mass 2.75 kg equals motor.mass"),
+])
+def test_a_payload_change_that_changes_nothing_is_warned_about(capsys, setting, expect):
+    assert main(["run", "--in-process", "--set", "duration_s=0.1", "--set", setting]) == 0
+    assert expect in capsys.readouterr().err
+
+
+def test_output_into_a_closed_pipe_is_no_traceback():
+    import subprocess
+    import sys
+
+    from pathlib import Path
+
+    session = Path(__file__).parent.parent / "configs" / "default.yaml"
+    proc = subprocess.Popen([sys.executable, "-m", "motor_twin.cli", "check", str(session)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()                    # like `| head -1` having read what it wanted
+    err = proc.stderr.read().decode()
+    proc.wait(timeout=60)
+    assert "Traceback" not in err and "BrokenPipeError" not in err and "Exception ignored" not in err
+    assert proc.returncode == 1

@@ -30,6 +30,12 @@ def test_realtime_run_prints_its_lateness_and_the_spin_margin_it_used(capsys):
     assert "clock realtime (hybrid): lateness p50 " in out and " missed; spin margin " in out
 
 
+def test_in_process_realtime_run_prints_its_lateness_too(capsys):
+    assert main(["run", "--in-process", "--clock", "realtime", "--set", "duration_s=0.1"]) == 0
+    out = capsys.readouterr().out
+    assert "clock realtime (hybrid): lateness p50 " in out and "bus " not in out
+
+
 def test_in_process_run_has_no_bus(capsys):
     assert main(["run", "--in-process", "--set", "duration_s=0.1"]) == 0
     assert "bus " not in capsys.readouterr().out
