@@ -148,10 +148,10 @@ def format_table(reports: list[dict], labels: list[str] | None = None) -> str:
     return "\n".join(lines)
 
 
-def _loop_line(r: dict) -> str:
+def _loop_line(r: dict, label: str | None = None) -> str:
     lp = r["loop"]
     sim_rate = r["duration_s"] / r["wall_s"] if r["wall_s"] > 0 else float("inf")
-    return (f"{r['controller']}: {lp['cycles']} cycles at {r['rate_hz']:g} Hz, control step "
+    return (f"{label or r['controller']}: {lp['cycles']} cycles at {r['rate_hz']:g} Hz, control step "
             f"p50 {lp['compute_p50_us']:.1f} us / p99 {lp['compute_p99_us']:.1f} us, "
             f"{sim_rate:.1f} simulated s per wall s")
 
@@ -306,9 +306,11 @@ def cmd_compare(args) -> int:
         for kind in kinds:
             observers = [telemetry.streamer(label=kind)] if telemetry else ()
             reports.append(_run_one(session, args, kind, label=kind, observers=observers).report)
-    finally:
+    except BaseException:
         close_rerun(telemetry)
+        raise
     _print_runs(reports)
+    close_rerun(telemetry)                # "recording written to ..." after the table, as in run
     _write_report(args.report, {"runs": reports})
     return 0
 
@@ -384,8 +386,8 @@ def cmd_inspect(args) -> int:
     labels = [f"{Path(r.source).stem}:{r.label}" if several_files else r.label for r in runs]
     reports = [r.report() for r in runs]
     print(format_table(reports, labels))
-    for r in reports:
-        print(_loop_line(r))
+    for r, label in zip(reports, labels):
+        print(_loop_line(r, label))
     _write_report(args.report, reports[0] if len(reports) == 1 else {"runs": reports})
     if args.csv:
         _writing("csv", args.csv, lambda: write_csv(args.csv, runs))
