@@ -63,6 +63,11 @@ class Disturbance:
                                 doc="random: first-order band limit")
 
 
+# the keys each kind of disturbance reads; a key it ignores is refused (a likely slip)
+DISTURBANCE_KEYS = {"constant": ("value",), "step": ("value", "at_s"),
+                    "sine": ("amplitude", "frequency_hz", "phase"), "random": ("amplitude", "bandwidth_hz")}
+
+
 @dataclass(frozen=True)
 class PayloadChange:
     at_s: float = _spec(1e9, lo=0.0, hi=1e9, unit="s", doc="when the moving mass changes")
@@ -421,6 +426,13 @@ def build(cls: type, data: Any, path: str):
         raise ConfigError(f"{name}: unknown key; allowed here: {', '.join(fields)}")
     if cls is Telemetry and "rerun" in data:
         data = {**data, "rerun": _yaml_rerun_modes(data["rerun"])}
+    kind = data.get("kind", "constant")
+    if cls is Disturbance and kind in DISTURBANCE_KEYS:
+        uses = DISTURBANCE_KEYS[kind]
+        ignored = sorted(k for k in data if k != "kind" and k not in uses)
+        if ignored:
+            raise ConfigError(f"{path}.{ignored[0]}: a {kind} disturbance does not use it; "
+                              f"its keys: {', '.join(uses)}")
     values = {}
     for name, f in fields.items():
         if name in data:
