@@ -11,6 +11,18 @@ from drivers.cia402 import profile as p
 from drivers.twin.state_machine import next_state
 
 
+def _remap_rpdo1(master, entries) -> int:
+    """CiA 301 mapping procedure for RPDO1 by SDO (disable, clear, fill, count, enable): its COB-ID."""
+    cob = 0x200 + master.node_id
+    master._sdo_write(p.RPDO_COMM, 1, cob | 0x80000000)
+    master._sdo_write(p.RPDO_MAP, 0, 0)
+    for i, (index, bits) in enumerate(entries, 1):
+        master._sdo_write(p.RPDO_MAP, i, index << 16 | bits)
+    master._sdo_write(p.RPDO_MAP, 0, len(entries))
+    master._sdo_write(p.RPDO_COMM, 1, cob)
+    return cob
+
+
 def _emcy_codes(frames):
     return [struct.unpack_from("<H", f.data)[0] for f in frames if f.arbitration_id == 0x81]
 
@@ -214,14 +226,7 @@ def test_a_setting_mapped_into_the_rpdo_acts_in_the_same_cycle(pair_factory):
     0x6072: the max force it carries is the one the protection checks at that SYNC."""
     pair = pair_factory()
     m, ts, twin = pair.master, pair.ts, pair.twin
-    words = [p.CONTROLWORD << 16 | 16, p.TARGET_TORQUE << 16 | 16, p.MAX_TORQUE << 16 | 16]
-    cob = 0x200 + 1                                     # RPDO1 of node 1
-    m._sdo_write(p.RPDO_COMM, 1, cob | 0x80000000)
-    m._sdo_write(p.RPDO_MAP, 0, 0)
-    for i, w in enumerate(words, 1):
-        m._sdo_write(p.RPDO_MAP, i, w)
-    m._sdo_write(p.RPDO_MAP, 0, len(words))
-    m._sdo_write(p.RPDO_COMM, 1, cob)
+    cob = _remap_rpdo1(m, [(p.CONTROLWORD, 16), (p.TARGET_TORQUE, 16), (p.MAX_TORQUE, 16)])
 
     def cycle(k, target, max_permille):
         m.bus.send(can.Message(arbitration_id=cob, data=struct.pack("<HhH", 0x0F, target, max_permille),
@@ -270,14 +275,7 @@ def test_an_sdo_write_keeps_the_internal_limit_bit_of_the_last_sync(pair_factory
 def test_a_mode_the_drive_does_not_have_sent_by_rpdo_is_dropped_and_counted(pair_factory):
     pair = pair_factory()
     m, ts, twin = pair.master, pair.ts, pair.twin
-    words = [p.CONTROLWORD << 16 | 16, p.TARGET_TORQUE << 16 | 16, p.MODES_OF_OPERATION << 16 | 8]
-    cob = 0x200 + 1
-    m._sdo_write(p.RPDO_COMM, 1, cob | 0x80000000)
-    m._sdo_write(p.RPDO_MAP, 0, 0)
-    for i, w in enumerate(words, 1):
-        m._sdo_write(p.RPDO_MAP, i, w)
-    m._sdo_write(p.RPDO_MAP, 0, len(words))
-    m._sdo_write(p.RPDO_COMM, 1, cob)
+    cob = _remap_rpdo1(m, [(p.CONTROLWORD, 16), (p.TARGET_TORQUE, 16), (p.MODES_OF_OPERATION, 8)])
     for k, mode in ((1, 7), (2, 0)):
         m.bus.send(can.Message(arbitration_id=cob, data=struct.pack("<Hhb", 0x0F, 200, mode),
                                is_extended_id=False, timestamp=k * ts))
