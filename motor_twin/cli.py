@@ -28,7 +28,19 @@ class UsageError(Exception):
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line and exit 2, like every other bad input
+        if "unrecognized arguments: --" in message:      # a config key given as a flag?
+            flag = message.split("unrecognized arguments: --", 1)[1].split()[0].split("=")[0]
+            key = _config_key_like(flag.replace("-", "_"))
+            if key:
+                message += f" (a config key? use --set {key}=...)"
         raise UsageError(message)
+
+
+def _config_key_like(name: str) -> str | None:
+    """The dotted config key whose last part starts with ``name`` (duration -> duration_s)."""
+    keys = [k.split()[0] for k, _ in describe(load_session())]
+    hits = [k for k in keys if k.split(".")[-1].startswith(name)]
+    return hits[0] if len(hits) == 1 else None
 
 
 def _session_args(p: argparse.ArgumentParser) -> None:
@@ -80,9 +92,19 @@ def _bus_args(p: argparse.ArgumentParser) -> None:
                    help="no bus: drive the plant directly (same timing; for comparisons and benchmarks)")
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("motor-twin")
+    except PackageNotFoundError:
+        return "(not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="motor-twin", description="motor-twin: a linear-motor drive "
                      "twin with Yao's DIARC controller.")
+    parser.add_argument("--version", action="version", version=f"motor-twin {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     run = sub.add_parser("run", help="run one drive session")
     _session_args(run)

@@ -134,3 +134,12 @@ def test_output_into_a_closed_pipe_is_no_traceback():
     proc.wait(timeout=60)
     assert "Traceback" not in err and "BrokenPipeError" not in err and "Exception ignored" not in err
     assert proc.returncode == 1
+
+
+def test_version_and_a_hint_for_a_config_key_given_as_a_flag(capsys):
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0 and capsys.readouterr().out.startswith("motor-twin ")
+    assert main(["run", "--duration", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err == "motor-twin: error: unrecognized arguments: --duration (a config key? use --set duration_s=...)\n"
