@@ -14,15 +14,19 @@ class DirectDrive(Drive):
     def __init__(self, plant, period_s: float):
         self.plant = plant
         self.period_s = period_s
-        self._started = False
+        self._periods = None      # sample index of the last read (None before the first)
         self._active_N = 0.0      # force applied from the last SYNC on
         self._target_N = 0.0      # last force written by the controller
 
     def read(self, t_s: float) -> tuple[float, float]:
         plant = self.plant
-        if self._started:
-            plant.advance(self._active_N, self.period_s)   # [t_{k-1}, t_k) under the held force
-        self._started = True
+        k = round(t_s / self.period_s)
+        if self._periods is not None:
+            # [t_{k-1}, t_k) under the held force; when a realtime clock skipped cycles, the
+            # motor lives through all of them under that force, as on the twin drive
+            for _ in range(max(1, k - self._periods)):
+                plant.advance(self._active_N, self.period_s)
+        self._periods = k
         self._active_N = self._target_N                   # the command written at k-1 takes effect
         return plant.encoder_position_m(), plant.applied_force_N
 

@@ -241,8 +241,9 @@ class Drive:
     kind: str = _spec("twin", choices=("twin", "cia402"),
                       doc="twin: the simulated drive on the bus; cia402: any drive that answers")
     node_id: int = _spec(1, lo=1, hi=127)
-    watchdog_cycles: int = _spec(5, lo=1, hi=10000,
-                                 doc="SYNC/RPDO missing this many cycles -> fault")
+    watchdog_cycles: int = _spec(20, lo=1, hi=10000,
+                                 doc="SYNC/RPDO missing this many cycles -> fault (20 = 10 ms at "
+                                     "2 kHz: a desktop OS stalls a Python master for a few ms)")
     following_error_limit: float = _spec(0.01, lo=0.0, hi=100.0, lo_open=True, unit="m")
     position_limits: tuple[float, float] = _spec((-1.0, 1.0), unit="m")
     rated_force: float = _spec(100.0, lo=0.0, hi=1e6, lo_open=True, unit="N",

@@ -48,7 +48,7 @@ def test_rpdo_watchdog_trips_after_the_configured_cycles_when_the_controller_sto
 
 
 def test_sync_watchdog_trips_when_sync_stops(pair_factory):
-    pair = pair_factory()
+    pair = pair_factory("drive.watchdog_cycles=5")
     m, ts, twin = pair.master, pair.ts, pair.twin
     for k in range(3):
         m.read(k * ts)
@@ -200,6 +200,41 @@ def test_a_skipped_sync_still_advances_the_motor_by_the_time_that_passed(pair_fa
     m.read(5 * ts)                                  # cycles 3 and 4 skipped by the master
     assert twin.plant.t_s == pytest.approx(t_before + 3 * ts)
     assert twin.plant.applied_force_N == pytest.approx(20.0, abs=0.1)
+
+
+def test_a_master_stall_longer_than_the_watchdog_faults_and_the_motor_lives_through_it(pair_factory):
+    """In-process nothing calls tick() while the master stalls: the late SYNC finds the gap.
+    The drive held the force until its watchdog fired, faulted, and the motor coasted on."""
+    pair = pair_factory("drive.watchdog_cycles=5")
+    m, ts, twin = pair.master, pair.ts, pair.twin
+    for k in (0, 1, 2):
+        m.read(k * ts)
+        m.write(20.0)
+    t_before = twin.plant.t_s
+    with pytest.raises(DriveFault, match="0x8100 SYNC lost"):
+        m.read(12 * ts)                             # 10 periods without SYNC: 5 over the watchdog
+    assert twin.plant.t_s == pytest.approx(t_before + 10 * ts)
+    assert twin.faults[-1][0] == pytest.approx(m.t0_s + 2 * ts + m._d_sync + 5 * ts)
+    assert twin._active_N == 0.0
+
+
+def test_in_process_drive_lives_through_skipped_cycles_like_the_twin():
+    from drivers.direct import DirectDrive
+    from motor_twin.config import load_session
+    from motor_twin.runtime.clock import LockstepClock
+    from motor_twin.runtime.session import build_plant, run_session
+
+    class SkippingClock(LockstepClock):           # a realtime clock that missed cycles 100-105
+        def wait(self, k):
+            return 106 if k == 100 else k
+
+    session = load_session(None, ["duration_s=1.0"])
+    plain = run_session(session).report
+    plant = build_plant(session)
+    drive = DirectDrive(plant, session.period_s)
+    skipped = run_session(session, drive=drive, plant=plant, clock=SkippingClock()).report
+    assert plant.t_s == pytest.approx(session.duration_s - session.period_s)   # no time lost
+    assert skipped["metrics"]["e_max_m"] < plain["metrics"]["e_max_m"] + 20e-6   # a hiccup, not a jump
 
 
 def test_settings_written_by_sdo_while_enabled_act_from_the_next_sync(pair_factory):

@@ -91,7 +91,10 @@ def realtime(seconds: float) -> None:
     for rate in (1000, 2000):
         extra = GAINS_1KHZ if rate == 1000 else []
         s = load_session(None, ["clock=realtime", f"rate_hz={rate}", f"duration_s={seconds}",
-                                f"bus.channel=bench_rt_{rate}", *extra])
+                                f"bus.channel=bench_rt_{rate}", *extra,
+                                # the clock is measured, not the drive: a VM stall longer than
+                                # the default watchdog (10 ms at 2 kHz) must not end the run
+                                "drive.watchdog_cycles=1000"])
         got = {}
         for method in ("hybrid", "sleep"):
             c = run_over_bus(s, clock_method=method).report["clock"]

@@ -413,7 +413,8 @@ class TwinNode:
         obj, plant = self.obj, self.plant
         period = self._period_s
         last = self._last_sync_s
-        if last is None or now - last > self._wd_cycles * period:
+        enabled = self.state == p.OPERATION_ENABLED
+        if last is None or (not enabled and now - last > self._wd_cycles * period):
             self._sync_origin_s, self._periods_run = now, 0      # first SYNC, or SYNC came back
         else:
             # Advance by the whole cycle periods (0x1006) since the first SYNC, holding the
@@ -421,7 +422,18 @@ class TwinNode:
             # from the origin means jitter in the arrival time (wall clock over a websocket)
             # is rounded away and never accumulates; lockstep timestamps are exact.
             due = round((now - self._sync_origin_s) / period)
-            for _ in range(due - self._periods_run):
+            gap = due - self._periods_run
+            if enabled and gap > self._wd_cycles:
+                # SYNC stayed away longer than the watchdog (the master stalled, and nothing
+                # called tick() meanwhile): the drive held the force until its watchdog fired,
+                # then faulted, and the motor coasted for the rest of the gap.
+                for _ in range(self._wd_cycles):
+                    plant.advance(self._active_N, period)
+                self._now = last + self._wd_cycles * period
+                self._fault(p.EMCY_SYNC_LOST)
+                self._now = now
+                gap = min(gap - self._wd_cycles, round(1.0 / period))   # coast at most 1 s
+            for _ in range(gap):
                 plant.advance(self._active_N, period)
             self._periods_run = max(due, self._periods_run)
         self._last_sync_s = now
