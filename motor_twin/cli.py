@@ -331,8 +331,10 @@ def cmd_compare(args) -> int:
     except BaseException:
         close_rerun(telemetry)
         raise
-    _print_runs(reports)
-    close_rerun(telemetry)                # "recording written to ..." after the table, as in run
+    try:
+        _print_runs(reports)
+    finally:
+        close_rerun(telemetry)            # "recording written to ..." after the table, as in run
     _write_report(args.report, {"runs": reports})
     return 0
 
@@ -469,9 +471,9 @@ def _stdout_reader_gone() -> bool:
 
         poller = select.poll()
         poller.register(sys.stdout.fileno(), select.POLLOUT)
-        return any(ev & select.POLLERR for _, ev in poller.poll(0))
-    except (AttributeError, OSError, ValueError):   # no poll() here, or no real stdout
-        return True
+        return any(ev & (select.POLLERR | select.POLLHUP) for _, ev in poller.poll(0))
+    except (AttributeError, OSError, ValueError):   # no poll() here, or no real stdout:
+        return False                                # not provably ours, so not hidden
 
 
 def main(argv: list[str] | None = None) -> int:

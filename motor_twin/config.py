@@ -428,7 +428,7 @@ def build(cls: type, data: Any, path: str):
     if cls is Telemetry and "rerun" in data:
         data = {**data, "rerun": _yaml_rerun_modes(data["rerun"])}
     kind = data.get("kind", "constant")
-    if cls is Disturbance and kind in DISTURBANCE_KEYS:
+    if cls is Disturbance and isinstance(kind, str) and kind in DISTURBANCE_KEYS:
         uses = DISTURBANCE_KEYS[kind]
         ignored = sorted(k for k in data if k != "kind" and k not in uses)
         if ignored:

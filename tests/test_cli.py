@@ -143,3 +143,14 @@ def test_version_and_a_hint_for_a_config_key_given_as_a_flag(capsys):
     assert main(["run", "--duration", "1"]) == 2
     err = capsys.readouterr().err
     assert err == "motor-twin: error: unrecognized arguments: --duration (a config key? use --set duration_s=...)\n"
+
+
+def test_a_broken_pipe_that_is_not_stdout_is_not_hidden(monkeypatch):
+    import motor_twin.cli as cli
+
+    def broken(args):
+        raise BrokenPipeError(32, "Broken pipe")    # e.g. a remote bus's socket
+
+    monkeypatch.setitem(cli.COMMANDS, "check", broken)
+    with pytest.raises(BrokenPipeError):
+        main(["check", "whatever.yaml"])             # stdout here is pytest's capture, not a pipe

@@ -80,8 +80,9 @@ def test_cli_bad_input_exits_2_with_one_line_and_no_traceback(tmp_path):
 @pytest.mark.parametrize("item, expect", [
     ("{kind: step, value: 15, frequency_hz: 3}", "motor.disturbances[0].frequency_hz: a step disturbance does not use it; its keys: value, at_s"),
     ("{amplitude: 2}", "motor.disturbances[0].amplitude: a constant disturbance does not use it; its keys: value"),
+    ("{kind: [step], value: 1}", "motor.disturbances[0].kind: "),
 ])
 def test_a_disturbance_key_its_kind_ignores_is_refused(item, expect):
     with pytest.raises(ConfigError) as err:
         load_session(None, [f"motor.disturbances=[{item}]"])
-    assert str(err.value) == expect
+    assert str(err.value).startswith(expect) and "\n" not in str(err.value)

@@ -1,5 +1,6 @@
 """The twin's protections, fault reaction and fault reset, and bad frames: counted, never a crash."""
 
+import copy
 import struct
 
 import can
@@ -211,11 +212,41 @@ def test_a_master_stall_longer_than_the_watchdog_faults_and_the_motor_lives_thro
         m.read(k * ts)
         m.write(20.0)
     t_before = twin.plant.t_s
+    reference = copy.deepcopy(twin.plant)           # 5 periods at the held 20 N, then 5 coasting
+    for force in [20.0] * 5 + [0.0] * 5:
+        reference.advance(force, ts)
     with pytest.raises(DriveFault, match="0x8100 SYNC lost"):
         m.read(12 * ts)                             # 10 periods without SYNC: 5 over the watchdog
     assert twin.plant.t_s == pytest.approx(t_before + 10 * ts)
+    assert (twin.plant.position_m, twin.plant.velocity_m_s) == (reference.position_m, reference.velocity_m_s)
     assert twin.faults[-1][0] == pytest.approx(m.t0_s + 2 * ts + m._d_sync + 5 * ts)
     assert twin._active_N == 0.0
+
+
+def test_a_drive_enabled_after_a_pause_in_sync_does_not_fault_on_its_first_sync(pair_factory):
+    pair = pair_factory("drive.watchdog_cycles=5", enable=False)
+    m, ts, twin = pair.master, pair.ts, pair.twin
+    m.configure()
+    m._nmt(p.NMT_START)
+    m.send_sync(0.001)                             # SYNCs while the drive is not enabled ...
+    twin.poll()
+    for cw in (p.CW_SHUTDOWN, p.CW_SWITCH_ON, p.CW_ENABLE_OPERATION):
+        m._sdo_write(p.CONTROLWORD, 0, cw)         # ... then enabled by SDO, a second later
+    m.send_sync(1.001)
+    twin.poll()
+    assert twin.state == p.OPERATION_ENABLED and twin.faults == []
+
+
+def test_serving_alone_the_twin_lives_through_the_held_force_time_before_its_watchdog_fires(pair_factory):
+    pair = pair_factory("drive.watchdog_cycles=5")
+    m, ts, twin = pair.master, pair.ts, pair.twin
+    for k in (0, 1, 2):
+        m.read(k * ts)
+        m.write(20.0)
+    t_before = twin.plant.t_s
+    twin.tick(twin._last_sync_s + 5.5 * ts)        # what serve() does while no SYNC comes
+    assert twin.state == p.FAULT and twin.faults[-1][1] == p.EMCY_SYNC_LOST
+    assert twin.plant.t_s == pytest.approx(t_before + 5 * ts)
 
 
 def test_in_process_drive_lives_through_skipped_cycles_like_the_twin():
@@ -235,6 +266,11 @@ def test_in_process_drive_lives_through_skipped_cycles_like_the_twin():
     skipped = run_session(session, drive=drive, plant=plant, clock=SkippingClock()).report
     assert plant.t_s == pytest.approx(session.duration_s - session.period_s)   # no time lost
     assert skipped["metrics"]["e_max_m"] < plain["metrics"]["e_max_m"] + 20e-6   # a hiccup, not a jump
+    # a stall beyond the watchdog ends the run, as the twin's SYNC watchdog would
+    plant = build_plant(session)
+    with pytest.raises(DriveFault, match="no cycle for 7 periods \\(6 missed\\) .* more than drive.watchdog_cycles \\(5\\)"):
+        run_session(session, drive=DirectDrive(plant, session.period_s, watchdog_cycles=5), plant=plant,
+                    clock=SkippingClock())
 
 
 def test_settings_written_by_sdo_while_enabled_act_from_the_next_sync(pair_factory):

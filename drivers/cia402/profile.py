@@ -129,14 +129,18 @@ def twin_eds_path() -> str:
 def import_eds(path: str | None, node_id: int):
     """canopen's object dictionary from an EDS (the twin's own when ``path`` is empty); a
     file that is missing or is not an EDS is a ConfigError naming ``drive.eds``."""
+    import configparser
+
     import canopen
 
     from motor_twin.config import ConfigError
 
+    if not path:                  # the shipped EDS: a failure there is a bug, shown whole
+        return canopen.import_od(twin_eds_path(), node_id)
     try:
-        return canopen.import_od(path or twin_eds_path(), node_id)
+        return canopen.import_od(path, node_id)
     except FileNotFoundError:
         raise ConfigError(f"drive.eds: {path}: no such file") from None
-    except Exception as exc:      # configparser errors, bad values: canopen raises many kinds
+    except (configparser.Error, ValueError, KeyError, UnicodeDecodeError, OSError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ConfigError(f"drive.eds: {path}: not a readable EDS ({first})") from None

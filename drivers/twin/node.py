@@ -167,6 +167,7 @@ class TwinNode:
         self._rpdo_missed = 0
         self._last_sync_s = None
         self._sync_origin_s, self._periods_run = 0.0, 0
+        self._enabled_at_sync = False
         self._next_heartbeat_s = None
         self._maps_dirty = True
         self._rpdo_cob = -1
@@ -368,6 +369,12 @@ class TwinNode:
         last = self._last_sync_s
         if (last is not None and self.state == p.OPERATION_ENABLED
                 and now_s - last > self._wd_cycles * self._period_s):
+            # the force was held until the watchdog fired: the motor lives through that time
+            period = self._period_s
+            due = round((last + self._wd_cycles * period - self._sync_origin_s) / period)
+            for _ in range(max(0, due - self._periods_run)):
+                self.plant.advance(self._active_N, period)
+            self._periods_run = max(due, self._periods_run)
             self._fault(p.EMCY_SYNC_LOST)
             self._last_sync_s = None
         if self._hb_s:
@@ -413,7 +420,9 @@ class TwinNode:
         obj, plant = self.obj, self.plant
         period = self._period_s
         last = self._last_sync_s
-        enabled = self.state == p.OPERATION_ENABLED
+        # the watchdog guards a drive that was enabled at the last SYNC too (one enabled by SDO
+        # since then was not waiting for SYNCs)
+        enabled = self.state == p.OPERATION_ENABLED and self._enabled_at_sync
         if last is None or (not enabled and now - last > self._wd_cycles * period):
             self._sync_origin_s, self._periods_run = now, 0      # first SYNC, or SYNC came back
         else:
@@ -474,6 +483,7 @@ class TwinNode:
             self._active_N = 0.0
         sw = self._statusword
         obj[K_SW] = sw | p.SW_INTERNAL_LIMIT if limited else sw
+        self._enabled_at_sync = self.state == p.OPERATION_ENABLED
         for st, keys, pick, ranges, cob_id, duration in self._tpdos:
             try:
                 data = st.pack(*pick(obj))

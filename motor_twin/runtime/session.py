@@ -69,7 +69,7 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
     n = session_cycles(session, trajectory)
     if drive is None:
         plant = plant or build_plant(session)
-        drive = DirectDrive(plant, ts)
+        drive = DirectDrive(plant, ts, watchdog_cycles=session.drive.watchdog_cycles)
     rec = Recorder(n, ctrl.parameter_names, covariance=_covariance_of(ctrl))
     nan_truth = [float("nan")] * len(ctrl.parameter_names)
 
