@@ -24,6 +24,14 @@ def _remap_rpdo1(master, entries) -> int:
     return cob
 
 
+def _three_cycles_at(pair, force_N: float) -> float:
+    """Cycles 0-2 with ``force_N`` commanded; the twin's plant time after them."""
+    for k in (0, 1, 2):
+        pair.master.read(k * pair.ts)
+        pair.master.write(force_N)
+    return pair.twin.plant.t_s
+
+
 def _emcy_codes(frames):
     return [struct.unpack_from("<H", f.data)[0] for f in frames if f.arbitration_id == 0x81]
 
@@ -194,10 +202,7 @@ def test_a_skipped_sync_still_advances_the_motor_by_the_time_that_passed(pair_fa
     microseconds; the in-process twin must still count the scheduled periods."""
     pair = pair_factory(lockstep=lockstep)
     m, ts, twin = pair.master, pair.ts, pair.twin
-    for k in (0, 1, 2):
-        m.read(k * ts)
-        m.write(20.0)
-    t_before = twin.plant.t_s
+    t_before = _three_cycles_at(pair, 20.0)
     m.read(5 * ts)                                  # cycles 3 and 4 skipped by the master
     assert twin.plant.t_s == pytest.approx(t_before + 3 * ts)
     assert twin.plant.applied_force_N == pytest.approx(20.0, abs=0.1)
@@ -208,10 +213,7 @@ def test_a_master_stall_longer_than_the_watchdog_faults_and_the_motor_lives_thro
     The drive held the force until its watchdog fired, faulted, and the motor coasted on."""
     pair = pair_factory("drive.watchdog_cycles=5")
     m, ts, twin = pair.master, pair.ts, pair.twin
-    for k in (0, 1, 2):
-        m.read(k * ts)
-        m.write(20.0)
-    t_before = twin.plant.t_s
+    t_before = _three_cycles_at(pair, 20.0)
     reference = copy.deepcopy(twin.plant)           # 5 periods at the held 20 N, then 5 coasting
     for force in [20.0] * 5 + [0.0] * 5:
         reference.advance(force, ts)
@@ -240,10 +242,7 @@ def test_a_drive_enabled_after_a_pause_in_sync_does_not_fault_on_its_first_sync(
 def test_serving_alone_the_twin_lives_through_the_held_force_time_before_its_watchdog_fires(pair_factory):
     pair = pair_factory("drive.watchdog_cycles=5")
     m, ts, twin = pair.master, pair.ts, pair.twin
-    for k in (0, 1, 2):
-        m.read(k * ts)
-        m.write(20.0)
-    t_before = twin.plant.t_s
+    t_before = _three_cycles_at(pair, 20.0)
     twin.tick(twin._last_sync_s + 5.5 * ts)        # what serve() does while no SYNC comes
     assert twin.state == p.FAULT and twin.faults[-1][1] == p.EMCY_SYNC_LOST
     assert twin.plant.t_s == pytest.approx(t_before + 5 * ts)
