@@ -401,7 +401,8 @@ def cmd_inspect(args) -> int:
     runs = [run for path in args.recordings for run in read_recording(path)]
     for run in runs:
         m = run.meta
-        state = "complete" if run.summary.get("completed") else "ended early (the session raised)"
+        state = ("complete" if run.summary.get("completed")
+                 else f"ended early ({run.summary.get('ended_by') or 'the session raised'})")
         who = run.label if run.label == m["controller"] else f"{run.label} ({m['controller']})"
         print(f"{run.source}: {who} at {m['rate_hz']:g} Hz, {len(run.cycle)} cycles "
               f"({len(run.cycle) / m['rate_hz']:g} s), trajectory {m['config']['trajectory']['kind']}, "

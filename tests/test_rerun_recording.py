@@ -204,3 +204,33 @@ def test_covariance_eigenvalues_are_logged_and_stay_in_the_bounds_of_eq_42_44(sa
     est = short_session().controller.estimator
     assert lam_min.min() >= est.rho1 * (1 - 1e-9) and lam_max.max() <= est.rho_max * (1 + 1e-9)
     assert lam_max.max() > lam_min.min()          # not a constant: Gamma adapts
+
+
+def test_a_recording_cut_short_says_what_ended_it(tmp_path, capsys):
+    from drivers.base import DriveFault
+    from motor_twin.cli import main
+
+    class FailingDrive(DirectDrive):
+        def read(self, t_s):
+            if t_s > 0.02:
+                raise DriveFault("node 1 left operation enabled: fault, EMCY 0x8611 following error")
+            return super().read(t_s)
+
+    def failing(session):
+        return FailingDrive(LinearMotor(session.motor, session.encoder, session.period_s, session.seed),
+                            session.period_s)
+
+    path = tmp_path / "cut.rrd"
+    with pytest.raises(DriveFault):
+        record(path, short_session(), drive_factory=failing)
+    (run,) = read_recording(path)
+    assert run.summary["completed"] is False
+    assert run.summary["ended_by"] == "DriveFault: node 1 left operation enabled: fault, EMCY 0x8611 following error"
+    assert main(["inspect", str(path)]) == 0
+    assert "ended early (DriveFault: node 1 left operation enabled" in capsys.readouterr().out
+
+
+def test_a_complete_recording_names_no_cause(saved):
+    path, _ = saved
+    (run,) = read_recording(path)
+    assert run.summary["completed"] is True and run.summary["ended_by"] is None

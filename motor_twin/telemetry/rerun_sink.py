@@ -70,6 +70,13 @@ def _rerun_executable() -> str | None:
     return str(candidate) if candidate.exists() else None
 
 
+def _exception_line(exc: BaseException) -> str:
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted"
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
 def _unit_of(name: str) -> str:
     fields = {f.name: f for f in dataclasses.fields(Bounds)}
     return fields[name].metadata.get("unit", "") if name in fields else ""
@@ -252,7 +259,10 @@ class RerunStreamer:
         self._send_available(final=True)
         count = self._recorder.count
         # e_F's window depends on how many cycles ran: known only now
+        # stop() runs in the session's finally: an exception on its way out is what ended it
+        ended_by = sys.exc_info()[1]
         summary = {"cycles": count, "completed": self._report is not None,
+                   "ended_by": None if ended_by is None else _exception_line(ended_by),
                    "last_cycle_start_s": self._trajectory.last_cycle_start(count * self._period_s),
                    "wall_s": self._report["wall_s"] if self._report else None,
                    "drive": self._report.get("drive") if self._report else None}
