@@ -14,6 +14,7 @@ from motor_twin.config import PARAMETER_NAMES, ConfigError, describe, load_sessi
 from motor_twin.control.trajectory import TrajectoryError
 from motor_twin.control.tuning import gain_warning
 from motor_twin.runtime.bus import BusError
+from motor_twin.output_paths import output_path_problem
 from motor_twin.runtime.session import default_trajectory, run_session, session_cycles
 
 EXIT_RUN_FAILED = 1
@@ -440,19 +441,6 @@ def _bad_input_errors() -> tuple[type[Exception], ...]:
 
 
 OUTPUT_FLAGS = ("report", "csv", "parquet", "frames")
-
-
-def output_path_problem(path: str) -> str | None:
-    """Why ``path`` cannot be written as an output file, or None."""
-    p = Path(path)
-    parent = p.resolve().parent
-    if p.is_dir():
-        return "is a directory; give a file name"
-    if not parent.is_dir():
-        return f"{parent} is not a directory" if parent.exists() else f"directory {parent} does not exist"
-    if not os.access(p if p.exists() else parent, os.W_OK):
-        return "not writable here"
-    return None
 
 
 def _check_output_paths(args) -> None:

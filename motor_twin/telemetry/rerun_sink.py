@@ -32,6 +32,7 @@ import numpy as np
 import rerun as rr  # after motor_twin.telemetry has set RUST_LOG (see its __init__)
 
 from motor_twin.config import PARAMETER_NAMES, Bounds, RerunMode
+from motor_twin.output_paths import output_path_problem
 from motor_twin.telemetry import schema
 from motor_twin.telemetry.blueprint import default_blueprint
 
@@ -94,11 +95,9 @@ class RerunTelemetry:
         self.flush_timeout_s = flush_timeout_s
         self.files = [m.target for m in modes if m.kind == "save"]
         for path in self.files:
-            parent = Path(path).resolve().parent
-            if Path(path).is_dir():
-                raise TelemetryError(f"telemetry.rerun: save={path}: is a directory; give a file name")
-            if not parent.is_dir():
-                raise TelemetryError(f"telemetry.rerun: save={path}: directory {parent} does not exist")
+            problem = output_path_problem(path)
+            if problem:
+                raise TelemetryError(f"telemetry.rerun: save={path}: {problem}")
         self.viewers: list[str] = []
         self.labels = [schema.entity_label(x) for x in labels]
         self.rec = rr.RecordingStream(schema.APPLICATION_ID, recording_id=uuid.uuid4())
