@@ -1,14 +1,25 @@
 """The Drive interface: what the control loop needs from any servo drive.
 
 Lifecycle as in ros2_control's hardware components: unconfigured -> configure() ->
-inactive -> enable() -> active -> disable(). In the active state the loop calls, once per
-cycle k, ``read(t)`` (the drive samples at SYNC k and reports) then ``write(force_N)``
-(the command the drive applies from SYNC k+1 on: one-cycle delay, zero-order hold).
+inactive -> enable() -> active -> disable(). A drive is a context manager: ``with
+drive:`` configures and enables it, and leaves it safe on the way out whatever happened.
+In the active state the loop calls, once per cycle k, ``read(t)`` (the drive samples at
+SYNC k and reports) then ``write(command)`` (the command the drive applies from SYNC k+1
+on: one-cycle delay, zero-order hold).
+
+Commands and states are named, as ros2_control names its interfaces: a drive takes its
+command through one ``command_interface`` (``force_N`` for a force-controlled axis,
+``voltage_V`` for a voltage-driven one) and reports two states, ``position_m`` and
+``force_N`` (the force it applied; a voltage-driven axis measures it from the winding
+current). A controller says which command it computes; the session refuses a pair that
+does not match.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+
+COMMAND_INTERFACES = ("force_N", "voltage_V")
 
 
 class DriveFault(RuntimeError):
@@ -17,6 +28,7 @@ class DriveFault(RuntimeError):
 
 class Drive(ABC):
     name = "drive"
+    command_interface = "force_N"
 
     def configure(self) -> None:
         """Set up communication and parameters (mode, mapping, cycle)."""
@@ -29,8 +41,8 @@ class Drive(ABC):
         """Cycle k: (position in m at t_k, force in N applied over [t_{k-1}, t_k))."""
 
     @abstractmethod
-    def write(self, force_N: float, demand_m: float | None = None) -> None:
-        """Cycle k: target force, applied from t_{k+1} on.
+    def write(self, command: float, demand_m: float | None = None) -> None:
+        """Cycle k: the command (unit: ``command_interface``), applied from t_{k+1} on.
 
         ``demand_m`` is the desired position at t_k, for drives that monitor the following
         error (CiA 402 0x607A / 0x6065); a drive may ignore it.
@@ -38,6 +50,18 @@ class Drive(ABC):
 
     def disable(self) -> None:
         """Leave the drive safe (no force), whatever happened."""
+
+    def __enter__(self) -> "Drive":
+        try:
+            self.configure()
+            self.enable()
+        except BaseException:
+            self.disable()            # a drive half-way enabled is left safe too
+            raise
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.disable()
 
     @property
     def fault(self) -> str | None:

@@ -10,7 +10,9 @@ import sys
 from pathlib import Path
 
 from drivers.base import DriveFault
-from motor_twin.config import PARAMETER_NAMES, ConfigError, describe, load_session, parse_rerun_modes
+from drivers.protocol.eds import EdsError
+from motor_twin.config import (CONTROLLER_KINDS, PARAMETER_NAMES, ConfigError, check_controller_for_model,
+                               controllers_for, describe, load_session, parse_rerun_modes)
 from motor_twin.control.trajectory import TrajectoryError
 from motor_twin.control.tuning import gain_warning
 from motor_twin.runtime.bus import BusError
@@ -20,7 +22,6 @@ from motor_twin.runtime.session import default_trajectory, run_session, session_
 EXIT_RUN_FAILED = 1
 
 EXIT_BAD_INPUT = 2
-CONTROLLER_KINDS = ("diarc", "iarc", "darc", "pid")
 
 
 class UsageError(Exception):
@@ -126,6 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
     _session_args(drv)
     drv.add_argument("--frames", metavar="OUT.log", help="log every bus frame")
     drv.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    drv.add_argument("--clock", choices=("lockstep", "realtime"), default="realtime",
+                     help="realtime (default): the motor moves with the wall clock; lockstep: exactly one "
+                          "cycle period per SYNC, for a master that runs --clock lockstep in another process")
     add_rerun_option(drv)
     chk = sub.add_parser("check", help="validate a session file and print the resolved values")
     chk.add_argument("session", help="session YAML")
@@ -270,8 +274,6 @@ def _run_one(session, args, kind=None, label=None, observers=(), frames=None):
               "a force command, not a voltage", file=sys.stderr)
         args.in_process = True
     if args.in_process:
-        if session.drive.kind != "twin":
-            raise UsageError("--in-process runs the twin plant without a bus; it cannot drive a cia402 drive")
         from motor_twin.runtime.clock import make_clock
 
         return run_session(session, kind, label=label, observers=observers, clock=make_clock(session.clock))
@@ -312,14 +314,12 @@ def cmd_run(args) -> int:
 
 def cmd_compare(args) -> int:
     session = _session_from(args)
-    electrical = session.motor.model == "electrical"
     if args.controllers is None:
-        kinds = [k for k in CONTROLLER_KINDS if not (electrical and k == "pid")]
+        kinds = list(controllers_for(session.motor.model))
     else:
         kinds = _parse_controllers(args.controllers)
-        if electrical and "pid" in kinds:
-            raise UsageError("--controllers: pid drives a force, not a voltage; with motor.model "
-                             "electrical choose from diarc, iarc, darc")
+        for kind in kinds:
+            check_controller_for_model(kind, session.motor.model, "--controllers")
     _check_where_it_runs(session, args)
     _warn_about_gains(session)
     # one recording, one entity tree per controller: the runs overlay in the same plots
@@ -345,7 +345,7 @@ def cmd_drive(args) -> int:
 
     from motor_twin.runtime.hil import serve_drive
 
-    session = _session_from(args, ["clock=realtime"])
+    session = _session_from(args)
     stop = threading.Event()
     telemetry = open_rerun(args, session, ["drive"])
     monitor = None
@@ -382,7 +382,7 @@ def cmd_check(args) -> int:
     session = load_session(args.session, args.overrides)
     default_trajectory(session)          # a CSV trajectory is read and checked here too
     if session.drive.eds:                # so is a drive's EDS
-        from drivers.cia402.profile import import_eds
+        from drivers.protocol.eds import import_eds
 
         import_eds(session.drive.eds, session.drive.node_id)
     if session.motor.model == "rigid":  # and the bus it would run on (electrical runs in-process)
@@ -429,7 +429,7 @@ COMMANDS = {"run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect
 
 
 def _bad_input_errors() -> tuple[type[Exception], ...]:
-    errors: list[type[Exception]] = [ConfigError, TrajectoryError, UsageError, BusError]
+    errors: list[type[Exception]] = [ConfigError, TrajectoryError, UsageError, BusError, EdsError]
     # Only if already imported: `off` and `check` must not pay for importing Rerun.
     rs = sys.modules.get("motor_twin.telemetry.rerun_sink")
     rd = sys.modules.get("motor_twin.telemetry.recording")

@@ -118,6 +118,18 @@ class Encoder:
 # --------------------------------------------------------------------------- controller
 
 PARAMETER_NAMES = ("mass", "viscous", "coulomb", "offset")
+CONTROLLER_KINDS = ("diarc", "iarc", "darc", "pid")   # the designs, in the order a comparison shows them
+
+
+def controllers_for(model: str) -> tuple[str, ...]:
+    """The controllers that can drive ``motor.model``: PID drives a force, not a voltage."""
+    return tuple(k for k in CONTROLLER_KINDS if not (model == "electrical" and k == "pid"))
+
+
+def check_controller_for_model(kind: str, model: str, key: str = "controller.kind") -> None:
+    if kind not in controllers_for(model):
+        raise ConfigError(f"{key}: {kind} drives a force, not a voltage; with motor.model {model} "
+                          f"choose from {', '.join(controllers_for(model))}")
 ELECTRICAL_NAMES = ("inductance", "resistance", "back_emf")   # estimated when motor.model is electrical
 
 
@@ -174,7 +186,7 @@ class Estimator:
 
 @dataclass(frozen=True)
 class Controller:
-    kind: str = _spec("diarc", choices=("diarc", "iarc", "darc", "pid"))
+    kind: str = _spec("diarc", choices=CONTROLLER_KINDS)
     design: str = _spec("hand", choices=("hand", "general"),
                         doc="hand: the hand-written n = 2 law; general: derived from the declaration "
                             "(always used for motor.model electrical)")
@@ -249,6 +261,9 @@ class Drive:
     rated_force: float = _spec(100.0, lo=0.0, hi=1e6, lo_open=True, unit="N",
                                doc="0x6076: force commands are per mille of it (resolution rated/1000)")
     eds: str = _spec("", doc="EDS of the drive for the master (default: the twin's shipped EDS)")
+    response_timeout_s: float = _spec(5.0, lo=0.0, hi=3600.0, lo_open=True, unit="s",
+                                      doc="lockstep: how long the master waits for the drive's TPDOs "
+                                          "after a SYNC before it gives up")
 
 
 @dataclass(frozen=True)
@@ -520,9 +535,7 @@ def check_consistency(s: Session) -> None:
                           f"gain, Assumption 1), got {lows[0]:g}")
     if s.motor.model == "electrical":
         _check_electrical(s)
-        if c.kind == "pid":
-            raise ConfigError("controller.kind: pid drives a force, not a voltage; with "
-                              "motor.model electrical choose diarc, iarc or darc")
+        check_controller_for_model(c.kind, s.motor.model)
     e = c.estimator
     if not e.rho1 < e.rho0 < e.rho_max:
         raise ConfigError(f"controller.estimator: need rho1 < rho0 < rho_max (eq. 42-44), got "

@@ -1,4 +1,4 @@
-"""Helpers for the bus tests: a master and a twin on a private virtual channel, in lockstep."""
+"""Helpers for the bus tests: a master and a twin on a private in-process channel."""
 
 from __future__ import annotations
 
@@ -21,17 +21,28 @@ def channel() -> str:
 
 
 class Pair:
-    """Master + twin node + a listening bus (what candump would see), lockstep virtual bus."""
+    """Master + twin node + a listening bus (what candump would see), on the in-process bus.
+
+    ``lockstep=True``: virtual time, the twin handles each frame at its wire time.
+    ``lockstep=False``: a realtime twin whose clock is ``pair.now_s``, set by the test
+    (the twin reads it when a frame arrives), so realtime behaviour is tested without
+    depending on the wall clock."""
 
     def __init__(self, *overrides, enable=True, lockstep=True):
         self.channel = channel()
-        self.session = load_session(None, [f"bus.channel={self.channel}", *overrides])
+        clock = "lockstep" if lockstep else "realtime"
+        self.session = load_session(None, [f"bus.channel={self.channel}", f"clock={clock}", *overrides])
         self.timing = BusTiming(self.session.bus.bitrate, self.session.bus.worst_case_stuffing)
-        self.sniffer = open_bus(self.session.bus, lockstep=lockstep)
-        self.master_bus = open_bus(self.session.bus, lockstep=lockstep)
-        self.twin_bus = open_bus(self.session.bus, lockstep=lockstep)
-        self.twin = TwinNode(self.twin_bus, self.session, frame_time_s=self.timing.frame_time_s)
-        self.master = Cia402Drive(self.master_bus, self.session, self.timing, peer=self.twin)
+        self.sniffer = open_bus(self.session.bus, lockstep, self.timing)
+        self.master_bus = open_bus(self.session.bus, lockstep, self.timing)
+        self.twin_bus = open_bus(self.session.bus, lockstep, self.timing)
+        self.twin = TwinNode(self.twin_bus, self.session, clock=clock)
+        self.now_s = 0.0
+        if lockstep:
+            self.twin_bus.deliver_to(self.twin.handle)
+        else:
+            self.twin_bus.deliver_to(lambda msg: self.twin.handle(msg, self.now_s))
+        self.master = Cia402Drive(self.master_bus, self.session, self.timing)
         if enable:
             self.master.configure()
             self.master.enable()
@@ -40,6 +51,13 @@ class Pair:
     @property
     def ts(self) -> float:
         return self.session.period_s
+
+    def cycle(self, k: int, force_N: float, demand_m: float | None = None) -> tuple[float, float]:
+        """Cycle k of the loop: SYNC (the twin's clock at k periods), TPDOs, the command."""
+        self.now_s = k * self.ts
+        x, f = self.master.read(k * self.ts)
+        self.master.write(force_N, demand_m)
+        return x, f
 
     def frames(self) -> list[can.Message]:
         out = []
@@ -50,5 +68,6 @@ class Pair:
         return out
 
     def close(self):
+        self.master.disable()                 # stops its notifier thread, if configure() started one
         for bus in (self.sniffer, self.master_bus, self.twin_bus):
             bus.shutdown()

@@ -24,7 +24,7 @@ def record(path, session=None, kinds=("diarc",), drive_factory=None, extra_modes
         for kind in kinds:
             drive = drive_factory(session) if drive_factory else None
             results.append(run_session(session, kind, label=kind, drive=drive,
-                                       plant=getattr(drive, "plant", None),
+                                       probe=drive,
                                        observers=[tel.streamer(label=kind)]))
     finally:
         tel.close()

@@ -7,7 +7,7 @@ import struct
 import numpy as np
 import pytest
 
-from drivers.cia402 import profile as p
+from drivers.protocol import profile as p
 from drivers.direct import DirectDrive
 from motor_twin.config import load_session
 from motor_twin.plant.motor import LinearMotor
@@ -104,30 +104,28 @@ def test_lockstep_reruns_are_bit_identical_frames_included(tmp_path):
     assert text_a == text_b and text_a.count(" 080#") >= 2000
 
 
-def test_virtual_buses_opened_from_config_deliver_every_frame_to_every_other_listener():
-    """open_bus gives python-can's VirtualBus a lighter receive queue; a bus opened by
-    anyone else on the channel must see exactly what it saw before, and shutting down
-    takes our bus off the channel."""
-    import queue
-
+def test_the_in_process_bus_shares_its_channel_with_python_cans_virtual_bus():
+    """open_bus on ``virtual`` opens the in-process bus; a plain python-can virtual bus opened
+    by anyone else on the channel sees every frame ours send, in order, and ours see its
+    frames; shutting down takes our bus off the channel."""
     import can
 
+    from drivers.transport import InProcessBus
     from motor_twin.runtime.bus import open_bus
 
     session = load_session(None, [f"bus.channel={channel()}"])
-    ours_a, ours_b = open_bus(session.bus, True), open_bus(session.bus, True)
+    ours_a, ours_b = open_bus(session.bus, False), open_bus(session.bus, False)
     theirs = can.Bus(interface="virtual", channel=session.bus.channel, preserve_timestamps=True)
     try:
-        assert type(ours_a.queue) is queue.SimpleQueue and type(theirs.queue) is queue.Queue
-        sent = [can.Message(arbitration_id=0x180 + i, data=[i] * (i % 9), timestamp=1.0 + i,
-                            is_extended_id=False) for i in range(20)]
+        assert isinstance(ours_a, InProcessBus) and not isinstance(theirs, InProcessBus)
+        sent = [can.Message(arbitration_id=0x180 + i, data=[i] * (i % 9), is_extended_id=False)
+                for i in range(20)]
         for msg in sent:
             (ours_a if msg.arbitration_id % 2 else theirs).send(msg)
         for bus, senders in ((ours_b, (0, 1)), (ours_a, (0,)), (theirs, (1,))):
             got = [bus.recv(0) for _ in range(sum(1 for m in sent if m.arbitration_id % 2 in senders))]
             want = [m for m in sent if m.arbitration_id % 2 in senders]
-            assert [(m.arbitration_id, bytes(m.data), m.timestamp) for m in got] == \
-                   [(m.arbitration_id, bytes(m.data), m.timestamp) for m in want]
+            assert [(m.arbitration_id, bytes(m.data)) for m in got] == [(m.arbitration_id, bytes(m.data)) for m in want]
             assert bus.recv(0) is None
         ours_b.shutdown()
         theirs.send(sent[0])
@@ -138,8 +136,36 @@ def test_virtual_buses_opened_from_config_deliver_every_frame_to_every_other_lis
             bus.shutdown()
 
 
+def test_a_node_on_the_in_process_bus_answers_before_send_returns_and_in_send_order():
+    """A node's reply is delivered after the frame that caused it, to everyone on the
+    channel, and before the sender's ``send`` returns: what makes lockstep a property of the
+    transport. In virtual time the frames are stamped with their end on the wire."""
+    import can
+
+    from motor_twin.runtime.bus import open_bus
+
+    session = load_session(None, [f"bus.channel={channel()}"])
+    timing = BusTiming(1_000_000)
+    sender, node_bus, log = (open_bus(session.bus, True, timing) for _ in range(3))
+    try:
+        def echo(msg):                        # a node that answers every 0x080 with 0x181
+            if msg.arbitration_id == 0x080:
+                node_bus.send(can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False,
+                                          timestamp=msg.timestamp))
+        node_bus.deliver_to(echo)
+        sender.send(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False, timestamp=1.0))
+        reply = sender.recv(0)                # already there: no waiting
+        assert reply is not None and reply.arbitration_id == 0x181
+        assert reply.timestamp == pytest.approx(1.0 + 47e-6 + 111e-6)
+        assert [(f.arbitration_id, f.timestamp) for f in (log.recv(0), log.recv(0))] == \
+               [(0x080, pytest.approx(1.0 + 47e-6)), (0x181, pytest.approx(1.0 + 47e-6 + 111e-6))]
+    finally:
+        for bus in (sender, node_bus, log):
+            bus.shutdown()
+
+
 def test_a_cyclic_frame_is_shared_by_its_receivers_and_read_only():
-    from drivers.cia402.frame import Frame
+    from drivers.transport import Frame
     from motor_twin.runtime.bus import open_bus
 
     session = load_session(None, [f"bus.channel={channel()}"])

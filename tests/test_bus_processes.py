@@ -12,7 +12,8 @@ import can
 import canopen
 import pytest
 
-from drivers.cia402 import profile as p
+from drivers.protocol import profile as p
+from drivers.protocol.eds import twin_eds_path
 from motor_twin.config import load_session
 from motor_twin.runtime.hil import run_over_bus
 
@@ -77,7 +78,7 @@ def test_second_process_serves_sdo_and_a_realtime_closed_loop_over_python_can_re
     net = canopen.Network()
     net.connect(interface="remote", channel=url)
     try:
-        node = net.add_node(1, p.twin_eds_path())
+        node = net.add_node(1, twin_eds_path())
         assert node.sdo[0x1000].raw == 0x00020192
         assert node.sdo[0x6076].raw == 100_000
     finally:

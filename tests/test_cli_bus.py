@@ -17,7 +17,7 @@ def test_run_goes_over_the_bus_by_default_and_reports_bus_load(capsys, tmp_path)
     rc = main(["run", "--set", "duration_s=0.25", "--set", f"bus.channel={ch}", "--report", str(tmp_path / "r.json")])
     out = capsys.readouterr().out
     assert rc == 0
-    assert f"bus virtual:{ch} at 1 Mbit/s: load 53.8 %, 269 us of frames per cycle, 500 SYNC / 500 TPDO" in out
+    assert f"bus virtual:{ch} at 1 Mbit/s: load 53.8 %, 269 us of frames per cycle, 501 SYNC / 501 TPDO / 501 RPDO" in out   # + the shutdown cycle
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["drive"]["bus_load_pct"] == pytest.approx(53.8, abs=0.05)
     assert report["drive"]["twin"]["faults"] == []
@@ -67,13 +67,12 @@ def test_unavailable_socketcan_is_one_line_exit_2(capsys):
     assert "bus socketcan:nosuchcan0: cannot open" in err
 
 
-def test_lockstep_with_an_external_drive_is_refused(capsys):
-    err = _one_line_error(capsys, ["run", "--drive", "cia402"])
-    assert "clock: lockstep runs the twin in this process" in err
+def test_a_cia402_drive_that_is_not_there_is_one_line_exit_1(capsys):
+    err = _one_line_error(capsys, ["run", "--drive", "cia402", "--set", f"bus.channel={channel()}"], rc_expected=1)
+    assert f"node 1 does not answer SDO 0x6060 on virtual:" in err
 
 
 @pytest.mark.parametrize("argv, expect", [
-    (["check", "{default}", "--set", "bus.interface=socketcan"], "clock: lockstep runs the twin in this process"),
     (["run", "--set", "bus.interface=nonsense", "--clock", "realtime"], "bus.interface: 'nonsense' is not a python-can interface"),
     (["check", "{default}", "--set", "bus.interface=nonsense", "--set", "clock=realtime"], "bus.interface: 'nonsense' is not"),
     (["run", "--in-process", "--drive", "cia402"], "--in-process runs the twin plant without a bus"),

@@ -64,7 +64,8 @@ def test_the_loop_runs_with_everything_built_before_it_frozen_out_of_the_collect
 
     from drivers.direct import DirectDrive
     from motor_twin.config import load_session
-    from motor_twin.runtime.session import build_plant, run_session
+    from motor_twin.runtime.drives import build_plant
+    from motor_twin.runtime.session import run_session
 
     session = load_session(None, ["duration_s=0.01"])
     frozen = []
@@ -75,7 +76,7 @@ def test_the_loop_runs_with_everything_built_before_it_frozen_out_of_the_collect
             return super().read(t_s)
 
     plant = build_plant(session)
-    run_session(session, drive=WatchingDrive(plant, session.period_s), plant=plant)
+    run_session(session, drive=WatchingDrive(plant, session.period_s))
     assert frozen and min(frozen) > 1000
     assert gc.get_freeze_count() == 0
 
@@ -176,20 +177,13 @@ def test_a_callers_own_freeze_is_left_alone_and_a_failed_run_unfreezes():
     finally:
         gc.unfreeze()
 
-    class FailingDrive:
-        def attach_recorder(self, rec):
-            pass
+    from drivers.base import Drive
 
-        def configure(self):
-            pass
-
-        def enable(self):
-            pass
-
+    class FailingDrive(Drive):
         def read(self, t_s):
             raise RuntimeError("drive gone")
 
-        def disable(self):
+        def write(self, command, demand_m=None):
             pass
 
     with pytest.raises(RuntimeError, match="drive gone"):

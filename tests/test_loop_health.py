@@ -28,7 +28,7 @@ def test_a_drive_fault_becomes_an_emcy_and_a_critical_event(pair_factory):
     m, ts = pair.master, pair.ts
     m.attach_recorder(rec)
     m.read(0.0)
-    m._send_rpdo(0x0F, 5001, 0)                    # above max force 0x6072: the twin faults
+    m.send_rpdo(0x0F, 5001, 0)                    # above max force 0x6072: the twin faults
     with pytest.raises(DriveFault):
         m.read(ts)
     levels = [lvl for _, lvl, _ in rec.events]

@@ -8,7 +8,8 @@ import canopen
 import pytest
 from canopen.sdo import SdoAbortedError
 
-from drivers.cia402 import profile as p
+from drivers.protocol import profile as p
+from drivers.protocol.eds import twin_eds_path
 from drivers.twin.node import TwinNode
 from motor_twin.config import load_session
 
@@ -27,7 +28,7 @@ def served():
     thread.start()
     net = canopen.Network()
     net.connect(interface="virtual", channel=ch)
-    node = net.add_node(1, p.twin_eds_path())
+    node = net.add_node(1, twin_eds_path())
     yield twin, node, net, listener
     stop.set()
     thread.join(5)

@@ -8,27 +8,26 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from drivers.base import DriveFault
-from drivers.cia402 import profile as p
-from drivers.twin.state_machine import next_state
+from drivers.protocol import profile as p
+from drivers.protocol.state_machine import next_state
 
 
 def _remap_rpdo1(master, entries) -> int:
     """CiA 301 mapping procedure for RPDO1 by SDO (disable, clear, fill, count, enable): its COB-ID."""
     cob = 0x200 + master.node_id
-    master._sdo_write(p.RPDO_COMM, 1, cob | 0x80000000)
-    master._sdo_write(p.RPDO_MAP, 0, 0)
+    master.sdo_write(p.RPDO_COMM, 1, cob | 0x80000000)
+    master.sdo_write(p.RPDO_MAP, 0, 0)
     for i, (index, bits) in enumerate(entries, 1):
-        master._sdo_write(p.RPDO_MAP, i, index << 16 | bits)
-    master._sdo_write(p.RPDO_MAP, 0, len(entries))
-    master._sdo_write(p.RPDO_COMM, 1, cob)
+        master.sdo_write(p.RPDO_MAP, i, index << 16 | bits)
+    master.sdo_write(p.RPDO_MAP, 0, len(entries))
+    master.sdo_write(p.RPDO_COMM, 1, cob)
     return cob
 
 
 def _three_cycles_at(pair, force_N: float) -> float:
     """Cycles 0-2 with ``force_N`` commanded; the twin's plant time after them."""
     for k in (0, 1, 2):
-        pair.master.read(k * pair.ts)
-        pair.master.write(force_N)
+        pair.cycle(k, force_N)
     return pair.twin.plant.t_s
 
 
@@ -53,20 +52,32 @@ def test_rpdo_watchdog_trips_after_the_configured_cycles_when_the_controller_sto
     assert faulted_at == 10 + cycles               # the last RPDO (cycle 9) was used at SYNC 10
     assert "EMCY 0x8250 RPDO timeout" in text
     assert _emcy_codes(pair.frames()) == [p.EMCY_RPDO_TIMEOUT]
-    assert pair.twin.state == p.FAULT and pair.twin._active_N == 0.0
+    assert pair.twin.state == p.FAULT and pair.twin.applied_force_N == 0.0
 
 
-def test_sync_watchdog_trips_when_sync_stops(pair_factory):
-    pair = pair_factory("drive.watchdog_cycles=5")
-    m, ts, twin = pair.master, pair.ts, pair.twin
+def test_sync_watchdog_of_a_realtime_drive_trips_when_sync_stops(pair_factory):
+    pair = pair_factory("drive.watchdog_cycles=5", lockstep=False)
+    ts, twin = pair.ts, pair.twin
     for k in range(3):
-        m.read(k * ts)
-        m.write(1.0)
-    last_sync = twin._last_sync_s
+        pair.cycle(k, 1.0)
+    last_sync = 2 * ts
     twin.tick(last_sync + 4.99 * ts)               # within the tolerance: still fine
     assert twin.state == p.OPERATION_ENABLED
     twin.tick(last_sync + 5.01 * ts)
     assert twin.state == p.FAULT and twin.faults[-1][1] == p.EMCY_SYNC_LOST
+
+
+def test_a_lockstep_drive_never_faults_on_wall_time(pair_factory):
+    """In lockstep only SYNCs move the drive: a master that takes long between two SYNCs
+    (another process on a loaded machine) is not a lost SYNC."""
+    pair = pair_factory("drive.watchdog_cycles=5")
+    for k in range(3):
+        pair.cycle(k, 1.0)
+    pair.twin.tick(1e6)
+    t_before = pair.twin.plant.t_s
+    pair.cycle(3, 1.0)
+    assert pair.twin.state == p.OPERATION_ENABLED and pair.twin.faults == []
+    assert pair.twin.plant.t_s == pytest.approx(t_before + pair.ts)
 
 
 def test_following_error_faults_and_zeroes_the_force(pair_factory):
@@ -78,7 +89,7 @@ def test_following_error_faults_and_zeroes_the_force(pair_factory):
             m.write(40.0, 0.0)                     # pushes away from a demand that stays at 0
     x = pair.twin.plant.position_m
     assert 0.0005 < x < 0.0005 + 0.001             # tripped within a cycle of crossing the window
-    assert pair.twin._active_N == 0.0
+    assert pair.twin.applied_force_N == 0.0
 
 
 def test_position_limit_faults(pair_factory):
@@ -95,13 +106,12 @@ def test_target_above_max_force_faults_and_fault_reset_recovers(pair_factory):
     pair = pair_factory()
     m, ts, twin = pair.master, pair.ts, pair.twin
     m.read(0.0)
-    m._send_rpdo(0x0F, 5001, 0)                    # max force 0x6072 is 5000 per mille (500 N)
+    m.send_rpdo(0x0F, 5001, 0)                    # max force 0x6072 is 5000 per mille (500 N)
     with pytest.raises(DriveFault, match="0x8311"):
         m.read(ts)
-    m._send_rpdo(0x80, 0, 0)                       # fault reset: rising edge of bit 7
+    m.send_rpdo(0x80, 0, 0)                       # fault reset: rising edge of bit 7
     m.send_sync(2 * ts)
-    twin.poll()
-    assert twin.state == p.SWITCH_ON_DISABLED and twin.obj[(p.ERROR_CODE, 0)] == 0
+    assert twin.state == p.SWITCH_ON_DISABLED and twin.object_value(p.ERROR_CODE) == 0
     assert _emcy_codes(pair.frames()) == [p.EMCY_EXCESS_FORCE, p.EMCY_NO_ERROR]
 
 
@@ -109,22 +119,22 @@ def test_quick_stop_zeroes_the_force_and_enable_resumes(pair_factory):
     pair = pair_factory()
     m, ts, twin = pair.master, pair.ts, pair.twin
     m.read(0.0)
-    m._send_rpdo(p.CW_QUICK_STOP, 200, 0)
+    m.send_rpdo(p.CW_QUICK_STOP, 200, 0)
     with pytest.raises(DriveFault, match="quick stop active"):
         m.read(ts)
-    assert twin._active_N == 0.0
-    m._send_rpdo(p.CW_ENABLE_OPERATION, 200, 0)
+    assert twin.applied_force_N == 0.0
+    m.send_rpdo(p.CW_ENABLE_OPERATION, 200, 0)
     m.read(2 * ts)
-    assert twin.state == p.OPERATION_ENABLED and twin._active_N == pytest.approx(20.0)
+    assert twin.state == p.OPERATION_ENABLED and twin.applied_force_N == pytest.approx(20.0)
 
 
 def test_nmt_stop_while_enabled_disables_the_drive(pair_factory):
     pair = pair_factory()
     pair.master.read(0.0)
     pair.master.write(50.0)
-    pair.master._nmt(p.NMT_STOP)
+    pair.master.nmt(p.NMT_STOP)
     assert pair.twin.nmt_state == p.NMT_STOPPED
-    assert pair.twin.state == p.SWITCH_ON_DISABLED and pair.twin._active_N == 0.0
+    assert pair.twin.state == p.SWITCH_ON_DISABLED and pair.twin.applied_force_N == 0.0
 
 
 def test_clean_disable_leaves_the_drive_switched_off(pair_factory):
@@ -133,7 +143,7 @@ def test_clean_disable_leaves_the_drive_switched_off(pair_factory):
     pair.master.write(50.0)
     pair.master.disable()
     assert pair.twin.state == p.READY_TO_SWITCH_ON and pair.twin.nmt_state == p.NMT_PRE_OPERATIONAL
-    assert pair.twin._active_N == 0.0
+    assert pair.twin.applied_force_N == 0.0
 
 
 @pytest.mark.parametrize("state, cw, prev, expected", [
@@ -162,7 +172,6 @@ def test_bad_frames_are_counted_and_answered_never_a_crash(pair_factory):
     bus.send(can.Message(arbitration_id=0x601, data=b"\x40\x00\x10", is_extended_id=False))  # short SDO
     bus.send(can.Message(arbitration_id=0x601, data=b"\xe0" + bytes(7), is_extended_id=False))  # bad ccs
     bus.send(can.Message(arbitration_id=0x000, data=b"\x01", is_extended_id=False))        # short NMT
-    twin.poll()
     replies = [f for f in pair.frames() if f.arbitration_id in (0x81, 0x581)]
     assert twin.counts["ignored"] == before["ignored"] + 1
     assert twin.counts["malformed"] == before["malformed"] + 3
@@ -181,7 +190,12 @@ def test_random_frames_never_crash_the_twin(frames):
     for cob, data in frames:
         pair.twin.handle(can.Message(arbitration_id=cob, data=data, is_extended_id=False, timestamp=0.0))
     pair.frames()
-    assert pair.twin.stats()["frames"]["sync"] >= 0
+    # whatever came, the node still answers: a reset, then its boot-up and an SDO upload of 0x1000
+    pair.twin.handle(can.Message(arbitration_id=0x000, data=b"\x81\x01", is_extended_id=False))
+    pair.twin.handle(can.Message(arbitration_id=0x601, data=b"\x40\x00\x10\x00" + bytes(4),
+                                 is_extended_id=False))
+    replies = [(f.arbitration_id, bytes(f.data)) for f in pair.frames()]
+    assert replies == [(0x701, b"\x00"), (0x581, b"\x43\x00\x10\x00" + (0x00020192).to_bytes(4, "little"))]
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -194,56 +208,59 @@ def _fuzz_pair():
     pair.close()
 
 
-@pytest.mark.parametrize("lockstep", [True, False])
-def test_a_skipped_sync_still_advances_the_motor_by_the_time_that_passed(pair_factory, lockstep):
-    """Realtime skips late cycles: the twin lives through the skipped period (force held).
-
-    lockstep=False: the virtual bus stamps wall time (as in realtime), arriving here within
-    microseconds; the in-process twin must still count the scheduled periods."""
-    pair = pair_factory(lockstep=lockstep)
-    m, ts, twin = pair.master, pair.ts, pair.twin
+def test_a_skipped_sync_still_advances_a_realtime_motor_by_the_time_that_passed(pair_factory):
+    """Realtime skips late cycles: the twin lives through the skipped periods (force held)."""
+    pair = pair_factory(lockstep=False)
     t_before = _three_cycles_at(pair, 20.0)
-    m.read(5 * ts)                                  # cycles 3 and 4 skipped by the master
-    assert twin.plant.t_s == pytest.approx(t_before + 3 * ts)
-    assert twin.plant.applied_force_N == pytest.approx(20.0, abs=0.1)
+    pair.cycle(5, 20.0)                             # cycles 3 and 4 skipped by the master
+    assert pair.twin.plant.t_s == pytest.approx(t_before + 3 * pair.ts)
+    assert pair.twin.plant.applied_force_N == pytest.approx(20.0, abs=0.1)
+
+
+def test_a_skipped_sync_is_one_period_for_a_lockstep_motor(pair_factory):
+    """Lockstep: one SYNC, one period, whatever the SYNC's time says."""
+    pair = pair_factory()
+    t_before = _three_cycles_at(pair, 20.0)
+    pair.cycle(5, 20.0)
+    assert pair.twin.plant.t_s == pytest.approx(t_before + pair.ts)
 
 
 def test_a_master_stall_longer_than_the_watchdog_faults_and_the_motor_lives_through_it(pair_factory):
     """In-process nothing calls tick() while the master stalls: the late SYNC finds the gap.
     The drive held the force until its watchdog fired, faulted, and the motor coasted on."""
-    pair = pair_factory("drive.watchdog_cycles=5")
+    pair = pair_factory("drive.watchdog_cycles=5", lockstep=False)
     m, ts, twin = pair.master, pair.ts, pair.twin
     t_before = _three_cycles_at(pair, 20.0)
     reference = copy.deepcopy(twin.plant)           # 5 periods at the held 20 N, then 5 coasting
     for force in [20.0] * 5 + [0.0] * 5:
         reference.advance(force, ts)
     with pytest.raises(DriveFault, match="0x8100 SYNC lost"):
-        m.read(12 * ts)                             # 10 periods without SYNC: 5 over the watchdog
+        pair.cycle(12, 0.0)                         # 10 periods without SYNC: 5 over the watchdog
     assert twin.plant.t_s == pytest.approx(t_before + 10 * ts)
     assert (twin.plant.position_m, twin.plant.velocity_m_s) == (reference.position_m, reference.velocity_m_s)
-    assert twin.faults[-1][0] == pytest.approx(m.t0_s + 2 * ts + m._d_sync + 5 * ts)
-    assert twin._active_N == 0.0
+    assert twin.faults[-1][0] == pytest.approx(2 * ts + 5 * ts)       # when its watchdog fired
+    assert twin.applied_force_N == 0.0
 
 
 def test_a_drive_enabled_after_a_pause_in_sync_does_not_fault_on_its_first_sync(pair_factory):
-    pair = pair_factory("drive.watchdog_cycles=5", enable=False)
-    m, ts, twin = pair.master, pair.ts, pair.twin
+    pair = pair_factory("drive.watchdog_cycles=5", enable=False, lockstep=False)
+    m, twin = pair.master, pair.twin
     m.configure()
-    m._nmt(p.NMT_START)
+    m.nmt(p.NMT_START)
+    pair.now_s = 0.001
     m.send_sync(0.001)                             # SYNCs while the drive is not enabled ...
-    twin.poll()
     for cw in (p.CW_SHUTDOWN, p.CW_SWITCH_ON, p.CW_ENABLE_OPERATION):
-        m._sdo_write(p.CONTROLWORD, 0, cw)         # ... then enabled by SDO, a second later
+        m.sdo_write(p.CONTROLWORD, 0, cw)         # ... then enabled by SDO, a second later
+    pair.now_s = 1.001
     m.send_sync(1.001)
-    twin.poll()
     assert twin.state == p.OPERATION_ENABLED and twin.faults == []
 
 
 def test_serving_alone_the_twin_lives_through_the_held_force_time_before_its_watchdog_fires(pair_factory):
-    pair = pair_factory("drive.watchdog_cycles=5")
-    m, ts, twin = pair.master, pair.ts, pair.twin
+    pair = pair_factory("drive.watchdog_cycles=5", lockstep=False)
+    ts, twin = pair.ts, pair.twin
     t_before = _three_cycles_at(pair, 20.0)
-    twin.tick(twin._last_sync_s + 5.5 * ts)        # what serve() does while no SYNC comes
+    twin.tick(2 * ts + 5.5 * ts)                   # what serve() does while no SYNC comes
     assert twin.state == p.FAULT and twin.faults[-1][1] == p.EMCY_SYNC_LOST
     assert twin.plant.t_s == pytest.approx(t_before + 5 * ts)
 
@@ -252,7 +269,8 @@ def test_in_process_drive_lives_through_skipped_cycles_like_the_twin():
     from drivers.direct import DirectDrive
     from motor_twin.config import load_session
     from motor_twin.runtime.clock import LockstepClock
-    from motor_twin.runtime.session import build_plant, run_session
+    from motor_twin.runtime.drives import build_plant
+    from motor_twin.runtime.session import run_session
 
     class SkippingClock(LockstepClock):           # a realtime clock that missed cycles 100-105
         def wait(self, k):
@@ -262,13 +280,13 @@ def test_in_process_drive_lives_through_skipped_cycles_like_the_twin():
     plain = run_session(session).report
     plant = build_plant(session)
     drive = DirectDrive(plant, session.period_s)
-    skipped = run_session(session, drive=drive, plant=plant, clock=SkippingClock()).report
+    skipped = run_session(session, drive=drive, clock=SkippingClock()).report
     assert plant.t_s == pytest.approx(session.duration_s - session.period_s)   # no time lost
     assert skipped["metrics"]["e_max_m"] < plain["metrics"]["e_max_m"] + 20e-6   # a hiccup, not a jump
     # a stall beyond the watchdog ends the run, as the twin's SYNC watchdog would
     plant = build_plant(session)
     with pytest.raises(DriveFault, match="no cycle for 7 periods \\(6 missed\\) .* more than drive.watchdog_cycles \\(5\\)"):
-        run_session(session, drive=DirectDrive(plant, session.period_s, watchdog_cycles=5), plant=plant,
+        run_session(session, drive=DirectDrive(plant, session.period_s, watchdog_cycles=5),
                     clock=SkippingClock())
 
 
@@ -278,14 +296,14 @@ def test_settings_written_by_sdo_while_enabled_act_from_the_next_sync(pair_facto
     m.read(0.0)
     m.write(20.0)
     m.read(ts)
-    assert twin._active_N == pytest.approx(20.0)
-    assert twin.obj[(p.STATUSWORD, 0)] & p.SW_TARGET_USED
-    m._sdo_write(p.MODES_OF_OPERATION, 0, 0)           # no mode: the drive holds no force
+    assert twin.applied_force_N == pytest.approx(20.0)
+    assert twin.object_value(p.STATUSWORD) & p.SW_TARGET_USED
+    m.sdo_write(p.MODES_OF_OPERATION, 0, 0)           # no mode: the drive holds no force
     m.write(20.0)
     m.read(2 * ts)
-    assert twin._active_N == 0.0 and not twin.obj[(p.STATUSWORD, 0)] & p.SW_TARGET_USED
-    m._sdo_write(p.MODES_OF_OPERATION, 0, p.MODE_CST)
-    m._sdo_write(p.MAX_TORQUE, 0, 100)                 # 10 N: the 20 N command is now too much
+    assert twin.applied_force_N == 0.0 and not twin.object_value(p.STATUSWORD) & p.SW_TARGET_USED
+    m.sdo_write(p.MODES_OF_OPERATION, 0, p.MODE_CST)
+    m.sdo_write(p.MAX_TORQUE, 0, 100)                 # 10 N: the 20 N command is now too much
     m.write(20.0)
     with pytest.raises(DriveFault, match="0x8311"):
         m.read(3 * ts)
@@ -301,13 +319,11 @@ def test_a_setting_mapped_into_the_rpdo_acts_in_the_same_cycle(pair_factory):
     def cycle(k, target, max_permille):
         m.bus.send(can.Message(arbitration_id=cob, data=struct.pack("<HhH", 0x0F, target, max_permille),
                                is_extended_id=False, timestamp=k * ts))
-        twin.poll()
         m.bus.send(can.Message(arbitration_id=p.SYNC_COB, data=b"", is_extended_id=False,
                                timestamp=k * ts + 1e-4))
-        twin.poll()
 
     cycle(1, 200, 5000)
-    assert twin.state == p.OPERATION_ENABLED and twin._active_N == pytest.approx(20.0)
+    assert twin.state == p.OPERATION_ENABLED and twin.applied_force_N == pytest.approx(20.0)
     cycle(2, 200, 100)
     assert twin.state == p.FAULT
     assert _emcy_codes(pair.frames())[-1] == p.EMCY_EXCESS_FORCE
@@ -317,10 +333,10 @@ def test_an_enabled_tpdo_with_nothing_mapped_is_sent_empty_never_a_crash(pair_fa
     pair = pair_factory()
     m, ts, twin = pair.master, pair.ts, pair.twin
     cob = 0x280 + 1                                        # TPDO2 of node 1
-    m._sdo_write(p.TPDO_COMM + 1, 1, cob | 0x80000000)
-    m._sdo_write(p.TPDO_MAP + 1, 0, 0)
-    m._sdo_write(p.TPDO_COMM + 1, 2, 1)
-    m._sdo_write(p.TPDO_COMM + 1, 1, cob)
+    m.sdo_write(p.TPDO_COMM + 1, 1, cob | 0x80000000)
+    m.sdo_write(p.TPDO_MAP + 1, 0, 0)
+    m.sdo_write(p.TPDO_COMM + 1, 2, 1)
+    m.sdo_write(p.TPDO_COMM + 1, 1, cob)
     m.read(0.0)
     m.write(5.0)
     m.read(ts)
@@ -331,15 +347,15 @@ def test_an_enabled_tpdo_with_nothing_mapped_is_sent_empty_never_a_crash(pair_fa
 def test_an_sdo_write_keeps_the_internal_limit_bit_of_the_last_sync(pair_factory):
     pair = pair_factory("motor.force_limit=5.0")
     m, ts, twin = pair.master, pair.ts, pair.twin
-    m._sdo_write(p.MAX_TORQUE, 0, 5000)                    # the drive allows 500 N ...
+    m.sdo_write(p.MAX_TORQUE, 0, 5000)                    # the drive allows 500 N ...
     m.read(0.0)
-    m._send_rpdo(p.CW_ENABLE_OPERATION, 200, 0)            # ... the motor only 5 N: limited
+    m.send_rpdo(p.CW_ENABLE_OPERATION, 200, 0)            # ... the motor only 5 N: limited
     m.read(ts)
-    m._send_rpdo(p.CW_ENABLE_OPERATION, 200, 0)
+    m.send_rpdo(p.CW_ENABLE_OPERATION, 200, 0)
     m.read(2 * ts)
-    assert twin.obj[(p.STATUSWORD, 0)] & p.SW_INTERNAL_LIMIT
-    m._sdo_write(p.HEARTBEAT_TIME, 0, 0)
-    assert twin.obj[(p.STATUSWORD, 0)] & p.SW_INTERNAL_LIMIT
+    assert twin.object_value(p.STATUSWORD) & p.SW_INTERNAL_LIMIT
+    m.sdo_write(p.HEARTBEAT_TIME, 0, 0)
+    assert twin.object_value(p.STATUSWORD) & p.SW_INTERNAL_LIMIT
 
 
 def test_a_mode_the_drive_does_not_have_sent_by_rpdo_is_dropped_and_counted(pair_factory):
@@ -350,9 +366,8 @@ def test_a_mode_the_drive_does_not_have_sent_by_rpdo_is_dropped_and_counted(pair
         m.bus.send(can.Message(arbitration_id=cob, data=struct.pack("<Hhb", 0x0F, 200, mode),
                                is_extended_id=False, timestamp=k * ts))
         m.send_sync(k * ts + 1e-4)
-        twin.poll()
         if mode == 7:                                      # not a mode of this drive: CST stays
-            assert twin.obj[(p.MODES_OF_OPERATION, 0)] == twin.obj[(p.MODES_DISPLAY, 0)] == p.MODE_CST
-            assert twin._active_N == pytest.approx(20.0) and twin.counts["malformed"] == 1
+            assert twin.object_value(p.MODES_OF_OPERATION) == twin.object_value(p.MODES_DISPLAY) == p.MODE_CST
+            assert twin.applied_force_N == pytest.approx(20.0) and twin.counts["malformed"] == 1
         else:                                              # mode 0: no mode, no force
-            assert twin.obj[(p.MODES_DISPLAY, 0)] == 0 and twin._active_N == 0.0
+            assert twin.object_value(p.MODES_DISPLAY) == 0 and twin.applied_force_N == 0.0

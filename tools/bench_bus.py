@@ -27,8 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import can  # noqa: E402
 import canopen  # noqa: E402
 
-from drivers.cia402.frame import Frame  # noqa: E402
-from drivers.cia402.profile import twin_eds_path  # noqa: E402
+from drivers.transport import Frame  # noqa: E402
+from drivers.protocol.eds import twin_eds_path  # noqa: E402
 from motor_twin.config import load_session  # noqa: E402
 from motor_twin.runtime.hil import run_over_bus  # noqa: E402
 from motor_twin.runtime.session import run_session  # noqa: E402

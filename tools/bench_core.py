@@ -25,6 +25,7 @@ from scipy.integrate import solve_ivp
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from motor_twin.config import load_session  # noqa: E402
+from drivers.direct import DirectDrive  # noqa: E402
 from motor_twin.plant.motor import LinearMotor  # noqa: E402
 from motor_twin.runtime.session import run_session  # noqa: E402
 
@@ -70,8 +71,9 @@ def main() -> int:
     short = load_session(None, [f"duration_s={args.baseline_seconds}"])
     ours = run_session(short, "diarc")
     plant = SolveIvpMotor(short.motor, short.encoder, short.period_s, short.seed)
+    drive = DirectDrive(plant, short.period_s)
     t0 = time.perf_counter()
-    base = run_session(short, "diarc", plant=plant)
+    base = run_session(short, "diarc", drive=drive, probe=drive)
     base_rate = base.report["duration_s"] / (time.perf_counter() - t0)
     ours_rate = sim_rate(ours)
     gap = float(np.max(np.abs(ours.recorder.view("position_m") - base.recorder.view("position_m"))))

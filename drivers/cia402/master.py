@@ -6,16 +6,22 @@ limits 0x607D, following-error window 0x6065, PDO mapping 0x1400/0x1600/0x1800/0
 the EDS defaults describe them), and a check of the drive's rated force 0x6076 against
 the config (wrong scaling is a safety problem, so it stops here).
 enable(): NMT start, then the 402 state walk by SDO to operation enabled.
-read(t) / write(force): SYNC, TPDO in, RPDO out, every cycle; hand-encoded with
+read(t) / write(force): SYNC, TPDOs in, RPDO out, every cycle; hand-encoded with
 precompiled ``struct`` formats (canopen's PDO classes cost far more per frame than a
 2 kHz cycle has, see ``tools/bench_bus.py``). disable(): RPDO "shutdown" with zero force,
 a last SYNC so it takes effect, NMT pre-operational -- whatever happened before.
 
-canopen serves the acyclic part (EDS parsing, SdoClient over RemoteNode, NMT). With an
-in-process ``peer`` (the twin node in lockstep), every frame the master sends is followed
-by ``peer.poll()`` and a drain of the master's own queue: no thread, no waiting, the
-same frames in the same order on every run. Without a peer, a canopen notifier thread
-serves the SDO phase and the cyclic phase waits on the bus with a deadline.
+canopen serves the acyclic part (EDS parsing, SdoClient over RemoteNode, NMT) with its
+notifier thread; the cyclic phase reads the bus itself. The master only sends and
+receives frames: it runs the same code on the in-process bus, on vcan0 or on a real can0.
+What differs is the ``clock``:
+
+- ``lockstep``: after each SYNC the master waits for all the drive's TPDOs before it
+  computes (up to ``response_timeout_s``, then one line naming the node). Virtual time:
+  SYNC k is stamped t0 + k Ts, with t0 the first whole period after the configuration
+  frames (on the in-process bus, the wire time of those frames).
+- ``realtime``: it waits for the TPDOs until 90 % of the period has passed; a cycle
+  without them is counted, and ``drive.watchdog_cycles`` such cycles in a row fault.
 """
 
 from __future__ import annotations
@@ -29,9 +35,10 @@ import canopen
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
 from drivers.base import Drive, DriveFault
-from drivers.cia402 import profile as p
-from drivers.cia402.frame import Frame, nonblocking_recv
-from drivers.cia402.pdo import COB_DISABLED, default_maps, picker
+from drivers.protocol import profile as p
+from drivers.protocol.eds import import_eds, twin_eds_path
+from drivers.protocol.pdo import COB_DISABLED, default_maps, picker
+from drivers.transport import Frame
 
 # canopen logs an SDO timeout (as an error) before raising it; the master turns the
 # exception into one line of its own, so the library's copy would only be noise.
@@ -43,36 +50,51 @@ _RPDO_SLOTS = {p.CONTROLWORD: 0, p.TARGET_TORQUE: 1, p.TARGET_POSITION: 2, p.TOR
 _K_SW, _K_POS, _K_TQ = (p.STATUSWORD, 0), (p.POSITION_ACTUAL, 0), (p.TORQUE_ACTUAL, 0)
 
 
-class _PumpedNetwork(canopen.Network):
-    """canopen Network for an in-process peer: each send is answered before it returns.
+class _LatestTimestamp(can.Listener):
+    """The time of the latest frame the master received (the bus's time line)."""
 
-    Frames get virtual timestamps (``now_s`` advances by each frame's bus time), so the
-    configuration phase sits on the same time line as the cyclic one that follows it.
-    """
+    def __init__(self):
+        self.latest_s = 0.0
 
-    def __init__(self, bus, pump, frame_time_s):
+    def on_message_received(self, msg) -> None:
+        if msg.timestamp > self.latest_s:
+            self.latest_s = msg.timestamp
+
+
+class _Network(canopen.Network):
+    """canopen's Network that, after each send, hands its listeners the frames that have
+    already arrived. Where the answer comes before ``send`` returns (the in-process bus)
+    an SDO exchange needs no hop through the notifier thread (tens of ms per session on
+    this machine); on any other bus the notifier thread takes the answer when it comes."""
+
+    def __init__(self, bus, listeners):
         super().__init__(bus)
-        self._pump = pump
-        self._frame_time_s = frame_time_s
-        self.now_s = 0.0
+        self.listeners = listeners
 
     def send_message(self, can_id, data, remote=False):
-        data = bytes(data)
-        self.now_s += self._frame_time_s(len(data))
-        msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False, timestamp=self.now_s)
-        with self.send_lock:
-            self.bus.send(msg)
-        self._pump()
+        super().send_message(can_id, data, remote)
+        recv, listeners = self.bus.recv, self.listeners
+        msg = recv(0)
+        while msg is not None:
+            for listener in listeners:
+                listener.on_message_received(msg)
+            msg = recv(0)
+
+
+CLOCKS = ("lockstep", "realtime")
 
 
 class Cia402Drive(Drive):
     name = "cia402"
 
-    def __init__(self, bus, session, timing, *, peer=None, eds_path: str | None = None,
+    def __init__(self, bus, session, timing, *, clock: str | None = None, eds_path: str | None = None,
                  state_timeout_s: float = 1.0):
         d = session.drive
+        clock = clock or session.clock
+        if clock not in CLOCKS:
+            raise ValueError(f"clock: {clock!r}; choose from {', '.join(CLOCKS)}")
         self.bus = bus
-        self._recv0 = nonblocking_recv(bus)
+        self.clock = clock
         self.node_id = d.node_id
         self.period_s = session.period_s
         self.resolution_m = session.encoder.resolution
@@ -81,24 +103,24 @@ class Cia402Drive(Drive):
         self.position_limits_m = d.position_limits
         self.following_error_m = d.following_error_limit
         self.watchdog_cycles = d.watchdog_cycles
+        self.response_timeout_s = d.response_timeout_s
         self.timing = timing
-        self.peer = peer
-        self.eds_path = eds_path or d.eds or p.twin_eds_path()
+        self.eds_path = eds_path or d.eds or twin_eds_path()
         self.state_timeout_s = state_timeout_s
         self.where = f"{session.bus.interface}:{session.bus.channel}"
         self._network = None
+        self._heard = _LatestTimestamp()
         self._cyclic = False
         self._fault: str | None = None
         self.skipped_objects: list[str] = []
         self.emcy_log: list[tuple[float, int, int]] = []
-        self.counts = {"tpdo": 0, "rpdo": 0, "emcy": 0, "heartbeat": 0, "unknown": 0,
+        self.counts = {"sync": 0, "tpdo": 0, "rpdo": 0, "emcy": 0, "heartbeat": 0, "unknown": 0,
                        "late_tpdo": 0, "tpdo_missing": 0, "malformed": 0}
         self._bits = 0
-        self._cycles = 0
         self._arrival_s = 0.0
         self._missing = 0              # consecutive cycles without all TPDOs
-        self._last_sync_s = 0.0
-        self.t0_s = 0.0                # virtual time of cycle 0 (after the configuration frames)
+        self._last_t_s = 0.0           # the cycle time of the last SYNC
+        self.t0_s = 0.0                # time of cycle 0 on the bus's time line
         self.origin_inc = 0            # drive position at enable = controller's zero
         self._recorder = None          # the session's recorder, for loop-health channels/events
         self._load_buf = None          # per-cycle bus load, % (recorder channel)
@@ -116,21 +138,13 @@ class Cia402Drive(Drive):
 
     # ------------------------------------------------------------------ acyclic: SDO / NMT
 
-    def _pump(self) -> None:
-        self.peer.poll()
-        net = self._network
-        recv, notify = self.bus.recv, net.notify
-        msg = recv(0)
-        while msg is not None:
-            net.now_s = max(net.now_s, msg.timestamp)
-            notify(msg.arbitration_id, msg.data, msg.timestamp)
-            msg = recv(0)
-
     def _sdo_var(self, index, sub):
         obj = self._node.sdo[index]          # (no hasattr(obj, "raw"): reading .raw is an upload)
         return obj if isinstance(obj, canopen.sdo.base.SdoVariable) else obj[sub]
 
-    def _sdo_write(self, index, sub, value, optional=False):
+    def sdo_write(self, index: int, sub: int, value: int, optional: bool = False) -> None:
+        """Write one object of the drive by SDO (``optional``: an object the drive does not
+        have is noted and skipped); a refusal or silence is a DriveFault naming it."""
         try:
             self._sdo_var(index, sub).raw = value
         except SdoAbortedError as exc:
@@ -141,7 +155,8 @@ class Cia402Drive(Drive):
         except SdoCommunicationError as exc:
             raise self._no_answer(index, exc) from None
 
-    def _sdo_read(self, index, sub=0):
+    def sdo_read(self, index: int, sub: int = 0) -> int:
+        """Read one object of the drive by SDO; a refusal or silence is a DriveFault naming it."""
         try:
             return self._sdo_var(index, sub).raw
         except SdoAbortedError as exc:
@@ -153,53 +168,53 @@ class Cia402Drive(Drive):
         return DriveFault(f"node {self.node_id} does not answer SDO 0x{index:04X} on {self.where} ({exc}); "
                           f"check that the drive is powered and that drive.node_id and bus.bitrate match it")
 
-    def _nmt(self, command: int) -> None:
+    def nmt(self, command: int) -> None:
+        """Send an NMT command (CiA 301: 0x01 start, 0x02 stop, 0x80 pre-operational, ...) to the drive."""
         self._network.send_message(p.NMT_COB, bytes([command, self.node_id]))
 
     def configure(self) -> None:
-        od = p.import_eds(self.eds_path, self.node_id)
+        od = import_eds(self.eds_path, self.node_id)
         self._rpdos = [m for m in default_maps(od, "RPDO")]
         self._tpdos = [m for m in default_maps(od, "TPDO")]
-        if self.peer is not None:
-            self._network = _PumpedNetwork(self.bus, self._pump, self.timing.frame_time_s)
-        else:
-            self._network = canopen.Network(self.bus)
-            self._network.notifier = can.Notifier(self.bus, self._network.listeners, 0.05)
+        self._network = _Network(self.bus, [])
+        self._network.listeners += [canopen.network.MessageListener(self._network), self._heard]
+        # a short read timeout: stopping the notifier at enable() waits for its current read
+        self._network.notifier = can.Notifier(self.bus, self._network.listeners, 0.002)
         self._node = canopen.RemoteNode(self.node_id, od)
         self._network.add_node(self._node)
-        self._nmt(p.NMT_PREOP)
+        self.nmt(p.NMT_PREOP)
         res = self.resolution_m
-        self._sdo_write(p.MODES_OF_OPERATION, 0, p.MODE_CST)
+        self.sdo_write(p.MODES_OF_OPERATION, 0, p.MODE_CST)
         period_us = round(self.period_s * 1e6)
-        self._sdo_write(p.CYCLE_PERIOD, 0, period_us, optional=True)
+        self.sdo_write(p.CYCLE_PERIOD, 0, period_us, optional=True)
         value, exponent = _interpolation_period(period_us)
-        self._sdo_write(p.INTERPOLATION_PERIOD, 1, value, optional=True)
-        self._sdo_write(p.INTERPOLATION_PERIOD, 2, exponent, optional=True)
-        rated_mN = self._sdo_read(p.RATED_TORQUE)
+        self.sdo_write(p.INTERPOLATION_PERIOD, 1, value, optional=True)
+        self.sdo_write(p.INTERPOLATION_PERIOD, 2, exponent, optional=True)
+        rated_mN = self.sdo_read(p.RATED_TORQUE)
         if abs(rated_mN * 1e-3 - self.rated_force_N) > 1e-3 * self.rated_force_N:
             raise DriveFault(f"node {self.node_id} reports rated force 0x6076 = {rated_mN * 1e-3:g} N but "
                              f"drive.rated_force is {self.rated_force_N:g} N: fix the config (force scaling)")
         self._max_permille = min(32767, round(self.max_force_N / self.rated_force_N * 1000.0))
-        self._sdo_write(p.MAX_TORQUE, 0, min(65535, self._max_permille), optional=True)
+        self.sdo_write(p.MAX_TORQUE, 0, min(65535, self._max_permille), optional=True)
         lo, hi = self.position_limits_m
-        self._sdo_write(p.SOFTWARE_POSITION_LIMIT, 1, round(lo / res), optional=True)
-        self._sdo_write(p.SOFTWARE_POSITION_LIMIT, 2, round(hi / res), optional=True)
-        self._sdo_write(p.FOLLOWING_ERROR_WINDOW, 0, round(self.following_error_m / res), optional=True)
+        self.sdo_write(p.SOFTWARE_POSITION_LIMIT, 1, round(lo / res), optional=True)
+        self.sdo_write(p.SOFTWARE_POSITION_LIMIT, 2, round(hi / res), optional=True)
+        self.sdo_write(p.FOLLOWING_ERROR_WINDOW, 0, round(self.following_error_m / res), optional=True)
         for m in self._rpdos + self._tpdos:
             self._write_mapping(m)
         self._compile()
 
     def _write_mapping(self, m) -> None:
         """CiA 301 mapping procedure: disable, clear, fill, set count, set type, enable."""
-        self._sdo_write(m.comm_index, 1, m.cob_id | COB_DISABLED)
+        self.sdo_write(m.comm_index, 1, m.cob_id | COB_DISABLED)
         if not m.enabled:
             return
-        self._sdo_write(m.map_index, 0, 0)
+        self.sdo_write(m.map_index, 0, 0)
         for i, e in enumerate(m.entries, 1):
-            self._sdo_write(m.map_index, i, e.word)
-        self._sdo_write(m.map_index, 0, len(m.entries))
-        self._sdo_write(m.comm_index, 2, m.transmission)
-        self._sdo_write(m.comm_index, 1, m.cob_id)
+            self.sdo_write(m.map_index, i, e.word)
+        self.sdo_write(m.map_index, 0, len(m.entries))
+        self.sdo_write(m.comm_index, 2, m.transmission)
+        self.sdo_write(m.comm_index, 1, m.cob_id)
 
     def _compile(self) -> None:
         rpdo = next((m for m in self._rpdos if m.enabled), None)
@@ -221,11 +236,9 @@ class Cia402Drive(Drive):
         self._values = {k: 0 for m in tpdos for k in m.keys}
         self._values.setdefault(_K_TQ, 0)
         t = self.timing
-        self._d_sync = t.frame_time_s(0)
-        self._d_rpdo = t.frame_time_s(rpdo.dlc)
         self._bits_sync = t.frame_bits(0)
         self._bits_rpdo = t.frame_bits(rpdo.dlc)
-        self.cycle_bus_time_s = self._d_sync + self._d_rpdo + sum(t.frame_time_s(m.dlc) for m in tpdos)
+        self.cycle_bus_time_s = t.frame_time_s(0) + t.frame_time_s(rpdo.dlc) + sum(t.frame_time_s(m.dlc) for m in tpdos)
         self._permille_per_N = 1000.0 / self.rated_force_N
         self._N_per_permille = self.rated_force_N * 1e-3
         self._cob_emcy = p.EMCY_BASE + self.node_id
@@ -233,31 +246,28 @@ class Cia402Drive(Drive):
         self._load_per_bit = 100.0 / (self.timing.bitrate * self.period_s)
 
     def enable(self) -> None:
-        self._nmt(p.NMT_START)
-        self._sdo_write(p.TARGET_TORQUE, 0, 0)
-        state = p.state_of(self._sdo_read(p.STATUSWORD))
+        self.nmt(p.NMT_START)
+        self.sdo_write(p.TARGET_TORQUE, 0, 0)
+        state = p.state_of(self.sdo_read(p.STATUSWORD))
         if state in (p.FAULT, p.FAULT_REACTION_ACTIVE):
-            self._sdo_write(p.CONTROLWORD, 0, 0)
-            self._sdo_write(p.CONTROLWORD, 0, p.CW_FAULT_RESET)      # rising edge of bit 7
+            self.sdo_write(p.CONTROLWORD, 0, 0)
+            self.sdo_write(p.CONTROLWORD, 0, p.CW_FAULT_RESET)      # rising edge of bit 7
             self._wait_state(p.SWITCH_ON_DISABLED)
         elif state not in (p.SWITCH_ON_DISABLED, p.READY_TO_SWITCH_ON):
-            self._sdo_write(p.CONTROLWORD, 0, p.CW_DISABLE_VOLTAGE)
+            self.sdo_write(p.CONTROLWORD, 0, p.CW_DISABLE_VOLTAGE)
             self._wait_state(p.SWITCH_ON_DISABLED)
         for cw, want in ((p.CW_SHUTDOWN, p.READY_TO_SWITCH_ON), (p.CW_SWITCH_ON, p.SWITCHED_ON),
                          (p.CW_ENABLE_OPERATION, p.OPERATION_ENABLED)):
-            self._sdo_write(p.CONTROLWORD, 0, cw)
+            self.sdo_write(p.CONTROLWORD, 0, cw)
             self._wait_state(want)
         # The position at enable is the origin of the controller's coordinates (the trajectory
         # starts there); the drive's own limits stay absolute.
-        self.origin_inc = self._position_inc = self._sdo_read(p.POSITION_ACTUAL)
-        if self._network.notifier is not None:                # the cyclic phase reads the bus itself
-            self._network.notifier.stop(1.0)
-            self._network.notifier = None
-        self._drain()
-        self._bits = 0                  # bus load counts the cyclic phase only
-        # cycle 0 starts at the first whole period after the configuration frames (virtual time)
-        busy_s = getattr(self._network, "now_s", 0.0)
-        self.t0_s = math.ceil(busy_s / self.period_s + 1e-9) * self.period_s
+        self.origin_inc = self._position_inc = self.sdo_read(p.POSITION_ACTUAL)
+        self._stop_notifier()                   # the cyclic phase reads the bus itself
+        self._drain(0.0)
+        self._bits = 0                          # bus load counts the cyclic phase only
+        # cycle 0 starts at the first whole period after the configuration frames
+        self.t0_s = math.ceil(self._heard.latest_s / self.period_s + 1e-9) * self.period_s
         self._cyclic = True
         self._bits_at_sync = 0
         self._event("INFO", f"node {self.node_id} on {self.where}: operation enabled, "
@@ -266,7 +276,7 @@ class Cia402Drive(Drive):
     def _wait_state(self, want: str) -> None:
         deadline = time.monotonic() + self.state_timeout_s
         while True:
-            sw = self._sdo_read(p.STATUSWORD)
+            sw = self.sdo_read(p.STATUSWORD)
             if p.state_of(sw) == want:
                 return
             if time.monotonic() > deadline:
@@ -274,23 +284,28 @@ class Cia402Drive(Drive):
                                  f"(statusword 0x{sw:04X}: {p.state_of(sw)})")
             time.sleep(0.002)
 
-    def _drain(self) -> None:
+    def _stop_notifier(self) -> None:
+        if self._network is not None and self._network.notifier is not None:
+            self._network.notifier.stop(1.0)
+            self._network.notifier = None
+
+    def _drain(self, t_s: float) -> None:
+        """Whatever waits on the bus (EMCY, heartbeat, a late TPDO), taken before the SYNC."""
         recv = self.bus.recv
         msg = recv(0)
         while msg is not None:
-            self._other(msg, 0.0)
+            self._other(msg, t_s)
             msg = recv(0)
 
     # ------------------------------------------------------------------ cyclic
-
-    def _count_bits(self, dlc: int) -> None:
-        self._bits += self.timing.frame_bits(dlc)
 
     def _other(self, msg, t_s: float) -> None:
         """A frame that is not an expected TPDO: EMCY, heartbeat, a late TPDO, or unknown."""
         cid = msg.arbitration_id
         self._bits += self.timing.frame_bits(msg.dlc)
-        if cid == self._cob_emcy:
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            self.counts["unknown"] += 1
+        elif cid == self._cob_emcy:
             self.counts["emcy"] += 1
             data = bytes(msg.data) + bytes(8)
             code, register = data[0] | data[1] << 8, data[2]
@@ -305,23 +320,25 @@ class Cia402Drive(Drive):
             self.counts["unknown"] += 1
 
     def read(self, t_s: float) -> tuple[float, float]:
-        peer = self.peer
-        if peer is None:
-            self._drain_stale(t_s)
+        if self.clock == "realtime":
+            self._drain(t_s)              # a TPDO that came too late for its cycle is not this one's
         if self._load_buf is not None:    # row k shows the bus time of cycle k-1's frames
             self._load_buf[self._recorder.count] = (self._bits - self._bits_at_sync) * self._load_per_bit
             self._bits_at_sync = self._bits
-        sync_s = self.t0_s + t_s + self._d_sync
-        self.send_sync(sync_s)
+        self.send_sync(self.t0_s + t_s)
+        self._last_t_s = t_s
         self._bits += self._bits_sync
-        self._cycles += 1
-        if peer is not None:
-            peer.poll(sync_s)                  # the scheduled time, also in realtime
-            missing = self._take_tpdos(self._recv0, t_s)
-        else:
-            missing = self._wait_tpdos(t_s)
+        if self.clock == "lockstep":           # the drive's time stands still until it answers
+            missing = self._take_tpdos(t_s, self.response_timeout_s, time.monotonic)
+        else:                                  # a drive on a real clock: until 90 % of the period
+            missing = self._take_tpdos(t_s, 0.9 * self.period_s, None)
         values = self._values
         if missing:
+            if self.clock == "lockstep":
+                raise self._set_fault(f"node {self.node_id} sent {self._n_tpdo - missing} of its {self._n_tpdo} "
+                                      f"TPDOs within {self.response_timeout_s:g} s of the SYNC at t = {t_s:.4f} s "
+                                      f"on {self.where}: is the drive still running, and in lockstep too "
+                                      f"(motor-twin drive --clock lockstep)?")
             self.counts["tpdo_missing"] += 1
             self._missing += 1
             if self._missing >= self.watchdog_cycles:
@@ -336,18 +353,29 @@ class Cia402Drive(Drive):
         return ((self._position_inc - self.origin_inc) * self.resolution_m,
                 values[_K_TQ] * self._N_per_permille)
 
-    def _take_tpdos(self, recv, t_s: float) -> int:
-        """Unpack this cycle's TPDOs as ``recv()`` returns them, until all have come or it
-        returns None; how many are missing. Any other frame goes to ``_other``."""
+    def _take_tpdos(self, t_s: float, wait_s: float, lazy) -> int:
+        """Unpack this cycle's TPDOs as they arrive, waiting at most ``wait_s`` in all;
+        how many are missing. Any other frame goes to ``_other``. With ``lazy`` (the clock
+        to read) the wait starts only when the bus is first found empty -- on the
+        in-process bus the TPDOs are already there and no clock is read at all."""
         need = self._n_tpdo
-        slots, values = self._tpdo_slots, self._values
+        slots, values, recv = self._tpdo_slots, self._values, self.bus.recv
+        deadline = None if lazy else time.monotonic() + wait_s
         while need:
-            msg = recv()
+            msg = recv(0)
             if msg is None:
-                break
+                if deadline is None:
+                    deadline = lazy() + wait_s
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                msg = recv(remaining)
+                if msg is None:
+                    continue
             slot = slots.get(msg.arbitration_id)
-            if slot is None or msg.dlc != slot[3]:
-                if slot is not None:
+            if slot is None or msg.dlc != slot[3] or msg.is_remote_frame or msg.is_extended_id or \
+                    msg.is_error_frame:
+                if slot is not None and msg.dlc != slot[3]:
                     self.counts["malformed"] += 1
                 self._other(msg, t_s)
                 continue
@@ -359,51 +387,29 @@ class Cia402Drive(Drive):
             need -= 1
         return need
 
-    def _wait_tpdos(self, t_s: float) -> int:
-        """A drive on a real bus: wait for the TPDOs until 90 % of the period has passed."""
-        deadline = time.monotonic() + 0.9 * self.period_s
-        recv = self.bus.recv
-
-        def recv_until_deadline():
-            while True:
-                timeout = deadline - time.monotonic()
-                if timeout <= 0:
-                    return None
-                msg = recv(timeout)
-                if msg is not None:
-                    return msg
-
-        return self._take_tpdos(recv_until_deadline, t_s)
-
-    def _drain_stale(self, t_s: float) -> None:
-        recv = self.bus.recv
-        msg = recv(0)
-        while msg is not None:
-            self._other(msg, t_s)
-            msg = recv(0)
-
-    def write(self, force_N: float, demand_m: float | None = None) -> None:
-        q = round(force_N * self._permille_per_N)
+    def write(self, command: float, demand_m: float | None = None) -> None:
+        q = round(command * self._permille_per_N)
         m = self._max_permille
         q = m if q > m else -m if q < -m else q
         pos = self._position_inc if demand_m is None else round(demand_m / self.resolution_m) + self.origin_inc
-        self._send_rpdo(p.CW_ENABLE_OPERATION, q, pos)
+        self.send_rpdo(p.CW_ENABLE_OPERATION, q, pos)
 
-    def _send_rpdo(self, cw: int, q: int, pos: int) -> None:
-        data = self._rpdo_struct.pack(*self._rpdo_pick((cw, q, pos, 0)))
-        self.bus.send(Frame(self._rpdo_cob, data, self._arrival_s + self._d_rpdo))
+    def send_rpdo(self, controlword: int, target_permille: int, demand_inc: int) -> None:
+        """The command RPDO as mapped, stamped right after the last TPDO."""
+        data = self._rpdo_struct.pack(*self._rpdo_pick((controlword, target_permille, demand_inc, 0)))
+        self.bus.send(Frame(self._rpdo_cob, data, self._arrival_s))
         self._bits += self._bits_rpdo
         self.counts["rpdo"] += 1
 
     def send_sync(self, timestamp_s: float) -> None:
-        """A SYNC frame, stamped with the end of its transmission (virtual time in lockstep)."""
+        """A SYNC frame, stamped with the time it is due (the bus's time line in lockstep)."""
         self.bus.send(Frame(p.SYNC_COB, b"", timestamp_s))
-        self._last_sync_s = timestamp_s
+        self.counts["sync"] += 1
 
     def _state_text(self, sw: int, t_s: float) -> str:
         state = p.state_of(sw)
         text = f"node {self.node_id} left operation enabled at t = {t_s:.4f} s: {state} (statusword 0x{sw:04X})"
-        self._drain_stale(t_s)
+        self._drain(t_s)
         if self.emcy_log:
             _, code, _ = self.emcy_log[-1]
             text += f", EMCY 0x{code:04X} {p.emcy_text(code)}"
@@ -419,25 +425,21 @@ class Cia402Drive(Drive):
         try:
             if self._cyclic:
                 self._event("INFO", f"node {self.node_id}: shutdown, zero force, NMT pre-operational")
-                self._send_rpdo(p.CW_SHUTDOWN, 0, getattr(self, "_position_inc", 0))
-                self.send_sync(self._arrival_s + self._d_rpdo + self._d_sync)
-                if self.peer is not None:
-                    self.peer.poll()
+                self.send_rpdo(p.CW_SHUTDOWN, 0, getattr(self, "_position_inc", 0))
+                t_s = self._last_t_s + self.period_s          # the next cycle's SYNC carries it out
+                self.send_sync(self.t0_s + t_s)
+                if self.clock == "lockstep":              # its answer, so it is on the log too
+                    self._take_tpdos(t_s, min(self.response_timeout_s, 1.0), time.monotonic)
             if self._network is not None:
-                if hasattr(self._network, "now_s"):
-                    if self._cyclic:         # after the last SYNC and its TPDO
-                        self._network.now_s = self._last_sync_s + self.timing.frame_time_s(8)
-                self._nmt(p.NMT_PREOP)
+                self.nmt(p.NMT_PREOP)
         except Exception:       # noqa: BLE001 - leaving the drive safe must not mask the first error
             pass
         finally:
             self._cyclic = False
-            if self._network is not None and self._network.notifier is not None:
-                self._network.notifier.stop(1.0)
-                self._network.notifier = None
-            if self.peer is not None or self._network is not None:
+            self._stop_notifier()
+            if self._network is not None:
                 try:
-                    self._drain()
+                    self._drain(self._last_t_s)
                 except Exception:   # noqa: BLE001
                     pass
 
@@ -446,17 +448,15 @@ class Cia402Drive(Drive):
         return self._fault
 
     def stats(self) -> dict:
-        elapsed_s = self._cycles * self.period_s
+        elapsed_s = self.counts["sync"] * self.period_s          # the shutdown cycle included
         load = 100.0 * self._bits / (self.timing.bitrate * elapsed_s) if elapsed_s else 0.0
-        out = {"kind": "cia402", "bus": self.where, "bitrate": self.timing.bitrate,
+        out = {"kind": "cia402", "clock": self.clock, "bus": self.where, "bitrate": self.timing.bitrate,
                "worst_case_stuffing": self.timing.worst_case, "node_id": self.node_id,
                "bus_load_pct": load, "cycle_bus_time_us": getattr(self, "cycle_bus_time_s", 0.0) * 1e6,
-               "pdo_path": "hand-encoded (struct)", "frames": {**self.counts, "sync": self._cycles},
+               "pdo_path": "hand-encoded (struct)", "frames": dict(self.counts),
                "emcy": [{"t_s": t, "code": f"0x{c:04X}", "text": p.emcy_text(c)} for t, c, _ in self.emcy_log]}
         if self.skipped_objects:
             out["objects_not_on_drive"] = self.skipped_objects
-        if self.peer is not None and hasattr(self.peer, "stats"):
-            out["twin"] = self.peer.stats()
         return out
 
 

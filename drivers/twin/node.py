@@ -1,4 +1,4 @@
-"""The twin drive node: CiA 402 slave firmware wrapped around the linear-motor plant.
+"""The twin drive node on a CAN bus: the communication shell around the drive logic.
 
 What a master sees on the bus (node id N, CiA 301 predefined connection set):
 
@@ -6,24 +6,29 @@ What a master sees on the bus (node id N, CiA 301 predefined connection set):
   stopped, reset node / communication; heartbeat 0x700+N every 0x1017 ms.
 - SDO server (0x600+N -> 0x580+N) over the object dictionary of ``motor_twin.eds``
   (canopen's LocalNode/SdoServer does the protocol; live objects are served from here).
-- CiA 402 state machine (0x6040 / 0x6041), cyclic synchronous torque mode (10).
-- On SYNC (0x080), in NMT operational: advance the plant by one cycle period (0x1006) with
-  the force that became active at the previous SYNC (the drive's cycle is SYNC-driven, so
-  plant time does not depend on frame jitter; a SYNC the master skipped is time the plant
-  does not see), sample the encoder, run the protections,
-  apply the RPDO received since the previous SYNC (synchronous RPDO: it takes effect at
-  this SYNC, so a command written after SYNC k-1 drives the plant from SYNC k on -- the
-  timing of ``drivers.direct.DirectDrive``), then send the TPDOs.
-- Protections (fault reaction: force to zero at once, EMCY 0x80+N, statusword fault):
-  RPDO missing for 0x2000 SYNC cycles, SYNC missing for as long (checked by ``tick``),
-  following error (0x6065, against 0x607A when it is mapped), position limits (0x607D),
-  target force above 0x6072. Fault reset: rising edge of controlword bit 7.
-- Bad frames never raise: unknown COB-IDs are counted; an RPDO of the wrong length gets
-  EMCY 0x8210, an SDO request that is not 8 bytes gets an SDO abort; all counted.
+- On SYNC (0x080), in NMT operational: advance the plant with the force that became
+  active at the previous SYNC, sample the encoder, apply the RPDO received since the
+  previous SYNC (synchronous RPDO: a command written after SYNC k-1 drives the plant
+  from SYNC k on -- the timing of ``drivers.direct.DirectDrive``), run the protections
+  (``drivers.twin.logic``), then send the TPDOs (``drivers.twin.pdo_engine``).
+- Bad frames never raise: unknown COB-IDs, error, remote and 29-bit frames are counted;
+  an RPDO of the wrong length gets EMCY 0x8210, an SDO request that is not 8 bytes an
+  SDO abort; all counted.
 
-Time: the node's "now" is given with each frame (``handle(msg, now_s)``): in lockstep the
-frame's virtual timestamp, when serving a real bus the local monotonic clock. Outgoing
-frames are stamped with the end of their transmission (``frame_time_s``).
+How far one SYNC moves the motor is the node's ``clock``:
+
+- ``lockstep``: exactly one cycle period (0x1006) per SYNC. Wall time never moves the
+  motor, so a master in another process, or slowed by a loaded machine, gets the same
+  motion as one in this process -- frame for frame.
+- ``realtime``: the whole periods that passed since the first SYNC, by the node's
+  ``now``: a SYNC the master skipped is time the motor still lives through, and a SYNC
+  that stays away longer than 0x2000 cycles faults the drive (EMCY 0x8100), at the next
+  SYNC or at ``tick``.
+
+``handle(msg, now_s)`` takes each frame with the node's time: whoever attaches the node
+chooses it (the frame's own timestamp on the in-process bus in virtual time, the local
+monotonic clock when serving a real bus). Outgoing frames carry that time; the in-process
+bus turns it into the frame's end on the wire.
 """
 
 from __future__ import annotations
@@ -33,14 +38,16 @@ import struct
 import threading
 import time
 
-import canopen
 import can
+import canopen
 from canopen.sdo import SdoAbortedError
 
-from drivers.cia402 import profile as p
-from drivers.cia402.frame import Frame, nonblocking_recv
-from drivers.cia402.pdo import MappingError, entry_from_word, picker, read_map
-from drivers.twin.state_machine import next_state
+from drivers.protocol import profile as p
+from drivers.protocol.eds import import_eds
+from drivers.protocol.pdo import MappingError, entry_from_word
+from drivers.transport import Frame
+from drivers.twin.logic import DriveLogic, Settings
+from drivers.twin.pdo_engine import PdoEngine
 from motor_twin.plant.motor import LinearMotor
 
 # object-dictionary keys (index, subindex) of the live objects
@@ -64,16 +71,10 @@ K_ERRREG = (p.ERROR_REGISTER, 0)
 K_MODED = (p.MODES_DISPLAY, 0)
 K_PMIN, K_PMAX = (p.SOFTWARE_POSITION_LIMIT, 1), (p.SOFTWARE_POSITION_LIMIT, 2)
 
-# what an RPDO carries each cycle; anything else it maps is a setting (see _compile_pdos)
-_RPDO_COMMANDS = (K_CW, K_TARGET, K_OFFSET, K_TPOS)
 _ABORT_GENERAL = 0x08000000
 _ABORT_RANGE = 0x06090030
 _ABORT_TOO_LOW = 0x06090032
-_ABORT_STATE = 0x08000022        # data cannot be stored because of the present device state
-
-
-def _int_range(bits: int, signed: bool):
-    return (-(1 << bits - 1), (1 << bits - 1) - 1) if signed else (0, (1 << bits) - 1)
+CLOCKS = ("lockstep", "realtime")
 
 
 class _PeriodicStub:
@@ -103,15 +104,16 @@ class _NodeNetwork(canopen.Network):
 class TwinNode:
     """The twin as a CANopen/CiA 402 slave on ``bus``; see the module docstring."""
 
-    def __init__(self, bus, session, *, frame_time_s=None, plant: LinearMotor | None = None,
+    def __init__(self, bus, session, *, clock: str = "lockstep", plant: LinearMotor | None = None,
                  eds_path: str | None = None):
+        if clock not in CLOCKS:
+            raise ValueError(f"clock: {clock!r}; choose from {', '.join(CLOCKS)}")
         self.bus = bus
-        self._recv0 = nonblocking_recv(bus)
+        self.clock = clock
         self.node_id = session.drive.node_id
         self.plant = plant or LinearMotor(session.motor, session.encoder, session.period_s, session.seed)
         self.resolution_m = session.encoder.resolution
-        self._frame_time_s = frame_time_s or (lambda dlc: 0.0)
-        self.od = p.import_eds(eds_path, self.node_id)
+        self.od = import_eds(eds_path, self.node_id)
         self.network = _NodeNetwork(bus, self)
         self.local = canopen.LocalNode(self.node_id, self.od)
         self.network.add_node(self.local)
@@ -123,11 +125,39 @@ class TwinNode:
         self.counts = {"sync": 0, "rpdo": 0, "tpdo": 0, "sdo": 0, "nmt": 0, "emcy": 0,
                        "heartbeat": 0, "ignored": 0, "malformed": 0, "sent": 0,
                        "tx_errors": 0}
-        self.faults: list[tuple[float, int, str]] = []     # (time, EMCY code, text)
-        self._tx_free_s = 0.0
+        self.logic = DriveLogic(self._emcy)
+        self.pdo = PdoEngine()
         self._now = 0.0
         self._reset_application()
         self._boot()
+
+    # ------------------------------------------------------------------ what others may read
+
+    @property
+    def state(self) -> str:
+        """The CiA 402 state."""
+        return self.logic.state
+
+    @property
+    def faults(self) -> list[tuple[float, int, str]]:
+        return self.logic.faults
+
+    @property
+    def applied_force_N(self) -> float:
+        """The force the drive holds now (zero whenever it is not enabled)."""
+        return self.logic.applied_N
+
+    @property
+    def period_s(self) -> float:
+        return self._period_s
+
+    def true_parameters(self) -> tuple[float, ...]:
+        """The plant's true parameters now: the twin's probe for a report (a real drive has none)."""
+        return self.plant.true_parameters
+
+    def object_value(self, index: int, subindex: int = 0) -> int:
+        """A live object as an SDO upload would read it now."""
+        return self._sdo_read(index, subindex, None)
 
     # ------------------------------------------------------------------ set-up and NMT
 
@@ -135,17 +165,16 @@ class TwinNode:
         """Live object values (index, subindex) -> int: EDS defaults, then the session's."""
         s, res = self._session, self.resolution_m
         obj = {}
-        for index in (p.ERROR_REGISTER, p.CYCLE_PERIOD, p.HEARTBEAT_TIME, p.WATCHDOG_CYCLES, p.ERROR_CODE,
-                      p.ABORT_CONNECTION, p.CONTROLWORD, p.STATUSWORD, p.MODES_OF_OPERATION, p.MODES_DISPLAY,
-                      p.POSITION_ACTUAL, p.FOLLOWING_ERROR_WINDOW, p.VELOCITY_ACTUAL, p.TARGET_TORQUE,
-                      p.MAX_TORQUE, p.RATED_TORQUE, p.TORQUE_ACTUAL, p.TARGET_POSITION, p.TORQUE_OFFSET):
+        for index in (p.CYCLE_PERIOD, p.HEARTBEAT_TIME, p.WATCHDOG_CYCLES, p.ABORT_CONNECTION, p.CONTROLWORD,
+                      p.MODES_OF_OPERATION, p.MODES_DISPLAY, p.POSITION_ACTUAL, p.FOLLOWING_ERROR_WINDOW,
+                      p.VELOCITY_ACTUAL, p.TARGET_TORQUE, p.MAX_TORQUE, p.RATED_TORQUE, p.TORQUE_ACTUAL,
+                      p.TARGET_POSITION, p.TORQUE_OFFSET):
             obj[(index, 0)] = self.od[index].default
         for index in (p.SOFTWARE_POSITION_LIMIT, p.ENCODER_RESOLUTION, p.INTERPOLATION_PERIOD):
             for sub in (1, 2):
                 obj[(index, sub)] = self.od[index][sub].default
         rated_N = s.drive.rated_force
-        period_us = round(s.period_s * 1e6)
-        obj[K_PERIOD] = period_us
+        obj[K_PERIOD] = round(s.period_s * 1e6)
         obj[K_WD] = s.drive.watchdog_cycles
         obj[K_RATED] = round(rated_N * 1000.0)                     # mN
         obj[K_MAX] = min(65535, round(s.motor.force_limit / rated_N * 1000.0))
@@ -155,24 +184,18 @@ class TwinNode:
         obj[K_PMAX] = min(2**31 - 1, round(hi / res))
         obj[(p.ENCODER_RESOLUTION, 1)] = round(1.0 / res)                   # increments per metre
         obj[(p.ENCODER_RESOLUTION, 2)] = 1
+        obj[K_SW] = obj[K_ERR] = obj[K_ERRREG] = 0        # the logic's; filled at each SYNC
         return obj
 
     def _reset_application(self) -> None:
         self.obj = self._initial_objects()
-        self.state = p.SWITCH_ON_DISABLED          # "not ready" passes at once: self-test is instant
-        self._prev_cw = 0
-        self._active_N = 0.0
+        self.logic.reset()
         self._pending = None
-        self._armed = False
-        self._rpdo_missed = 0
         self._last_sync_s = None
         self._sync_origin_s, self._periods_run = 0.0, 0
-        self._enabled_at_sync = False
         self._next_heartbeat_s = None
         self._maps_dirty = True
-        self._rpdo_cob = -1
-        self._tpdos = []
-        self._cst = None
+        self.pdo = PdoEngine()
         self._derive()
 
     def _boot(self) -> None:
@@ -181,7 +204,7 @@ class TwinNode:
         self.send(self.cob_heartbeat, b"\x00")
         self.nmt_state = p.NMT_PRE_OPERATIONAL
 
-    def _on_nmt(self, data, now):
+    def _on_nmt(self, data):
         if len(data) != 2:
             self.counts["malformed"] += 1
             return
@@ -211,15 +234,12 @@ class TwinNode:
             self.counts["malformed"] += 1
 
     def _leave_operational(self) -> None:
-        """NMT left operational: abort connection option 0x6007 = 2, disable voltage."""
-        if self.nmt_state == p.NMT_OPERATIONAL and self.state in (p.OPERATION_ENABLED, p.QUICK_STOP_ACTIVE):
-            self.state = p.SWITCH_ON_DISABLED
-            self._update_statusword()
-        self._active_N = 0.0
+        if self.nmt_state == p.NMT_OPERATIONAL:
+            self.logic.disable_voltage()
         self._pending = None
         self._last_sync_s = None
 
-    # ------------------------------------------------------------------ PDO mapping
+    # ------------------------------------------------------------------ PDO mapping and settings
 
     def _param(self, index: int, subindex: int) -> int:
         obj = self.od[index]
@@ -228,37 +248,36 @@ class TwinNode:
 
     def _compile_pdos(self) -> None:
         """Precompile the RPDO/TPDO mappings (from the OD as configured by SDO) for the SYNC path."""
-        try:
-            rpdo = read_map(self._param, self.od, "RPDO", 1)
-        except MappingError:
-            rpdo = None
-        if rpdo is None or not rpdo.enabled:
-            self._rpdo_cob, self._rpdo_dlc, self._rpdo_keys = -1, 0, ()
-            rpdo = None
-        if rpdo is not None:
-            self._rpdo_cob = rpdo.cob_id
-            self._rpdo_dlc = rpdo.dlc
-            self._rpdo_struct = rpdo.struct()
-            self._rpdo_keys = rpdo.keys
-        # following error is checked against 0x607A only when the master sends it
-        self._follows_position = K_TPOS in self._rpdo_keys
-        # an RPDO may also map settings (0x6060 mode, 0x6072 max force): re-derive after it
-        self._rpdo_sets_config = any(k not in _RPDO_COMMANDS for k in self._rpdo_keys)
-        self._tpdos = []
-        for n in range(1, 3):
-            try:
-                m = read_map(self._param, self.od, "TPDO", n)
-            except MappingError:
-                continue
-            if m.enabled and 1 <= m.transmission <= 240:
-                ranges = tuple(_int_range(e.bits, e.signed) for e in m.entries)
-                self._tpdos.append((m.struct(), m.keys, picker(m.keys), ranges, m.cob_id, self._frame_time_s(m.dlc)))
+        self.pdo.compile(self._param, self.od)
         self._maps_dirty = False
+        self._derive()                 # the following-error check depends on the mapping
+
+    def _derive(self) -> None:
+        """Cache what the SYNC path needs from the live objects (after any write)."""
+        obj = self.obj
+        self._period_s = obj[K_PERIOD] * 1e-6
+        self._wd_cycles = obj[K_WD]
+        rated_N = obj[K_RATED] * 1e-3
+        self._permille_per_N = 1000.0 / rated_N
+        self._inc_per_m = 1.0 / self.resolution_m
+        self._hb_s = obj[K_HB] * 1e-3
+        self.logic.configure(Settings(
+            cst=obj[K_MODE] == p.MODE_CST, max_permille=obj[K_MAX], following_window_inc=obj[K_FEW],
+            position_min_inc=obj[K_PMIN], position_max_inc=obj[K_PMAX], watchdog_cycles=self._wd_cycles,
+            N_per_permille=rated_N * 1e-3, force_limit_N=self.plant.force_limit_N,
+            follows_position=self.pdo.follows_position))
 
     # ------------------------------------------------------------------ SDO callbacks
 
     def _sdo_read(self, index, subindex, od):
-        return self.obj.get((index, subindex))
+        key = (index, subindex)
+        if key == K_SW:
+            return self.logic.current_statusword()
+        if key == K_ERR:
+            return self.logic.error_code
+        if key == K_ERRREG:
+            return self.logic.error_register
+        return self.obj.get(key)
 
     def _sdo_write(self, index, subindex, od, data):
         key = (index, subindex)
@@ -277,7 +296,7 @@ class TwinNode:
             raise SdoAbortedError(_ABORT_TOO_LOW)
         self.obj[key] = value
         if index == p.CONTROLWORD:                       # acyclic controlword: acts at once
-            self._apply_controlword(value)
+            self.logic.controlword(value)
         if index == p.HEARTBEAT_TIME:
             self._next_heartbeat_s = None
         self._derive()
@@ -302,21 +321,21 @@ class TwinNode:
         """Process one received frame; never raises for bad frames (they are counted)."""
         now = msg.timestamp if now_s is None else now_s
         self._now = now
-        cid = msg.arbitration_id
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self.counts["ignored"] += 1
             return
+        cid = msg.arbitration_id
         if cid == p.SYNC_COB:
             self.counts["sync"] += 1
             if self.nmt_state == p.NMT_OPERATIONAL:
                 self._on_sync(now)
-        elif cid == self._rpdo_cob:
+        elif cid == self.pdo.rpdo_cob:
             if self.nmt_state == p.NMT_OPERATIONAL:
                 self._on_rpdo(msg.data)
             else:
                 self.counts["ignored"] += 1
         elif cid == p.NMT_COB:
-            self._on_nmt(msg.data, now)
+            self._on_nmt(msg.data)
         elif cid == self.cob_sdo_rx:
             if self.nmt_state == p.NMT_STOPPED:
                 self.counts["ignored"] += 1
@@ -339,52 +358,38 @@ class TwinNode:
         self.send(p.SDO_TX_BASE + self.node_id, struct.pack("<BHBI", 0x80, index, sub, code))
 
     def _on_rpdo(self, data) -> None:
-        if len(data) != self._rpdo_dlc:
+        values = self.pdo.unpack_rpdo(data)
+        if values is None:
             self.counts["malformed"] += 1
-            self._emcy(p.EMCY_PDO_LENGTH, p.ERR_COMMUNICATION, fault=False)
+            self._emcy(p.EMCY_PDO_LENGTH, p.ERR_COMMUNICATION)
             return
         self.counts["rpdo"] += 1
-        self._pending = self._rpdo_struct.unpack_from(data)
-
-    def poll(self, now_s: float | None = None) -> None:
-        """Handle the frames waiting on the bus, stamped with their own (virtual) time, or
-        with ``now_s``: the in-process master passes its cycle's scheduled SYNC time, so in
-        realtime (where the virtual bus stamps wall time) the twin still lives exactly the
-        periods that passed, skipped cycles included.
-
-        Stops after a SYNC: in lockstep the master sends nothing after it until it has the
-        TPDO, so looking for more would only cost an empty read per cycle.
-        """
-        recv, handle = self._recv0, self.handle
-        msg = recv()
-        while msg is not None:
-            handle(msg, now_s)
-            if msg.arbitration_id == p.SYNC_COB:
-                return
-            msg = recv()
+        self._pending = values
 
     def tick(self, now_s: float) -> None:
-        """Time passes without frames: SYNC watchdog and heartbeat."""
+        """Time passes without frames (serving a real bus): the SYNC watchdog of a realtime
+        drive, and the heartbeat."""
         self._now = now_s
         last = self._last_sync_s
-        if (last is not None and self.state == p.OPERATION_ENABLED
+        if (self.clock == "realtime" and last is not None and self.logic.enabled
                 and now_s - last > self._wd_cycles * self._period_s):
             # the force was held until the watchdog fired: the motor lives through that time
             period = self._period_s
             due = round((last + self._wd_cycles * period - self._sync_origin_s) / period)
-            for _ in range(max(0, due - self._periods_run)):
-                self.plant.advance(self._active_N, period)
+            self._advance(max(0, due - self._periods_run))
             self._periods_run = max(due, self._periods_run)
-            self._fault(p.EMCY_SYNC_LOST)
+            self.logic.fault(p.EMCY_SYNC_LOST, now_s)
             self._last_sync_s = None
         if self._hb_s:
             self._heartbeat(now_s)
 
     def serve(self, stop: threading.Event, tick_s: float = 0.002) -> None:
-        """Run as a node on a real bus until ``stop`` is set (a thread or ``motor-twin drive``)."""
+        """Serve ``bus`` until ``stop`` is set (a thread, or ``motor-twin drive``); every
+        frame is handled at the local monotonic time it was read."""
         clock = time.monotonic
+        recv = self.bus.recv
         while not stop.is_set():
-            msg = self.bus.recv(tick_s)
+            msg = recv(tick_s)
             now = clock()
             if msg is not None:
                 self.handle(msg, now)
@@ -392,105 +397,67 @@ class TwinNode:
 
     # ------------------------------------------------------------------ the SYNC cycle
 
-    @property
-    def period_s(self) -> float:
-        return self._period_s
+    def _advance(self, periods: int) -> None:
+        """The motor lives ``periods`` cycle periods under the force the drive holds."""
+        plant, force, period = self.plant, self.logic.applied_N, self._period_s
+        for _ in range(periods):
+            plant.advance(force, period)
 
-    def _derive(self) -> None:
-        """Cache what the SYNC path needs from the live objects (after any write)."""
-        obj = self.obj
-        self._period_s = obj[K_PERIOD] * 1e-6
-        self._wd_cycles = obj[K_WD]
-        rated_N = obj[K_RATED] * 1e-3
-        self._N_per_permille = rated_N * 1e-3
-        self._permille_per_N = 1000.0 / rated_N
-        self._inc_per_m = 1.0 / self.resolution_m
-        self._hb_s = obj[K_HB] * 1e-3
-        self._pos_lo, self._pos_hi = obj[K_PMIN], obj[K_PMAX]
-        self._following_window = obj[K_FEW]
-        self._max_permille = obj[K_MAX]
-        cst = obj[K_MODE] == p.MODE_CST
-        if cst != self._cst:
-            self._cst = cst
-            self._update_statusword()           # bit 12 follows the mode
+    def _periods_since_last_sync(self, now: float) -> int:
+        """How many cycle periods this SYNC moves the motor (see the module docstring)."""
+        last, period = self._last_sync_s, self._period_s
+        logic = self.logic
+        # the watchdog guards a drive that was enabled at the last SYNC too (one enabled by SDO
+        # since then was not waiting for SYNCs)
+        enabled = logic.enabled and logic.enabled_at_sync
+        if last is None:
+            self._sync_origin_s, self._periods_run = now, 0          # the first SYNC
+            return 0
+        if self.clock == "lockstep":
+            self._periods_run += 1
+            return 1
+        if not enabled and now - last > self._wd_cycles * period:
+            self._sync_origin_s, self._periods_run = now, 0          # SYNC came back after a pause
+            return 0
+        # Whole cycle periods since the first SYNC: jitter in the arrival time (wall clock
+        # over a websocket) is rounded away and never accumulates.
+        due = round((now - self._sync_origin_s) / period)
+        gap = due - self._periods_run
+        self._periods_run = max(due, self._periods_run)
+        if enabled and gap > self._wd_cycles:
+            # SYNC stayed away longer than the watchdog (the master stalled, and nothing
+            # called tick() meanwhile): the drive held the force until its watchdog fired,
+            # then faulted, and the motor coasted for the rest of the gap.
+            self._advance(self._wd_cycles)
+            logic.fault(p.EMCY_SYNC_LOST, last + self._wd_cycles * period)
+            return min(gap - self._wd_cycles, round(1.0 / period))    # coast at most 1 s
+        return gap
 
     def _on_sync(self, now: float) -> None:
         if self._maps_dirty:
             self._compile_pdos()
-        obj, plant = self.obj, self.plant
-        period = self._period_s
-        last = self._last_sync_s
-        # the watchdog guards a drive that was enabled at the last SYNC too (one enabled by SDO
-        # since then was not waiting for SYNCs)
-        enabled = self.state == p.OPERATION_ENABLED and self._enabled_at_sync
-        if last is None or (not enabled and now - last > self._wd_cycles * period):
-            self._sync_origin_s, self._periods_run = now, 0      # first SYNC, or SYNC came back
-        else:
-            # Advance by the whole cycle periods (0x1006) since the first SYNC, holding the
-            # force: a SYNC the master skipped is time the motor still lives through. Counting
-            # from the origin means jitter in the arrival time (wall clock over a websocket)
-            # is rounded away and never accumulates; lockstep timestamps are exact.
-            due = round((now - self._sync_origin_s) / period)
-            gap = due - self._periods_run
-            if enabled and gap > self._wd_cycles:
-                # SYNC stayed away longer than the watchdog (the master stalled, and nothing
-                # called tick() meanwhile): the drive held the force until its watchdog fired,
-                # then faulted, and the motor coasted for the rest of the gap.
-                for _ in range(self._wd_cycles):
-                    plant.advance(self._active_N, period)
-                self._now = last + self._wd_cycles * period
-                self._fault(p.EMCY_SYNC_LOST)
-                self._now = now
-                gap = min(gap - self._wd_cycles, round(1.0 / period))   # coast at most 1 s
-            for _ in range(gap):
-                plant.advance(self._active_N, period)
-            self._periods_run = max(due, self._periods_run)
+        obj, plant, logic = self.obj, self.plant, self.logic
+        self._advance(self._periods_since_last_sync(now))
         self._last_sync_s = now
         pending, self._pending = self._pending, None
-        if self._armed and self.state == p.OPERATION_ENABLED:          # RPDO watchdog
-            if pending is None:
-                self._rpdo_missed += 1
-                if self._rpdo_missed >= self._wd_cycles:
-                    self._fault(p.EMCY_RPDO_TIMEOUT)
-            else:
-                self._rpdo_missed = 0
+        logic.rpdo_watchdog(pending is not None, now)
         counts = plant.encoder_counts()
         obj[K_POS] = counts                 # out-of-range values are clamped when packed
         obj[K_VEL] = round(plant.velocity_m_s * self._inc_per_m)
         # force actual: what the drive held since the last SYNC (its limit applied)
-        obj[K_TQ] = round(plant.clamp(self._active_N) * self._permille_per_N)
+        obj[K_TQ] = round(plant.clamp(logic.applied_N) * self._permille_per_N)
         if pending is not None:                 # the RPDO received since SYNC k-1 takes effect
-            obj.update(zip(self._rpdo_keys, pending))
-            if self._rpdo_sets_config:
+            obj.update(zip(self.pdo.rpdo_keys, pending))
+            if self.pdo.rpdo_sets_config:
                 self._settings_from_rpdo()
-            if obj[K_CW] != self._prev_cw:
-                self._apply_controlword(obj[K_CW])
-            if self.state == p.OPERATION_ENABLED:
-                self._armed = True
-        limited = False
-        if self.state == p.OPERATION_ENABLED:
-            target = obj[K_TARGET] + obj[K_OFFSET]            # per mille of 0x6076
-            fault = self._protection_fault(counts, target)
-            if fault:
-                self._fault(fault)
-            elif self._cst:
-                force = target * self._N_per_permille
-                self._active_N = force
-                limited = force > plant.force_limit_N or -force > plant.force_limit_N
-            else:
-                self._active_N = 0.0
-        else:
-            self._active_N = 0.0
-        sw = self._statusword
-        obj[K_SW] = sw | p.SW_INTERNAL_LIMIT if limited else sw
-        self._enabled_at_sync = self.state == p.OPERATION_ENABLED
-        for st, keys, pick, ranges, cob_id, duration in self._tpdos:
-            try:
-                data = st.pack(*pick(obj))
-            except struct.error:              # a value outside its type: clamp, never crash
-                data = st.pack(*[max(lo, min(hi, int(obj[k]))) for k, (lo, hi) in zip(keys, ranges)])
-            self._send_msg(Frame(cob_id, data), duration)
-        self.counts["tpdo"] += len(self._tpdos)
+            logic.controlword(obj[K_CW], only_if_changed=True)
+            logic.command_taken()
+        logic.apply(counts, obj[K_TARGET] + obj[K_OFFSET], obj[K_TPOS], now)
+        obj[K_SW] = logic.end_of_sync()
+        obj[K_ERR], obj[K_ERRREG] = logic.error_code, logic.error_register
+        for tpdo in self.pdo.tpdos:
+            self._send_msg(Frame(tpdo.cob_id, tpdo.pack(obj), now))
+        self.counts["tpdo"] += len(self.pdo.tpdos)
 
     def _settings_from_rpdo(self) -> None:
         """An RPDO that maps settings: the same rules as an SDO write, but a PDO cannot be
@@ -503,66 +470,12 @@ class TwinNode:
             self.counts["malformed"] += 1
         self._derive()
 
-    def _protection_fault(self, counts: int, target_permille: int) -> int:
-        """The EMCY code of the protection that trips this cycle, or 0."""
-        if not self._pos_lo <= counts <= self._pos_hi:
-            return p.EMCY_POSITION_LIMIT
-        if self._follows_position and self._armed and \
-                abs(counts - self.obj[K_TPOS]) > self._following_window:
-            return p.EMCY_FOLLOWING_ERROR
-        if abs(target_permille) > self._max_permille:
-            return p.EMCY_EXCESS_FORCE
-        return 0
-
-    def _apply_controlword(self, cw: int) -> None:
-        old = self.state
-        new = next_state(old, cw, self._prev_cw)
-        self._prev_cw = cw
-        if new == old:
-            return
-        self.state = new
-        if new != p.OPERATION_ENABLED:
-            self._active_N = 0.0
-            self._armed = False
-            self._rpdo_missed = 0
-        self._update_statusword()
-        if old == p.FAULT:                                 # fault reset: EMCY "error reset"
-            self.obj[K_ERR] = 0
-            self.obj[K_ERRREG] = 0
-            self._emcy(p.EMCY_NO_ERROR, 0, fault=False)
-
-    def _fault(self, code: int) -> None:
-        """Fault reaction: force to zero now, statusword fault, EMCY."""
-        self.state = p.FAULT
-        self._active_N = 0.0
-        self._armed = False
-        self._rpdo_missed = 0
-        self.obj[K_ERR] = code
-        register = p.ERR_GENERIC | (p.ERR_COMMUNICATION if code < 0x8300 else p.ERR_PROFILE)
-        self.obj[K_ERRREG] = register
-        self.faults.append((self._now, code, p.emcy_text(code)))
-        self._emcy(code, register, fault=True)
-        self._update_statusword()
-
-    def _emcy(self, code: int, register: int, fault: bool) -> None:
+    def _emcy(self, code: int, register: int) -> None:
         self.counts["emcy"] += 1
         self.send(self.cob_emcy, struct.pack("<HB5x", code, register))
 
-    def _update_statusword(self) -> None:
-        """0x6041 from the state and the mode; called whenever either changes. The SYNC path
-        adds bit 11 (internal limit) for the cycle it applies to."""
-        state = self.state
-        sw = p.STATE_BITS[state] | p.SW_REMOTE
-        if state in (p.SWITCHED_ON, p.OPERATION_ENABLED, p.QUICK_STOP_ACTIVE):
-            sw |= p.SW_VOLTAGE_ENABLED
-        if state == p.OPERATION_ENABLED and self._cst:
-            sw |= p.SW_TARGET_USED
-        self._statusword = self.obj[K_SW] = sw
-
     def _heartbeat(self, now: float) -> None:
         period = self._hb_s
-        if not period:
-            return
         due = self._next_heartbeat_s
         if due is None:
             self._next_heartbeat_s = now + period
@@ -574,12 +487,9 @@ class TwinNode:
     # ------------------------------------------------------------------ frames out
 
     def send(self, can_id: int, data: bytes) -> None:
-        msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False)
-        self._send_msg(msg, self._frame_time_s(len(data)))
+        self._send_msg(can.Message(arbitration_id=can_id, data=data, is_extended_id=False, timestamp=self._now))
 
-    def _send_msg(self, msg, duration_s: float) -> None:
-        start = self._now if self._now > self._tx_free_s else self._tx_free_s
-        self._tx_free_s = msg.timestamp = start + duration_s       # end of frame = arrival time
+    def _send_msg(self, msg) -> None:
         self.counts["sent"] += 1
         try:
             self.bus.send(msg)
@@ -587,6 +497,7 @@ class TwinNode:
             self.counts["tx_errors"] += 1
 
     def stats(self) -> dict:
-        return {"node_id": self.node_id, "nmt": p.NMT_NAMES.get(self.nmt_state, hex(self.nmt_state)),
+        return {"node_id": self.node_id, "clock": self.clock,
+                "nmt": p.NMT_NAMES.get(self.nmt_state, hex(self.nmt_state)),
                 "state": self.state, "frames": dict(self.counts),
                 "faults": [{"t_s": t, "emcy": f"0x{c:04X}", "text": txt} for t, c, txt in self.faults]}

@@ -19,6 +19,7 @@ class Controller:
 
     kind = "base"
     parameter_names: tuple[str, ...] = ()
+    command_interface = "force_N"       # what ``step`` returns (the general design: voltage_V too)
 
     def __init__(self, trajectory, period_s: float, cfg, force_limit_N: float):
         self.dt = period_s

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from motor_twin.config import gamma_matrix
+from motor_twin.config import CONTROLLER_KINDS, check_controller_for_model, gamma_matrix
 from motor_twin.control.darc import DARC
 from motor_twin.control.diarc import DIARC, IARC
 from motor_twin.control.general.build import build_general
@@ -11,6 +11,7 @@ from motor_twin.control.pid import PID
 from motor_twin.friction import smooth_sign
 
 CONTROLLERS = {"diarc": DIARC, "iarc": IARC, "darc": DARC, "pid": PID}
+assert tuple(CONTROLLERS) == CONTROLLER_KINDS      # one list of designs: config's
 
 
 def build_estimator(session):
@@ -29,10 +30,8 @@ def build_controller(session, trajectory, kind: str | None = None):
     """The controller of ``session`` (or of ``kind``), tracking ``trajectory``."""
     c = session.controller
     kind = kind or c.kind
+    check_controller_for_model(kind, session.motor.model)
     if session.motor.model == "electrical" or (c.design == "general" and kind != "pid"):
-        if kind == "pid":
-            raise ValueError("controller.kind: pid drives a force, not a voltage; with "
-                             "motor.model electrical choose diarc, iarc or darc")
         return build_general(session, trajectory, kind)
     ts = session.period_s
     limit = session.motor.force_limit

@@ -11,14 +11,12 @@ import gc
 import time
 from dataclasses import dataclass
 
-from drivers.base import Drive
-from drivers.direct import DirectDrive
+from drivers.base import Drive, DriveFault
 from motor_twin.control.registry import build_controller
 from motor_twin.control.robust import theorem1_report
 from motor_twin.control.trajectory import build_trajectory
-from motor_twin.plant.electrical import ElectricalMotor
-from motor_twin.plant.motor import LinearMotor
 from motor_twin.runtime.clock import LockstepClock
+from motor_twin.runtime.drives import open_drive
 from motor_twin.runtime.progress import Progress
 from motor_twin.telemetry.report import assemble_report
 from motor_twin.telemetry.recorder import Recorder
@@ -36,21 +34,19 @@ def session_cycles(session, trajectory) -> int:
     return max(1, int(round(duration * session.rate_hz)))
 
 
-def build_plant(session):
-    """The twin of ``motor.model``: rigid (force input) or electrical (voltage input)."""
-    cls = ElectricalMotor if session.motor.model == "electrical" else LinearMotor
-    return cls(session.motor, session.encoder, session.period_s, session.seed)
-
-
 def default_trajectory(session):
     duration = session.duration_s if session.duration_s is not None else 10.0
     return build_trajectory(session.trajectory, duration)
 
 
-def run_session(session, kind: str | None = None, drive: Drive | None = None,
-                plant: LinearMotor | None = None, label: str | None = None,
-                observers=(), clock=None) -> RunResult:
+def run_session(session, kind: str | None = None, drive: Drive | None = None, probe=None,
+                label: str | None = None, observers=(), clock=None) -> RunResult:
     """Run one session. Without ``drive``, the twin plant is driven in-process (DirectDrive).
+
+    ``probe`` is what only a simulation knows (``motor_twin.runtime.drives``): its
+    ``true_parameters()`` now, kept by the recorder beside the estimates, and, if it has
+    one, its own ``stats()`` (the twin's account of the run, in the report beside the
+    master's). Without it the truth is unknown (NaN): a real drive.
 
     ``observers`` are background readers of the recorder (e.g. a Rerun streamer): each
     has ``start(recorder, info)`` called before the first cycle and ``stop()`` after the
@@ -68,10 +64,19 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
     ts = session.period_s
     n = session_cycles(session, trajectory)
     if drive is None:
-        plant = plant or build_plant(session)
-        drive = DirectDrive(plant, ts, watchdog_cycles=session.drive.watchdog_cycles)
+        setup = open_drive(session, None, in_process=True)
+        drive, probe = setup.drive, setup.probe
+    if ctrl.command_interface != drive.command_interface:
+        raise DriveFault(f"the {ctrl.kind} controller computes {ctrl.command_interface}, but the {drive.name} "
+                         f"drive takes {drive.command_interface}")
     rec = Recorder(n, ctrl.parameter_names, covariance=_covariance_of(ctrl))
-    nan_truth = [float("nan")] * len(ctrl.parameter_names)
+    if probe is not None:
+        truth = probe.true_parameters
+    else:                                    # nobody knows the truth: NaN beside the estimates
+        nan_truth = [float("nan")] * len(ctrl.parameter_names)
+
+        def truth():
+            return nan_truth
 
     info = {"controller": ctrl.kind, "session": session, "trajectory": trajectory,
             "label": label or ctrl.kind}
@@ -86,46 +91,43 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None,
         pace.attach_recorder(rec)
     wall0 = time.perf_counter()
     try:
-        drive.configure()            # inside the try: a drive half-way enabled is disabled too
-        drive.enable()
-        for obs in observers:
-            obs.start(rec, info)
-            started.append(obs)
-        # Everything built so far lives for the whole run: frozen, the cyclic collector no
-        # longer walks it (tens of thousands of objects: a full pass here took ~28 ms, 56
-        # cycles at 2 kHz, in the middle of a realtime run). A caller that froze its own
-        # objects (or an outer session) keeps its freeze; only ours is undone at the end.
-        if gc.get_freeze_count() == 0:
-            gc.freeze()
-            froze = True
-        with Progress(label or ctrl.kind, rec, n):
-            pace.start(ts, n)
-            wait, track = pace.wait, ctrl.track
-            k = i = 0
-            while True:
-                k = wait(k)
-                if k >= n:
-                    break
-                t = k * ts
-                x, f_applied = drive.read(t)
-                c0 = ns()
-                u = ctrl.step(t, x, f_applied)
-                c1 = ns()
-                drive.write(u, track.xd)
-                rec.store(i, t, ctrl, f_applied, (c1 - c0) * 1e-3,
-                          plant.true_parameters if plant is not None else nan_truth)
-                i += 1
-                k += 1
-        drive.disable()
+        with drive:                  # configured and enabled here; left safe whatever happens
+            for obs in observers:
+                obs.start(rec, info)
+                started.append(obs)
+            # Everything built so far lives for the whole run: frozen, the cyclic collector no
+            # longer walks it (tens of thousands of objects: a full pass here took ~28 ms, 56
+            # cycles at 2 kHz, in the middle of a realtime run). A caller that froze its own
+            # objects (or an outer session) keeps its freeze; only ours is undone at the end.
+            if gc.get_freeze_count() == 0:
+                gc.freeze()
+                froze = True
+            with Progress(label or ctrl.kind, rec, n):
+                pace.start(ts, n)
+                wait, track, store = pace.wait, ctrl.track, rec.store
+                k = i = 0
+                while True:
+                    k = wait(k)
+                    if k >= n:
+                        break
+                    t = k * ts
+                    x, f_applied = drive.read(t)
+                    c0 = ns()
+                    u = ctrl.step(t, x, f_applied)
+                    c1 = ns()
+                    drive.write(u, track.xd)
+                    store(i, t, ctrl, f_applied, (c1 - c0) * 1e-3, truth())
+                    i += 1
+                    k += 1
         # wall time of the loop only: telemetry shutdown (file flush, viewer) is not counted
         report = build_report(session, ctrl, rec, trajectory, time.perf_counter() - wall0, drive)
+        if report.get("drive") and probe is not drive and hasattr(probe, "stats"):   # the twin's own account
+            report["drive"]["twin"] = probe.stats()
         if pace.stats():
             report["clock"] = pace.stats()
     finally:
         if froze:
             gc.unfreeze()
-        if report is None:           # the loop raised: leave the drive safe all the same
-            drive.disable()
         for obs in reversed(started):
             try:
                 if report is not None and hasattr(obs, "finish"):

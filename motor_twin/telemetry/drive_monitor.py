@@ -64,7 +64,7 @@ class DriveMonitor:
         rec.log(f"{p}/tracking/position_m", rr.Scalars(plant.position_m))
         rec.log(f"{p}/velocity_m_s", rr.Scalars(plant.velocity_m_s))
         rec.log(f"{p}/force_N", rr.Scalars(plant.applied_force_N))
-        for name, value in zip(PARAMETER_NAMES, plant.true_parameters):
+        for name, value in zip(PARAMETER_NAMES, twin.true_parameters()):
             rec.log(f"{p}/{schema.truth_path(name)}", rr.Scalars(value))
         stats = twin.stats()
         state = (stats["nmt"], stats["state"])

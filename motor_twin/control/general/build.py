@@ -105,8 +105,11 @@ def build_general(session, trajectory, kind: str):
     if kind == "darc":
         lo, hi = c.bounds.as_lists(names)
         gm = _gamma_for(names, c.darc_gamma, "controller.darc_gamma", c.darc_gamma_electrical)
-        return GeneralDARC(trajectory, session.period_s, c, limit, compiled, names, gm,
+        ctrl = GeneralDARC(trajectory, session.period_s, c, limit, compiled, names, gm,
                            c.initial.as_list(names), lo, hi, c.estimator.rate_limit)
-    return GENERAL[kind](trajectory, session.period_s, c, limit, compiled,
-                         build_general_estimator(session, names), names, gd, dm,
-                         c.estimator.filter_hz)
+    else:
+        ctrl = GENERAL[kind](trajectory, session.period_s, c, limit, compiled,
+                             build_general_estimator(session, names), names, gd, dm,
+                             c.estimator.filter_hz)
+    ctrl.command_interface = "voltage_V" if session.motor.model == "electrical" else "force_N"
+    return ctrl

@@ -7,7 +7,7 @@ the comments are those of the standard. Quick stop here means: force to zero and
 
 from __future__ import annotations
 
-from drivers.cia402.profile import (FAULT, FAULT_REACTION_ACTIVE, NOT_READY, OPERATION_ENABLED,
+from drivers.protocol.profile import (FAULT, FAULT_REACTION_ACTIVE, NOT_READY, OPERATION_ENABLED,
                                     QUICK_STOP_ACTIVE, READY_TO_SWITCH_ON, SWITCH_ON_DISABLED,
                                     SWITCHED_ON)
 

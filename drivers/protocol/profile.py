@@ -7,8 +7,6 @@ in mN, 0x6071 / 0x6072 / 0x6077 / 0x60B2 in per mille of 0x6076.
 
 from __future__ import annotations
 
-from importlib import resources
-
 # --- CiA 301 communication objects
 DEVICE_TYPE = 0x1000
 ERROR_REGISTER = 0x1001
@@ -76,9 +74,7 @@ STATUSWORD_STATES = (          # checked in this order
     (0x4F, 0x0F, FAULT_REACTION_ACTIVE),
     (0x4F, 0x08, FAULT),
 )
-STATE_BITS = {NOT_READY: 0x00, SWITCH_ON_DISABLED: 0x40, READY_TO_SWITCH_ON: 0x21,
-              SWITCHED_ON: 0x23, OPERATION_ENABLED: 0x27, QUICK_STOP_ACTIVE: 0x07,
-              FAULT_REACTION_ACTIVE: 0x0F, FAULT: 0x08}
+STATE_BITS = {name: value for _, value, name in STATUSWORD_STATES}   # the bits a drive shows
 SW_VOLTAGE_ENABLED = 0x0010    # bit 4
 SW_REMOTE = 0x0200             # bit 9: controlled over the network
 SW_INTERNAL_LIMIT = 0x0800     # bit 11: force limited
@@ -119,28 +115,3 @@ ERR_GENERIC, ERR_COMMUNICATION, ERR_PROFILE = 0x01, 0x10, 0x20
 
 def emcy_text(code: int) -> str:
     return EMCY_TEXT.get(code, f"error 0x{code:04X}")
-
-
-def twin_eds_path() -> str:
-    """The EDS shipped with the twin drive node (package data)."""
-    return str(resources.files("drivers.twin").joinpath("motor_twin.eds"))
-
-
-def import_eds(path: str | None, node_id: int):
-    """canopen's object dictionary from an EDS (the twin's own when ``path`` is empty); a
-    file that is missing or is not an EDS is a ConfigError naming ``drive.eds``."""
-    import configparser
-
-    import canopen
-
-    from motor_twin.config import ConfigError
-
-    if not path:                  # the shipped EDS: a failure there is a bug, shown whole
-        return canopen.import_od(twin_eds_path(), node_id)
-    try:
-        return canopen.import_od(path, node_id)
-    except FileNotFoundError:
-        raise ConfigError(f"drive.eds: {path}: no such file") from None
-    except (configparser.Error, ValueError, KeyError, UnicodeDecodeError, OSError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ConfigError(f"drive.eds: {path}: not a readable EDS ({first})") from None

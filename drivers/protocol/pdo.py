@@ -12,7 +12,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 
-from drivers.cia402.profile import RPDO_COMM, RPDO_MAP, TPDO_COMM, TPDO_MAP
+from drivers.protocol.profile import RPDO_COMM, RPDO_MAP, TPDO_COMM, TPDO_MAP
 
 COB_DISABLED = 0x80000000
 _FORMATS = {(8, True): "b", (8, False): "B", (16, True): "h", (16, False): "H",
@@ -64,9 +64,6 @@ class PdoMap:
 
     def struct(self) -> struct.Struct:
         return struct.Struct("<" + "".join(_FORMATS[(e.bits, e.signed)] for e in self.entries))
-
-    def maps(self, index: int, subindex: int = 0) -> bool:
-        return (index, subindex) in self.keys
 
 
 def picker(keys):

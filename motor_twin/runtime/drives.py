@@ -1,0 +1,107 @@
+"""Drives built from their own config section, as python-can builds a bus from ``interface``.
+
+``open_drive(session, stack)`` reads ``drive.kind`` and gives a :class:`DriveSetup`: the
+drive the loop talks to, and the probe for the report -- what only a simulation can tell:
+``true_parameters()`` now, and the drive side's own ``stats()``. There is no probe where
+nobody can know them: a drive in another process, a real axis.
+
+- in-process (``--in-process``, and the default of ``run_session``): the plant behind a
+  ``DirectDrive``, no bus; its command is the plant's input (force, or voltage).
+- ``twin``: the twin drive node on the configured bus beside the CiA 402 master. On the
+  in-process bus (``virtual``) the node is attached to its bus and handles every frame as
+  it is sent; on any other bus it serves from its own thread, like a separate device.
+- ``cia402``: the master alone, against whatever CiA 402 drive answers on the bus.
+
+Everything opened is closed by ``stack`` (an ``ExitStack``), in reverse order.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+from drivers.base import Drive
+from drivers.cia402.master import Cia402Drive
+from drivers.direct import DirectDrive
+from drivers.protocol.eds import import_eds
+from drivers.protocol.pdo import default_maps
+from drivers.transport import InProcessBus
+from drivers.twin.node import TwinNode
+from motor_twin.config import ConfigError
+from motor_twin.plant.electrical import ElectricalMotor
+from motor_twin.plant.motor import LinearMotor
+from motor_twin.runtime.bus import check_bus_use, open_bus
+from motor_twin.runtime.frames import FrameLog
+from motor_twin.runtime.timing import BusTiming
+
+DRIVE_KINDS = ("twin", "cia402")
+
+
+@dataclass
+class DriveSetup:
+    drive: Drive
+    probe: object | None = None      # true_parameters() (and stats()), where a simulation knows them
+
+
+def build_plant(session):
+    """The twin of ``motor.model``: rigid (force input) or electrical (voltage input)."""
+    cls = ElectricalMotor if session.motor.model == "electrical" else LinearMotor
+    return cls(session.motor, session.encoder, session.period_s, session.seed)
+
+
+def check_bus_budget(session, timing: BusTiming) -> float:
+    """Bus time of one cycle (SYNC + enabled TPDOs + RPDO) in s; it must fit in the period."""
+    od = import_eds(session.drive.eds, session.drive.node_id)
+    dlcs = [0] + [m.dlc for kind in ("RPDO", "TPDO") for m in default_maps(od, kind) if m.enabled]
+    busy_s = sum(timing.frame_time_s(n) for n in dlcs)
+    if busy_s >= session.period_s:
+        raise ConfigError(f"bus.bitrate: at {session.bus.bitrate} bit/s one cycle's frames take "
+                          f"{busy_s * 1e6:.0f} us, more than the {session.period_s * 1e6:.0f} us period "
+                          f"(rate_hz {session.rate_hz:g}); raise the bitrate or lower the rate")
+    return busy_s
+
+
+def attach_twin(twin: TwinNode, bus, stack) -> None:
+    """Put the twin node to work on ``bus``: handed every frame as it is sent on the
+    in-process bus (at the frame's virtual time in lockstep, the monotonic clock in
+    realtime), or served from a thread of its own on any other bus."""
+    if isinstance(bus, InProcessBus):
+        if bus.virtual_time:
+            bus.deliver_to(twin.handle)
+        else:
+            handle, clock = twin.handle, time.monotonic
+            bus.deliver_to(lambda msg: handle(msg, clock()))
+        return
+    stop = threading.Event()
+    thread = threading.Thread(target=twin.serve, args=(stop,), daemon=True, name="twin-node")
+    thread.start()
+    stack.callback(thread.join, 2.0)
+    stack.callback(stop.set)
+
+
+def open_drive(session, stack, *, in_process: bool = False, frames: str | None = None) -> DriveSetup:
+    if in_process:
+        if session.drive.kind != "twin":
+            raise ConfigError("--in-process runs the twin plant without a bus; it cannot drive a cia402 drive")
+        direct = DirectDrive(build_plant(session), session.period_s, watchdog_cycles=session.drive.watchdog_cycles)
+        return DriveSetup(direct, direct)
+    if session.drive.kind not in DRIVE_KINDS:
+        raise ConfigError(f"drive.kind: {session.drive.kind!r}; choose from {', '.join(DRIVE_KINDS)}")
+    lockstep = session.clock == "lockstep"
+    timing = BusTiming(session.bus.bitrate, session.bus.worst_case_stuffing)
+    check_bus_use(session)
+    check_bus_budget(session, timing)
+    master_bus = open_bus(session.bus, lockstep, timing)
+    stack.callback(master_bus.shutdown)
+    if frames:
+        log = FrameLog(frames, session.bus, lockstep, timing)
+        stack.callback(log.close)
+    twin = None
+    if session.drive.kind == "twin":
+        twin_bus = open_bus(session.bus, lockstep, timing)
+        stack.callback(twin_bus.shutdown)
+        twin = TwinNode(twin_bus, session, clock=session.clock)
+        attach_twin(twin, twin_bus, stack)
+    master = Cia402Drive(master_bus, session, timing)
+    return DriveSetup(master, twin)
