@@ -341,12 +341,14 @@ def cmd_compare(args) -> int:
 
 
 def cmd_drive(args) -> int:
+    import signal
     import threading
 
     from motor_twin.runtime.hil import serve_drive
 
     session = _session_from(args)
     stop = threading.Event()
+    ended = {"by": "completed"}
     telemetry = open_rerun(args, session, ["drive"])
     monitor = None
     if telemetry is not None:
@@ -356,21 +358,27 @@ def cmd_drive(args) -> int:
             return DriveMonitor(telemetry, twin)
 
     def ready(twin, where):
-        print(f"twin drive node {twin.node_id} on {where} at {session.bus.bitrate} bit/s "
+        print(f"twin drive node {twin.node_id} on {where} at {session.bus.bitrate} bit/s, {session.clock} "
               f"({'Ctrl-C to stop' if args.duration is None else f'for {args.duration:g} s'})", flush=True)
         if args.duration is not None:
-            threading.Timer(args.duration, stop.set).start()
+            timer = threading.Timer(args.duration, stop.set)
+            timer.daemon = True               # Ctrl-C before the time is up must not wait for it
+            timer.start()
 
+    def interrupted(signum, frame):           # Ctrl-C and SIGTERM: stop serving, then report
+        ended["by"] = "interrupted"
+        stop.set()
+
+    previous = {sig: signal.signal(sig, interrupted) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         stats = serve_drive(session, stop, frames=args.frames, ready=ready, monitor=monitor)
-    except KeyboardInterrupt:
-        stop.set()
-        print("motor-twin: drive stopped", file=sys.stderr)
-        return 0
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         close_rerun(telemetry)
+    stats["ended"] = ended["by"]
     f = stats["frames"]
-    print(f"drive stopped: NMT {stats['nmt']}, {stats['state']}; {f['sync']} SYNC, {f['rpdo']} RPDO, "
+    print(f"drive stopped ({ended['by']}): NMT {stats['nmt']}, {stats['state']}; {f['sync']} SYNC, {f['rpdo']} RPDO, "
           f"{f['tpdo']} TPDO, {f['sdo']} SDO, {f['emcy']} EMCY, {f['ignored']} ignored, {f['malformed']} malformed")
     for fault in stats["faults"]:
         print(f"fault at {fault['t_s']:.4f} s: EMCY {fault['emcy']} {fault['text']}")

@@ -183,3 +183,19 @@ def test_a_cyclic_frame_is_shared_by_its_receivers_and_read_only():
     finally:
         for bus in (tx, rx1, rx2):
             bus.shutdown()
+
+
+def test_a_lockstep_master_whose_drive_stops_answering_says_so_in_one_line(pair_factory):
+    """Lockstep waits for the TPDOs of every SYNC; a drive that sends none within
+    drive.response_timeout_s ends the run with one line naming the node."""
+    from drivers.base import DriveFault
+    from drivers.protocol import profile as p
+
+    pair = pair_factory("drive.response_timeout_s=0.05")
+    pair.cycle(0, 1.0)
+    pair.master.nmt(p.NMT_STOP)                   # the drive goes quiet (stopped: no PDOs)
+    with pytest.raises(DriveFault) as err:
+        pair.cycle(1, 1.0)
+    text = str(err.value)
+    assert text.startswith("node 1 sent 0 of its 1 TPDOs within 0.05 s of the SYNC at t = 0.0005 s on virtual:")
+    assert "\n" not in text

@@ -2,6 +2,8 @@
 python-can-remote bound to 127.0.0.1; socketcan where the kernel has CAN (skipped here)."""
 
 import contextlib
+import json
+import os
 import socket
 import subprocess
 import sys
@@ -12,7 +14,6 @@ import can
 import canopen
 import pytest
 
-from drivers.protocol import profile as p
 from drivers.protocol.eds import twin_eds_path
 from motor_twin.config import load_session
 from motor_twin.runtime.hil import run_over_bus
@@ -37,15 +38,9 @@ def _wait_port(port: int, proc, timeout_s: float = 15.0) -> None:
     raise TimeoutError(f"can_remote did not listen on 127.0.0.1:{port}")
 
 
-@pytest.fixture
-def remote_drive():
-    """A can_remote server on loopback and `motor-twin drive` as a second process on it."""
-    with _remote_drive(["--duration", "60"]) as pair:
-        yield pair
-
-
 @contextlib.contextmanager
-def _remote_drive(drive_args):
+def _remote_drive(drive_args, clock="lockstep"):
+    """A can_remote server on loopback and `motor-twin drive` as a second process on it."""
     port = _free_port()
     server = subprocess.Popen([sys.executable, "-m", "can_remote", "--interface=virtual",
                                f"--channel=remote_{port}", "--host", "127.0.0.1", f"--port={port}"],
@@ -54,48 +49,68 @@ def _remote_drive(drive_args):
     try:
         _wait_port(port, server)
         url = f"ws://127.0.0.1:{port}/"
-        drive = subprocess.Popen([sys.executable, "-m", "motor_twin.cli", "drive", "--set", "bus.interface=remote",
-                                  "--set", f"bus.channel={url}", *drive_args],
+        drive = subprocess.Popen([sys.executable, "-m", "motor_twin.cli", "drive", "--clock", clock,
+                                  "--set", "bus.interface=remote", "--set", f"bus.channel={url}", *drive_args],
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         line = []
         reader = threading.Thread(target=lambda: line.append(drive.stdout.readline()), daemon=True)
         reader.start()
-        reader.join(20)
+        reader.join(60)
         assert line and line[0].startswith("twin drive node 1 on remote:"), (line, drive.poll())
         yield url, drive
     finally:
         for proc in (drive, server):
             if proc is not None and proc.poll() is None:
-                proc.terminate()
-                try:
-                    proc.wait(5)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
+                proc.kill()
+                proc.wait(10)
 
 
-def test_second_process_serves_sdo_and_a_realtime_closed_loop_over_python_can_remote(remote_drive):
-    url, drive = remote_drive
-    net = canopen.Network()
-    net.connect(interface="remote", channel=url)
-    try:
-        node = net.add_node(1, twin_eds_path())
-        assert node.sdo[0x1000].raw == 0x00020192
-        assert node.sdo[0x6076].raw == 100_000
-    finally:
-        net.disconnect()
-    # 1 kHz with gains that are stable at 1 kHz; the bridge is a websocket, not a CAN bus:
-    # late TPDOs happen on a loaded machine and are counted, the loop must not fault.
-    s = load_session(None, ["drive.kind=cia402", "clock=realtime", "bus.interface=remote",
-                            f"bus.channel={url}", "rate_hz=1000", "duration_s=1.0", "controller.k1=150",
-                            "controller.k2=500", "controller.gamma_d=50000"])
-    report = run_over_bus(s).report
-    frames = report["drive"]["frames"]
-    assert frames["sync"] >= 900 and frames["tpdo"] >= 0.9 * frames["sync"]
-    assert frames["emcy"] == 0
-    assert report["metrics"]["e_max_m"] < s.drive.following_error_limit
+def _across(url, *overrides):
+    """The master's session against the drive in the other process, lockstep."""
+    return load_session(None, ["drive.kind=cia402", "clock=lockstep", "bus.interface=remote",
+                               f"bus.channel={url}", *overrides])
+
+
+def _stop(drive) -> str:
+    """SIGTERM, as a service manager stops it: the drive reports and exits 0."""
     drive.terminate()
-    out, _ = drive.communicate(timeout=10)
-    assert "drive stopped" in out or drive.returncode is not None
+    out, err = drive.communicate(timeout=30)
+    assert drive.returncode == 0, err
+    return out
+
+
+def test_a_second_process_serves_sdo_to_canopens_own_client():
+    with _remote_drive([], clock="realtime") as (url, drive):
+        net = canopen.Network()
+        net.connect(interface="remote", channel=url)
+        try:
+            node = net.add_node(1, twin_eds_path())
+            assert node.sdo[0x1000].raw == 0x00020192
+            assert node.sdo[0x6076].raw == 100_000
+        finally:
+            net.disconnect()
+        out = _stop(drive)
+    assert "drive stopped (interrupted): NMT pre-operational, switch on disabled;" in out
+
+
+def test_lockstep_across_processes_gives_the_in_process_figures_run_after_run(tmp_path):
+    """The twin in its own process (`motor-twin drive --clock lockstep`), the master in this
+    one over python-can-remote: the motor moves one period per SYNC, the master waits for
+    every TPDO, so wall time (a websocket, a loaded machine) changes nothing. Two fresh
+    drives in a row give the figures of the in-process lockstep run, to the last bit."""
+    here = run_over_bus(load_session(None, [f"bus.channel=procs_{os.getpid()}", "duration_s=1.0"])).report
+    for attempt in range(2):
+        report_path = tmp_path / f"drive{attempt}.json"
+        with _remote_drive(["--report", str(report_path)]) as (url, drive):
+            there = run_over_bus(_across(url, "duration_s=1.0")).report
+            out = _stop(drive)
+        assert there["metrics"] == here["metrics"]
+        assert there["parameters"]["final"] == here["parameters"]["final"]
+        assert there["drive"]["frames"] == {k: v for k, v in here["drive"]["frames"].items()}
+        assert there["drive"]["frames"]["tpdo_missing"] == 0 and there["drive"]["frames"]["sync"] == 2001
+        served = json.loads(report_path.read_text())
+        assert served["ended"] == "interrupted" and served["frames"]["sync"] == 2001
+        assert served["faults"] == [] and "2001 SYNC, 2001 RPDO, 2001 TPDO" in out
 
 
 def test_drive_with_rerun_records_motor_state_and_drive_events(tmp_path):
@@ -103,13 +118,9 @@ def test_drive_with_rerun_records_motor_state_and_drive_events(tmp_path):
     from rerun.chunk import RrdReader
 
     rrd = tmp_path / "drive.rrd"
-    with _remote_drive(["--duration", "3", "--rerun", f"save={rrd}"]) as (url, drive):
-        s = load_session(None, ["drive.kind=cia402", "clock=realtime", "bus.interface=remote",
-                                f"bus.channel={url}", "rate_hz=1000", "duration_s=0.5", "controller.k1=150",
-                                "controller.k2=500", "controller.gamma_d=50000"])
-        run_over_bus(s)
-        out, err = drive.communicate(timeout=30)
-    assert drive.returncode == 0, err
+    with _remote_drive(["--rerun", f"save={rrd}"]) as (url, drive):
+        run_over_bus(_across(url, "duration_s=0.5"))
+        out = _stop(drive)
     assert f"recording written to {rrd}" in out
     reader = RrdReader(str(rrd))
     paths, texts = set(), []
@@ -140,11 +151,13 @@ _NO_CAN = _kernel_can_reason()
 
 
 @pytest.mark.skipif(_NO_CAN is not None, reason=_NO_CAN or "")
-def test_socketcan_vcan0_closed_loop_with_the_twin_on_its_own_thread():
-    s = load_session(None, ["clock=realtime", "bus.interface=socketcan", "bus.channel=vcan0", "duration_s=1.0"])
+def test_socketcan_vcan0_closed_loop_in_lockstep_gives_the_in_process_figures():
+    """The twin served from its own thread on vcan0 (a real kernel's CAN stack), lockstep."""
+    s = load_session(None, ["bus.interface=socketcan", "bus.channel=vcan0", "duration_s=1.0"])
     report = run_over_bus(s).report
-    assert report["drive"]["frames"]["tpdo_missing"] < 0.05 * report["drive"]["frames"]["sync"]
-    assert report["metrics"]["e_max_m"] < 1e-3
+    here = run_over_bus(load_session(None, [f"bus.channel=vcan_ref_{os.getpid()}", "duration_s=1.0"])).report
+    assert report["metrics"] == here["metrics"]
+    assert report["drive"]["frames"]["tpdo_missing"] == 0
 
 
 @pytest.mark.skipif(_NO_CAN is not None, reason=_NO_CAN or "")

@@ -69,7 +69,7 @@ def test_unavailable_socketcan_is_one_line_exit_2(capsys):
 
 def test_a_cia402_drive_that_is_not_there_is_one_line_exit_1(capsys):
     err = _one_line_error(capsys, ["run", "--drive", "cia402", "--set", f"bus.channel={channel()}"], rc_expected=1)
-    assert f"node 1 does not answer SDO 0x6060 on virtual:" in err
+    assert "node 1 does not answer SDO 0x6060 on virtual:" in err
 
 
 @pytest.mark.parametrize("argv, expect", [

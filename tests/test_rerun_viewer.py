@@ -113,7 +113,9 @@ def test_a_viewer_that_goes_away_mid_session_does_not_stop_it(tmp_path, headless
         tel.close()
     elapsed = time.monotonic() - t0
     assert elapsed < HANG_GUARD_S, f"took {elapsed:.1f} s"
-    assert len(warnings) <= 1       # at most one line about the viewer
+    # one line, naming the viewer that went away and where the data still went
+    assert len(warnings) == 1 and f"the Rerun viewer at {url}" in warnings[0], warnings
+    assert f"data still saved to {tmp_path / 'run.rrd'}" in warnings[0]
     (run,) = read_recording(tmp_path / "run.rrd")
     assert_same_report(run.report(), result.report)
 

@@ -184,8 +184,6 @@ def test_bad_frames_are_counted_and_answered_never_a_crash(pair_factory):
 @settings(max_examples=300, deadline=None)
 @given(frames=st.lists(st.tuples(st.integers(0, 0x7FF), st.binary(max_size=8)), max_size=20))
 def test_random_frames_never_crash_the_twin(frames):
-    from bus_helpers import Pair
-
     pair = test_random_frames_never_crash_the_twin.pair
     for cob, data in frames:
         pair.twin.handle(can.Message(arbitration_id=cob, data=data, is_extended_id=False, timestamp=0.0))
@@ -229,7 +227,7 @@ def test_a_master_stall_longer_than_the_watchdog_faults_and_the_motor_lives_thro
     """In-process nothing calls tick() while the master stalls: the late SYNC finds the gap.
     The drive held the force until its watchdog fired, faulted, and the motor coasted on."""
     pair = pair_factory("drive.watchdog_cycles=5", lockstep=False)
-    m, ts, twin = pair.master, pair.ts, pair.twin
+    ts, twin = pair.ts, pair.twin
     t_before = _three_cycles_at(pair, 20.0)
     reference = copy.deepcopy(twin.plant)           # 5 periods at the held 20 N, then 5 coasting
     for force in [20.0] * 5 + [0.0] * 5:
@@ -331,7 +329,7 @@ def test_a_setting_mapped_into_the_rpdo_acts_in_the_same_cycle(pair_factory):
 
 def test_an_enabled_tpdo_with_nothing_mapped_is_sent_empty_never_a_crash(pair_factory):
     pair = pair_factory()
-    m, ts, twin = pair.master, pair.ts, pair.twin
+    m, ts = pair.master, pair.ts
     cob = 0x280 + 1                                        # TPDO2 of node 1
     m.sdo_write(p.TPDO_COMM + 1, 1, cob | 0x80000000)
     m.sdo_write(p.TPDO_MAP + 1, 0, 0)

@@ -12,7 +12,6 @@ unchanged; ``applied_force_N`` is that report.
 
 from __future__ import annotations
 
-import math
 
 from motor_twin.plant.motor import LinearMotor
 
