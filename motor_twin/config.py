@@ -18,16 +18,24 @@ from typing import Any
 
 import yaml
 
+from motor_twin.safe_text import InputError, clip, load_yaml, quoted, read_utf8
+
 
 class ConfigError(ValueError):
     """A bad configuration value; the message names the dotted key and what is allowed."""
 
 
+MAX_STRING = 256        # characters of a string setting (a bus channel, an interface name, ...)
+MAX_PATH = 4096         # characters of a file path setting (PATH_MAX on Linux)
+
+
 def _spec(default: Any = dataclasses.MISSING, *, lo: float | None = None, hi: float | None = None,
           lo_open: bool = False, choices: tuple | None = None, unit: str = "", doc: str = "",
-          factory: Any = dataclasses.MISSING):
-    """A dataclass field with its allowed range, unit and one-line meaning."""
-    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "unit": unit, "doc": doc}
+          factory: Any = dataclasses.MISSING, max_len: int = MAX_STRING):
+    """A dataclass field with its allowed range, unit and one-line meaning; a string field
+    (or a list of strings) holds at most ``max_len`` characters."""
+    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "unit": unit, "doc": doc,
+            "max_len": max_len}
     if factory is not dataclasses.MISSING:
         return field(default_factory=factory, metadata=meta)
     return field(default=default, metadata=meta)
@@ -222,7 +230,7 @@ class Trajectory:
     frequencies_hz: tuple[float, ...] = _spec((0.5, 1.3, 2.9), doc="multisine components")
     amplitudes: tuple[float, ...] = _spec((0.1, 0.03, 0.01), unit="m",
                                           doc="multisine amplitudes")
-    file: str = _spec("", doc="csv: columns t_s,position_m")
+    file: str = _spec("", doc="csv: columns t_s,position_m", max_len=MAX_PATH)
 
 
 # --------------------------------------------------------------------------- bus, drive, telemetry
@@ -248,13 +256,15 @@ class Drive:
     position_limits: tuple[float, float] = _spec((-1.0, 1.0), unit="m")
     rated_force: float = _spec(100.0, lo=0.0, hi=1e6, lo_open=True, unit="N",
                                doc="0x6076: force commands are per mille of it (resolution rated/1000)")
-    eds: str = _spec("", doc="EDS of the drive for the master (default: the twin's shipped EDS)")
+    eds: str = _spec("", doc="EDS of the drive for the master (default: the twin's shipped EDS)",
+                     max_len=MAX_PATH)
 
 
 @dataclass(frozen=True)
 class Telemetry:
     rerun: tuple[str, ...] = _spec(("off",),
-                                   doc="off | spawn | connect[=URL] | save=PATH.rrd (several allowed)")
+                                   doc="off | spawn | connect[=URL] | save=PATH.rrd (several allowed)",
+                                   max_len=MAX_PATH)
 
 
 DEFAULT_RERUN_URL = "rerun+http://127.0.0.1:9876/proxy"
@@ -290,18 +300,18 @@ def parse_rerun_modes(values: tuple[str, ...] | list[str], path: str = "telemetr
         elif kind == "connect":
             url = target if sep else DEFAULT_RERUN_URL
             if not url.startswith(_RERUN_SCHEMES) or not url.rstrip("/").endswith("/proxy"):
-                raise ConfigError(f"{where}: {text!r}: the viewer URL must look like "
+                raise ConfigError(f"{where}: {quoted(text)}: the viewer URL must look like "
                                   f"{DEFAULT_RERUN_URL} (scheme {', '.join(s[:-3] for s in _RERUN_SCHEMES)}, "
                                   f"path /proxy)")
             modes.append(RerunMode("connect", url))
         elif kind == "save" and sep:
             if not target.endswith(".rrd") or target == ".rrd":
-                raise ConfigError(f"{where}: {text!r}: the recording path must end in .rrd, e.g. save=out/run.rrd")
+                raise ConfigError(f"{where}: {quoted(text)}: the recording path must end in .rrd, e.g. save=out/run.rrd")
             modes.append(RerunMode("save", target))
         else:
-            raise ConfigError(f"{where}: {text!r} is not a Rerun mode; choose from {allowed}")
+            raise ConfigError(f"{where}: {quoted(text)} is not a Rerun mode; choose from {allowed}")
     if modes and any(str(v).strip() == "off" for v in values):
-        raise ConfigError(f"{path}: 'off' cannot be combined with other modes, got {list(values)}")
+        raise ConfigError(f"{path}: 'off' cannot be combined with other modes, got {quoted(list(values))}")
     seen = set()
     for m in modes:           # rerun's set_sinks refuses duplicate sinks; say so in our words
         if (m.kind, m.target) in seen:
@@ -343,11 +353,15 @@ def load_session(path: str | Path | None = None, overrides: list[str] | tuple[st
         path = Path(path)
         base = path.parent
         try:
-            text = path.read_text()
+            text = read_utf8(path)
         except OSError as exc:
             raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+        except InputError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
         try:
-            data = yaml.safe_load(text) or {}
+            data = load_yaml(text) or {}
+        except InputError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
         except yaml.YAMLError as exc:
             mark = getattr(exc, "problem_mark", None)
             where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -372,11 +386,13 @@ def _apply_override(data: dict, item: str) -> None:
     key, sep, raw = item.partition("=")
     key = key.strip()
     if not sep or not key:
-        raise ConfigError(f"--set {item!r}: expected key=value, e.g. --set motor.mass=3.0")
+        raise ConfigError(f"--set {quoted(item)}: expected key=value, e.g. --set motor.mass=3.0")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
+        value = load_yaml(raw) if raw.strip() else None
+    except InputError as exc:
+        raise ConfigError(f"--set {clip(key)}: {exc}") from None
     except yaml.YAMLError:
-        raise ConfigError(f"--set {key}: value {raw!r} is not valid YAML") from None
+        raise ConfigError(f"--set {clip(key)}: value {quoted(raw)} is not valid YAML") from None
     node = data
     parts = key.split(".")
     for i, part in enumerate(parts[:-1]):
@@ -384,7 +400,7 @@ def _apply_override(data: dict, item: str) -> None:
         if child is None:
             child = node[part] = {}
         if not isinstance(child, dict):
-            raise ConfigError(f"--set {key}: {'.'.join(parts[:i + 1])} is not a mapping")
+            raise ConfigError(f"--set {clip(key)}: {clip('.'.join(parts[:i + 1]))} is not a mapping")
         node = child
     node[parts[-1]] = value
 
@@ -418,13 +434,13 @@ def build(cls: type, data: Any, path: str):
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ConfigError(f"{where}: expected a mapping of keys, got {data!r}")
+        raise ConfigError(f"{where}: expected a mapping of keys, got {quoted(data)}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted(set(data) - set(fields), key=str)        # keys may be numbers too
     if unknown:
         name = f"{path}.{unknown[0]}" if path else str(unknown[0])
-        raise ConfigError(f"{name}: unknown key; allowed here: {', '.join(fields)}")
+        raise ConfigError(f"{clip(name)}: unknown key; allowed here: {', '.join(fields)}")
     if cls is Telemetry and "rerun" in data:
         data = {**data, "rerun": _yaml_rerun_modes(data["rerun"])}
     kind = data.get("kind", "constant")
@@ -453,14 +469,15 @@ def _convert(tp: Any, value: Any, path: str, meta: Any):
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{path}: expected a list, got {value!r}")
+            raise ConfigError(f"{path}: expected a list, got {quoted(value)}")
+        item_meta = {"max_len": (meta or {}).get("max_len", MAX_STRING)}
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(args[0], v, f"{path}[{i}]", {}) for i, v in enumerate(value))
+            return tuple(_convert(args[0], v, f"{path}[{i}]", item_meta) for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(f"{path}: expected a list of {len(args)} values, got {len(value)}")
-        out = tuple(_convert(a, v, f"{path}[{i}]", {}) for i, (a, v) in enumerate(zip(args, value)))
+        out = tuple(_convert(a, v, f"{path}[{i}]", item_meta) for i, (a, v) in enumerate(zip(args, value)))
         if len(out) == 2 and all(isinstance(v, float) for v in out) and not out[0] < out[1]:
-            raise ConfigError(f"{path}: expected [min, max] with min < max, got {list(value)}")
+            raise ConfigError(f"{path}: expected [min, max] with min < max, got {quoted(list(value))}")
         return out
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -473,13 +490,17 @@ def _convert(tp: Any, value: Any, path: str, meta: Any):
             if isinstance(value, float) and value.is_integer():
                 value = int(value)
             else:
-                raise ConfigError(f"{path}: expected an integer, got {value!r}")
+                raise ConfigError(f"{path}: expected an integer, got {quoted(value)}")
     elif tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{path}: expected true or false, got {value!r}")
+            raise ConfigError(f"{path}: expected true or false, got {quoted(value)}")
     elif tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{path}: expected a string, got {value!r}")
+            raise ConfigError(f"{path}: expected a string, got {quoted(value)}")
+        limit = (meta or {}).get("max_len") or MAX_STRING
+        if len(value) > limit:
+            raise ConfigError(f"{path}: a string of {len(value)} characters is too long; "
+                              f"at most {limit} allowed")
     _check_range(value, path, meta or {})
     return value
 
@@ -491,13 +512,13 @@ def _number_from_string(value: Any, path: str) -> float:
             return float(value)
         except ValueError:
             pass
-    raise ConfigError(f"{path}: expected a number, got {value!r}")
+    raise ConfigError(f"{path}: expected a number, got {quoted(value)}")
 
 
 def _check_range(value: Any, path: str, meta: dict) -> None:
     choices = meta.get("choices")
     if choices is not None and value not in choices:
-        raise ConfigError(f"{path}: {value!r} is not allowed; choose one of {', '.join(choices)}")
+        raise ConfigError(f"{path}: {quoted(value)} is not allowed; choose one of {', '.join(choices)}")
     lo, hi, unit = meta.get("lo"), meta.get("hi"), meta.get("unit", "")
     if lo is None or not isinstance(value, (int, float)):
         return
@@ -601,7 +622,7 @@ def gamma_matrix(values: tuple[float, ...], path: str) -> list[list[float]]:
 
     arr = np.array(g)
     if not np.allclose(arr, arr.T) or np.linalg.eigvalsh(arr).min() <= 0:
-        raise ConfigError(f"{path}: must be symmetric positive definite, got {list(values)}")
+        raise ConfigError(f"{path}: must be symmetric positive definite, got {quoted(list(values))}")
     return g
 
 

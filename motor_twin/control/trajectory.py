@@ -9,7 +9,8 @@ from __future__ import annotations
 import bisect
 import csv
 import math
-from pathlib import Path
+
+from motor_twin.safe_text import InputError, clip, quoted, read_utf8
 
 
 class TrajectoryError(ValueError):
@@ -166,11 +167,12 @@ def from_csv(path: str) -> PiecewiseCubic:
     """
     from scipy.interpolate import CubicSpline
 
-    p = Path(path)
     try:
-        lines = p.read_text().splitlines()
+        lines = read_utf8(path).splitlines()
     except OSError as exc:
-        raise TrajectoryError(f"trajectory.file: cannot read {path} ({exc.strerror})") from None
+        raise TrajectoryError(f"trajectory.file: cannot read {clip(path)} ({exc.strerror})") from None
+    except InputError as exc:
+        raise TrajectoryError(f"{clip(path)}: {exc}") from None
     ts, xs = [], []
     for lineno, row in enumerate(csv.reader(lines), start=1):
         if not row or all(not c.strip() for c in row):
@@ -181,7 +183,7 @@ def from_csv(path: str) -> PiecewiseCubic:
             if lineno == 1 and not ts:
                 continue                         # header
             raise TrajectoryError(f"{path}:{lineno}: expected two numbers t_s,position_m, "
-                                  f"got {','.join(row)!r}") from None
+                                  f"got {quoted(','.join(row[:3]) + (',...' if len(row) > 3 else ''))}") from None
         if not (math.isfinite(t) and math.isfinite(x)):
             raise TrajectoryError(f"{path}:{lineno}: values must be finite numbers")
         if ts and t <= ts[-1]:
