@@ -559,9 +559,9 @@ def check_consistency(s: Session) -> None:
         if not lows[0] <= m <= highs[0]:
             raise ConfigError(f"motor.payload_change.mass: {m:g} kg lies outside controller.bounds.mass "
                               f"[{lows[0]:g}, {highs[0]:g}] (paper Assumption 1)")
-    if s.motor.force_limit / s.drive.rated_force * 1000.0 > 32767:
-        raise ConfigError(f"drive.rated_force: {s.drive.rated_force:g} N is too small for motor.force_limit "
-                          f"{s.motor.force_limit:g} N (per mille commands are INT16: at most 32.767 x rated)")
+    from motor_twin.drive_ranges import check_drive_objects
+
+    check_drive_objects(s)     # values the drive's objects hold: increments, mN, per mille, us
     t = s.trajectory
     if t.kind == "multisine" and len(t.frequencies_hz) != len(t.amplitudes):
         raise ConfigError(f"trajectory.amplitudes: {len(t.amplitudes)} values for "
