@@ -27,10 +27,17 @@ A state is obtained at run time by one of three sensors:
 
 from __future__ import annotations
 
+import keyword
+import math
 from dataclasses import dataclass, field
-from typing import Callable, Mapping
+from pathlib import Path
+from typing import Any, Callable, Mapping
 
 import sympy as sp
+import yaml
+
+from motor_twin.control.general.expr import ExpressionError, parse_expression
+from motor_twin.safe_text import InputError, clip, load_yaml, quoted, read_utf8
 
 
 class DeclarationError(ValueError):
@@ -106,6 +113,10 @@ def parse(system: System) -> ParsedSystem:
         raise DeclarationError(f"{system.name}: needs at least one channel")
     names = [c.state for c in system.channels]
     pnames = list(system.parameter_names)
+    for label, name in ([("channels.state", v) for v in names] + [("parameters.name", v) for v in pnames]
+                        + [("input", system.input)] + [("constants", v) for v in system.constants]
+                        + [("functions", v) for v in system.functions]):
+        _check_name(name, f"{system.name}.{label}")
     reserved = set(names) | set(pnames) | {system.input, "t"} | set(system.constants) | set(system.functions)
     if len(reserved) != len(names) + len(pnames) + 2 + len(system.constants) + len(system.functions):
         raise DeclarationError(f"{system.name}: state, parameter, constant and function names must be distinct")
@@ -174,6 +185,14 @@ def parse(system: System) -> ParsedSystem:
     return ParsedSystem(system, x, u, t, theta, consts, parsed)
 
 
+def _check_name(name: Any, where: str) -> None:
+    """A declared name is a plain identifier: letters, digits, _; not a keyword, not __dunder__."""
+    if (not isinstance(name, str) or not name.isidentifier() or keyword.iskeyword(name)
+            or name.startswith("__") or name.endswith("__") or len(name) > 64):
+        raise DeclarationError(f"{where}: {quoted(name)} is not a name; use letters, digits and _ "
+                               f"(at most 64, not a Python keyword, no leading or trailing __)")
+
+
 def _as_sympy_function(name, fn):
     if isinstance(fn, sp.FunctionClass):
         return fn
@@ -181,24 +200,104 @@ def _as_sympy_function(name, fn):
 
 
 def _sympify(value, local, where):
+    """A declared expression as sympy: a sympy object as it is, a number exactly, a string
+    through the whitelist parser of expr.py (never sympify/eval: no code runs from data)."""
     if isinstance(value, sp.Basic):
         return value
     if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if not math.isfinite(value):
+            raise DeclarationError(f"{where}: {value} is not a finite number")
         # Integers stay exact (sympy 1.13+: Float(1) != 1), so a unit inertia is recognised.
         return sp.Integer(int(value)) if float(value).is_integer() else sp.Float(value)
+    if not isinstance(value, str):
+        raise DeclarationError(f"{where}: expected an expression (a string) or a number, got {quoted(value)}")
+    names = {k: v for k, v in local.items() if isinstance(v, sp.Basic)}
+    functions = {k: v for k, v in local.items() if not isinstance(v, sp.Basic)}
     try:
-        return sp.sympify(value, locals=local)
-    except (sp.SympifyError, SyntaxError, TypeError) as exc:
-        raise DeclarationError(f"{where}: cannot read {value!r} ({exc})") from None
+        return parse_expression(value, names, functions)
+    except ExpressionError as exc:
+        raise DeclarationError(f"{where}: {quoted(value)}: {exc}") from None
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise DeclarationError(f"{where}: expected a finite number, got {quoted(value)}")
+    return value
+
+
+def _items(data: Mapping, key: str, name: str) -> list[Mapping]:
+    items = data.get(key)
+    if not isinstance(items, list) or not all(isinstance(c, Mapping) for c in items):
+        raise DeclarationError(f"{name}.{key}: expected a list of mappings, got {quoted(items)}")
+    return items
 
 
 def from_dict(data: Mapping, functions: Mapping[str, Callable] | None = None) -> System:
-    """A declaration from plain YAML data (simple cases: expressions as strings)."""
+    """A declaration from plain YAML data (simple cases: expressions as strings).
+
+    Only data is taken from ``data``: names, numbers and expression strings, which parse()
+    reads with the whitelist parser of expr.py. Smooth functions come from Python."""
+    if not isinstance(data, Mapping):
+        raise DeclarationError(f"system: expected a mapping of keys, got {quoted(data)}")
+    name = data.get("name", "system")
+    if not isinstance(name, str) or not name.isprintable() or not 0 < len(name) <= 64:
+        raise DeclarationError(f"name: {quoted(name)}: expected a name of 1 to 64 printable characters")
+    unknown = sorted(set(data) - {"name", "channels", "parameters", "input", "constants", "gate_state"}, key=str)
+    if unknown:
+        raise DeclarationError(f"{name}.{clip(str(unknown[0]))}: unknown key; allowed: name, channels, "
+                               f"parameters, input, constants, gate_state")
+    channels, params = [], []
+    for i, c in enumerate(_items(data, "channels", name)):
+        where = f"{name}.channels[{i}]"
+        try:
+            ch = Channel(**c)
+        except TypeError as exc:
+            raise DeclarationError(f"{where}: {clip(str(exc))}; keys: state, rhs, inertia, sensor, "
+                                   f"reported_gain, delta") from None
+        for key in ("state", "rhs", "sensor"):
+            if not isinstance(getattr(ch, key), str):
+                raise DeclarationError(f"{where}.{key}: expected a string, got {quoted(getattr(ch, key))}")
+        _number(ch.reported_gain, f"{where}.reported_gain")
+        channels.append(ch)
+    for i, p in enumerate(_items(data, "parameters", name)):
+        where = f"{name}.parameters[{i}]"
+        try:
+            par = Parameter(**p)
+        except TypeError as exc:
+            raise DeclarationError(f"{where}: {clip(str(exc))}; keys: name, lo, hi, initial, unit") from None
+        for key in ("lo", "hi", "initial"):
+            _number(getattr(par, key), f"{where}.{key}")
+        if not isinstance(par.unit, str) or len(par.unit) > 64:
+            raise DeclarationError(f"{where}.unit: expected a short string, got {quoted(par.unit)}")
+        params.append(par)
+    constants = data.get("constants", {})
+    if not isinstance(constants, Mapping):
+        raise DeclarationError(f"{name}.constants: expected a mapping of name: number, got {quoted(constants)}")
+    for key, value in constants.items():
+        _number(value, f"{name}.constants.{clip(str(key))}")
+    gate = data.get("gate_state")
+    if gate is not None and (isinstance(gate, bool) or not isinstance(gate, int)):
+        raise DeclarationError(f"{name}.gate_state: expected a state index (an integer), got {quoted(gate)}")
+    return System(name=name, channels=tuple(channels), parameters=tuple(params),
+                  input=data.get("input", "u"), constants={k: float(v) for k, v in constants.items()},
+                  functions=dict(functions or {}), gate_state=gate)
+
+
+def from_file(path: str | Path, functions: Mapping[str, Callable] | None = None) -> System:
+    """A declaration from a YAML file (UTF-8; the keys of from_dict). Errors name the file."""
     try:
-        channels = tuple(Channel(**c) for c in data["channels"])
-        params = tuple(Parameter(**p) for p in data["parameters"])
-    except (KeyError, TypeError) as exc:
-        raise DeclarationError(f"{data.get('name', 'system')}: {exc}") from None
-    return System(name=data.get("name", "system"), channels=channels, parameters=params,
-                  input=data.get("input", "u"), constants=dict(data.get("constants", {})),
-                  functions=dict(functions or {}), gate_state=data.get("gate_state"))
+        text = read_utf8(path)
+    except OSError as exc:
+        raise DeclarationError(f"{clip(str(path))}: cannot read ({exc.strerror})") from None
+    except InputError as exc:
+        raise DeclarationError(f"{clip(str(path))}: {exc}") from None
+    try:
+        data = load_yaml(text)
+    except InputError as exc:
+        raise DeclarationError(f"{clip(str(path))}: {exc}") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise DeclarationError(f"{clip(str(path))}: malformed YAML{where}: "
+                               f"{getattr(exc, 'problem', None) or 'not valid YAML'}") from None
+    return from_dict(data, functions)
