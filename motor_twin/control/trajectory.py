@@ -218,4 +218,4 @@ def build_trajectory(cfg, default_duration_s: float = 10.0):
         return Sinusoid(cfg.amplitudes, cfg.frequencies_hz, default_duration_s)
     if cfg.kind == "csv":
         return from_csv(cfg.file)
-    raise TrajectoryError(f"trajectory.kind: unknown {cfg.kind!r}")
+    raise TrajectoryError(f"trajectory.kind: unknown {quoted(cfg.kind)}")

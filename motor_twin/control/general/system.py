@@ -155,13 +155,13 @@ def parse(system: System) -> ParsedSystem:
         rest = sp.expand(rhs - gain * nxt)
         if nxt in rest.free_symbols or gain.free_symbols - set(theta) - set(consts):
             raise DeclarationError(f"{where}.rhs: must be b * {nxt} + f0 + phi' theta with b a number or "
-                                   f"one parameter; got b = {gain}")
+                                   f"one parameter; got b = {clip(str(gain))}")
         for label, g in (("input gain b", gain), ("inertia", inertia)):
             if g.free_symbols - set(theta) - set(consts) or (g.free_symbols & set(theta) and g not in theta):
-                raise DeclarationError(f"{where}: {label} must be a number or one parameter, got {g}")
+                raise DeclarationError(f"{where}: {label} must be a number or one parameter, got {clip(str(g))}")
             sign_ok = (bounds[g][0] > 0) if g in theta else float(g.subs(consts)) > 0
             if not sign_ok:
-                raise DeclarationError(f"{where}: {label} {g} must be positive on its bounds "
+                raise DeclarationError(f"{where}: {label} {clip(str(g))} must be positive on its bounds "
                                        f"(known sign, Assumption 1)")
         if gain in theta and inertia in theta:
             raise DeclarationError(f"{where}: inertia and input gain both unknown; only their ratio "
@@ -171,7 +171,7 @@ def parse(system: System) -> ParsedSystem:
             raise DeclarationError(f"{where}.rhs: not linear in the parameters")
         f0 = sp.expand(rest.subs({th: 0 for th in theta}))
         if ch.sensor not in ("position", "difference", "reported"):
-            raise DeclarationError(f"{where}.sensor: {ch.sensor!r}; choose position, difference or reported")
+            raise DeclarationError(f"{where}.sensor: {quoted(ch.sensor)}; choose position, difference or reported")
         if (ch.sensor == "position") != (i == 0):
             raise DeclarationError(f"{where}.sensor: the encoder measures x_1 only")
         if ch.sensor == "difference":
