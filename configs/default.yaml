@@ -12,6 +12,9 @@ motor:                   # true parameters of the twin (for a real drive: the no
   force_limit: 500.0     # N
   friction_shape: tanh   # Sf(v) = tanh(v / friction_velocity)
   friction_velocity: 0.001
+  friction_model: smooth # plant only: smooth (the model above) | stiction (sticks at rest, Karnopp)
+  static_friction: 9.0   # N, stiction: breakaway force (>= coulomb)
+  stribeck_velocity: 0.01  # m/s, stiction: exp(-(v/vs)^2) from static_friction down to coulomb
   ripple: {amplitude: 0.0, period: 0.06}   # N, m
   disturbances: []       # e.g. [{kind: step, at_s: 4.3, value: 15}]
   substeps: 2            # RK4 steps per control sample (5 nm from a tight solve_ivp)

@@ -84,9 +84,20 @@ class Motor:
     coulomb: float = _spec(6.25, lo=0.0, hi=1e5, unit="N")
     offset: float = _spec(5.0, lo=-1e5, hi=1e5, unit="N", doc="constant force dn")
     force_limit: float = _spec(500.0, lo=0.0, hi=1e6, lo_open=True, unit="N")
-    friction_shape: str = _spec("tanh", choices=("tanh", "atan"), doc="smooth sign Sf")
+    friction_shape: str = _spec("tanh", choices=("tanh", "atan"),
+                               doc="smooth sign Sf of the controller's model (and of the smooth plant)")
     friction_velocity: float = _spec(1e-3, lo=0.0, hi=1.0, lo_open=True, unit="m/s",
                                      doc="velocity scale of Sf: tanh(v/scale)")
+    # the plant's friction; friction_shape / friction_velocity stay the controller's model
+    friction_model: str = _spec("smooth", choices=("smooth", "stiction"),
+                                doc="the twin's friction: smooth = coulomb x Sf (the controller's "
+                                    "model); stiction = sticks at rest below static_friction "
+                                    "(Karnopp), Stribeck curve from static_friction to coulomb")
+    static_friction: float = _spec(9.0, lo=0.0, hi=1e5, unit="N",
+                                   doc="stiction: breakaway force Fs, >= motor.coulomb")
+    stribeck_velocity: float = _spec(0.01, lo=0.0, hi=1.0, lo_open=True, unit="m/s",
+                                     doc="stiction: friction falls from static_friction to coulomb "
+                                         "as exp(-(v/stribeck_velocity)^2)")
     ripple: Ripple = _spec(factory=Ripple)
     disturbances: tuple[Disturbance, ...] = _spec(factory=tuple)
     payload_change: PayloadChange | None = _spec(None)
@@ -518,6 +529,13 @@ def check_consistency(s: Session) -> None:
     if lows[0] <= 0:
         raise ConfigError(f"controller.bounds.mass: lower bound must be > 0 (a known-sign input "
                           f"gain, Assumption 1), got {lows[0]:g}")
+    if s.motor.friction_model == "stiction":
+        if s.motor.static_friction < s.motor.coulomb:
+            raise ConfigError(f"motor.static_friction: {s.motor.static_friction:g} N is below motor.coulomb "
+                              f"{s.motor.coulomb:g} N (stiction: the breakaway force is at least the "
+                              f"sliding friction)")
+        if s.motor.model != "rigid":
+            raise ConfigError("motor.friction_model: stiction is built for motor.model rigid only")
     if s.motor.model == "electrical":
         _check_electrical(s)
         if c.kind == "pid":

@@ -5,7 +5,8 @@
 (the motor model of the paper's application, ref. [10]), in SI units: u is the force
 applied by the drive in N after its force limit, Sf a smooth sign, Fr a position-periodic
 ripple. Between control samples the force is held (zero-order hold) and the state is
-advanced by fixed-step RK4.
+advanced by fixed-step RK4. ``motor.friction_model: stiction`` replaces the smooth
+friction with stick-slip (Karnopp, Stribeck curve: ``plant/stiction.py``).
 """
 
 from __future__ import annotations
@@ -43,6 +44,14 @@ class LinearMotor:
         self.velocity_m_s = 0.0
         self.applied_force_N = 0.0
         self._update_truth()
+        self.stick_slip = None
+        if motor.friction_model == "stiction":
+            # Stick-slip friction (plant/stiction.py) replaces the smooth path's advance on
+            # this instance only, so the smooth default runs exactly the code it always has.
+            from motor_twin.plant.stiction import StickSlip
+
+            self.stick_slip = StickSlip(self, motor)
+            self.advance = self.stick_slip.advance
 
     def _update_truth(self) -> None:
         """[mass, viscous, coulomb, offset] now, kept in ``true_parameters``.
