@@ -40,6 +40,7 @@ from canopen.sdo import SdoAbortedError
 from drivers.cia402 import profile as p
 from drivers.cia402.frame import Frame, nonblocking_recv
 from drivers.cia402.pdo import MappingError, entry_from_word, picker, read_map
+from drivers.twin.sdo_block import SdoBlockServer, writable_in
 from drivers.twin.state_machine import next_state
 from motor_twin.plant.motor import LinearMotor
 
@@ -117,6 +118,10 @@ class TwinNode:
         self.network.add_node(self.local)
         self.local.add_read_callback(self._sdo_read)
         self.local.add_write_callback(self._sdo_write)
+        self.sdo_block = SdoBlockServer(      # block transfer, which canopen's SdoServer lacks
+            lambda i, s: self.local.get_data(i, s, check_readable=True),
+            lambda i, s, d: self.local.set_data(i, s, d, check_writable=True),
+            lambda d: self.send(p.SDO_TX_BASE + self.node_id, d), writable=writable_in(self.od))
         self._session = session
         n = self.node_id
         self.cob_sdo_rx, self.cob_emcy, self.cob_heartbeat = p.SDO_RX_BASE + n, p.EMCY_BASE + n, p.HEARTBEAT_BASE + n
@@ -325,7 +330,8 @@ class TwinNode:
                 self._sdo_abort(msg.data, _ABORT_GENERAL)
             else:
                 self.counts["sdo"] += 1
-                self.network.notify(cid, msg.data, now)
+                if not self.sdo_block.handle(msg.data):
+                    self.network.notify(cid, msg.data, now)
                 if self._maps_dirty and self.nmt_state == p.NMT_OPERATIONAL:
                     self._compile_pdos()
         else:
