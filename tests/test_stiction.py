@@ -2,6 +2,7 @@
 events, an axis that stays put below static friction, and its config rules."""
 
 import math
+from pathlib import Path
 
 import can
 import numpy as np
@@ -15,6 +16,7 @@ from motor_twin.plant.motor import LinearMotor
 
 from bus_helpers import channel
 
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 STICTION = ["motor.friction_model=stiction", "motor.static_friction=9", "motor.stribeck_velocity=0.01"]
 
 
@@ -178,4 +180,20 @@ def test_stiction_config_rules():
     with pytest.raises(ConfigError, match="motor.stribeck_velocity: 0 is out of range"):
         load_session(None, ["motor.stribeck_velocity=0"])
     with pytest.raises(ConfigError, match="rigid only"):
-        load_session("configs/electrical.yaml", ["motor.friction_model=stiction"])
+        load_session(CONFIGS / "electrical.yaml", ["motor.friction_model=stiction"])
+
+
+def test_closed_loop_under_stiction_what_the_readme_says():
+    """configs/stiction.yaml in-process: DIARC keeps the best e_rms; IARC's estimates take
+    the Stribeck excess the smooth model lacks as more Coulomb and less viscous."""
+    from motor_twin.runtime.session import run_session
+
+    s = load_session(CONFIGS / "stiction.yaml")
+    rep = {k: run_session(s, k).report for k in ("diarc", "iarc")}
+    assert rep["diarc"]["metrics"]["e_rms_m"] < rep["iarc"]["metrics"]["e_rms_m"] < 2.5e-6
+    _, viscous, coulomb, _ = rep["iarc"]["parameters"]["final"]
+    assert coulomb - s.motor.coulomb > 0.1 and s.motor.viscous - viscous > 0.1
+    assert coulomb < s.motor.static_friction
+    mass, viscous, coulomb, offset = rep["diarc"]["parameters"]["final"]
+    assert abs(viscous / s.motor.viscous - 1) < 0.01 and abs(coulomb / s.motor.coulomb - 1) < 0.01
+    assert abs(mass / s.motor.mass - 1) < 0.01 and abs(offset - s.motor.offset) < 0.05

@@ -9,6 +9,7 @@ Prints, from runs in this one process:
   * the same loop with the plant integrated by scipy's solve_ivp once per sample (what a
     per-sample ode45 script does), its rate, the ratio, and how far apart the two
     trajectories end up (so the speed is not bought with accuracy).
+  * the plant's own cost per sample, smooth and stiction friction, on a replayed force history.
 Targets (issue 2): >= 40 simulated s per wall s, >= 8x the solve_ivp baseline.
 """
 
@@ -82,7 +83,25 @@ def main() -> int:
     print(f"  ratio                     {ours_rate / base_rate:8.1f} x   (target >= 8 x)")
     print(f"  max |x_rk4 - x_solve_ivp| {gap * 1e6:8.3f} um (encoder positions; 1 um = one increment)")
     print(f"full default session, DIARC: {rates['diarc']:.1f} simulated s per wall s (target >= 40)")
+    print()
+    print("plant alone, replaying each session's DIARC force history (us per 2 kHz sample, best of 5):")
+    for name, cfg in (("smooth (default)", None), ("stiction (configs/stiction.yaml)", "configs/stiction.yaml")):
+        print(f"  {name:<34} {plant_cost_us(load_session(cfg)):6.2f}")
     return 0
+
+
+def plant_cost_us(session) -> float:
+    """Wall time of LinearMotor.advance alone over the forces a closed loop applied."""
+    forces = run_session(session, "diarc").recorder.view("force_applied_N").tolist()
+    best = float("inf")
+    for _ in range(5):
+        plant = LinearMotor(session.motor, session.encoder, session.period_s, session.seed)
+        advance, ts = plant.advance, session.period_s
+        t0 = time.perf_counter()
+        for u in forces:
+            advance(u, ts)
+        best = min(best, time.perf_counter() - t0)
+    return best / len(forces) * 1e6
 
 
 if __name__ == "__main__":

@@ -30,12 +30,18 @@ CASES = {
     "random 3 N rms, 20 Hz": ["motor.disturbances=[{kind: random, amplitude: 3, bandwidth_hz: 20}]"],
     "ripple + 10 N sine at 2 Hz": ["motor.ripple.amplitude=2.5",
                                    "motor.disturbances=[{kind: sine, amplitude: 10, frequency_hz: 2}]"],
+    # friction the controllers do not model (their smooth Coulomb x Sf stays as it is)
+    "stiction 9 N, Stribeck 10 mm/s (configs/stiction)": ["motor.friction_model=stiction",
+                                                           "motor.static_friction=9",
+                                                           "motor.stribeck_velocity=0.01"],
+    "stiction 9 N, Stribeck 50 mm/s": ["motor.friction_model=stiction", "motor.static_friction=9",
+                                       "motor.stribeck_velocity=0.05"],
 }
 KINDS = ("diarc", "iarc", "darc")
 
 
 def main() -> int:
-    print(f"{'case':<40} " + " ".join(f"{k:>20}" for k in KINDS) + "   best e_rms")
+    print(f"{'case':<50} " + " ".join(f"{k:>20}" for k in KINDS) + "   best e_rms")
     for name, overrides in CASES.items():
         s = load_session(None, overrides)
         reports = {k: run_session(s, k).report for k in KINDS}
@@ -45,7 +51,7 @@ def main() -> int:
             cells.append(f"{m['e_rms_m'] * 1e6:6.2f}/{m['e_final_max_m'] * 1e6:5.2f}/{max(p['error_pct'][:3]):5.1f}")
         best = min(KINDS, key=lambda k: reports[k]["metrics"]["e_rms_m"])
         flag = "  (gain warning)" if gain_warning(s) else ""
-        print(f"{name:<40} " + " ".join(f"{c:>20}" for c in cells) + f"   {best}{flag}")
+        print(f"{name:<50} " + " ".join(f"{c:>20}" for c in cells) + f"   {best}{flag}")
     return 0
 
 
