@@ -5,7 +5,8 @@ What a master sees on the bus (node id N, CiA 301 predefined connection set):
 - NMT (COB 0x000): boot-up (0x700+N, [0]) at start, pre-operational / operational /
   stopped, reset node / communication; heartbeat 0x700+N every 0x1017 ms.
 - SDO server (0x600+N -> 0x580+N) over the object dictionary of ``motor_twin.eds``
-  (canopen's LocalNode/SdoServer does the protocol; live objects are served from here).
+  (canopen's LocalNode/SdoServer does expedited and segmented transfer, ``sdo_block``
+  block transfer; live objects are served from here).
 - On SYNC (0x080), in NMT operational: advance the plant with the force that became
   active at the previous SYNC, sample the encoder, apply the RPDO received since the
   previous SYNC (synchronous RPDO: a command written after SYNC k-1 drives the plant
@@ -48,6 +49,7 @@ from drivers.protocol.pdo import MappingError, entry_from_word
 from drivers.transport import Frame
 from drivers.twin.logic import DriveLogic, Settings
 from drivers.twin.pdo_engine import PdoEngine
+from drivers.twin.sdo_block import SdoBlockServer, writable_in
 from motor_twin.plant.motor import LinearMotor
 
 # object-dictionary keys (index, subindex) of the live objects
@@ -119,6 +121,10 @@ class TwinNode:
         self.network.add_node(self.local)
         self.local.add_read_callback(self._sdo_read)
         self.local.add_write_callback(self._sdo_write)
+        self.sdo_block = SdoBlockServer(      # block transfer, which canopen's SdoServer lacks
+            lambda i, s: self.local.get_data(i, s, check_readable=True),
+            lambda i, s, d: self.local.set_data(i, s, d, check_writable=True),
+            lambda d: self.send(p.SDO_TX_BASE + self.node_id, d), writable=writable_in(self.od))
         self._session = session
         n = self.node_id
         self.cob_sdo_rx, self.cob_emcy, self.cob_heartbeat = p.SDO_RX_BASE + n, p.EMCY_BASE + n, p.HEARTBEAT_BASE + n
@@ -344,7 +350,8 @@ class TwinNode:
                 self._sdo_abort(msg.data, _ABORT_GENERAL)
             else:
                 self.counts["sdo"] += 1
-                self.network.notify(cid, msg.data, now)
+                if not self.sdo_block.handle(msg.data):
+                    self.network.notify(cid, msg.data, now)
                 if self._maps_dirty and self.nmt_state == p.NMT_OPERATIONAL:
                     self._compile_pdos()
         else:
