@@ -142,3 +142,18 @@ def test_random_disturbance_is_band_limited_and_reproducible(default_session):
     lag = int(round(1.0 / (2 * math.pi * 20.0) / 5e-4))      # one time constant
     corr = np.corrcoef(a[:-lag], a[lag:])[0, 1]
     assert 0.2 < corr < 0.6                                 # ~exp(-1): first-order band limit
+
+
+def test_every_plant_limits_its_own_input():
+    """The rigid motor clamps force at motor.force_limit; the electrical one clamps voltage
+    at motor.voltage_limit (not at the force limit)."""
+    from motor_twin.config import load_session
+    from motor_twin.runtime.drives import build_plant
+
+    rigid = build_plant(load_session(None, ["motor.force_limit=40"]))
+    assert rigid.clamp(1e6) == 40.0 and rigid.clamp(-1e6) == -40.0 and rigid.clamp(12.5) == 12.5
+    s = load_session(None, ["motor.model=electrical", "controller.kind=diarc"])
+    electrical = build_plant(s)
+    assert electrical.clamp(1e6) == s.motor.voltage_limit != s.motor.force_limit
+    electrical.advance(-1e6, s.period_s)
+    assert electrical.applied_voltage_V == -s.motor.voltage_limit

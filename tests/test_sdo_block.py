@@ -10,7 +10,6 @@ import canopen
 import pytest
 from canopen.sdo import SdoAbortedError
 
-from drivers.protocol import profile as p
 from drivers.protocol.eds import twin_eds_path
 from drivers.twin.node import TwinNode
 from drivers.twin.sdo_block import SdoBlockServer, crc16

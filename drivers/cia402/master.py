@@ -39,6 +39,7 @@ from drivers.protocol import profile as p
 from drivers.protocol.eds import import_eds, twin_eds_path
 from drivers.protocol.pdo import COB_DISABLED, default_maps, picker
 from drivers.transport import Frame
+from motor_twin.limits import clamp
 
 # canopen logs an SDO timeout (as an error) before raising it; the master turns the
 # exception into one line of its own, so the library's copy would only be noise.
@@ -388,9 +389,7 @@ class Cia402Drive(Drive):
         return need
 
     def write(self, command: float, demand_m: float | None = None) -> None:
-        q = round(command * self._permille_per_N)
-        m = self._max_permille
-        q = m if q > m else -m if q < -m else q
+        q = clamp(round(command * self._permille_per_N), self._max_permille)
         pos = self._position_inc if demand_m is None else round(demand_m / self.resolution_m) + self.origin_inc
         self.send_rpdo(p.CW_ENABLE_OPERATION, q, pos)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from motor_twin.config import PARAMETER_NAMES
 from motor_twin.control.tracking import TrackingSignals
+from motor_twin.limits import clamp
 
 __all__ = ["Controller", "PARAMETER_NAMES"]
 
@@ -34,8 +35,7 @@ class Controller:
         self.adapting = False
 
     def limit(self, u: float) -> float:
-        lim = self.force_limit
-        return lim if u > lim else -lim if u < -lim else u
+        return clamp(u, self.force_limit)
 
     def step(self, t: float, position_m: float, force_actual_N: float) -> float:
         raise NotImplementedError

@@ -27,15 +27,12 @@ class ElectricalMotor(LinearMotor):
         self.current_A = 0.0
         self.applied_voltage_V = 0.0
         super().__init__(motor, encoder, period_s, seed)
+        self.command_limit = motor.voltage_limit          # the input here is a voltage
 
     def _update_truth(self) -> None:
         super()._update_truth()
         self.true_parameters = self.true_parameters + [self.inductance_H, self.resistance_Ohm,
                                                        self.back_emf_V_s_m]
-
-    def clamp(self, voltage_V: float) -> float:
-        lim = self.voltage_limit_V
-        return lim if voltage_V > lim else -lim if voltage_V < -lim else voltage_V
 
     def _derivs(self, t, x, v, i, u):
         di = (u - self.resistance_Ohm * i - self.back_emf_V_s_m * v) / self.inductance_H

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 
 from motor_twin.friction import smooth_sign
+from motor_twin.limits import clamp
 from motor_twin.plant.disturbance import DisturbanceSum
 
 
@@ -26,6 +27,7 @@ class LinearMotor:
         self.coulomb = motor.coulomb
         self.offset_N = motor.offset
         self.force_limit_N = motor.force_limit
+        self.command_limit = motor.force_limit      # the input's limit (volts for the electrical motor)
         self._sf = smooth_sign(motor.friction_shape, motor.friction_velocity)
         k = 2.0 * math.pi / motor.ripple.period
         self._ripple = []           # (amplitude_N, wavenumber_rad_m, phase_rad)
@@ -70,9 +72,9 @@ class LinearMotor:
             events.append(self._payload.at_s)
         self._next_event_s = min(events, default=math.inf)
 
-    def clamp(self, force_N: float) -> float:
-        lim = self.force_limit_N
-        return lim if force_N > lim else -lim if force_N < -lim else force_N
+    def clamp(self, command: float) -> float:
+        """The command the drive can apply: force (N) here, voltage (V) for the electrical motor."""
+        return clamp(command, self.command_limit)
 
     def acceleration(self, t: float, x: float, v: float, u: float) -> float:
         """x'' for state (x, v) at time t under applied force u (the model equation)."""

@@ -22,6 +22,7 @@ Units: the rigid motor's command is a force in N; the electrical motor's is a vo
 
 from __future__ import annotations
 
+from motor_twin.limits import clamp
 from motor_twin.control.base import Controller
 from motor_twin.control.general.estimator import GeneralRegressor
 from motor_twin.control.projection import adapt_step
@@ -100,7 +101,7 @@ class GeneralDIARC(Controller):
             if g:
                 v = dc[i] + dt * g * out[1 + i]                                              # (21)
                 m = self.dc_max[i]
-                dc[i] = m if v > m else -m if v < -m else v
+                dc[i] = clamp(v, m)
 
     def _applied_input(self, force_actual_N):
         """Input applied over [t_{k-1}, t_k): the drive reports it for a force drive; for a
