@@ -1,8 +1,11 @@
 #!/usr/bin/env python3
 """Bus benchmarks, printed as ratios measured in this one command.
 
-1. Lockstep over the virtual bus (default session: DIARC, 2 kHz, 1 Mbit/s): cycles per
-   second and the ratio to real time, next to the in-process loop.
+1. Lockstep, default session (DIARC, 2 kHz, 1 Mbit/s), three ways in one command: in
+   process (no bus), over the in-process bus (master and twin as nodes), and across two
+   processes (`motor-twin drive --clock lockstep` over python-can-remote on loopback):
+   cycles per second, x real time, and each one's ratio to the in-process loop. The
+   cross-process run also checks that its figures equal the in-process bus run's.
 2. The cyclic PDO path: canopen's PDO classes (RemoteNode.rpdo[1] variables + transmit)
    against the hand-encoded struct path the master uses, per frame.
 3. Realtime closed loop over the bus at 1 kHz and 2 kHz: hybrid sleep-then-spin clock next
@@ -27,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import can  # noqa: E402
 import canopen  # noqa: E402
 
-from drivers.transport import Frame  # noqa: E402
+from drivers.transport import Frame, InProcessBus  # noqa: E402
 from drivers.protocol.eds import twin_eds_path  # noqa: E402
 from motor_twin.config import load_session  # noqa: E402
 from motor_twin.runtime.hil import run_over_bus  # noqa: E402
@@ -41,22 +44,66 @@ GAINS_1KHZ = ["controller.k1=150", "controller.k2=500", "controller.gamma_d=5000
 def lockstep(repeats: int) -> None:
     s = load_session(None, ["bus.channel=bench_lockstep"])
     bus, direct = [], []
-    for _ in range(repeats):
+    for _ in range(repeats):                 # alternated, so a slow phase of the host hits both
         r = run_over_bus(s).report
         bus.append(r["loop"]["cycles"] / r["wall_s"])
         r = run_session(s).report
         direct.append(r["loop"]["cycles"] / r["wall_s"])
     b, d = statistics.median(bus), statistics.median(direct)
-    print(f"lockstep over the bus : {b:8.0f} cycles/s = {b / s.rate_hz:5.1f} x real time at "
-          f"{s.rate_hz:g} Hz (median of {repeats}; target >= 10 x)")
-    print(f"lockstep in process   : {d:8.0f} cycles/s = {d / s.rate_hz:5.1f} x real time; "
-          f"bus / in-process = {b / d:.2f}")
+    print(f"lockstep in process          : {d:8.0f} cycles/s = {d / s.rate_hz:5.1f} x real time at "
+          f"{s.rate_hz:g} Hz (median of {repeats})")
+    print(f"lockstep over in-process bus : {b:8.0f} cycles/s = {b / s.rate_hz:5.1f} x real time; "
+          f"bus / in-process = {b / d:.2f} (target >= 10 x)")
+    across_processes(s, d)
+
+
+def across_processes(s, direct_rate: float) -> None:
+    """The twin in a second process, lockstep over python-can-remote (a websocket on 127.0.0.1)."""
+    import socket
+    import subprocess
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    url = f"ws://127.0.0.1:{port}/"
+    procs = [subprocess.Popen([sys.executable, "-m", "can_remote", "--interface=virtual", f"--channel=bench_{port}",
+                               "--host", "127.0.0.1", f"--port={port}"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 20
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise SystemExit("bench_bus: can_remote did not start") from None
+                time.sleep(0.05)
+        procs.append(subprocess.Popen([sys.executable, "-m", "motor_twin.cli", "drive", "--clock", "lockstep",
+                                       "--set", "bus.interface=remote", "--set", f"bus.channel={url}"],
+                                      stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True))
+        procs[1].stdout.readline()                                    # "twin drive node 1 on ..."
+        there = load_session(None, ["drive.kind=cia402", "bus.interface=remote", f"bus.channel={url}"])
+        r = run_over_bus(there).report
+        ref = run_over_bus(s).report
+        rate = r["loop"]["cycles"] / r["wall_s"]
+        same = r["metrics"] == ref["metrics"] and r["parameters"]["final"] == ref["parameters"]["final"]
+        print(f"lockstep across processes    : {rate:8.0f} cycles/s = {rate / s.rate_hz:5.1f} x real time; "
+              f"/ in-process = {rate / direct_rate:.3f} (python-can-remote websocket); "
+              f"figures {'identical to' if same else 'DIFFERENT from'} the in-process bus run")
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
 
 
 def pdo_path(n: int = 20000) -> None:
     ch = "bench_pdo"
-    tx = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
-    rx = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
+    tx = InProcessBus(ch, virtual_time=True)
+    rx = InProcessBus(ch, virtual_time=True)
     net = canopen.Network(tx)
     node = net.add_node(1, twin_eds_path())
     node.rpdo.read(from_od=True)
@@ -84,7 +131,7 @@ def pdo_path(n: int = 20000) -> None:
 
 
 def realtime(seconds: float) -> None:
-    print(f"realtime closed loop over the virtual bus, {seconds:g} s per run "
+    print(f"realtime closed loop over the in-process bus, {seconds:g} s per run "
           f"(this is a VM: stalls of ms happen; compare the two methods, not absolutes)")
     print(f"{'rate':>6} {'method':>7} {'p50 us':>8} {'p99 us':>8} {'max us':>8} {'>100us':>7} {'missed':>7} "
           f"{'spin us':>8}")

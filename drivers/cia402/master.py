@@ -96,6 +96,7 @@ class Cia402Drive(Drive):
             raise ValueError(f"clock: {clock!r}; choose from {', '.join(CLOCKS)}")
         self.bus = bus
         self.clock = clock
+        self._lockstep = clock == "lockstep"
         self.node_id = d.node_id
         self.period_s = session.period_s
         self.resolution_m = session.encoder.resolution
@@ -321,7 +322,8 @@ class Cia402Drive(Drive):
             self.counts["unknown"] += 1
 
     def read(self, t_s: float) -> tuple[float, float]:
-        if self.clock == "realtime":
+        lockstep = self._lockstep
+        if not lockstep:
             self._drain(t_s)              # a TPDO that came too late for its cycle is not this one's
         if self._load_buf is not None:    # row k shows the bus time of cycle k-1's frames
             self._load_buf[self._recorder.count] = (self._bits - self._bits_at_sync) * self._load_per_bit
@@ -329,13 +331,13 @@ class Cia402Drive(Drive):
         self.send_sync(self.t0_s + t_s)
         self._last_t_s = t_s
         self._bits += self._bits_sync
-        if self.clock == "lockstep":           # the drive's time stands still until it answers
+        if lockstep:                           # the drive's time stands still until it answers
             missing = self._take_tpdos(t_s, self.response_timeout_s, time.monotonic)
         else:                                  # a drive on a real clock: until 90 % of the period
             missing = self._take_tpdos(t_s, 0.9 * self.period_s, None)
         values = self._values
         if missing:
-            if self.clock == "lockstep":
+            if lockstep:
                 raise self._set_fault(f"node {self.node_id} sent {self._n_tpdo - missing} of its {self._n_tpdo} "
                                       f"TPDOs within {self.response_timeout_s:g} s of the SYNC at t = {t_s:.4f} s "
                                       f"on {self.where}: is the drive still running, and in lockstep too "
