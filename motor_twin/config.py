@@ -277,13 +277,40 @@ class Drive:
                                      "2 kHz: a desktop OS stalls a Python master for a few ms)")
     following_error_limit: float = _spec(0.01, lo=0.0, hi=100.0, lo_open=True, unit="m")
     position_limits: tuple[float, float] = _spec((-1.0, 1.0), unit="m")
-    rated_force: float = _spec(100.0, lo=0.0, hi=1e6, lo_open=True, unit="N",
-                               doc="0x6076: force commands are per mille of it (resolution rated/1000)")
+    rated_force: float | None = _spec(None, lo=0.0, hi=1e6, lo_open=True, unit="N",
+                                      doc="0x6076 (force commands are per mille of it); default: what the "
+                                          "drive reports (the twin's is 100 N); set: the drive must agree")
     eds: str = _spec("", doc="EDS of the drive for the master (default: the twin's shipped EDS)",
                      max_len=MAX_PATH)
     response_timeout_s: float = _spec(5.0, lo=0.0, hi=3600.0, lo_open=True, unit="s",
                                       doc="lockstep: how long the master waits for the drive's TPDOs "
                                           "after a SYNC before it gives up")
+    heartbeat_timeout_ms: int = _spec(50, lo=0, hi=65535, unit="ms",
+                                      doc="0x1016: the drive reacts (drive.abort_connection) when the "
+                                          "master's heartbeat stays away this long; 0: not watched")
+    abort_connection: str = _spec("quick_stop", choices=("none", "fault", "disable_voltage", "quick_stop"),
+                                  doc="0x6007: what the drive does when it loses the master")
+    heartbeat_ms: int = _spec(100, lo=0, hi=65535, unit="ms",
+                              doc="0x1017 the master asks of the drive (0: leave it), and watches")
+    pdo: str = _spec("write", choices=("write", "keep"),
+                     doc="write: the master maps what it needs; keep: use the drive's own mapping")
+    reset_fault: bool = _spec(False, doc="reset a latched drive fault before enabling (--reset-fault)")
+    stop_timeout_s: float = _spec(2.0, lo=0.0, hi=60.0, lo_open=True, unit="s",
+                                  doc="quick stop: how long the master keeps cycling for the axis to come "
+                                      "to rest before it disables all the same")
+
+    @property
+    def twin_rated_force(self) -> float:
+        """The rated force of the twin drive (0x6076), N."""
+        return 100.0 if self.rated_force is None else self.rated_force
+
+
+@dataclass(frozen=True)
+class Master:
+    """The controller's own node on the bus (the CiA 402 master)."""
+    node_id: int = _spec(127, lo=1, hi=127, doc="its heartbeat goes out on 0x700 + node_id")
+    heartbeat_ms: int = _spec(10, lo=1, hi=65535, unit="ms",
+                              doc="heartbeat period; the drive's consumer (0x1016) watches it")
 
 
 @dataclass(frozen=True)
@@ -362,6 +389,7 @@ class Session:
                        doc="lockstep: virtual time, deterministic; realtime: wall clock")
     bus: Bus = _spec(factory=Bus)
     drive: Drive = _spec(factory=Drive)
+    master: Master = _spec(factory=Master)
     telemetry: Telemetry = _spec(factory=Telemetry)
 
     @property

@@ -121,13 +121,13 @@ def _values(s) -> Iterator[tuple[str, int, int, float, str, Callable[[int], str]
            lambda top: f"rate_hz >= {_fmt(1e6 / top)} Hz")
     yield ("drive.watchdog_cycles", WATCHDOG_CYCLES, 0, float(d.watchdog_cycles),
            f"{d.watchdog_cycles} cycles", lambda top: f"at most {top}")
-    yield ("drive.rated_force", RATED_TORQUE, 0, d.rated_force * 1000.0,
-           f"{_fmt(d.rated_force)} N is {_count(d.rated_force * 1000.0)} mN",
+    yield ("drive.rated_force", RATED_TORQUE, 0, d.twin_rated_force * 1000.0,
+           f"{_fmt(d.twin_rated_force)} N is {_count(d.twin_rated_force * 1000.0)} mN",
            lambda top: f"at most {_fmt(top / 1000.0)} N")
-    permille = s.motor.force_limit / d.rated_force * 1000.0
+    permille = s.motor.force_limit / d.twin_rated_force * 1000.0
     for index in (TARGET_TORQUE, TORQUE_ACTUAL, MAX_TORQUE):
         yield ("drive.rated_force", index, 0, permille,
-               f"{_fmt(d.rated_force)} N is too small for motor.force_limit {_fmt(s.motor.force_limit)} N: "
+               f"{_fmt(d.twin_rated_force)} N is too small for motor.force_limit {_fmt(s.motor.force_limit)} N: "
                f"{_count(permille)} per mille of rated",
                lambda top: f"drive.rated_force >= motor.force_limit / {_fmt(top / 1000.0)} "
                            f"= {_fmt(s.motor.force_limit * 1000.0 / top)} N")

@@ -34,11 +34,14 @@ def test_each_cycle_is_sync_then_tpdo_then_rpdo_at_frame_times(pair_factory):
         m.read(k * ts)
         m.write(commands_N[k], 0.0)
     frames = pair.frames()                 # all five cycles, read back only now
+    heartbeat, frames = frames[0], frames[1:]
+    assert (heartbeat.arbitration_id, bytes(heartbeat.data)) == (0x77F, b"\x05")   # the master's, at t_0
     assert [f.arbitration_id for f in frames] == [0x080, 0x181, 0x201] * 5
-    d0, d8 = 47e-6, 111e-6
+    d0, d1, d8 = 47e-6, 55e-6, 111e-6
+    assert heartbeat.timestamp == pytest.approx(m.t0_s + d1, abs=1e-12)
     for k in range(5):
         sync, tpdo, rpdo = frames[3 * k:3 * k + 3]
-        t_k = m.t0_s + k * ts
+        t_k = m.t0_s + k * ts + (d1 if k == 0 else 0.0)      # cycle 0's SYNC waits for the heartbeat
         assert sync.dlc == 0 and sync.timestamp == pytest.approx(t_k + d0, abs=1e-12)
         assert tpdo.timestamp == pytest.approx(t_k + d0 + d8, abs=1e-12)      # SYNC + TPDO time
         assert rpdo.timestamp == pytest.approx(t_k + d0 + 2 * d8, abs=1e-12)  # + RPDO time
@@ -48,14 +51,14 @@ def test_each_cycle_is_sync_then_tpdo_then_rpdo_at_frame_times(pair_factory):
         assert force == (round(commands_N[k - 2] * 10) if k >= 2 else 0)
         cw, target, demand = struct.unpack("<Hhi", rpdo.data)
         assert (cw, target, demand) == (0x0F, round(commands_N[k] * 10), 0)   # per mille of 100 N
-    assert m.stats()["bus_load_pct"] == pytest.approx(100 * (47 + 111 + 111) / 500)
+    assert m.stats()["bus_load_pct"] == pytest.approx(100 * (47 + 111 + 111 + 55 / 5) / 500)
 
 
 def test_worst_case_stuffing_makes_the_frames_longer(pair_factory):
     pair = pair_factory("bus.worst_case_stuffing=true")
     pair.master.read(0.0)
     pair.master.write(0.0)
-    sync, tpdo, rpdo = pair.frames()
+    heartbeat, sync, tpdo, rpdo = pair.frames()
     assert tpdo.timestamp - sync.timestamp == pytest.approx(135e-6)
     assert pair.master.stats()["cycle_bus_time_us"] == pytest.approx(55 + 135 + 135)
 
@@ -91,7 +94,7 @@ def test_closed_loop_over_the_bus_matches_the_in_process_loop():
     assert max(bus["parameters"]["error_pct"]) < 1.0
     d = bus["drive"]
     assert d["frames"]["tpdo_missing"] == 0 and d["frames"]["emcy"] == 0
-    assert d["bus_load_pct"] == pytest.approx(53.8, abs=0.1)
+    assert d["bus_load_pct"] == pytest.approx(100 * (269 + 55 / 20 + 55 / 200) / 500, abs=0.02)   # + both heartbeats
 
 
 def test_lockstep_reruns_are_bit_identical_frames_included(tmp_path):

@@ -106,11 +106,16 @@ def test_lockstep_across_processes_gives_the_in_process_figures_run_after_run(tm
             out = _stop(drive)
         assert there["metrics"] == here["metrics"]
         assert there["parameters"]["final"] == here["parameters"]["final"]
-        assert there["drive"]["frames"] == {k: v for k, v in here["drive"]["frames"].items()}
-        assert there["drive"]["frames"]["tpdo_missing"] == 0 and there["drive"]["frames"]["sync"] == 2001
+        # every frame the same, but the drive's own heartbeats: those it sends by the wall clock
+        cyclic = ("sync", "tpdo", "rpdo", "heartbeat_out", "tpdo_missing", "emcy", "unknown")
+        assert {k: there["drive"]["frames"][k] for k in cyclic} == {k: here["drive"]["frames"][k] for k in cyclic}
+        # 2000 cycles, the quick stop (1 s ends mid-move), the shutdown cycle
+        syncs = here["drive"]["frames"]["sync"]
+        assert syncs > 2001 and there["drive"]["stopped"] == here["drive"]["stopped"]
         served = json.loads(report_path.read_text())
-        assert served["ended"] == "interrupted" and served["frames"]["sync"] == 2001
-        assert served["faults"] == [] and "2001 SYNC, 2001 RPDO, 2001 TPDO" in out
+        assert served["ended"] == "interrupted" and served["frames"]["sync"] == syncs
+        assert served["faults"] == [] and served["heartbeat_losses"] == []
+        assert f"{syncs} SYNC, {syncs} RPDO, {syncs} TPDO" in out
 
 
 def test_drive_with_rerun_records_motor_state_and_drive_events(tmp_path):

@@ -4,6 +4,8 @@ python-can formats, bus and config problems are one line with exit code 2."""
 import json
 from pathlib import Path
 
+import struct
+
 import can
 import pytest
 
@@ -17,9 +19,13 @@ def test_run_goes_over_the_bus_by_default_and_reports_bus_load(capsys, tmp_path)
     rc = main(["run", "--set", "duration_s=0.25", "--set", f"bus.channel={ch}", "--report", str(tmp_path / "r.json")])
     out = capsys.readouterr().out
     assert rc == 0
-    assert f"bus virtual:{ch} at 1 Mbit/s: load 53.8 %, 269 us of frames per cycle, 501 SYNC / 501 TPDO / 501 RPDO" in out   # + the shutdown cycle
+    # 500 cycles, the quick stop (the run ends mid-move) and the shutdown cycle
+    assert f"bus virtual:{ch} at 1 Mbit/s: load 54." in out and ", 269 us of frames per cycle, " in out
     report = json.loads((tmp_path / "r.json").read_text())
-    assert report["drive"]["bus_load_pct"] == pytest.approx(53.8, abs=0.05)
+    f = report["drive"]["frames"]
+    assert f["sync"] == f["tpdo"] == f["rpdo"] > 501 and f["tpdo_missing"] == 0
+    # SYNC + TPDO + RPDO, 269 bits a cycle, and the master's heartbeat (55 bits) every 20 cycles
+    assert report["drive"]["bus_load_pct"] == pytest.approx(100 * (269 + 55 / 20) / 500, abs=0.1)
     assert report["drive"]["twin"]["faults"] == []
 
 
@@ -48,9 +54,19 @@ def test_frames_are_logged_in_python_can_formats(capsys, tmp_path, suffix):
     frames = list(can.LogReader(str(path)))
     ids = [f.arbitration_id for f in frames]
     assert ids[0] == 0x701                              # boot-up first
-    assert ids.count(0x080) == 101                      # 100 cycles + the SYNC of the clean disable
-    assert ids.count(0x181) == 101 and ids.count(0x201) == 101
     assert 0x601 in ids and 0x581 in ids                # the SDO configuration is there too
+    assert ids.count(0x77F) >= 5                        # the master's heartbeat, every 10 ms
+    # 100 cycles, then (the run ends mid-move) the quick stop, then the shutdown's SYNC
+    rpdos = [struct.unpack("<Hhi", bytes(f.data)) for f in frames if f.arbitration_id == 0x201]
+    tpdos = [struct.unpack("<Hih", bytes(f.data)) for f in frames if f.arbitration_id == 0x181]
+    assert ids.count(0x080) == len(rpdos) == len(tpdos) > 101
+    assert all(cw == 0x0F for cw, _, _ in rpdos[:100])
+    stop = rpdos[100:-1]
+    assert stop and all((cw, target) == (0x02, 0) for cw, target, _ in stop)   # quick stop, no force
+    assert rpdos[-1][:2] == (0x06, 0)                   # shutdown only after it
+    sw_before_shutdown, pos_at_rest, _ = tpdos[-2]
+    assert sw_before_shutdown & 0x4F == 0x40            # the drive ended its stop: switch on disabled
+    assert abs(tpdos[-3][1] - pos_at_rest) <= 1         # at rest (one increment)
 
 
 def _one_line_error(capsys, argv, rc_expected=2):
@@ -69,7 +85,7 @@ def test_unavailable_socketcan_is_one_line_exit_2(capsys):
 
 def test_a_cia402_drive_that_is_not_there_is_one_line_exit_1(capsys):
     err = _one_line_error(capsys, ["run", "--drive", "cia402", "--set", f"bus.channel={channel()}"], rc_expected=1)
-    assert "node 1 does not answer SDO 0x6060 on virtual:" in err
+    assert "node 1 does not answer SDO 0x1000 on virtual:" in err
 
 
 @pytest.mark.parametrize("argv, expect", [

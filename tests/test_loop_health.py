@@ -16,7 +16,11 @@ def test_bus_session_records_bus_load_per_cycle_and_drive_state_events():
     rec, report = result.recorder, result.report
     load = rec.view("bus_load_pct")
     assert load[0] == 0.0                                     # nothing was sent before cycle 0
-    assert np.allclose(load[2:], report["drive"]["bus_load_pct"], rtol=0.02)   # SYNC+TPDO+RPDO each cycle
+    # SYNC + TPDO + RPDO each cycle (269 bits of 500), and the master's 1-byte heartbeat (55
+    # bits) in every 20th (10 ms at 2 kHz); the drive's own heartbeat every 100 ms
+    levels = np.unique(np.round(load[2:], 1))
+    assert set(levels) <= {53.8, 64.8, 75.8}
+    assert np.count_nonzero(np.round(load[2:], 1) == 64.8) == pytest.approx(len(load) / 20, abs=6)
     levels_texts = [(lvl, text) for _, lvl, text in rec.events]
     assert levels_texts[0][0] == "INFO" and "operation enabled" in levels_texts[0][1]
     assert levels_texts[-1][0] == "INFO" and "shutdown" in levels_texts[-1][1]

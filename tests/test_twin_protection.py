@@ -115,17 +115,78 @@ def test_target_above_max_force_faults_and_fault_reset_recovers(pair_factory):
     assert _emcy_codes(pair.frames()) == [p.EMCY_EXCESS_FORCE, p.EMCY_NO_ERROR]
 
 
-def test_quick_stop_zeroes_the_force_and_enable_resumes(pair_factory):
+def _moving(pair, cycles=400, force_N=60.0):
+    """The axis pushed for ``cycles``: it moves (m/s) when they end."""
+    for k in range(cycles):
+        pair.cycle(k, force_N)
+    assert pair.twin.plant.velocity_m_s > 0.5
+    return cycles
+
+
+def test_quick_stop_brakes_the_axis_to_rest_then_switches_off(pair_factory):
+    """Controlword quick stop in CST (0x605A = 2, the default): the drive brakes with its
+    own velocity loop, at most the max force, to rest; then switch on disabled."""
     pair = pair_factory()
-    m, ts, twin = pair.master, pair.ts, pair.twin
-    m.read(0.0)
-    m.send_rpdo(p.CW_QUICK_STOP, 200, 0)
-    with pytest.raises(DriveFault, match="quick stop active"):
-        m.read(ts)
-    assert twin.applied_force_N == 0.0
-    m.send_rpdo(p.CW_ENABLE_OPERATION, 200, 0)
-    m.read(2 * ts)
+    m, twin = pair.master, pair.twin
+    k = _moving(pair)
+    v0 = twin.plant.velocity_m_s
+    m.send_rpdo(p.CW_QUICK_STOP, 0, 0)
+    states, forces = [], []
+    for i in range(200):
+        pair.now_s = (k + i) * pair.ts
+        m.send_sync(pair.now_s)
+        states.append(twin.state)
+        forces.append(twin.applied_force_N)
+    assert states[0] == p.QUICK_STOP_ACTIVE and states[-1] == p.SWITCH_ON_DISABLED
+    assert -500.0 <= min(forces) < -100.0 and max(forces) <= 0.0       # it brakes, never pushes
+    assert abs(twin.plant.velocity_m_s) < 0.01 * v0
+    at_rest = states.index(p.SWITCH_ON_DISABLED)
+    full_braking_cycles = v0 / (500.0 / twin.plant.mass_kg) / pair.ts   # at the 500 N max force
+    assert full_braking_cycles < at_rest < full_braking_cycles + 20      # then the velocity loop settles
+    assert forces[at_rest:] == [0.0] * (200 - at_rest)
+
+
+def test_a_quick_stop_that_holds_stays_active_until_enable_resumes(pair_factory):
+    pair = pair_factory()
+    m, twin = pair.master, pair.twin
+    m.sdo_write(p.QUICK_STOP_OPTION, 0, 6)          # stop, then stay in quick stop active
+    k = _moving(pair)
+    m.send_rpdo(p.CW_QUICK_STOP, 0, 0)
+    for i in range(100):
+        m.send_sync((k + i) * pair.ts)
+    assert twin.state == p.QUICK_STOP_ACTIVE and abs(twin.plant.velocity_m_s) < 1e-3
+    m.send_rpdo(p.CW_ENABLE_OPERATION, 200, twin.plant.encoder_counts())   # transition 16, no following error
+    m.send_sync((k + 100) * pair.ts)
     assert twin.state == p.OPERATION_ENABLED and twin.applied_force_N == pytest.approx(20.0)
+
+
+def test_a_drive_that_loses_the_masters_heartbeat_quick_stops_by_itself(pair_factory):
+    """The master writes 0x1016 (its heartbeat, 50 ms) and 0x6007 = 3. When the heartbeat
+    stops (the master died), the realtime drive sends EMCY 0x8130 at the consumer's time
+    and quick-stops the axis to rest, with no SYNC and no master."""
+    pair = pair_factory("drive.watchdog_cycles=10000", lockstep=False)
+    twin = pair.twin
+    k = _moving(pair)
+    last_heartbeat_s = max(i for i in range(k) if i % 20 == 0) * pair.ts   # every 10 ms of cycle time
+    for i in range(1, 400):                          # the serve loop's ticks, 1 ms apart, no frames
+        twin.tick((k - 1) * pair.ts + i * 1e-3)
+    assert twin.heartbeat_losses == [(pytest.approx(last_heartbeat_s + 0.050), 127)]
+    assert p.EMCY_HEARTBEAT in _emcy_codes(pair.frames())
+    assert twin.state == p.SWITCH_ON_DISABLED and twin.applied_force_N == 0.0
+    # braked to rest in wall time (switched off at one increment per cycle, 2 mm/s); what is
+    # left is the smooth friction model's creep under the 5 N offset, about 1.1 mm/s
+    assert abs(twin.plant.velocity_m_s) < 2e-3
+    assert twin.object_value(p.TORQUE_ACTUAL) == 0
+
+
+def test_a_master_that_says_goodbye_is_not_a_lost_master(pair_factory):
+    pair = pair_factory(lockstep=False)
+    for k in range(100):
+        pair.cycle(k, 0.0)
+    pair.master.disable()                            # shutdown, NMT pre-operational
+    for i in range(1, 200):
+        pair.twin.tick(100 * pair.ts + i * 1e-3)
+    assert pair.twin.heartbeat_losses == [] and p.EMCY_HEARTBEAT not in _emcy_codes(pair.frames())
 
 
 def test_nmt_stop_while_enabled_disables_the_drive(pair_factory):

@@ -1,15 +1,21 @@
 """The CiA 402 master: the Drive the control loop uses against ANY CiA 402 drive on a CAN bus.
 
-configure(): object dictionary from the EDS, NMT pre-operational, SDO writes (mode 10 =
-cyclic synchronous torque, cycle period 0x1006 / 0x60C2, max force 0x6072, position
-limits 0x607D, following-error window 0x6065, PDO mapping 0x1400/0x1600/0x1800/0x1A00 as
-the EDS defaults describe them), and a check of the drive's rated force 0x6076 against
-the config (wrong scaling is a safety problem, so it stops here).
-enable(): NMT start, then the 402 state walk by SDO to operation enabled.
-read(t) / write(force): SYNC, TPDOs in, RPDO out, every cycle; hand-encoded with
-precompiled ``struct`` formats (canopen's PDO classes cost far more per frame than a
-2 kHz cycle has, see ``tools/bench_bus.py``). disable(): RPDO "shutdown" with zero force,
-a last SYNC so it takes effect, NMT pre-operational -- whatever happened before.
+configure(): object dictionary from the EDS, NMT pre-operational, then the drive's own
+objects read and checked (``commissioning``: identity 0x1000/0x1018, modes 0x6502, rated
+force 0x6076, position unit 0x60A8), settings written (mode 10 = cyclic synchronous
+torque, cycle period 0x1006 / 0x60C2, max force 0x6072, position limits 0x607D,
+following-error window 0x6065), protection written (the drive's heartbeat 0x1017, its
+consumer of the master's heartbeat 0x1016, what it does when that stops 0x6007), and
+the PDOs planned (``pdo_plan``: the drive's mapping kept, or one written for it).
+enable(): NMT start, then the 402 state walk by SDO to operation enabled; a latched
+fault is refused with its code unless the session asks to reset it.
+read(t) / write(force): heartbeat, SYNC, TPDOs in, RPDOs out, every cycle; hand-encoded
+with precompiled ``struct`` formats (canopen's PDO classes cost far more per frame than a
+2 kHz cycle has, see ``tools/bench_bus.py``). The master checks the following error
+itself, whatever the drive maps.
+disable(), on every way out (the end of a run, a fault, Ctrl-C): an axis that is moving
+is quick-stopped first (controlword 0x02, cycling on until it is at rest, at most
+``drive.stop_timeout_s``), then "shutdown" with zero force and NMT pre-operational.
 
 canopen serves the acyclic part (EDS parsing, SdoClient over RemoteNode, NMT) with its
 notifier thread; the cyclic phase reads the bus itself. The master only sends and
@@ -35,9 +41,11 @@ import canopen
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
 from drivers.base import Drive, DriveFault
+from drivers.cia402 import commissioning as cm
+from drivers.cia402 import pdo_plan
 from drivers.protocol import profile as p
 from drivers.protocol.eds import import_eds, twin_eds_path
-from drivers.protocol.pdo import COB_DISABLED, default_maps, picker
+from drivers.protocol.pdo import COB_DISABLED, picker
 from drivers.transport import Frame
 from motor_twin.limits import clamp
 
@@ -46,9 +54,8 @@ from motor_twin.limits import clamp
 logging.getLogger("canopen").setLevel(logging.CRITICAL)
 
 _MISSING_OBJECT = (0x06020000, 0x06090011)     # object / sub-index does not exist
-# objects the master fills in each RPDO: index -> slot in (controlword, target ‰, target inc, offset ‰)
-_RPDO_SLOTS = {p.CONTROLWORD: 0, p.TARGET_TORQUE: 1, p.TARGET_POSITION: 2, p.TORQUE_OFFSET: 3}
 _K_SW, _K_POS, _K_TQ = (p.STATUSWORD, 0), (p.POSITION_ACTUAL, 0), (p.TORQUE_ACTUAL, 0)
+_ABORT_OPTIONS = {"none": 0, "fault": 1, "disable_voltage": 2, "quick_stop": 3}     # 0x6007
 
 
 class _LatestTimestamp(can.Listener):
@@ -98,30 +105,40 @@ class Cia402Drive(Drive):
         self.clock = clock
         self._lockstep = clock == "lockstep"
         self.node_id = d.node_id
+        self.node = f"node {d.node_id}"
         self.period_s = session.period_s
         self.resolution_m = session.encoder.resolution
-        self.rated_force_N = d.rated_force
+        self.configured_rated_N = d.rated_force
         self.max_force_N = session.motor.force_limit
         self.position_limits_m = d.position_limits
         self.following_error_m = d.following_error_limit
         self.watchdog_cycles = d.watchdog_cycles
         self.response_timeout_s = d.response_timeout_s
+        self.drive_cfg = d
+        self.master_id = session.master.node_id
+        self.heartbeat_s = session.master.heartbeat_ms * 1e-3
         self.timing = timing
         self.eds_path = eds_path or d.eds or twin_eds_path()
         self.state_timeout_s = state_timeout_s
         self.where = f"{session.bus.interface}:{session.bus.channel}"
+        self.facts = cm.DriveFacts()
+        self.plan = None
         self._network = None
         self._heard = _LatestTimestamp()
         self._cyclic = False
         self._fault: str | None = None
+        self.stopped_by: str | None = None         # how the last disable() left the axis
         self.skipped_objects: list[str] = []
         self.emcy_log: list[tuple[float, int, int]] = []
-        self.counts = {"sync": 0, "tpdo": 0, "rpdo": 0, "emcy": 0, "heartbeat": 0, "unknown": 0,
-                       "late_tpdo": 0, "tpdo_missing": 0, "malformed": 0}
+        self.counts = {"sync": 0, "tpdo": 0, "rpdo": 0, "emcy": 0, "heartbeat": 0, "heartbeat_out": 0,
+                       "unknown": 0, "late_tpdo": 0, "tpdo_missing": 0, "malformed": 0}
         self._bits = 0
         self._arrival_s = 0.0
         self._missing = 0              # consecutive cycles without all TPDOs
         self._last_t_s = 0.0           # the cycle time of the last SYNC
+        self._next_heartbeat_t_s = 0.0
+        self._drive_heartbeat = None   # (monotonic time, NMT state) of the drive's last heartbeat
+        self._position_inc = self._previous_inc = 0
         self.t0_s = 0.0                # time of cycle 0 on the bus's time line
         self.origin_inc = 0            # drive position at enable = controller's zero
         self._recorder = None          # the session's recorder, for loop-health channels/events
@@ -149,62 +166,124 @@ class Cia402Drive(Drive):
         have is noted and skipped); a refusal or silence is a DriveFault naming it."""
         try:
             self._sdo_var(index, sub).raw = value
+        except KeyError:                      # not in the EDS: the drive does not have it either
+            if optional:
+                self.skipped_objects.append(f"0x{index:04X}:{sub}")
+                return
+            raise DriveFault(f"{self.node}: {self.eds_path} has no object 0x{index:04X}:{sub}") from None
         except SdoAbortedError as exc:
             if optional and exc.code in _MISSING_OBJECT:
                 self.skipped_objects.append(f"0x{index:04X}:{sub}")
                 return
-            raise DriveFault(f"node {self.node_id} refused SDO write 0x{index:04X}:{sub} = {value}: {exc}") from None
+            raise DriveFault(f"{self.node} refused SDO write 0x{index:04X}:{sub} = {value}: {exc}") from exc
         except SdoCommunicationError as exc:
             raise self._no_answer(index, exc) from None
 
-    def sdo_read(self, index: int, sub: int = 0) -> int:
-        """Read one object of the drive by SDO; a refusal or silence is a DriveFault naming it."""
+    def sdo_read(self, index: int, sub: int = 0, optional: bool = False) -> int | None:
+        """Read one object of the drive by SDO (``optional``: None for an object it does not
+        have); a refusal or silence is a DriveFault naming it."""
         try:
             return self._sdo_var(index, sub).raw
+        except KeyError:
+            if optional:
+                return None
+            raise DriveFault(f"{self.node}: {self.eds_path} has no object 0x{index:04X}:{sub}") from None
         except SdoAbortedError as exc:
-            raise DriveFault(f"node {self.node_id} refused SDO read 0x{index:04X}:{sub}: {exc}") from None
+            if optional and exc.code in _MISSING_OBJECT:
+                return None
+            raise DriveFault(f"{self.node} refused SDO read 0x{index:04X}:{sub}: {exc}") from None
         except SdoCommunicationError as exc:
             raise self._no_answer(index, exc) from None
 
+    def _optional_read(self, index: int, sub: int = 0) -> int | None:
+        return self.sdo_read(index, sub, optional=True)
+
     def _no_answer(self, index, exc) -> DriveFault:
-        return DriveFault(f"node {self.node_id} does not answer SDO 0x{index:04X} on {self.where} ({exc}); "
+        return DriveFault(f"{self.node} does not answer SDO 0x{index:04X} on {self.where} ({exc}); "
                           f"check that the drive is powered and that drive.node_id and bus.bitrate match it")
 
     def nmt(self, command: int) -> None:
         """Send an NMT command (CiA 301: 0x01 start, 0x02 stop, 0x80 pre-operational, ...) to the drive."""
         self._network.send_message(p.NMT_COB, bytes([command, self.node_id]))
 
-    def configure(self) -> None:
-        od = import_eds(self.eds_path, self.node_id)
-        self._rpdos = [m for m in default_maps(od, "RPDO")]
-        self._tpdos = [m for m in default_maps(od, "TPDO")]
+    def connect(self) -> None:
+        """Object dictionary from the EDS and canopen's network on the bus (SDO and NMT); no
+        frame yet. ``configure`` starts with it; ``motor-twin check --drive`` needs only this."""
+        if self._network is not None:
+            return
+        self._od = import_eds(self.eds_path, self.node_id)
         self._network = _Network(self.bus, [])
         self._network.listeners += [canopen.network.MessageListener(self._network), self._heard]
         # a short read timeout: stopping the notifier at enable() waits for its current read
         self._network.notifier = can.Notifier(self.bus, self._network.listeners, 0.002)
-        self._node = canopen.RemoteNode(self.node_id, od)
+        self._node = canopen.RemoteNode(self.node_id, self._od)
         self._network.add_node(self._node)
+
+    def inspect(self) -> None:
+        """Read and check what the drive is (identity, modes, force and position scaling) and
+        plan its PDOs; nothing is written to the drive. A mismatch is a DriveFault."""
+        self.connect()
+        read, facts = self._optional_read, self.facts
+        cm.check_identity(read, self._od, self.node, self.eds_path, facts)
+        cm.check_modes(read, self.node, facts)
+        cm.check_rated_force(read, self.configured_rated_N, self.node, facts)
+        cm.check_scaling(read, self.resolution_m, self.node, facts)
+        self.plan = self._plan_pdos()
+
+    def _plan_pdos(self):
+        od, cfg = self._od, self.drive_cfg
+        read_only = pdo_plan.mapping_is_read_only(od, "TPDO") or pdo_plan.mapping_is_read_only(od, "RPDO")
+        try:
+            if cfg.pdo == "keep" or read_only:
+                note = "the EDS marks the PDO mapping read-only: kept as it is" if read_only and cfg.pdo != "keep" else ""
+                return pdo_plan.check(pdo_plan.read_from_drive(self._pdo_read, od, "RPDO"),
+                                      pdo_plan.read_from_drive(self._pdo_read, od, "TPDO"), "keep", note)
+            return pdo_plan.check(pdo_plan.packed(od, "RPDO"), pdo_plan.packed(od, "TPDO"), "write")
+        except pdo_plan.PlanError as exc:
+            raise DriveFault(f"{self.node}: {exc}") from None
+
+    def _pdo_read(self, index: int, sub: int) -> int:
+        return self.sdo_read(index, sub)
+
+    def configure(self) -> None:
+        self.connect()
         self.nmt(p.NMT_PREOP)
-        res = self.resolution_m
+        self.inspect()
+        res, rated_N = self.resolution_m, self.facts.rated_force_N
         self.sdo_write(p.MODES_OF_OPERATION, 0, p.MODE_CST)
         period_us = round(self.period_s * 1e6)
         self.sdo_write(p.CYCLE_PERIOD, 0, period_us, optional=True)
         value, exponent = _interpolation_period(period_us)
         self.sdo_write(p.INTERPOLATION_PERIOD, 1, value, optional=True)
         self.sdo_write(p.INTERPOLATION_PERIOD, 2, exponent, optional=True)
-        rated_mN = self.sdo_read(p.RATED_TORQUE)
-        if abs(rated_mN * 1e-3 - self.rated_force_N) > 1e-3 * self.rated_force_N:
-            raise DriveFault(f"node {self.node_id} reports rated force 0x6076 = {rated_mN * 1e-3:g} N but "
-                             f"drive.rated_force is {self.rated_force_N:g} N: fix the config (force scaling)")
-        self._max_permille = min(32767, round(self.max_force_N / self.rated_force_N * 1000.0))
+        self._max_permille = min(32767, round(self.max_force_N / rated_N * 1000.0))
         self.sdo_write(p.MAX_TORQUE, 0, min(65535, self._max_permille), optional=True)
         lo, hi = self.position_limits_m
         self.sdo_write(p.SOFTWARE_POSITION_LIMIT, 1, round(lo / res), optional=True)
         self.sdo_write(p.SOFTWARE_POSITION_LIMIT, 2, round(hi / res), optional=True)
         self.sdo_write(p.FOLLOWING_ERROR_WINDOW, 0, round(self.following_error_m / res), optional=True)
-        for m in self._rpdos + self._tpdos:
-            self._write_mapping(m)
+        self._protect()
+        if self.plan.mode == "write":
+            for m in pdo_plan.packed(self._od, "RPDO") + pdo_plan.packed(self._od, "TPDO"):
+                self._write_mapping(m)
         self._compile()
+
+    def _protect(self) -> None:
+        """The drive watches the master (0x1016, 0x6007) and the master the drive (0x1017).
+        A drive without a heartbeat consumer is noted: losing the master is then guarded
+        only by its SYNC/RPDO watchdogs, if it has those."""
+        d = self.drive_cfg
+        if d.heartbeat_ms:
+            self.sdo_write(p.HEARTBEAT_TIME, 0, d.heartbeat_ms, optional=True)
+        self.drive_heartbeat_s = (self._optional_read(p.HEARTBEAT_TIME) or 0) * 1e-3
+        if d.heartbeat_timeout_ms:
+            before = len(self.skipped_objects)
+            self.sdo_write(p.HEARTBEAT_CONSUMER, 1, self.master_id << 16 | d.heartbeat_timeout_ms, optional=True)
+            self.sdo_write(p.ABORT_CONNECTION, 0, _ABORT_OPTIONS[d.abort_connection], optional=True)
+            if len(self.skipped_objects) > before:
+                self.facts.notes.append("the drive has no heartbeat consumer 0x1016 or no 0x6007: it will not "
+                                        "stop by itself if the master dies")
+                self._event("WARNING", f"{self.node}: {self.facts.notes[-1]}")
 
     def _write_mapping(self, m) -> None:
         """CiA 301 mapping procedure: disable, clear, fill, set count, set type, enable."""
@@ -219,39 +298,38 @@ class Cia402Drive(Drive):
         self.sdo_write(m.comm_index, 1, m.cob_id)
 
     def _compile(self) -> None:
-        rpdo = next((m for m in self._rpdos if m.enabled), None)
-        tpdos = [m for m in self._tpdos if m.enabled]
-        if rpdo is None or not tpdos:
-            raise DriveFault(f"{self.eds_path}: needs one enabled RPDO and at least one TPDO")
-        unknown = [f"0x{e.index:04X}" for e in rpdo.entries if e.index not in _RPDO_SLOTS]
-        if unknown:
-            raise DriveFault(f"{rpdo.name} maps {', '.join(unknown)}, which the master does not drive")
-        mapped = {e.index for m in tpdos for e in m.entries}
-        for need in (p.STATUSWORD, p.POSITION_ACTUAL):
-            if need not in mapped:
-                raise DriveFault(f"the TPDOs must map 0x{need:04X}")
-        self._rpdo_struct = rpdo.struct()
-        self._rpdo_pick = picker(tuple(_RPDO_SLOTS[e.index] for e in rpdo.entries))
-        self._rpdo_cob = rpdo.cob_id
+        """The cyclic path: one precompiled struct and slot picker per PDO."""
+        rpdos, tpdos = self.plan.rpdos, self.plan.tpdos
+        self._rpdos = tuple((m.cob_id, m.struct(), picker(tuple(pdo_plan.RPDO_SLOTS[e.index] for e in m.entries)))
+                            for m in rpdos)
         self._tpdo_slots = {m.cob_id: (m.struct(), m.keys, self.timing.frame_bits(m.dlc), m.dlc) for m in tpdos}
         self._n_tpdo = len(tpdos)
         self._values = {k: 0 for m in tpdos for k in m.keys}
-        self._values.setdefault(_K_TQ, 0)
         t = self.timing
         self._bits_sync = t.frame_bits(0)
-        self._bits_rpdo = t.frame_bits(rpdo.dlc)
-        self.cycle_bus_time_s = t.frame_time_s(0) + t.frame_time_s(rpdo.dlc) + sum(t.frame_time_s(m.dlc) for m in tpdos)
-        self._permille_per_N = 1000.0 / self.rated_force_N
-        self._N_per_permille = self.rated_force_N * 1e-3
+        self._bits_rpdo = sum(t.frame_bits(m.dlc) for m in rpdos)
+        self._bits_heartbeat = t.frame_bits(1)
+        self.cycle_bus_time_s = t.frame_time_s(0) + sum(t.frame_time_s(m.dlc) for m in rpdos + tpdos)
+        rated_N = self.facts.rated_force_N
+        self._permille_per_N = 1000.0 / rated_N
+        self._N_per_permille = rated_N * 1e-3
         self._cob_emcy = p.EMCY_BASE + self.node_id
         self._cob_heartbeat = p.HEARTBEAT_BASE + self.node_id
+        self._own_heartbeat = p.HEARTBEAT_BASE + self.master_id
         self._load_per_bit = 100.0 / (self.timing.bitrate * self.period_s)
 
     def enable(self) -> None:
         self.nmt(p.NMT_START)
         self.sdo_write(p.TARGET_TORQUE, 0, 0)
-        state = p.state_of(self.sdo_read(p.STATUSWORD))
+        sw = self.sdo_read(p.STATUSWORD)
+        state = p.state_of(sw)
         if state in (p.FAULT, p.FAULT_REACTION_ACTIVE):
+            code = self._optional_read(p.ERROR_CODE)
+            what = f"EMCY 0x{code:04X} {p.emcy_text(code)} (0x603F)" if code is not None else "no error code 0x603F"
+            if not self.drive_cfg.reset_fault:
+                raise self._set_fault(f"{self.node} is in a latched fault: {what}; find its cause, then run "
+                                      f"with --reset-fault (drive.reset_fault: true) to reset it")
+            self._event("WARNING", f"{self.node}: resetting the latched fault {what} (drive.reset_fault)")
             self.sdo_write(p.CONTROLWORD, 0, 0)
             self.sdo_write(p.CONTROLWORD, 0, p.CW_FAULT_RESET)      # rising edge of bit 7
             self._wait_state(p.SWITCH_ON_DISABLED)
@@ -264,7 +342,7 @@ class Cia402Drive(Drive):
             self._wait_state(want)
         # The position at enable is the origin of the controller's coordinates (the trajectory
         # starts there); the drive's own limits stay absolute.
-        self.origin_inc = self._position_inc = self.sdo_read(p.POSITION_ACTUAL)
+        self.origin_inc = self._position_inc = self._previous_inc = self.sdo_read(p.POSITION_ACTUAL)
         self._stop_notifier()                   # the cyclic phase reads the bus itself
         self._drain(0.0)
         self._bits = 0                          # bus load counts the cyclic phase only
@@ -272,7 +350,8 @@ class Cia402Drive(Drive):
         self.t0_s = math.ceil(self._heard.latest_s / self.period_s + 1e-9) * self.period_s
         self._cyclic = True
         self._bits_at_sync = 0
-        self._event("INFO", f"node {self.node_id} on {self.where}: operation enabled, "
+        self._next_heartbeat_t_s = 0.0
+        self._event("INFO", f"{self.node} on {self.where}: operation enabled, "
                             f"cyclic synchronous torque at {1.0 / self.period_s:g} Hz")
 
     def _wait_state(self, want: str) -> None:
@@ -282,7 +361,7 @@ class Cia402Drive(Drive):
             if p.state_of(sw) == want:
                 return
             if time.monotonic() > deadline:
-                raise DriveFault(f"node {self.node_id} did not reach '{want}' within {self.state_timeout_s:g} s "
+                raise DriveFault(f"{self.node} did not reach '{want}' within {self.state_timeout_s:g} s "
                                  f"(statusword 0x{sw:04X}: {p.state_of(sw)})")
             time.sleep(0.002)
 
@@ -312,10 +391,11 @@ class Cia402Drive(Drive):
             data = bytes(msg.data) + bytes(8)
             code, register = data[0] | data[1] << 8, data[2]
             self.emcy_log.append((t_s, code, register))
-            self._event("ERROR", f"EMCY 0x{code:04X} from node {self.node_id} at t = {t_s:.4f} s: "
+            self._event("ERROR", f"EMCY 0x{code:04X} from {self.node} at t = {t_s:.4f} s: "
                                  f"{p.emcy_text(code)} (error register 0x{register:02X})")
         elif cid == self._cob_heartbeat:
             self.counts["heartbeat"] += 1
+            self._drive_heartbeat = (time.monotonic(), msg.data[0] if msg.dlc else None)
         elif cid in self._tpdo_slots:
             self.counts["late_tpdo"] += 1
         else:
@@ -328,9 +408,10 @@ class Cia402Drive(Drive):
         if self._load_buf is not None:    # row k shows the bus time of cycle k-1's frames
             self._load_buf[self._recorder.count] = (self._bits - self._bits_at_sync) * self._load_per_bit
             self._bits_at_sync = self._bits
+        if t_s >= self._next_heartbeat_t_s - 1e-9:
+            self._send_heartbeat(t_s)
         self.send_sync(self.t0_s + t_s)
         self._last_t_s = t_s
-        self._bits += self._bits_sync
         if lockstep:                           # the drive's time stands still until it answers
             missing = self._take_tpdos(t_s, self.response_timeout_s, time.monotonic)
         else:                                  # a drive on a real clock: until 90 % of the period
@@ -338,23 +419,48 @@ class Cia402Drive(Drive):
         values = self._values
         if missing:
             if lockstep:
-                raise self._set_fault(f"node {self.node_id} sent {self._n_tpdo - missing} of its {self._n_tpdo} "
-                                      f"TPDOs within {self.response_timeout_s:g} s of the SYNC at t = {t_s:.4f} s "
-                                      f"on {self.where}: is the drive still running, and in lockstep too "
-                                      f"(motor-twin drive --clock lockstep)?")
+                raise self._set_fault(f"{self.node} sent {self._n_tpdo - missing} of its {self._n_tpdo} TPDOs "
+                                      f"within {self.response_timeout_s:g} s of the SYNC at t = {t_s:.4f} s on "
+                                      f"{self.where}: {self._silence()}")
             self.counts["tpdo_missing"] += 1
             self._missing += 1
             if self._missing >= self.watchdog_cycles:
-                raise self._set_fault(f"no TPDO from node {self.node_id} for {self._missing} cycles "
-                                      f"(t = {t_s:.4f} s) on {self.where}")
+                raise self._set_fault(f"no TPDO from {self.node} for {self._missing} cycles (t = {t_s:.4f} s) "
+                                      f"on {self.where}: {self._silence()}")
         else:
             self._missing = 0
             sw = values[_K_SW]
             if sw & 0x6F != 0x27:                  # not "operation enabled"
                 raise self._set_fault(self._state_text(sw, t_s))
-        self._position_inc = values[_K_POS]
+        self._previous_inc, self._position_inc = self._position_inc, values[_K_POS]
         return ((self._position_inc - self.origin_inc) * self.resolution_m,
                 values[_K_TQ] * self._N_per_permille)
+
+    def _send_heartbeat(self, t_s: float) -> None:
+        """The master's heartbeat (CiA 301: its NMT state, operational), every master.heartbeat_ms
+        of cycle time: the drive's consumer (0x1016) takes its silence for a dead master."""
+        self.bus.send(Frame(self._own_heartbeat, b"\x05", self.t0_s + t_s))
+        self._bits += self._bits_heartbeat
+        self.counts["heartbeat_out"] += 1
+        # on the grid of heartbeat periods (no drift from cycle rounding); after a stall, from now
+        self._next_heartbeat_t_s = max(self._next_heartbeat_t_s + self.heartbeat_s, t_s)
+
+    def _silence(self) -> str:
+        """Why a drive may have gone quiet, from its heartbeat: gone, another NMT state, or a bus stall."""
+        self._drain(self._last_t_s)
+        hb = self._drive_heartbeat
+        if not self.drive_heartbeat_s:
+            return "the drive sends no heartbeat (0x1017 = 0), so whether it is still there is unknown"
+        if hb is None:
+            return "it never sent a heartbeat either: is it powered and on this bus?"
+        age_s = time.monotonic() - hb[0]
+        if age_s > 3 * self.drive_heartbeat_s:
+            return (f"it stopped heartbeating too (the last {age_s:.2f} s ago, 0x1017 = "
+                    f"{self.drive_heartbeat_s * 1e3:g} ms): the drive is off or disconnected")
+        if hb[1] != p.NMT_OPERATIONAL:
+            return (f"its heartbeat says NMT {p.NMT_NAMES.get(hb[1], hex(hb[1] or 0))}: the drive left NMT "
+                    f"operational, so it sends no PDOs")
+        return "its heartbeat still comes and says operational: a bus stall or a PDO mapping that changed"
 
     def _take_tpdos(self, t_s: float, wait_s: float, lazy) -> int:
         """Unpack this cycle's TPDOs as they arrive, waiting at most ``wait_s`` in all;
@@ -392,24 +498,36 @@ class Cia402Drive(Drive):
 
     def write(self, command: float, demand_m: float | None = None) -> None:
         q = clamp(round(command * self._permille_per_N), self._max_permille)
-        pos = self._position_inc if demand_m is None else round(demand_m / self.resolution_m) + self.origin_inc
+        if demand_m is None:
+            pos = self._position_inc
+        else:
+            pos = round(demand_m / self.resolution_m) + self.origin_inc
+            error_m = (self._position_inc - pos) * self.resolution_m
+            if error_m > self.following_error_m or -error_m > self.following_error_m:
+                # the master's own following-error check: it holds whatever the drive maps
+                raise self._set_fault(f"following error at t = {self._last_t_s:.4f} s: position "
+                                      f"{error_m * 1e3:+.3f} mm off the demand, more than "
+                                      f"drive.following_error_limit {self.following_error_m * 1e3:g} mm")
         self.send_rpdo(p.CW_ENABLE_OPERATION, q, pos)
 
     def send_rpdo(self, controlword: int, target_permille: int, demand_inc: int) -> None:
-        """The command RPDO as mapped, stamped right after the last TPDO."""
-        data = self._rpdo_struct.pack(*self._rpdo_pick((controlword, target_permille, demand_inc, 0)))
-        self.bus.send(Frame(self._rpdo_cob, data, self._arrival_s))
+        """The command RPDOs as mapped, stamped right after the last TPDO."""
+        values = (controlword, target_permille, demand_inc, 0)
+        send, stamp = self.bus.send, self._arrival_s
+        for cob_id, st, pick in self._rpdos:
+            send(Frame(cob_id, st.pack(*pick(values)), stamp))
         self._bits += self._bits_rpdo
         self.counts["rpdo"] += 1
 
     def send_sync(self, timestamp_s: float) -> None:
         """A SYNC frame, stamped with the time it is due (the bus's time line in lockstep)."""
         self.bus.send(Frame(p.SYNC_COB, b"", timestamp_s))
+        self._bits += self._bits_sync
         self.counts["sync"] += 1
 
     def _state_text(self, sw: int, t_s: float) -> str:
         state = p.state_of(sw)
-        text = f"node {self.node_id} left operation enabled at t = {t_s:.4f} s: {state} (statusword 0x{sw:04X})"
+        text = f"{self.node} left operation enabled at t = {t_s:.4f} s: {state} (statusword 0x{sw:04X})"
         self._drain(t_s)
         if self.emcy_log:
             _, code, _ = self.emcy_log[-1]
@@ -421,15 +539,56 @@ class Cia402Drive(Drive):
         self._event("CRITICAL", text)
         return DriveFault(text)
 
+    # ------------------------------------------------------------------ leaving the drive safe
+
+    def _stop_axis(self) -> str:
+        """Quick stop while the axis moves: controlword 0x02 and the cycle runs on (SYNC,
+        TPDOs, heartbeat) until the drive reports the axis at rest -- switch on disabled
+        after its stop (0x605A 1-3), or quick stop active with the position still -- at
+        most drive.stop_timeout_s. How it ended, in words."""
+        state = p.state_of(self._values.get(_K_SW, 0))
+        if state != p.OPERATION_ENABLED:
+            return f"drive already {state}"
+        if abs(self._position_inc - self._previous_inc) <= 1:
+            return "at rest"
+        self._event("WARNING", f"{self.node}: quick stop at t = {self._last_t_s:.4f} s, the axis moving")
+        t_s, still = self._last_t_s, 0
+        for _ in range(max(1, round(self.drive_cfg.stop_timeout_s / self.period_s))):
+            self.send_rpdo(p.CW_QUICK_STOP, 0, self._position_inc)
+            t_s += self.period_s
+            if not self._lockstep:
+                time.sleep(self.period_s)              # pace the stop by the wall clock, roughly
+                self._drain(t_s)
+            if t_s >= self._next_heartbeat_t_s - 1e-9:
+                self._send_heartbeat(t_s)
+            self.send_sync(self.t0_s + t_s)
+            self._last_t_s = t_s
+            wait = self.response_timeout_s if self._lockstep else 0.9 * self.period_s
+            if self._take_tpdos(t_s, wait, time.monotonic if self._lockstep else None):
+                continue
+            self._previous_inc, self._position_inc = self._position_inc, self._values[_K_POS]
+            state = p.state_of(self._values[_K_SW])
+            if state not in (p.OPERATION_ENABLED, p.QUICK_STOP_ACTIVE):
+                return f"quick stop, then {state} at t = {t_s:.4f} s"
+            still = still + 1 if abs(self._position_inc - self._previous_inc) <= 1 else 0
+            if state == p.QUICK_STOP_ACTIVE and still >= 5:
+                return f"quick stop, at rest at t = {t_s:.4f} s"
+        return f"quick stop did not bring the axis to rest within drive.stop_timeout_s {self.drive_cfg.stop_timeout_s:g} s"
+
     def disable(self) -> None:
-        """Zero force, shutdown, NMT pre-operational; never raises (the drive may be gone)."""
+        """Leave the drive safe, whatever happened: quick stop if the axis moves, then zero
+        force, shutdown, NMT pre-operational. Never raises (the drive may be gone)."""
         try:
             if self._cyclic:
-                self._event("INFO", f"node {self.node_id}: shutdown, zero force, NMT pre-operational")
-                self.send_rpdo(p.CW_SHUTDOWN, 0, getattr(self, "_position_inc", 0))
+                try:
+                    self.stopped_by = self._stop_axis()
+                except BaseException as exc:          # noqa: BLE001 - a second Ctrl-C: shut down at once
+                    self.stopped_by = f"quick stop cut short ({type(exc).__name__})"
+                self._event("INFO", f"{self.node}: {self.stopped_by}; shutdown, zero force, NMT pre-operational")
+                self.send_rpdo(p.CW_SHUTDOWN, 0, self._position_inc)
                 t_s = self._last_t_s + self.period_s          # the next cycle's SYNC carries it out
                 self.send_sync(self.t0_s + t_s)
-                if self.clock == "lockstep":              # its answer, so it is on the log too
+                if self._lockstep:                            # its answer, so it is on the log too
                     self._take_tpdos(t_s, min(self.response_timeout_s, 1.0), time.monotonic)
             if self._network is not None:
                 self.nmt(p.NMT_PREOP)
@@ -455,11 +614,15 @@ class Cia402Drive(Drive):
                "worst_case_stuffing": self.timing.worst_case, "node_id": self.node_id,
                "bus_load_pct": load, "cycle_bus_time_us": getattr(self, "cycle_bus_time_s", 0.0) * 1e6,
                "pdo_path": "hand-encoded (struct)", "frames": dict(self.counts),
-               "emcy": [{"t_s": t, "code": f"0x{c:04X}", "text": p.emcy_text(c)} for t, c, _ in self.emcy_log]}
+               "emcy": [{"t_s": t, "code": f"0x{c:04X}", "text": p.emcy_text(c)} for t, c, _ in self.emcy_log],
+               "drive": self.facts.as_dict(), "stopped": self.stopped_by}
+        if self.plan is not None:
+            out["pdo"] = {"mode": self.plan.mode, "note": self.plan.note,
+                          "rpdo": {m.name: [f"0x{e.index:04X}" for e in m.entries] for m in self.plan.rpdos},
+                          "tpdo": {m.name: [f"0x{e.index:04X}" for e in m.entries] for m in self.plan.tpdos}}
         if self.skipped_objects:
             out["objects_not_on_drive"] = self.skipped_objects
         return out
-
 
 def _interpolation_period(period_us: int) -> tuple[int, int]:
     """0x60C2: value (UNSIGNED8) * 10**index s; the finest index that fits."""

@@ -12,6 +12,7 @@ DEVICE_TYPE = 0x1000
 ERROR_REGISTER = 0x1001
 COB_ID_SYNC = 0x1005
 CYCLE_PERIOD = 0x1006          # us; the SYNC period the drive expects
+HEARTBEAT_CONSUMER = 0x1016    # sub n: node id << 16 | time ms: the heartbeats the node watches
 HEARTBEAT_TIME = 0x1017        # ms; 0 = no heartbeat
 IDENTITY = 0x1018
 RPDO_COMM, RPDO_MAP = 0x1400, 0x1600   # + n for RPDO n+1
@@ -20,7 +21,8 @@ WATCHDOG_CYCLES = 0x2000       # manufacturer-specific (twin): SYNC/RPDO loss to
 
 # --- CiA 402 drive objects
 ERROR_CODE = 0x603F
-ABORT_CONNECTION = 0x6007
+ABORT_CONNECTION = 0x6007      # what to do when the master is lost: 0 none, 1 fault, 2 disable, 3 quick stop
+QUICK_STOP_OPTION = 0x605A     # 0 disable at once, 1-3 stop then disable, 5-7 stop and hold
 CONTROLWORD = 0x6040
 STATUSWORD = 0x6041
 MODES_OF_OPERATION = 0x6060
@@ -35,6 +37,9 @@ TORQUE_ACTUAL = 0x6077         # per mille of rated
 TARGET_POSITION = 0x607A       # increments (CST: following-error monitoring only)
 SOFTWARE_POSITION_LIMIT = 0x607D  # sub1 min, sub2 max, increments
 ENCODER_RESOLUTION = 0x608F    # sub1 increments per sub2 "revolutions" (here: per metre)
+GEAR_RATIO = 0x6091            # sub1 motor revolutions per sub2 shaft revolutions
+FEED_CONSTANT = 0x6092         # sub1 feed (position units) per sub2 shaft revolutions
+SI_UNIT_POSITION = 0x60A8      # bits 31-24 power of ten (signed), 23-16 unit (0x01 metre)
 TORQUE_OFFSET = 0x60B2         # per mille of rated
 INTERPOLATION_PERIOD = 0x60C2  # sub1 value, sub2 power of ten (s)
 SUPPORTED_MODES = 0x6502
@@ -96,22 +101,57 @@ def state_of(statusword: int) -> str:
     return f"unknown (statusword 0x{statusword:04X})"
 
 
-# --- EMCY error codes (CiA 301 / CiA 402)
+# --- EMCY error codes (CiA 301 / CiA 402): the ones the twin sends, then a table to decode
+# any drive's. The first hex digit is the class (CiA 301 table "emergency error codes").
 EMCY_NO_ERROR = 0x0000
 EMCY_SYNC_LOST = 0x8100        # communication, generic: SYNC stopped
+EMCY_HEARTBEAT = 0x8130        # life guard / heartbeat error: the master's heartbeat stayed away
 EMCY_PDO_LENGTH = 0x8210       # PDO not processed due to length error
 EMCY_RPDO_TIMEOUT = 0x8250     # RPDO timeout
 EMCY_EXCESS_FORCE = 0x8311     # excess torque: target above 0x6072
 EMCY_FOLLOWING_ERROR = 0x8611
 EMCY_POSITION_LIMIT = 0x8612   # reference limit
-EMCY_TEXT = {EMCY_NO_ERROR: "no error", EMCY_SYNC_LOST: "SYNC lost",
-             EMCY_PDO_LENGTH: "PDO length error", EMCY_RPDO_TIMEOUT: "RPDO timeout",
-             EMCY_EXCESS_FORCE: "target force above max force (0x6072)",
-             EMCY_FOLLOWING_ERROR: "following error", EMCY_POSITION_LIMIT: "position limit"}
-
-# Error register (0x1001) bits
-ERR_GENERIC, ERR_COMMUNICATION, ERR_PROFILE = 0x01, 0x10, 0x20
+EMCY_TEXT = {
+    0x0000: "no error (error reset)", 0x1000: "generic error",
+    0x2000: "current", 0x2100: "current, device input side", 0x2200: "current inside the device",
+    0x2300: "current, device output side", 0x2310: "continuous over-current (output)",
+    0x2320: "short circuit / earth leakage (output)", 0x2330: "earth leakage (output)",
+    0x2340: "short circuit (output)",
+    0x3000: "voltage", 0x3100: "mains voltage", 0x3200: "voltage inside the device",
+    0x3210: "DC link over-voltage", 0x3220: "DC link under-voltage", 0x3300: "output voltage",
+    0x4000: "temperature", 0x4100: "ambient temperature", 0x4200: "device temperature",
+    0x4210: "excess temperature device", 0x4310: "excess temperature drive",
+    0x5000: "device hardware", 0x5500: "data storage",
+    0x6000: "device software", 0x6100: "internal software", 0x6200: "user software",
+    0x6300: "data set", 0x6320: "parameter error",
+    0x7000: "additional modules", 0x7300: "sensor", 0x7305: "incremental encoder",
+    0x7500: "communication",
+    0x8000: "monitoring", EMCY_SYNC_LOST: "SYNC lost", 0x8110: "CAN overrun (objects lost)",
+    0x8120: "CAN in error passive mode", EMCY_HEARTBEAT: "life guard / heartbeat error",
+    0x8140: "recovered from bus-off", 0x8150: "CAN-ID collision",
+    0x8200: "protocol error", EMCY_PDO_LENGTH: "PDO length error", 0x8220: "PDO length exceeded",
+    0x8230: "DAM MPDO not processed", 0x8240: "unexpected SYNC data length",
+    EMCY_RPDO_TIMEOUT: "RPDO timeout",
+    0x8300: "torque control", EMCY_EXCESS_FORCE: "excess torque (target force above 0x6072)",
+    0x8400: "velocity speed controller", 0x8500: "position controller",
+    0x8600: "positioning controller", EMCY_FOLLOWING_ERROR: "following error",
+    EMCY_POSITION_LIMIT: "position limit (reference limit)",
+    0x9000: "external error", 0xF000: "additional functions", 0xFF00: "device specific",
+}
+_EMCY_CLASSES = {0x1: "generic", 0x2: "current", 0x3: "voltage", 0x4: "temperature",
+                 0x5: "device hardware", 0x6: "device software", 0x7: "additional modules",
+                 0x8: "monitoring", 0x9: "external", 0xF: "additional functions / device specific"}
 
 
 def emcy_text(code: int) -> str:
-    return EMCY_TEXT.get(code, f"error 0x{code:04X}")
+    """A decoded EMCY error code: the standard's name, or its class and the code."""
+    if code in EMCY_TEXT:
+        return EMCY_TEXT[code]
+    for general in (code & 0xFFF0, code & 0xFF00, code & 0xF000):   # most specific known group
+        if general in EMCY_TEXT and general:
+            return f"{EMCY_TEXT[general]} (0x{code:04X})"
+    return f"{_EMCY_CLASSES.get(code >> 12, 'unknown class')} error 0x{code:04X}"
+
+
+# Error register (0x1001) bits
+ERR_GENERIC, ERR_COMMUNICATION, ERR_PROFILE = 0x01, 0x10, 0x20

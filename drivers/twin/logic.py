@@ -9,6 +9,12 @@ calling methods: no frames, no clocks.
 Fault reaction (all protections): force to zero at once, state "fault", error code
 0x603F and error register 0x1001 set, EMCY sent. Fault reset: the rising edge of
 controlword bit 7 (CiA 402 transition 15), EMCY "no error".
+
+Quick stop (controlword 0x02, CiA 402 transition 11, or the reaction to a lost master,
+0x6007 = 3), as a drive in cyclic synchronous torque does it: the drive's own velocity
+loop brakes the axis to rest, with at most the quick-stop force (0x6072 and the motor's
+limit). Then 0x605A decides: 1-3 switch on disabled (force off), 5-7 stay in quick stop
+active holding the axis; 0 disables at once (the axis coasts).
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ from dataclasses import dataclass
 
 from drivers.protocol import profile as p
 from drivers.protocol.state_machine import next_state
+from motor_twin.limits import clamp
 
 
 @dataclass
@@ -31,6 +38,10 @@ class Settings:
     N_per_permille: float = 0.1       # 0x6076 / 1000, in N
     force_limit_N: float = float("inf")  # the motor's own limit (statusword bit 11)
     follows_position: bool = False    # 0x607A is mapped: following error is checked
+    quick_stop_option: int = 2        # 0x605A
+    quick_stop_force_N: float = 0.0   # the most the quick stop brakes with
+    quick_stop_gain_N_s_m: float = 0.0  # the drive's velocity-loop gain while it brakes
+    rest_velocity_m_s: float = 0.0    # at or below this the axis is at rest
 
 
 class DriveLogic:
@@ -77,6 +88,8 @@ class DriveLogic:
         if new == old:
             return
         self.state = new
+        if new == p.QUICK_STOP_ACTIVE and self.settings.quick_stop_option == 0:
+            self.state = p.SWITCH_ON_DISABLED            # "disable drive function": coast
         if new != p.OPERATION_ENABLED:
             self._disarm()
         self.statusword = self._statusword()
@@ -90,6 +103,24 @@ class DriveLogic:
             self.state = p.SWITCH_ON_DISABLED
             self.statusword = self._statusword()
         self._disarm()
+
+    def quick_stop(self) -> None:
+        """Quick stop as if commanded (the reaction to a lost master, 0x6007 = 3)."""
+        if self.state == p.OPERATION_ENABLED:
+            self.state = p.SWITCH_ON_DISABLED if self.settings.quick_stop_option == 0 else p.QUICK_STOP_ACTIVE
+            self._disarm()
+            self.statusword = self._statusword()
+
+    def lost_connection(self, option: int, t_s: float) -> None:
+        """The master's heartbeat stayed away: 0x6007 says what to do (CiA 402)."""
+        if self.state != p.OPERATION_ENABLED:
+            return
+        if option == 1:
+            self.fault(p.EMCY_HEARTBEAT, t_s)
+        elif option == 2:
+            self.disable_voltage()
+        elif option == 3:
+            self.quick_stop()
 
     def fault(self, code: int, t_s: float) -> None:
         """Fault reaction: force to zero now, statusword fault, EMCY."""
@@ -119,9 +150,13 @@ class DriveLogic:
         if self.state == p.OPERATION_ENABLED:
             self._armed = True
 
-    def apply(self, position_inc: int, target_permille: int, demand_inc: int, t_s: float) -> None:
+    def apply(self, position_inc: int, target_permille: int, demand_inc: int, t_s: float,
+              velocity_m_s: float = 0.0) -> None:
         """At SYNC k, after the command: protections, then the force held until SYNC k+1."""
         self._limited = False
+        if self.state == p.QUICK_STOP_ACTIVE:
+            self.brake(velocity_m_s)
+            return
         if self.state != p.OPERATION_ENABLED:
             self.applied_N = 0.0
             return
@@ -135,6 +170,16 @@ class DriveLogic:
             self._limited = force > lim or -force > lim
         else:
             self.applied_N = 0.0
+
+    def brake(self, velocity_m_s: float) -> None:
+        """One cycle of the quick stop: the force that brakes the axis, until it is at rest."""
+        s = self.settings
+        if abs(velocity_m_s) <= s.rest_velocity_m_s and s.quick_stop_option in (1, 2, 3):
+            self.state = p.SWITCH_ON_DISABLED        # at rest: transition 12, force off
+            self.applied_N = 0.0
+            self.statusword = self._statusword()
+            return
+        self.applied_N = clamp(-s.quick_stop_gain_N_s_m * velocity_m_s, s.quick_stop_force_N)
 
     def end_of_sync(self) -> int:
         """The statusword the TPDOs carry for this SYNC (bit 11 if the force was limited)."""

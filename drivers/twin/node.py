@@ -72,6 +72,10 @@ K_ERR = (p.ERROR_CODE, 0)
 K_ERRREG = (p.ERROR_REGISTER, 0)
 K_MODED = (p.MODES_DISPLAY, 0)
 K_PMIN, K_PMAX = (p.SOFTWARE_POSITION_LIMIT, 1), (p.SOFTWARE_POSITION_LIMIT, 2)
+K_ABORT = (p.ABORT_CONNECTION, 0)
+K_QS_OPTION = (p.QUICK_STOP_OPTION, 0)
+K_CONSUMER = (p.HEARTBEAT_CONSUMER, 1)
+K_SI_UNIT = (p.SI_UNIT_POSITION, 0)
 
 _ABORT_GENERAL = 0x08000000
 _ABORT_RANGE = 0x06090030
@@ -129,8 +133,9 @@ class TwinNode:
         n = self.node_id
         self.cob_sdo_rx, self.cob_emcy, self.cob_heartbeat = p.SDO_RX_BASE + n, p.EMCY_BASE + n, p.HEARTBEAT_BASE + n
         self.counts = {"sync": 0, "rpdo": 0, "tpdo": 0, "sdo": 0, "nmt": 0, "emcy": 0,
-                       "heartbeat": 0, "ignored": 0, "malformed": 0, "sent": 0,
+                       "heartbeat": 0, "heartbeat_in": 0, "ignored": 0, "malformed": 0, "sent": 0,
                        "tx_errors": 0}
+        self.heartbeat_losses: list[tuple[float, int]] = []   # (when, the node that went silent)
         self.logic = DriveLogic(self._emcy)
         self.pdo = PdoEngine()
         self._now = 0.0
@@ -174,12 +179,13 @@ class TwinNode:
         for index in (p.CYCLE_PERIOD, p.HEARTBEAT_TIME, p.WATCHDOG_CYCLES, p.ABORT_CONNECTION, p.CONTROLWORD,
                       p.MODES_OF_OPERATION, p.MODES_DISPLAY, p.POSITION_ACTUAL, p.FOLLOWING_ERROR_WINDOW,
                       p.VELOCITY_ACTUAL, p.TARGET_TORQUE, p.MAX_TORQUE, p.RATED_TORQUE, p.TORQUE_ACTUAL,
-                      p.TARGET_POSITION, p.TORQUE_OFFSET):
+                      p.TARGET_POSITION, p.TORQUE_OFFSET, p.QUICK_STOP_OPTION):
             obj[(index, 0)] = self.od[index].default
+        obj[K_CONSUMER] = self.od[p.HEARTBEAT_CONSUMER][1].default
         for index in (p.SOFTWARE_POSITION_LIMIT, p.ENCODER_RESOLUTION, p.INTERPOLATION_PERIOD):
             for sub in (1, 2):
                 obj[(index, sub)] = self.od[index][sub].default
-        rated_N = s.drive.rated_force
+        rated_N = s.drive.twin_rated_force
         obj[K_PERIOD] = round(s.period_s * 1e6)
         obj[K_WD] = s.drive.watchdog_cycles
         obj[K_RATED] = round(rated_N * 1000.0)                     # mN
@@ -190,6 +196,10 @@ class TwinNode:
         obj[K_PMAX] = min(2**31 - 1, round(hi / res))
         obj[(p.ENCODER_RESOLUTION, 1)] = round(1.0 / res)                   # increments per metre
         obj[(p.ENCODER_RESOLUTION, 2)] = 1
+        # 0x60A8: the unit of 0x6064 is one encoder increment; CiA 402 can say so only for a
+        # power of ten of metres (0 = not given, for any other resolution)
+        exponent = round(math.log10(res))
+        obj[K_SI_UNIT] = ((exponent & 0xFF) << 24 | 0x01 << 16) if abs(10.0 ** exponent - res) < 1e-9 * res else 0
         obj[K_SW] = obj[K_ERR] = obj[K_ERRREG] = 0        # the logic's; filled at each SYNC
         return obj
 
@@ -200,6 +210,7 @@ class TwinNode:
         self._last_sync_s = None
         self._sync_origin_s, self._periods_run = 0.0, 0
         self._next_heartbeat_s = None
+        self._consumed = {}                 # heartbeat COB-ID watched -> (timeout s, last seen or None)
         self._maps_dirty = True
         self.pdo = PdoEngine()
         self._derive()
@@ -218,6 +229,9 @@ class TwinNode:
         if target not in (0, self.node_id):
             return
         self.counts["nmt"] += 1
+        # a master that commands NMT is there and says what it wants: its heartbeat is watched
+        # again from its next one (a clean stop, NMT pre-operational, is not a lost master)
+        self._consumed = {cob: (timeout, None) for cob, (timeout, _) in self._consumed.items()}
         if cmd == p.NMT_START:
             if self.nmt_state != p.NMT_OPERATIONAL:
                 self._compile_pdos()
@@ -267,11 +281,22 @@ class TwinNode:
         self._permille_per_N = 1000.0 / rated_N
         self._inc_per_m = 1.0 / self.resolution_m
         self._hb_s = obj[K_HB] * 1e-3
+        self._abort_option = obj[K_ABORT]
+        word = obj[K_CONSUMER]               # CiA 301: node id << 16 | time in ms; 0 = unused
+        watched = {p.HEARTBEAT_BASE + (word >> 16 & 0x7F): (word & 0xFFFF) * 1e-3} if word & 0xFFFF else {}
+        self._consumed = {cob: (timeout, self._consumed.get(cob, (0, None))[1]) for cob, timeout in watched.items()}
+        max_force_N = obj[K_MAX] * rated_N * 1e-3
         self.logic.configure(Settings(
             cst=obj[K_MODE] == p.MODE_CST, max_permille=obj[K_MAX], following_window_inc=obj[K_FEW],
             position_min_inc=obj[K_PMIN], position_max_inc=obj[K_PMAX], watchdog_cycles=self._wd_cycles,
             N_per_permille=rated_N * 1e-3, force_limit_N=self.plant.force_limit_N,
-            follows_position=self.pdo.follows_position))
+            follows_position=self.pdo.follows_position,
+            quick_stop_option=obj[K_QS_OPTION],
+            quick_stop_force_N=min(max_force_N, self.plant.force_limit_N),
+            # the drive's own velocity loop, tuned to its axis at commissioning: half the
+            # velocity taken out per cycle, a well-damped stop at any rate
+            quick_stop_gain_N_s_m=0.5 * self.plant.mass_kg / self._period_s,
+            rest_velocity_m_s=self.resolution_m / self._period_s))
 
     # ------------------------------------------------------------------ SDO callbacks
 
@@ -283,6 +308,8 @@ class TwinNode:
             return self.logic.error_code
         if key == K_ERRREG:
             return self.logic.error_register
+        if key == K_TQ:                       # what the drive holds now (zero once it faulted)
+            return round(self.plant.clamp(self.logic.applied_N) * self._permille_per_N)
         return self.obj.get(key)
 
     def _sdo_write(self, index, subindex, od, data):
@@ -342,6 +369,9 @@ class TwinNode:
                 self.counts["ignored"] += 1
         elif cid == p.NMT_COB:
             self._on_nmt(msg.data)
+        elif cid in self._consumed:                    # a heartbeat this drive watches
+            self._consumed[cid] = (self._consumed[cid][0], self._drive_time(now))
+            self.counts["heartbeat_in"] += 1
         elif cid == self.cob_sdo_rx:
             if self.nmt_state == p.NMT_STOPPED:
                 self.counts["ignored"] += 1
@@ -358,6 +388,27 @@ class TwinNode:
             self.counts["ignored"] += 1
         if self._hb_s:
             self._heartbeat(now)
+        if self._consumed:
+            self._watch_heartbeats(now)
+
+    def _drive_time(self, now: float) -> float:
+        """The clock the drive's timers run on: ``now`` in realtime; in lockstep the time its
+        SYNCs have counted, so a master that is slow in wall time (another process, a loaded
+        machine) is never taken for a lost one -- and without SYNCs nothing moves anyway."""
+        if self.clock == "realtime":
+            return now
+        return self._periods_run * self._period_s
+
+    def _watch_heartbeats(self, now: float) -> None:
+        """CiA 301 heartbeat consumer: a watched producer silent past its time is a heartbeat
+        event (EMCY 0x8130); the drive then reacts as 0x6007 says (CiA 402)."""
+        now = self._drive_time(now)
+        for cob, (timeout, seen) in self._consumed.items():
+            if seen is not None and now - seen > timeout:
+                self._consumed[cob] = (timeout, None)         # one event, until it is heard again
+                self.heartbeat_losses.append((seen + timeout, cob - p.HEARTBEAT_BASE))
+                self._emcy(p.EMCY_HEARTBEAT, p.ERR_GENERIC | p.ERR_COMMUNICATION)
+                self.logic.lost_connection(self._abort_option, seen + timeout)
 
     def _sdo_abort(self, data, code):
         index = data[1] | data[2] << 8 if len(data) >= 3 else 0
@@ -387,8 +438,25 @@ class TwinNode:
             self._periods_run = max(due, self._periods_run)
             self.logic.fault(p.EMCY_SYNC_LOST, now_s)
             self._last_sync_s = None
+        if self._consumed:
+            self._watch_heartbeats(now_s)
+        if self.clock == "realtime" and not self.logic.enabled:
+            self._free_run(now_s)
         if self._hb_s:
             self._heartbeat(now_s)
+
+    def _free_run(self, now_s: float) -> None:
+        """Realtime, between SYNCs that do not come: a drive that is not enabled still has
+        an axis that moves in wall time -- braking to rest in quick stop, coasting else."""
+        if self._periods_run == 0 and self._last_sync_s is None:
+            return                                          # never cycled: nothing moves yet
+        period, plant, logic = self._period_s, self.plant, self.logic
+        due = math.floor((now_s - self._sync_origin_s) / period)
+        for _ in range(min(due - self._periods_run, round(1.0 / period))):   # at most 1 s per call
+            if logic.state == p.QUICK_STOP_ACTIVE:
+                logic.brake(plant.velocity_m_s)
+            plant.advance(logic.applied_N, period)
+        self._periods_run = max(due, self._periods_run)
 
     def serve(self, stop: threading.Event, tick_s: float = 0.002) -> None:
         """Serve ``bus`` until ``stop`` is set (a thread, or ``motor-twin drive``); every
@@ -459,7 +527,7 @@ class TwinNode:
                 self._settings_from_rpdo()
             logic.controlword(obj[K_CW], only_if_changed=True)
             logic.command_taken()
-        logic.apply(counts, obj[K_TARGET] + obj[K_OFFSET], obj[K_TPOS], now)
+        logic.apply(counts, obj[K_TARGET] + obj[K_OFFSET], obj[K_TPOS], now, plant.velocity_m_s)
         obj[K_SW] = logic.end_of_sync()
         obj[K_ERR], obj[K_ERRREG] = logic.error_code, logic.error_register
         for tpdo in self.pdo.tpdos:
@@ -505,6 +573,7 @@ class TwinNode:
 
     def stats(self) -> dict:
         return {"node_id": self.node_id, "clock": self.clock,
+                "heartbeat_losses": [{"t_s": t, "node": n} for t, n in self.heartbeat_losses],
                 "nmt": p.NMT_NAMES.get(self.nmt_state, hex(self.nmt_state)),
                 "state": self.state, "frames": dict(self.counts),
                 "faults": [{"t_s": t, "emcy": f"0x{c:04X}", "text": txt} for t, c, txt in self.faults]}
