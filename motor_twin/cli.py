@@ -92,6 +92,9 @@ def _bus_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clock", choices=("lockstep", "realtime"), help="shorthand for --set clock=...")
     p.add_argument("--in-process", action="store_true",
                    help="no bus: drive the plant directly (same timing; for comparisons and benchmarks)")
+    p.add_argument("--reset-fault", action="store_true",
+                   help="reset a latched drive fault before enabling (shorthand for --set drive.reset_fault=true); "
+                        "without it a drive in fault is refused with its error code")
 
 
 def _version() -> str:
@@ -251,6 +254,8 @@ def _session_from(args, extra=()) -> object:
         overrides.append(f"drive.kind={args.drive}")
     if getattr(args, "clock", None):
         overrides.append(f"clock={args.clock}")
+    if getattr(args, "reset_fault", False):
+        overrides.append("drive.reset_fault=true")
     return load_session(args.session, overrides)
 
 
@@ -291,6 +296,22 @@ def _print_runs(reports: list[dict]) -> None:
                 print(line)
 
 
+def _partial(exc: BaseException):
+    """The run a fault or an interrupt ended: its result, when the session could build one."""
+    return getattr(exc, "result", None)
+
+
+def _ended_line(report: dict) -> str | None:
+    ended = report.get("ended", "completed")
+    if ended == "completed":
+        return None
+    if ended == "interrupted":
+        return "run interrupted: the figures above cover the cycles up to it"
+    return ("run ended in a drive fault: the figures above cover the cycles up to it; the drive is safe "
+            f"({(report.get('drive') or {}).get('stopped') or 'stopped'}). Look at the fault, then run again "
+            f"(--reset-fault if the drive latched it)")
+
+
 def cmd_run(args) -> int:
     session = _session_from(args, [f"controller.kind={args.controller}"] if args.controller else [])
     if args.frames and args.in_process:
@@ -301,15 +322,34 @@ def cmd_run(args) -> int:
     try:
         result = _run_one(session, args, observers=[telemetry.streamer()] if telemetry else (),
                           frames=args.frames)
+    except (DriveFault, KeyboardInterrupt) as exc:
+        _outputs(args, [_partial(exc)], telemetry)
+        raise
     except BaseException:
         close_rerun(telemetry)
         raise
-    _print_runs([result.report])
-    close_rerun(telemetry)
-    if args.frames:
-        print(f"frames written to {args.frames}")
-    _write_report(args.report, result.report)
+    _outputs(args, [result], telemetry)
     return 0
+
+
+def _outputs(args, results, telemetry) -> None:
+    """What a run leaves behind, also one a fault or an interrupt ended: the table, the
+    recording, the frame log, the report (each ``ended``: completed, interrupted, fault: ...)."""
+    results = [r for r in results if r is not None and r.report is not None and r.report.get("metrics")]
+    try:
+        if results:
+            _print_runs([r.report for r in results])
+            for r in results:
+                line = _ended_line(r.report)
+                if line:
+                    print(line)
+    finally:
+        close_rerun(telemetry)
+    if getattr(args, "frames", None) and Path(args.frames).exists():
+        print(f"frames written to {args.frames}")
+    if results:
+        reports = [r.report for r in results]
+        _write_report(args.report, reports[0] if args.command == "run" else {"runs": reports})
 
 
 def cmd_compare(args) -> int:
@@ -324,19 +364,18 @@ def cmd_compare(args) -> int:
     _warn_about_gains(session)
     # one recording, one entity tree per controller: the runs overlay in the same plots
     telemetry = open_rerun(args, session, kinds)
-    reports = []
+    results = []
     try:
         for kind in kinds:
             observers = [telemetry.streamer(label=kind)] if telemetry else ()
-            reports.append(_run_one(session, args, kind, label=kind, observers=observers).report)
+            results.append(_run_one(session, args, kind, label=kind, observers=observers))
+    except (DriveFault, KeyboardInterrupt) as exc:     # what ran is kept; the rest does not run
+        _outputs(args, results + [_partial(exc)], telemetry)
+        raise
     except BaseException:
         close_rerun(telemetry)
         raise
-    try:
-        _print_runs(reports)
-    finally:
-        close_rerun(telemetry)            # "recording written to ..." after the table, as in run
-    _write_report(args.report, {"runs": reports})
+    _outputs(args, results, telemetry)    # "recording written to ..." after the table, as in run
     return 0
 
 
@@ -473,7 +512,32 @@ def _stdout_reader_gone() -> bool:
         return False                                # not provably ours, so not hidden
 
 
+def _interrupt_on_sigterm():
+    """SIGTERM (a service manager, `kill`) ends a run as Ctrl-C does: the axis is stopped and
+    every output written. The previous handler is given back."""
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        return signal.signal(signal.SIGTERM, interrupt)
+    except ValueError:                   # not the main thread (a caller's thread): leave it
+        return None
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
+    previous = _interrupt_on_sigterm()
+    try:
+        return _main(argv)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: list[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
         _check_output_paths(args)

@@ -117,5 +117,4 @@ def check_scaling(read, resolution_m: float, node: str, facts: DriveFacts) -> No
     feed, feed_rev = read(p.FEED_CONSTANT, 1), read(p.FEED_CONSTANT, 2)
     if enc_inc and enc_rev and feed and feed_rev:
         motor_rev, shaft_rev = read(p.GEAR_RATIO, 1) or 1, read(p.GEAR_RATIO, 2) or 1
-        # units per increment = feed per shaft turn / (increments per motor turn * motor turns per shaft turn)
-        facts.units_per_increment = (feed / feed_rev) / ((enc_inc / enc_rev) * (motor_rev / shaft_rev))
+        facts.units_per_increment = p.units_per_increment(enc_inc, enc_rev, motor_rev, shaft_rev, feed, feed_rev)

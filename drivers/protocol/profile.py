@@ -94,6 +94,13 @@ CW_ENABLE_OPERATION = 0x0F
 CW_FAULT_RESET = 0x80          # acts on the rising edge of bit 7
 
 
+def units_per_increment(enc_inc, enc_rev, motor_rev, shaft_rev, feed, feed_rev) -> float:
+    """CiA 402 factor group: position units (of 0x6064) per encoder increment, from 0x608F
+    (increments per motor revolution), 0x6091 (motor per shaft revolutions) and 0x6092
+    (feed, in position units, per shaft revolution)."""
+    return (feed / feed_rev) / ((enc_inc / enc_rev) * (motor_rev / shaft_rev))
+
+
 def state_of(statusword: int) -> str:
     for mask, value, name in STATUSWORD_STATES:
         if statusword & mask == value:

@@ -118,8 +118,10 @@ class TwinNode:
         self.clock = clock
         self.node_id = session.drive.node_id
         self.plant = plant or LinearMotor(session.motor, session.encoder, session.period_s, session.seed)
-        self.resolution_m = session.encoder.resolution
+        self.resolution_m = session.encoder.resolution      # the encoder's increment
         self.od = import_eds(eds_path, self.node_id)
+        self.units_per_count = self._position_units()
+        self.unit_m = self.resolution_m / self.units_per_count   # metres per unit of 0x6064
         self.network = _NodeNetwork(bus, self)
         self.local = canopen.LocalNode(self.node_id, self.od)
         self.network.add_node(self.local)
@@ -172,9 +174,20 @@ class TwinNode:
 
     # ------------------------------------------------------------------ set-up and NMT
 
+    def _position_units(self) -> float:
+        """Position units (0x6064, 0x607A, 0x607D, 0x6065) per encoder increment: the EDS's
+        factor group if it has one (a drive that counts in 0x60A8 units), else 1 (increments)."""
+        od = self.od
+        if p.FEED_CONSTANT not in od or p.ENCODER_RESOLUTION not in od:
+            return 1.0
+        gear = (od[p.GEAR_RATIO][1].default, od[p.GEAR_RATIO][2].default) if p.GEAR_RATIO in od else (1, 1)
+        return p.units_per_increment(od[p.ENCODER_RESOLUTION][1].default, od[p.ENCODER_RESOLUTION][2].default,
+                                     *gear, od[p.FEED_CONSTANT][1].default, od[p.FEED_CONSTANT][2].default)
+
     def _initial_objects(self) -> dict:
         """Live object values (index, subindex) -> int: EDS defaults, then the session's."""
-        s, res = self._session, self.resolution_m
+        s = self._session
+        res = self.unit_m                  # metres per position unit
         obj = {}
         for index in (p.CYCLE_PERIOD, p.HEARTBEAT_TIME, p.WATCHDOG_CYCLES, p.ABORT_CONNECTION, p.CONTROLWORD,
                       p.MODES_OF_OPERATION, p.MODES_DISPLAY, p.POSITION_ACTUAL, p.FOLLOWING_ERROR_WINDOW,
@@ -194,19 +207,22 @@ class TwinNode:
         lo, hi = s.drive.position_limits
         obj[K_PMIN] = max(-2**31, round(lo / res))
         obj[K_PMAX] = min(2**31 - 1, round(hi / res))
-        obj[(p.ENCODER_RESOLUTION, 1)] = round(1.0 / res)                   # increments per metre
-        obj[(p.ENCODER_RESOLUTION, 2)] = 1
-        # 0x60A8: the unit of 0x6064 is one encoder increment; CiA 402 can say so only for a
-        # power of ten of metres (0 = not given, for any other resolution)
-        exponent = round(math.log10(res))
-        obj[K_SI_UNIT] = ((exponent & 0xFF) << 24 | 0x01 << 16) if abs(10.0 ** exponent - res) < 1e-9 * res else 0
+        if self.units_per_count == 1.0 and p.FEED_CONSTANT not in self.od:
+            obj[(p.ENCODER_RESOLUTION, 1)] = round(1.0 / res)               # increments per metre
+            obj[(p.ENCODER_RESOLUTION, 2)] = 1
+            # 0x60A8: the unit of 0x6064 is one encoder increment; CiA 402 can say so only for a
+            # power of ten of metres (0 = not given, for any other resolution)
+            exponent = round(math.log10(res))
+            obj[K_SI_UNIT] = ((exponent & 0xFF) << 24 | 0x01 << 16) if abs(10.0 ** exponent - res) < 1e-9 * res else 0
+        else:                                   # the drive's own factor group and unit (its EDS)
+            obj[K_SI_UNIT] = self.od[p.SI_UNIT_POSITION].default if p.SI_UNIT_POSITION in self.od else 0
         obj[K_SW] = obj[K_ERR] = obj[K_ERRREG] = 0        # the logic's; filled at each SYNC
         return obj
 
     def _reset_application(self) -> None:
         self.obj = self._initial_objects()
         self.logic.reset()
-        self._pending = None
+        self._pending = {}                  # RPDO COB-ID -> values received since the last SYNC
         self._last_sync_s = None
         self._sync_origin_s, self._periods_run = 0.0, 0
         self._next_heartbeat_s = None
@@ -256,7 +272,7 @@ class TwinNode:
     def _leave_operational(self) -> None:
         if self.nmt_state == p.NMT_OPERATIONAL:
             self.logic.disable_voltage()
-        self._pending = None
+        self._pending = {}
         self._last_sync_s = None
 
     # ------------------------------------------------------------------ PDO mapping and settings
@@ -279,7 +295,7 @@ class TwinNode:
         self._wd_cycles = obj[K_WD]
         rated_N = obj[K_RATED] * 1e-3
         self._permille_per_N = 1000.0 / rated_N
-        self._inc_per_m = 1.0 / self.resolution_m
+        self._inc_per_m = 1.0 / self.unit_m           # position units per metre
         self._hb_s = obj[K_HB] * 1e-3
         self._abort_option = obj[K_ABORT]
         word = obj[K_CONSUMER]               # CiA 301: node id << 16 | time in ms; 0 = unused
@@ -296,7 +312,7 @@ class TwinNode:
             # the drive's own velocity loop, tuned to its axis at commissioning: half the
             # velocity taken out per cycle, a well-damped stop at any rate
             quick_stop_gain_N_s_m=0.5 * self.plant.mass_kg / self._period_s,
-            rest_velocity_m_s=self.resolution_m / self._period_s))
+            rest_velocity_m_s=self.resolution_m / self._period_s))     # one increment per cycle
 
     # ------------------------------------------------------------------ SDO callbacks
 
@@ -362,9 +378,9 @@ class TwinNode:
             self.counts["sync"] += 1
             if self.nmt_state == p.NMT_OPERATIONAL:
                 self._on_sync(now)
-        elif cid == self.pdo.rpdo_cob:
+        elif cid in self.pdo.rpdos:
             if self.nmt_state == p.NMT_OPERATIONAL:
-                self._on_rpdo(msg.data)
+                self._on_rpdo(cid, msg.data)
             else:
                 self.counts["ignored"] += 1
         elif cid == p.NMT_COB:
@@ -415,14 +431,14 @@ class TwinNode:
         sub = data[3] if len(data) >= 4 else 0
         self.send(p.SDO_TX_BASE + self.node_id, struct.pack("<BHBI", 0x80, index, sub, code))
 
-    def _on_rpdo(self, data) -> None:
-        values = self.pdo.unpack_rpdo(data)
+    def _on_rpdo(self, cob_id: int, data) -> None:
+        values = self.pdo.unpack_rpdo(cob_id, data)
         if values is None:
             self.counts["malformed"] += 1
             self._emcy(p.EMCY_PDO_LENGTH, p.ERR_COMMUNICATION)
             return
         self.counts["rpdo"] += 1
-        self._pending = values
+        self._pending[cob_id] = values
 
     def tick(self, now_s: float) -> None:
         """Time passes without frames (serving a real bus): the SYNC watchdog of a realtime
@@ -514,15 +530,19 @@ class TwinNode:
         obj, plant, logic = self.obj, self.plant, self.logic
         self._advance(self._periods_since_last_sync(now))
         self._last_sync_s = now
-        pending, self._pending = self._pending, None
-        logic.rpdo_watchdog(pending is not None, now)
+        pending, self._pending = self._pending, {}
+        logic.rpdo_watchdog(bool(pending), now)
         counts = plant.encoder_counts()
+        if self.units_per_count != 1.0:     # a drive that counts position in finer units
+            counts = round(counts * self.units_per_count)
         obj[K_POS] = counts                 # out-of-range values are clamped when packed
         obj[K_VEL] = round(plant.velocity_m_s * self._inc_per_m)
         # force actual: what the drive held since the last SYNC (its limit applied)
         obj[K_TQ] = round(plant.clamp(logic.applied_N) * self._permille_per_N)
-        if pending is not None:                 # the RPDO received since SYNC k-1 takes effect
-            obj.update(zip(self.pdo.rpdo_keys, pending))
+        if pending:                             # the RPDOs received since SYNC k-1 take effect
+            rpdos = self.pdo.rpdos
+            for cob_id, values in pending.items():
+                obj.update(zip(rpdos[cob_id].keys, values))
             if self.pdo.rpdo_sets_config:
                 self._settings_from_rpdo()
             logic.controlword(obj[K_CW], only_if_changed=True)

@@ -1,9 +1,9 @@
 """The twin's PDO engine: the mappings the master configured, compiled for the SYNC path.
 
 Read from the live object dictionary (``get(index, subindex) -> int``) whenever the
-mapping may have changed (NMT start, an SDO write to 0x1400-0x1BFF): one RPDO (RPDO1,
-the command) unpacked with one precompiled ``struct``; up to two TPDOs sent on every
-SYNC (transmission types 1-240) packed from the live objects with ``itemgetter``.
+mapping may have changed (NMT start, an SDO write to 0x1400-0x1BFF): every enabled RPDO
+unpacked with one precompiled ``struct``; every TPDO sent on every SYNC (transmission
+types 1-240) packed from the live objects with ``itemgetter``.
 A value outside its mapped type is clamped into it, never a crash.
 """
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 import struct
 
 from drivers.protocol import profile as p
-from drivers.protocol.pdo import MappingError, picker, read_map
+from drivers.protocol.pdo import MappingError, count_maps, picker, read_map
 
 # what an RPDO carries each cycle; anything else it maps is a setting
 RPDO_COMMANDS = ((p.CONTROLWORD, 0), (p.TARGET_TORQUE, 0), (p.TORQUE_OFFSET, 0), (p.TARGET_POSITION, 0))
@@ -40,39 +40,44 @@ class _Tpdo:
                                       zip(self.keys, self.ranges)])
 
 
+class _Rpdo:
+    __slots__ = ("struct", "keys", "dlc")
+
+    def __init__(self, m):
+        self.struct, self.keys, self.dlc = m.struct(), m.keys, m.dlc
+
+
 class PdoEngine:
     def __init__(self):
-        self.rpdo_cob = -1            # no RPDO: nothing on the bus matches
-        self.rpdo_dlc = 0
-        self.rpdo_keys: tuple = ()
+        self.rpdos: dict[int, _Rpdo] = {}   # COB-ID -> enabled RPDO
         self.tpdos: list[_Tpdo] = []
-        self.follows_position = False     # 0x607A is in the RPDO
-        self.rpdo_sets_config = False     # the RPDO also maps settings (0x6060, 0x6072, ...)
-        self._rpdo_struct = None
+        self.follows_position = False     # 0x607A is in an RPDO
+        self.rpdo_sets_config = False     # an RPDO also maps settings (0x6060, 0x6072, ...)
 
     def compile(self, get, od) -> None:
-        try:
-            rpdo = read_map(get, od, "RPDO", 1)
-        except MappingError:
-            rpdo = None
-        if rpdo is None or not rpdo.enabled:
-            self.rpdo_cob, self.rpdo_dlc, self.rpdo_keys, self._rpdo_struct = -1, 0, (), None
-        else:
-            self.rpdo_cob, self.rpdo_dlc = rpdo.cob_id, rpdo.dlc
-            self.rpdo_keys, self._rpdo_struct = rpdo.keys, rpdo.struct()
-        self.follows_position = (p.TARGET_POSITION, 0) in self.rpdo_keys
-        self.rpdo_sets_config = any(k not in RPDO_COMMANDS for k in self.rpdo_keys)
-        self.tpdos = []
-        for n in (1, 2):
+        self.rpdos = {}
+        for n in range(count_maps(od, "RPDO")):
             try:
-                m = read_map(get, od, "TPDO", n)
+                m = read_map(get, od, "RPDO", n + 1)
+            except MappingError:
+                continue
+            if m.enabled:
+                self.rpdos[m.cob_id] = _Rpdo(m)
+        keys = [k for r in self.rpdos.values() for k in r.keys]
+        self.follows_position = (p.TARGET_POSITION, 0) in keys
+        self.rpdo_sets_config = any(k not in RPDO_COMMANDS for k in keys)
+        self.tpdos = []
+        for n in range(count_maps(od, "TPDO")):
+            try:
+                m = read_map(get, od, "TPDO", n + 1)
             except MappingError:
                 continue
             if m.enabled and 1 <= m.transmission <= 240:
                 self.tpdos.append(_Tpdo(m))
 
-    def unpack_rpdo(self, data) -> tuple | None:
-        """The RPDO's values in mapping order, or None if the length is wrong."""
-        if len(data) != self.rpdo_dlc:
+    def unpack_rpdo(self, cob_id: int, data) -> tuple | None:
+        """The values of RPDO ``cob_id`` in mapping order, or None if the length is wrong."""
+        r = self.rpdos[cob_id]
+        if len(data) != r.dlc:
             return None
-        return self._rpdo_struct.unpack_from(data)
+        return r.struct.unpack_from(data)

@@ -101,7 +101,7 @@ def open_drive(session, stack, *, in_process: bool = False, frames: str | None =
     if session.drive.kind == "twin":
         twin_bus = open_bus(session.bus, lockstep, timing)
         stack.callback(twin_bus.shutdown)
-        twin = TwinNode(twin_bus, session, clock=session.clock)
+        twin = TwinNode(twin_bus, session, clock=session.clock, eds_path=session.drive.eds or None)
         attach_twin(twin, twin_bus, stack)
     master = Cia402Drive(master_bus, session, timing)
     return DriveSetup(master, twin)

@@ -52,7 +52,7 @@ def serve_drive(session, stop: threading.Event, frames: str | None = None, ready
         if frames:
             log = FrameLog(frames, session.bus, False)
             stack.callback(log.close)
-        twin = TwinNode(bus, session, clock=session.clock)
+        twin = TwinNode(bus, session, clock=session.clock, eds_path=session.drive.eds or None)
         if ready is not None:
             ready(twin, describe(session.bus))
         if monitor is not None:

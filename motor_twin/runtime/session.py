@@ -90,41 +90,58 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None, pr
     if hasattr(pace, "attach_recorder"):     # lateness and missed cycles as live channels
         pace.attach_recorder(rec)
     wall0 = time.perf_counter()
-    try:
-        with drive:                  # configured and enabled here; left safe whatever happens
-            for obs in observers:
-                obs.start(rec, info)
-                started.append(obs)
-            # Everything built so far lives for the whole run: frozen, the cyclic collector no
-            # longer walks it (tens of thousands of objects: a full pass here took ~28 ms, 56
-            # cycles at 2 kHz, in the middle of a realtime run). A caller that froze its own
-            # objects (or an outer session) keeps its freeze; only ours is undone at the end.
-            if gc.get_freeze_count() == 0:
-                gc.freeze()
-                froze = True
-            with Progress(label or ctrl.kind, rec, n):
-                pace.start(ts, n)
-                wait, track, store = pace.wait, ctrl.track, rec.store
-                k = i = 0
-                while True:
-                    k = wait(k)
-                    if k >= n:
-                        break
-                    t = k * ts
-                    x, f_applied = drive.read(t)
-                    c0 = ns()
-                    u = ctrl.step(t, x, f_applied)
-                    c1 = ns()
-                    drive.write(u, track.xd)
-                    store(i, t, ctrl, f_applied, (c1 - c0) * 1e-3, truth())
-                    i += 1
-                    k += 1
+
+    def finished(ended: str) -> dict:
         # wall time of the loop only: telemetry shutdown (file flush, viewer) is not counted
-        report = build_report(session, ctrl, rec, trajectory, time.perf_counter() - wall0, drive)
-        if report.get("drive") and probe is not drive and hasattr(probe, "stats"):   # the twin's own account
-            report["drive"]["twin"] = probe.stats()
+        out = build_report(session, ctrl, rec, trajectory, time.perf_counter() - wall0, drive)
+        out["ended"] = ended
+        if out.get("drive") and probe is not drive and hasattr(probe, "stats"):   # the twin's own account
+            out["drive"]["twin"] = probe.stats()
         if pace.stats():
-            report["clock"] = pace.stats()
+            out["clock"] = pace.stats()
+        return out
+
+    try:
+        try:
+            with drive:                  # configured and enabled here; left safe whatever happens
+                for obs in observers:
+                    obs.start(rec, info)
+                    started.append(obs)
+                # Everything built so far lives for the whole run: frozen, the cyclic collector no
+                # longer walks it (tens of thousands of objects: a full pass here took ~28 ms, 56
+                # cycles at 2 kHz, in the middle of a realtime run). A caller that froze its own
+                # objects (or an outer session) keeps its freeze; only ours is undone at the end.
+                if gc.get_freeze_count() == 0:
+                    gc.freeze()
+                    froze = True
+                with Progress(label or ctrl.kind, rec, n):
+                    pace.start(ts, n)
+                    wait, track, store = pace.wait, ctrl.track, rec.store
+                    k = i = 0
+                    while True:
+                        k = wait(k)
+                        if k >= n:
+                            break
+                        t = k * ts
+                        x, f_applied = drive.read(t)
+                        c0 = ns()
+                        u = ctrl.step(t, x, f_applied)
+                        c1 = ns()
+                        drive.write(u, track.xd)
+                        store(i, t, ctrl, f_applied, (c1 - c0) * 1e-3, truth())
+                        i += 1
+                        k += 1
+        except (DriveFault, KeyboardInterrupt) as exc:
+            # The drive is safe already (``with drive`` quick-stopped it). The run up to here
+            # is a result all the same: the caller still writes its report, frames, recording.
+            ended = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"fault: {exc}"
+            try:
+                report = finished(ended)
+            except Exception:          # noqa: BLE001 - a report that cannot be built must not hide the fault
+                report = None
+            exc.result = RunResult(report, rec, trajectory) if report is not None else None
+            raise
+        report = finished("completed")
     finally:
         if froze:
             gc.unfreeze()

@@ -50,7 +50,7 @@ class RecordedRun:
     def report(self) -> dict:
         names = [p["name"] for p in self.meta["parameters"]]
         have = bool(names) and len(self.cycle) > 0
-        return assemble_report(
+        report = assemble_report(
             controller=self.meta["controller"], rate_hz=self.meta["rate_hz"], t_s=self.t_s,
             z1_m=self.signals["z1_m"], force_cmd_N=self.signals["force_cmd_N"],
             compute_us=self.signals["compute_us"], last_cycle_start_s=self.summary["last_cycle_start_s"],
@@ -61,6 +61,11 @@ class RecordedRun:
             bounds_hi=[p["hi"] for p in self.meta["parameters"]],
             wall_s=self.summary.get("wall_s") or 0.0, robust=self._robust(),
             drive_stats=self.summary.get("drive"))
+        # how the run ended: recorded by the session; a recording cut short by something else
+        # (a crash, a kill) says what it saw
+        report["ended"] = self.summary.get("ended") or (
+            "completed" if self.summary.get("completed") else f"cut short: {self.summary.get('ended_by') or 'unknown'}")
+        return report
 
     def session(self):
         """The run's Session, rebuilt from the resolved config stored in the recording."""
@@ -132,9 +137,9 @@ def _read_chunks(path: Path):
         raise RecordingError(f"{path}: no such file")
     if path.is_dir():
         raise RecordingError(f"{path}: is a directory, not a recording")
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(record=True) as said:
         # a file cut short has no footer: Rerun warns and scans; our own checks say "truncated"
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("always")
         try:
             reader = RrdReader(path)
             stores = reader.recordings()
@@ -154,7 +159,12 @@ def _read_chunks(path: Path):
             if "FourCC" in reason or "too small" in reason:
                 raise RecordingError(f"{path}: not a Rerun recording ({reason})") from None
             raise RecordingError(f"{path}: unreadable or truncated recording ({reason})") from None
+    if any("no footer" in str(w.message) for w in said):
+        entities[_NO_FOOTER] = []
     return entities
+
+
+_NO_FOOTER = "\0no footer"      # marks a file that ended without Rerun's footer (cut short)
 
 
 def read_recording(path: str | Path) -> list[RecordedRun]:
@@ -182,6 +192,9 @@ def read_recording(path: str | Path) -> list[RecordedRun]:
         summary = json.loads(_text(summary_batches[-1], "TextDocument:text"))
         runs.append(_assemble_run(path, prefix, meta, summary, entities))
     if not runs:
+        if _NO_FOOTER in entities:
+            raise RecordingError(f"{path}: truncated recording: no footer and no motor_twin session metadata "
+                                 f"in what is there (cut short, or still being written)")
         raise RecordingError(f"{path}: a Rerun recording without motor_twin session metadata")
     return sorted(runs, key=lambda r: r.meta.get("run_order", 0))
 

@@ -260,7 +260,8 @@ class RerunStreamer:
         # e_F's window depends on how many cycles ran: known only now
         # stop() runs in the session's finally: an exception on its way out is what ended it
         ended_by = sys.exc_info()[1]
-        summary = {"cycles": count, "completed": self._report is not None,
+        ended = self._report.get("ended", "completed") if self._report is not None else None
+        summary = {"cycles": count, "completed": ended == "completed", "ended": ended,
                    "ended_by": None if ended_by is None else _exception_line(ended_by),
                    "last_cycle_start_s": self._trajectory.last_cycle_start(count * self._period_s),
                    "wall_s": self._report["wall_s"] if self._report else None,
