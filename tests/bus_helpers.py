@@ -28,15 +28,19 @@ class Pair:
     (the twin reads it when a frame arrives), so realtime behaviour is tested without
     depending on the wall clock."""
 
-    def __init__(self, *overrides, enable=True, lockstep=True):
+    def __init__(self, *overrides, enable=True, lockstep=True, drive=None, drive_eds=None):
+        """``drive``: the drive side's own settings (its motor, encoder, node id), when it is
+        not the twin of the master's session; ``drive_eds``: its dictionary."""
         self.channel = channel()
         clock = "lockstep" if lockstep else "realtime"
-        self.session = load_session(None, [f"bus.channel={self.channel}", f"clock={clock}", *overrides])
+        common = [f"bus.channel={self.channel}", f"clock={clock}"]
+        self.session = load_session(None, [*common, *overrides])
+        drive_session = self.session if drive is None else load_session(None, [*common, *drive])
         self.timing = BusTiming(self.session.bus.bitrate, self.session.bus.worst_case_stuffing)
         self.sniffer = open_bus(self.session.bus, lockstep, self.timing)
         self.master_bus = open_bus(self.session.bus, lockstep, self.timing)
         self.twin_bus = open_bus(self.session.bus, lockstep, self.timing)
-        self.twin = TwinNode(self.twin_bus, self.session, clock=clock)
+        self.twin = TwinNode(self.twin_bus, drive_session, clock=clock, eds_path=drive_eds)
         self.now_s = 0.0
         if lockstep:
             self.twin_bus.deliver_to(self.twin.handle)

@@ -5,6 +5,7 @@ import contextlib
 import json
 import os
 import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -14,6 +15,7 @@ import can
 import canopen
 import pytest
 
+from drivers.protocol import profile as p
 from drivers.protocol.eds import twin_eds_path
 from motor_twin.config import load_session
 from motor_twin.runtime.hil import run_over_bus
@@ -56,7 +58,7 @@ def _remote_drive(drive_args, clock="lockstep"):
         reader = threading.Thread(target=lambda: line.append(drive.stdout.readline()), daemon=True)
         reader.start()
         reader.join(60)
-        assert line and line[0].startswith("twin drive node 1 on remote:"), (line, drive.poll())
+        assert line and line[0].startswith("twin drive node ") and " on remote:" in line[0], (line, drive.poll())
         yield url, drive
     finally:
         for proc in (drive, server):
@@ -176,3 +178,114 @@ def test_socketcan_frames_are_seen_by_a_second_socket():
     finally:
         a.shutdown()
         b.shutdown()
+
+
+def test_diarc_tracks_a_drive_that_is_not_the_twin_across_processes(tmp_path):
+    """The Acme drive (its own dictionary: node 5, 250 N, 0.5 um encoder counted in 0.1 um,
+    two TPDOs) served by another process in lockstep; the master reads what it needs from it."""
+    from acme_drive import DRIVE, MASTER, write_eds
+
+    eds = write_eds(tmp_path / "acme.eds")
+    with _remote_drive([f"--set={o}" for o in DRIVE] + [f"--set=drive.eds={eds}"]) as (url, drive):
+        report = run_over_bus(_across(url, *MASTER, f"drive.eds={eds}", "duration_s=4.5")).report
+        _stop(drive)
+    assert report["metrics"]["e_rms_m"] < 3e-6
+    truth = [2.75, 11.25, 6.25, 5.0]                     # the drive side's own motor (defaults)
+    for name, estimate, true in zip(report["parameters"]["names"], report["parameters"]["final"], truth):
+        assert estimate == pytest.approx(true, rel=0.05), name
+    assert report["drive"]["drive"]["rated_force_N"] == 250.0
+
+
+def _wait_for(bus, match, timeout_s=60.0):
+    """Frames from ``bus`` until ``match(frame)``; the frame, or None after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = bus.recv(0.5)
+        if msg is not None and match(msg):
+            return msg
+    return None
+
+
+def _moving_tpdo(msg) -> bool:
+    """A TPDO1 of node 1 saying operation enabled, at a position away from the start."""
+    if msg.arbitration_id != 0x181 or msg.dlc != 8:
+        return False
+    sw, pos, _ = struct.unpack("<Hih", bytes(msg.data))
+    return sw & 0x6F == 0x27 and abs(pos) > 20_000            # 20 mm into the first move
+
+
+def _master_process(url, *settings):
+    return subprocess.Popen([sys.executable, "-m", "motor_twin.cli", "run", "--drive", "cia402",
+                             "--set", "bus.interface=remote", "--set", f"bus.channel={url}", *settings],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_kill_9_of_the_master_mid_move_quick_stops_the_drive_by_its_heartbeat_consumer(tmp_path):
+    """The master writes 0x1016 (its heartbeat, 50 ms) and 0x6007 = quick stop; killed with
+    SIGKILL mid-move, it says nothing more. The realtime drive (its SYNC watchdog off, so
+    only the heartbeat guards it) sends EMCY 0x8130 and brakes the axis to rest."""
+    report = tmp_path / "drive.json"
+    with _remote_drive(["--set", "drive.watchdog_cycles=10000", "--report", str(report)],
+                       clock="realtime") as (url, drive):
+        sniffer = can.Bus(interface="remote", channel=url)
+        try:
+            master = _master_process(url, "--clock", "realtime", "--set", "rate_hz=1000", "--set", "controller.k1=150",
+                                     "--set", "controller.k2=500", "--set", "controller.gamma_d=50000",
+                                     "--set", "drive.watchdog_cycles=10000", "--set", "duration_s=30")
+            try:
+                assert _wait_for(sniffer, _moving_tpdo) is not None, "the axis never moved"
+                master.kill()
+                master.wait(10)
+                emcy = _wait_for(sniffer, lambda m: m.arbitration_id == 0x81 and bytes(m.data[:2]) == b"\x30\x81")
+                assert emcy is not None, "no EMCY 0x8130 (heartbeat) from the drive"
+            finally:
+                if master.poll() is None:
+                    master.kill()
+        finally:
+            sniffer.shutdown()
+        net = canopen.Network()
+        net.connect(interface="remote", channel=url)
+        try:
+            node = net.add_node(1, twin_eds_path())
+            deadline = time.monotonic() + 30
+            while node.sdo[0x6041].raw & 0x4F != 0x40 and time.monotonic() < deadline:
+                time.sleep(0.05)                               # braking, then switch on disabled
+            assert node.sdo[0x6041].raw & 0x4F == 0x40
+            assert node.sdo[0x6077].raw == 0                   # no force held
+        finally:
+            net.disconnect()
+        _stop(drive)
+    served = json.loads(report.read_text())
+    (loss,) = served["heartbeat_losses"]
+    assert loss["node"] == 127 and served["faults"] == []      # a quick stop, not a fault
+
+
+@pytest.mark.parametrize("how", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_or_sigterm_mid_move_quick_stops_to_rest_and_writes_every_output(tmp_path, how):
+    """Ctrl-C or SIGTERM to `motor-twin run` mid-move: quick stop to rest, shutdown after
+    it, and the report, frame log and recording written up to the signal (ended: interrupted)."""
+    import signal
+
+    with _remote_drive([]) as (url, drive):
+        sniffer = can.Bus(interface="remote", channel=url)
+        try:
+            master = _master_process(url, "--set", "duration_s=60", "--report", str(tmp_path / "run.json"),
+                                     "--frames", str(tmp_path / "run.log"), "--rerun", f"save={tmp_path / 'run.rrd'}")
+            assert _wait_for(sniffer, _moving_tpdo) is not None, "the axis never moved"
+            master.send_signal(getattr(signal, how))
+            out, err = master.communicate(timeout=60)
+        finally:
+            sniffer.shutdown()
+        _stop(drive)
+    assert master.returncode == 130 and "motor-twin: interrupted" in err, err
+    assert "run interrupted" in out and "report written to" in out and "frames written to" in out
+    report = json.loads((tmp_path / "run.json").read_text())
+    assert report["ended"] == "interrupted" and report["drive"]["stopped"].startswith("quick stop, then switch on disabled")
+    rpdos = [struct.unpack("<Hhi", bytes(f.data))[:2] for f in can.LogReader(str(tmp_path / "run.log"))
+             if f.arbitration_id == 0x201]
+    stop = [i for i, r in enumerate(rpdos) if r == (p.CW_QUICK_STOP, 0)]
+    assert stop and rpdos[-1] == (p.CW_SHUTDOWN, 0) and stop[-1] == len(rpdos) - 2
+    from motor_twin.telemetry.recording import read_recording
+
+    (run,) = read_recording(tmp_path / "run.rrd")
+    assert run.report()["ended"] == "interrupted" and len(run.cycle) == report["loop"]["cycles"]

@@ -27,7 +27,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import can  # noqa: E402
 import canopen  # noqa: E402
 
 from drivers.transport import Frame, InProcessBus  # noqa: E402

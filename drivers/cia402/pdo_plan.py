@@ -100,11 +100,13 @@ def check(rpdos, tpdos, mode: str, note: str = "") -> Plan:
             raise PlanError(f"{m.name} (COB-ID 0x{m.cob_id:03X}) has transmission type {m.transmission}: "
                             f"the master needs it on every SYNC (type 1)")
     carried = {e.index for m in tpdos for e in m.entries}
+    remedy = ("its mapping is fixed (read-only in its EDS): only the drive's own tool can change it"
+              if note else "map it: drive.pdo: write" if mode == "keep" else "its EDS must allow it")
     for index, name in NEEDED_TPDO:
         if index not in carried:
             raise PlanError(f"no enabled TPDO carries 0x{index:04X} {name}"
                             + (" (the estimator would read 0 for the force applied)" if index == p.TORQUE_ACTUAL
-                               else "") + f"; map it ({'drive.pdo: write' if mode == 'keep' else 'the EDS'})")
+                               else "") + f"; {remedy}")
     for m in rpdos:
         foreign = [f"0x{e.index:04X}" for e in m.entries if e.index not in RPDO_SLOTS]
         if foreign:
