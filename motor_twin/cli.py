@@ -15,7 +15,7 @@ from motor_twin.config import (CONTROLLER_KINDS, PARAMETER_NAMES, ConfigError, c
                                controllers_for, describe, load_session, parse_rerun_modes)
 from motor_twin.control.trajectory import TrajectoryError
 from motor_twin.control.tuning import gain_warning
-from motor_twin.runtime.bus import BusError
+from motor_twin.runtime.bus import BusError, BusLost
 from motor_twin.output_paths import output_path_problem
 from motor_twin.runtime.session import default_trajectory, run_session, session_cycles
 
@@ -376,6 +376,10 @@ def cmd_drive(args) -> int:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         close_rerun(telemetry)
+    lost = stats.pop("bus_lost", None)
+    if lost:
+        ended["by"] = "bus lost"
+        stats["bus_lost"] = lost
     stats["ended"] = ended["by"]
     f = stats["frames"]
     print(f"drive stopped ({ended['by']}): NMT {stats['nmt']}, {stats['state']}; {f['sync']} SYNC, {f['rpdo']} RPDO, "
@@ -383,6 +387,8 @@ def cmd_drive(args) -> int:
     for fault in stats["faults"]:
         print(f"fault at {fault['t_s']:.4f} s: EMCY {fault['emcy']} {fault['text']}")
     _write_report(args.report, stats)
+    if lost:                             # everything above is written; then the one line
+        raise BusLost(lost)
     return 0
 
 
@@ -482,6 +488,9 @@ def main(argv: list[str] | None = None) -> int:
         return rc
     except DriveFault as exc:
         print(f"motor-twin: drive: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    except BusLost as exc:               # the bus failed mid-run: the run failed, the input was fine
+        print(f"motor-twin: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
     except BrokenPipeError:              # `motor-twin check ... | head`: the reader left
         if not _stdout_reader_gone():

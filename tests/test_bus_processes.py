@@ -1,5 +1,6 @@
 """Across processes: the twin drive node in one process, the controller in another, through
-python-can-remote bound to 127.0.0.1; socketcan where the kernel has CAN (skipped here)."""
+python-can-remote bound to 127.0.0.1; socketcan where the kernel has CAN (marked kernel_can:
+tools/test-kernel-can runs them on a real kernel, more of them in test_kernel_can.py)."""
 
 import contextlib
 import json
@@ -135,22 +136,7 @@ def test_drive_with_rerun_records_motor_state_and_drive_events(tmp_path):
     assert any("operation enabled" in t for t in texts), texts
 
 
-def _kernel_can_reason() -> str | None:
-    try:
-        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
-    except (OSError, AttributeError) as exc:
-        return f"no kernel CAN on this machine (socket(AF_CAN) failed: {exc})"
-    try:
-        can.Bus(interface="socketcan", channel="vcan0").shutdown()
-    except (OSError, can.CanError) as exc:
-        return f"vcan0 is not up ({exc}); run tools/setup-vcan"
-    return None
-
-
-_NO_CAN = _kernel_can_reason()
-
-
-@pytest.mark.skipif(_NO_CAN is not None, reason=_NO_CAN or "")
+@pytest.mark.kernel_can
 def test_socketcan_vcan0_closed_loop_in_lockstep_gives_the_in_process_figures():
     """The twin served from its own thread on vcan0 (a real kernel's CAN stack), lockstep."""
     s = load_session(None, ["bus.interface=socketcan", "bus.channel=vcan0", "duration_s=1.0"])
@@ -160,7 +146,7 @@ def test_socketcan_vcan0_closed_loop_in_lockstep_gives_the_in_process_figures():
     assert report["drive"]["frames"]["tpdo_missing"] == 0
 
 
-@pytest.mark.skipif(_NO_CAN is not None, reason=_NO_CAN or "")
+@pytest.mark.kernel_can
 def test_socketcan_frames_are_seen_by_a_second_socket():
     a = can.Bus(interface="socketcan", channel="vcan0")
     b = can.Bus(interface="socketcan", channel="vcan0")

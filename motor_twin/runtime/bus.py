@@ -20,6 +20,18 @@ class BusError(RuntimeError):
     """The configured bus cannot be opened or used; the message is one line."""
 
 
+class BusLost(RuntimeError):
+    """The bus failed in the middle of a run (an interface taken down, a driver gone): not
+    bad input but a run that could not finish. The message is one line; the outputs the
+    command was asked for (frame log, a drive's report) are written before it is raised."""
+
+
+def bus_lost_text(bus_cfg, exc: BaseException, where: str) -> str:
+    """``bus socketcan:vcan0: lost <where>: Failed to transmit: Network is down``."""
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return f"bus {describe(bus_cfg)}: lost {where}: {text}"
+
+
 def check_bus_use(session) -> None:
     """What only matters when the session goes over a bus (not for ``--in-process``): the
     interface is one python-can knows."""

@@ -21,6 +21,8 @@ import threading
 import time
 from dataclasses import dataclass
 
+import can
+
 from drivers.base import Drive
 from drivers.cia402.master import Cia402Drive
 from drivers.direct import DirectDrive
@@ -74,7 +76,17 @@ def attach_twin(twin: TwinNode, bus, stack) -> None:
             bus.deliver_to(lambda msg: handle(msg, clock()))
         return
     stop = threading.Event()
-    thread = threading.Thread(target=twin.serve, args=(stop,), daemon=True, name="twin-node")
+
+    def serve():
+        try:
+            twin.serve(stop)
+        except can.CanError:
+            # The bus failed under the twin (interface down): the master's next send or recv
+            # on the same interface fails too and ends the run in one line; a traceback from
+            # this thread would only repeat it.
+            pass
+
+    thread = threading.Thread(target=serve, daemon=True, name="twin-node")
     thread.start()
     stack.callback(thread.join, 2.0)
     stack.callback(stop.set)

@@ -2,16 +2,70 @@
 
 A separate listening bus on the same channel sees what a candump on the wire would see
 (the in-process bus delivers each frame to every other bus on the channel).
-In lockstep nothing is written during the run -- the frames wait in the listener's queue
-and are written afterwards, so logging changes neither the loop's speed much nor its
-results; in realtime a python-can Notifier thread writes them as they come.
+In lockstep on the in-process bus nothing is written during the run -- the frames wait in
+the listener's queue and are written afterwards, so logging changes neither the loop's
+speed much nor its results. Everywhere else a python-can Notifier thread writes them as
+they come: a kernel socket (socketcan) holds only a few hundred frames before it drops
+the rest, so they cannot wait for the end of the run. There each frame keeps the time the
+kernel received it (SO_TIMESTAMPNS), however late the writer thread gets to it.
 """
 
 from __future__ import annotations
 
+import socket
+
 import can
 
+from drivers.transport import InProcessBus
 from motor_twin.runtime.bus import BusError, open_bus
+
+# What the kernel may queue for the log's socket (SO_RCVBUF): room for several seconds of
+# frames at 2 kHz while the writer thread waits for the GIL; with the default
+# (net.core.rmem_default) a 0.5 s lockstep run on vcan0 lost most of its frames.
+_LOG_SOCKET_BUFFER_BYTES = 8 << 20
+# SO_RCVBUFFORCE (Linux, 33; Python's socket module does not export it) may exceed
+# net.core.rmem_max but needs CAP_NET_ADMIN; without it SO_RCVBUF, capped at rmem_max.
+_SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
+
+
+class _Counted(can.Listener):
+    """Hands frames to the writer and counts them. The Notifier stops its listeners when it
+    stops; the writer is closed only after the frames still queued are written too."""
+
+    def __init__(self, writer):
+        self.writer = writer
+        self.count = 0
+
+    def on_message_received(self, msg) -> None:
+        self.writer(msg)
+        self.count += 1
+
+
+class _ErrorCatcher(can.Listener):
+    """The Notifier thread's error handler: an interface taken down mid-run makes one recv
+    raise (ENETDOWN) after the frames already queued are read. Kept, so the thread goes on
+    and nothing is printed from it; the session reports the loss itself, in one line."""
+
+    def __init__(self):
+        self.errors: list[BaseException] = []
+
+    def on_message_received(self, msg) -> None:
+        pass
+
+    def on_error(self, exc: Exception) -> None:
+        self.errors.append(exc)
+
+
+def _widen_receive_buffer(bus) -> None:
+    sock = getattr(bus, "socket", None)
+    if not isinstance(sock, socket.socket):
+        return
+    for opt in (_SO_RCVBUFFORCE, socket.SO_RCVBUF):
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, opt, _LOG_SOCKET_BUFFER_BYTES)
+            return
+        except OSError:
+            continue
 
 
 class FrameLog:
@@ -22,17 +76,28 @@ class FrameLog:
             raise BusError(f"--frames {path}: {exc}") from None
         self.path = path
         self._bus = open_bus(bus_cfg, lockstep, timing)
-        self._notifier = None if lockstep else can.Notifier(self._bus, [self._writer], 0.05)
-        self.count = 0
+        _widen_receive_buffer(self._bus)
+        self._errors = _ErrorCatcher()
+        self._out = _Counted(self._writer)
+        after_the_run = lockstep and isinstance(self._bus, InProcessBus)
+        self._notifier = None if after_the_run else can.Notifier(self._bus, [self._out, self._errors], 0.05)
+
+    @property
+    def count(self) -> int:
+        """Frames written so far."""
+        return self._out.count
 
     def close(self) -> int:
         if self._notifier is not None:
             self._notifier.stop(1.0)
-        msg = self._bus.recv(0)
-        while msg is not None:
-            self._writer(msg)
-            self.count += 1
+        # What is still queued; a bus that failed reports its error once the queue is empty.
+        try:
             msg = self._bus.recv(0)
+            while msg is not None:
+                self._out.on_message_received(msg)
+                msg = self._bus.recv(0)
+        except can.CanError as exc:
+            self._errors.errors.append(exc)
         self._writer.stop()
         self._bus.shutdown()
         return self.count

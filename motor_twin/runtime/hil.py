@@ -14,7 +14,7 @@ import can
 
 from drivers.twin.node import TwinNode
 from motor_twin.config import ConfigError
-from motor_twin.runtime.bus import BusError, bus_error_text, check_bus_use, describe, open_bus
+from motor_twin.runtime.bus import BusError, BusLost, bus_lost_text, check_bus_use, describe, open_bus
 from motor_twin.runtime.clock import make_clock
 from motor_twin.runtime.drives import open_drive
 from motor_twin.runtime.frames import FrameLog
@@ -29,7 +29,11 @@ def run_over_bus(session, kind=None, frames: str | None = None, label=None, obse
             return run_session(session, kind, drive=setup.drive, probe=setup.probe, label=label,
                                observers=observers, clock=make_clock(session.clock, clock_method))
         except can.CanError as exc:
-            raise BusError(bus_error_text(session.bus, exc)) from None
+            # The bus opened, so this is the bus failing mid-run (e.g. `ip link set vcan0 down`:
+            # ENETDOWN from send or recv), not bad input. Raised inside the stack: the frame log
+            # is complete on disk before the one line is printed.
+            sync = setup.drive.stats()["frames"]["sync"] if hasattr(setup.drive, "stats") else 0
+            raise BusLost(bus_lost_text(session.bus, exc, f"after {sync} SYNC")) from None
 
 
 def serve_drive(session, stop: threading.Event, frames: str | None = None, ready=None,
@@ -38,7 +42,10 @@ def serve_drive(session, stop: threading.Event, frames: str | None = None, ready
 
     ``session.clock`` is the node's: lockstep moves the motor one cycle period per SYNC,
     whatever the wall clock does. ``monitor(twin)``, if given, returns a context manager
-    that watches the node while it serves (the Rerun drive monitor)."""
+    that watches the node while it serves (the Rerun drive monitor).
+
+    A bus that fails while serving (an interface taken down) ends the serving like a stop:
+    the stats come back with ``bus_lost`` (one line) for the caller to report and fail on."""
     if session.bus.interface == "virtual":
         raise ConfigError("bus.interface: virtual reaches only this process; to serve a controller in "
                           "another process use socketcan (vcan0, tools/setup-vcan) or remote")
@@ -60,8 +67,10 @@ def serve_drive(session, stop: threading.Event, frames: str | None = None, ready
         try:
             twin.serve(stop)
         except can.CanError as exc:
-            raise BusError(bus_error_text(session.bus, exc)) from None
+            stats = twin.stats()
+            stats["bus_lost"] = bus_lost_text(session.bus, exc, f"after {stats['frames']['sync']} SYNC")
+            return stats
         return twin.stats()
 
 
-__all__ = ["run_over_bus", "serve_drive", "BusError"]
+__all__ = ["run_over_bus", "serve_drive", "BusError", "BusLost"]
