@@ -202,7 +202,8 @@ def test_drive_and_master_as_two_processes_on_vcan0_give_the_in_process_figures(
     assert there["metrics"] == here["metrics"]
     assert there["parameters"]["final"] == here["parameters"]["final"]
     f = there["drive"]["frames"]
-    assert f == here["drive"]["frames"]
+    cyclic = ("sync", "tpdo", "rpdo", "heartbeat_out", "tpdo_missing", "emcy", "unknown")   # not the drive's wall-clock heartbeats
+    assert {k: f[k] for k in cyclic} == {k: here["drive"]["frames"][k] for k in cyclic}
     assert f["sync"] == SYNC_PER_RUN and f["tpdo_missing"] == 0 and f["unknown"] == 0
     served = session_over_vcan0["drive_report"]
     assert served["ended"] == "interrupted" and served["faults"] == [] and served["frames"]["ignored"] == 0
