@@ -209,6 +209,10 @@ class Controller:
     design: str = _spec("hand", choices=("hand", "general"),
                         doc="hand: the hand-written n = 2 law; general: derived from the declaration "
                             "(always used for motor.model electrical)")
+    compensation: str = _spec("desired", choices=("desired", "state"),
+                              doc="where the model compensation's regressors are evaluated: desired = "
+                                  "on the desired states (Yao's desired compensation, the default); "
+                                  "state = on the measured states, the literal form of eq. (20)")
     k1: float = _spec(300.0, lo=0.0, hi=1e5, lo_open=True, unit="1/s",
                       doc="z2 = dz1/dt + k1 z1")
     k2: float = _spec(1000.0, lo=0.0, hi=1e7, lo_open=True, unit="N*s/m", doc="k_s1 of eq. (20)")

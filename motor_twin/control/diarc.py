@@ -14,7 +14,8 @@ unknowns). Step 2 (eq. 20 with i = n = 2, in force units) and the input (27):
 With V = M z2^2 / 2 the fast term enters M z2' = ... - dc_hat + d_c, so its adaptation
 sign is +gamma_d z2 (trap 6). The model compensation uses the desired trajectory at the
 preview instant (desired compensation, which keeps quantization noise out of the
-friction term; trap 8). theta_hat comes from the indirect estimator of section 3.3;
+friction term; trap 8). ``controller.compensation: state`` evaluates them at the measured
+velocity instead, x2 = x1d' + dz1 at the same instant: the paper's literal form (20). theta_hat comes from the indirect estimator of section 3.3;
 IARC is the same law without u_a2.
 
 k_s2 is a constant: on the operating range the lumped uncertainty of (22) is bounded by
@@ -42,6 +43,7 @@ class DIARC(Controller):
         self.theta = estimator.theta          # shared list: the estimator updates it in place
         self.regressor = MotorRegressor(period_s, cfg.estimator.filter_hz, smooth_sign)
         self._sf = smooth_sign
+        self._state_comp = cfg.compensation == "state"
 
     def step(self, t, position_m, force_actual_N):
         tr = self.track
@@ -50,6 +52,8 @@ class DIARC(Controller):
         z2 = tr.dz1 + self.k1 * z1                                    # z2 = x2 - alpha_1
         _, vd, ad, _ = tr.ff
         th = self.theta
+        if self._state_comp:       # the regressors at the measured velocity x2 = x2d + dz1
+            vd += tr.dz1
         u_a1 = ((ad - self.k1 * tr.dz1) * th[0] + vd * th[1]
                 + self._sf(vd) * th[2] - th[3])                       # alpha_2a1, eq. (20)
         u = u_a1 - self.dc_hat - (self.k2 + self.ks2) * z2            # eq. (20), (27)

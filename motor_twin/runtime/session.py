@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 from drivers.base import Drive, DriveFault
 from motor_twin.control.registry import build_controller
+from motor_twin.control.excitation import scalar_excitation
 from motor_twin.control.robust import theorem1_report
 from motor_twin.control.trajectory import build_trajectory
 from motor_twin.runtime.clock import LockstepClock
@@ -154,7 +155,7 @@ def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive:
     if ctrl.kind in ("diarc", "iarc", "darc"):
         robust = theorem1_report(session, trajectory, t, rec.view("z1_m"), rec.view("z2_m_s"),
                                  fast_term=ctrl.kind == "diarc")
-    return assemble_report(
+    report = assemble_report(
         controller=ctrl.kind, rate_hz=session.rate_hz, t_s=t, z1_m=rec.view("z1_m"),
         force_cmd_N=rec.view("force_cmd_N"), compute_us=rec.view("compute_us"),
         last_cycle_start_s=trajectory.last_cycle_start(rec.count / session.rate_hz),
@@ -162,3 +163,9 @@ def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive:
         theta_final=rec.theta()[-1] if has_params else [], truth_final=rec.theta_true()[-1] if has_params else [],
         bounds_lo=lo, bounds_hi=hi, wall_s=wall_s, robust=robust,
         drive_stats=drive.stats() if drive is not None else None)
+    if rec.count > 2:
+        # persistent excitation of the estimator's filtered regressor, eq. (47), replayed
+        # from the recorded position and applied force (the loop computes none of it)
+        report["excitation"] = scalar_excitation(session, trajectory, rec.view("position_m"),
+                                                 rec.view("force_applied_N"))
+    return report

@@ -99,7 +99,7 @@ def build_general(session, trajectory, kind: str):
                          f"choose one of {', '.join(GENERAL)}")
     c = session.controller
     names = parameter_names(session)
-    compiled = compiled_design(session, with_direct=(kind == "darc"))
+    compiled = compiled_design(session, c.compensation, with_direct=(kind == "darc"))
     limit = command_limit(session)
     _, _, gd, dm = gains(session)
     if kind == "darc":

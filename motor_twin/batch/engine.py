@@ -1,0 +1,149 @@
+"""The batch engine: many in-process sessions at once, one flat result row per session.
+
+``run_many(items)`` takes ``[(session, kind), ...]`` and returns one row each (a dict of
+plain values, the columns of a sweep's Parquet table). Sessions the kernel supports
+(``pack.supported``) run together in one compiled call, spread over ``threads`` cores;
+the rest run one by one in the scalar reference loop (``runtime.session.run_session``),
+which also gives the row of any single session (``scalar_row``) for comparison.
+
+Both paths produce the same row from the same quantities: the report's metrics
+(telemetry/metrics.py), final estimates and their errors, the Theorem 1 section
+(control/robust.py) and the excitation of eq. (47) (control/excitation.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from motor_twin.config import PARAMETER_NAMES
+from motor_twin.control.excitation import excitation_report
+
+ROW_METRICS = ("e_max_m", "e_final_max_m", "e_rms_m", "u_rms", "c_u")
+ROW_THEOREM1 = ("h_max_N", "eps_c_W", "z1_bound_m", "z2_bound_m_s", "z1_max_m", "z2_max_m_s", "within_bound")
+ROW_PE = ("cycle_lambda_min", "cycle_cond", "cycle_kappa_p", "move_lambda_min", "move_cond", "move_kappa_p")
+
+
+def row_columns() -> list[str]:
+    cols = ["controller", "engine", *ROW_METRICS]
+    for name in PARAMETER_NAMES:
+        cols += [f"{name}_final", f"{name}_true", f"{name}_err_pct"]
+    cols += [f"t1_{k}" for k in ROW_THEOREM1] + [f"pe_{k}" for k in ROW_PE]
+    return cols
+
+
+def _parameter_cells(row, names, true, final, err):
+    for name, tv, fv, ev in zip(names, true, final, err):
+        row[f"{name}_final"], row[f"{name}_true"], row[f"{name}_err_pct"] = float(fv), float(tv), float(ev)
+
+
+def _empty_row(kind, engine):
+    row = {c: math.nan for c in row_columns()}
+    row["controller"], row["engine"] = kind, engine
+    row["t1_within_bound"] = None
+    return row
+
+
+def scalar_row(session, kind: str) -> dict:
+    """The row of one session from the scalar reference loop (in-process drive)."""
+    from motor_twin.runtime.session import run_session
+
+    rep = run_session(session, kind).report
+    row = _empty_row(kind, "scalar")
+    row.update({k: rep["metrics"][k] for k in ROW_METRICS})
+    p = rep.get("parameters")
+    if p:
+        _parameter_cells(row, p["names"], p["true"], p["final"], p["error_pct"])
+    rob = rep.get("robust") or {}
+    for k in ROW_THEOREM1:
+        if k in rob:
+            row[f"t1_{k}"] = rob[k]
+    exc = rep.get("excitation") or {}
+    for k in ROW_PE:
+        if k in exc:
+            row[f"pe_{k}"] = exc[k]
+    return row
+
+
+def _batch_rows(items, threads: int | None) -> list[dict]:
+    from motor_twin.batch import kernel as K
+    from motor_twin.batch.pack import Packed
+    from motor_twin.control.excitation import PAIRS  # noqa: F401  (layout of the Gram sums)
+    from motor_twin.telemetry.metrics import parameter_errors
+
+    packed = Packed(items)
+    if threads:
+        import numba
+
+        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    packed.run()
+    rows = []
+    for b, ((s, kind), (n, trajectory, wins, checks)) in enumerate(zip(items, packed.parts)):
+        o = packed.out[b]
+        row = _empty_row(kind, "batch")
+        u_rms = math.sqrt(o[K.O_USQ] / n)
+        du_rms = math.sqrt(o[K.O_DUSQ] / (n - 1)) if n > 1 else 0.0
+        row.update({"e_max_m": o[K.O_EMAX], "e_final_max_m": o[K.O_EFINAL],
+                    "e_rms_m": math.sqrt(o[K.O_Z1SQ] / n), "u_rms": u_rms,
+                    "c_u": du_rms / u_rms if u_rms > 0 else 0.0})
+        if kind != "pid":
+            c = s.controller
+            lo, hi = c.bounds.as_lists()
+            truth = o[K.O_TRUTH:K.O_TRUTH + 4]
+            final = o[K.O_THETA:K.O_THETA + 4]
+            p = parameter_errors(PARAMETER_NAMES, truth, final, [h - l for l, h in zip(lo, hi)])
+            _parameter_cells(row, p["names"], p["true"], p["final"], p["error_pct"])
+            if c.ks2 > 0:
+                row.update(_theorem1_cells(o, K, c, hi, n, s.period_s))
+        exc = excitation_report(wins, checks, packed.gram[b, :len(checks)], s.period_s)
+        for k in ROW_PE:
+            row[f"pe_{k}"] = exc[k]
+        rows.append(row)
+    return rows
+
+
+def _theorem1_cells(o, K, c, hi, n, ts) -> dict:
+    """control.robust._rigid_report from the kernel's running maxima (bounds are monotone
+    in t, so their maxima sit at t = 0 or at the last sample)."""
+    h_max = float(o[K.O_HMAX])
+    eps_c = h_max ** 2 / (4.0 * c.ks2)
+    lam = 2.0 * c.k2 / hi[0]
+    z2_0, z1_0 = float(o[K.O_Z2_0]), float(o[K.O_Z1_0])
+    e_last = math.exp(-lam * (n - 1) * ts)
+    z2_bound = max(z2_0, math.sqrt(e_last * z2_0 ** 2 + eps_c / c.k2 * (1.0 - e_last)))
+    z2_sup = math.sqrt(max(z2_0 ** 2, eps_c / c.k2))
+    within = eps_c / c.k2 >= o[K.O_REQ_EPS] and z2_sup >= o[K.O_REQ_SUP]
+    return {"t1_h_max_N": h_max, "t1_eps_c_W": eps_c, "t1_z2_bound_m_s": z2_bound,
+            "t1_z1_bound_m": z1_0 + z2_sup / c.k1, "t1_z2_max_m_s": float(o[K.O_Z2MAX]),
+            "t1_z1_max_m": float(o[K.O_EMAX]), "t1_within_bound": bool(within)}
+
+
+def run_many(items, threads: int | None = None, batch: bool = True) -> list[dict]:
+    """Rows for ``[(session, kind), ...]`` in order; kernel where supported (``batch``)."""
+    from motor_twin.batch.pack import supported
+
+    rows: list[dict | None] = [None] * len(items)
+    fast = [i for i, (s, k) in enumerate(items) if batch and supported(s, k) is None]
+    if fast:
+        for i, row in zip(fast, _batch_rows([items[i] for i in fast], threads)):
+            rows[i] = row
+    for i, (s, k) in enumerate(items):
+        if rows[i] is None:
+            rows[i] = scalar_row(s, k)
+    return rows
+
+
+def compare_rows(a: dict, b: dict, rel: float = 0.01) -> list[str]:
+    """The numeric cells where two rows differ by more than ``rel`` (relative)."""
+    bad = []
+    for k, va in a.items():
+        vb = b.get(k)
+        if isinstance(va, float) and isinstance(vb, float):
+            if math.isnan(va) and math.isnan(vb):
+                continue
+            if not np.isclose(va, vb, rtol=rel, atol=0.0):
+                bad.append(f"{k}: {va!r} vs {vb!r}")
+        elif k not in ("engine",) and va != vb:
+            bad.append(f"{k}: {va!r} vs {vb!r}")
+    return bad

@@ -1,0 +1,705 @@
+"""The batch kernel: many in-process sessions in one compiled call (numba).
+
+Each session is the scalar reference loop of ``runtime/session.py`` with the in-process
+drive (``drivers/direct.py``), written out over plain float arrays so that numba compiles
+it: the same plant (``plant/motor.py``: fixed-step RK4, smooth-path and general-path
+arithmetic kept apart as there), the same tracking signals (``control/tracking.py``), the
+same laws (``control/diarc.py`` eq. (20), (21), (27); ``control/darc.py``; ``control/pid.py``),
+the same estimators (``control/estimator.py`` eq. (34)-(44)) through the same rate-limited
+projection (``control/projection.py`` eq. (3)-(5)), the same disturbances
+(``plant/disturbance.py``, including CPython's Mersenne Twister and ``random.gauss`` for the
+band-limited noise, so a seed gives the same noise). Every expression keeps the operand
+order of the scalar code: IEEE arithmetic without fast-math then gives the same floats, and
+the batch reproduces the scalar run (tested: ``tests/test_batch.py``).
+
+Nothing is stored per cycle. The metrics of ``telemetry/metrics.py``, the Theorem 1
+quantities of ``control/robust.py`` (n = 2) and the Gram sums of the filtered regressor
+for the excitation measure (eq. 47, ``control/excitation.py``) are accumulated as the loop
+runs. Sessions are independent: ``prange`` spreads them over the cores numba is given.
+
+Array layout (one row per session) is defined in ``motor_twin/batch/pack.py``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+# ---- float parameters, fp[b, F_*] ---------------------------------------------------------
+(F_TS, F_MASS, F_VISC, F_COUL, F_OFFSET, F_FLIMIT, F_FVEL, F_RES, F_CONST_D,
+ F_PAY_AT, F_PAY_MASS, F_K1, F_K2, F_KS2, F_GAMMA_D, F_DC_MAX, F_PID_HZ, F_VEL_HZ, F_PREVIEW,
+ F_FILTER_HZ, F_ALPHA, F_RHO0, F_RHO1, F_RHOMAX, F_RATE_LIMIT, F_MIN_SPEED, F_LAST_CYCLE,
+ F_RIPPLE_K0, F_TRAJ_END, F_TRAJ_RAMP, F_DIST_BOUND) = range(31)
+F_LO = 31          # 4 lower bounds
+F_HI = 35          # 4 upper bounds
+F_THETA0 = 39      # 4 initial estimates
+F_GAMMA = 43       # 16 entries: estimator gradient Gamma (row-major)
+F_DGAMMA = 59      # 16 entries: DARC Gamma
+NF = 75
+
+# ---- integer parameters, ip[b, I_*] -------------------------------------------------------
+(I_N, I_KIND, I_EST, I_SHAPE, I_COMP, I_SUBSTEPS, I_NRIPPLE, I_NSTEP, I_NSINE, I_NRAND,
+ I_HAS_PAYLOAD, I_TRAJ_KIND, I_NBREAK, I_NTERM, I_NCHECK) = range(15)
+NI = 15
+
+KIND_DIARC, KIND_IARC, KIND_DARC, KIND_PID = 0, 1, 2, 3
+
+# ---- outputs, out[b, O_*] -----------------------------------------------------------------
+(O_EMAX, O_EFINAL, O_Z1SQ, O_USQ, O_DUSQ, O_HMAX, O_REQ_EPS, O_REQ_SUP, O_Z1_0, O_Z2_0,
+ O_Z2MAX, O_DC_FINAL, O_RESETS, O_FROZEN, O_ADAPT, O_RATE_LIMITED) = range(16)
+O_THETA = 16       # 4 final estimates
+O_TRUTH = 20       # 4 final true parameters
+NO = 24
+
+TWO_OVER_PI = 2.0 / math.pi
+TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True, inline="always")
+def _sf(shape, v, inv):
+    if shape == 0:
+        return math.tanh(v * inv)
+    return TWO_OVER_PI * math.atan(v * inv)
+
+
+@njit(cache=True, inline="always")
+def _clamp(value, limit):
+    return limit if value > limit else -limit if value < -limit else value
+
+
+# ---- CPython's random.Random: MT19937 genrand, random(), gauss() ---------------------------
+
+@njit(cache=True)
+def _mt_next(mt, pos):
+    """One 32-bit output of MT19937; ``pos[0]`` is the index (CPython's ``mti``)."""
+    if pos[0] >= 624:
+        for kk in range(624):
+            y = (mt[kk] & np.uint32(0x80000000)) | (mt[(kk + 1) % 624] & np.uint32(0x7FFFFFFF))
+            v = mt[(kk + 397) % 624] ^ (y >> np.uint32(1))
+            if y & np.uint32(1):
+                v ^= np.uint32(0x9908B0DF)
+            mt[kk] = v
+        pos[0] = 0
+    y = mt[pos[0]]
+    pos[0] += 1
+    y ^= y >> np.uint32(11)
+    y ^= (y << np.uint32(7)) & np.uint32(0x9D2C5680)
+    y ^= (y << np.uint32(15)) & np.uint32(0xEFC60000)
+    y ^= y >> np.uint32(18)
+    return y
+
+
+@njit(cache=True)
+def _mt_random(mt, pos):
+    a = _mt_next(mt, pos) >> np.uint32(5)
+    b = _mt_next(mt, pos) >> np.uint32(6)
+    return (float(a) * 67108864.0 + float(b)) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True)
+def _gauss(mt, pos, cache):
+    """random.gauss(0, 1) of CPython 3.11 (Box-Muller pairs; ``cache`` = [has, value])."""
+    if cache[0] != 0.0:
+        cache[0] = 0.0
+        return 0.0 + cache[1] * 1.0
+    x2pi = _mt_random(mt, pos) * TWO_PI
+    g2rad = math.sqrt(-2.0 * math.log(1.0 - _mt_random(mt, pos)))
+    z = math.cos(x2pi) * g2rad
+    cache[0] = 1.0
+    cache[1] = math.sin(x2pi) * g2rad
+    return 0.0 + z * 1.0
+
+
+# ---- trajectory: PiecewiseCubic.at and Sinusoid.at ----------------------------------------
+
+@njit(cache=True)
+def _traj_at(kind, t, breaks, coeffs, nb, end, terms, nterm, ramp, cur, out):
+    if kind == 0:
+        if t >= breaks[nb - 1]:
+            out[0] = end
+            out[1] = 0.0
+            out[2] = 0.0
+            out[3] = 0.0
+            return
+        if t < breaks[0]:
+            t = breaks[0]
+        i = cur[0]
+        if not (breaks[i] <= t < breaks[i + 1]):
+            lo, hi = 0, nb                       # bisect_right(breaks, t) - 1
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if t < breaks[mid]:
+                    hi = mid
+                else:
+                    lo = mid + 1
+            i = lo - 1
+            cur[0] = i
+        c0, c1, c2, c3 = coeffs[i, 0], coeffs[i, 1], coeffs[i, 2], coeffs[i, 3]
+        s = t - breaks[i]
+        out[0] = c0 + s * (c1 + s * (c2 + s * c3))
+        out[1] = c1 + s * (2.0 * c2 + 3.0 * s * c3)
+        out[2] = 2.0 * c2 + 6.0 * s * c3
+        out[3] = 6.0 * c3
+        return
+    x = v = a = j = 0.0
+    for m in range(nterm):
+        amp, w = terms[m, 0], terms[m, 1]
+        s, c = math.sin(w * t), math.cos(w * t)
+        x += amp * s
+        v += amp * w * c
+        a -= amp * w * w * s
+        j -= amp * w * w * w * c
+    if t >= ramp:
+        out[0], out[1], out[2], out[3] = x, v, a, j
+        return
+    if t <= 0.0:
+        out[0] = out[1] = out[2] = out[3] = 0.0
+        return
+    r = 1.0 / ramp
+    u = t * r
+    u2, u3 = u * u, u * u * u
+    e0 = u2 * u2 * (35.0 - 84.0 * u + 70.0 * u2 - 20.0 * u3)
+    e1 = r * u3 * (140.0 - 420.0 * u + 420.0 * u2 - 140.0 * u3)
+    e2 = r * r * u2 * (420.0 - 1680.0 * u + 2100.0 * u2 - 840.0 * u3)
+    e3 = r * r * r * u * (840.0 - 5040.0 * u + 8400.0 * u2 - 4200.0 * u3)
+    out[0] = e0 * x
+    out[1] = e1 * x + e0 * v
+    out[2] = e2 * x + 2.0 * e1 * v + e0 * a
+    out[3] = e3 * x + 3.0 * e2 * v + 3.0 * e1 * a + e0 * j
+
+
+# ---- projection (3), saturation (4), adaptation law (5) -----------------------------------
+
+@njit(cache=True)
+def _adapt_step(theta, zeta, g, lo, hi, rate_limit, dt, combos, ncombo, d, work, iwork):
+    """control.projection.adapt_step for p = 4, in place; returns the rate-limit flag.
+
+    ``work`` (4 x 9) and ``iwork`` (8) are scratch: the held system, faces and y."""
+    p = 4
+    fidx = iwork[0:4]
+    hidx = iwork[4:8]
+    fsg = work[0, 5:9]
+    hsg = work[1, 5:9]
+    y = work[2, 5:9]
+    m = 0
+    pushing = False
+    for i in range(p):
+        th = theta[i]
+        if th >= hi[i]:
+            fidx[m] = i
+            fsg[m] = 1.0
+            m += 1
+            pushing = pushing or zeta[i] > 0.0
+        elif th <= lo[i]:
+            fidx[m] = i
+            fsg[m] = -1.0
+            m += 1
+            pushing = pushing or zeta[i] < 0.0
+    if not pushing:
+        for i in range(p):
+            d[i] = zeta[i]
+    else:
+        found = False
+        for ci in range(ncombo[m]):
+            mask = combos[m, ci]
+            h = 0
+            for j in range(m):
+                if mask & (1 << j):
+                    hidx[h] = fidx[j]
+                    hsg[h] = fsg[j]
+                    h += 1
+            # (N' Gamma N) y = N' zeta, Gaussian elimination as projection._solve
+            for r in range(h):
+                for c in range(h):
+                    work[r, c] = hsg[r] * hsg[c] * g[hidx[r], hidx[c]]
+                work[r, h] = hsg[r] * zeta[hidx[r]]
+            for col in range(h):
+                piv = work[col, col]
+                for r in range(col + 1, h):
+                    f = work[r, col] / piv
+                    for c in range(col, h + 1):
+                        work[r, c] -= f * work[col, c]
+            for r in range(h - 1, -1, -1):
+                s = 0.0
+                for c in range(r + 1, h):
+                    s += work[r, c] * y[c]
+                s = work[r, h] - s
+                y[r] = s / work[r, r]
+            ok = True
+            for r in range(h):
+                if y[r] < -1e-12:
+                    ok = False
+            if not ok:
+                continue
+            for r in range(p):
+                s = 0.0
+                for c in range(h):
+                    s += g[r, hidx[c]] * hsg[c] * y[c]
+                d[r] = zeta[r] - s
+            for c in range(h):
+                d[hidx[c]] = 0.0
+            for j in range(m):
+                if not (mask & (1 << j)):
+                    i = fidx[j]
+                    if not (fsg[j] * d[i] <= 1e-12 * (1.0 + abs(zeta[i]))):
+                        ok = False
+            if ok:
+                found = True
+                break
+        if not found:
+            for i in range(p):           # not reachable with a positive definite Gamma
+                d[i] = 0.0
+    norm2 = 0.0
+    for i in range(p):
+        norm2 += d[i] * d[i]
+    limited = False
+    if not norm2 <= rate_limit * rate_limit:
+        s0 = rate_limit / math.sqrt(norm2)
+        for i in range(p):
+            d[i] = s0 * d[i]
+        limited = True
+    for i in range(p):
+        v = theta[i] + dt * d[i]
+        theta[i] = hi[i] if v > hi[i] else lo[i] if v < lo[i] else v
+    return limited
+
+
+# ---- one session ----------------------------------------------------------------------------
+
+@njit(cache=True)
+def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coeffs, terms,
+             checks, gram, out, combos, ncombo):
+    n = ip[I_N]
+    kind = ip[I_KIND]
+    ts = fp[F_TS]
+    shape = ip[I_SHAPE]
+    inv_vs = 1.0 / fp[F_FVEL]
+    # ---------------- plant state (LinearMotor)
+    mass = fp[F_MASS]
+    visc, coul, offset = fp[F_VISC], fp[F_COUL], fp[F_OFFSET]
+    flimit = fp[F_FLIMIT]
+    res = fp[F_RES]
+    substeps = ip[I_SUBSTEPS]
+    nrip = ip[I_NRIPPLE]
+    nstep = ip[I_NSTEP]
+    nsine = ip[I_NSINE]
+    nrand = ip[I_NRAND]
+    has_pay = ip[I_HAS_PAYLOAD] != 0
+    pay_at, pay_mass = fp[F_PAY_AT], fp[F_PAY_MASS]
+    const_d = fp[F_CONST_D]
+    fast_path = shape == 0 and nrip <= 1 and nsine == 0
+    pt = 0.0
+    px = 0.0
+    pv = 0.0
+    applied = 0.0
+    held_random = 0.0
+    rstate = np.zeros(max(nrand, 1))
+    gcache = np.zeros(2)
+    mt = mt_state.copy()
+    mpos = np.zeros(1, np.int64)
+    mpos[0] = mt_pos
+    # _update_truth at t = 0
+    if has_pay and pt >= pay_at:
+        mass = pay_mass
+        has_pay = False
+    cp = 0.0
+    for q in range(nstep):
+        if pt >= steps[q, 0]:
+            cp += steps[q, 1]
+    truth_offset = offset + (const_d + cp)
+    next_event = math.inf
+    for q in range(nstep):
+        if steps[q, 0] > pt and steps[q, 0] < next_event:
+            next_event = steps[q, 0]
+    if has_pay and pay_at < next_event:
+        next_event = pay_at
+    # ---------------- drive (DirectDrive)
+    active = 0.0
+    target = 0.0
+    # ---------------- tracking signals
+    c_track = 1.0 - math.exp(-2.0 * math.pi * fp[F_VEL_HZ] * ts)
+    inv_ts = 1.0 / ts
+    preview_s = fp[F_PREVIEW] * ts
+    x_prev = 0.0
+    xd_prev = 0.0
+    v_f = 0.0
+    vd_f = 0.0
+    tkind = ip[I_TRAJ_KIND]
+    nb = ip[I_NBREAK]
+    nterm = ip[I_NTERM]
+    tend, ramp = fp[F_TRAJ_END], fp[F_TRAJ_RAMP]
+    cur = np.zeros(1, np.int64)
+    now = np.zeros(4)
+    ff = np.zeros(4)
+    # ---------------- controller
+    k1, k2, ks2 = fp[F_K1], fp[F_K2], fp[F_KS2]
+    kfb = k2 + ks2
+    gamma_d = fp[F_GAMMA_D] if kind == KIND_DIARC else 0.0
+    dc_max = fp[F_DC_MAX]
+    dc_hat = 0.0
+    comp = ip[I_COMP]
+    pid_kd = k2 + ks2
+    pid_ki = pid_kd * k1 * 2.0 * math.pi * fp[F_PID_HZ]
+    integral = 0.0
+    theta = np.empty(4)
+    lo = np.empty(4)
+    hi = np.empty(4)
+    for i in range(4):
+        theta[i] = fp[F_THETA0 + i]
+        lo[i] = fp[F_LO + i]
+        hi[i] = fp[F_HI + i]
+    g = np.zeros((4, 4))
+    est = ip[I_EST]
+    if kind == KIND_DARC:
+        for i in range(4):
+            for j in range(4):
+                g[i, j] = fp[F_DGAMMA + 4 * i + j]
+    elif est == 1:
+        for i in range(4):
+            for j in range(4):
+                g[i, j] = fp[F_GAMMA + 4 * i + j]
+    else:
+        for i in range(4):
+            g[i, i] = fp[F_RHO0]
+    rho0, rho1, rho_max = fp[F_RHO0], fp[F_RHO1], fp[F_RHOMAX]
+    alpha = fp[F_ALPHA]
+    rate_limit = fp[F_RATE_LIMIT]
+    min_speed = fp[F_MIN_SPEED]
+    trace_inv = 4.0 / rho0
+    resets = 0
+    frozen_count = 0
+    adapt_count = 0
+    limited_count = 0
+    zeta = np.empty(4)
+    dvec = np.empty(4)
+    work = np.empty((4, 9))
+    iwork = np.empty(8, np.int64)
+    # ---------------- regressor filters (MotorRegressor), run for every design (eq. 47)
+    c_reg = 1.0 - math.exp(-2.0 * math.pi * fp[F_FILTER_HZ] * ts)
+    s1 = np.zeros(5)
+    s2 = np.zeros(5)
+    raw = np.zeros(5)
+    rx1 = 0.0
+    rx2 = 0.0
+    rf1 = 0.0
+    rcount = 0
+    phi = np.zeros(4)
+    phi[3] = -1.0
+    rforce = 0.0
+    rspeed = 0.0
+    # ---------------- accumulators
+    ncheck = ip[I_NCHECK]
+    ci = 0
+    acc = np.zeros(10)
+    last_cycle = fp[F_LAST_CYCLE]
+    e_max = 0.0
+    e_final = 0.0
+    z1sq = 0.0
+    usq = 0.0
+    dusq = 0.0
+    u_prev = 0.0
+    w0, w1, w2, w3 = hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], hi[3] - lo[3]
+    h_max = 0.0
+    lam = 2.0 * k2 / hi[0]
+    req_eps = 0.0
+    req_sup = 0.0
+    z1_0 = 0.0
+    z2_0 = 0.0
+    z2max = 0.0
+    fast_term = kind == KIND_DIARC
+    dist_bound = fp[F_DIST_BOUND]
+    tol = 1.0 + 1e-9
+    e1 = 1.0
+    e2 = 1.0
+    h_step = ts / substeps
+    for k in range(n):
+        t = k * ts
+        # ====== drive.read(t): the held command over [t_{k-1}, t_k), then sample
+        if k > 0:
+            u_in = _clamp(active, flimit)
+            applied = u_in
+            total = 0.0                                   # disturbance.advance()
+            for q in range(nrand):
+                rstate[q] = rands[q, 0] * rstate[q] + rands[q, 1] * _gauss(mt, mpos, gcache)
+                total += rstate[q]
+            held_random = total
+            x, v = px, pv
+            if fast_path:
+                dval = const_d + held_random
+                for q in range(nstep):
+                    if pt >= steps[q, 0]:
+                        dval += steps[q, 1]
+                cc = u_in + offset + dval
+                minv = 1.0 / mass
+                if nrip == 1:
+                    amp, kk, ph = ripple[0, 0], ripple[0, 1], ripple[0, 2]
+                else:
+                    amp, kk, ph = 0.0, 0.0, 0.0
+                hh = 0.5 * h_step
+                for _ in range(substeps):
+                    a1 = (cc - visc * v - coul * math.tanh(v * inv_vs) + amp * math.sin(kk * x + ph)) * minv
+                    x2, v2 = x + hh * v, v + hh * a1
+                    a2 = (cc - visc * v2 - coul * math.tanh(v2 * inv_vs) + amp * math.sin(kk * x2 + ph)) * minv
+                    x3, v3 = x + hh * v2, v + hh * a2
+                    a3 = (cc - visc * v3 - coul * math.tanh(v3 * inv_vs) + amp * math.sin(kk * x3 + ph)) * minv
+                    x4, v4 = x + h_step * v3, v + h_step * a3
+                    a4 = (cc - visc * v4 - coul * math.tanh(v4 * inv_vs) + amp * math.sin(kk * x4 + ph)) * minv
+                    x += h_step * (v + 2.0 * v2 + 2.0 * v3 + v4) / 6.0
+                    v += h_step * (a1 + 2.0 * a2 + 2.0 * a3 + a4) / 6.0
+            else:
+                tt = pt
+                hh = 0.5 * h_step
+                for _ in range(substeps):
+                    a1 = _acc(tt, x, v, u_in, visc, coul, shape, inv_vs, offset, const_d, held_random,
+                              steps, nstep, sines, nsine, ripple, nrip, mass)
+                    x2, v2 = x + hh * v, v + hh * a1
+                    a2 = _acc(tt + hh, x2, v2, u_in, visc, coul, shape, inv_vs, offset, const_d, held_random,
+                              steps, nstep, sines, nsine, ripple, nrip, mass)
+                    x3, v3 = x + hh * v2, v + hh * a2
+                    a3 = _acc(tt + hh, x3, v3, u_in, visc, coul, shape, inv_vs, offset, const_d, held_random,
+                              steps, nstep, sines, nsine, ripple, nrip, mass)
+                    x4, v4 = x + h_step * v3, v + h_step * a3
+                    a4 = _acc(tt + h_step, x4, v4, u_in, visc, coul, shape, inv_vs, offset, const_d,
+                              held_random, steps, nstep, sines, nsine, ripple, nrip, mass)
+                    x += h_step * (v + 2.0 * v2 + 2.0 * v3 + v4) / 6.0
+                    v += h_step * (a1 + 2.0 * a2 + 2.0 * a3 + a4) / 6.0
+                    tt += h_step
+            pt += ts
+            px, pv = x, v
+            if pt >= next_event:                          # _update_truth
+                if has_pay and pt >= pay_at:
+                    mass = pay_mass
+                    has_pay = False
+                cp = 0.0
+                for q in range(nstep):
+                    if pt >= steps[q, 0]:
+                        cp += steps[q, 1]
+                truth_offset = offset + (const_d + cp)
+                next_event = math.inf
+                for q in range(nstep):
+                    if steps[q, 0] > pt and steps[q, 0] < next_event:
+                        next_event = steps[q, 0]
+                if has_pay and pay_at < next_event:
+                    next_event = pay_at
+        active = target
+        pos = math.floor(px / res + 1e-9) * res
+        f_meas = applied
+        # ====== ctrl.step(t, pos, f_meas): tracking signals
+        _traj_at(tkind, t, breaks, coeffs, nb, tend, terms, nterm, ramp, cur, now)
+        xd = now[0]
+        if k == 0:
+            x_prev, xd_prev = pos, xd
+        v_f += c_track * ((pos - x_prev) * inv_ts - v_f)
+        vd_f += c_track * ((xd - xd_prev) * inv_ts - vd_f)
+        x_prev, xd_prev = pos, xd
+        z1 = pos - xd
+        dz1 = v_f - vd_f
+        _traj_at(tkind, t + preview_s, breaks, coeffs, nb, tend, terms, nterm, ramp, cur, ff)
+        z2 = dz1 + k1 * z1
+        vd, ad = ff[1], ff[2]
+        if kind == KIND_PID:
+            u = -pid_kd * z2 - pid_ki * integral
+            lim = _clamp(u, flimit)
+            if lim == u:
+                integral += ts * z1
+            u = lim
+        elif kind == KIND_DARC:
+            if comp == 0:
+                p0, p1, p2 = ad - k1 * dz1, vd, _sf(shape, vd, inv_vs)
+            else:
+                p0, p1, p2 = ad - k1 * dz1, vd + dz1, _sf(shape, vd + dz1, inv_vs)
+            p3 = -1.0
+            u = p0 * theta[0] + p1 * theta[1] + p2 * theta[2] + p3 * theta[3] - kfb * z2
+            u = _clamp(u, flimit)
+            for i in range(4):
+                zeta[i] = -z2 * (g[i, 0] * p0 + g[i, 1] * p1 + g[i, 2] * p2 + g[i, 3] * p3)
+            if _adapt_step(theta, zeta, g, lo, hi, rate_limit, ts, combos, ncombo, dvec, work, iwork):
+                limited_count += 1
+            adapt_count += 1
+        else:
+            if comp == 0:
+                u_a1 = ((ad - k1 * dz1) * theta[0] + vd * theta[1]
+                        + _sf(shape, vd, inv_vs) * theta[2] - theta[3])             # eq. (20)
+            else:
+                u_a1 = ((ad - k1 * dz1) * theta[0] + (vd + dz1) * theta[1]
+                        + _sf(shape, vd + dz1, inv_vs) * theta[2] - theta[3])       # eq. (20), at x
+            u = u_a1 - dc_hat - kfb * z2                                             # (27)
+            u = _clamp(u, flimit)
+            dc = dc_hat + ts * gamma_d * z2                                          # eq. (21)
+            dc_hat = dc_max if dc > dc_max else -dc_max if dc < -dc_max else dc
+        # ====== regressor filters (34), aligned on t_{k-1}
+        rcount += 1
+        if rcount >= 3:
+            raw[0] = (pos - 2.0 * rx1 + rx2) / (ts * ts)
+            raw[1] = (pos - rx2) / (2.0 * ts)
+            raw[2] = _sf(shape, raw[1], inv_vs)
+            raw[3] = -1.0
+            raw[4] = 0.5 * (rf1 + f_meas)
+            if rcount == 3:
+                for i in range(5):
+                    s1[i] = raw[i]
+                    s2[i] = raw[i]
+            else:
+                for i in range(5):
+                    y1 = s1[i] + c_reg * (raw[i] - s1[i])
+                    s1[i] = y1
+                    s2[i] += c_reg * (y1 - s2[i])
+            for i in range(4):
+                phi[i] = s2[i]
+            rforce = s2[4]
+            rspeed = abs(s2[1])
+        rx2, rx1 = rx1, pos
+        rf1 = f_meas
+        # ====== indirect estimator, section 3.3 (DIARC, IARC)
+        if kind == KIND_DIARC or kind == KIND_IARC:
+            p0, p1, p2, p3 = phi[0], phi[1], phi[2], phi[3]
+            eps = p0 * theta[0] + p1 * theta[1] + p2 * theta[2] + p3 * theta[3] - rforce   # (39)
+            if rcount >= 3 and rspeed >= min_speed:
+                adapt_count += 1
+                if est == 0:
+                    q0 = g[0, 0] * p0 + g[0, 1] * p1 + g[0, 2] * p2 + g[0, 3] * p3
+                    q1 = g[1, 0] * p0 + g[1, 1] * p1 + g[1, 2] * p2 + g[1, 3] * p3
+                    q2 = g[2, 0] * p0 + g[2, 1] * p1 + g[2, 2] * p2 + g[2, 3] * p3
+                    q3 = g[3, 0] * p0 + g[3, 1] * p1 + g[3, 2] * p2 + g[3, 3] * p3
+                    norm = 1.0 + ts * (p0 * q0 + p1 * q1 + p2 * q2 + p3 * q3)
+                    scale = -eps / norm                                                  # (43)
+                    zeta[0], zeta[1], zeta[2], zeta[3] = q0 * scale, q1 * scale, q2 * scale, q3 * scale
+                    rl = _adapt_step(theta, zeta, g, lo, hi, rate_limit, ts, combos, ncombo, dvec, work, iwork)
+                    if rl:
+                        limited_count += 1
+                    grow = 1.0 + alpha * ts
+                    frozen = (g[0, 0] + g[1, 1] + g[2, 2] + g[3, 3]) * grow > rho_max or rl   # (44)
+                    if frozen:
+                        frozen_count += 1
+                    else:
+                        kq = ts / norm                                                   # (42)
+                        a0, a1_, a2_, a3_ = kq * q0, kq * q1, kq * q2, kq * q3
+                        g[0, 0] = grow * (g[0, 0] - a0 * q0)
+                        g[1, 1] = grow * (g[1, 1] - a1_ * q1)
+                        g[2, 2] = grow * (g[2, 2] - a2_ * q2)
+                        g[3, 3] = grow * (g[3, 3] - a3_ * q3)
+                        g[0, 1] = g[1, 0] = grow * (g[0, 1] - a0 * q1)
+                        g[0, 2] = g[2, 0] = grow * (g[0, 2] - a0 * q2)
+                        g[0, 3] = g[3, 0] = grow * (g[0, 3] - a0 * q3)
+                        g[1, 2] = g[2, 1] = grow * (g[1, 2] - a1_ * q2)
+                        g[1, 3] = g[3, 1] = grow * (g[1, 3] - a1_ * q3)
+                        g[2, 3] = g[3, 2] = grow * (g[2, 3] - a2_ * q3)
+                        trace_inv = (trace_inv + ts * (p0 * p0 + p1 * p1 + p2 * p2 + p3 * p3)) / grow
+                        if 1.0 / trace_inv <= rho1:                                      # reset (42)
+                            for i in range(4):
+                                for j in range(4):
+                                    g[i, j] = rho0 if i == j else 0.0
+                            trace_inv = 4.0 / rho0
+                            resets += 1
+                else:
+                    n2 = p0 * p0 + p1 * p1 + p2 * p2 + p3 * p3
+                    scale = -eps / (1.0 + 1.0 * n2)                                      # (41)
+                    for i in range(4):
+                        zeta[i] = scale * (g[i, 0] * p0 + g[i, 1] * p1 + g[i, 2] * p2 + g[i, 3] * p3)
+                    if _adapt_step(theta, zeta, g, lo, hi, rate_limit, ts, combos, ncombo, dvec, work, iwork):
+                        limited_count += 1
+        # ====== drive.write(u)
+        target = u
+        # ====== what the recorder and the report would have computed
+        az1 = abs(z1)
+        if az1 > e_max:
+            e_max = az1
+        if t >= last_cycle and az1 > e_final:
+            e_final = az1
+        z1sq += z1 * z1
+        usq += u * u
+        if k > 0:
+            du = u - u_prev
+            dusq += du * du
+        u_prev = u
+        az2 = abs(z2)
+        if az2 > z2max:
+            z2max = az2
+        if kind != KIND_PID:
+            # h(t) of control.robust.lumped_uncertainty_N, from this sample's signals
+            dzr = z2 - k1 * z1
+            sfv = _sf(shape, vd, inv_vs)
+            hk = abs(ad - k1 * dzr) * w0 + abs(vd) * w1 + abs(sfv) * w2 + w3
+            hk += hi[1] * abs(dzr) + hi[2] * abs(_sf(shape, vd + dzr, inv_vs) - sfv)
+            if fast_term:
+                hk += dc_max
+            hk = hk + dist_bound
+            if hk > h_max:
+                h_max = hk
+            if k == 0:
+                z1_0, z2_0 = az1, az2
+            else:
+                # the least eps_c / k2 and sup|z2| for which this sample is inside the bounds
+                # exp(-lam t) and exp(-k1 t) fall monotonically: once 0.0, they stay 0.0
+                if e2 != 0.0:
+                    e2 = math.exp(-lam * t)
+                need = ((az2 / tol) ** 2 - e2 * z2_0 * z2_0) / (1.0 - e2)
+                if need > req_eps:
+                    req_eps = need
+                if e1 != 0.0:
+                    e1 = math.exp(-k1 * t)
+                need = k1 * (az1 / tol - e1 * z1_0)
+                if need > req_sup:
+                    req_sup = need
+        # Gram sums of the filtered regressor (eq. 47), cumulative at the checkpoints
+        while ci < ncheck and checks[ci] == k:
+            for i in range(10):
+                gram[ci, i] = acc[i]
+            ci += 1
+        m_ = 0
+        for i in range(4):
+            for j in range(i, 4):
+                acc[m_] += phi[i] * phi[j]
+                m_ += 1
+    while ci < ncheck:
+        for i in range(10):
+            gram[ci, i] = acc[i]
+        ci += 1
+    out[O_EMAX] = e_max
+    out[O_EFINAL] = e_final
+    out[O_Z1SQ] = z1sq
+    out[O_USQ] = usq
+    out[O_DUSQ] = dusq
+    out[O_HMAX] = h_max
+    out[O_REQ_EPS] = req_eps
+    out[O_REQ_SUP] = req_sup
+    out[O_Z1_0] = z1_0
+    out[O_Z2_0] = z2_0
+    out[O_Z2MAX] = z2max
+    out[O_DC_FINAL] = dc_hat
+    out[O_RESETS] = resets
+    out[O_FROZEN] = frozen_count
+    out[O_ADAPT] = adapt_count
+    out[O_RATE_LIMITED] = limited_count
+    for i in range(4):
+        out[O_THETA + i] = theta[i]
+    out[O_TRUTH + 0] = mass
+    out[O_TRUTH + 1] = visc
+    out[O_TRUTH + 2] = coul
+    out[O_TRUTH + 3] = truth_offset
+
+
+@njit(cache=True, inline="always")
+def _acc(t, x, v, u, visc, coul, shape, inv_vs, offset, const_d, held_random, steps, nstep,
+         sines, nsine, ripple, nrip, mass):
+    """LinearMotor.acceleration: the model equation, general path."""
+    d = const_d + held_random
+    for q in range(nstep):
+        if t >= steps[q, 0]:
+            d += steps[q, 1]
+    for q in range(nsine):
+        d += sines[q, 0] * math.sin(sines[q, 1] * t + sines[q, 2])
+    f = u - visc * v - coul * _sf(shape, v, inv_vs) + offset + d
+    for q in range(nrip):
+        f += ripple[q, 0] * math.sin(ripple[q, 1] * x + ripple[q, 2])
+    return f / mass
+
+
+@njit(cache=True, parallel=True)
+def run_batch_kernel(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coeffs,
+                     terms, checks, gram, out, combos, ncombo):
+    for b in prange(fp.shape[0]):
+        _run_one(fp[b], ip[b], ripple[b], steps[b], sines[b], rands[b], mt_state[b], mt_pos[b],
+                 breaks[b], coeffs[b], terms[b], checks[b], gram[b], out[b], combos, ncombo)

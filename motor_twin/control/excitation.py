@@ -1,0 +1,157 @@
+"""Persistent excitation of the filtered regressor, eq. (47), measured over windows.
+
+Theorem 2 asks for int_t^{t+T} Omega Omega' dtau >= kappa_p I. For the motor the filtered
+regressor is phi_f = [a_f, v_f, Sf(v)_f, -1] (control/estimator.py, the filters of eq. 34).
+Its columns have very different scales (m/s^2 against 1), so the Gram matrix is normalised
+by its diagonal first (the correlation matrix of the columns, eigenvalues in [0, p]): its
+smallest eigenvalue says how well the data separates the parameters, whatever their units,
+and its condition number how ill-posed the least squares problem is over the window.
+
+Windows: one trajectory cycle (a back-and-forth move with both dwells) and one move (the
+samples of one sign of the desired velocity). Within one move Sf(v) is nearly constant and
+the Coulomb and offset columns nearly collinear; they separate at reversals.
+
+The Gram sums are kept cumulatively at the window boundaries (``checkpoints``): the scalar
+run replays the regressor filters over its recorded position and applied force
+(``scalar_gram_sums``), the batch kernel accumulates the same sums as it runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from motor_twin.control.trajectory import PiecewiseCubic, Sinusoid
+from motor_twin.friction import smooth_sign
+
+PAIRS = [(i, j) for i in range(4) for j in range(i, 4)]     # upper triangle, row-major (10)
+
+
+def windows(trajectory, n: int, ts: float) -> dict[str, list[tuple[int, int]]]:
+    """Sample ranges [start, stop) of complete cycles and complete moves within n samples."""
+    t = np.arange(n) * ts
+    cycles: list[tuple[int, int]] = []
+    if isinstance(trajectory, PiecewiseCubic):
+        starts = list(trajectory.cycle_starts_s) + [trajectory.duration_s]
+        for a, b in zip(starts, starts[1:]):
+            if b <= n * ts + 1e-9:
+                cycles.append((int(math.ceil(a / ts - 1e-9)), min(n, int(math.ceil(b / ts - 1e-9)))))
+    elif isinstance(trajectory, Sinusoid):
+        period = trajectory.ramp_s
+        a = trajectory.ramp_s
+        while a + period <= n * ts + 1e-9:
+            cycles.append((int(math.ceil(a / ts - 1e-9)), min(n, int(math.ceil((a + period) / ts - 1e-9)))))
+            a += period
+    vd = np.array([trajectory.at(float(tk))[1] for tk in t])
+    sign = np.sign(np.where(np.abs(vd) > 1e-12, vd, 0.0))
+    moves: list[tuple[int, int]] = []
+    k = 0
+    while k < n:
+        if sign[k] == 0:
+            k += 1
+            continue
+        s = sign[k]
+        j = k
+        while j < n and sign[j] == s:
+            j += 1
+        if j < n and k > 0:                  # complete: it began and ended inside the run
+            moves.append((k, j))
+        k = j
+    return {"cycle": [w for w in cycles if w[1] > w[0]], "move": moves}
+
+
+def checkpoints(wins: dict[str, list[tuple[int, int]]]) -> np.ndarray:
+    return np.array(sorted({k for ws in wins.values() for w in ws for k in w}), dtype=np.int64)
+
+
+def filtered_regressor(session, positions_m, forces_N) -> np.ndarray:
+    """phi_f at every sample (n x 4), as MotorRegressor.update forms it in the loop: the
+    same differences, the same two first-order sections started at rest on the first value
+    (here by scipy's lfilter, so equal to the loop's up to round-off)."""
+    from scipy.signal import lfilter
+
+    x = np.asarray(positions_m, dtype=float)
+    f = np.asarray(forces_N, dtype=float)
+    n = len(x)
+    phi = np.zeros((n, 4))
+    phi[:, 3] = -1.0
+    if n < 3:
+        return phi
+    ts = session.period_s
+    c = 1.0 - math.exp(-2.0 * math.pi * session.controller.estimator.filter_hz * ts)
+    sf = np.vectorize(smooth_sign(session.motor.friction_shape, session.motor.friction_velocity))
+    a = (x[2:] - 2.0 * x[1:-1] + x[:-2]) / (ts * ts)      # second difference at t_{k-1}
+    v = (x[2:] - x[:-2]) / (2.0 * ts)                     # central difference at t_{k-1}
+    raw = np.stack([a, v, sf(v), -np.ones_like(v)], axis=1)
+    out = np.empty_like(raw)
+    for j in range(4):
+        y1, _ = lfilter([c], [1.0, c - 1.0], raw[:, j], zi=[(1.0 - c) * raw[0, j]])
+        out[:, j], _ = lfilter([c], [1.0, c - 1.0], y1, zi=[(1.0 - c) * raw[0, j]])
+    phi[2:] = out
+    return phi
+
+
+def scalar_gram_sums(session, positions_m, forces_N, checks: np.ndarray) -> np.ndarray:
+    """Cumulative sums of phi_f phi_f' (upper triangle) before each checkpoint sample."""
+    phi = filtered_regressor(session, positions_m, forces_N)
+    prods = np.stack([phi[:, i] * phi[:, j] for i, j in PAIRS], axis=1)
+    cum = np.vstack([np.zeros((1, 10)), np.cumsum(prods, axis=0)])
+    return cum[np.clip(checks, 0, len(phi))] if len(checks) else np.zeros((0, 10))
+
+
+def _gram(v: np.ndarray) -> np.ndarray:
+    g = np.empty((4, 4))
+    for m, (i, j) in enumerate(PAIRS):
+        g[i, j] = g[j, i] = v[m]
+    return g
+
+
+def excitation_report(wins, checks: np.ndarray, sums: np.ndarray, ts: float) -> dict:
+    """Per window kind: the smallest eigenvalue and the largest condition number of the
+    column-normalised Gram matrix over the windows (the worst window), and kappa_p of (47)
+    (smallest eigenvalue of the unnormalised integral) of that window; NaN without windows."""
+    index = {int(k): i for i, k in enumerate(checks)}
+    report = {}
+    for kind, ws in wins.items():
+        lam_min, cond_max, kappa = math.inf, 0.0, math.nan
+        for a, b in ws:
+            g = _gram(sums[index[b]] - sums[index[a]]) * ts
+            d = np.sqrt(np.clip(np.diag(g), 1e-300, None))
+            gn = g / np.outer(d, d)
+            ev = np.linalg.eigvalsh(gn)
+            lo, hi = max(float(ev[0]), 0.0), float(ev[-1])
+            cond = hi / lo if lo > 0 else math.inf
+            if lo < lam_min:
+                lam_min = lo
+                kappa = float(np.linalg.eigvalsh(g)[0])
+            cond_max = max(cond_max, cond)
+        report[f"{kind}_windows"] = len(ws)
+        report[f"{kind}_lambda_min"] = lam_min if ws else math.nan
+        report[f"{kind}_cond"] = cond_max if ws else math.nan
+        report[f"{kind}_kappa_p"] = kappa
+    return report
+
+
+_WINDOWS: dict = {}
+
+
+def session_windows(session, trajectory, n: int):
+    """``windows`` and their ``checkpoints`` for a session's trajectory, computed once per
+    distinct trajectory section, duration, rate and length (a trajectory is a function of
+    its config)."""
+    key = (session.trajectory, session.duration_s, session.rate_hz, n)
+    if key not in _WINDOWS:
+        if len(_WINDOWS) > 256:
+            _WINDOWS.clear()
+        wins = windows(trajectory, n, session.period_s)
+        _WINDOWS[key] = (wins, checkpoints(wins))
+    return _WINDOWS[key]
+
+
+def scalar_excitation(session, trajectory, positions_m, forces_N) -> dict:
+    """The excitation section of a scalar run's report, from its recorded signals."""
+    n = len(positions_m)
+    wins, checks = session_windows(session, trajectory, n)
+    sums = scalar_gram_sums(session, positions_m, forces_N, checks)
+    return excitation_report(wins, checks, sums, session.period_s)

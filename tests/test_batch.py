@@ -1,0 +1,79 @@
+"""The batch engine against the scalar reference loop, over a sample of every kind of sweep.
+
+Each session of a batch must give the same row (metrics, final estimates and errors,
+Theorem 1 and excitation figures) as its own scalar run, within 1 % (issue 14); the
+kernel keeps the scalar code's arithmetic, so in practice they agree to round-off.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from motor_twin.batch.engine import compare_rows, run_many, scalar_row
+from motor_twin.batch.pack import supported
+from motor_twin.config import load_session
+
+SHORT = ["duration_s=2.5"]
+
+# one or two samples of each kind of axis a sweep can have
+SWEEP_KINDS = {
+    "default": [],
+    "motor parameters inside the box": ["motor.mass=3.9", "motor.viscous=6", "motor.coulomb=9"],
+    "motor parameters outside the box": ["motor.mass=5.0", "controller.bounds.mass=[1.25, 6]",
+                                         "motor.coulomb=12", "controller.bounds.coulomb=[2.5, 14]"],
+    "payload change": ["motor.payload_change={at_s: 1.2, mass: 3.8}"],
+    "ripple with a harmonic and a step": ["motor.ripple={amplitude: 2.5, period: 0.06, harmonics: [{order: 3, amplitude: 1, phase: 0.3}]}",
+                                           "motor.disturbances=[{kind: step, at_s: 1.1, value: 15}]"],
+    "constant and sine disturbance": ["motor.disturbances=[{kind: constant, value: -4}, {kind: sine, amplitude: 10, frequency_hz: 2}]"],
+    "random disturbance (seeded)": ["seed=7", "motor.disturbances=[{kind: random, amplitude: 3, bandwidth_hz: 20}]"],
+    "gains": ["controller.k1=150", "controller.k2=600", "controller.ks2=200", "controller.gamma_d=1e5"],
+    "rate 1 kHz": ["rate_hz=1000"],
+    "estimator gradient": ["controller.estimator.kind=gradient"],
+    "estimator forgetting and gate": ["controller.estimator.forgetting=0.3", "controller.estimator.min_speed=0.05"],
+    "atan friction model": ["motor.friction_shape=atan"],
+    "sine trajectory": ["trajectory.kind=sine", "trajectory.frequency_hz=1.5"],
+    "multisine trajectory": ["trajectory.kind=multisine"],
+    "initial estimates at the bounds": ["controller.initial={mass: 1.25, viscous: 17.5, coulomb: 2.5, offset: 50}"],
+    "state compensation": ["controller.compensation=state"],
+    "tight force limit": ["motor.force_limit=40"],
+}
+
+
+@pytest.mark.parametrize("case", list(SWEEP_KINDS))
+def test_batch_rows_match_scalar_runs(case):
+    session = load_session(None, SHORT + SWEEP_KINDS[case])
+    kinds = ("diarc", "iarc", "darc", "pid")
+    rows = run_many([(session, k) for k in kinds])
+    for kind, row in zip(kinds, rows):
+        assert row["engine"] == "batch"
+        ref = scalar_row(session, kind)
+        assert ref["engine"] == "scalar"
+        assert compare_rows(row, ref, rel=0.01) == [], f"{case} / {kind}"
+        assert row["e_rms_m"] > 0 and math.isfinite(row["e_rms_m"])
+
+
+def test_many_different_sessions_in_one_batch_keep_their_own_results():
+    """Sessions of different kinds side by side in one kernel call: no state leaks between rows."""
+    cases = ["default", "random disturbance (seeded)", "sine trajectory", "payload change", "gains"]
+    items = [(load_session(None, SHORT + SWEEP_KINDS[c]), k) for c in cases for k in ("diarc", "darc")]
+    together = run_many(items)
+    for (s, k), row in zip(items, together):
+        assert compare_rows(row, run_many([(s, k)])[0], rel=1e-12) == []
+
+
+def test_comparison_detects_a_different_session():
+    """The check above is not vacuous: a 10 % heavier motor gives a row that differs."""
+    a = run_many([(load_session(None, SHORT), "diarc")])[0]
+    b = run_many([(load_session(None, SHORT + ["motor.mass=3.025"]), "diarc")])[0]
+    diff = compare_rows(a, b, rel=0.01)
+    assert any(d.startswith("mass_true") for d in diff) and any(d.startswith("e_rms_m") for d in diff)
+
+
+def test_unsupported_sessions_run_in_the_scalar_loop():
+    s = load_session("configs/stiction.yaml", SHORT)
+    assert supported(s, "diarc") == "motor.friction_model stiction"
+    (row,) = run_many([(s, "diarc")])
+    assert row["engine"] == "scalar"
+    assert compare_rows(row, scalar_row(s, "diarc"), rel=1e-12) == []
