@@ -18,6 +18,7 @@ from motor_twin.control.tuning import gain_warning
 from motor_twin.runtime.bus import BusError
 from motor_twin.output_paths import output_path_problem
 from motor_twin.runtime.session import default_trajectory, run_session, session_cycles
+from motor_twin.sweep.cli import add_sweep_parser, cmd_sweep
 
 EXIT_RUN_FAILED = 1
 
@@ -140,6 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     ins.add_argument("--report", metavar="OUT.json", help="write the recomputed report as JSON")
     ins.add_argument("--csv", metavar="OUT.csv", help="export every per-cycle signal as CSV")
     ins.add_argument("--parquet", metavar="OUT.parquet", help="export every per-cycle signal as Parquet")
+    add_sweep_parser(sub)
     return parser
 
 
@@ -434,6 +436,7 @@ def cmd_inspect(args) -> int:
 
 COMMANDS = {"run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect,
             "drive": cmd_drive}
+COMMANDS["sweep"] = cmd_sweep           # motor_twin/sweep/cli.py
 
 
 def _bad_input_errors() -> tuple[type[Exception], ...]:

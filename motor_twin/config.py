@@ -110,6 +110,9 @@ class Motor:
     disturbances: tuple[Disturbance, ...] = _spec(factory=tuple)
     payload_change: PayloadChange | None = _spec(None)
     substeps: int = _spec(2, lo=1, hi=1000, doc="RK4 steps per control sample (2: ~5 nm from solve_ivp)")
+    within_bounds: bool = _spec(True, doc="Assumption 1: mass, viscous, coulomb, offset lie in controller.bounds "
+                                          "(checked); false: a robustness study puts them outside on purpose "
+                                          "(the estimates stay inside, by projection)")
     # electrical model only (motor.model: electrical)
     inductance: float = _spec(4e-3, lo=0.0, hi=10.0, lo_open=True, unit="H", doc="winding inductance L")
     resistance: float = _spec(4.0, lo=0.0, hi=1e4, lo_open=True, unit="Ohm", doc="winding resistance R")
@@ -565,7 +568,8 @@ def check_consistency(s: Session) -> None:
     """Rules that tie several keys together (paper Assumption 1, positive definite Gamma...)."""
     c = s.controller
     lows, highs = c.bounds.as_lists()
-    _check_parameter_box(PARAMETER_NAMES, lows, highs, c.initial.as_list(), s.motor.true_parameters)
+    _check_parameter_box(PARAMETER_NAMES, lows, highs, c.initial.as_list(), s.motor.true_parameters,
+                         s.motor.within_bounds)
     if lows[0] <= 0:
         raise ConfigError(f"controller.bounds.mass: lower bound must be > 0 (a known-sign input "
                           f"gain, Assumption 1), got {lows[0]:g}")
@@ -591,7 +595,7 @@ def check_consistency(s: Session) -> None:
                           f"Nyquist frequency {nyquist:g} Hz")
     if s.motor.payload_change is not None:
         m = s.motor.payload_change.mass
-        if not lows[0] <= m <= highs[0]:
+        if s.motor.within_bounds and not lows[0] <= m <= highs[0]:
             raise ConfigError(f"motor.payload_change.mass: {m:g} kg lies outside controller.bounds.mass "
                               f"[{lows[0]:g}, {highs[0]:g}] (paper Assumption 1)")
     from motor_twin.drive_ranges import check_drive_objects
@@ -606,12 +610,13 @@ def check_consistency(s: Session) -> None:
     parse_rerun_modes(s.telemetry.rerun, "telemetry.rerun")
 
 
-def _check_parameter_box(names, lows, highs, initials, nominals) -> None:
-    """Assumption 1: each bound is an interval holding the nominal value and the initial estimate."""
+def _check_parameter_box(names, lows, highs, initials, nominals, nominal_inside: bool = True) -> None:
+    """Assumption 1: each bound is an interval holding the nominal value and the initial estimate
+    (the nominal value only when ``nominal_inside``: motor.within_bounds)."""
     for name, lo, hi, init, true in zip(names, lows, highs, initials, nominals):
         if not lo < hi:
             raise ConfigError(f"controller.bounds.{name}: expected [min, max] with min < max, got [{lo:g}, {hi:g}]")
-        if not lo <= true <= hi:
+        if nominal_inside and not lo <= true <= hi:
             raise ConfigError(f"controller.bounds.{name}: [{lo:g}, {hi:g}] does not contain the "
                               f"nominal motor.{name} {true:g} (paper Assumption 1)")
         if not lo <= init <= hi:

@@ -21,8 +21,8 @@ SHORT = ["duration_s=2.5"]
 SWEEP_KINDS = {
     "default": [],
     "motor parameters inside the box": ["motor.mass=3.9", "motor.viscous=6", "motor.coulomb=9"],
-    "motor parameters outside the box": ["motor.mass=5.0", "controller.bounds.mass=[1.25, 6]",
-                                         "motor.coulomb=12", "controller.bounds.coulomb=[2.5, 14]"],
+    "motor parameters outside the box": ["motor.within_bounds=false", "motor.mass=5.0", "motor.coulomb=12"],
+    "bounds widened": ["motor.mass=5.0", "controller.bounds.mass=[1.25, 6]"],
     "payload change": ["motor.payload_change={at_s: 1.2, mass: 3.8}"],
     "ripple with a harmonic and a step": ["motor.ripple={amplitude: 2.5, period: 0.06, harmonics: [{order: 3, amplitude: 1, phase: 0.3}]}",
                                            "motor.disturbances=[{kind: step, at_s: 1.1, value: 15}]"],

@@ -1,0 +1,231 @@
+"""Run a sweep: batches of sessions, locally or on a Dask cluster, into one Parquet table.
+
+One row per run (``table_schema``). Batches are the unit of work: in this process the
+batch kernel spreads a batch over every core numba may use (the local pool); with
+``cluster`` each batch is one Dask task on the scheduler at that address. A batch's rows
+are written when it has finished, never before, so Ctrl-C keeps every finished batch, a
+worker that dies takes nothing with it (the scheduler recomputes its unfinished tasks on
+another worker, and a task's rows are written once, when its result arrives), and a rerun
+skips the runs already in the table. The values of a run come from the sweep alone
+(``spec.Axis.draw``): the same sweep gives the same table wherever it runs.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from motor_twin.batch.engine import row_columns
+from motor_twin.config import ConfigError
+from motor_twin.sweep.spec import Sweep, SweepError, cell
+
+DIGEST_KEY = b"motor_twin.sweep.digest"
+
+
+def axis_type(axis) -> pa.DataType:
+    if axis.kind in ("uniform", "loguniform"):
+        return pa.float64()
+    if axis.kind == "randint":
+        return pa.int64()
+    vals = [cell(v) for v in axis.values]
+    if all(isinstance(v, bool) for v in vals):
+        return pa.bool_()
+    if all(isinstance(v, int) and not isinstance(v, bool) for v in vals):
+        return pa.int64()
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+        return pa.float64()
+    return pa.string()
+
+
+def table_schema(sweep: Sweep) -> pa.Schema:
+    fields = [pa.field("run", pa.int64()), pa.field("sample", pa.int64())]
+    for a in sweep.axes:
+        fields.append(pa.field(a.key, axis_type(a)))
+    for c in row_columns():
+        if c in ("controller", "engine"):
+            fields.append(pa.field(c, pa.string()))
+        elif c == "t1_within_bound":
+            fields.append(pa.field(c, pa.bool_()))
+        else:
+            fields.append(pa.field(c, pa.float64()))
+    fields.append(pa.field("error", pa.string()))
+    return pa.schema(fields, metadata={DIGEST_KEY: sweep.digest.encode()})
+
+
+def _as_cell(v, typ):
+    v = cell(v)
+    if v is None:
+        return None
+    if pa.types.is_string(typ):
+        return v if isinstance(v, str) else str(v)
+    if pa.types.is_floating(typ):
+        return float(v)
+    return v
+
+
+def run_batch_task(items, threads: int | None = None) -> list[dict]:
+    """The work of one batch: ``[(run id, session or error text)]`` -> rows (picklable, for Dask)."""
+    from motor_twin.batch.engine import run_many
+
+    good = [(rid, s) for rid, s in items if not isinstance(s, str)]
+    rows = dict(zip([rid for rid, _ in good],
+                    run_many([(s, s.controller.kind) for _, s in good], threads=threads))) if good else {}
+    out = []
+    for rid, s in items:
+        if isinstance(s, str):
+            out.append({"run": rid, "error": s})
+        else:
+            out.append({"run": rid, **rows[rid], "error": None})
+    return out
+
+
+def existing(path: str, sweep: Sweep) -> pa.Table | None:
+    """The table already at ``path`` when it holds this very sweep; else an error (or None)."""
+    if not os.path.exists(path):
+        return None
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowException, OSError) as exc:
+        raise SweepError(f"-o {path}: exists but is not a readable Parquet table ({exc}); "
+                         f"choose another file or remove it") from None
+    digest = (table.schema.metadata or {}).get(DIGEST_KEY, b"").decode()
+    if digest != sweep.digest:
+        raise SweepError(f"-o {path}: holds the results of another sweep (or of this one with other "
+                         f"settings); choose another file or remove it")
+    return table
+
+
+class Progress:
+    """One line on a terminal: runs done, rate, time left. Silent when stderr is not a tty."""
+
+    def __init__(self, total: int, done: int, stream=sys.stderr):
+        self.total, self.start_done, self.done = total, done, done
+        self.t0 = time.perf_counter()
+        self.stream = stream
+        self.live = hasattr(stream, "isatty") and stream.isatty()
+        self.show()
+
+    def add(self, n: int) -> None:
+        self.done += n
+        self.show()
+
+    def show(self) -> None:
+        if not self.live:
+            return
+        dt = time.perf_counter() - self.t0
+        rate = (self.done - self.start_done) / dt if dt > 0 else 0.0
+        left = (self.total - self.done) / rate if rate > 0 else float("nan")
+        width = 30
+        fill = int(width * self.done / max(1, self.total))
+        eta = f"{int(left // 60)}m{int(left % 60):02d}s" if left == left else "--"
+        self.stream.write(f"\rsweep [{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} runs "
+                          f"{rate:6.1f} runs/s  left {eta}   ")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.live:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def execute(sweep: Sweep, out_path: str, cluster: str | None = None, progress=True,
+            on_batch=None) -> dict:
+    """Run what is not yet in ``out_path``; returns {"table", "new", "total", "interrupted"}."""
+    schema = table_schema(sweep)
+    old = existing(out_path, sweep)
+    done = set(old.column("run").to_pylist()) if old is not None else set()
+    runs = sweep.runs()
+    todo = [r for r in runs if r.run not in done]
+    by_id = {r.run: r for r in runs}
+    batches = _batches(sweep, todo)
+    tmp = f"{out_path}.partial"
+    Path(out_path).parent.mkdir(parents=True, exist_ok=True)
+    writer = pq.ParquetWriter(tmp, schema)
+    new = 0
+    interrupted = False
+    bar = Progress(len(runs), len(done)) if progress else None
+    try:
+        if old is not None and old.num_rows:
+            writer.write_table(old.cast(schema))
+        for rows in _results(batches, cluster):
+            writer.write_table(_to_table(rows, by_id, sweep, schema))
+            new += len(rows)
+            if bar:
+                bar.add(len(rows))
+            if on_batch:
+                on_batch(new)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if bar:
+            bar.close()
+        writer.close()
+        os.replace(tmp, out_path)
+    return {"table": pq.read_table(out_path), "new": new, "total": len(runs), "interrupted": interrupted,
+            "skipped": len(done)}
+
+
+def _batches(sweep: Sweep, todo) -> list[list]:
+    """Sessions resolved here (so every worker gets plain data), grouped: kernel-supported
+    sessions in batches of ``sweep.batch``, scalar-loop ones in small batches of their own."""
+    from motor_twin.batch.pack import supported
+
+    fast, slow = [], []
+    for r in todo:
+        try:
+            s = sweep.session(r.values)
+        except ConfigError as exc:
+            slow.append((r.run, str(exc)))
+            continue
+        (fast if supported(s, s.controller.kind) is None else slow).append((r.run, s))
+    out = [fast[i:i + sweep.batch] for i in range(0, len(fast), sweep.batch)]
+    out += [slow[i:i + 4] for i in range(0, len(slow), 4)]
+    return out
+
+
+def _results(batches, cluster):
+    if not batches:
+        return
+    if cluster is None:
+        for items in batches:
+            yield run_batch_task(items)
+        return
+    from distributed import Client, as_completed
+
+    try:
+        client = Client(cluster, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise SweepError(f"--cluster {cluster}: cannot reach a Dask scheduler there ({exc})") from None
+    futures = []
+    try:
+        futures = [client.submit(run_batch_task, items, 1, pure=False) for items in batches]
+        for fut in as_completed(futures):
+            yield fut.result()
+    finally:
+        for f in futures:
+            f.cancel()
+        client.close()
+
+
+def _to_table(rows, by_id, sweep, schema) -> pa.Table:
+    cols = {f.name: [] for f in schema}
+    types = {f.name: f.type for f in schema}
+    for row in rows:
+        r = by_id[row["run"]]
+        full = {"run": r.run, "sample": r.sample, **{k: r.values[k] for k in sweep.keys}}
+        for k, v in row.items():
+            if k != "run":
+                full[k] = v
+        for name in cols:
+            v = full.get(name)
+            if name in sweep.keys:
+                v = _as_cell(v, types[name])
+            elif isinstance(v, float) and pa.types.is_boolean(types[name]):
+                v = None
+            cols[name].append(v)
+    return pa.table({k: pa.array(v, type=types[k]) for k, v in cols.items()}, schema=schema)
