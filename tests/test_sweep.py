@@ -1,0 +1,156 @@
+"""motor-twin sweep: expansion, the Parquet table, summary, report, interruption and rerun."""
+
+from __future__ import annotations
+
+import math
+
+import pyarrow.parquet as pq
+import pytest
+
+from motor_twin.cli import main
+from motor_twin.sweep.runner import execute
+from motor_twin.sweep.spec import load_sweep
+from motor_twin.sweep.summary import html_report, summarize
+
+SWEEP = """\
+base: {base}
+samples: 3
+seed: 5
+batch: 2
+axes:
+  motor.mass: {{uniform: [2.0, 4.0]}}
+  motor.ripple.amplitude: [0.0, 2.5]
+  controller.kind: [diarc, darc]
+report: {{heatmap: [motor.mass, motor.ripple.amplitude]}}
+"""
+
+
+@pytest.fixture
+def sweep_file(tmp_path):
+    base = tmp_path / "base.yaml"
+    base.write_text("duration_s: 1.5\nmotor:\n  disturbances: [{kind: step, at_s: 0.8, value: 15}]\n")
+    path = tmp_path / "sweep.yaml"
+    path.write_text(SWEEP.format(base="base.yaml"))
+    return path
+
+
+def test_runs_are_grid_times_samples_and_samples_do_not_depend_on_the_grid(sweep_file, tmp_path):
+    sw = load_sweep(sweep_file)
+    runs = sw.runs()
+    assert len(runs) == 3 * 2 * 2
+    assert sorted(r.run for r in runs) == list(range(12))
+    masses = {r.sample: r.values["motor.mass"] for r in runs}
+    assert len(set(masses.values())) == 3 and all(2.0 <= m <= 4.0 for m in masses.values())
+    # the same sample draws the same mass with one grid axis fewer, and on another load
+    other = tmp_path / "other.yaml"
+    other.write_text(SWEEP.format(base="base.yaml").replace("  controller.kind: [diarc, darc]\n", ""))
+    again = {r.sample: r.values["motor.mass"] for r in load_sweep(other).runs()}
+    assert again == masses
+    assert {r.sample: r.values["motor.mass"] for r in load_sweep(sweep_file).runs()} == masses
+
+
+def test_sweep_writes_one_row_per_run_with_named_columns(sweep_file, tmp_path, capsys):
+    out = tmp_path / "r.parquet"
+    report = tmp_path / "r.html"
+    assert main(["sweep", str(sweep_file), "-o", str(out), "--report", str(report), "--no-progress"]) == 0
+    t = pq.read_table(out)
+    assert t.num_rows == 12
+    for col in ("sample", "motor.mass", "motor.ripple.amplitude", "controller", "e_rms_m", "e_final_max_m",
+                "mass_final", "mass_err_pct", "t1_within_bound", "pe_cycle_cond", "pe_move_cond"):
+        assert col in t.column_names
+    assert sorted(t.column("run").to_pylist()) == list(range(12))
+    assert set(t.column("controller").to_pylist()) == {"diarc", "darc"}
+    text = capsys.readouterr().out
+    assert "12 runs done on this machine" in text and "worst diarc" in text and "DIARC does not win in" in text
+    page = report.read_text()
+    assert "<svg" in page and "Worst cases" in page
+    assert "http://" not in page.replace("http://www.w3.org/2000/svg", "") and "https://" not in page
+    # the heat map's axis values are the swept ones
+    assert "motor.ripple.amplitude" in page
+
+
+def test_a_rerun_skips_what_is_done_and_an_interrupted_sweep_keeps_finished_batches(sweep_file, tmp_path):
+    full = tmp_path / "full.parquet"
+    part = tmp_path / "part.parquet"
+    sw = load_sweep(sweep_file)
+    ref = execute(sw, str(full), progress=False)
+    assert ref["new"] == 12 and not ref["interrupted"]
+    again = execute(sw, str(full), progress=False)
+    assert again["new"] == 0 and again["skipped"] == 12 and again["table"].num_rows == 12
+
+    def stop_after_two(new):
+        if new >= 4:
+            raise KeyboardInterrupt
+
+    cut = execute(sw, str(part), progress=False, on_batch=stop_after_two)
+    assert cut["interrupted"] and cut["table"].num_rows == 4          # two batches of 2 kept
+    rest = execute(sw, str(part), progress=False)
+    assert rest["new"] == 8 and rest["skipped"] == 4
+    assert _by_run(rest["table"]) == _by_run(ref["table"])
+
+
+def _by_run(table):
+    cols = [c for c in table.column_names if c != "engine"]
+    rows = table.select(cols).to_pylist()
+    return {r["run"]: {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
+            for r in rows}
+
+
+def test_summary_finds_worst_case_and_where_diarc_does_not_win(sweep_file, tmp_path):
+    sw = load_sweep(sweep_file)
+    t = execute(sw, str(tmp_path / "s.parquet"), progress=False)["table"]
+    s = summarize(t, sw.keys)
+    rows = t.to_pylist()
+    for kind in ("diarc", "darc"):
+        mine = [r for r in rows if r["controller"] == kind]
+        assert s["per"][kind]["worst"] == max(r["e_rms_m"] for r in mine)
+        assert s["per"][kind]["runs"] == 6
+    scenarios = {}
+    for r in rows:
+        scenarios.setdefault((r["sample"], r["motor.ripple.amplitude"]), {})[r["controller"]] = r["e_rms_m"]
+    lost = sum(1 for v in scenarios.values() if v["darc"] < v["diarc"])
+    assert len(s["diarc_losses"]) == lost and s["scenarios"] == 6
+    assert "<svg" in html_report(t, sw, s)
+
+
+def test_a_run_whose_settings_are_refused_gets_an_error_row(tmp_path):
+    base = tmp_path / "b.yaml"
+    base.write_text("duration_s: 0.5\n")
+    path = tmp_path / "s.yaml"
+    # each value is fine alone; together the mass leaves the (narrowed) bounds
+    path.write_text("base: b.yaml\naxes:\n  motor.mass: [2.0, 3.5]\n  controller.bounds.mass: [[1.25, 4.25], [1.25, 3.0]]\n")
+    t = execute(load_sweep(path), str(tmp_path / "e.parquet"), progress=False)["table"]
+    errors = [e for e in t.column("error").to_pylist() if e]
+    assert t.num_rows == 4 and len(errors) == 1 and "controller.bounds.mass" in errors[0]
+
+
+@pytest.mark.parametrize("text, message", [
+    ("samples: 2\nfoo: 1\n", "foo: unknown key; allowed here: base, samples, seed, batch, axes, report"),
+    ("axes:\n  motor.mas: [1, 2]\n", "axes.motor.mas: value 1: motor.mas: unknown key"),
+    ("samples: 2\naxes:\n  motor.mass: {uniform: [1.0, 3.0]}\n",
+     "axes.motor.mass: value 1.0: controller.bounds.mass: [1.25, 4.25] does not contain the nominal motor.mass 1"),
+    ("samples: 2\naxes:\n  motor.mass: {uniform: [3.0, 2.0]}\n", "axes.motor.mass.uniform: expected low < high"),
+    ("axes:\n  motor.mass: {uniform: [2.0, 3.0]}\n", "samples: random axes need samples >= 1"),
+    ("samples: -1\n", "samples: expected an integer in [0, 10000000], got -1"),
+    ("axes:\n  controller.kind: [diarc, lqr]\n", "axes.controller.kind: value 'lqr': controller.kind: 'lqr' is not allowed"),
+    ("base: nowhere.yaml\n", "base: 'nowhere.yaml': no such session file"),
+    ("axes:\n  motor.mass: {normal: [2, 1]}\n", "axes.motor.mass: unknown 'normal'"),
+    ("report: {heatmap: [motor.mass, motor.coulomb]}\n", "report.heatmap: expected two different axes of this sweep"),
+    ("axes: [1, 2]\n", "axes: expected a mapping of dotted config keys to axes"),
+])
+def test_bad_sweep_files_get_one_line_naming_the_key_and_exit_2(tmp_path, capsys, text, message):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    assert main(["sweep", str(path), "-o", str(tmp_path / "x.parquet"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+    assert not (tmp_path / "x.parquet").exists()
+
+
+def test_a_results_file_of_another_sweep_is_refused(sweep_file, tmp_path, capsys):
+    out = tmp_path / "r.parquet"
+    assert main(["sweep", str(sweep_file), "-o", str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["sweep", str(sweep_file), "--set", "motor.offset=3", "-o", str(out), "--no-progress"]) == 2
+    assert "holds the results of another sweep" in capsys.readouterr().err
+    assert pq.read_table(out).num_rows == 12                        # left as it was
