@@ -77,3 +77,22 @@ def test_unsupported_sessions_run_in_the_scalar_loop():
     (row,) = run_many([(s, "diarc")])
     assert row["engine"] == "scalar"
     assert compare_rows(row, scalar_row(s, "diarc"), rel=1e-12) == []
+
+
+def test_theorem1_a_priori_at_n2_and_a_case_that_violates_28():
+    """(28)-(29) from the configured bounds and gains at n = 2, in the scalar report and the
+    batch row alike; with k1 k2 < 1/4 the matrix M_s of (28) is not positive: no bound, and
+    the report says within_bound: false while the run-time check (22) still holds."""
+    from motor_twin.runtime.session import run_session
+
+    good = load_session(None, SHORT)
+    rep = run_session(good, "diarc").report["robust"]["a_priori"]
+    assert rep["lambda_v_1_s"] > 0 and rep["within_bound"] is True
+    assert rep["z1_bound_m"] > rep["z1_max_m"]
+    bad = load_session(None, SHORT + ["controller.k1=0.1", "controller.k2=1"])
+    rb = run_session(bad, "diarc").report["robust"]
+    assert rb["a_priori"]["lambda_v_1_s"] <= 0 and rb["a_priori"]["within_bound"] is False
+    assert rb["a_priori"]["z1_bound_m"] == math.inf
+    (row_good, row_bad) = run_many([(good, "diarc"), (bad, "diarc")])
+    assert row_good["t1ap_within_bound"] is True and row_bad["t1ap_within_bound"] is False
+    assert row_good["t1ap_lambda_v_1_s"] == pytest.approx(rep["lambda_v_1_s"])

@@ -22,6 +22,7 @@ from motor_twin.control.excitation import excitation_report
 
 ROW_METRICS = ("e_max_m", "e_final_max_m", "e_rms_m", "u_rms", "c_u")
 ROW_THEOREM1 = ("h_max_N", "eps_c_W", "z1_bound_m", "z2_bound_m_s", "z1_max_m", "z2_max_m_s", "within_bound")
+ROW_APRIORI = ("lambda_v_1_s", "eps_v_W", "z1_bound_m", "within_bound")
 ROW_PE = ("cycle_lambda_min", "cycle_cond", "cycle_kappa_p", "move_lambda_min", "move_cond", "move_kappa_p")
 
 
@@ -29,7 +30,8 @@ def row_columns() -> list[str]:
     cols = ["controller", "engine", *ROW_METRICS]
     for name in PARAMETER_NAMES:
         cols += [f"{name}_final", f"{name}_true", f"{name}_err_pct"]
-    cols += [f"t1_{k}" for k in ROW_THEOREM1] + [f"pe_{k}" for k in ROW_PE]
+    cols += [f"t1_{k}" for k in ROW_THEOREM1] + [f"t1ap_{k}" for k in ROW_APRIORI]
+    cols += [f"pe_{k}" for k in ROW_PE]
     return cols
 
 
@@ -42,6 +44,7 @@ def _empty_row(kind, engine):
     row = {c: math.nan for c in row_columns()}
     row["controller"], row["engine"] = kind, engine
     row["t1_within_bound"] = None
+    row["t1ap_within_bound"] = None
     return row
 
 
@@ -59,6 +62,10 @@ def scalar_row(session, kind: str) -> dict:
     for k in ROW_THEOREM1:
         if k in rob:
             row[f"t1_{k}"] = rob[k]
+    ap = rob.get("a_priori") or {}
+    for k in ROW_APRIORI:
+        if k in ap:
+            row[f"t1ap_{k}"] = float(ap[k]) if k != "within_bound" else bool(ap[k])
     exc = rep.get("excitation") or {}
     for k in ROW_PE:
         if k in exc:
@@ -96,6 +103,8 @@ def _batch_rows(items, threads: int | None) -> list[dict]:
             _parameter_cells(row, p["names"], p["true"], p["final"], p["error_pct"])
             if c.ks2 > 0:
                 row.update(_theorem1_cells(o, K, c, hi, n, s.period_s))
+            if packed.apriori[b] is not None:
+                row.update(_apriori_cells(o, K, packed.apriori[b], n, s.period_s))
         exc = excitation_report(wins, checks, packed.gram[b, :len(checks)], s.period_s)
         for k in ROW_PE:
             row[f"pe_{k}"] = exc[k]
@@ -117,6 +126,20 @@ def _theorem1_cells(o, K, c, hi, n, ts) -> dict:
     return {"t1_h_max_N": h_max, "t1_eps_c_W": eps_c, "t1_z2_bound_m_s": z2_bound,
             "t1_z1_bound_m": z1_0 + z2_sup / c.k1, "t1_z2_max_m_s": float(o[K.O_Z2MAX]),
             "t1_z1_max_m": float(o[K.O_EMAX]), "t1_within_bound": bool(within)}
+
+
+def _apriori_cells(o, K, th1, n, ts) -> dict:
+    """control.robust._order_n_report's (29) check at n = 2 from the kernel's running maximum."""
+    lam, eps_v = th1.lambda_v, th1.eps_v
+    cells = {"t1ap_lambda_v_1_s": float(lam), "t1ap_eps_v_W": float(eps_v)}
+    if lam <= 0:                                      # (28) fails: no bound
+        return cells | {"t1ap_z1_bound_m": math.inf, "t1ap_within_bound": False}
+    v0 = float(o[K.O_AP_V0])
+    e = math.exp(-lam * (n - 1) * ts)
+    top = max(v0, e * v0 + eps_v / lam * (1.0 - e))
+    c1m1 = th1.weights[0] * th1.inertia[0]
+    return cells | {"t1ap_z1_bound_m": math.sqrt(2.0 * top / c1m1),
+                    "t1ap_within_bound": bool(eps_v / lam >= o[K.O_AP_REQ])}
 
 
 def run_many(items, threads: int | None = None, batch: bool = True) -> list[dict]:

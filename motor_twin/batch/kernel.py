@@ -37,7 +37,8 @@ F_HI = 35          # 4 upper bounds
 F_THETA0 = 39      # 4 initial estimates
 F_GAMMA = 43       # 16 entries: estimator gradient Gamma (row-major)
 F_DGAMMA = 59      # 16 entries: DARC Gamma
-NF = 75
+F_AP_LAM, F_AP_C1M1, F_AP_C2M2 = 75, 76, 77   # Theorem 1 a priori: lambda_v and the weights of V
+NF = 78
 
 # ---- integer parameters, ip[b, I_*] -------------------------------------------------------
 (I_N, I_KIND, I_EST, I_SHAPE, I_COMP, I_SUBSTEPS, I_NRIPPLE, I_NSTEP, I_NSINE, I_NRAND,
@@ -51,7 +52,9 @@ KIND_DIARC, KIND_IARC, KIND_DARC, KIND_PID = 0, 1, 2, 3
  O_Z2MAX, O_DC_FINAL, O_RESETS, O_FROZEN, O_ADAPT, O_RATE_LIMITED) = range(16)
 O_THETA = 16       # 4 final estimates
 O_TRUTH = 20       # 4 final true parameters
-NO = 24
+O_AP_REQ = 24      # least eps_v / lambda_v for which every sample is inside (29)
+O_AP_V0 = 25       # V(0)
+NO = 26
 
 TWO_OVER_PI = 2.0 / math.pi
 TWO_PI = 2.0 * math.pi
@@ -413,6 +416,10 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
     tol = 1.0 + 1e-9
     e1 = 1.0
     e2 = 1.0
+    e3 = 1.0
+    ap_lam, ap_c1m1, ap_c2m2 = fp[F_AP_LAM], fp[F_AP_C1M1], fp[F_AP_C2M2]
+    ap_v0 = 0.0
+    ap_req = 0.0
     h_step = ts / substeps
     for k in range(n):
         t = k * ts
@@ -643,6 +650,17 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
                 need = k1 * (az1 / tol - e1 * z1_0)
                 if need > req_sup:
                     req_sup = need
+            if ap_lam > 0.0:
+                # (29): 0.5 (c1 m1 z1^2 + c2 m2 z2^2) <= exp(-lam t) V0 + eps_v / lam (1 - exp(-lam t))
+                part = 0.5 * (ap_c1m1 * z1 * z1 + ap_c2m2 * z2 * z2)
+                if k == 0:
+                    ap_v0 = part
+                else:
+                    if e3 != 0.0:
+                        e3 = math.exp(-ap_lam * t)
+                    need = (part / tol - e3 * ap_v0) / (1.0 - e3)
+                    if need > ap_req:
+                        ap_req = need
         # Gram sums of the filtered regressor (eq. 47), cumulative at the checkpoints
         while ci < ncheck and checks[ci] == k:
             for i in range(10):
@@ -669,6 +687,8 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
     out[O_Z2_0] = z2_0
     out[O_Z2MAX] = z2max
     out[O_DC_FINAL] = dc_hat
+    out[O_AP_REQ] = ap_req
+    out[O_AP_V0] = ap_v0
     out[O_RESETS] = resets
     out[O_FROZEN] = frozen_count
     out[O_ADAPT] = adapt_count

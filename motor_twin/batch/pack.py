@@ -17,7 +17,7 @@ import numpy as np
 from motor_twin.batch import kernel as K
 from motor_twin.config import gamma_matrix
 from motor_twin.control.excitation import session_windows
-from motor_twin.control.robust import disturbance_bound_N
+from motor_twin.control.robust import a_priori_theorem1, disturbance_bound_N
 from motor_twin.control.trajectory import PiecewiseCubic, Sinusoid
 from motor_twin.runtime.session import session_cycles
 
@@ -101,6 +101,7 @@ class Packed:
         self.checks = np.full((B, nc), -1, dtype=np.int64)
         self.gram = np.zeros((B, nc, 10))
         self.out = np.zeros((B, K.NO))
+        self.apriori = [None] * B              # Theorem1 of control.robust, per session
         for b, ((s, kind), part) in enumerate(zip(items, parts)):
             self._fill(b, s, kind, part)
 
@@ -173,6 +174,13 @@ class Packed:
             ip[K.I_NTERM] = len(trajectory._terms)
             self.terms[b, :len(trajectory._terms)] = trajectory._terms
             fp[K.F_TRAJ_RAMP] = trajectory.ramp_s
+        self.apriori[b] = None
+        if kind != "pid" and c.ks2 > 0:
+            th1 = a_priori_theorem1(s, trajectory, kind == "diarc")
+            self.apriori[b] = th1
+            fp[K.F_AP_LAM] = th1.lambda_v
+            fp[K.F_AP_C1M1] = th1.weights[0] * th1.inertia[0]
+            fp[K.F_AP_C2M2] = th1.weights[1] * th1.inertia[1]
         ip[K.I_NCHECK] = len(checks)
         self.checks[b, :len(checks)] = checks
 

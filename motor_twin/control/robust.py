@@ -76,7 +76,11 @@ def theorem1_report(session, trajectory, t, z1, z2, fast_term: bool) -> dict:
     """The Theorem 1 section of a report: the bound, next to what was measured."""
     if session.motor.model == "electrical":
         return _order_n_report(session, trajectory, t, z1, z2, fast_term)
-    return _rigid_report(session, trajectory, t, z1, z2, fast_term)
+    report = _rigid_report(session, trajectory, t, z1, z2, fast_term)
+    if report:
+        # (28)-(29) a priori, from the configured bounds and gains, checked on the signals
+        report["a_priori"] = _order_n_report(session, trajectory, t, z1, z2, fast_term)
+    return report
 
 
 def _rigid_report(session, trajectory, t, z1, z2, fast_term: bool) -> dict:
@@ -145,22 +149,36 @@ class Theorem1:
         return 0.5 * sum(c * m * zi * zi for c, m, zi in zip(self.weights, self.inertia, z))
 
 
+_H_CACHE: dict = {}
+
+
 def theorem1(compiled, theta_true, lo, hi, k_is1, k_is2, gamma_d, dc_max, delta, trajectory,
-             duration_s, sample_s=1e-3) -> Theorem1:
+             duration_s, sample_s=1e-3, cache_key=None) -> Theorem1:
+    """``cache_key``: what the regressor bound h depends on besides the arguments that
+    ``compiled`` fixes (the trajectory's config, bounds, truth where it enters); the walk
+    along the trajectory is then done once per key (sweeps ask for it thousands of times)."""
     d = compiled.derivation
     ps = d.parsed
     n, p = ps.system.n, len(d.theta)
     width = [h - l for l, h in zip(lo, hi)]
-    h = [0.0] * n
-    steps = max(2, int(duration_s / sample_s))
-    for s in range(steps):
-        t = s * sample_s
-        yd = list(trajectory.at(t))[: n + 1]
-        xd = compiled.desired(*theta_true, *yd, t)
-        w = compiled.weights(*xd, *theta_true, *yd, t)
-        for i in range(n):
-            acc = sum(abs(w[i * p + j]) * width[j] for j in range(p))
-            h[i] = max(h[i], acc)
+    key = None if cache_key is None else (cache_key, tuple(lo), tuple(hi), duration_s, sample_s)
+    if key is not None and key in _H_CACHE:
+        h = list(_H_CACHE[key])
+    else:
+        h = [0.0] * n
+        steps = max(2, int(duration_s / sample_s))
+        for s in range(steps):
+            t = s * sample_s
+            yd = list(trajectory.at(t))[: n + 1]
+            xd = compiled.desired(*theta_true, *yd, t)
+            w = compiled.weights(*xd, *theta_true, *yd, t)
+            for i in range(n):
+                acc = sum(abs(w[i * p + j]) * width[j] for j in range(p))
+                h[i] = max(h[i], acc)
+        if key is not None:
+            if len(_H_CACHE) > 1024:
+                _H_CACHE.clear()
+            _H_CACHE[key] = tuple(h)
     h = [hi_ + dm + de for hi_, dm, de in zip(h, dc_max, delta)]
     eps_c = []
     for i in range(n):
@@ -211,27 +229,43 @@ def _initial_errors(compiled, session, trajectory, theta0, z1_0, z2_0):
     return compiled.law(*x, *theta0, *([0.0] * n), *yd_p, preview_s)[1:1 + n]
 
 
-def _order_n_report(session, trajectory, t, z1, z2, fast_term: bool) -> dict:
-    """Any n (the electrical motor): (28)-(29) a priori, checked on the recorded z1, z2.
-
-    Only z1 and z2 are recorded, so the check is on their part of V, which V bounds from
-    above: c_1 m_1 z1^2 / 2 + c_2 m_2 z2^2 / 2 <= V(t) <= bound (29).
-    """
+def a_priori_theorem1(session, trajectory, fast_term: bool) -> Theorem1:
+    """(28)-(29) for the session's gains and bounds, from the derived design of its motor
+    (n = 2 rigid, n = 3 electrical), before any signal is seen."""
     from motor_twin.control.general.build import compiled_design, gains, parameter_names
 
-    if len(t) == 0:
-        return {}
     m, c = session.motor, session.controller
     names = parameter_names(session)
     k, ks, gd, dm = gains(session)
     if not fast_term:                     # IARC, DARC: no dc_hat, so neither (21) nor its bound
         gd, dm = [0.0] * len(gd), [0.0] * len(dm)
     lo, hi = c.bounds.as_lists(names)
-    truth = list(m.true_parameters) + list(m.true_electrical)
+    truth = list(m.true_parameters) + (list(m.true_electrical) if m.model == "electrical" else [])
     compiled = compiled_design(session)
     n = compiled.derivation.parsed.system.n
     delta = [0.0, disturbance_bound_N(m)] + [0.0] * (n - 2)          # no voltage disturbance
-    th1 = theorem1(compiled, truth, lo, hi, k, ks, gd, dm, delta, trajectory, trajectory.duration_s)
+    # At n = 2 the desired states and the regressor of theta_tilde along them do not involve
+    # the true parameters (x_2d = x_1d'), so h is cached without them; at n >= 3 they enter.
+    key = (session.trajectory, session.duration_s, m.model, tuple(k), tuple(ks),
+           tuple(truth) if n > 2 else None)
+    return theorem1(compiled, truth, lo, hi, k, ks, gd, dm, delta, trajectory, trajectory.duration_s,
+                    cache_key=key)
+
+
+def _order_n_report(session, trajectory, t, z1, z2, fast_term: bool) -> dict:
+    """Any n (the electrical motor): (28)-(29) a priori, checked on the recorded z1, z2.
+
+    Only z1 and z2 are recorded, so the check is on their part of V, which V bounds from
+    above: c_1 m_1 z1^2 / 2 + c_2 m_2 z2^2 / 2 <= V(t) <= bound (29).
+    """
+    from motor_twin.control.general.build import compiled_design, parameter_names
+
+    if len(t) == 0:
+        return {}
+    c = session.controller
+    names = parameter_names(session)
+    compiled = compiled_design(session)
+    th1 = a_priori_theorem1(session, trajectory, fast_term)
     # per channel, in the channel's force unit (N, V) and power unit (W, V^2/Ohm-like for i)
     report = {"lambda_v_1_s": th1.lambda_v, "eps_v_W": th1.eps_v, "h_max": list(th1.h),
               "eps_c": list(th1.eps_c), "weights": list(th1.weights),

@@ -55,11 +55,21 @@ def gains(session):
     return k, ks, gd, dm
 
 
+_COMPILED: dict = {}
+
+
 def compiled_design(session, compensation: str = "desired", with_direct: bool = True):
+    """The derived design compiled for the session's gains (cached: a sweep asks for the
+    same design thousands of times)."""
     system = motor_system(session)
     d = _derivation(system, compensation)
     k, ks, _, _ = gains(session)
-    return compile_design(d, k, ks, with_direct)
+    key = (id(d), tuple(k), tuple(ks), with_direct)
+    if key not in _COMPILED:
+        if len(_COMPILED) > 256:
+            _COMPILED.clear()
+        _COMPILED[key] = compile_design(d, k, ks, with_direct)
+    return _COMPILED[key]
 
 
 def build_general_estimator(session, names):
