@@ -195,10 +195,13 @@ def _results(batches, cluster):
         for items in batches:
             yield run_batch_task(items)
         return
-    from distributed import Client, as_completed
-
     try:
-        client = Client(cluster, timeout="10s")
+        from distributed import Client, as_completed
+    except ImportError:
+        raise SweepError("--cluster: the Dask client is not installed; pip install 'motor-twin[cluster]' "
+                         "(distributed), on this machine and on the workers") from None
+    try:
+        client = Client(cluster, timeout="5s")
     except (OSError, TimeoutError) as exc:
         raise SweepError(f"--cluster {cluster}: cannot reach a Dask scheduler there ({exc})") from None
     futures = []
