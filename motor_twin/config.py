@@ -9,6 +9,7 @@ that path and what is allowed. Only ``yaml.safe_load`` is used.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -380,6 +381,13 @@ class Session:
 
 def load_session(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Session:
     """Read a session YAML (or the defaults), apply ``key=value`` overrides, validate."""
+    return session_from_data(*session_data(path, overrides))
+
+
+def session_data(path: str | Path | None = None,
+                 overrides: list[str] | tuple[str, ...] = ()) -> tuple[dict, Path]:
+    """The plain data of a session YAML with the overrides applied, not yet validated, and
+    the folder its relative paths are taken from."""
     data: dict = {}
     base = Path(".")
     if path is not None:
@@ -404,6 +412,12 @@ def load_session(path: str | Path | None = None, overrides: list[str] | tuple[st
             raise ConfigError(f"{path}: the top level must be a mapping of keys, got {type(data).__name__}")
     for item in overrides:
         _apply_override(data, item)
+    return data, base
+
+
+def session_from_data(data: dict, base: Path = Path(".")) -> Session:
+    """The validated session of plain YAML data (what ``load_session`` reads, overrides
+    applied); ``base`` is the folder relative paths in it are taken from."""
     session = build(Session, data, "")
     if session.trajectory.kind == "csv" and session.trajectory.file:
         csv_path = Path(session.trajectory.file)
@@ -426,6 +440,12 @@ def _apply_override(data: dict, item: str) -> None:
         raise ConfigError(f"--set {clip(key)}: {exc}") from None
     except yaml.YAMLError:
         raise ConfigError(f"--set {clip(key)}: value {quoted(raw)} is not valid YAML") from None
+    set_value(data, key, value)
+
+
+def set_value(data: dict, key: str, value: Any) -> None:
+    """``data[a][b][c] = value`` for the dotted ``key`` a.b.c, as ``--set`` does (creating
+    the mappings on the way)."""
     node = data
     parts = key.split(".")
     for i, part in enumerate(parts[:-1]):
@@ -461,6 +481,12 @@ def _type_name(tp: Any) -> str:
     return {float: "a number", int: "an integer", str: "a string", bool: "true/false"}.get(tp, str(tp))
 
 
+@functools.lru_cache(maxsize=None)
+def _fields_of(cls: type):
+    """(type hints, fields by name) of a config dataclass (resolving hints costs ~0.1 ms)."""
+    return typing.get_type_hints(cls), {f.name: f for f in dataclasses.fields(cls)}
+
+
 def build(cls: type, data: Any, path: str):
     """Build dataclass ``cls`` from plain YAML data, checking every key against its field."""
     where = path or "the session"
@@ -468,8 +494,7 @@ def build(cls: type, data: Any, path: str):
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping of keys, got {quoted(data)}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+    hints, fields = _fields_of(cls)
     unknown = sorted(set(data) - set(fields), key=str)        # keys may be numbers too
     if unknown:
         name = f"{path}.{unknown[0]}" if path else str(unknown[0])

@@ -96,3 +96,20 @@ def test_theorem1_a_priori_at_n2_and_a_case_that_violates_28():
     (row_good, row_bad) = run_many([(good, "diarc"), (bad, "diarc")])
     assert row_good["t1ap_within_bound"] is True and row_bad["t1ap_within_bound"] is False
     assert row_good["t1ap_lambda_v_1_s"] == pytest.approx(rep["lambda_v_1_s"])
+
+
+@pytest.mark.parametrize("overrides", [[], ["motor.mass=3.9", "controller.k1=120", "controller.ks2=80"],
+                                       ["motor.friction_shape=atan", "motor.ripple.amplitude=2.5",
+                                        "trajectory.kind=sine"]])
+@pytest.mark.parametrize("fast_term", [True, False])
+def test_rigid_theorem1_written_out_equals_the_derived_design(overrides, fast_term):
+    from motor_twin.control.robust import a_priori_theorem1, rigid_theorem1
+    from motor_twin.runtime.session import default_trajectory
+
+    s = load_session(None, SHORT + overrides)
+    tr = default_trajectory(s)
+    hand, derived = rigid_theorem1(s, tr, fast_term), a_priori_theorem1(s, tr, fast_term)
+    assert hand.h == pytest.approx(derived.h, rel=1e-9)
+    assert hand.eps_v == pytest.approx(derived.eps_v, rel=1e-9)
+    assert hand.lambda_v == pytest.approx(derived.lambda_v, rel=1e-9)
+    assert hand.inertia == pytest.approx(derived.inertia, rel=1e-12)

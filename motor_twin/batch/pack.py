@@ -17,7 +17,7 @@ import numpy as np
 from motor_twin.batch import kernel as K
 from motor_twin.config import gamma_matrix
 from motor_twin.control.excitation import session_windows
-from motor_twin.control.robust import a_priori_theorem1, disturbance_bound_N
+from motor_twin.control.robust import disturbance_bound_N, rigid_theorem1
 from motor_twin.control.trajectory import PiecewiseCubic, Sinusoid
 from motor_twin.runtime.session import session_cycles
 
@@ -176,7 +176,7 @@ class Packed:
             fp[K.F_TRAJ_RAMP] = trajectory.ramp_s
         self.apriori[b] = None
         if kind != "pid" and c.ks2 > 0:
-            th1 = a_priori_theorem1(s, trajectory, kind == "diarc")
+            th1 = rigid_theorem1(s, trajectory, kind == "diarc")
             self.apriori[b] = th1
             fp[K.F_AP_LAM] = th1.lambda_v
             fp[K.F_AP_C1M1] = th1.weights[0] * th1.inertia[0]

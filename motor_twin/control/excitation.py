@@ -13,7 +13,9 @@ the Coulomb and offset columns nearly collinear; they separate at reversals.
 
 The Gram sums are kept cumulatively at the window boundaries (``checkpoints``): the scalar
 run replays the regressor filters over its recorded position and applied force
-(``scalar_gram_sums``), the batch kernel accumulates the same sums as it runs.
+(``scalar_gram_sums``), the batch kernel accumulates the same sums as it runs. (The replay
+is plain Python: no scipy import inside a run, which would release objects of a caller's
+``gc.freeze``.)
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import math
 
 import numpy as np
 
+from motor_twin.control.estimator import MotorRegressor
 from motor_twin.control.trajectory import PiecewiseCubic, Sinusoid
 from motor_twin.friction import smooth_sign
 
@@ -66,29 +69,16 @@ def checkpoints(wins: dict[str, list[tuple[int, int]]]) -> np.ndarray:
 
 
 def filtered_regressor(session, positions_m, forces_N) -> np.ndarray:
-    """phi_f at every sample (n x 4), as MotorRegressor.update forms it in the loop: the
-    same differences, the same two first-order sections started at rest on the first value
-    (here by scipy's lfilter, so equal to the loop's up to round-off)."""
-    from scipy.signal import lfilter
-
-    x = np.asarray(positions_m, dtype=float)
-    f = np.asarray(forces_N, dtype=float)
-    n = len(x)
-    phi = np.zeros((n, 4))
-    phi[:, 3] = -1.0
-    if n < 3:
-        return phi
-    ts = session.period_s
-    c = 1.0 - math.exp(-2.0 * math.pi * session.controller.estimator.filter_hz * ts)
-    sf = np.vectorize(smooth_sign(session.motor.friction_shape, session.motor.friction_velocity))
-    a = (x[2:] - 2.0 * x[1:-1] + x[:-2]) / (ts * ts)      # second difference at t_{k-1}
-    v = (x[2:] - x[:-2]) / (2.0 * ts)                     # central difference at t_{k-1}
-    raw = np.stack([a, v, sf(v), -np.ones_like(v)], axis=1)
-    out = np.empty_like(raw)
-    for j in range(4):
-        y1, _ = lfilter([c], [1.0, c - 1.0], raw[:, j], zi=[(1.0 - c) * raw[0, j]])
-        out[:, j], _ = lfilter([c], [1.0, c - 1.0], y1, zi=[(1.0 - c) * raw[0, j]])
-    phi[2:] = out
+    """phi_f at every sample (n x 4): the loop's own regressor filters (MotorRegressor)
+    replayed over the recorded position and applied force, so the same floats."""
+    reg = MotorRegressor(session.period_s, session.controller.estimator.filter_hz,
+                         smooth_sign(session.motor.friction_shape, session.motor.friction_velocity))
+    xs, fs = np.asarray(positions_m, dtype=float).tolist(), np.asarray(forces_N, dtype=float).tolist()
+    phi = np.empty((len(xs), 4))
+    update = reg.update
+    for k, (x, f) in enumerate(zip(xs, fs)):
+        update(x, f)
+        phi[k] = reg.phi
     return phi
 
 

@@ -79,7 +79,8 @@ def theorem1_report(session, trajectory, t, z1, z2, fast_term: bool) -> dict:
     report = _rigid_report(session, trajectory, t, z1, z2, fast_term)
     if report:
         # (28)-(29) a priori, from the configured bounds and gains, checked on the signals
-        report["a_priori"] = _order_n_report(session, trajectory, t, z1, z2, fast_term)
+        report["a_priori"] = _apriori_check(rigid_theorem1(session, trajectory, fast_term), t, z1, z2,
+                                            v0=None)
     return report
 
 
@@ -150,6 +151,30 @@ class Theorem1:
 
 
 _H_CACHE: dict = {}
+_MB_CACHE: dict = {}
+
+
+def _inertia_and_gain(d):
+    """theta -> (m_i, b_i) per channel, lambdified once per derivation (sympy's subs took
+    ~7 ms a call, which thousands of sweep runs pay)."""
+    fn = _MB_CACHE.get(id(d))
+    if fn is None:
+        import sympy as sp
+
+        ps = d.parsed
+        m = [sp.sympify(ch.inertia).subs(ps.constants) for ch in ps.channels]
+        b = [sp.sympify(ch.gain).subs(ps.constants) for ch in ps.channels]
+        fn = _MB_CACHE[id(d)] = (d, sp.lambdify(list(d.theta), [m, b], "math"))
+    return fn[1]
+
+
+def _lambda_min(a: np.ndarray) -> float:
+    """Smallest eigenvalue of a symmetric matrix; 2 x 2 in closed form (no LAPACK call in
+    every report: numpy's eigvalsh also releases objects of a caller's gc.freeze)."""
+    if a.shape == (2, 2):
+        p, q, r = float(a[0, 0]), float(a[0, 1]), float(a[1, 1])
+        return 0.5 * (p + r) - math.hypot(0.5 * (p - r), q)
+    return float(np.linalg.eigvalsh(a).min())
 
 
 def theorem1(compiled, theta_true, lo, hi, k_is1, k_is2, gamma_d, dc_max, delta, trajectory,
@@ -186,10 +211,8 @@ def theorem1(compiled, theta_true, lo, hi, k_is1, k_is2, gamma_d, dc_max, delta,
             eps_c.append(math.inf)
         else:
             eps_c.append(h[i] * h[i] / (4.0 * k_is2[i]) if h[i] > 0 else 0.0)
-    subs = dict(zip(d.theta, theta_true))
-    subs.update(ps.constants)
-    m = [float(ch.inertia.subs(subs)) for ch in ps.channels]
-    b = [float(ch.gain.subs(subs)) for ch in ps.channels]
+    m, b = _inertia_and_gain(d)(*theta_true)
+    m, b = [float(v) for v in m], [float(v) for v in b]
     best = None
     for logr in np.linspace(-4, 4, 161):          # weight of the last channel
         c = [1.0] * n
@@ -200,7 +223,7 @@ def theorem1(compiled, theta_true, lo, hi, k_is1, k_is2, gamma_d, dc_max, delta,
             off = -0.5 * (c[i] * b[i] + c[i + 1] * m[i + 1] * gamma_d[i] / b[i])
             q[i, i + 1] = q[i + 1, i] = off
         dm = np.diag([1.0 / math.sqrt(c[i] * m[i]) for i in range(n)])
-        lam = 2.0 * float(np.linalg.eigvalsh(dm @ q @ dm).min())
+        lam = 2.0 * _lambda_min(dm @ q @ dm)
         eps_v = sum(ci * e for ci, e in zip(c, eps_c))
         if best is None or lam > best.lambda_v:
             best = Theorem1(h, eps_c, c, m, lam, eps_v)
@@ -227,6 +250,59 @@ def _initial_errors(compiled, session, trajectory, theta0, z1_0, z2_0):
     x = [xd_p[0] + z1_0, xd_p[1] + (z2_0 - k[0] * z1_0)]          # z2 = D[e1] + k1 z1
     x += [xd_p[j] + (0.0 - xd_0[j]) for j in range(2, n)]          # reported states start at 0
     return compiled.law(*x, *theta0, *([0.0] * n), *yd_p, preview_s)[1:1 + n]
+
+
+_RIGID_H: dict = {}
+
+
+def rigid_theorem1(session, trajectory, fast_term: bool, sample_s: float = 1e-3) -> Theorem1:
+    """(28)-(29) at n = 2 for the rigid motor, written out: what ``theorem1`` computes from
+    the derived design (tested equal), without sympy in every report.
+
+    Along the desired trajectory (z = 0) the regressor of theta_tilde in M z2' is
+    w = [x1d'', x1d', Sf(x1d'), -1], so h = max_t sum_j |w_j| (theta_j,max - theta_j,min)
+    + d_cM (DIARC) + the disturbance bound. Channel 1 (x1' = x2) is exact: h_1 = 0, b_1 = 1,
+    m_1 = 1, and it has no fast term, so the coupling of (28) is -b_1 / 2.
+    """
+    m, c = session.motor, session.controller
+    lo, hi = c.bounds.as_lists()
+    width = [h - l for l, h in zip(lo, hi)]
+    key = (session.trajectory, session.duration_s, m.friction_shape, m.friction_velocity, tuple(width),
+           sample_s)
+    if key not in _RIGID_H:
+        if len(_RIGID_H) > 1024:
+            _RIGID_H.clear()
+        sf = smooth_sign(m.friction_shape, m.friction_velocity)
+        best = 0.0
+        for s in range(max(2, int(trajectory.duration_s / sample_s))):
+            _, vd, ad, _ = trajectory.at(s * sample_s)
+            best = max(best, abs(ad) * width[0] + abs(vd) * width[1] + abs(sf(vd)) * width[2] + width[3])
+        _RIGID_H[key] = best
+    h2 = _RIGID_H[key] + (c.dc_max if fast_term else 0.0) + disturbance_bound_N(m)
+    eps2 = h2 * h2 / (4.0 * c.ks2) if c.ks2 > 0 else math.inf
+    mass = m.true_parameters[0]
+    a = np.array([[c.k1, -0.5 / math.sqrt(mass)], [-0.5 / math.sqrt(mass), c.k2 / mass]])
+    return Theorem1([0.0, h2], [0.0, eps2], [1.0, 1.0], [1.0, mass], 2.0 * _lambda_min(a), eps2)
+
+
+def _apriori_check(th1: Theorem1, t, z1, z2, v0=None) -> dict:
+    """The (29) check of ``_order_n_report`` on the recorded z1, z2 (n = 2: V(0) from them)."""
+    report = {"lambda_v_1_s": th1.lambda_v, "eps_v_W": th1.eps_v, "h_max": list(th1.h),
+              "eps_c": list(th1.eps_c), "weights": list(th1.weights),
+              "z2_max_m_s": float(np.max(np.abs(z2))), "z1_max_m": float(np.max(np.abs(z1)))}
+    if th1.lambda_v <= 0:                                             # (28) fails: no bound
+        return report | {"z1_bound_m": math.inf, "z2_bound_m_s": math.inf, "within_bound": False}
+    if v0 is None:
+        v0 = th1.V([float(z1[0]), float(z2[0])])
+    e = np.exp(-th1.lambda_v * np.asarray(t))
+    bound = e * v0 + th1.eps_v / th1.lambda_v * (1.0 - e)            # (29)
+    c1m1, c2m2 = th1.weights[0] * th1.inertia[0], th1.weights[1] * th1.inertia[1]
+    part = 0.5 * (c1m1 * np.asarray(z1) ** 2 + c2m2 * np.asarray(z2) ** 2)
+    return report | {
+        "z1_bound_m": float(np.sqrt(2.0 * bound.max() / c1m1)),
+        "z2_bound_m_s": float(np.sqrt(2.0 * bound.max() / c2m2)),
+        "within_bound": bool(np.all(part <= bound * (1 + 1e-9))),
+    }
 
 
 def a_priori_theorem1(session, trajectory, fast_term: bool) -> Theorem1:

@@ -21,6 +21,7 @@ name the key, one line.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import itertools
 import json
@@ -32,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from motor_twin.config import ConfigError, load_session
+from motor_twin.config import ConfigError, load_session, session_data, session_from_data, set_value
 from motor_twin.safe_text import InputError, clip, load_yaml, quoted, read_utf8
 
 TOP_KEYS = ("base", "samples", "seed", "batch", "axes", "report")
@@ -88,6 +89,7 @@ class Sweep:
     heatmap: tuple[str, str] | None
     metric: str
     digest: str = field(default="")
+    _base_data: tuple | None = field(default=None, repr=False)
 
     @property
     def grid_axes(self) -> list[Axis]:
@@ -116,8 +118,15 @@ class Sweep:
         return out
 
     def session(self, values: dict):
-        """The session of one run: base, --set, then the axis values."""
-        return load_session(self.base, list(self.overrides) + [override(k, v) for k, v in values.items()])
+        """The session of one run: base, --set, then the axis values (as --set would put
+        them, without the round trip through YAML text)."""
+        if self._base_data is None:
+            self._base_data = session_data(self.base, list(self.overrides))
+        data, base_dir = self._base_data
+        data = copy.deepcopy(data)
+        for k, v in values.items():
+            set_value(data, k, copy.deepcopy(v))
+        return session_from_data(data, base_dir)
 
 
 def override(key: str, value) -> str:

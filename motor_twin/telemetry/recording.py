@@ -50,7 +50,7 @@ class RecordedRun:
     def report(self) -> dict:
         names = [p["name"] for p in self.meta["parameters"]]
         have = bool(names) and len(self.cycle) > 0
-        return assemble_report(
+        report = assemble_report(
             controller=self.meta["controller"], rate_hz=self.meta["rate_hz"], t_s=self.t_s,
             z1_m=self.signals["z1_m"], force_cmd_N=self.signals["force_cmd_N"],
             compute_us=self.signals["compute_us"], last_cycle_start_s=self.summary["last_cycle_start_s"],
@@ -61,6 +61,23 @@ class RecordedRun:
             bounds_hi=[p["hi"] for p in self.meta["parameters"]],
             wall_s=self.summary.get("wall_s") or 0.0, robust=self._robust(),
             drive_stats=self.summary.get("drive"))
+        if len(self.cycle) > 2 and "position_m" in self.signals and "force_applied_N" in self.signals:
+            # eq. (47) from the recorded position and applied force, as the session computes it
+            from motor_twin.control.excitation import scalar_excitation
+
+            session = self.session()
+            report["excitation"] = scalar_excitation(session, self._trajectory(session),
+                                                     self.signals["position_m"],
+                                                     self.signals["force_applied_N"])
+        return report
+
+    @staticmethod
+    def _trajectory(session):
+        from motor_twin.control.trajectory import build_trajectory
+
+        # the session's own default: the trajectory spans duration_s, else 10 s
+        return build_trajectory(session.trajectory,
+                                session.duration_s if session.duration_s is not None else 10.0)
 
     def session(self):
         """The run's Session, rebuilt from the resolved config stored in the recording."""

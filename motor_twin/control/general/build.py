@@ -61,13 +61,16 @@ _COMPILED: dict = {}
 def compiled_design(session, compensation: str = "desired", with_direct: bool = True):
     """The derived design compiled for the session's gains (cached: a sweep asks for the
     same design thousands of times)."""
-    system = motor_system(session)
-    d = _derivation(system, compensation)
+    m, c = session.motor, session.controller
     k, ks, _, _ = gains(session)
-    key = (id(d), tuple(k), tuple(ks), with_direct)
+    # what motor_system reads from the session (motors.py), so that a cached design is found
+    # without building sympy objects at all
+    key = (m.model, m.friction_shape, m.friction_velocity, m.force_constant, c.bounds, c.initial,
+           compensation, tuple(k), tuple(ks), with_direct)
     if key not in _COMPILED:
         if len(_COMPILED) > 256:
             _COMPILED.clear()
+        d = _derivation(motor_system(session), compensation)
         _COMPILED[key] = compile_design(d, k, ks, with_direct)
     return _COMPILED[key]
 
