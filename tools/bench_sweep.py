@@ -4,8 +4,9 @@
     .venv/bin/python tools/bench_sweep.py [--sessions 1000] [--scalar-runs 3] [--threads N]
 
 Prints simulated seconds per wall second of
-  * the scalar loop (``run_session`` in-process, the whole call: loop and report), run
-    before and after the batch so that a change of load on the machine shows;
+  * the scalar loop (``run_session`` in-process; the loop's own wall time, and the whole
+    call with its report), run before and after the batch so that a change of load on the
+    machine shows; the ratio uses the loop alone (the scalar side's best figure);
   * the batch engine (``motor_twin.batch.engine.run_many``) over N default 9 s DIARC
     sessions: packing, the compiled kernel on all cores numba may use, and the rows;
   * for the choice of engine: the plant alone (the RK4 of plant/motor.py) vectorized with
@@ -30,14 +31,16 @@ from motor_twin.config import load_session  # noqa: E402
 from motor_twin.runtime.session import run_session  # noqa: E402
 
 
-def scalar_rate(session, runs: int) -> float:
-    sim = wall = 0.0
+def scalar_rate(session, runs: int) -> tuple[float, float]:
+    """(loop only, whole run_session call) simulated s per wall s."""
+    sim = wall = loop = 0.0
     for _ in range(runs):
         t0 = time.perf_counter()
         r = run_session(session, "diarc")
         wall += time.perf_counter() - t0
+        loop += r.report["wall_s"]
         sim += r.report["duration_s"]
-    return sim / wall
+    return sim / loop, sim / wall
 
 
 def numpy_plant_rate(session, sessions: int, cycles: int) -> float:
@@ -86,20 +89,22 @@ def main() -> int:
     run_many([(session, "diarc")] * 2)                       # compile or load the cached kernel
     print(f"kernel ready (compile or cache load + 2 sessions) in {time.perf_counter() - t0:.1f} s")
 
-    before = scalar_rate(session, args.scalar_runs)
-    print(f"scalar loop, before:  {before:8.1f} simulated s per wall s ({args.scalar_runs} default DIARC sessions)")
+    before, before_call = scalar_rate(session, args.scalar_runs)
+    print(f"scalar loop, before:  {before:8.1f} simulated s per wall s ({args.scalar_runs} default DIARC sessions; "
+          f"{before_call:.1f} for the whole call with its report)")
     items = [(session, "diarc")] * args.sessions
     t0 = time.perf_counter()
     rows = run_many(items)
     wall = time.perf_counter() - t0
     sim = sum(session_duration(session) for _ in rows)
     batch = sim / wall
-    after = scalar_rate(session, args.scalar_runs)
-    print(f"scalar loop, after:   {after:8.1f} simulated s per wall s")
-    scalar = 0.5 * (before + after)
+    after, after_call = scalar_rate(session, args.scalar_runs)
+    print(f"scalar loop, after:   {after:8.1f} simulated s per wall s ({after_call:.1f} for the whole call)")
+    scalar = 0.5 * (before + after)        # the loop alone: the scalar side's best figure
     print(f"batch engine:         {batch:8.1f} simulated s per wall s ({args.sessions} sessions, "
           f"{sim:.0f} simulated s in {wall:.2f} s wall)")
-    print(f"ratio batch / scalar: {batch / scalar:8.1f} x   (target >= 20 x; scalar = mean of before and after)")
+    print(f"ratio batch / scalar: {batch / scalar:8.1f} x   (target >= 20 x; scalar = mean of the loop "
+          f"before and after)")
     print(f"aggregate:            {batch:8.1f} simulated s per wall s (target >= 1000)")
     cycles = 2000
     plant = numpy_plant_rate(session, args.sessions, cycles)
