@@ -154,3 +154,71 @@ def test_a_results_file_of_another_sweep_is_refused(sweep_file, tmp_path, capsys
     assert main(["sweep", str(sweep_file), "--set", "motor.offset=3", "-o", str(out), "--no-progress"]) == 2
     assert "holds the results of another sweep" in capsys.readouterr().err
     assert pq.read_table(out).num_rows == 12                        # left as it was
+
+
+def test_axes_of_any_kind_lists_of_disturbances_rates_and_controllers(tmp_path):
+    """Grid values that are lists of mappings (disturbance kinds) land as JSON cells; rates,
+    gains drawn on a log scale, integers and choices keep their types."""
+    (tmp_path / "b.yaml").write_text("duration_s: 0.6\n")
+    path = tmp_path / "s.yaml"
+    path.write_text(
+        "base: b.yaml\nsamples: 2\nseed: 4\naxes:\n"
+        "  motor.disturbances: [[], [{kind: sine, amplitude: 5, frequency_hz: 3}], [{kind: random, amplitude: 2, bandwidth_hz: 30}]]\n"
+        "  rate_hz: [1000, 2000]\n"
+        "  controller.ks2: {loguniform: [100, 1000]}\n"
+        "  seed: {randint: [1, 9]}\n"
+        "  controller.kind: {choice: [diarc, pid]}\n")
+    t = execute(load_sweep(path), str(tmp_path / "a.parquet"), progress=False)["table"]
+    assert t.num_rows == 2 * 3 * 2
+    assert str(t.schema.field("motor.disturbances").type) == "string"
+    assert str(t.schema.field("rate_hz").type) == "int64" and str(t.schema.field("seed").type) == "int64"
+    assert str(t.schema.field("controller.ks2").type) == "double"
+    rows = t.to_pylist()
+    assert {r["motor.disturbances"] for r in rows} == {"[]", '[{"amplitude": 5, "frequency_hz": 3, "kind": "sine"}]',
+                                                       '[{"amplitude": 2, "bandwidth_hz": 30, "kind": "random"}]'}
+    assert all(r["error"] is None and r["e_rms_m"] > 0 for r in rows)
+    assert all(r["controller"] == r["controller.kind"] for r in rows)
+    assert all(100 <= r["controller.ks2"] <= 1000 for r in rows)
+
+
+def test_progress_line_on_a_terminal():
+    import io
+
+    from motor_twin.sweep.runner import Progress
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    out = Tty()
+    bar = Progress(10, 2, out)
+    bar.add(3)
+    bar.close()
+    text = out.getvalue()
+    assert "2/10 runs" in text and "5/10 runs" in text and text.endswith("\n")
+    quiet = io.StringIO()
+    Progress(10, 0, quiet).add(5)
+    assert quiet.getvalue() == ""
+
+
+def test_ctrl_c_in_the_command_keeps_the_table_and_says_how_to_finish(sweep_file, tmp_path, capsys, monkeypatch):
+    import motor_twin.sweep.runner as runner
+
+    real = runner.run_batch_task
+    calls = []
+
+    def interrupt_on_third(items, threads=None):
+        calls.append(len(items))
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(items, threads)
+
+    monkeypatch.setattr(runner, "run_batch_task", interrupt_on_third)
+    out = tmp_path / "r.parquet"
+    assert main(["sweep", str(sweep_file), "-o", str(out), "--no-progress"]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted: 4 of 12 runs kept" in err and "run the same command again" in err
+    assert pq.read_table(out).num_rows == 4
+    monkeypatch.setattr(runner, "run_batch_task", real)
+    assert main(["sweep", str(sweep_file), "-o", str(out), "--no-progress"]) == 0
+    assert "8 runs done on this machine, 4 already in" in capsys.readouterr().out
