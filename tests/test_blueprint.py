@@ -13,14 +13,15 @@ def test_saved_blueprint_loads_and_lists_its_views(tmp_path):
     names = [name for _, name in views]
     for expected in ["position [m]", "tracking error z1 [um]", "force [N]: command, applied",
                      "dc_hat [N]", "prediction error eps [N]", "covariance", "excitation",
-                     "loop health: compute time [us] and drive channels"]:
+                     "loop health: compute time [us] and drive channels",
+                     "persistent excitation (47): condition number per cycle and move"]:
         assert expected in names
     # one plot per parameter (the reader returns views in storage order, not layout order)
     assert sorted(n for n in names if n.endswith("estimate, truth, bounds")) == \
         sorted(f"{p}: estimate, truth, bounds" for p in PARAMS)
     kinds = {k for k, _ in views}
     assert {"TimeSeries", "TextLog", "TextDocument"} <= kinds
-    assert len(views) == 8 + len(PARAMS) + 3
+    assert len(views) == 9 + len(PARAMS) + 3
 
 
 def test_a_saved_session_carries_the_blueprint(tmp_path):

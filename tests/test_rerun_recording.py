@@ -234,3 +234,19 @@ def test_a_complete_recording_names_no_cause(saved):
     path, _ = saved
     (run,) = read_recording(path)
     assert run.summary["completed"] is True and run.summary["ended_by"] is None
+
+
+def test_excitation_per_window_is_in_the_recording(saved):
+    """Eq. (47) per move, plotted at each move's end: the worst window is the report's."""
+    from motor_twin.telemetry import schema
+    from motor_twin.telemetry.recording import _read_chunks, _scalars
+
+    path, result = saved
+    exc = result.report["excitation"]
+    assert exc["move_windows"] >= 1
+    entities = _read_chunks(path)
+    cyc, cond = _scalars(entities[f"/diarc/{schema.excitation_path('move', 'cond')}"])
+    _, lam = _scalars(entities[f"/diarc/{schema.excitation_path('move', 'lambda_min')}"])
+    assert len(cyc) == exc["move_windows"] and np.all(np.diff(cyc) > 0)
+    assert cond.max() == pytest.approx(exc["move_cond"], rel=1e-12)
+    assert lam.min() == pytest.approx(exc["move_lambda_min"], rel=1e-12)

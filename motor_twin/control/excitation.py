@@ -97,29 +97,38 @@ def _gram(v: np.ndarray) -> np.ndarray:
     return g
 
 
-def excitation_report(wins, checks: np.ndarray, sums: np.ndarray, ts: float) -> dict:
-    """Per window kind: the smallest eigenvalue and the largest condition number of the
-    column-normalised Gram matrix over the windows (the worst window), and kappa_p of (47)
-    (smallest eigenvalue of the unnormalised integral) of that window; NaN without windows."""
+def window_values(wins, checks: np.ndarray, sums: np.ndarray, ts: float) -> dict:
+    """Per window kind, one (start, stop, lambda_min, cond, kappa_p) per window: the smallest
+    eigenvalue and condition number of the column-normalised Gram matrix, and kappa_p of (47)
+    (smallest eigenvalue of the plain integral)."""
     index = {int(k): i for i, k in enumerate(checks)}
-    report = {}
+    out = {}
     for kind, ws in wins.items():
-        lam_min, cond_max, kappa = math.inf, 0.0, math.nan
+        rows = []
         for a, b in ws:
             g = _gram(sums[index[b]] - sums[index[a]]) * ts
             d = np.sqrt(np.clip(np.diag(g), 1e-300, None))
-            gn = g / np.outer(d, d)
-            ev = np.linalg.eigvalsh(gn)
+            ev = np.linalg.eigvalsh(g / np.outer(d, d))
             lo, hi = max(float(ev[0]), 0.0), float(ev[-1])
-            cond = hi / lo if lo > 0 else math.inf
-            if lo < lam_min:
-                lam_min = lo
-                kappa = float(np.linalg.eigvalsh(g)[0])
-            cond_max = max(cond_max, cond)
-        report[f"{kind}_windows"] = len(ws)
-        report[f"{kind}_lambda_min"] = lam_min if ws else math.nan
-        report[f"{kind}_cond"] = cond_max if ws else math.nan
-        report[f"{kind}_kappa_p"] = kappa
+            rows.append((a, b, lo, hi / lo if lo > 0 else math.inf, float(np.linalg.eigvalsh(g)[0])))
+        out[kind] = rows
+    return out
+
+
+def excitation_report(wins, checks: np.ndarray, sums: np.ndarray, ts: float) -> dict:
+    """Per window kind: the smallest eigenvalue and the largest condition number of the
+    column-normalised Gram matrix over the windows (the worst window), and kappa_p of (47)
+    of the window with the smallest eigenvalue; NaN without windows."""
+    report = {}
+    for kind, rows in window_values(wins, checks, sums, ts).items():
+        report[f"{kind}_windows"] = len(rows)
+        if rows:
+            worst = min(rows, key=lambda r: r[2])
+            report[f"{kind}_lambda_min"] = worst[2]
+            report[f"{kind}_cond"] = max(r[3] for r in rows)
+            report[f"{kind}_kappa_p"] = worst[4]
+        else:
+            report[f"{kind}_lambda_min"] = report[f"{kind}_cond"] = report[f"{kind}_kappa_p"] = math.nan
     return report
 
 
@@ -145,3 +154,13 @@ def scalar_excitation(session, trajectory, positions_m, forces_N) -> dict:
     wins, checks = session_windows(session, trajectory, n)
     sums = scalar_gram_sums(session, positions_m, forces_N, checks)
     return excitation_report(wins, checks, sums, session.period_s)
+
+
+def scalar_excitation_series(session, trajectory, positions_m, forces_N) -> dict:
+    """Per window kind, arrays (stop sample, lambda_min, cond) for a plot over the run."""
+    n = len(positions_m)
+    wins, checks = session_windows(session, trajectory, n)
+    sums = scalar_gram_sums(session, positions_m, forces_N, checks)
+    return {kind: (np.array([r[1] for r in rows], dtype=np.int64), np.array([r[2] for r in rows]),
+                   np.array([r[3] for r in rows]))
+            for kind, rows in window_values(wins, checks, sums, session.period_s).items()}

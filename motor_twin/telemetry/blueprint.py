@@ -42,6 +42,10 @@ def default_blueprint(labels, parameter_names, window_s: float = WINDOW_S) -> rr
         _plot("prediction error eps [N]", labels, ["internals/eps_N"], window_s),
         _plot("covariance", labels, ["internals/gamma_trace", "internals/gamma_eig"], window_s),
         _plot("excitation", labels, ["internals/excitation", "internals/adapting"], window_s),
+        # eq. (47) per window, logged when the run has finished (one point per cycle / move)
+        rrb.TimeSeriesView(name="persistent excitation (47): condition number per cycle and move",
+                           origin="/", contents=[f"/{label}/{schema.excitation_path(k, 'cond')}"
+                                                 for label in labels for k in ("cycle", "move")]),
         name="controller internals")
     health = rrb.Vertical(
         # loop/** also picks up the extra channels a bus drive adds (bus load, lateness, ...)

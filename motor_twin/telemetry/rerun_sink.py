@@ -210,6 +210,7 @@ class RerunStreamer:
         session = info["session"]
         self.prefix = "/" + schema.entity_label(self.label or info["label"])
         self._period_s = session.period_s
+        self._session = session
         lo, hi = session.controller.bounds.as_lists()
         names = list(recorder.parameter_names)
         index = {n: i for i, n in enumerate(PARAMETER_NAMES)}
@@ -256,6 +257,8 @@ class RerunStreamer:
         self._thread.join()
         self._thread = None
         self._send_available(final=True)
+        if self._report is not None:
+            self._send_excitation()
         count = self._recorder.count
         # e_F's window depends on how many cycles ran: known only now
         # stop() runs in the session's finally: an exception on its way out is what ended it
@@ -268,6 +271,27 @@ class RerunStreamer:
         try:
             self.rec.log(f"{self.prefix}/{schema.SUMMARY_DOC}",
                          rr.TextDocument(json.dumps(summary, indent=1)), static=True)
+        except Exception as exc:
+            self._fail(exc)
+
+    def _send_excitation(self) -> None:
+        """Eq. (47) per window, at each window's end (after the run: windows need all of it)."""
+        r = self._recorder
+        if r.count < 3:
+            return
+        try:
+            from motor_twin.control.excitation import scalar_excitation_series
+
+            series = scalar_excitation_series(self._session, self._trajectory, r.view("position_m"),
+                                              r.view("force_applied_N"))
+            for kind, (stops, lam, cond) in series.items():
+                if not len(stops):
+                    continue
+                index = [rr.TimeColumn(schema.TIMELINE, duration=stops * self._period_s),
+                         rr.TimeColumn(schema.CYCLE, sequence=stops)]
+                for what, values in (("lambda_min", lam), ("cond", cond)):
+                    self.rec.send_columns(f"{self.prefix}/{schema.excitation_path(kind, what)}", index,
+                                          rr.Scalars.columns(scalars=values))
         except Exception as exc:
             self._fail(exc)
 

@@ -49,6 +49,15 @@ DENSE = (
     Dense("loop/compute_us", ("compute_us",), ("control step",)),
 )
 
+# Persistent excitation, eq. (47), per window (one trajectory cycle, one move), logged at the
+# end of each window when the run has finished: excitation/<kind>_lambda_min and _cond.
+EXCITATION = "excitation"
+
+
+def excitation_path(kind: str, what: str) -> str:
+    return f"{EXCITATION}/{kind}_{what}"
+
+
 # Covariance extremes are derived by the streamer from the recorded Gamma samples (optional).
 COV_EIG = Dense("internals/gamma_eig", ("gamma_eig_min", "gamma_eig_max"),
                 ("lambda_min(Gamma)", "lambda_max(Gamma)"))
