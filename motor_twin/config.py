@@ -9,6 +9,7 @@ that path and what is allowed. Only ``yaml.safe_load`` is used.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -110,6 +111,9 @@ class Motor:
     disturbances: tuple[Disturbance, ...] = _spec(factory=tuple)
     payload_change: PayloadChange | None = _spec(None)
     substeps: int = _spec(2, lo=1, hi=1000, doc="RK4 steps per control sample (2: ~5 nm from solve_ivp)")
+    within_bounds: bool = _spec(True, doc="Assumption 1: mass, viscous, coulomb, offset lie in controller.bounds "
+                                          "(checked); false: a robustness study puts them outside on purpose "
+                                          "(the estimates stay inside, by projection)")
     # electrical model only (motor.model: electrical)
     inductance: float = _spec(4e-3, lo=0.0, hi=10.0, lo_open=True, unit="H", doc="winding inductance L")
     resistance: float = _spec(4.0, lo=0.0, hi=1e4, lo_open=True, unit="Ohm", doc="winding resistance R")
@@ -209,6 +213,10 @@ class Controller:
     design: str = _spec("hand", choices=("hand", "general"),
                         doc="hand: the hand-written n = 2 law; general: derived from the declaration "
                             "(always used for motor.model electrical)")
+    compensation: str = _spec("desired", choices=("desired", "state"),
+                              doc="where the model compensation's regressors are evaluated: desired = "
+                                  "on the desired states (Yao's desired compensation, the default); "
+                                  "state = on the measured states, the literal form of eq. (20)")
     k1: float = _spec(300.0, lo=0.0, hi=1e5, lo_open=True, unit="1/s",
                       doc="z2 = dz1/dt + k1 z1")
     k2: float = _spec(1000.0, lo=0.0, hi=1e7, lo_open=True, unit="N*s/m", doc="k_s1 of eq. (20)")
@@ -401,6 +409,13 @@ class Session:
 
 def load_session(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Session:
     """Read a session YAML (or the defaults), apply ``key=value`` overrides, validate."""
+    return session_from_data(*session_data(path, overrides))
+
+
+def session_data(path: str | Path | None = None,
+                 overrides: list[str] | tuple[str, ...] = ()) -> tuple[dict, Path]:
+    """The plain data of a session YAML with the overrides applied, not yet validated, and
+    the folder its relative paths are taken from."""
     data: dict = {}
     base = Path(".")
     if path is not None:
@@ -425,6 +440,12 @@ def load_session(path: str | Path | None = None, overrides: list[str] | tuple[st
             raise ConfigError(f"{path}: the top level must be a mapping of keys, got {type(data).__name__}")
     for item in overrides:
         _apply_override(data, item)
+    return data, base
+
+
+def session_from_data(data: dict, base: Path = Path(".")) -> Session:
+    """The validated session of plain YAML data (what ``load_session`` reads, overrides
+    applied); ``base`` is the folder relative paths in it are taken from."""
     session = build(Session, data, "")
     if session.trajectory.kind == "csv" and session.trajectory.file:
         csv_path = Path(session.trajectory.file)
@@ -447,6 +468,12 @@ def _apply_override(data: dict, item: str) -> None:
         raise ConfigError(f"--set {clip(key)}: {exc}") from None
     except yaml.YAMLError:
         raise ConfigError(f"--set {clip(key)}: value {quoted(raw)} is not valid YAML") from None
+    set_value(data, key, value)
+
+
+def set_value(data: dict, key: str, value: Any) -> None:
+    """``data[a][b][c] = value`` for the dotted ``key`` a.b.c, as ``--set`` does (creating
+    the mappings on the way)."""
     node = data
     parts = key.split(".")
     for i, part in enumerate(parts[:-1]):
@@ -482,6 +509,12 @@ def _type_name(tp: Any) -> str:
     return {float: "a number", int: "an integer", str: "a string", bool: "true/false"}.get(tp, str(tp))
 
 
+@functools.lru_cache(maxsize=None)
+def _fields_of(cls: type):
+    """(type hints, fields by name) of a config dataclass (resolving hints costs ~0.1 ms)."""
+    return typing.get_type_hints(cls), {f.name: f for f in dataclasses.fields(cls)}
+
+
 def build(cls: type, data: Any, path: str):
     """Build dataclass ``cls`` from plain YAML data, checking every key against its field."""
     where = path or "the session"
@@ -489,8 +522,7 @@ def build(cls: type, data: Any, path: str):
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping of keys, got {quoted(data)}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+    hints, fields = _fields_of(cls)
     unknown = sorted(set(data) - set(fields), key=str)        # keys may be numbers too
     if unknown:
         name = f"{path}.{unknown[0]}" if path else str(unknown[0])
@@ -589,7 +621,8 @@ def check_consistency(s: Session) -> None:
     """Rules that tie several keys together (paper Assumption 1, positive definite Gamma...)."""
     c = s.controller
     lows, highs = c.bounds.as_lists()
-    _check_parameter_box(PARAMETER_NAMES, lows, highs, c.initial.as_list(), s.motor.true_parameters)
+    _check_parameter_box(PARAMETER_NAMES, lows, highs, c.initial.as_list(), s.motor.true_parameters,
+                         s.motor.within_bounds)
     if lows[0] <= 0:
         raise ConfigError(f"controller.bounds.mass: lower bound must be > 0 (a known-sign input "
                           f"gain, Assumption 1), got {lows[0]:g}")
@@ -615,7 +648,7 @@ def check_consistency(s: Session) -> None:
                           f"Nyquist frequency {nyquist:g} Hz")
     if s.motor.payload_change is not None:
         m = s.motor.payload_change.mass
-        if not lows[0] <= m <= highs[0]:
+        if s.motor.within_bounds and not lows[0] <= m <= highs[0]:
             raise ConfigError(f"motor.payload_change.mass: {m:g} kg lies outside controller.bounds.mass "
                               f"[{lows[0]:g}, {highs[0]:g}] (paper Assumption 1)")
     from motor_twin.drive_ranges import check_drive_objects
@@ -630,12 +663,13 @@ def check_consistency(s: Session) -> None:
     parse_rerun_modes(s.telemetry.rerun, "telemetry.rerun")
 
 
-def _check_parameter_box(names, lows, highs, initials, nominals) -> None:
-    """Assumption 1: each bound is an interval holding the nominal value and the initial estimate."""
+def _check_parameter_box(names, lows, highs, initials, nominals, nominal_inside: bool = True) -> None:
+    """Assumption 1: each bound is an interval holding the nominal value and the initial estimate
+    (the nominal value only when ``nominal_inside``: motor.within_bounds)."""
     for name, lo, hi, init, true in zip(names, lows, highs, initials, nominals):
         if not lo < hi:
             raise ConfigError(f"controller.bounds.{name}: expected [min, max] with min < max, got [{lo:g}, {hi:g}]")
-        if not lo <= true <= hi:
+        if nominal_inside and not lo <= true <= hi:
             raise ConfigError(f"controller.bounds.{name}: [{lo:g}, {hi:g}] does not contain the "
                               f"nominal motor.{name} {true:g} (paper Assumption 1)")
         if not lo <= init <= hi:

@@ -65,7 +65,23 @@ class RecordedRun:
         # (a crash, a kill) says what it saw
         report["ended"] = self.summary.get("ended") or (
             "completed" if self.summary.get("completed") else f"cut short: {self.summary.get('ended_by') or 'unknown'}")
+        if len(self.cycle) > 2 and "position_m" in self.signals and "force_applied_N" in self.signals:
+            # eq. (47) from the recorded position and applied force, as the session computes it
+            from motor_twin.control.excitation import scalar_excitation
+
+            session = self.session()
+            report["excitation"] = scalar_excitation(session, self._trajectory(session),
+                                                     self.signals["position_m"],
+                                                     self.signals["force_applied_N"])
         return report
+
+    @staticmethod
+    def _trajectory(session):
+        from motor_twin.control.trajectory import build_trajectory
+
+        # the session's own default: the trajectory spans duration_s, else 10 s
+        return build_trajectory(session.trajectory,
+                                session.duration_s if session.duration_s is not None else 10.0)
 
     def session(self):
         """The run's Session, rebuilt from the resolved config stored in the recording."""

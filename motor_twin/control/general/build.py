@@ -55,11 +55,24 @@ def gains(session):
     return k, ks, gd, dm
 
 
+_COMPILED: dict = {}
+
+
 def compiled_design(session, compensation: str = "desired", with_direct: bool = True):
-    system = motor_system(session)
-    d = _derivation(system, compensation)
+    """The derived design compiled for the session's gains (cached: a sweep asks for the
+    same design thousands of times)."""
+    m, c = session.motor, session.controller
     k, ks, _, _ = gains(session)
-    return compile_design(d, k, ks, with_direct)
+    # what motor_system reads from the session (motors.py), so that a cached design is found
+    # without building sympy objects at all
+    key = (m.model, m.friction_shape, m.friction_velocity, m.force_constant, c.bounds, c.initial,
+           compensation, tuple(k), tuple(ks), with_direct)
+    if key not in _COMPILED:
+        if len(_COMPILED) > 256:
+            _COMPILED.clear()
+        d = _derivation(motor_system(session), compensation)
+        _COMPILED[key] = compile_design(d, k, ks, with_direct)
+    return _COMPILED[key]
 
 
 def build_general_estimator(session, names):
@@ -99,7 +112,7 @@ def build_general(session, trajectory, kind: str):
                          f"choose one of {', '.join(GENERAL)}")
     c = session.controller
     names = parameter_names(session)
-    compiled = compiled_design(session, with_direct=(kind == "darc"))
+    compiled = compiled_design(session, c.compensation, with_direct=(kind == "darc"))
     limit = command_limit(session)
     _, _, gd, dm = gains(session)
     if kind == "darc":

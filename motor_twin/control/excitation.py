@@ -1,0 +1,166 @@
+"""Persistent excitation of the filtered regressor, eq. (47), measured over windows.
+
+Theorem 2 asks for int_t^{t+T} Omega Omega' dtau >= kappa_p I. For the motor the filtered
+regressor is phi_f = [a_f, v_f, Sf(v)_f, -1] (control/estimator.py, the filters of eq. 34).
+Its columns have very different scales (m/s^2 against 1), so the Gram matrix is normalised
+by its diagonal first (the correlation matrix of the columns, eigenvalues in [0, p]): its
+smallest eigenvalue says how well the data separates the parameters, whatever their units,
+and its condition number how ill-posed the least squares problem is over the window.
+
+Windows: one trajectory cycle (a back-and-forth move with both dwells) and one move (the
+samples of one sign of the desired velocity). Within one move Sf(v) is nearly constant and
+the Coulomb and offset columns nearly collinear; they separate at reversals.
+
+The Gram sums are kept cumulatively at the window boundaries (``checkpoints``): the scalar
+run replays the regressor filters over its recorded position and applied force
+(``scalar_gram_sums``), the batch kernel accumulates the same sums as it runs. (The replay
+is plain Python: no scipy import inside a run, which would release objects of a caller's
+``gc.freeze``.)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from motor_twin.control.estimator import MotorRegressor
+from motor_twin.control.trajectory import PiecewiseCubic, Sinusoid
+from motor_twin.friction import smooth_sign
+
+PAIRS = [(i, j) for i in range(4) for j in range(i, 4)]     # upper triangle, row-major (10)
+
+
+def windows(trajectory, n: int, ts: float) -> dict[str, list[tuple[int, int]]]:
+    """Sample ranges [start, stop) of complete cycles and complete moves within n samples."""
+    t = np.arange(n) * ts
+    cycles: list[tuple[int, int]] = []
+    if isinstance(trajectory, PiecewiseCubic):
+        starts = list(trajectory.cycle_starts_s) + [trajectory.duration_s]
+        for a, b in zip(starts, starts[1:]):
+            if b <= n * ts + 1e-9:
+                cycles.append((int(math.ceil(a / ts - 1e-9)), min(n, int(math.ceil(b / ts - 1e-9)))))
+    elif isinstance(trajectory, Sinusoid):
+        period = trajectory.ramp_s
+        a = trajectory.ramp_s
+        while a + period <= n * ts + 1e-9:
+            cycles.append((int(math.ceil(a / ts - 1e-9)), min(n, int(math.ceil((a + period) / ts - 1e-9)))))
+            a += period
+    vd = np.array([trajectory.at(float(tk))[1] for tk in t])
+    sign = np.sign(np.where(np.abs(vd) > 1e-12, vd, 0.0))
+    moves: list[tuple[int, int]] = []
+    k = 0
+    while k < n:
+        if sign[k] == 0:
+            k += 1
+            continue
+        s = sign[k]
+        j = k
+        while j < n and sign[j] == s:
+            j += 1
+        if j < n and k > 0:                  # complete: it began and ended inside the run
+            moves.append((k, j))
+        k = j
+    return {"cycle": [w for w in cycles if w[1] > w[0]], "move": moves}
+
+
+def checkpoints(wins: dict[str, list[tuple[int, int]]]) -> np.ndarray:
+    return np.array(sorted({k for ws in wins.values() for w in ws for k in w}), dtype=np.int64)
+
+
+def filtered_regressor(session, positions_m, forces_N) -> np.ndarray:
+    """phi_f at every sample (n x 4): the loop's own regressor filters (MotorRegressor)
+    replayed over the recorded position and applied force, so the same floats."""
+    reg = MotorRegressor(session.period_s, session.controller.estimator.filter_hz,
+                         smooth_sign(session.motor.friction_shape, session.motor.friction_velocity))
+    xs, fs = np.asarray(positions_m, dtype=float).tolist(), np.asarray(forces_N, dtype=float).tolist()
+    phi = np.empty((len(xs), 4))
+    update = reg.update
+    for k, (x, f) in enumerate(zip(xs, fs)):
+        update(x, f)
+        phi[k] = reg.phi
+    return phi
+
+
+def scalar_gram_sums(session, positions_m, forces_N, checks: np.ndarray) -> np.ndarray:
+    """Cumulative sums of phi_f phi_f' (upper triangle) before each checkpoint sample."""
+    phi = filtered_regressor(session, positions_m, forces_N)
+    prods = np.stack([phi[:, i] * phi[:, j] for i, j in PAIRS], axis=1)
+    cum = np.vstack([np.zeros((1, 10)), np.cumsum(prods, axis=0)])
+    return cum[np.clip(checks, 0, len(phi))] if len(checks) else np.zeros((0, 10))
+
+
+def _gram(v: np.ndarray) -> np.ndarray:
+    g = np.empty((4, 4))
+    for m, (i, j) in enumerate(PAIRS):
+        g[i, j] = g[j, i] = v[m]
+    return g
+
+
+def window_values(wins, checks: np.ndarray, sums: np.ndarray, ts: float) -> dict:
+    """Per window kind, one (start, stop, lambda_min, cond, kappa_p) per window: the smallest
+    eigenvalue and condition number of the column-normalised Gram matrix, and kappa_p of (47)
+    (smallest eigenvalue of the plain integral)."""
+    index = {int(k): i for i, k in enumerate(checks)}
+    out = {}
+    for kind, ws in wins.items():
+        rows = []
+        for a, b in ws:
+            g = _gram(sums[index[b]] - sums[index[a]]) * ts
+            d = np.sqrt(np.clip(np.diag(g), 1e-300, None))
+            ev = np.linalg.eigvalsh(g / np.outer(d, d))
+            lo, hi = max(float(ev[0]), 0.0), float(ev[-1])
+            rows.append((a, b, lo, hi / lo if lo > 0 else math.inf, float(np.linalg.eigvalsh(g)[0])))
+        out[kind] = rows
+    return out
+
+
+def excitation_report(wins, checks: np.ndarray, sums: np.ndarray, ts: float) -> dict:
+    """Per window kind: the smallest eigenvalue and the largest condition number of the
+    column-normalised Gram matrix over the windows (the worst window), and kappa_p of (47)
+    of the window with the smallest eigenvalue; NaN without windows."""
+    report = {}
+    for kind, rows in window_values(wins, checks, sums, ts).items():
+        report[f"{kind}_windows"] = len(rows)
+        if rows:
+            worst = min(rows, key=lambda r: r[2])
+            report[f"{kind}_lambda_min"] = worst[2]
+            report[f"{kind}_cond"] = max(r[3] for r in rows)
+            report[f"{kind}_kappa_p"] = worst[4]
+        else:
+            report[f"{kind}_lambda_min"] = report[f"{kind}_cond"] = report[f"{kind}_kappa_p"] = math.nan
+    return report
+
+
+_WINDOWS: dict = {}
+
+
+def session_windows(session, trajectory, n: int):
+    """``windows`` and their ``checkpoints`` for a session's trajectory, computed once per
+    distinct trajectory section, duration, rate and length (a trajectory is a function of
+    its config)."""
+    key = (session.trajectory, session.duration_s, session.rate_hz, n)
+    if key not in _WINDOWS:
+        if len(_WINDOWS) > 256:
+            _WINDOWS.clear()
+        wins = windows(trajectory, n, session.period_s)
+        _WINDOWS[key] = (wins, checkpoints(wins))
+    return _WINDOWS[key]
+
+
+def scalar_excitation(session, trajectory, positions_m, forces_N) -> dict:
+    """The excitation section of a scalar run's report, from its recorded signals."""
+    n = len(positions_m)
+    wins, checks = session_windows(session, trajectory, n)
+    sums = scalar_gram_sums(session, positions_m, forces_N, checks)
+    return excitation_report(wins, checks, sums, session.period_s)
+
+
+def scalar_excitation_series(session, trajectory, positions_m, forces_N) -> dict:
+    """Per window kind, arrays (stop sample, lambda_min, cond) for a plot over the run."""
+    n = len(positions_m)
+    wins, checks = session_windows(session, trajectory, n)
+    sums = scalar_gram_sums(session, positions_m, forces_N, checks)
+    return {kind: (np.array([r[1] for r in rows], dtype=np.int64), np.array([r[2] for r in rows]),
+                   np.array([r[3] for r in rows]))
+            for kind, rows in window_values(wins, checks, sums, session.period_s).items()}
