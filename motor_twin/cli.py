@@ -139,6 +139,13 @@ def build_parser() -> argparse.ArgumentParser:
     chk.add_argument("session", help="session YAML")
     chk.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a config key by its dotted name (as for run); repeatable")
+    chk.add_argument("--drive", action="store_true",
+                     help="also check the session against the live drive on the bus (identity, modes, "
+                          "scaling, PDO mapping), reading only: nothing is written, nothing enabled")
+    scn = sub.add_parser("scan", help="list the nodes answering on the configured bus (reads only)")
+    scn.add_argument("session", nargs="?", default=None, help="session YAML (default: the built-in defaults)")
+    scn.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a config key by its dotted name; repeatable")
     ins = sub.add_parser("inspect", help="read Rerun recordings back: metadata, metrics, export")
     ins.add_argument("recordings", nargs="+", metavar="RUN.rrd", help="recordings of run/compare")
     ins.add_argument("--report", metavar="OUT.json", help="write the recomputed report as JSON")
@@ -447,6 +454,55 @@ def cmd_check(args) -> int:
     for key, value in describe(session):
         print(f"{key:<48} {value}")
     print(f"{args.session}: valid")
+    if args.drive:
+        _check_live_drive(session)
+    return 0
+
+
+def _hex(value) -> str:
+    return "-" if value is None else f"0x{value:08X}"
+
+
+def _check_live_drive(session) -> None:
+    from motor_twin.runtime.bus import describe as where
+    from motor_twin.runtime.scan import check_drive
+
+    master = check_drive(session)             # a DriveFault (exit 1) names what does not fit
+    f, plan = master.facts, master.plan
+    ident = f.identity
+    print(f"drive: node {master.node_id} on {where(session.bus)}: device type 0x{f.device_type:08X}, vendor "
+          f"{_hex(ident.get('vendor id'))}, product {_hex(ident.get('product code'))}, revision "
+          f"{_hex(ident.get('revision number'))} (as {master.eds_path} says)")
+    modes = "not given (0x6502 missing)" if f.supported_modes is None else f"0x{f.supported_modes:08X}, CST supported"
+    print(f"drive: modes {modes}; rated force 0x6076 = {f.rated_force_N:g} N")
+    unit = ("not given (0x60A8 missing)" if f.metres_per_unit is None
+            else f"{f.metres_per_unit:g} m = encoder.resolution")
+    per_inc = "" if f.units_per_increment is None else f"; {f.units_per_increment:g} units per encoder increment"
+    print(f"drive: position unit {unit}{per_inc}")
+    for kind, maps in (("TPDO", plan.tpdos), ("RPDO", plan.rpdos)):
+        for m in maps:
+            print(f"drive: {m.name} (0x{m.cob_id:03X}, {'as the drive has it' if plan.mode == 'keep' else 'to be written'}): "
+                  + ", ".join(f"0x{e.index:04X}" for e in m.entries))
+    for note in f.notes + ([plan.note] if plan.note else []):
+        print(f"drive: note: {note}")
+    print(f"drive: node {master.node_id} fits {session.drive.eds or 'the twin EDS'}: the session can run on it")
+
+
+def cmd_scan(args) -> int:
+    from motor_twin.runtime.bus import describe as where
+    from motor_twin.runtime.scan import scan_bus
+
+    session = load_session(args.session, args.overrides)
+    nodes = scan_bus(session)
+    if not nodes:
+        print(f"no node answered on {where(session.bus)} (heartbeat or SDO 0x1000 within 0.8 s); check "
+              f"bus.interface, bus.channel, bus.bitrate and the drive's power")
+        return 1
+    for n in nodes:
+        dt = n["device_type"]
+        profile = f" (CiA {dt & 0xFFFF})" if dt is not None else ""
+        print(f"node {n['node_id']:3d}: device type {_hex(dt)}{profile}, vendor {_hex(n['vendor_id'])}, product "
+              f"{_hex(n['product_code'])}, revision {_hex(n['revision'])}, NMT {n['nmt']}")
     return 0
 
 
@@ -479,7 +535,7 @@ def cmd_inspect(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect,
+COMMANDS = {"run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect, "scan": cmd_scan,
             "drive": cmd_drive}
 COMMANDS["sweep"] = cmd_sweep           # motor_twin/sweep/cli.py
 

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import can
 import canopen
@@ -275,3 +276,29 @@ def test_ctrl_c_or_sigterm_mid_move_quick_stops_to_rest_and_writes_every_output(
 
     (run,) = read_recording(tmp_path / "run.rrd")
     assert run.report()["ended"] == "interrupted" and len(run.cycle) == report["loop"]["cycles"]
+
+
+def test_scan_and_check_drive_read_a_live_drive_without_enabling_it(tmp_path):
+    from acme_drive import DRIVE, MASTER, PRODUCT, VENDOR, write_eds
+
+    eds = write_eds(tmp_path / "acme.eds")
+    with _remote_drive([f"--set={o}" for o in DRIVE] + [f"--set=drive.eds={eds}"]) as (url, drive):
+        bus = ["--set", "bus.interface=remote", "--set", f"bus.channel={url}"]
+        scan = subprocess.run([sys.executable, "-m", "motor_twin.cli", "scan", *bus], capture_output=True, text=True,
+                              timeout=120)
+        master = [a for o in MASTER + [f"drive.eds={eds}", "drive.kind=cia402"] for a in ("--set", o)]
+        default = str(Path(__file__).parent.parent / "configs" / "default.yaml")
+        ok = subprocess.run([sys.executable, "-m", "motor_twin.cli", "check", default, "--drive", *bus, *master],
+                            capture_output=True, text=True, timeout=120)
+        wrong = subprocess.run([sys.executable, "-m", "motor_twin.cli", "check", default, "--drive", *bus, *master,
+                                "--set", "encoder.resolution=5e-7"], capture_output=True, text=True, timeout=120)
+        out = _stop(drive)
+    assert scan.returncode == 0, scan.stderr
+    assert (f"node   5: device type 0x00020192 (CiA 402), vendor 0x{VENDOR:08X}, product 0x{PRODUCT:08X}, "
+            f"revision 0x00020003, NMT pre-operational") in scan.stdout
+    assert ok.returncode == 0, ok.stderr
+    assert "drive: position unit 1e-07 m = encoder.resolution; 5 units per encoder increment" in ok.stdout
+    assert "drive: node 5 fits" in ok.stdout
+    assert wrong.returncode == 1 and wrong.stderr.count("\n") == 1
+    assert "counts position 0x6064 in units of 1e-07 m (0x60A8 = 0xF9010000) but encoder.resolution is 5e-07 m" in wrong.stderr
+    assert "0 SYNC, 0 RPDO, 0 TPDO" in out and "switch on disabled" in out       # nothing was enabled

@@ -133,3 +133,19 @@ def test_a_missing_or_broken_eds_is_one_line_naming_drive_eds(tmp_path, capsys, 
     err = capsys.readouterr().err.strip()
     assert rc == 2
     assert err.startswith("motor-twin: error: ") and expect.format(path=path) in err and "\n" not in err
+
+
+def test_scan_finds_the_twin_on_the_in_process_bus_and_says_when_nothing_answers(capsys):
+    assert main(["scan", "--set", f"bus.channel={channel()}"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("node   1: device type 0x00020192 (CiA 402), vendor 0x00000000, product 0x00004D54")
+    assert main(["scan", "--set", f"bus.channel={channel()}", "--set", "drive.kind=cia402"]) == 1
+    assert "no node answered on virtual:" in capsys.readouterr().out
+
+
+def test_check_drive_against_the_twin_on_the_in_process_bus(capsys):
+    """(A drive that does not fit is refused across processes: test_bus_processes.)"""
+    default = str(Path(__file__).parent.parent / "configs" / "default.yaml")
+    assert main(["check", default, "--drive", "--set", f"bus.channel={channel()}"]) == 0
+    out = capsys.readouterr().out
+    assert "drive: TPDO1 (0x181, to be written): 0x6041, 0x6064, 0x6077" in out and "drive: node 1 fits" in out

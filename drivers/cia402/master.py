@@ -365,6 +365,10 @@ class Cia402Drive(Drive):
                                  f"(statusword 0x{sw:04X}: {p.state_of(sw)})")
             time.sleep(0.002)
 
+    def close(self) -> None:
+        """Stop listening (canopen's notifier thread); sends nothing to the drive."""
+        self._stop_notifier()
+
     def _stop_notifier(self) -> None:
         if self._network is not None and self._network.notifier is not None:
             self._network.notifier.stop(1.0)
@@ -596,7 +600,7 @@ class Cia402Drive(Drive):
             pass
         finally:
             self._cyclic = False
-            self._stop_notifier()
+            self.close()
             if self._network is not None:
                 try:
                     self._drain(self._last_t_s)
