@@ -142,6 +142,10 @@ def build_parser() -> argparse.ArgumentParser:
     chk.add_argument("--drive", action="store_true",
                      help="also check the session against the live drive on the bus (identity, modes, "
                           "scaling, PDO mapping), reading only: nothing is written, nothing enabled")
+    twc = sub.add_parser("twin-config", help="a session file whose twin matches the axis a recording came from")
+    twc.add_argument("recording", metavar="RUN.rrd", help="a recording of run/compare against the axis")
+    twc.add_argument("-o", "--output", required=True, metavar="AXIS.yaml", help="the session file to write")
+    twc.add_argument("--run", metavar="LABEL", help="which run of the recording (default: its first diarc or iarc run)")
     scn = sub.add_parser("scan", help="list the nodes answering on the configured bus (reads only)")
     scn.add_argument("session", nargs="?", default=None, help="session YAML (default: the built-in defaults)")
     scn.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -488,6 +492,31 @@ def _check_live_drive(session) -> None:
     print(f"drive: node {master.node_id} fits {session.drive.eds or 'the twin EDS'}: the session can run on it")
 
 
+def cmd_twin_config(args) -> int:
+    from motor_twin.telemetry.recording import read_recording
+    from motor_twin.telemetry.twin_config import TwinConfigError, write_twin_config
+
+    problem = output_path_problem(args.output)
+    if problem:
+        raise UsageError(f"-o {args.output}: {problem}")
+    runs = read_recording(args.recording)
+    if args.run:
+        chosen = [r for r in runs if r.label == args.run]
+        if not chosen:
+            raise UsageError(f"--run: {args.run!r} is not a run of {args.recording}; it has "
+                             f"{', '.join(r.label for r in runs)}")
+    else:
+        chosen = [r for r in runs if r.meta["controller"] in ("diarc", "iarc")] or runs
+    try:
+        final = write_twin_config(chosen[0], args.output)
+    except TwinConfigError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"twin of {args.recording} ({chosen[0].label}) written to {args.output}: "
+          + ", ".join(f"{k} {v:.4g}" for k, v in final.items()))
+    print(f"predict that axis: motor-twin compare {args.output}")
+    return 0
+
+
 def cmd_scan(args) -> int:
     from motor_twin.runtime.bus import describe as where
     from motor_twin.runtime.scan import scan_bus
@@ -536,6 +565,7 @@ def cmd_inspect(args) -> int:
 
 
 COMMANDS = {"run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect, "scan": cmd_scan,
+            "twin-config": cmd_twin_config,
             "drive": cmd_drive}
 COMMANDS["sweep"] = cmd_sweep           # motor_twin/sweep/cli.py
 
