@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import canopen  # noqa: E402
 
+from drivers.base import DriveFault  # noqa: E402
 from drivers.transport import Frame, InProcessBus  # noqa: E402
 from drivers.protocol.eds import twin_eds_path  # noqa: E402
 from motor_twin.config import load_session  # noqa: E402
@@ -143,10 +144,16 @@ def realtime(seconds: float) -> None:
                                 "drive.watchdog_cycles=1000"])
         got = {}
         for method in ("hybrid", "sleep"):
-            c = run_over_bus(s, clock_method=method).report["clock"]
+            try:
+                c = run_over_bus(s, clock_method=method).report["clock"]
+            except DriveFault as exc:          # a host too loaded for the rate: say so, go on
+                print(f"{rate:>6} {method:>7} the run ended in a drive fault ({exc}); the host is too busy")
+                break
             got[method] = c
             print(f"{rate:>6} {method:>7} {c['late_p50_us']:8.1f} {c['late_p99_us']:8.1f} {c['late_max_us']:8.0f} "
                   f"{c['late_over_100us']:7d} {c['missed']:7d} {c.get('spin_us', 0.0):8.0f}")
+        if len(got) < 2:
+            continue
         h, p = got["hybrid"], got["sleep"]
         fewer = p["late_over_100us"] / max(h["late_over_100us"], 1)
         print(f"{rate:>6}   ratio: p50 sleep / hybrid = {p['late_p50_us'] / max(h['late_p50_us'], 1e-3):.0f} x, "
