@@ -129,3 +129,20 @@ def test_canopen_pdo_classes_read_the_mapping_and_decode_the_cyclic_frames(serve
         node.rpdo[1].transmit()
     assert all(sw & 0x6F == 0x27 for sw, _ in seen)
     assert [t for _, t in seen] == [0, 250, 250]
+
+
+def test_canopens_own_cia402_client_walks_the_twins_state_machine(served):
+    """canopen's BaseNode402 (a master we did not write) drives the twin through the 402
+    states by SDO, reading the statusword back each step."""
+    twin, _, net, _ = served
+    node = canopen.BaseNode402(1, twin_eds_path())
+    net.add_node(node)
+    node.nmt.state = "PRE-OPERATIONAL"
+    node.setup_402_state_machine(read_pdos=False)            # controlword / statusword by SDO
+    assert node.state == "SWITCH ON DISABLED"
+    node.op_mode = "CYCLIC SYNCHRONOUS TORQUE"
+    assert node.op_mode == "CYCLIC SYNCHRONOUS TORQUE" and node.is_op_mode_supported("CYCLIC SYNCHRONOUS TORQUE")
+    node.state = "OPERATION ENABLED"                          # shutdown, switch on, enable operation
+    assert node.state == "OPERATION ENABLED" and twin.state == p.OPERATION_ENABLED
+    node.state = "SWITCH ON DISABLED"
+    assert twin.state == p.SWITCH_ON_DISABLED
