@@ -65,3 +65,35 @@ def pytest_collection_modifyitems(config, items):
         raise pytest.UsageError(f"MOTOR_TWIN_KERNEL_CAN_REQUIRED=1 but {reason}")
     for item in marked:
         item.add_marker(pytest.mark.skip(reason=reason))
+
+
+@pytest.fixture
+def served_twin():
+    """The twin serving a plain python-can virtual bus from its own thread (as it serves a
+    real bus), and canopen's own client on the channel: (twin, RemoteNode, Network, listener)."""
+    import threading
+
+    import can
+    import canopen
+
+    from bus_helpers import channel
+    from drivers.protocol.eds import twin_eds_path
+    from drivers.twin.node import TwinNode
+
+    ch = channel()
+    session = load_session(None, [f"bus.channel={ch}"])
+    listener = can.Bus(interface="virtual", channel=ch)
+    twin_bus = can.Bus(interface="virtual", channel=ch)
+    twin = TwinNode(twin_bus, session)
+    stop = threading.Event()
+    thread = threading.Thread(target=twin.serve, args=(stop,), daemon=True)
+    thread.start()
+    net = canopen.Network()
+    net.connect(interface="virtual", channel=ch)
+    node = net.add_node(1, twin_eds_path())
+    yield twin, node, net, listener
+    stop.set()
+    thread.join(5)
+    net.disconnect()
+    twin_bus.shutdown()
+    listener.shutdown()

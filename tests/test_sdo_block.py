@@ -3,42 +3,20 @@ client against the served twin, and the protocol's corners frame by frame."""
 
 import random
 import struct
-import threading
 
-import can
-import canopen
 import pytest
 from canopen.sdo import SdoAbortedError
 
-from drivers.protocol.eds import twin_eds_path
-from drivers.twin.node import TwinNode
 from drivers.twin.sdo_block import SdoBlockServer, crc16
-from motor_twin.config import load_session
 
-from bus_helpers import channel
 
 NAME = b"motor_twin linear drive"          # 0x1008, 23 bytes
 
 
 @pytest.fixture
-def served():
-    ch = channel()
-    session = load_session(None, [f"bus.channel={ch}"])
-    listener = can.Bus(interface="virtual", channel=ch)
-    twin_bus = can.Bus(interface="virtual", channel=ch)
-    twin = TwinNode(twin_bus, session)
-    stop = threading.Event()
-    thread = threading.Thread(target=twin.serve, args=(stop,), daemon=True)
-    thread.start()
-    net = canopen.Network()
-    net.connect(interface="virtual", channel=ch)
-    node = net.add_node(1, twin_eds_path())
+def served(served_twin):
+    twin, node, _, listener = served_twin
     yield twin, node, listener
-    stop.set()
-    thread.join(5)
-    net.disconnect()
-    twin_bus.shutdown()
-    listener.shutdown()
 
 
 def _settled(node):

@@ -1,44 +1,18 @@
 """The twin node seen by canopen's own master classes (RemoteNode, SdoClient, NMT, PDO):
 a client we did not write, over a served virtual bus."""
 
-import threading
 
-import can
 import canopen
 import pytest
 from canopen.sdo import SdoAbortedError
 
 from drivers.protocol import profile as p
 from drivers.protocol.eds import twin_eds_path
-from drivers.twin.node import TwinNode
-from motor_twin.config import load_session
-
-from bus_helpers import channel
 
 
-@pytest.fixture
-def served():
-    ch = channel()
-    session = load_session(None, [f"bus.channel={ch}"])
-    listener = can.Bus(interface="virtual", channel=ch)
-    twin_bus = can.Bus(interface="virtual", channel=ch)
-    twin = TwinNode(twin_bus, session)
-    stop = threading.Event()
-    thread = threading.Thread(target=twin.serve, args=(stop,), daemon=True)
-    thread.start()
-    net = canopen.Network()
-    net.connect(interface="virtual", channel=ch)
-    node = net.add_node(1, twin_eds_path())
-    yield twin, node, net, listener
-    stop.set()
-    thread.join(5)
-    net.disconnect()
-    twin_bus.shutdown()
-    listener.shutdown()
 
-
-def test_boot_up_message_then_sdo_reads_of_the_object_dictionary(served):
-    twin, node, net, listener = served
+def test_boot_up_message_then_sdo_reads_of_the_object_dictionary(served_twin):
+    twin, node, net, listener = served_twin
     boot = listener.recv(1)
     assert boot.arbitration_id == 0x701 and bytes(boot.data) == b"\x00"
     assert node.sdo[0x1000].raw == 0x00020192            # CiA 402 drive
@@ -51,8 +25,8 @@ def test_boot_up_message_then_sdo_reads_of_the_object_dictionary(served):
     assert node.sdo[0x6041].raw & 0x4F == 0x40           # switch on disabled
 
 
-def test_sdo_writes_and_aborts(served):
-    twin, node, net, _ = served
+def test_sdo_writes_and_aborts(served_twin):
+    twin, node, net, _ = served_twin
     node.sdo[0x6060].raw = 10
     assert node.sdo[0x6061].raw == 10
     with pytest.raises(SdoAbortedError) as err:
@@ -71,8 +45,8 @@ def test_sdo_writes_and_aborts(served):
     assert twin.period_s == pytest.approx(1e-3)
 
 
-def test_nmt_states_and_heartbeat(served):
-    twin, node, net, _ = served
+def test_nmt_states_and_heartbeat(served_twin):
+    twin, node, net, _ = served_twin
     node.sdo[0x1017].raw = 10                            # heartbeat every 10 ms
     node.nmt.wait_for_heartbeat(1.0)
     assert node.nmt.state == "PRE-OPERATIONAL"
@@ -91,8 +65,8 @@ def test_nmt_states_and_heartbeat(served):
     assert node.sdo[0x1000].raw == 0x00020192
 
 
-def test_cia402_state_walk_by_sdo_with_quick_stop_and_illegal_commands(served):
-    twin, node, net, _ = served
+def test_cia402_state_walk_by_sdo_with_quick_stop_and_illegal_commands(served_twin):
+    twin, node, net, _ = served_twin
     cw, sw = node.sdo[0x6040], node.sdo[0x6041]
     cw.raw = 0x0F                                        # enable from "switch on disabled": not allowed
     assert p.state_of(sw.raw) == p.SWITCH_ON_DISABLED
@@ -106,8 +80,8 @@ def test_cia402_state_walk_by_sdo_with_quick_stop_and_illegal_commands(served):
         assert word & (0x6F if value != 0x40 else 0x4F) == value
 
 
-def test_canopen_pdo_classes_read_the_mapping_and_decode_the_cyclic_frames(served):
-    twin, node, net, _ = served
+def test_canopen_pdo_classes_read_the_mapping_and_decode_the_cyclic_frames(served_twin):
+    twin, node, net, _ = served_twin
     node.tpdo.read()
     node.rpdo.read()
     assert [v.name for v in node.tpdo[1].map] == ["Statusword", "Position actual value", "Torque actual value"]
@@ -131,10 +105,10 @@ def test_canopen_pdo_classes_read_the_mapping_and_decode_the_cyclic_frames(serve
     assert [t for _, t in seen] == [0, 250, 250]
 
 
-def test_canopens_own_cia402_client_walks_the_twins_state_machine(served):
+def test_canopens_own_cia402_client_walks_the_twins_state_machine(served_twin):
     """canopen's BaseNode402 (a master we did not write) drives the twin through the 402
     states by SDO, reading the statusword back each step."""
-    twin, _, net, _ = served
+    twin, _, net, _ = served_twin
     node = canopen.BaseNode402(1, twin_eds_path())
     net.add_node(node)
     node.nmt.state = "PRE-OPERATIONAL"
