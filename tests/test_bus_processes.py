@@ -193,12 +193,12 @@ def _wait_for(bus, match, timeout_s=60.0):
     return None
 
 
-def _moving_tpdo(msg) -> bool:
-    """A TPDO1 of node 1 saying operation enabled, at a position away from the start."""
-    if msg.arbitration_id != 0x181 or msg.dlc != 8:
+def _moving_tpdo(msg, node: int = 1, units_per_m: float = 1e6) -> bool:
+    """A TPDO1 of ``node`` saying operation enabled, at a position away from the start."""
+    if msg.arbitration_id != 0x180 + node or msg.dlc < 6:
         return False
-    sw, pos, _ = struct.unpack("<Hih", bytes(msg.data))
-    return sw & 0x6F == 0x27 and abs(pos) > 20_000            # 20 mm into the first move
+    sw, pos = struct.unpack_from("<Hi", bytes(msg.data))
+    return sw & 0x6F == 0x27 and abs(pos) > 0.02 * units_per_m      # 20 mm into the first move
 
 
 def _master_process(url, *settings):
@@ -207,23 +207,37 @@ def _master_process(url, *settings):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def test_kill_9_of_the_master_mid_move_quick_stops_the_drive_by_its_heartbeat_consumer(tmp_path):
+@pytest.mark.parametrize("which", ["twin", "acme"])
+def test_kill_9_of_the_master_mid_move_quick_stops_the_drive_by_its_heartbeat_consumer(tmp_path, which):
     """The master writes 0x1016 (its heartbeat, 50 ms) and 0x6007 = quick stop; killed with
     SIGKILL mid-move, it says nothing more. The realtime drive (its SYNC watchdog off, so
-    only the heartbeat guards it) sends EMCY 0x8130 and brakes the axis to rest."""
+    only the heartbeat guards it) sends EMCY 0x8130 and brakes the axis to rest. For the twin
+    and for the Acme drive (its own dictionary)."""
+    from acme_drive import DRIVE, MASTER, write_eds
+
     report = tmp_path / "drive.json"
-    with _remote_drive(["--set", "drive.watchdog_cycles=10000", "--report", str(report)],
-                       clock="realtime") as (url, drive):
+    node, units_per_m, drive_args, master_args, eds_path = 1, 1e6, [], [], twin_eds_path()
+    if which == "acme":
+        eds_path = write_eds(tmp_path / "acme.eds")
+        node, units_per_m = 5, 1e7
+        drive_args = [f"--set={o}" for o in DRIVE + [f"drive.eds={eds_path}"]]
+        master_args = [a for o in MASTER + [f"drive.eds={eds_path}"] for a in ("--set", o)]
+    # realtime over a websocket on a loaded machine misses cycles and lags: limits wide enough
+    # that the axis is still under control when the master is killed (the test is the kill)
+    loose = ["--set", "drive.watchdog_cycles=10000", "--set", "drive.following_error_limit=0.5",
+             "--set", "drive.position_limits=[-3, 3]"]
+    with _remote_drive([*drive_args, *loose, "--report", str(report)], clock="realtime") as (url, drive):
         sniffer = can.Bus(interface="remote", channel=url)
         try:
             master = _master_process(url, "--clock", "realtime", "--set", "rate_hz=1000", "--set", "controller.k1=150",
                                      "--set", "controller.k2=500", "--set", "controller.gamma_d=50000",
-                                     "--set", "drive.watchdog_cycles=10000", "--set", "duration_s=30")
+                                     *loose, "--set", "duration_s=30", *master_args)
             try:
-                assert _wait_for(sniffer, _moving_tpdo) is not None, "the axis never moved"
+                moving = _wait_for(sniffer, lambda m: _moving_tpdo(m, node, units_per_m))
+                assert moving is not None, "the axis never moved"
                 master.kill()
                 master.wait(10)
-                emcy = _wait_for(sniffer, lambda m: m.arbitration_id == 0x81 and bytes(m.data[:2]) == b"\x30\x81")
+                emcy = _wait_for(sniffer, lambda m: m.arbitration_id == 0x80 + node and bytes(m.data[:2]) == b"\x30\x81")
                 assert emcy is not None, "no EMCY 0x8130 (heartbeat) from the drive"
             finally:
                 if master.poll() is None:
@@ -233,12 +247,12 @@ def test_kill_9_of_the_master_mid_move_quick_stops_the_drive_by_its_heartbeat_co
         net = canopen.Network()
         net.connect(interface="remote", channel=url)
         try:
-            node = net.add_node(1, twin_eds_path())
+            remote = net.add_node(node, eds_path)
             deadline = time.monotonic() + 30
-            while node.sdo[0x6041].raw & 0x4F != 0x40 and time.monotonic() < deadline:
+            while remote.sdo[0x6041].raw & 0x4F != 0x40 and time.monotonic() < deadline:
                 time.sleep(0.05)                               # braking, then switch on disabled
-            assert node.sdo[0x6041].raw & 0x4F == 0x40
-            assert node.sdo[0x6077].raw == 0                   # no force held
+            assert remote.sdo[0x6041].raw & 0x4F == 0x40
+            assert remote.sdo[0x6077].raw == 0                 # no force held
         finally:
             net.disconnect()
         _stop(drive)

@@ -312,7 +312,9 @@ class TwinNode:
             # the drive's own velocity loop, tuned to its axis at commissioning: half the
             # velocity taken out per cycle, a well-damped stop at any rate
             quick_stop_gain_N_s_m=0.5 * self.plant.mass_kg / self._period_s,
-            rest_velocity_m_s=self.resolution_m / self._period_s))     # one increment per cycle
+            # at rest: one encoder increment per cycle, or 2 mm/s, whichever is more (a drive's
+            # velocity threshold, 0x606F: below it the force offset the loop holds is not motion)
+            rest_velocity_m_s=max(self.resolution_m / self._period_s, 2e-3)))
 
     # ------------------------------------------------------------------ SDO callbacks
 
