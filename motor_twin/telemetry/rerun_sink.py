@@ -34,7 +34,10 @@ import rerun as rr  # after motor_twin.telemetry has set RUST_LOG (see its __ini
 from motor_twin.config import PARAMETER_NAMES, Bounds, RerunMode
 from motor_twin.output_paths import output_path_problem
 from motor_twin.telemetry import schema
-from motor_twin.telemetry.blueprint import default_blueprint
+from motor_twin.telemetry.blueprint import default_blueprint, z1_range_um
+from motor_twin.telemetry.metrics import parameter_errors, tracking_metrics
+from motor_twin.telemetry.session_text import session_markdown
+from motor_twin.telemetry.tables import markdown, metric_table
 
 # Each batch holds the GIL for a few ms inside Rerun/Arrow, whatever its size: measured at
 # 2 kHz realtime over 10 s, batches of 100 cycles made ~900 cycles >100 us late, batches of
@@ -122,7 +125,9 @@ class RerunTelemetry:
         if self.enabled:
             self.rec.set_sinks(*sinks, default_blueprint=default_blueprint(self.labels, parameter_names))
             self.rec.send_recording_name("motor_twin " + " vs ".join(self.labels))
+        self.parameter_names = tuple(parameter_names)
         self._closed = False
+        self._results: list[tuple[str, dict, bool]] = []
 
     def _file_note(self) -> str:
         return f"; data still saved to {', '.join(self.files)}" if self.files else ""
@@ -145,6 +150,25 @@ class RerunTelemetry:
             return None
         return f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy"
 
+    def add_result(self, label: str, report: dict, completed: bool = True) -> None:
+        """One run's row in the results table (a Markdown text view at /results, logged again
+        with every run, so a ``compare`` recording ends with all of them)."""
+        self._results.append((label, report, completed))
+        header, rows = metric_table([r for _, r, _ in self._results], [x for x, _, _ in self._results])
+        notes = [f"- {x}: ended early; figures up to where it ended" for x, _, ok in self._results if not ok]
+        text = "\n".join(["## Results", "", markdown(header, rows), "",
+                           "e_M = max |z1|, e_F = max |z1| over the last motion cycle, e_rms = rms z1, "
+                           "c_u = rms(du) / rms(u); parameter errors in % of the truth at the end.", *notes])
+        self.rec.log(f"/{schema.RESULTS_DOC}", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+
+    def _send_final_blueprint(self) -> None:
+        """The layout again, now with each z1 axis fitted to its run's e_M (see z1_range_um)."""
+        ranges = {label: z1_range_um(r["metrics"]["e_max_m"] * 1e6) for label, r, _ in self._results}
+        try:
+            self.rec.send_blueprint(default_blueprint(self.labels, self.parameter_names, z1_ranges=ranges))
+        except Exception as exc:
+            self.warn(f"could not send the final Rerun layout: {exc}")
+
     def streamer(self, **kwargs) -> RerunStreamer:
         return RerunStreamer(self, **kwargs)
 
@@ -155,6 +179,8 @@ class RerunTelemetry:
             self._closed = True
             return
         self._closed = True
+        if self._results:
+            self._send_final_blueprint()
         try:
             self.rec.flush(timeout_sec=self.flush_timeout_s)
         except Exception:
@@ -207,6 +233,7 @@ class RerunStreamer:
             return
         self._recorder = recorder
         self._trajectory = info["trajectory"]
+        self._controller = info["controller"]
         session = info["session"]
         self.prefix = "/" + schema.entity_label(self.label or info["label"])
         self._period_s = session.period_s
@@ -229,22 +256,58 @@ class RerunStreamer:
         rec, p = self.rec, self.prefix
         rec.log(f"{p}/{schema.SESSION_DOC}",
                 rr.TextDocument(json.dumps(meta, indent=1)), static=True)
-        for d in (*schema.DENSE, schema.COV_EIG):
-            rec.log(f"{p}/{d.path}", rr.SeriesLines(names=[f"{p[1:]} {n}" for n in d.names]), static=True)
-        for n in names:
-            unit = f" [{_unit_of(n)}]" if _unit_of(n) else ""
-            rec.log(f"{p}/{schema.estimate_path(n)}", rr.SeriesLines(names=f"{p[1:]} {n}{unit}"), static=True)
-            rec.log(f"{p}/{schema.truth_path(n)}", rr.SeriesLines(names=f"true {n}", colors=[160, 160, 160]),
-                    static=True)
-            rec.log(f"{p}/{schema.bounds_path(n)}", rr.SeriesLines(names=[f"{n} min", f"{n} max"],
-                                                                      colors=[[200, 60, 60], [200, 60, 60]]),
-                    static=True)
+        rec.log(f"{p}/{schema.SESSION_TEXT}",
+                rr.TextDocument(session_markdown(meta), media_type=rr.MediaType.MARKDOWN), static=True)
+        self._band_um = session.encoder.resolution * 1e6
+        self._log_styles(names, schema.run_color(p[1:], info["controller"], meta["run_order"]),
+                         schema.line_width(meta["run_order"]))
         self._warm_up()
         if self.min_batch is None:
             self.min_batch = max(1, round(self.batch_s * session.rate_hz))
         self._poll_s = min(0.1, max(0.02, self.min_batch * session.period_s / 2))
         self._thread = threading.Thread(target=self._run, name=f"rerun-{p[1:]}", daemon=True)
         self._thread.start()
+
+    def _log_styles(self, names, color, width: float) -> None:
+        """Static series styles: names with units, the run's colour, references in colours
+        no run uses (desired and truth near white, applied force yellow, bounds grey)."""
+        rec, p, label = self.rec, self.prefix, self.prefix[1:]
+        second = {"tracking/position_m": schema.REFERENCE, "force_N": schema.SECOND}
+        for d in (*schema.DENSE, schema.COV_EIG):
+            if len(d.names) == 1 or d.path not in second:      # one signal, or a pair of one kind
+                own_plot = d.path.startswith("tracking/")          # z1, z2: one plot per run, thin
+                colors, widths = [color] * len(d.names), [1.5 if own_plot else width] * len(d.names)
+            else:   # the first of a pair drawn wide beneath the second: both show where they coincide
+                colors, widths = [color, second[d.path]], [4.0, 1.5]
+            # MinMax: zoomed out, the viewer keeps each pixel's extremes (its default averages
+            # them away: a 8 um start-up peak was drawn as 2.5 um)
+            rec.log(f"{p}/{d.path}", rr.SeriesLines(names=[f"{label} {n}" for n in d.names], colors=colors,
+                                                   widths=widths, aggregation_policy="MinMax"), static=True)
+        for name in self._recorder.channels:
+            rec.log(f"{p}/{schema.EXTRA_PREFIX}{name}", rr.SeriesLines(names=f"{label} {schema.channel_title(name)}", colors=[color],
+                                                                       widths=[width], aggregation_policy="MinMax"),
+                    static=True)
+        rec.log(f"{p}/{schema.Z1_BAND}", rr.SeriesLines(names=["-1 count", "+1 count"],
+                                                       colors=[schema.BOUNDS, schema.BOUNDS]), static=True)
+        rec.log(f"{p}/{schema.Z1_MARKS}", rr.SeriesLines(names=["-e_F [um]", "+e_F [um]"],
+                                                        colors=[schema.MARK, schema.MARK], widths=[2, 2]),
+                static=True)
+        rec.log(f"{p}/{schema.Z1_PEAK}", rr.SeriesPoints(names="e_M [um]", colors=[schema.MARK], markers="circle",
+                                                        marker_sizes=[6.0]), static=True)
+        rec.log(f"{p}/{schema.EVENT_MARKS}", rr.SeriesPoints(names="fault / EMCY / quick stop", colors=[schema.MARK],
+                                                            markers="cross", marker_sizes=[8.0]), static=True)
+        for n in names:
+            unit = f" [{_unit_of(n)}]" if _unit_of(n) else ""
+            rec.log(f"{p}/{schema.estimate_path(n)}", rr.SeriesLines(names=f"{label} {n}{unit}", colors=[color], widths=[width]),
+                    static=True)
+            rec.log(f"{p}/{schema.error_path(n)}", rr.SeriesLines(names=f"{label} {n} error [%]", colors=[color],
+                                                                    widths=[width], aggregation_policy="MinMax"),
+                    static=True)
+            rec.log(f"{p}/{schema.truth_path(n)}", rr.SeriesLines(names=f"true {n}{unit}", colors=[schema.REFERENCE]),
+                    static=True)
+            rec.log(f"{p}/{schema.bounds_path(n)}", rr.SeriesLines(names=[f"{n} min{unit}", f"{n} max{unit}"],
+                                                                   colors=[schema.BOUNDS, schema.BOUNDS]),
+                    static=True)
 
     def finish(self, report: dict) -> None:
         self._report = report
@@ -268,8 +331,37 @@ class RerunStreamer:
         try:
             self.rec.log(f"{self.prefix}/{schema.SUMMARY_DOC}",
                          rr.TextDocument(json.dumps(summary, indent=1)), static=True)
+            if count:
+                self._log_results(summary)
         except Exception as exc:
             self._fail(exc)
+
+    def _log_results(self, summary: dict) -> None:
+        """At the end: +-e_F over the last motion cycle on the z1 plot, and the run's row in
+        the results table (the metrics up to where it ended, if it ended early)."""
+        r, p = self._recorder, self.prefix
+        t, z1 = r.view("t_s"), r.view("z1_m")
+        metrics = (self._report or {}).get("metrics") or tracking_metrics(
+            t, z1, r.view("force_cmd_N"), summary["last_cycle_start_s"])
+        last = np.flatnonzero(t >= summary["last_cycle_start_s"])
+        first = int(last[0]) if len(last) else 0
+        e_f = metrics["e_final_max_m"] * 1e6
+        rows = np.array([first, len(t) - 1])
+        self.rec.send_columns(f"{p}/{schema.Z1_MARKS}", self._sparse_index(t, 0, rows),
+                              rr.Scalars.columns(scalars=np.array([[-e_f, e_f], [-e_f, e_f]])), strict=True)
+        peak = np.array([int(np.argmax(np.abs(z1)))])
+        self.rec.send_columns(f"{p}/{schema.Z1_PEAK}", self._sparse_index(t, 0, peak),
+                              rr.Scalars.columns(scalars=z1[peak] * 1e6), strict=True)
+        row = dict(self._report) if self._report else {
+            "controller": self._controller, "metrics": metrics, "parameters": self._final_parameters()}
+        self.tel.add_result(p[1:], row, completed=self._report is not None)
+
+    def _final_parameters(self) -> dict | None:
+        r = self._recorder
+        if not r.parameter_names:
+            return None
+        theta, truth = r.theta()[-1], r.theta_true()[-1]
+        return parameter_errors(r.parameter_names, truth, theta, [hi - lo for lo, hi in self._bounds])
 
     # ---------------------------------------------------------------- the thread
 
@@ -293,7 +385,7 @@ class RerunStreamer:
         count = self._recorder.count
         if count - self.sent < (1 if final else self.min_batch):
             if final:
-                self._send_events()
+                self._send_events_or_fail(final)
             return
         t0 = time.perf_counter()
         try:
@@ -302,6 +394,7 @@ class RerunStreamer:
             self._fail(exc)
             return
         self.sent = count
+        self._send_events_or_fail(final)
         self.batches += 1
         self.send_s_max = max(self.send_s_max, time.perf_counter() - t0)
 
@@ -323,6 +416,10 @@ class RerunStreamer:
             if d.scale != 1.0:
                 values = values * d.scale
             rec.send_columns(f"{p}/{d.path}", index, rr.Scalars.columns(scalars=values), strict=True)
+        band = self._band_um
+        rec.send_columns(f"{p}/{schema.Z1_BAND}", self._sparse_index(r.view("t_s", start, stop), start,
+                                                                     np.array([0, stop - start - 1])),
+                         rr.Scalars.columns(scalars=np.array([[-band, band], [-band, band]])), strict=True)
         for name, buf in r.channels.items():
             rec.send_columns(f"{p}/{schema.EXTRA_PREFIX}{name}", index,
                              rr.Scalars.columns(scalars=r.view(name, start, stop)), strict=True)
@@ -335,7 +432,6 @@ class RerunStreamer:
                              [rr.TimeColumn(schema.TIMELINE, duration=r.view("t_s")[cov_cycles]),
                               rr.TimeColumn(schema.CYCLE, sequence=cov_cycles)],
                              rr.Scalars.columns(scalars=np.stack([eig[:, 0], eig[:, -1]], axis=1)), strict=True)
-        self._send_events()
 
     def _send_estimates(self, start: int, stop: int, index) -> None:
         r, rec, p = self._recorder, self.rec, self.prefix
@@ -357,20 +453,54 @@ class RerunStreamer:
             lo, hi = self._bounds[i]
             rec.send_columns(f"{p}/{schema.bounds_path(name)}", self._sparse_index(t, start, ends),
                              rr.Scalars.columns(scalars=np.array([[lo, hi], [lo, hi]])), strict=True)
+            if np.isfinite(col).all():
+                # signed error in % of the truth (of the bounds' width where the truth is 0),
+                # as metrics.parameter_errors: convergence at a scale where it can be seen
+                ref = np.where(col != 0, np.abs(col), hi - lo)
+                rec.send_columns(f"{p}/{schema.error_path(name)}", index,
+                                 rr.Scalars.columns(scalars=100.0 * (theta[:, i] - col) / ref), strict=True)
 
     @staticmethod
     def _sparse_index(t, start, rows):
         return [rr.TimeColumn(schema.TIMELINE, duration=t[rows]),
                 rr.TimeColumn(schema.CYCLE, sequence=start + rows.astype(np.int64))]
 
-    def _send_events(self) -> None:
-        events = self._recorder.events_since(self._events_sent)
+    def _send_events_or_fail(self, final: bool) -> None:
+        try:
+            self._send_events(final)
+        except Exception as exc:
+            self._fail(exc)
+
+    def _send_events(self, final: bool = False) -> None:
+        """Events at the time of the cycle they happened in: ``t_s`` of the recorder row they
+        were stamped with (not row * period, which differs once cycles were missed). An event
+        whose row is not stored yet waits for it (or, at the end, takes the last row's time
+        plus one period). Faults, EMCY and quick stops are also points on the z1 plot."""
+        r = self._recorder
+        events = r.events_since(self._events_sent)
+        if not final:
+            events = [e for e in events if e[0] < self.sent]
         if not events:
             return
         self._events_sent += len(events)
-        cycles = np.array([k for k, _, _ in events], dtype=np.int64)
-        self.rec.send_columns(
-            f"{self.prefix}/{schema.EVENTS}",
-            [rr.TimeColumn(schema.TIMELINE, duration=cycles * self._period_s),
-             rr.TimeColumn(schema.CYCLE, sequence=cycles)],
-            rr.TextLog.columns(text=[e[2] for e in events], level=[e[1] for e in events]), strict=True)
+        t_all = r.view("t_s", 0, self.sent)
+        rows = np.array([k for k, _, _ in events], dtype=np.int64)
+        stored = rows < len(t_all)
+        t = np.where(stored, t_all[np.minimum(rows, max(len(t_all) - 1, 0))] if len(t_all) else 0.0,
+                     (t_all[-1] if len(t_all) else -self._period_s) + self._period_s)
+        index = [rr.TimeColumn(schema.TIMELINE, duration=t), rr.TimeColumn(schema.CYCLE, sequence=rows)]
+        self.rec.send_columns(f"{self.prefix}/{schema.EVENTS}", index,
+                              rr.TextLog.columns(text=[e[2] for e in events], level=[e[1] for e in events]),
+                              strict=True)
+        marked = np.array([_is_alarm(level, text) for _, level, text in events])
+        if marked.any() and len(t_all):
+            z1_um = r.view("z1_m", 0, self.sent)[np.minimum(rows[marked], len(t_all) - 1)] * 1e6
+            self.rec.send_columns(f"{self.prefix}/{schema.EVENT_MARKS}",
+                                  [rr.TimeColumn(schema.TIMELINE, duration=t[marked]),
+                                   rr.TimeColumn(schema.CYCLE, sequence=rows[marked])],
+                                  rr.Scalars.columns(scalars=z1_um), strict=True)
+
+
+def _is_alarm(level: str, text: str) -> bool:
+    """A fault, an EMCY or a quick stop: marked on the tracking plot."""
+    return level in ("WARN", "ERROR", "CRITICAL") or "quick stop" in text.lower() or "EMCY" in text

@@ -22,6 +22,14 @@ SESSION_DOC = "session"              # static JSON: controller, rate, config, bo
 SUMMARY_DOC = "session/summary"      # static JSON written at the end: wall time, drive stats
 EVENTS = "loop/events"               # TextLog: drive state, faults, EMCY, telemetry notes
 EXTRA_PREFIX = "loop/"               # extra scalar channels (recorder.add_channel)
+SESSION_TEXT = "session/overview"    # static Markdown: the session for a person to read
+RESULTS_DOC = "results"              # static Markdown at the root: the metrics table of every run
+
+# Derived for display by the streamer thread (never by the loop); the reader ignores them.
+Z1_BAND = "tracking/z1_band_um"      # +-1 encoder count, um
+Z1_MARKS = "tracking/z1_marks_um"    # +-e_F over the last motion cycle, logged at the end
+Z1_PEAK = "tracking/z1_peak_um"      # e_M: a point where |z1| peaks, logged at the end
+EVENT_MARKS = "tracking/events_um"   # faults, EMCY, quick stops: points on the z1 plot
 
 
 @dataclass(frozen=True)
@@ -37,16 +45,16 @@ class Dense:
 
 
 DENSE = (
-    Dense("tracking/position_m", ("position_m", "desired_m"), ("position", "desired")),
-    Dense("tracking/z1_um", ("z1_m",), ("z1 tracking error",), 1e6),
-    Dense("tracking/z2_m_s", ("z2_m_s",), ("z2",)),
-    Dense("force_N", ("force_cmd_N", "force_applied_N"), ("command", "applied")),
-    Dense("internals/dc_hat_N", ("dc_hat_N",), ("dc_hat",)),
-    Dense("internals/eps_N", ("eps_N",), ("prediction error",)),
+    Dense("tracking/position_m", ("position_m", "desired_m"), ("position [m]", "desired [m]")),
+    Dense("tracking/z1_um", ("z1_m",), ("z1 [um]",), 1e6),
+    Dense("tracking/z2_m_s", ("z2_m_s",), ("z2 [m/s]",)),
+    Dense("force_N", ("force_cmd_N", "force_applied_N"), ("command [N]", "applied [N]")),
+    Dense("internals/dc_hat_N", ("dc_hat_N",), ("dc_hat [N]",)),
+    Dense("internals/eps_N", ("eps_N",), ("eps [N]",)),
     Dense("internals/gamma_trace", ("gamma_trace",), ("trace(Gamma)",)),
-    Dense("internals/excitation", ("excitation",), ("excitation ||phi_f||^2",)),
+    Dense("internals/excitation", ("excitation",), ("||phi_f||^2",)),
     Dense("internals/adapting", ("adapting",), ("adapting (0/1)",)),
-    Dense("loop/compute_us", ("compute_us",), ("control step",)),
+    Dense("loop/compute_us", ("compute_us",), ("control step [us]",)),
 )
 
 # Covariance extremes are derived by the streamer from the recorded Gamma samples (optional).
@@ -64,6 +72,57 @@ def truth_path(name: str) -> str:
 
 def bounds_path(name: str) -> str:
     return f"estimates/{name}/bounds"
+
+
+_UNIT_SUFFIXES = (("_pct", "%"), ("_us", "us"), ("_cycles", "count"), ("_N", "N"), ("_m", "m"))
+
+
+def channel_title(name: str) -> str:
+    """An extra channel's name as a title with its unit: bus_load_pct -> 'bus load [%]'."""
+    for suffix, unit in _UNIT_SUFFIXES:
+        if name.endswith(suffix):
+            base = name[: -len(suffix)] if suffix != "_cycles" else name
+            return f"{base.replace('_', ' ')} [{unit}]"
+    return name.replace("_", " ")
+
+
+def parameter_unit(name: str) -> str:
+    """The unit of an estimated parameter ('' for one the config does not know)."""
+    import dataclasses
+
+    from motor_twin.config import Bounds
+
+    fields = {f.name: f for f in dataclasses.fields(Bounds)}
+    return fields[name].metadata.get("unit", "") if name in fields else ""
+
+
+def error_path(name: str) -> str:
+    return f"estimates/{name}/error_pct"
+
+
+# One colour per run (the same in every plot), and colours no run uses for the references.
+RUN_COLORS = {"diarc": (31, 119, 230), "iarc": (44, 170, 70), "darc": (190, 90, 220), "pid": (255, 140, 20)}
+SPARE_COLORS = ((0, 190, 200), (230, 90, 140), (160, 130, 60), (120, 160, 255))
+COLOR_NAMES = {(31, 119, 230): "blue", (44, 170, 70): "green", (190, 90, 220): "purple", (255, 140, 20): "orange",
+               (0, 190, 200): "cyan", (230, 90, 140): "pink", (160, 130, 60): "brown", (120, 160, 255): "light blue"}
+REFERENCE = (235, 235, 235)    # desired position, true parameter: near white on the dark viewer
+SECOND = REFERENCE             # the second signal of a pair (applied force): white, thin
+BOUNDS = (130, 130, 130)       # parameter bounds, the +-1 count band: grey
+MARK = (255, 60, 60)           # faults, EMCY, quick stops; the e_F marks
+
+
+def run_color(label: str, controller: str | None = None, order: int = 0) -> tuple[int, int, int]:
+    """The colour of one run: its controller's, else a spare one by run order."""
+    for key in (label, controller):
+        if key in RUN_COLORS:
+            return RUN_COLORS[key]
+    return SPARE_COLORS[order % len(SPARE_COLORS)]
+
+
+def line_width(order: int) -> float:
+    """Runs drawn earlier get wider lines, so a later run lying on the same values (DIARC's
+    and IARC's estimates share one estimator) leaves the earlier one visible beneath it."""
+    return max(1.5, 4.5 - 1.0 * order)
 
 
 def entity_label(text: str) -> str:

@@ -1,0 +1,53 @@
+"""The metrics table of one or several runs, as rows of text: for the terminal, the Rerun
+text views (Markdown) and the HTML report, so that all three show the same figures."""
+
+from __future__ import annotations
+
+import math
+
+METRIC_COLUMNS = (("e_M um", "e_max_m", 1e6, "{:.2f}"), ("e_F um", "e_final_max_m", 1e6, "{:.2f}"),
+                  ("e_rms um", "e_rms_m", 1e6, "{:.3f}"), ("u_rms N", "u_rms", 1.0, "{:.2f}"),
+                  ("c_u", "c_u", 1.0, "{:.3f}"))
+
+
+def parameter_names(reports) -> list[str]:
+    names: list[str] = []
+    for r in reports:
+        for n in (r.get("parameters") or {}).get("names", []):
+            if n not in names:
+                names.append(n)
+    return names
+
+
+def metric_table(reports: list[dict], labels: list[str] | None = None) -> tuple[list[str], list[list[str]]]:
+    """(header, rows): the run, the tracking indexes, then per parameter its final error
+    in % of the truth ('-' where unknown: a real drive, or PID which estimates nothing)."""
+    labels = labels or [r["controller"] for r in reports]
+    names = parameter_names(reports)
+    header = ["run", *[c[0] for c in METRIC_COLUMNS], *[f"{n} err %" for n in names]]
+    rows = []
+    for r, label in zip(reports, labels):
+        m = r["metrics"]
+        row = [label, *[fmt.format(m[key] * scale) for _, key, scale, fmt in METRIC_COLUMNS]]
+        p = r.get("parameters") or {"names": [], "error_pct": []}
+        err = dict(zip(p["names"], p["error_pct"]))
+        row += [f"{err[n]:.2f}" if n in err and math.isfinite(err[n]) else "-" for n in names]
+        rows.append(row)
+    return header, rows
+
+
+def markdown(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---:" if i else "---" for i in range(len(header))) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def fixed_width(header: list[str], rows: list[list[str]]) -> str:
+    """Right-aligned columns (the first left-aligned), two spaces apart."""
+    widths = [max(len(x) for x in col) for col in zip(header, *rows)]
+
+    def line(cells):
+        return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
+
+    out = [line(header), "-" * sum(widths) + "-" * 2 * (len(widths) - 1)]
+    return "\n".join([*out, *(line(r) for r in rows)])

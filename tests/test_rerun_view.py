@@ -1,0 +1,105 @@
+"""What the viewer is given to draw: events at the time they happened, estimate errors in %,
+the +-1 count band, e_F and e_M marks, the results table and the readable session text."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from motor_twin.config import load_session, parse_rerun_modes
+from motor_twin.runtime.session import run_session
+from motor_twin.telemetry import schema
+from motor_twin.telemetry.recording import _read_chunks, _scalars
+from rerun_helpers import record, short_session
+
+
+class SkippingClock:
+    """Lockstep, except that cycles 100-149 are missed (as a realtime clock skips them), and
+    an EMCY-like event is raised by 'the drive' while cycle 200 runs."""
+
+    def attach_recorder(self, recorder):
+        self.rec = recorder
+
+    def start(self, period_s, cycles):
+        pass
+
+    def wait(self, k):
+        if k == 100:
+            k = 150
+        if k == 200:
+            self.rec.event("ERROR", "EMCY 0x8611 from node 1 at t = 0.1000 s: following error")
+        return k
+
+    def stats(self):
+        return {}
+
+
+def _time_of(batches, timeline=schema.TIMELINE):
+    return np.concatenate([b.column(timeline).to_numpy() for b in batches if timeline in b.schema.names])
+
+
+def test_an_event_after_missed_cycles_is_shown_at_the_time_in_its_own_text(tmp_path):
+    from motor_twin.telemetry.rerun_sink import RerunTelemetry
+
+    session = load_session(None, ["duration_s=0.2", "drive.watchdog_cycles=100"])
+    path = tmp_path / "skip.rrd"
+    tel = RerunTelemetry(parse_rerun_modes([f"save={path}"]), ["diarc"])
+    try:
+        run_session(session, observers=[tel.streamer()], clock=SkippingClock())
+    finally:
+        tel.close()
+    ent = _read_chunks(Path(path))
+    events = [b for b in ent["/diarc/" + schema.EVENTS] if "TextLog:text" in b.schema.names]
+    texts = [t[0] for b in events for t in b.column("TextLog:text").to_pylist()]
+    times_s = _time_of(events).astype("timedelta64[ns]").astype(np.int64) * 1e-9
+    i = next(i for i, t in enumerate(texts) if "EMCY" in t)
+    assert times_s[i] == pytest.approx(0.1, abs=1e-9)       # row 150 ran cycle 200: t = 0.1 s, not 0.075 s
+    marks = [b for b in ent["/diarc/" + schema.EVENT_MARKS] if "Scalars:scalars" in b.schema.names]
+    mark_s = _time_of(marks).astype("timedelta64[ns]").astype(np.int64) * 1e-9
+    assert list(mark_s) == pytest.approx([0.1], abs=1e-9)   # the EMCY is a point on the z1 plot, at its time
+
+
+@pytest.fixture(scope="module")
+def cmp_path(tmp_path_factory):
+    path = tmp_path_factory.mktemp("view") / "cmp.rrd"
+    results = record(path, short_session(), kinds=("diarc", "pid"))
+    return path, results
+
+
+def test_estimate_errors_in_percent_end_where_the_report_says(cmp_path):
+    path, results = cmp_path
+    ent = _read_chunks(Path(path))
+    report = results[0].report["parameters"]
+    for name, err in zip(report["names"], report["error_pct"]):
+        cycle, values = _scalars(ent[f"/diarc/{schema.error_path(name)}"])
+        assert len(cycle) == results[0].recorder.count
+        assert abs(values[-1]) == pytest.approx(err, rel=1e-9, abs=1e-12)    # signed, the report's magnitude
+        assert abs(values[0]) > abs(values[-1])         # the run starts off the truth and converges
+    assert not any(k.startswith("/pid/estimates") for k in ent)
+
+
+def test_z1_carries_its_band_e_f_and_e_m(cmp_path):
+    path, results = cmp_path
+    ent = _read_chunks(Path(path))
+    for label, result in zip(("diarc", "pid"), results):
+        m = result.report["metrics"]
+        _, band = _scalars(ent[f"/{label}/{schema.Z1_BAND}"])
+        assert np.all(band == [-1.0, 1.0])                        # 1 um encoder: +-1 count in um
+        _, marks = _scalars(ent[f"/{label}/{schema.Z1_MARKS}"])
+        assert marks[0] == pytest.approx([-m["e_final_max_m"] * 1e6, m["e_final_max_m"] * 1e6])
+        _, peak = _scalars(ent[f"/{label}/{schema.Z1_PEAK}"])
+        assert abs(peak[0]) == pytest.approx(m["e_max_m"] * 1e6)
+
+
+def test_the_results_table_and_the_session_are_text_a_person_reads(cmp_path):
+    path, results = cmp_path
+    ent = _read_chunks(Path(path))
+    # static, logged again after each run: the viewer shows the last (the longest) one
+    table = max((t[0] for b in ent["/" + schema.RESULTS_DOC] for t in b.column("TextDocument:text").to_pylist()),
+                key=len)
+    rows = [line for line in table.splitlines() if line.startswith("| diarc") or line.startswith("| pid")]
+    assert len(rows) == 2                                          # both runs, after the last one ended
+    e_f = results[1].report["metrics"]["e_final_max_m"] * 1e6
+    assert f"{e_f:.2f}" in rows[1]
+    text = ent["/diarc/" + schema.SESSION_TEXT][-1].column("TextDocument:text").to_pylist()[0][0]
+    assert "point_to_point" in text and "| mass | kg |" in text and not text.lstrip().startswith("{")
