@@ -140,7 +140,15 @@ def build_parser() -> argparse.ArgumentParser:
     ins.add_argument("--report", metavar="OUT.json", help="write the recomputed report as JSON")
     ins.add_argument("--csv", metavar="OUT.csv", help="export every per-cycle signal as CSV")
     ins.add_argument("--parquet", metavar="OUT.parquet", help="export every per-cycle signal as Parquet")
+    _report_parser(sub)
     return parser
+
+
+def _report_parser(sub) -> None:
+    rep = sub.add_parser("report", help="one self-contained HTML page (plots inline) from recordings, to share")
+    rep.add_argument("recordings", nargs="+", metavar="RUN.rrd", help="recordings of run/compare, side by side")
+    rep.add_argument("-o", "--output", required=True, metavar="REPORT.html", help="the page to write")
+    rep.add_argument("--png", metavar="DIR", help="also write each plot as a PNG into DIR")
 
 
 def _parse_controllers(text: str) -> list[str]:
@@ -432,7 +440,27 @@ def cmd_inspect(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect,
+def cmd_report(args) -> int:
+    from motor_twin.telemetry.report_html import write_report
+
+    for flag, path in (("-o", args.output), ("--png", args.png)):
+        problem = path and output_path_problem(path)
+        if problem:
+            raise UsageError(f"{flag} {path}: {problem}")
+    if args.png and Path(args.png).exists() and not Path(args.png).is_dir():
+        raise UsageError(f"--png {args.png}: not a directory")
+    command = "motor-twin report " + " ".join(args.recordings)
+    try:
+        report = write_report(args.recordings, args.output, args.png, command=command)
+    except OSError as exc:
+        raise UsageError(f"cannot write the report: {exc.strerror or exc}") from None
+    print(f"report of {len(report.runs)} run{'s' if len(report.runs) != 1 else ''} written to {args.output}")
+    if args.png:
+        print(f"plots written to {args.png}/ as PNG")
+    return 0
+
+
+COMMANDS = {"report": cmd_report, "run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect,
             "drive": cmd_drive}
 
 
