@@ -164,23 +164,29 @@ def _parse_controllers(text: str) -> list[str]:
 
 
 def format_table(reports: list[dict], labels: list[str] | None = None) -> str:
+    """The results table, within 100 columns (the final estimates: estimates_lines)."""
+    from motor_twin.telemetry.tables import fixed_width, metric_table
+
+    header, rows = metric_table(reports, labels)
+    table = fixed_width([h.replace(" err %", " %") for h in header], rows)
+    if len(header) > 6:
+        table += "\n(parameter columns: the final estimate's error in % of the truth)"
+    return table
+
+
+def estimates_lines(reports: list[dict], labels: list[str] | None = None) -> list[str]:
+    """One line per run with parameters: its final estimates (the table has their errors)."""
+    from motor_twin.telemetry.schema import parameter_unit
+
     labels = labels or [r["controller"] for r in reports]
-    width = max([10] + [len(x) for x in labels])
-    head = (f"{'controller':<{width}} {'e_M um':>8} {'e_F um':>8} {'e_rms um':>9} {'u_rms':>8} "
-            f"{'c_u':>6}  parameter error % (final estimate)")
-    lines = [head, "-" * len(head)]
+    out = []
     for r, label in zip(reports, labels):
-        m = r["metrics"]
-        row = (f"{label:<{width}} {m['e_max_m'] * 1e6:8.2f} {m['e_final_max_m'] * 1e6:8.2f} "
-               f"{m['e_rms_m'] * 1e6:9.3f} {m['u_rms']:8.2f} {m['c_u']:6.3f}  ")
         p = r.get("parameters")
         if p:
-            row += "  ".join(f"{n} {e:.2f} ({f:.4g})" if math.isfinite(e) else f"{n} - ({f:.4g})"
-                             for n, e, f in zip(p["names"], p["error_pct"], p["final"]))
-        else:
-            row += "-"
-        lines.append(row)
-    return "\n".join(lines)
+            out.append(f"{label} final estimates: " + ", ".join(
+                f"{n} {f:.4g}{' ' + parameter_unit(n) if parameter_unit(n) else ''}"
+                for n, f in zip(p["names"], p["final"])))
+    return out
 
 
 def _loop_line(r: dict, label: str | None = None) -> str:
@@ -195,6 +201,11 @@ def _warn_about_gains(session) -> None:
     message = gain_warning(session)
     if message:
         print(f"motor-twin: {message}", file=sys.stderr)
+    from motor_twin.fault_hints import idle_tail_warning
+
+    message = idle_tail_warning(session, default_trajectory(session))
+    if message:
+        print(f"motor-twin: warning: {message}", file=sys.stderr)
     change = session.motor.payload_change
     if change is not None:
         end_s = session_cycles(session, default_trajectory(session)) / session.rate_hz
@@ -292,11 +303,40 @@ def _run_one(session, args, kind=None, label=None, observers=(), frames=None):
 
 def _print_runs(reports: list[dict]) -> None:
     print(format_table(reports))
+    for line in estimates_lines(reports):
+        print(line)
     for r in reports:
         print(_loop_line(r))
         for line in (_bus_line(r), _clock_line(r)):
             if line:
                 print(line)
+
+
+class _Keeper:
+    """Session observer that keeps the recorder, so a run ended by a fault can still show
+    its metrics up to the fault (it reads nothing during the run)."""
+
+    recorder = info = None
+
+    def start(self, recorder, info):
+        self.recorder, self.info = recorder, info
+
+    def stop(self):
+        pass
+
+
+def _print_up_to_fault(keeper: _Keeper, exc: DriveFault, session) -> None:
+    from motor_twin.fault_hints import fault_hint
+    from motor_twin.telemetry.metrics import tracking_metrics
+
+    rec = keeper.recorder
+    if rec is not None and rec.count:
+        t = rec.view("t_s")
+        metrics = tracking_metrics(t, rec.view("z1_m"), rec.view("force_cmd_N"),
+                                   keeper.info["trajectory"].last_cycle_start(rec.count / session.rate_hz))
+        print(f"metrics up to the fault ({rec.count} cycles, {t[-1]:.4f} s):")
+        print(format_table([{"controller": keeper.info["label"], "metrics": metrics, "parameters": None}]))
+    print(f"what to try: {fault_hint(str(exc), session)}")
 
 
 def cmd_run(args) -> int:
@@ -306,9 +346,14 @@ def cmd_run(args) -> int:
     _check_where_it_runs(session, args)
     _warn_about_gains(session)
     telemetry = open_rerun(args, session, [session.controller.kind])
+    keeper = _Keeper()
     try:
-        result = _run_one(session, args, observers=[telemetry.streamer()] if telemetry else (),
+        result = _run_one(session, args, observers=[*([telemetry.streamer()] if telemetry else ()), keeper],
                           frames=args.frames)
+    except DriveFault as exc:
+        close_rerun(telemetry)
+        _print_up_to_fault(keeper, exc, session)
+        raise
     except BaseException:
         close_rerun(telemetry)
         raise
@@ -428,6 +473,8 @@ def cmd_inspect(args) -> int:
     labels = [f"{Path(r.source).stem}:{r.label}" if several_files else r.label for r in runs]
     reports = [r.report() for r in runs]
     print(format_table(reports, labels))
+    for line in estimates_lines(reports, labels):
+        print(line)
     for r, label in zip(reports, labels):
         print(_loop_line(r, label))
     _write_report(args.report, reports[0] if len(reports) == 1 else {"runs": reports})

@@ -96,7 +96,11 @@ def test_unknown_truth_is_null_in_the_json_and_a_dash_in_the_table(tmp_path):
     report = {"controller": "diarc", "metrics": {"e_max_m": 1e-6, "e_final_max_m": 1e-6, "e_rms_m": 1e-6,
                                                  "u_rms": 1.0, "c_u": 0.1},
               "parameters": {"names": ["mass"], "true": [math.nan], "final": [2.5], "error_pct": [math.nan]}}
-    assert "mass - (2.5)" in format_table([report])
+    from motor_twin.cli import estimates_lines
+
+    row = format_table([report]).splitlines()[2]
+    assert row.split()[0] == "diarc" and row.split()[-1] == "-"          # error unknown: a dash
+    assert estimates_lines([report]) == ["diarc final estimates: mass 2.5 kg"]
     assert _json_safe(report)["parameters"]["error_pct"] == [None]
     json.dumps(_json_safe(report), allow_nan=False)
 
@@ -154,3 +158,19 @@ def test_a_broken_pipe_that_is_not_stdout_is_not_hidden(monkeypatch):
     monkeypatch.setitem(cli.COMMANDS, "check", broken)
     with pytest.raises(BrokenPipeError):
         main(["check", "whatever.yaml"])             # stdout here is pytest's capture, not a pipe
+
+
+def test_the_results_table_fits_100_columns_with_file_labels():
+    from motor_twin.cli import format_table
+
+    def report(kind, e):
+        params = None if kind == "pid" else {"names": ["mass", "viscous", "coulomb", "offset"],
+                                             "true": [2.75, 11.25, 6.25, 5.0], "final": [2.75] * 4,
+                                             "error_pct": [112.99, 33.94, 0.01, 100.0]}
+        return {"controller": kind, "metrics": {"e_max_m": e, "e_final_max_m": e, "e_rms_m": e, "u_rms": 123.4,
+                                                "c_u": 0.1}, "parameters": params}
+    reports = [report(k, 1234e-6) for k in ("diarc", "iarc", "darc", "pid")]
+    labels = [f"stiction_sweep:{r['controller']}" for r in reports]
+    lines = format_table(reports, labels).splitlines()
+    assert max(map(len, lines)) <= 100, "\n".join(lines)
+    assert all(label in text for label, text in zip(labels, lines[2:]))

@@ -42,12 +42,14 @@ def markdown(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def fixed_width(header: list[str], rows: list[list[str]]) -> str:
-    """Right-aligned columns (the first left-aligned), two spaces apart."""
+def fixed_width(header: list[str], rows: list[list[str]], max_width: int = 100) -> str:
+    """Right-aligned columns (the first left-aligned), two spaces apart, or one where two
+    would pass ``max_width`` (long run labels)."""
     widths = [max(len(x) for x in col) for col in zip(header, *rows)]
+    gap = 2 if sum(widths) + 2 * (len(widths) - 1) <= max_width else 1
 
     def line(cells):
-        return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
+        return (" " * gap).join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
 
-    out = [line(header), "-" * sum(widths) + "-" * 2 * (len(widths) - 1)]
+    out = [line(header), "-" * (sum(widths) + gap * (len(widths) - 1))]
     return "\n".join([*out, *(line(r) for r in rows)])
