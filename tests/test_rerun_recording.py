@@ -123,7 +123,12 @@ def test_csv_export_holds_the_recorded_values(saved, tmp_path):
     assert len(rows) == result.recorder.count
     got = np.array([float(r["position_m"]) for r in rows])
     assert np.array_equal(got, result.recorder.view("position_m"))
-    assert float(rows[-1]["true_mass"]) == 3.5
+    assert float(rows[-1]["true_mass_kg"]) == 3.5
+    # every column says its unit; the bounds are columns beside the estimate and its truth
+    assert {"z1_m", "estimate_viscous_Ns_per_m", "true_viscous_Ns_per_m", "viscous_min_Ns_per_m",
+            "viscous_max_Ns_per_m", "compute_us"} <= set(rows[0])
+    lo, hi = short_session().controller.bounds.mass
+    assert {float(r["mass_min_kg"]) for r in rows} == {lo} and {float(r["mass_max_kg"]) for r in rows} == {hi}
 
 
 def test_parquet_export_reads_back(saved, tmp_path):
@@ -136,7 +141,10 @@ def test_parquet_export_reads_back(saved, tmp_path):
     write_parquet(str(out), read_recording(path))
     table = pq.read_table(out)
     assert table.num_rows == result.recorder.count
-    assert np.array_equal(table.column("theta_mass").to_numpy(), result.recorder.theta()[:, 0])
+    assert np.array_equal(table.column("estimate_mass_kg").to_numpy(), result.recorder.theta()[:, 0])
+    units = {f.name: f.metadata[b"unit"].decode() for f in table.schema if f.metadata}
+    assert units["z1_m"] == "m" and units["estimate_viscous_Ns_per_m"] == "N*s/m" and units["t_s"] == "s"
+    assert units["compute_us"] == "us" and units["z2_m_s"] == "m/s"
 
 
 # ------------------------------------------------------------------ bad input

@@ -87,15 +87,42 @@ class RecordedRun:
                                self.signals["z2_m_s"], fast_term=kind == "diarc")
 
     def table(self) -> dict[str, np.ndarray]:
-        """Every per-cycle column, named with units, for CSV / Parquet export."""
-        cols = {"cycle": self.cycle, "t_s": self.t_s}
-        cols.update(self.signals)
-        for n, v in self.estimates.items():
-            cols[f"theta_{n}"] = v
-        for n, v in self.truth.items():
-            cols[f"true_{n}"] = v
-        cols.update(self.channels)
+        """Every per-cycle column, named with its unit, for CSV / Parquet export."""
+        return {name: values for name, (_, values) in self.columns().items()}
+
+    def columns(self) -> dict[str, tuple[str, np.ndarray]]:
+        """{column name: (unit, per-cycle values)}; the name ends in its unit (``z1_m``,
+        ``estimate_mass_kg``), the unit is also given alone (Parquet field metadata).
+        Estimates come with their truth and their bounds (constant columns)."""
+        n = len(self.cycle)
+        cols: dict[str, tuple[str, np.ndarray]] = {"cycle": ("count", self.cycle), "t_s": ("s", self.t_s)}
+        for name, values in self.signals.items():
+            cols[name] = (SIGNAL_UNITS.get(name, _unit_from_name(name)), values)
+        for p in self.meta["parameters"]:
+            name, unit = p["name"], p.get("unit", "")
+            tail = f"_{_unit_slug(unit)}" if unit else ""
+            cols[f"estimate_{name}{tail}"] = (unit, self.estimates[name])
+            cols[f"true_{name}{tail}"] = (unit, self.truth[name])
+            cols[f"{name}_min{tail}"] = (unit, np.full(n, p["lo"], dtype=float))
+            cols[f"{name}_max{tail}"] = (unit, np.full(n, p["hi"], dtype=float))
+        for name, values in self.channels.items():
+            cols[name] = (_unit_from_name(name), values)
         return cols
+
+
+SIGNAL_UNITS = {"gamma_trace": "mixed (sum of the parameters' squared units)", "excitation": "1",
+                "adapting": "0/1", "z2_m_s": "m/s"}
+_SUFFIX_UNITS = (("_m_s", "m/s"), ("_pct", "%"), ("_us", "us"), ("_cycles", "count"), ("_N", "N"), ("_m", "m"),
+                 ("_s", "s"))
+
+
+def _unit_from_name(name: str) -> str:
+    return next((unit for suffix, unit in _SUFFIX_UNITS if name.endswith(suffix)), "")
+
+
+def _unit_slug(unit: str) -> str:
+    """A unit as a column-name suffix: N*s/m -> Ns_per_m."""
+    return unit.replace("*", "").replace("/", "_per_").replace(" ", "")
 
 
 def _text(batch, column: str) -> str:
