@@ -56,7 +56,8 @@ def _session_args(p: argparse.ArgumentParser) -> None:
 def add_rerun_option(p: argparse.ArgumentParser) -> None:
     """``--rerun MODE`` (repeatable) for any command that runs a session (run, compare, drive)."""
     p.add_argument("--rerun", dest="rerun", action="append", metavar="MODE",
-                   help="Rerun telemetry: off | spawn | connect[=URL] | save=PATH.rrd; repeatable "
+                   help="Rerun telemetry: off | spawn | connect[=URL] | save=PATH.rrd | live-rate=HZ (samples per "
+                        "session second to a live viewer, default 200; files get every cycle); repeatable "
                         "(viewer and file at once); default: telemetry.rerun of the session")
 
 

@@ -310,7 +310,7 @@ def parse_rerun_modes(values: tuple[str, ...] | list[str], path: str = "telemetr
     Lives here (not in the telemetry package) so that ``motor-twin check`` and the loading of a
     session reject a bad mode before anything runs, with the same message as ``--rerun``.
     """
-    allowed = "off, spawn, connect, connect=URL, save=PATH.rrd"
+    allowed = "off, spawn, connect, connect=URL, save=PATH.rrd, live-rate=HZ"
     if isinstance(values, str):
         values = (values,)
     modes: list[RerunMode] = []
@@ -330,6 +330,15 @@ def parse_rerun_modes(values: tuple[str, ...] | list[str], path: str = "telemetr
                                   f"{DEFAULT_RERUN_URL} (scheme {', '.join(s[:-3] for s in _RERUN_SCHEMES)}, "
                                   f"path /proxy)")
             modes.append(RerunMode("connect", url))
+        elif kind == "live-rate" and sep:
+            try:
+                rate = float(target)
+            except ValueError:
+                rate = math.nan
+            if not (0 < rate <= 1e6):
+                raise ConfigError(f"{where}: {quoted(text)}: live-rate is the samples per second of session time "
+                                  f"sent to a live viewer, a number in (0, 1e6], e.g. live-rate=200")
+            modes.append(RerunMode("live-rate", repr(rate)))
         elif kind == "save" and sep:
             if not target.endswith(".rrd") or target == ".rrd":
                 raise ConfigError(f"{where}: {quoted(text)}: the recording path must end in .rrd, e.g. save=out/run.rrd")

@@ -103,3 +103,81 @@ def test_the_results_table_and_the_session_are_text_a_person_reads(cmp_path):
     assert f"{e_f:.2f}" in rows[1]
     text = ent["/diarc/" + schema.SESSION_TEXT][-1].column("TextDocument:text").to_pylist()[0][0]
     assert "point_to_point" in text and "| mass | kg |" in text and not text.lstrip().startswith("{")
+
+
+class FakeLiveStream:
+    """Stands in for the live viewer's stream: keeps the cycles each entity was sent."""
+
+    def __init__(self, fail_on_flush=False):
+        self.cycles: dict[str, list[int]] = {}
+        self.fail_on_flush = fail_on_flush
+
+    def send_columns(self, entity, index, columns, strict=True):
+        cyc = next(c for c in index if c.timeline_name() == schema.CYCLE)
+        self.cycles.setdefault(entity, []).extend(cyc.as_arrow_array().to_pylist())
+
+    def log(self, *args, **kwargs):
+        pass
+
+    def send_blueprint(self, *args, **kwargs):
+        pass
+
+    def disconnect(self):
+        pass
+
+    def flush(self, timeout_sec):
+        if self.fail_on_flush:
+            raise RuntimeError("gRPC connection severed")
+
+
+def _with_fake_live(tmp_path, live, modes=()):
+    from motor_twin.telemetry.rerun_sink import RerunTelemetry
+
+    warnings = []
+    tel = RerunTelemetry(parse_rerun_modes([f"save={tmp_path / 'run.rrd'}", *modes]), ["diarc"], warn=warnings.append)
+    tel.targets.append((live, True))          # as if a viewer were connected
+    tel.viewers.append("rerun+http://127.0.0.1:1/proxy")
+    tel.rec.streams.append(live)
+    session = load_session(None, ["duration_s=0.5"])
+    try:
+        result = run_session(session, observers=[tel.streamer()])
+    finally:
+        tel.close()
+    return tel, result, warnings
+
+
+def test_a_live_viewer_gets_one_cycle_in_ten_and_the_file_every_cycle(tmp_path):
+    from motor_twin.telemetry.recording import read_recording
+
+    live = FakeLiveStream()
+    tel, result, warnings = _with_fake_live(tmp_path, live)
+    n = result.recorder.count
+    assert live.cycles["/diarc/tracking/z1_um"] == list(range(0, n, 10))     # 200 Hz of 2 kHz
+    assert live.cycles["/diarc/" + schema.error_path("mass")] == list(range(0, n, 10))
+    (run,) = read_recording(tmp_path / "run.rrd")
+    assert np.array_equal(run.cycle, np.arange(n))                        # the file: every cycle
+    assert warnings == []
+    assert "1 cycle in 10" in tel.live_summary() and "cycle to viewer p50" in tel.live_summary()
+
+
+def test_live_rate_chooses_the_stride(tmp_path):
+    live = FakeLiveStream()
+    _, result, _ = _with_fake_live(tmp_path, live, modes=["live-rate=50"])
+    assert live.cycles["/diarc/tracking/z1_um"] == list(range(0, result.recorder.count, 40))
+
+
+def test_a_live_viewer_that_stops_taking_data_is_one_warning_and_the_file_is_complete(tmp_path):
+    from motor_twin.telemetry.recording import read_recording
+
+    _, result, warnings = _with_fake_live(tmp_path, FakeLiveStream(fail_on_flush=True))
+    assert len(warnings) == 1 and "stopped taking data" in warnings[0] and "data still saved to" in warnings[0]
+    (run,) = read_recording(tmp_path / "run.rrd")
+    assert len(run.cycle) == result.recorder.count
+
+
+@pytest.mark.parametrize("value", ["live-rate=0", "live-rate=fast", "live-rate=-5"])
+def test_a_bad_live_rate_names_what_it_should_be(value):
+    from motor_twin.config import ConfigError
+
+    with pytest.raises(ConfigError, match="live-rate is the samples per second of session time"):
+        parse_rerun_modes([value], "--rerun")

@@ -46,6 +46,8 @@ BATCH_S = 0.5
 FLUSH_TIMEOUT_S = 3.0        # bound on waiting for a slow or vanished viewer at the end
 PROBE_TIMEOUT_S = 1.0        # TCP probe of a connect target before it becomes a sink
 SPAWN_PORT = 9876
+LIVE_RATE_HZ = 200.0         # samples per second of session time sent to a live viewer (files: every cycle)
+LIVE_FLUSH_TIMEOUT_S = 1.0
 
 
 class TelemetryError(Exception):
@@ -86,6 +88,46 @@ def _unit_of(name: str) -> str:
     return fields[name].metadata.get("unit", "") if name in fields else ""
 
 
+class _Fanout:
+    """The used recording streams as one: what is logged through it reaches each of them
+    (static styles, text, events, marks); the streamer sends the per-cycle columns to each
+    stream itself, at the stream's own rate."""
+
+    def __init__(self, streams):
+        self.streams = streams
+
+    def log(self, *args, **kwargs):
+        for rec in self.streams:
+            rec.log(*args, **kwargs)
+
+    def send_columns(self, *args, **kwargs):
+        for rec in self.streams:
+            rec.send_columns(*args, **kwargs)
+
+    def send_blueprint(self, *args, **kwargs):
+        for rec in self.streams:
+            rec.send_blueprint(*args, **kwargs)
+
+    def set_time(self, *args, **kwargs):
+        for rec in self.streams:
+            rec.set_time(*args, **kwargs)
+
+    def flush(self, timeout_sec: float):
+        """Every stream (files first), then the first failure, if any."""
+        failure = None
+        for rec in self.streams:
+            try:
+                rec.flush(timeout_sec=timeout_sec)
+            except Exception as exc:
+                failure = failure or exc
+        if failure is not None:
+            raise failure
+
+    def disconnect(self):
+        for rec in self.streams:
+            rec.disconnect()
+
+
 class RerunTelemetry:
     """The recording stream of one command (``run``, ``compare``, ``drive``) and its sinks.
 
@@ -103,8 +145,16 @@ class RerunTelemetry:
                 raise TelemetryError(f"telemetry.rerun: save={path}: {problem}")
         self.viewers: list[str] = []
         self.labels = [schema.entity_label(x) for x in labels]
-        self.rec = rr.RecordingStream(schema.APPLICATION_ID, recording_id=uuid.uuid4())
-        sinks = [rr.FileSink(path) for path in self.files]
+        rates = [float(m.target) for m in modes if m.kind == "live-rate"]
+        self.live_rate_hz = rates[-1] if rates else LIVE_RATE_HZ
+        # Two streams of one recording: the files get every cycle, a live viewer every
+        # stride-th (live_rate_hz of session time), so that it keeps up with a lockstep run.
+        recording_id = uuid.uuid4()
+        self._file_rec = rr.RecordingStream(schema.APPLICATION_ID, recording_id=recording_id)
+        self._live_rec = rr.RecordingStream(schema.APPLICATION_ID, recording_id=recording_id)
+        self.rec = self._live_rec          # for rr.spawn below; the fan-out of the used streams after
+        file_sinks = [rr.FileSink(path) for path in self.files]
+        live_sinks = []
         for m in modes:
             if m.kind == "connect":
                 url = m.target
@@ -119,15 +169,21 @@ class RerunTelemetry:
                 self.warn(f"no Rerun viewer at {url} ({reason}); the session runs without it"
                           + self._file_note())
                 continue
-            sinks.append(rr.GrpcSink(url))
+            live_sinks.append(rr.GrpcSink(url))
             self.viewers.append(url)
-        self.enabled = bool(sinks)
-        if self.enabled:
-            self.rec.set_sinks(*sinks, default_blueprint=default_blueprint(self.labels, parameter_names))
-            self.rec.send_recording_name("motor_twin " + " vs ".join(self.labels))
+        self.targets: list[tuple[object, bool]] = []     # (stream, live?)
+        blueprint = default_blueprint(self.labels, parameter_names)
+        for rec, sinks, live in ((self._file_rec, file_sinks, False), (self._live_rec, live_sinks, True)):
+            if sinks:
+                rec.set_sinks(*sinks, default_blueprint=blueprint)
+                rec.send_recording_name("motor_twin " + " vs ".join(self.labels))
+                self.targets.append((rec, live))
+        self.enabled = bool(self.targets)
+        self.rec = _Fanout([rec for rec, _ in self.targets])
         self.parameter_names = tuple(parameter_names)
         self._closed = False
         self._results: list[tuple[str, dict, bool]] = []
+        self._streamers: list[RerunStreamer] = []
 
     def _file_note(self) -> str:
         return f"; data still saved to {', '.join(self.files)}" if self.files else ""
@@ -170,7 +226,30 @@ class RerunTelemetry:
             self.warn(f"could not send the final Rerun layout: {exc}")
 
     def streamer(self, **kwargs) -> RerunStreamer:
-        return RerunStreamer(self, **kwargs)
+        streamer = RerunStreamer(self, **kwargs)
+        self._streamers.append(streamer)
+        return streamer
+
+    def live_lost(self, exc: Exception) -> None:
+        """The live viewer stopped taking data: one warning, and the stream is dropped (the
+        files keep every cycle)."""
+        if not any(live for _, live in self.targets):
+            return
+        self.targets = [(rec, live) for rec, live in self.targets if not live]
+        self.rec.streams = [rec for rec, _ in self.targets]
+        self.warn(f"the Rerun viewer at {', '.join(self.viewers)} stopped taking data ({exc}; closed?); the session "
+                  f"runs on without it" + self._file_note())
+
+    def live_summary(self) -> str | None:
+        """How far behind the live viewer was: per batch, from the oldest cycle in it being
+        stored to the viewer's endpoint having taken the batch (an upper bound)."""
+        lat = [x for s in self._streamers for x in s.live_latency_s]
+        if not self.viewers or not lat:
+            return None
+        strides = sorted({s.live_stride for s in self._streamers if hasattr(s, "live_stride")})
+        return (f"live view at {self.live_rate_hz:g} samples per session second (1 cycle in {strides[0]}; files: "
+                f"every cycle): {len(lat)} batches, cycle to viewer p50 {np.percentile(lat, 50) * 1e3:.0f} ms, "
+                f"max {max(lat) * 1e3:.0f} ms")
 
     def close(self) -> None:
         """Flush (bounded) and close every sink. Never raises: a session's data is in the
@@ -191,6 +270,9 @@ class RerunTelemetry:
             self.rec.disconnect()   # closes the files (writes their footer)
         except Exception as exc:
             self.warn(f"closing the Rerun sinks failed: {exc}")
+        summary = self.live_summary()
+        if summary:
+            print(f"motor-twin: {summary}", file=sys.stderr, flush=True)
 
     def __enter__(self):
         return self
@@ -220,6 +302,8 @@ class RerunStreamer:
         self.batches = 0
         self.send_s_max = 0.0         # longest single batch send (wall), for the benchmark
         self.error: Exception | None = None
+        self.live_latency_s: list[float] = []    # per batch: cycle stored -> live viewer has it (bound)
+        self._read_prev = None
         self._events_sent = 0
         self._report = None
         self._stop = threading.Event()
@@ -265,6 +349,8 @@ class RerunStreamer:
         if self.min_batch is None:
             self.min_batch = max(1, round(self.batch_s * session.rate_hz))
         self._poll_s = min(0.1, max(0.02, self.min_batch * session.period_s / 2))
+        self.live_stride = max(1, round(session.rate_hz / self.tel.live_rate_hz))
+        self._read_prev = time.perf_counter()
         self._thread = threading.Thread(target=self._run, name=f"rerun-{p[1:]}", daemon=True)
         self._thread.start()
 
@@ -382,6 +468,7 @@ class RerunStreamer:
     def _send_available(self, final: bool) -> None:
         if self.error is not None:
             return
+        read_at = time.perf_counter()
         count = self._recorder.count
         if count - self.sent < (1 if final else self.min_batch):
             if final:
@@ -394,6 +481,7 @@ class RerunStreamer:
             self._fail(exc)
             return
         self.sent = count
+        self._read_prev = read_at
         self._send_events_or_fail(final)
         self.batches += 1
         self.send_s_max = max(self.send_s_max, time.perf_counter() - t0)
@@ -404,27 +492,53 @@ class RerunStreamer:
             self.tel.warn(f"Rerun streaming of {self.prefix[1:]} stopped: {exc}" + self.tel._file_note())
 
     def _send(self, start: int, stop: int) -> None:
-        r, rec, p = self._recorder, self.rec, self.prefix
-        cycles = np.arange(start, stop, dtype=np.int64)
-        index = [rr.TimeColumn(schema.TIMELINE, duration=r.view("t_s", start, stop)),
-                 rr.TimeColumn(schema.CYCLE, sequence=cycles)]
+        """Rows [start, stop) to every stream: each cycle to the files, every ``stride``-th
+        (rows k with k % stride == 0) to a live viewer, so that it keeps up."""
+        # the live viewer first: the files' full-rate batch must not delay what a person watches
+        for rec, live in sorted(self.tel.targets, key=lambda target: not target[1]):
+            t0 = time.perf_counter()
+            stride = self.live_stride if live else 1
+            if not live:
+                self._send_to(rec, start, stop, slice((-start) % stride, None, stride))
+                continue
+            try:
+                self._send_to(rec, start, stop, slice((-start) % stride, None, stride))
+                rec.flush(timeout_sec=LIVE_FLUSH_TIMEOUT_S)     # in the viewer's hands, not ours
+            except Exception as exc:     # the viewer went away: the files go on
+                self.tel.live_lost(exc)
+                continue
+            self._live_latency(t0)
+
+    def _live_latency(self, t_sent0: float) -> None:
+        # the newest rows of this batch were stored at the latest just before this poll read
+        # the count; the oldest just after the previous poll: that bounds cycle -> viewer
+        now = time.perf_counter()
+        self.live_latency_s.append(now - (self._read_prev if self._read_prev is not None else t_sent0))
+
+    def _send_to(self, rec, start: int, stop: int, pick: slice) -> None:
+        r, p = self._recorder, self.prefix
+        t_all = r.view("t_s", start, stop)
+        t = t_all[pick]
+        if not len(t):
+            return
+        cycles = np.arange(start, stop, dtype=np.int64)[pick]
+        index = [rr.TimeColumn(schema.TIMELINE, duration=t), rr.TimeColumn(schema.CYCLE, sequence=cycles)]
         for d in schema.DENSE:
             if len(d.signals) == 1:
-                values = r.view(d.signals[0], start, stop)
+                values = r.view(d.signals[0], start, stop)[pick]
             else:
-                values = np.stack([r.view(s, start, stop) for s in d.signals], axis=1)
+                values = np.stack([r.view(s, start, stop)[pick] for s in d.signals], axis=1)
             if d.scale != 1.0:
                 values = values * d.scale
             rec.send_columns(f"{p}/{d.path}", index, rr.Scalars.columns(scalars=values), strict=True)
         band = self._band_um
-        rec.send_columns(f"{p}/{schema.Z1_BAND}", self._sparse_index(r.view("t_s", start, stop), start,
-                                                                     np.array([0, stop - start - 1])),
+        rec.send_columns(f"{p}/{schema.Z1_BAND}", self._sparse_index(t_all, start, np.array([0, stop - start - 1])),
                          rr.Scalars.columns(scalars=np.array([[-band, band], [-band, band]])), strict=True)
-        for name, buf in r.channels.items():
+        for name in r.channels:
             rec.send_columns(f"{p}/{schema.EXTRA_PREFIX}{name}", index,
-                             rr.Scalars.columns(scalars=r.view(name, start, stop)), strict=True)
+                             rr.Scalars.columns(scalars=r.view(name, start, stop)[pick]), strict=True)
         if r.parameter_names:
-            self._send_estimates(start, stop, index)
+            self._send_estimates(rec, start, stop, index, pick)
         cov_cycles, gamma = r.covariance(start, stop)
         if len(cov_cycles):        # eigenvalues here, in the thread: never in the loop
             eig = np.linalg.eigvalsh(gamma)
@@ -433,8 +547,8 @@ class RerunStreamer:
                               rr.TimeColumn(schema.CYCLE, sequence=cov_cycles)],
                              rr.Scalars.columns(scalars=np.stack([eig[:, 0], eig[:, -1]], axis=1)), strict=True)
 
-    def _send_estimates(self, start: int, stop: int, index) -> None:
-        r, rec, p = self._recorder, self.rec, self.prefix
+    def _send_estimates(self, rec, start: int, stop: int, index, pick: slice) -> None:
+        r, p = self._recorder, self.prefix
         theta = r.theta(start, stop)
         truth = r.theta_true(start, stop)
         t = r.view("t_s", start, stop)
@@ -443,7 +557,7 @@ class RerunStreamer:
         ends = np.array([0, len(t) - 1])
         for i, name in enumerate(r.parameter_names):
             rec.send_columns(f"{p}/{schema.estimate_path(name)}", index,
-                             rr.Scalars.columns(scalars=theta[:, i]), strict=True)
+                             rr.Scalars.columns(scalars=theta[pick, i]), strict=True)
             col = truth[:, i]
             if np.isfinite(col).any():
                 change = np.flatnonzero(col[1:] != col[:-1]) + 1
@@ -457,8 +571,9 @@ class RerunStreamer:
                 # signed error in % of the truth (of the bounds' width where the truth is 0),
                 # as metrics.parameter_errors: convergence at a scale where it can be seen
                 ref = np.where(col != 0, np.abs(col), hi - lo)
+                err = 100.0 * (theta[:, i] - col) / ref
                 rec.send_columns(f"{p}/{schema.error_path(name)}", index,
-                                 rr.Scalars.columns(scalars=100.0 * (theta[:, i] - col) / ref), strict=True)
+                                 rr.Scalars.columns(scalars=err[pick]), strict=True)
 
     @staticmethod
     def _sparse_index(t, start, rows):
