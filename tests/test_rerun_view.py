@@ -72,8 +72,12 @@ def test_estimate_errors_in_percent_end_where_the_report_says(cmp_path):
     report = results[0].report["parameters"]
     for name, err in zip(report["names"], report["error_pct"]):
         cycle, values = _scalars(ent[f"/diarc/{schema.error_path(name)}"])
-        assert len(cycle) == results[0].recorder.count
-        assert abs(values[-1]) == pytest.approx(err, rel=1e-9, abs=1e-12)    # signed, the report's magnitude
+        n = results[0].recorder.count
+        assert list(cycle) == list(range(0, n, 8))       # for display: every 8th cycle (4 ms)
+        th = results[0].recorder.theta()[cycle[-1], report["names"].index(name)]
+        truth = results[0].recorder.theta_true()[cycle[-1], report["names"].index(name)]
+        assert values[-1] == pytest.approx(100 * (th - truth) / abs(truth), rel=1e-9)   # signed, in % of the truth
+        assert abs(values[-1]) == pytest.approx(err, rel=0.05, abs=0.01)    # the report's, 3 cycles earlier
         assert abs(values[0]) > abs(values[-1])         # the run starts off the truth and converges
     assert not any(k.startswith("/pid/estimates") for k in ent)
 
@@ -153,7 +157,7 @@ def test_a_live_viewer_gets_one_cycle_in_ten_and_the_file_every_cycle(tmp_path):
     tel, result, warnings = _with_fake_live(tmp_path, live)
     n = result.recorder.count
     assert live.cycles["/diarc/tracking/z1_um"] == list(range(0, n, 10))     # 200 Hz of 2 kHz
-    assert live.cycles["/diarc/" + schema.error_path("mass")] == list(range(0, n, 10))
+    assert live.cycles["/diarc/" + schema.error_path("mass")] == list(range(0, n, 10))   # 10 >= 8: as sent
     (run,) = read_recording(tmp_path / "run.rrd")
     assert np.array_equal(run.cycle, np.arange(n))                        # the file: every cycle
     assert warnings == []

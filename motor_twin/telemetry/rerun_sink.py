@@ -48,6 +48,7 @@ PROBE_TIMEOUT_S = 1.0        # TCP probe of a connect target before it becomes a
 SPAWN_PORT = 9876
 LIVE_RATE_HZ = 200.0         # samples per second of session time sent to a live viewer (files: every cycle)
 LIVE_FLUSH_TIMEOUT_S = 1.0
+ERROR_EVERY = 8              # estimate errors in % (display only): every 8th cycle, 4 ms at 2 kHz
 
 
 class TelemetryError(Exception):
@@ -569,11 +570,16 @@ class RerunStreamer:
                              rr.Scalars.columns(scalars=np.array([[lo, hi], [lo, hi]])), strict=True)
             if np.isfinite(col).all():
                 # signed error in % of the truth (of the bounds' width where the truth is 0),
-                # as metrics.parameter_errors: convergence at a scale where it can be seen
+                # as metrics.parameter_errors: convergence at a scale where it can be seen;
+                # derived for display, so every ERROR_EVERY-th cycle is enough (files stay small)
                 ref = np.where(col != 0, np.abs(col), hi - lo)
                 err = 100.0 * (theta[:, i] - col) / ref
-                rec.send_columns(f"{p}/{schema.error_path(name)}", index,
-                                 rr.Scalars.columns(scalars=err[pick]), strict=True)
+                rows = np.arange(start, stop, dtype=np.int64)[pick]
+                keep = rows % ERROR_EVERY == 0 if (pick.step or 1) < ERROR_EVERY else slice(None)
+                rec.send_columns(f"{p}/{schema.error_path(name)}",
+                                 [rr.TimeColumn(schema.TIMELINE, duration=t[pick][keep]),
+                                  rr.TimeColumn(schema.CYCLE, sequence=rows[keep])],
+                                 rr.Scalars.columns(scalars=err[pick][keep]), strict=True)
 
     @staticmethod
     def _sparse_index(t, start, rows):
