@@ -61,8 +61,9 @@ def add_rerun_option(p: argparse.ArgumentParser) -> None:
                         "(viewer and file at once); default: telemetry.rerun of the session")
 
 
-def open_rerun(args, session, labels):
+def open_rerun(args, session, labels, process: bool = False):
     """The command's Rerun telemetry (None when off): ``--rerun`` replaces telemetry.rerun.
+    ``process``: a child process owns the Rerun stream (the loop only fills shared memory).
 
     Imports Rerun only when it is used: the SDK is large and ``off`` must cost nothing."""
     if args.rerun:
@@ -71,9 +72,13 @@ def open_rerun(args, session, labels):
         modes = parse_rerun_modes(session.telemetry.rerun, "telemetry.rerun")
     if not modes:
         return None
+    params = PARAMETER_NAMES if any(k != "pid" for k in labels) else ()
+    if process:
+        from motor_twin.telemetry.child import TelemetryProcess
+
+        return TelemetryProcess(modes, labels, params)
     from motor_twin.telemetry.rerun_sink import RerunTelemetry
 
-    params = PARAMETER_NAMES if any(k != "pid" for k in labels) else ()
     return RerunTelemetry(modes, labels, params)
 
 
@@ -346,7 +351,8 @@ def cmd_run(args) -> int:
         raise UsageError("--frames needs the bus; drop --in-process")
     _check_where_it_runs(session, args)
     _warn_about_gains(session)
-    telemetry = open_rerun(args, session, [session.controller.kind])
+    # realtime: Rerun's encoding would hold the GIL for ms in the loop's process; a child does it
+    telemetry = open_rerun(args, session, [session.controller.kind], process=session.clock == "realtime")
     keeper = _Keeper()
     try:
         result = _run_one(session, args, observers=[*([telemetry.streamer()] if telemetry else ()), keeper],
@@ -377,7 +383,7 @@ def cmd_compare(args) -> int:
     _check_where_it_runs(session, args)
     _warn_about_gains(session)
     # one recording, one entity tree per controller: the runs overlay in the same plots
-    telemetry = open_rerun(args, session, kinds)
+    telemetry = open_rerun(args, session, kinds, process=session.clock == "realtime")
     reports = []
     try:
         for kind in kinds:

@@ -10,6 +10,14 @@ recording written, for ``--duration`` seconds at the session rate (default 60 s,
 
     .venv/bin/python tools/bench_telemetry.py                 # 60 s at 2 kHz, 3 repeats
     .venv/bin/python tools/bench_telemetry.py --duration 10   # shorter
+
+``--realtime``: the same session against the wall clock (in-process plant, hybrid clock),
+telemetry off, streamed by a child process (what realtime runs use), and streamed by a
+thread in the loop's process (the old way), one after the other in this command; prints
+the cycles more than 100 us late and the missed cycles of each (targets: child = off on
+missed, late within 1.2x of off).
+
+    .venv/bin/python tools/bench_telemetry.py --realtime      # 60 s per mode, 1 repeat
 """
 
 from __future__ import annotations
@@ -34,7 +42,10 @@ def main(argv=None) -> int:
     ap.add_argument("--rate", type=float, default=2000.0, help="control rate in Hz (default 2000)")
     ap.add_argument("--repeats", type=int, default=3, help="off/on pairs (default 3)")
     ap.add_argument("--controller", default="diarc")
+    ap.add_argument("--realtime", action="store_true", help="against the wall clock: lateness and missed cycles")
     args = ap.parse_args(argv)
+    if args.realtime:
+        return realtime(args)
     from motor_twin.telemetry.rerun_sink import RerunTelemetry
 
     session = load_session(None, [f"duration_s={args.duration}", f"rate_hz={args.rate}",
@@ -73,6 +84,44 @@ def main(argv=None) -> int:
     print(f"recording of {args.duration:g} s at {args.rate:g} Hz ({cycles} cycles): {size_mb:.1f} MB "
           f"({size_mb * 1e6 / cycles:.0f} bytes per cycle)")
     return 0 if ratio <= 1.10 else 1
+
+
+def realtime(args) -> int:
+    from motor_twin.runtime.clock import make_clock
+    from motor_twin.telemetry.child import TelemetryProcess
+    from motor_twin.telemetry.rerun_sink import RerunTelemetry
+
+    # watchdog_cycles: a VM stall must not fault the in-process drive mid-run (as bench_bus)
+    session = load_session(None, [f"duration_s={args.duration}", f"rate_hz={args.rate}", "clock=realtime",
+                                  f"controller.kind={args.controller}", "drive.watchdog_cycles=1000"])
+    totals = {m: {"late": 0, "missed": 0, "cycles": 0} for m in ("off", "child", "thread")}
+    repeats = 1 if args.repeats == 3 else args.repeats      # 3 x 3 minutes is long: one pair by default
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.rrd"
+        for i in range(repeats):
+            for mode in ("off", "child", "thread"):
+                kind = {"child": TelemetryProcess, "thread": RerunTelemetry}.get(mode)
+                tel = kind(parse_rerun_modes([f"save={path}"]), [args.controller]) if kind else None
+                try:
+                    result = run_session(session, observers=[tel.streamer()] if tel else (),
+                                         clock=make_clock("realtime"))
+                finally:
+                    if tel:
+                        tel.close()
+                c = result.report["clock"]
+                for key, value in (("late", c["late_over_100us"]), ("missed", c["missed"]), ("cycles", c["cycles"])):
+                    totals[mode][key] += value
+                print(f"run {i + 1}/{repeats} telemetry {mode:>6}: {c['late_over_100us']:5d} cycles > 100 us late, "
+                      f"{c['missed']:3d} missed, lateness p99 {c['late_p99_us']:6.1f} us, max {c['late_max_us']:6.0f} us",
+                      flush=True)
+    off, child = totals["off"], totals["child"]
+    ratio = child["late"] / off["late"] if off["late"] else (1.0 if not child["late"] else float("inf"))
+    ok = child["missed"] <= off["missed"] and ratio <= 1.2
+    print(f"cycles > 100 us late: off {off['late']}, child process {child['late']} ({ratio:.2f}x off; target "
+          f"<= 1.2x), thread in the loop's process {totals['thread']['late']}")
+    print(f"missed cycles: off {off['missed']}, child process {child['missed']} (target: equal), thread "
+          f"{totals['thread']['missed']}  -> {'within' if ok else 'OUTSIDE'} the targets")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -399,7 +399,9 @@ class RerunStreamer:
     def finish(self, report: dict) -> None:
         self._report = report
 
-    def stop(self) -> None:
+    def stop(self, ended_by: str | None | object = ...) -> None:
+        """``ended_by``: what ended the run (one line), when stop runs in another process
+        than the session (telemetry.child); by default the exception on its way out here."""
         if self._thread is None:
             return
         self._stop.set()
@@ -409,9 +411,11 @@ class RerunStreamer:
         count = self._recorder.count
         # e_F's window depends on how many cycles ran: known only now
         # stop() runs in the session's finally: an exception on its way out is what ended it
-        ended_by = sys.exc_info()[1]
+        if ended_by is ...:
+            exc = sys.exc_info()[1]
+            ended_by = None if exc is None else _exception_line(exc)
         summary = {"cycles": count, "completed": self._report is not None,
-                   "ended_by": None if ended_by is None else _exception_line(ended_by),
+                   "ended_by": ended_by,
                    "last_cycle_start_s": self._trajectory.last_cycle_start(count * self._period_s),
                    "wall_s": self._report["wall_s"] if self._report else None,
                    "drive": self._report.get("drive") if self._report else None}
