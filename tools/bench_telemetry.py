@@ -13,11 +13,12 @@ recording written, for ``--duration`` seconds at the session rate (default 60 s,
 
 ``--realtime``: the same session against the wall clock (in-process plant, hybrid clock),
 telemetry off, streamed by a child process (what realtime runs use), and streamed by a
-thread in the loop's process (the old way), one after the other in this command; prints
-the cycles more than 100 us late and the missed cycles of each (targets: child = off on
-missed, late within 1.2x of off).
+thread in the loop's process (the old way), in this command: ``--duration`` seconds per
+mode, as ``--chunks`` runs alternating between the modes; prints the cycles more than
+100 us late and the missed cycles of each (targets: child = off on missed, late within
+1.2x of off).
 
-    .venv/bin/python tools/bench_telemetry.py --realtime      # 60 s per mode, 1 repeat
+    .venv/bin/python tools/bench_telemetry.py --realtime      # 60 s per mode: 6 x 10 s, alternating
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="off/on pairs (default 3)")
     ap.add_argument("--controller", default="diarc")
     ap.add_argument("--realtime", action="store_true", help="against the wall clock: lateness and missed cycles")
+    ap.add_argument("--chunks", type=int, default=6, help="--realtime: runs per mode, alternating (default 6)")
     args = ap.parse_args(argv)
     if args.realtime:
         return realtime(args)
@@ -92,10 +94,13 @@ def realtime(args) -> int:
     from motor_twin.telemetry.rerun_sink import RerunTelemetry
 
     # watchdog_cycles: a VM stall must not fault the in-process drive mid-run (as bench_bus)
-    session = load_session(None, [f"duration_s={args.duration}", f"rate_hz={args.rate}", "clock=realtime",
+    # --duration s per mode in all, as --chunks runs that alternate off / child / thread: this
+    # VM's stalls (and other work on the host) then fall on the three modes alike
+    chunk_s = args.duration / args.chunks
+    session = load_session(None, [f"duration_s={chunk_s}", f"rate_hz={args.rate}", "clock=realtime",
                                   f"controller.kind={args.controller}", "drive.watchdog_cycles=1000"])
     totals = {m: {"late": 0, "missed": 0, "cycles": 0} for m in ("off", "child", "thread")}
-    repeats = 1 if args.repeats == 3 else args.repeats      # 3 x 3 minutes is long: one pair by default
+    repeats = args.chunks
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.rrd"
         for i in range(repeats):
@@ -111,7 +116,7 @@ def realtime(args) -> int:
                 c = result.report["clock"]
                 for key, value in (("late", c["late_over_100us"]), ("missed", c["missed"]), ("cycles", c["cycles"])):
                     totals[mode][key] += value
-                print(f"run {i + 1}/{repeats} telemetry {mode:>6}: {c['late_over_100us']:5d} cycles > 100 us late, "
+                print(f"run {i + 1}/{repeats} ({chunk_s:g} s) telemetry {mode:>6}: {c['late_over_100us']:5d} cycles > 100 us late, "
                       f"{c['missed']:3d} missed, lateness p99 {c['late_p99_us']:6.1f} us, max {c['late_max_us']:6.0f} us",
                       flush=True)
     off, child = totals["off"], totals["child"]

@@ -27,6 +27,7 @@ from motor_twin.telemetry.recorder import COV_EVERY, _segment_class, shared_memo
 START_TIMEOUT_S = 60.0       # the child imports Rerun and opens its sinks: seconds on a slow host
 STOP_TIMEOUT_S = 60.0        # the final batch of a long run, then the summary
 CLOSE_TIMEOUT_S = 30.0
+CHILD_NICE = 10
 
 
 def _warn(message: str) -> None:
@@ -245,6 +246,12 @@ class SharedRecorderView:
 
 def child_main(conn, modes, labels, parameter_names) -> None:
     """The child: one RerunTelemetry, one RerunStreamer per run, driven by the pipe."""
+    import os
+
+    try:        # below the control loop: where the two want the same CPU, the loop wins
+        os.nice(CHILD_NICE)
+    except (AttributeError, OSError):
+        pass
     try:
         from motor_twin.runtime.session import default_trajectory
         from motor_twin.telemetry.rerun_sink import RerunTelemetry
