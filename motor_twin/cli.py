@@ -57,12 +57,14 @@ def _session_args(p: argparse.ArgumentParser) -> None:
 def add_rerun_option(p: argparse.ArgumentParser) -> None:
     """``--rerun MODE`` (repeatable) for any command that runs a session (run, compare, drive)."""
     p.add_argument("--rerun", dest="rerun", action="append", metavar="MODE",
-                   help="Rerun telemetry: off | spawn | connect[=URL] | save=PATH.rrd; repeatable "
+                   help="Rerun telemetry: off | spawn | connect[=URL] | save=PATH.rrd | live-rate=HZ (samples per "
+                        "session second to a live viewer, default 200; files get every cycle); repeatable "
                         "(viewer and file at once); default: telemetry.rerun of the session")
 
 
-def open_rerun(args, session, labels):
+def open_rerun(args, session, labels, process: bool = False):
     """The command's Rerun telemetry (None when off): ``--rerun`` replaces telemetry.rerun.
+    ``process``: a child process owns the Rerun stream (the loop only fills shared memory).
 
     Imports Rerun only when it is used: the SDK is large and ``off`` must cost nothing."""
     if args.rerun:
@@ -71,9 +73,13 @@ def open_rerun(args, session, labels):
         modes = parse_rerun_modes(session.telemetry.rerun, "telemetry.rerun")
     if not modes:
         return None
+    params = PARAMETER_NAMES if any(k != "pid" for k in labels) else ()
+    if process:
+        from motor_twin.telemetry.child import TelemetryProcess
+
+        return TelemetryProcess(modes, labels, params)
     from motor_twin.telemetry.rerun_sink import RerunTelemetry
 
-    params = PARAMETER_NAMES if any(k != "pid" for k in labels) else ()
     return RerunTelemetry(modes, labels, params)
 
 
@@ -156,7 +162,15 @@ def build_parser() -> argparse.ArgumentParser:
     ins.add_argument("--csv", metavar="OUT.csv", help="export every per-cycle signal as CSV")
     ins.add_argument("--parquet", metavar="OUT.parquet", help="export every per-cycle signal as Parquet")
     add_sweep_parser(sub)
+    _report_parser(sub)
     return parser
+
+
+def _report_parser(sub) -> None:
+    rep = sub.add_parser("report", help="one self-contained HTML page (plots inline) from recordings, to share")
+    rep.add_argument("recordings", nargs="+", metavar="RUN.rrd", help="recordings of run/compare, side by side")
+    rep.add_argument("-o", "--output", required=True, metavar="REPORT.html", help="the page to write")
+    rep.add_argument("--png", metavar="DIR", help="also write each plot as a PNG into DIR")
 
 
 def _parse_controllers(text: str) -> list[str]:
@@ -172,23 +186,29 @@ def _parse_controllers(text: str) -> list[str]:
 
 
 def format_table(reports: list[dict], labels: list[str] | None = None) -> str:
+    """The results table, within 100 columns (the final estimates: estimates_lines)."""
+    from motor_twin.telemetry.tables import fixed_width, metric_table
+
+    header, rows = metric_table(reports, labels)
+    table = fixed_width([h.replace(" err %", " %") for h in header], rows)
+    if len(header) > 6:
+        table += "\n(parameter columns: the final estimate's error in % of the truth)"
+    return table
+
+
+def estimates_lines(reports: list[dict], labels: list[str] | None = None) -> list[str]:
+    """One line per run with parameters: its final estimates (the table has their errors)."""
+    from motor_twin.telemetry.schema import parameter_unit
+
     labels = labels or [r["controller"] for r in reports]
-    width = max([10] + [len(x) for x in labels])
-    head = (f"{'controller':<{width}} {'e_M um':>8} {'e_F um':>8} {'e_rms um':>9} {'u_rms':>8} "
-            f"{'c_u':>6}  parameter error % (final estimate)")
-    lines = [head, "-" * len(head)]
+    out = []
     for r, label in zip(reports, labels):
-        m = r["metrics"]
-        row = (f"{label:<{width}} {m['e_max_m'] * 1e6:8.2f} {m['e_final_max_m'] * 1e6:8.2f} "
-               f"{m['e_rms_m'] * 1e6:9.3f} {m['u_rms']:8.2f} {m['c_u']:6.3f}  ")
         p = r.get("parameters")
         if p:
-            row += "  ".join(f"{n} {e:.2f} ({f:.4g})" if math.isfinite(e) else f"{n} - ({f:.4g})"
-                             for n, e, f in zip(p["names"], p["error_pct"], p["final"]))
-        else:
-            row += "-"
-        lines.append(row)
-    return "\n".join(lines)
+            out.append(f"{label} final estimates: " + ", ".join(
+                f"{n} {f:.4g}{' ' + parameter_unit(n) if parameter_unit(n) else ''}"
+                for n, f in zip(p["names"], p["final"])))
+    return out
 
 
 def _loop_line(r: dict, label: str | None = None) -> str:
@@ -203,6 +223,11 @@ def _warn_about_gains(session) -> None:
     message = gain_warning(session)
     if message:
         print(f"motor-twin: {message}", file=sys.stderr)
+    from motor_twin.fault_hints import idle_tail_warning
+
+    message = idle_tail_warning(session, default_trajectory(session))
+    if message:
+        print(f"motor-twin: warning: {message}", file=sys.stderr)
     change = session.motor.payload_change
     if change is not None:
         end_s = session_cycles(session, default_trajectory(session)) / session.rate_hz
@@ -302,6 +327,8 @@ def _run_one(session, args, kind=None, label=None, observers=(), frames=None):
 
 def _print_runs(reports: list[dict]) -> None:
     print(format_table(reports))
+    for line in estimates_lines(reports):
+        print(line)
     for r in reports:
         print(_loop_line(r))
         for line in (_bus_line(r), _clock_line(r)):
@@ -314,15 +341,17 @@ def _partial(exc: BaseException):
     return getattr(exc, "result", None)
 
 
-def _ended_line(report: dict) -> str | None:
+def _ended_line(report: dict, session) -> str | None:
     ended = report.get("ended", "completed")
     if ended == "completed":
         return None
     if ended == "interrupted":
         return "run interrupted: the figures above cover the cycles up to it"
+    from motor_twin.fault_hints import fault_hint
+
     return ("run ended in a drive fault: the figures above cover the cycles up to it; the drive is safe "
-            f"({(report.get('drive') or {}).get('stopped') or 'stopped'}). Look at the fault, then run again "
-            f"(--reset-fault if the drive latched it)")
+            f"({(report.get('drive') or {}).get('stopped') or 'stopped'}).\nwhat to try: "
+            f"{fault_hint(ended[len('fault: '):], session)}")
 
 
 def cmd_run(args) -> int:
@@ -331,21 +360,22 @@ def cmd_run(args) -> int:
         raise UsageError("--frames needs the bus; drop --in-process")
     _check_where_it_runs(session, args)
     _warn_about_gains(session)
-    telemetry = open_rerun(args, session, [session.controller.kind])
+    # realtime: Rerun's encoding would hold the GIL for ms in the loop's process; a child does it
+    telemetry = open_rerun(args, session, [session.controller.kind], process=session.clock == "realtime")
     try:
         result = _run_one(session, args, observers=[telemetry.streamer()] if telemetry else (),
                           frames=args.frames)
     except (DriveFault, KeyboardInterrupt) as exc:
-        _outputs(args, [_partial(exc)], telemetry)
+        _outputs(args, [_partial(exc)], telemetry, session)
         raise
     except BaseException:
         close_rerun(telemetry)
         raise
-    _outputs(args, [result], telemetry)
+    _outputs(args, [result], telemetry, session)
     return 0
 
 
-def _outputs(args, results, telemetry) -> None:
+def _outputs(args, results, telemetry, session) -> None:
     """What a run leaves behind, also one a fault or an interrupt ended: the table, the
     recording, the frame log, the report (each ``ended``: completed, interrupted, fault: ...)."""
     results = [r for r in results if r is not None and r.report is not None and r.report.get("metrics")]
@@ -353,7 +383,7 @@ def _outputs(args, results, telemetry) -> None:
         if results:
             _print_runs([r.report for r in results])
             for r in results:
-                line = _ended_line(r.report)
+                line = _ended_line(r.report, session)
                 if line:
                     print(line)
     finally:
@@ -376,19 +406,19 @@ def cmd_compare(args) -> int:
     _check_where_it_runs(session, args)
     _warn_about_gains(session)
     # one recording, one entity tree per controller: the runs overlay in the same plots
-    telemetry = open_rerun(args, session, kinds)
+    telemetry = open_rerun(args, session, kinds, process=session.clock == "realtime")
     results = []
     try:
         for kind in kinds:
             observers = [telemetry.streamer(label=kind)] if telemetry else ()
             results.append(_run_one(session, args, kind, label=kind, observers=observers))
     except (DriveFault, KeyboardInterrupt) as exc:     # what ran is kept; the rest does not run
-        _outputs(args, results + [_partial(exc)], telemetry)
+        _outputs(args, results + [_partial(exc)], telemetry, session)
         raise
     except BaseException:
         close_rerun(telemetry)
         raise
-    _outputs(args, results, telemetry)    # "recording written to ..." after the table, as in run
+    _outputs(args, results, telemetry, session)    # "recording written to ..." after the table, as in run
     return 0
 
 
@@ -552,6 +582,8 @@ def cmd_inspect(args) -> int:
     labels = [f"{Path(r.source).stem}:{r.label}" if several_files else r.label for r in runs]
     reports = [r.report() for r in runs]
     print(format_table(reports, labels))
+    for line in estimates_lines(reports, labels):
+        print(line)
     for r, label in zip(reports, labels):
         print(_loop_line(r, label))
     _write_report(args.report, reports[0] if len(reports) == 1 else {"runs": reports})
@@ -564,8 +596,28 @@ def cmd_inspect(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect, "scan": cmd_scan,
-            "twin-config": cmd_twin_config,
+def cmd_report(args) -> int:
+    from motor_twin.telemetry.report_html import write_report
+
+    for flag, path in (("-o", args.output), ("--png", args.png)):
+        problem = path and output_path_problem(path)
+        if problem:
+            raise UsageError(f"{flag} {path}: {problem}")
+    if args.png and Path(args.png).exists() and not Path(args.png).is_dir():
+        raise UsageError(f"--png {args.png}: not a directory")
+    command = "motor-twin report " + " ".join(args.recordings)
+    try:
+        report = write_report(args.recordings, args.output, args.png, command=command)
+    except OSError as exc:
+        raise UsageError(f"cannot write the report: {exc.strerror or exc}") from None
+    print(f"report of {len(report.runs)} run{'s' if len(report.runs) != 1 else ''} written to {args.output}")
+    if args.png:
+        print(f"plots written to {args.png}/ as PNG")
+    return 0
+
+
+COMMANDS = {"report": cmd_report, "run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect,
+            "scan": cmd_scan, "twin-config": cmd_twin_config,
             "drive": cmd_drive}
 COMMANDS["sweep"] = cmd_sweep           # motor_twin/sweep/cli.py
 

@@ -34,7 +34,10 @@ import rerun as rr  # after motor_twin.telemetry has set RUST_LOG (see its __ini
 from motor_twin.config import PARAMETER_NAMES, Bounds, RerunMode
 from motor_twin.output_paths import output_path_problem
 from motor_twin.telemetry import schema
-from motor_twin.telemetry.blueprint import default_blueprint
+from motor_twin.telemetry.blueprint import default_blueprint, z1_range_um
+from motor_twin.telemetry.metrics import parameter_errors, tracking_metrics
+from motor_twin.telemetry.session_text import session_markdown
+from motor_twin.telemetry.tables import markdown, metric_table
 
 # Each batch holds the GIL for a few ms inside Rerun/Arrow, whatever its size: measured at
 # 2 kHz realtime over 10 s, batches of 100 cycles made ~900 cycles >100 us late, batches of
@@ -43,6 +46,9 @@ BATCH_S = 0.5
 FLUSH_TIMEOUT_S = 3.0        # bound on waiting for a slow or vanished viewer at the end
 PROBE_TIMEOUT_S = 1.0        # TCP probe of a connect target before it becomes a sink
 SPAWN_PORT = 9876
+LIVE_RATE_HZ = 200.0         # samples per second of session time sent to a live viewer (files: every cycle)
+LIVE_FLUSH_TIMEOUT_S = 1.0
+ERROR_EVERY = 8              # estimate errors in % (display only): every 8th cycle, 4 ms at 2 kHz
 
 
 class TelemetryError(Exception):
@@ -83,6 +89,46 @@ def _unit_of(name: str) -> str:
     return fields[name].metadata.get("unit", "") if name in fields else ""
 
 
+class _Fanout:
+    """The used recording streams as one: what is logged through it reaches each of them
+    (static styles, text, events, marks); the streamer sends the per-cycle columns to each
+    stream itself, at the stream's own rate."""
+
+    def __init__(self, streams):
+        self.streams = streams
+
+    def log(self, *args, **kwargs):
+        for rec in self.streams:
+            rec.log(*args, **kwargs)
+
+    def send_columns(self, *args, **kwargs):
+        for rec in self.streams:
+            rec.send_columns(*args, **kwargs)
+
+    def send_blueprint(self, *args, **kwargs):
+        for rec in self.streams:
+            rec.send_blueprint(*args, **kwargs)
+
+    def set_time(self, *args, **kwargs):
+        for rec in self.streams:
+            rec.set_time(*args, **kwargs)
+
+    def flush(self, timeout_sec: float):
+        """Every stream (files first), then the first failure, if any."""
+        failure = None
+        for rec in self.streams:
+            try:
+                rec.flush(timeout_sec=timeout_sec)
+            except Exception as exc:
+                failure = failure or exc
+        if failure is not None:
+            raise failure
+
+    def disconnect(self):
+        for rec in self.streams:
+            rec.disconnect()
+
+
 class RerunTelemetry:
     """The recording stream of one command (``run``, ``compare``, ``drive``) and its sinks.
 
@@ -100,8 +146,16 @@ class RerunTelemetry:
                 raise TelemetryError(f"telemetry.rerun: save={path}: {problem}")
         self.viewers: list[str] = []
         self.labels = [schema.entity_label(x) for x in labels]
-        self.rec = rr.RecordingStream(schema.APPLICATION_ID, recording_id=uuid.uuid4())
-        sinks = [rr.FileSink(path) for path in self.files]
+        rates = [float(m.target) for m in modes if m.kind == "live-rate"]
+        self.live_rate_hz = rates[-1] if rates else LIVE_RATE_HZ
+        # Two streams of one recording: the files get every cycle, a live viewer every
+        # stride-th (live_rate_hz of session time), so that it keeps up with a lockstep run.
+        recording_id = uuid.uuid4()
+        self._file_rec = rr.RecordingStream(schema.APPLICATION_ID, recording_id=recording_id)
+        self._live_rec = rr.RecordingStream(schema.APPLICATION_ID, recording_id=recording_id)
+        self.rec = self._live_rec          # for rr.spawn below; the fan-out of the used streams after
+        file_sinks = [rr.FileSink(path) for path in self.files]
+        live_sinks = []
         for m in modes:
             if m.kind == "connect":
                 url = m.target
@@ -116,13 +170,21 @@ class RerunTelemetry:
                 self.warn(f"no Rerun viewer at {url} ({reason}); the session runs without it"
                           + self._file_note())
                 continue
-            sinks.append(rr.GrpcSink(url))
+            live_sinks.append(rr.GrpcSink(url))
             self.viewers.append(url)
-        self.enabled = bool(sinks)
-        if self.enabled:
-            self.rec.set_sinks(*sinks, default_blueprint=default_blueprint(self.labels, parameter_names))
-            self.rec.send_recording_name("motor_twin " + " vs ".join(self.labels))
+        self.targets: list[tuple[object, bool]] = []     # (stream, live?)
+        blueprint = default_blueprint(self.labels, parameter_names)
+        for rec, sinks, live in ((self._file_rec, file_sinks, False), (self._live_rec, live_sinks, True)):
+            if sinks:
+                rec.set_sinks(*sinks, default_blueprint=blueprint)
+                rec.send_recording_name("motor_twin " + " vs ".join(self.labels))
+                self.targets.append((rec, live))
+        self.enabled = bool(self.targets)
+        self.rec = _Fanout([rec for rec, _ in self.targets])
+        self.parameter_names = tuple(parameter_names)
         self._closed = False
+        self._results: list[tuple[str, dict, bool]] = []
+        self._streamers: list[RerunStreamer] = []
 
     def _file_note(self) -> str:
         return f"; data still saved to {', '.join(self.files)}" if self.files else ""
@@ -145,8 +207,50 @@ class RerunTelemetry:
             return None
         return f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy"
 
+    def add_result(self, label: str, report: dict, completed: bool = True) -> None:
+        """One run's row in the results table (a Markdown text view at /results, logged again
+        with every run, so a ``compare`` recording ends with all of them)."""
+        self._results.append((label, report, completed))
+        header, rows = metric_table([r for _, r, _ in self._results], [x for x, _, _ in self._results])
+        notes = [f"- {x}: ended early; figures up to where it ended" for x, _, ok in self._results if not ok]
+        text = "\n".join(["## Results", "", markdown(header, rows), "",
+                           "e_M = max |z1|, e_F = max |z1| over the last motion cycle, e_rms = rms z1, "
+                           "c_u = rms(du) / rms(u); parameter errors in % of the truth at the end.", *notes])
+        self.rec.log(f"/{schema.RESULTS_DOC}", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+
+    def _send_final_blueprint(self) -> None:
+        """The layout again, now with each z1 axis fitted to its run's e_M (see z1_range_um)."""
+        ranges = {label: z1_range_um(r["metrics"]["e_max_m"] * 1e6) for label, r, _ in self._results}
+        try:
+            self.rec.send_blueprint(default_blueprint(self.labels, self.parameter_names, z1_ranges=ranges))
+        except Exception as exc:
+            self.warn(f"could not send the final Rerun layout: {exc}")
+
     def streamer(self, **kwargs) -> RerunStreamer:
-        return RerunStreamer(self, **kwargs)
+        streamer = RerunStreamer(self, **kwargs)
+        self._streamers.append(streamer)
+        return streamer
+
+    def live_lost(self, exc: Exception) -> None:
+        """The live viewer stopped taking data: one warning, and the stream is dropped (the
+        files keep every cycle)."""
+        if not any(live for _, live in self.targets):
+            return
+        self.targets = [(rec, live) for rec, live in self.targets if not live]
+        self.rec.streams = [rec for rec, _ in self.targets]
+        self.warn(f"the Rerun viewer at {', '.join(self.viewers)} stopped taking data ({exc}; closed?); the session "
+                  f"runs on without it" + self._file_note())
+
+    def live_summary(self) -> str | None:
+        """How far behind the live viewer was: per batch, from the oldest cycle in it being
+        stored to the viewer's endpoint having taken the batch (an upper bound)."""
+        lat = [x for s in self._streamers for x in s.live_latency_s]
+        if not self.viewers or not lat:
+            return None
+        strides = sorted({s.live_stride for s in self._streamers if hasattr(s, "live_stride")})
+        return (f"live view at {self.live_rate_hz:g} samples per session second (1 cycle in {strides[0]}; files: "
+                f"every cycle): {len(lat)} batches, cycle to viewer p50 {np.percentile(lat, 50) * 1e3:.0f} ms, "
+                f"max {max(lat) * 1e3:.0f} ms")
 
     def close(self) -> None:
         """Flush (bounded) and close every sink. Never raises: a session's data is in the
@@ -155,6 +259,8 @@ class RerunTelemetry:
             self._closed = True
             return
         self._closed = True
+        if self._results:
+            self._send_final_blueprint()
         try:
             self.rec.flush(timeout_sec=self.flush_timeout_s)
         except Exception:
@@ -165,6 +271,9 @@ class RerunTelemetry:
             self.rec.disconnect()   # closes the files (writes their footer)
         except Exception as exc:
             self.warn(f"closing the Rerun sinks failed: {exc}")
+        summary = self.live_summary()
+        if summary:
+            print(f"motor-twin: {summary}", file=sys.stderr, flush=True)
 
     def __enter__(self):
         return self
@@ -194,6 +303,8 @@ class RerunStreamer:
         self.batches = 0
         self.send_s_max = 0.0         # longest single batch send (wall), for the benchmark
         self.error: Exception | None = None
+        self.live_latency_s: list[float] = []    # per batch: cycle stored -> live viewer has it (bound)
+        self._read_prev = None
         self._events_sent = 0
         self._report = None
         self._stop = threading.Event()
@@ -207,6 +318,7 @@ class RerunStreamer:
             return
         self._recorder = recorder
         self._trajectory = info["trajectory"]
+        self._controller = info["controller"]
         session = info["session"]
         self.prefix = "/" + schema.entity_label(self.label or info["label"])
         self._period_s = session.period_s
@@ -230,27 +342,67 @@ class RerunStreamer:
         rec, p = self.rec, self.prefix
         rec.log(f"{p}/{schema.SESSION_DOC}",
                 rr.TextDocument(json.dumps(meta, indent=1)), static=True)
-        for d in (*schema.DENSE, schema.COV_EIG):
-            rec.log(f"{p}/{d.path}", rr.SeriesLines(names=[f"{p[1:]} {n}" for n in d.names]), static=True)
-        for n in names:
-            unit = f" [{_unit_of(n)}]" if _unit_of(n) else ""
-            rec.log(f"{p}/{schema.estimate_path(n)}", rr.SeriesLines(names=f"{p[1:]} {n}{unit}"), static=True)
-            rec.log(f"{p}/{schema.truth_path(n)}", rr.SeriesLines(names=f"true {n}", colors=[160, 160, 160]),
-                    static=True)
-            rec.log(f"{p}/{schema.bounds_path(n)}", rr.SeriesLines(names=[f"{n} min", f"{n} max"],
-                                                                      colors=[[200, 60, 60], [200, 60, 60]]),
-                    static=True)
+        rec.log(f"{p}/{schema.SESSION_TEXT}",
+                rr.TextDocument(session_markdown(meta), media_type=rr.MediaType.MARKDOWN), static=True)
+        self._band_um = session.encoder.resolution * 1e6
+        self._log_styles(names, schema.run_color(p[1:], info["controller"], meta["run_order"]),
+                         schema.line_width(meta["run_order"]))
         self._warm_up()
         if self.min_batch is None:
             self.min_batch = max(1, round(self.batch_s * session.rate_hz))
         self._poll_s = min(0.1, max(0.02, self.min_batch * session.period_s / 2))
+        self.live_stride = max(1, round(session.rate_hz / self.tel.live_rate_hz))
+        self._read_prev = time.perf_counter()
         self._thread = threading.Thread(target=self._run, name=f"rerun-{p[1:]}", daemon=True)
         self._thread.start()
+
+    def _log_styles(self, names, color, width: float) -> None:
+        """Static series styles: names with units, the run's colour, references in colours
+        no run uses (desired and truth near white, applied force yellow, bounds grey)."""
+        rec, p, label = self.rec, self.prefix, self.prefix[1:]
+        second = {"tracking/position_m": schema.REFERENCE, "force_N": schema.SECOND}
+        for d in (*schema.DENSE, schema.COV_EIG):
+            if len(d.names) == 1 or d.path not in second:      # one signal, or a pair of one kind
+                own_plot = d.path.startswith("tracking/")          # z1, z2: one plot per run, thin
+                colors, widths = [color] * len(d.names), [1.5 if own_plot else width] * len(d.names)
+            else:   # the first of a pair drawn wide beneath the second: both show where they coincide
+                colors, widths = [color, second[d.path]], [4.0, 1.5]
+            # MinMax: zoomed out, the viewer keeps each pixel's extremes (its default averages
+            # them away: a 8 um start-up peak was drawn as 2.5 um)
+            rec.log(f"{p}/{d.path}", rr.SeriesLines(names=[f"{label} {n}" for n in d.names], colors=colors,
+                                                   widths=widths, aggregation_policy="MinMax"), static=True)
+        for name in self._recorder.channels:
+            rec.log(f"{p}/{schema.EXTRA_PREFIX}{name}", rr.SeriesLines(names=f"{label} {schema.channel_title(name)}", colors=[color],
+                                                                       widths=[width], aggregation_policy="MinMax"),
+                    static=True)
+        rec.log(f"{p}/{schema.Z1_BAND}", rr.SeriesLines(names=["-1 count", "+1 count"],
+                                                       colors=[schema.BOUNDS, schema.BOUNDS]), static=True)
+        rec.log(f"{p}/{schema.Z1_MARKS}", rr.SeriesLines(names=["-e_F [um]", "+e_F [um]"],
+                                                        colors=[schema.MARK, schema.MARK], widths=[2, 2]),
+                static=True)
+        rec.log(f"{p}/{schema.Z1_PEAK}", rr.SeriesPoints(names="e_M [um]", colors=[schema.MARK], markers="circle",
+                                                        marker_sizes=[6.0]), static=True)
+        rec.log(f"{p}/{schema.EVENT_MARKS}", rr.SeriesPoints(names="fault / EMCY / quick stop", colors=[schema.MARK],
+                                                            markers="cross", marker_sizes=[8.0]), static=True)
+        for n in names:
+            unit = f" [{_unit_of(n)}]" if _unit_of(n) else ""
+            rec.log(f"{p}/{schema.estimate_path(n)}", rr.SeriesLines(names=f"{label} {n}{unit}", colors=[color], widths=[width]),
+                    static=True)
+            rec.log(f"{p}/{schema.error_path(n)}", rr.SeriesLines(names=f"{label} {n} error [%]", colors=[color],
+                                                                    widths=[width], aggregation_policy="MinMax"),
+                    static=True)
+            rec.log(f"{p}/{schema.truth_path(n)}", rr.SeriesLines(names=f"true {n}{unit}", colors=[schema.REFERENCE]),
+                    static=True)
+            rec.log(f"{p}/{schema.bounds_path(n)}", rr.SeriesLines(names=[f"{n} min{unit}", f"{n} max{unit}"],
+                                                                   colors=[schema.BOUNDS, schema.BOUNDS]),
+                    static=True)
 
     def finish(self, report: dict) -> None:
         self._report = report
 
-    def stop(self) -> None:
+    def stop(self, ended_by: str | None | object = ...) -> None:
+        """``ended_by``: what ended the run (one line), when stop runs in another process
+        than the session (telemetry.child); by default the exception on its way out here."""
         if self._thread is None:
             return
         self._stop.set()
@@ -262,16 +414,20 @@ class RerunStreamer:
         count = self._recorder.count
         # e_F's window depends on how many cycles ran: known only now
         # stop() runs in the session's finally: an exception on its way out is what ended it
-        ended_by = sys.exc_info()[1]
+        if ended_by is ...:
+            exc = sys.exc_info()[1]
+            ended_by = None if exc is None else _exception_line(exc)
         ended = self._report.get("ended", "completed") if self._report is not None else None
         summary = {"cycles": count, "completed": ended == "completed", "ended": ended,
-                   "ended_by": None if ended_by is None else _exception_line(ended_by),
+                   "ended_by": ended_by,
                    "last_cycle_start_s": self._trajectory.last_cycle_start(count * self._period_s),
                    "wall_s": self._report["wall_s"] if self._report else None,
                    "drive": self._report.get("drive") if self._report else None}
         try:
             self.rec.log(f"{self.prefix}/{schema.SUMMARY_DOC}",
                          rr.TextDocument(json.dumps(summary, indent=1)), static=True)
+            if count:
+                self._log_results(summary)
         except Exception as exc:
             self._fail(exc)
 
@@ -296,6 +452,33 @@ class RerunStreamer:
         except Exception as exc:
             self._fail(exc)
 
+    def _log_results(self, summary: dict) -> None:
+        """At the end: +-e_F over the last motion cycle on the z1 plot, and the run's row in
+        the results table (the metrics up to where it ended, if it ended early)."""
+        r, p = self._recorder, self.prefix
+        t, z1 = r.view("t_s"), r.view("z1_m")
+        metrics = (self._report or {}).get("metrics") or tracking_metrics(
+            t, z1, r.view("force_cmd_N"), summary["last_cycle_start_s"])
+        last = np.flatnonzero(t >= summary["last_cycle_start_s"])
+        first = int(last[0]) if len(last) else 0
+        e_f = metrics["e_final_max_m"] * 1e6
+        rows = np.array([first, len(t) - 1])
+        self.rec.send_columns(f"{p}/{schema.Z1_MARKS}", self._sparse_index(t, 0, rows),
+                              rr.Scalars.columns(scalars=np.array([[-e_f, e_f], [-e_f, e_f]])), strict=True)
+        peak = np.array([int(np.argmax(np.abs(z1)))])
+        self.rec.send_columns(f"{p}/{schema.Z1_PEAK}", self._sparse_index(t, 0, peak),
+                              rr.Scalars.columns(scalars=z1[peak] * 1e6), strict=True)
+        row = dict(self._report) if self._report else {
+            "controller": self._controller, "metrics": metrics, "parameters": self._final_parameters()}
+        self.tel.add_result(p[1:], row, completed=summary["completed"])
+
+    def _final_parameters(self) -> dict | None:
+        r = self._recorder
+        if not r.parameter_names:
+            return None
+        theta, truth = r.theta()[-1], r.theta_true()[-1]
+        return parameter_errors(r.parameter_names, truth, theta, [hi - lo for lo, hi in self._bounds])
+
     # ---------------------------------------------------------------- the thread
 
     def _warm_up(self) -> None:
@@ -315,10 +498,11 @@ class RerunStreamer:
     def _send_available(self, final: bool) -> None:
         if self.error is not None:
             return
+        read_at = time.perf_counter()
         count = self._recorder.count
         if count - self.sent < (1 if final else self.min_batch):
             if final:
-                self._send_events()
+                self._send_events_or_fail(final)
             return
         t0 = time.perf_counter()
         try:
@@ -327,6 +511,8 @@ class RerunStreamer:
             self._fail(exc)
             return
         self.sent = count
+        self._read_prev = read_at
+        self._send_events_or_fail(final)
         self.batches += 1
         self.send_s_max = max(self.send_s_max, time.perf_counter() - t0)
 
@@ -336,23 +522,53 @@ class RerunStreamer:
             self.tel.warn(f"Rerun streaming of {self.prefix[1:]} stopped: {exc}" + self.tel._file_note())
 
     def _send(self, start: int, stop: int) -> None:
-        r, rec, p = self._recorder, self.rec, self.prefix
-        cycles = np.arange(start, stop, dtype=np.int64)
-        index = [rr.TimeColumn(schema.TIMELINE, duration=r.view("t_s", start, stop)),
-                 rr.TimeColumn(schema.CYCLE, sequence=cycles)]
+        """Rows [start, stop) to every stream: each cycle to the files, every ``stride``-th
+        (rows k with k % stride == 0) to a live viewer, so that it keeps up."""
+        # the live viewer first: the files' full-rate batch must not delay what a person watches
+        for rec, live in sorted(self.tel.targets, key=lambda target: not target[1]):
+            t0 = time.perf_counter()
+            stride = self.live_stride if live else 1
+            if not live:
+                self._send_to(rec, start, stop, slice((-start) % stride, None, stride))
+                continue
+            try:
+                self._send_to(rec, start, stop, slice((-start) % stride, None, stride))
+                rec.flush(timeout_sec=LIVE_FLUSH_TIMEOUT_S)     # in the viewer's hands, not ours
+            except Exception as exc:     # the viewer went away: the files go on
+                self.tel.live_lost(exc)
+                continue
+            self._live_latency(t0)
+
+    def _live_latency(self, t_sent0: float) -> None:
+        # the newest rows of this batch were stored at the latest just before this poll read
+        # the count; the oldest just after the previous poll: that bounds cycle -> viewer
+        now = time.perf_counter()
+        self.live_latency_s.append(now - (self._read_prev if self._read_prev is not None else t_sent0))
+
+    def _send_to(self, rec, start: int, stop: int, pick: slice) -> None:
+        r, p = self._recorder, self.prefix
+        t_all = r.view("t_s", start, stop)
+        t = t_all[pick]
+        if not len(t):
+            return
+        cycles = np.arange(start, stop, dtype=np.int64)[pick]
+        index = [rr.TimeColumn(schema.TIMELINE, duration=t), rr.TimeColumn(schema.CYCLE, sequence=cycles)]
         for d in schema.DENSE:
             if len(d.signals) == 1:
-                values = r.view(d.signals[0], start, stop)
+                values = r.view(d.signals[0], start, stop)[pick]
             else:
-                values = np.stack([r.view(s, start, stop) for s in d.signals], axis=1)
+                values = np.stack([r.view(s, start, stop)[pick] for s in d.signals], axis=1)
             if d.scale != 1.0:
                 values = values * d.scale
             rec.send_columns(f"{p}/{d.path}", index, rr.Scalars.columns(scalars=values), strict=True)
-        for name, buf in r.channels.items():
+        band = self._band_um
+        rec.send_columns(f"{p}/{schema.Z1_BAND}", self._sparse_index(t_all, start, np.array([0, stop - start - 1])),
+                         rr.Scalars.columns(scalars=np.array([[-band, band], [-band, band]])), strict=True)
+        for name in r.channels:
             rec.send_columns(f"{p}/{schema.EXTRA_PREFIX}{name}", index,
-                             rr.Scalars.columns(scalars=r.view(name, start, stop)), strict=True)
+                             rr.Scalars.columns(scalars=r.view(name, start, stop)[pick]), strict=True)
         if r.parameter_names:
-            self._send_estimates(start, stop, index)
+            self._send_estimates(rec, start, stop, index, pick)
         cov_cycles, gamma = r.covariance(start, stop)
         if len(cov_cycles):        # eigenvalues here, in the thread: never in the loop
             eig = np.linalg.eigvalsh(gamma)
@@ -360,10 +576,9 @@ class RerunStreamer:
                              [rr.TimeColumn(schema.TIMELINE, duration=r.view("t_s")[cov_cycles]),
                               rr.TimeColumn(schema.CYCLE, sequence=cov_cycles)],
                              rr.Scalars.columns(scalars=np.stack([eig[:, 0], eig[:, -1]], axis=1)), strict=True)
-        self._send_events()
 
-    def _send_estimates(self, start: int, stop: int, index) -> None:
-        r, rec, p = self._recorder, self.rec, self.prefix
+    def _send_estimates(self, rec, start: int, stop: int, index, pick: slice) -> None:
+        r, p = self._recorder, self.prefix
         theta = r.theta(start, stop)
         truth = r.theta_true(start, stop)
         t = r.view("t_s", start, stop)
@@ -372,7 +587,7 @@ class RerunStreamer:
         ends = np.array([0, len(t) - 1])
         for i, name in enumerate(r.parameter_names):
             rec.send_columns(f"{p}/{schema.estimate_path(name)}", index,
-                             rr.Scalars.columns(scalars=theta[:, i]), strict=True)
+                             rr.Scalars.columns(scalars=theta[pick, i]), strict=True)
             col = truth[:, i]
             if np.isfinite(col).any():
                 change = np.flatnonzero(col[1:] != col[:-1]) + 1
@@ -382,20 +597,60 @@ class RerunStreamer:
             lo, hi = self._bounds[i]
             rec.send_columns(f"{p}/{schema.bounds_path(name)}", self._sparse_index(t, start, ends),
                              rr.Scalars.columns(scalars=np.array([[lo, hi], [lo, hi]])), strict=True)
+            if np.isfinite(col).all():
+                # signed error in % of the truth (of the bounds' width where the truth is 0),
+                # as metrics.parameter_errors: convergence at a scale where it can be seen;
+                # derived for display, so every ERROR_EVERY-th cycle is enough (files stay small)
+                ref = np.where(col != 0, np.abs(col), hi - lo)
+                err = 100.0 * (theta[:, i] - col) / ref
+                rows = np.arange(start, stop, dtype=np.int64)[pick]
+                keep = rows % ERROR_EVERY == 0 if (pick.step or 1) < ERROR_EVERY else slice(None)
+                rec.send_columns(f"{p}/{schema.error_path(name)}",
+                                 [rr.TimeColumn(schema.TIMELINE, duration=t[pick][keep]),
+                                  rr.TimeColumn(schema.CYCLE, sequence=rows[keep])],
+                                 rr.Scalars.columns(scalars=err[pick][keep]), strict=True)
 
     @staticmethod
     def _sparse_index(t, start, rows):
         return [rr.TimeColumn(schema.TIMELINE, duration=t[rows]),
                 rr.TimeColumn(schema.CYCLE, sequence=start + rows.astype(np.int64))]
 
-    def _send_events(self) -> None:
-        events = self._recorder.events_since(self._events_sent)
+    def _send_events_or_fail(self, final: bool) -> None:
+        try:
+            self._send_events(final)
+        except Exception as exc:
+            self._fail(exc)
+
+    def _send_events(self, final: bool = False) -> None:
+        """Events at the time of the cycle they happened in: ``t_s`` of the recorder row they
+        were stamped with (not row * period, which differs once cycles were missed). An event
+        whose row is not stored yet waits for it (or, at the end, takes the last row's time
+        plus one period). Faults, EMCY and quick stops are also points on the z1 plot."""
+        r = self._recorder
+        events = r.events_since(self._events_sent)
+        if not final:
+            events = [e for e in events if e[0] < self.sent]
         if not events:
             return
         self._events_sent += len(events)
-        cycles = np.array([k for k, _, _ in events], dtype=np.int64)
-        self.rec.send_columns(
-            f"{self.prefix}/{schema.EVENTS}",
-            [rr.TimeColumn(schema.TIMELINE, duration=cycles * self._period_s),
-             rr.TimeColumn(schema.CYCLE, sequence=cycles)],
-            rr.TextLog.columns(text=[e[2] for e in events], level=[e[1] for e in events]), strict=True)
+        t_all = r.view("t_s", 0, self.sent)
+        rows = np.array([k for k, _, _ in events], dtype=np.int64)
+        stored = rows < len(t_all)
+        t = np.where(stored, t_all[np.minimum(rows, max(len(t_all) - 1, 0))] if len(t_all) else 0.0,
+                     (t_all[-1] if len(t_all) else -self._period_s) + self._period_s)
+        index = [rr.TimeColumn(schema.TIMELINE, duration=t), rr.TimeColumn(schema.CYCLE, sequence=rows)]
+        self.rec.send_columns(f"{self.prefix}/{schema.EVENTS}", index,
+                              rr.TextLog.columns(text=[e[2] for e in events], level=[e[1] for e in events]),
+                              strict=True)
+        marked = np.array([_is_alarm(level, text) for _, level, text in events])
+        if marked.any() and len(t_all):
+            z1_um = r.view("z1_m", 0, self.sent)[np.minimum(rows[marked], len(t_all) - 1)] * 1e6
+            self.rec.send_columns(f"{self.prefix}/{schema.EVENT_MARKS}",
+                                  [rr.TimeColumn(schema.TIMELINE, duration=t[marked]),
+                                   rr.TimeColumn(schema.CYCLE, sequence=rows[marked])],
+                                  rr.Scalars.columns(scalars=z1_um), strict=True)
+
+
+def _is_alarm(level: str, text: str) -> bool:
+    """A fault, an EMCY or a quick stop: marked on the tracking plot."""
+    return level in ("WARN", "ERROR", "CRITICAL") or "quick stop" in text.lower() or "EMCY" in text
