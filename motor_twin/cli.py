@@ -125,6 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     _bus_args(run)
     run.add_argument("--frames", metavar="OUT.log",
                      help="log every bus frame (.log candump, .asc, .blf, ... by suffix)")
+    run.add_argument("--frames-time", choices=("virtual", "epoch"), default="virtual",
+                     help="timestamps of a lockstep frame log: virtual (from 0, the default) or epoch (the wall "
+                          "clock at the start added, for can-utils' log2asc)")
     cmp_ = sub.add_parser("compare", help="run the same scenario under several controllers")
     _session_args(cmp_)
     cmp_.add_argument("--controllers", default=None,
@@ -322,7 +325,8 @@ def _run_one(session, args, kind=None, label=None, observers=(), frames=None):
         return run_session(session, kind, label=label, observers=observers, clock=make_clock(session.clock))
     from motor_twin.runtime.hil import run_over_bus
 
-    return run_over_bus(session, kind, frames=frames, label=label, observers=observers)
+    return run_over_bus(session, kind, frames=frames, label=label, observers=observers,
+                        frames_time=getattr(args, "frames_time", "virtual"))
 
 
 def _print_runs(reports: list[dict]) -> None:

@@ -149,3 +149,18 @@ def test_check_drive_against_the_twin_on_the_in_process_bus(capsys):
     assert main(["check", default, "--drive", "--set", f"bus.channel={channel()}"]) == 0
     out = capsys.readouterr().out
     assert "drive: TPDO1 (0x181, to be written): 0x6041, 0x6064, 0x6077" in out and "drive: node 1 fits" in out
+
+
+def test_a_lockstep_frame_log_can_carry_epoch_timestamps(tmp_path, capsys):
+    import time
+
+    virtual, epoch = tmp_path / "v.log", tmp_path / "e.log"
+    for path, flags in ((virtual, []), (epoch, ["--frames-time", "epoch"])):
+        before = time.time()
+        assert main(["run", "--set", "duration_s=0.05", "--set", f"bus.channel={channel()}", "--frames", str(path),
+                     *flags]) == 0
+    v, e = list(can.LogReader(str(virtual))), list(can.LogReader(str(epoch)))
+    assert [f.arbitration_id for f in v] == [f.arbitration_id for f in e]
+    assert v[0].timestamp < 1.0 and e[0].timestamp >= before - 1.0       # from 0, or from the wall clock
+    offsets = {round(b.timestamp - a.timestamp, 3) for a, b in zip(v, e)}
+    assert len(offsets) == 1                                              # the same virtual times, shifted

@@ -92,7 +92,8 @@ def attach_twin(twin: TwinNode, bus, stack) -> None:
     stack.callback(stop.set)
 
 
-def open_drive(session, stack, *, in_process: bool = False, frames: str | None = None) -> DriveSetup:
+def open_drive(session, stack, *, in_process: bool = False, frames: str | None = None,
+               frames_time: str = "virtual") -> DriveSetup:
     if in_process:
         if session.drive.kind != "twin":
             raise ConfigError("--in-process runs the twin plant without a bus; it cannot drive a cia402 drive")
@@ -107,7 +108,7 @@ def open_drive(session, stack, *, in_process: bool = False, frames: str | None =
     master_bus = open_bus(session.bus, lockstep, timing)
     stack.callback(master_bus.shutdown)
     if frames:
-        log = FrameLog(frames, session.bus, lockstep, timing)
+        log = FrameLog(frames, session.bus, lockstep, timing, frames_time)
         stack.callback(log.close)
     twin = None
     if session.drive.kind == "twin":

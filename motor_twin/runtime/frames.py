@@ -13,6 +13,7 @@ kernel received it (SO_TIMESTAMPNS), however late the writer thread gets to it.
 from __future__ import annotations
 
 import socket
+import time
 
 import can
 
@@ -30,13 +31,21 @@ _SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
 
 class _Counted(can.Listener):
     """Hands frames to the writer and counts them. The Notifier stops its listeners when it
-    stops; the writer is closed only after the frames still queued are written too."""
+    stops; the writer is closed only after the frames still queued are written too.
+    ``offset_s`` is added to every timestamp (virtual time as epoch time), on a copy: the
+    frames themselves are shared with the other receivers and never changed."""
 
-    def __init__(self, writer):
+    def __init__(self, writer, offset_s: float = 0.0):
         self.writer = writer
+        self.offset_s = offset_s
         self.count = 0
 
     def on_message_received(self, msg) -> None:
+        if self.offset_s:
+            msg = can.Message(timestamp=msg.timestamp + self.offset_s, arbitration_id=msg.arbitration_id,
+                              is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                              is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=bytes(msg.data),
+                              channel=msg.channel, is_rx=msg.is_rx)
         self.writer(msg)
         self.count += 1
 
@@ -68,8 +77,15 @@ def _widen_receive_buffer(bus) -> None:
             continue
 
 
+FRAME_TIMES = ("virtual", "epoch")
+
+
 class FrameLog:
-    def __init__(self, path: str, bus_cfg, lockstep: bool, timing=None):
+    """``frames_time``: in lockstep on the in-process bus the frames carry virtual time from
+    0 (``virtual``, the default); ``epoch`` adds the wall-clock time the log was opened, for
+    tools that want epoch timestamps (can-utils' ``log2asc``). Other buses stamp wall time."""
+
+    def __init__(self, path: str, bus_cfg, lockstep: bool, timing=None, frames_time: str = "virtual"):
         try:
             self._writer = can.Logger(path)
         except (ValueError, OSError) as exc:
@@ -78,8 +94,8 @@ class FrameLog:
         self._bus = open_bus(bus_cfg, lockstep, timing)
         _widen_receive_buffer(self._bus)
         self._errors = _ErrorCatcher()
-        self._out = _Counted(self._writer)
         after_the_run = lockstep and isinstance(self._bus, InProcessBus)
+        self._out = _Counted(self._writer, time.time() if after_the_run and frames_time == "epoch" else 0.0)
         self._notifier = None if after_the_run else can.Notifier(self._bus, [self._out, self._errors], 0.05)
 
     @property

@@ -21,10 +21,10 @@ from motor_twin.runtime.frames import FrameLog
 from motor_twin.runtime.session import run_session
 
 
-def run_over_bus(session, kind=None, frames: str | None = None, label=None, observers=(),
+def run_over_bus(session, kind=None, frames: str | None = None, label=None, observers=(), frames_time="virtual",
                  clock_method: str = "hybrid"):
     with ExitStack() as stack:
-        setup = open_drive(session, stack, frames=frames)
+        setup = open_drive(session, stack, frames=frames, frames_time=frames_time)
         try:
             return run_session(session, kind, drive=setup.drive, probe=setup.probe, label=label,
                                observers=observers, clock=make_clock(session.clock, clock_method))
