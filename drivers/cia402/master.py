@@ -406,7 +406,7 @@ class Cia402Drive(Drive):
         if not lockstep:
             self._drain(t_s)              # a TPDO that came too late for its cycle is not this one's
         if self._load_buf is not None:    # row k shows the bus time of cycle k-1's frames
-            self._load_buf[self._recorder.count] = (self._bits - self._bits_at_sync) * self._load_per_bit
+            self._load_buf[self._recorder.slot] = (self._bits - self._bits_at_sync) * self._load_per_bit
             self._bits_at_sync = self._bits
         if t_s >= self._next_heartbeat_t_s - 1e-9:
             self._send_heartbeat(t_s)

@@ -59,6 +59,8 @@ class RealtimeClock:
         self.count = 0
         self._late = array("d")
         self._missed_buf = None
+        self._rec = None
+        self._late_max, self._late_over = 0.0, 0
 
     def attach_recorder(self, recorder) -> None:
         """Lateness (us) and the running count of missed cycles become the recorder's
@@ -67,6 +69,7 @@ class RealtimeClock:
         own buffer."""
         self._late = recorder.add_channel("lateness_us")
         self._missed_buf = recorder.add_channel("missed_cycles")
+        self._rec = recorder
 
     def start(self, period_s: float, cycles: int) -> None:
         self.period_s = period_s
@@ -74,6 +77,7 @@ class RealtimeClock:
             self._late = array("d", bytes(8 * max(cycles, 1)))
         self.count = 0
         self.missed = 0
+        self._late_max, self._late_over = float("-inf"), 0
         self.spin_s, self._sleeps, self._window_cycles = self.min_spin_s, 0, 0
         self._t0 = self._now() + period_s          # first deadline one period from now
 
@@ -97,10 +101,18 @@ class RealtimeClock:
             while now() < deadline:
                 pass
         i = self.count
-        if i < len(self._late):
+        rec = self._rec
+        if rec is not None and i - rec.base < len(self._late):
+            j = i - rec.base             # the recorder's row of this cycle (it streams in chunks)
+            late = self._late[j] = (now() - deadline) * 1e6
+            self._missed_buf[j] = self.missed
+            self.count = i + 1
+            if late > self._late_max:    # whole-run figures without holding the whole run
+                self._late_max = late
+            if late > 100.0:
+                self._late_over += 1
+        elif i < len(self._late):
             self._late[i] = (now() - deadline) * 1e6
-            if self._missed_buf is not None:
-                self._missed_buf[i] = self.missed
             self.count = i + 1
         if self.spin_s:
             self._window_cycles += 1
@@ -125,15 +137,23 @@ class RealtimeClock:
         self._sleeps = self._window_cycles = 0
 
     def lateness_s(self) -> np.ndarray:
+        if self._rec is not None:
+            return self._rec.view("lateness_us", 0, self.count) * 1e-6
         return np.frombuffer(self._late, dtype=np.float64)[:self.count] * 1e-6
 
     def stats(self) -> dict:
-        late_us = self.lateness_s() * 1e6
-        if not late_us.size:
+        if not self.count:
             return {"method": self.method, "cycles": 0, "missed": self.missed}
-        return {"method": self.method, "cycles": int(late_us.size), "missed": self.missed,
-                "spin_us": self.spin_s * 1e6,
-                "late_p50_us": float(np.percentile(late_us, 50)),
+        out = {"method": self.method, "cycles": self.count, "missed": self.missed, "spin_us": self.spin_s * 1e6}
+        if self._rec is not None and not self._rec.fits_whole():
+            # a day-long run: the percentiles from the recorder's store, chunk by chunk
+            from motor_twin.telemetry.metrics import recorded_percentiles
+
+            p50, p99 = recorded_percentiles(self._rec, "lateness_us", (50, 99), self.count)
+            return {**out, "late_p50_us": p50, "late_p99_us": p99, "late_max_us": self._late_max,
+                    "late_over_100us": self._late_over}
+        late_us = self.lateness_s() * 1e6
+        return {**out, "late_p50_us": float(np.percentile(late_us, 50)),
                 "late_p99_us": float(np.percentile(late_us, 99)),
                 "late_max_us": float(late_us.max()),
                 "late_over_100us": int((late_us > 100.0).sum())}

@@ -146,12 +146,15 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None, pr
     finally:
         if froze:
             gc.unfreeze()
-        for obs in reversed(started):
-            try:
-                if report is not None and hasattr(obs, "finish"):
-                    obs.finish(report)
-            finally:
-                obs.stop()
+        try:
+            for obs in reversed(started):
+                try:
+                    if report is not None and hasattr(obs, "finish"):
+                        obs.finish(report)
+                finally:
+                    obs.stop()
+        finally:
+            rec.close()              # the store's writer ends; what it wrote stays readable
     return RunResult(report, rec, trajectory)
 
 
@@ -164,6 +167,8 @@ def _covariance_of(ctrl):
 
 
 def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive: Drive | None = None) -> dict:
+    if not rec.fits_whole():
+        return _long_run_report(session, ctrl, rec, trajectory, wall_s, drive)
     t = rec.view("t_s")
     lo, hi = session.controller.bounds.as_lists(ctrl.parameter_names)
     has_params = bool(ctrl.parameter_names) and rec.count > 0
@@ -177,7 +182,8 @@ def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive:
         force_cmd_N=rec.view("force_cmd_N"), compute_us=rec.view("compute_us"),
         last_cycle_start_s=trajectory.last_cycle_start(rec.count / session.rate_hz),
         parameter_names=ctrl.parameter_names,
-        theta_final=rec.theta()[-1] if has_params else [], truth_final=rec.theta_true()[-1] if has_params else [],
+        theta_final=rec.theta(rec.count - 1)[-1] if has_params else [],
+        truth_final=rec.theta_true(rec.count - 1)[-1] if has_params else [],
         bounds_lo=lo, bounds_hi=hi, wall_s=wall_s, robust=robust,
         drive_stats=drive.stats() if drive is not None else None)
     if rec.count > 2:
@@ -185,4 +191,31 @@ def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive:
         # from the recorded position and applied force (the loop computes none of it)
         report["excitation"] = scalar_excitation(session, trajectory, rec.view("position_m"),
                                                  rec.view("force_applied_N"))
+    return report
+
+
+def _long_run_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive: Drive | None) -> dict:
+    """The report of a run longer than the recorder's whole-run limit (a day's soak), read
+    from its store chunk by chunk: the metrics exact, the compute-time percentiles binned.
+    Theorem 1 and the excitation windows need the whole run at once: left out, and said so."""
+    from motor_twin.telemetry.metrics import (parameter_errors, recorded_percentiles,
+                                              recorded_tracking_metrics)
+
+    n = rec.count
+    p50, p99 = recorded_percentiles(rec, "compute_us", (50, 99))
+    report = {
+        "controller": ctrl.kind, "rate_hz": session.rate_hz, "duration_s": n / session.rate_hz,
+        "metrics": recorded_tracking_metrics(rec, trajectory.last_cycle_start(n / session.rate_hz)),
+        "parameters": None,
+        "loop": {"cycles": n, "compute_p50_us": p50, "compute_p99_us": p99},
+        "wall_s": wall_s,
+        "not_computed": {"robust": "the run is longer than the whole-run limit of the recorder",
+                         "excitation": "the run is longer than the whole-run limit of the recorder"},
+    }
+    if ctrl.parameter_names:
+        lo, hi = session.controller.bounds.as_lists(ctrl.parameter_names)
+        report["parameters"] = parameter_errors(ctrl.parameter_names, rec.theta_true(n - 1)[-1],
+                                                rec.theta(n - 1)[-1], [h - l for l, h in zip(lo, hi)])
+    if drive is not None and drive.stats():
+        report["drive"] = drive.stats()
     return report

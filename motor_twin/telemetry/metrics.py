@@ -40,3 +40,59 @@ def parameter_errors(names, true, final, bounds_width) -> dict:
 
 def percentile_us(values: np.ndarray, q: float) -> float:
     return float(np.percentile(values, q)) if len(values) else 0.0
+
+
+# ---- the same figures for a run too long to hold (motor_twin.telemetry.recorder) --------
+
+PERCENTILE_BINS = 1 << 16
+
+
+def recorded_percentiles(rec, name: str, qs, stop: int | None = None) -> list[float]:
+    """Percentiles of one recorded signal, two passes over the store in bounded memory: the
+    range, then a histogram of PERCENTILE_BINS bins (exact to (max - min) / 65536)."""
+    stop = rec.count if stop is None else stop
+    if stop <= 0:
+        return [0.0 for _ in qs]
+    lo, hi = math.inf, -math.inf
+    for _, cols in rec.chunks((name,)):
+        v = cols[name]
+        lo, hi = min(lo, float(v.min())), max(hi, float(v.max()))
+    if hi <= lo:
+        return [lo for _ in qs]
+    counts = np.zeros(PERCENTILE_BINS, dtype=np.int64)
+    for _, cols in rec.chunks((name,)):
+        counts += np.histogram(cols[name], bins=PERCENTILE_BINS, range=(lo, hi))[0]
+    edges = np.cumsum(counts)
+    width = (hi - lo) / PERCENTILE_BINS
+    out = []
+    for q in qs:
+        rank = q / 100.0 * (stop - 1)               # np.percentile's linear rank
+        b = int(np.searchsorted(edges, rank, side="right"))
+        out.append(lo + (min(b, PERCENTILE_BINS - 1) + 0.5) * width)
+    return out
+
+
+def recorded_tracking_metrics(rec, last_cycle_start_s: float) -> dict:
+    """``tracking_metrics`` chunk by chunk: the same sums and maxima, exact."""
+    n = rec.count
+    e_max = e_final = sum_z = sum_u = sum_du = 0.0
+    any_last = False
+    prev_u = None
+    for _, c in rec.chunks(("t_s", "z1_m", "force_cmd_N")):
+        t, z1, u = c["t_s"], c["z1_m"], c["force_cmd_N"]
+        az = np.abs(z1)
+        e_max = max(e_max, float(az.max()))
+        last = t >= last_cycle_start_s
+        if last.any():
+            any_last = True
+            e_final = max(e_final, float(az[last].max()))
+        sum_z += float(np.dot(z1, z1))
+        sum_u += float(np.dot(u, u))
+        du = np.diff(u) if prev_u is None else np.diff(np.concatenate(([prev_u], u)))
+        sum_du += float(np.dot(du, du))
+        prev_u = float(u[-1])
+    u_rms = math.sqrt(sum_u / n) if n else 0.0
+    du_rms = math.sqrt(sum_du / (n - 1)) if n > 1 else 0.0
+    return {"e_max_m": e_max, "e_final_max_m": e_final if any_last else e_max,
+            "e_rms_m": math.sqrt(sum_z / n) if n else 0.0, "u_rms": u_rms,
+            "c_u": du_rms / u_rms if u_rms > 0 else 0.0}

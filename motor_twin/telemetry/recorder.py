@@ -1,14 +1,29 @@
-"""Preallocated per-cycle signal buffers, written by the control loop.
+"""Per-cycle signal buffers written by the control loop, streamed to disk in chunks.
 
-The loop only stores floats into buffers sized for the whole run (no allocation, no
-logging); ``count`` tells readers (the progress line, the Rerun thread) how far it has
-got. Buffers are ``array('d')`` -- item assignment is about twice as fast as into a numpy
-array -- and readers get zero-copy numpy views of them.
+The loop only stores floats into preallocated buffers (no allocation, no logging);
+``count`` tells readers (the progress line, the Rerun thread) how far it has got. Buffers
+are ``array('d')`` -- item assignment is about twice as fast as into a numpy array.
+
+Memory does not grow with the run: the buffers hold one chunk of ``CHUNK_CYCLES`` rows.
+When a chunk is full the loop copies it (one memcpy per column, ~1 MB at 2^15 rows, once
+per 16 s at 2 kHz) to a writer thread that appends it to one raw float64 file per column
+in a private store directory, and writes the next chunk over the same buffers (so the
+buffers an owner got from ``add_channel`` stay valid; it writes row ``slot``). A run that
+fits one chunk never touches the disk and readers get zero-copy views, as before.
+
+Readers ask for rows by their run index (``view(name, start, stop)``): from the store,
+from a chunk on its way there, or from memory. Whole-run arrays (what the report's
+Theorem 1 and excitation sections need) are built only when ``fits_whole()``; longer runs
+are reduced chunk by chunk (``chunks``).
 """
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 import threading
+import weakref
 from array import array
 
 import numpy as np
@@ -18,20 +33,35 @@ SCALARS = ("t_s", "position_m", "desired_m", "z1_m", "z2_m_s", "force_cmd_N", "f
 
 
 COV_EVERY = 8   # covariance sampled every 8th cycle (4 ms at 2 kHz): enough to plot, ~0.1 us/cycle
+CHUNK_CYCLES = 1 << 15       # rows held in memory (16 s at 2 kHz); a multiple of COV_EVERY
+WHOLE_RUN_LIMIT = 1 << 22    # runs up to this many cycles (35 min at 2 kHz) get whole-run arrays
+MAX_PENDING = 4              # chunks copied but not yet on disk: beyond it the loop waits (memory)
+
+
+class RecorderError(RuntimeError):
+    """The store could not keep what the loop recorded (a full disk, a failed write)."""
 
 
 class Recorder:
-    def __init__(self, cycles: int, parameter_names: tuple[str, ...], covariance=None):
+    def __init__(self, cycles: int, parameter_names: tuple[str, ...], covariance=None, *,
+                 chunk_cycles: int | None = None, store_dir: str | None = None):
         """``covariance``: the estimator's Gamma (p x p list of lists, updated in place), or
         None. Its upper triangle is sampled every COV_EVERY cycles so that a reader can
-        compute eigenvalues off the loop; the loop itself computes none."""
+        compute eigenvalues off the loop; the loop itself computes none. ``store_dir``:
+        where a run longer than one chunk keeps its rows (default: a private temporary
+        directory, removed with the recorder)."""
         self.cycles = cycles
         self.parameter_names = tuple(parameter_names)
         self.count = 0
-        self._buf = {name: array("d", bytes(8 * cycles)) for name in SCALARS}
+        chunk = chunk_cycles or CHUNK_CYCLES
+        chunk = -(-chunk // COV_EVERY) * COV_EVERY
+        self.chunk = c = max(1, cycles) if cycles <= chunk else chunk
+        self.slot = 0                      # row in the buffers of cycle ``count``
+        self.base = 0                      # run index of the buffers' row 0
+        self._buf = {name: array("d", bytes(8 * c)) for name in SCALARS}
         p = len(self.parameter_names)
-        self._theta = [array("d", bytes(8 * cycles)) for _ in range(p)]
-        self._truth = [array("d", bytes(8 * cycles)) for _ in range(p)]
+        self._theta = [array("d", bytes(8 * c)) for _ in range(p)]
+        self._truth = [array("d", bytes(8 * c)) for _ in range(p)]
         b = self._buf
         self._t, self._x, self._xd, self._z1, self._z2 = (b["t_s"], b["position_m"], b["desired_m"],
                                                           b["z1_m"], b["z2_m_s"])
@@ -42,19 +72,30 @@ class Recorder:
         self._cov = covariance
         p_cov = len(covariance) if covariance is not None else 0
         self._cov_pairs = [(i, j) for i in range(p_cov) for j in range(i, p_cov)]
-        n_cov = (cycles + COV_EVERY - 1) // COV_EVERY if p_cov else 0
+        n_cov = (c + COV_EVERY - 1) // COV_EVERY if p_cov else 0
         self._cov_buf = [array("d", bytes(8 * n_cov)) for _ in self._cov_pairs]
         self.channels: dict[str, array] = {}     # extra scalar channels, see add_channel
         self.events: list[tuple[int, str, str]] = []   # (cycle, level, text), see event
         self._events_lock = threading.Lock()
+        # the store: chunks [0, _written) on disk, copies in _pending on their way
+        self._store_dir = store_dir
+        self._own_dir = None
+        self._pending: dict[int, dict[str, bytes]] = {}
+        self._written = 0
+        self._store_lock = threading.Condition(threading.Lock())
+        self._writer = None
+        self.store_error: str | None = None
+
+    # ------------------------------------------------------------------ set-up
 
     def add_channel(self, name: str) -> array:
         """A preallocated per-cycle buffer for a signal this module does not know (bus load,
-        lateness, ...): the owner writes ``buf[k]`` during cycle k, before ``store(k)``.
-        ``name`` carries its unit (``bus_load_pct``, ``lateness_us``). Register before the loop."""
+        lateness, ...): the owner writes ``buf[rec.slot]`` during cycle ``rec.count``, before
+        ``store``. ``name`` carries its unit (``bus_load_pct``, ``lateness_us``). Register
+        before the loop."""
         if name in self._buf or name in self.channels:
             raise ValueError(f"recorder channel {name!r} exists already")
-        buf = self.channels[name] = array("d", bytes(8 * self.cycles))
+        buf = self.channels[name] = array("d", bytes(8 * self.chunk))
         return buf
 
     def event(self, level: str, text: str) -> None:
@@ -69,30 +110,190 @@ class Recorder:
         with self._events_lock:
             return self.events[index:]
 
+    # ------------------------------------------------------------------ the loop
+
     def store(self, k: int, t: float, ctrl, force_applied: float, compute_us: float, truth) -> None:
         tr = ctrl.track
-        self._t[k] = t
-        self._x[k] = tr.x
-        self._xd[k] = tr.xd
-        self._z1[k] = ctrl.z1
-        self._z2[k] = ctrl.z2
-        self._u[k] = ctrl.u
-        self._fa[k] = force_applied
-        self._dc[k] = ctrl.dc_hat
-        self._eps[k] = ctrl.eps
-        self._gt[k] = ctrl.gamma_trace
-        self._exc[k] = ctrl.excitation
-        self._ad[k] = ctrl.adapting
-        self._cu[k] = compute_us
+        j = k - self.base
+        self._t[j] = t
+        self._x[j] = tr.x
+        self._xd[j] = tr.xd
+        self._z1[j] = ctrl.z1
+        self._z2[j] = ctrl.z2
+        self._u[j] = ctrl.u
+        self._fa[j] = force_applied
+        self._dc[j] = ctrl.dc_hat
+        self._eps[j] = ctrl.eps
+        self._gt[j] = ctrl.gamma_trace
+        self._exc[j] = ctrl.excitation
+        self._ad[j] = ctrl.adapting
+        self._cu[j] = compute_us
         th = ctrl.theta
         for i, buf in enumerate(self._theta):
-            buf[k] = th[i]
-            self._truth[i][k] = truth[i]
-        if self._cov is not None and k % COV_EVERY == 0:
-            g, j = self._cov, k // COV_EVERY
+            buf[j] = th[i]
+            self._truth[i][j] = truth[i]
+        if self._cov is not None and j % COV_EVERY == 0:      # (the base is a multiple of it)
+            g, jc = self._cov, j // COV_EVERY
             for buf, (r, c) in zip(self._cov_buf, self._cov_pairs):
-                buf[j] = g[r][c]
+                buf[jc] = g[r][c]
+        j += 1
+        if j == self.chunk and k + 1 < self.cycles:
+            self._spill()
+            j = 0
+        self.slot = j
         self.count = k + 1
+
+    def _columns(self):
+        """(name, buffer) of every per-cycle column, in a fixed order; the covariance last."""
+        cols = list(self._buf.items())
+        cols += [(f"theta{i}", b) for i, b in enumerate(self._theta)]
+        cols += [(f"truth{i}", b) for i, b in enumerate(self._truth)]
+        cols += list(self.channels.items())
+        cols += [(f"cov{r}_{c}", b) for b, (r, c) in zip(self._cov_buf, self._cov_pairs)]
+        return cols
+
+    def _spill(self) -> None:
+        """The buffers are full: a copy of them goes to the writer thread. Rare (once per
+        chunk), so it may allocate; it waits only when MAX_PENDING chunks are not on disk."""
+        index = self.base // self.chunk
+        copy = {name: bytes(buf) for name, buf in self._columns()}
+        with self._store_lock:
+            while len(self._pending) >= MAX_PENDING and self.store_error is None:
+                self._store_lock.wait(1.0)
+            if self.store_error is None:
+                self._pending[index] = copy
+            self._store_lock.notify_all()
+        if self._writer is None:
+            self._open_store()
+        self.base += self.chunk          # after the copy is reachable: readers check the base
+
+    # ------------------------------------------------------------------ the store
+
+    def _open_store(self) -> None:
+        if self._store_dir is None:
+            self._own_dir = self._store_dir = tempfile.mkdtemp(prefix="motor_twin_run_")
+            # the directory goes with the recorder (also when a caller drops it unclosed)
+            weakref.finalize(self, shutil.rmtree, self._own_dir, True)
+        else:
+            os.makedirs(self._store_dir, exist_ok=True)
+        self._writer = threading.Thread(target=self._write_chunks, name="recorder-store", daemon=True)
+        self._writer.start()
+
+    def _path(self, name: str) -> str:
+        return os.path.join(self._store_dir, name + ".f64")
+
+    def _write_chunks(self) -> None:
+        files = {}
+        try:
+            while True:
+                with self._store_lock:
+                    while self._written not in self._pending and not self._closing:
+                        self._store_lock.wait(0.5)
+                    copy = self._pending.get(self._written)
+                    if copy is None:
+                        return
+                for name, data in copy.items():
+                    f = files.get(name)
+                    if f is None:
+                        f = files[name] = open(self._path(name), "ab")
+                    f.write(data)
+                    f.flush()
+                with self._store_lock:
+                    del self._pending[self._written]
+                    self._written += 1
+                    self._store_lock.notify_all()
+        except OSError as exc:
+            with self._store_lock:
+                self.store_error = f"{self._store_dir}: {exc.strerror or exc}"
+                self._pending.clear()             # what cannot be kept is not held in memory
+                self._store_lock.notify_all()
+        finally:
+            for f in files.values():
+                try:
+                    f.close()
+                except OSError:
+                    pass
+
+    _closing = False
+
+    def close(self) -> None:
+        """Stop the writer after what is pending is on disk (the rows stay readable)."""
+        if self._writer is None:
+            return
+        with self._store_lock:
+            self._closing = True
+            self._store_lock.notify_all()
+        self._writer.join()
+
+    # ------------------------------------------------------------------ readers
+
+    def fits_whole(self) -> bool:
+        """Whether whole-run arrays of this run are cheap enough to build."""
+        return self.count <= WHOLE_RUN_LIMIT
+
+    def _rows(self, name: str, start: int, stop: int, per: int = 1) -> np.ndarray:
+        """Rows [start, stop) of column ``name`` (``per``: cycles per stored row)."""
+        if self._writer is None and self.base == 0:           # one chunk, never spilled
+            buf = self._column(name)
+            return np.frombuffer(buf, dtype=np.float64)[start:stop]
+        rows_per_chunk = self.chunk // per
+        out = np.empty(max(0, stop - start))
+        pos = start
+        while pos < stop:
+            base = self.base // per               # read before the memory, checked after
+            if pos >= base:
+                buf = self._column(name)
+                piece = np.frombuffer(buf, dtype=np.float64)[pos - base:stop - base].copy()
+                if self.base // per != base:      # the loop spilled meanwhile: read it again
+                    continue
+                out[pos - start:pos - start + len(piece)] = piece
+                break
+            index = pos // rows_per_chunk
+            end = min(stop, (index + 1) * rows_per_chunk)
+            with self._store_lock:
+                copy = self._pending.get(index)
+                on_disk = index < self._written
+                error = self.store_error
+            if copy is not None:
+                piece = np.frombuffer(copy[name], dtype=np.float64)[pos - index * rows_per_chunk:
+                                                                     end - index * rows_per_chunk]
+            elif on_disk:
+                piece = np.fromfile(self._path(name), dtype=np.float64, count=end - pos, offset=8 * pos)
+            else:
+                raise RecorderError(f"rows {pos}-{end} of {name} were not kept"
+                                    + (f" ({error})" if error else ""))
+            out[pos - start:end - start] = piece
+            pos = end
+        return out
+
+    def _column(self, name: str) -> array:
+        """The buffer of a column by its store name (see ``_columns``)."""
+        if name in self._buf:
+            return self._buf[name]
+        if name in self.channels:
+            return self.channels[name]
+        if name.startswith("theta"):
+            return self._theta[int(name[5:])]
+        if name.startswith("truth"):
+            return self._truth[int(name[5:])]
+        r, c = (int(v) for v in name[3:].split("_"))
+        return self._cov_buf[self._cov_pairs.index((r, c))]
+
+    def view(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """One signal (or extra channel) over [start, stop) (default: all recorded): a
+        zero-copy view while the run fits one chunk, else read from the store."""
+        stop = self.count if stop is None else stop
+        if name not in self._buf and name not in self.channels:
+            raise KeyError(name)
+        return self._rows(name, start, stop)
+
+    def chunks(self, names, start: int = 0):
+        """(start row, {name: values}) over the run, one chunk at a time: what a reduction
+        over a long run reads, in bounded memory."""
+        count, step = self.count, self.chunk
+        for a in range(start, count, step):
+            b = min(count, a + step)
+            yield a, {n: self.view(n, a, b) for n in names}
 
     def covariance(self, start: int = 0, stop: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(cycles, Gamma samples of shape (m, p, p)) for the sampled cycles in [start, stop)."""
@@ -102,25 +303,18 @@ class Recorder:
         j0, j1 = -(-start // COV_EVERY), -(-stop // COV_EVERY)
         p = len(self._cov)
         out = np.empty((j1 - j0, p, p))
-        for buf, (r, c) in zip(self._cov_buf, self._cov_pairs):
-            out[:, r, c] = out[:, c, r] = np.frombuffer(buf, dtype=np.float64)[j0:j1]
+        for r, c in self._cov_pairs:
+            out[:, r, c] = out[:, c, r] = self._rows(f"cov{r}_{c}", j0, j1, COV_EVERY)
         return np.arange(j0, j1, dtype=np.int64) * COV_EVERY, out
-
-    def view(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
-        """Zero-copy numpy view of one signal (or extra channel) over [start, stop)
-        (default: all recorded)."""
-        stop = self.count if stop is None else stop
-        buf = self._buf[name] if name in self._buf else self.channels[name]
-        return np.frombuffer(buf, dtype=np.float64)[start:stop]
 
     def theta(self, start: int = 0, stop: int | None = None) -> np.ndarray:
         """Parameter estimates, shape (cycles, p)."""
         stop = self.count if stop is None else stop
-        return np.stack([np.frombuffer(b, dtype=np.float64)[start:stop] for b in self._theta], axis=1) \
+        return np.stack([self._rows(f"theta{i}", start, stop) for i in range(len(self._theta))], axis=1) \
             if self._theta else np.zeros((stop - start, 0))
 
     def theta_true(self, start: int = 0, stop: int | None = None) -> np.ndarray:
         """True parameters (twin only; NaN for a real drive), shape (cycles, p)."""
         stop = self.count if stop is None else stop
-        return np.stack([np.frombuffer(b, dtype=np.float64)[start:stop] for b in self._truth], axis=1) \
+        return np.stack([self._rows(f"truth{i}", start, stop) for i in range(len(self._truth))], axis=1) \
             if self._truth else np.zeros((stop - start, 0))

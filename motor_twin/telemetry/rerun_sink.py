@@ -278,7 +278,7 @@ class RerunStreamer:
     def _send_excitation(self) -> None:
         """Eq. (47) per window, at each window's end (after the run: windows need all of it)."""
         r = self._recorder
-        if r.count < 3:
+        if r.count < 3 or not r.fits_whole():     # windows over a day's run: not held (recorder.py)
             return
         try:
             from motor_twin.control.excitation import scalar_excitation_series
@@ -357,7 +357,7 @@ class RerunStreamer:
         if len(cov_cycles):        # eigenvalues here, in the thread: never in the loop
             eig = np.linalg.eigvalsh(gamma)
             rec.send_columns(f"{p}/{schema.COV_EIG.path}",
-                             [rr.TimeColumn(schema.TIMELINE, duration=r.view("t_s")[cov_cycles]),
+                             [rr.TimeColumn(schema.TIMELINE, duration=r.view("t_s", start, stop)[cov_cycles - start]),
                               rr.TimeColumn(schema.CYCLE, sequence=cov_cycles)],
                              rr.Scalars.columns(scalars=np.stack([eig[:, 0], eig[:, -1]], axis=1)), strict=True)
         self._send_events()

@@ -1,0 +1,99 @@
+"""Day-long runs in bounded memory: the recorder streams its rows to a chunked store on disk
+and the report of a run too long to hold is reduced chunk by chunk."""
+
+import resource
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from motor_twin.config import load_session
+from motor_twin.runtime.session import run_session
+from motor_twin.telemetry import recorder as recorder_module
+from motor_twin.telemetry.recorder import SCALARS
+
+
+def _session(seconds=0.5):
+    return load_session(None, [f"duration_s={seconds}"])
+
+
+def test_a_run_in_small_chunks_reads_back_row_for_row_what_one_chunk_holds(monkeypatch):
+    whole = run_session(_session(), "diarc")
+    monkeypatch.setattr(recorder_module, "CHUNK_CYCLES", 64)
+    chunked = run_session(_session(), "diarc")
+    rec = chunked.recorder
+    assert rec.chunk == 64 and rec.count == whole.recorder.count == 1000
+    for name in SCALARS:
+        if name == "compute_us":                 # wall time of the step: differs run to run
+            continue
+        assert np.array_equal(rec.view(name), whole.recorder.view(name)), name
+        assert np.array_equal(rec.view(name, 100, 300), whole.recorder.view(name, 100, 300)), name
+    assert np.array_equal(rec.theta(), whole.recorder.theta())
+    assert np.array_equal(rec.covariance(37, 901)[1], whole.recorder.covariance(37, 901)[1])
+    for key in ("metrics", "parameters", "robust", "excitation"):
+        assert chunked.report[key] == whole.report[key], key
+
+
+def test_the_report_of_a_run_longer_than_the_whole_run_limit_is_reduced_from_the_store(monkeypatch):
+    whole = run_session(_session(), "diarc").report
+    monkeypatch.setattr(recorder_module, "CHUNK_CYCLES", 128)
+    monkeypatch.setattr(recorder_module, "WHOLE_RUN_LIMIT", 300)
+    long = run_session(_session(), "diarc").report
+    for key, value in whole["metrics"].items():
+        assert long["metrics"][key] == pytest.approx(value, rel=1e-12), key
+    assert long["parameters"] == whole["parameters"]
+    assert long["loop"]["cycles"] == 1000
+    assert set(long["not_computed"]) == {"robust", "excitation"} and "robust" not in long
+
+
+def test_the_binned_percentile_is_within_one_bin_of_numpys(monkeypatch):
+    from motor_twin.telemetry.metrics import recorded_percentiles
+    from motor_twin.telemetry.recorder import Recorder
+
+    monkeypatch.setattr(recorder_module, "CHUNK_CYCLES", 256)
+    values = np.random.default_rng(3).lognormal(2.0, 0.5, 5000)
+    rec = Recorder(len(values), ())
+    ch = rec.add_channel("lateness_us")
+
+    class Ctrl:          # the fields store() reads
+        class track:
+            x = xd = 0.0
+        z1 = z2 = u = dc_hat = eps = gamma_trace = excitation = adapting = 0.0
+        theta = ()
+    for k, v in enumerate(values):
+        ch[rec.slot] = v
+        rec.store(k, k * 1e-3, Ctrl, 0.0, 0.0, ())
+    rec.close()
+    assert np.array_equal(rec.view("lateness_us"), values)
+    width = (values.max() - values.min()) / 65536
+    for q, got in zip((50, 99), recorded_percentiles(rec, "lateness_us", (50, 99))):
+        assert abs(got - np.percentile(values, q)) <= 2 * width
+
+
+_MEMORY = textwrap.dedent("""
+    import resource, sys
+    from motor_twin.telemetry import recorder
+    from motor_twin.config import load_session
+    from motor_twin.runtime.session import run_session
+    # the day scaled down: a run past the whole-run limit, as 24 h at 2 kHz is past the default
+    recorder.WHOLE_RUN_LIMIT = 150_000
+    r = run_session(load_session(None, ["duration_s=" + sys.argv[1]]), "diarc")
+    assert r.report["loop"]["cycles"] == round(float(sys.argv[1]) * 2000)
+    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+""")
+
+
+def _peak_rss_kb(seconds: float) -> int:
+    out = subprocess.run([sys.executable, "-c", _MEMORY, str(seconds)], capture_output=True, text=True,
+                         check=True)
+    return int(out.stdout.split()[-1])
+
+
+def test_a_long_run_needs_no_more_memory_than_a_one_minute_run():
+    """12 minutes at 2 kHz (1.44 M cycles, 24 chunks past the scaled whole-run limit) against
+    one minute (120 000 cycles): peak RSS within 1.5x. Holding the run took ~23 doubles a
+    cycle, 265 MB more for the long run."""
+    short, long = _peak_rss_kb(60), _peak_rss_kb(720)
+    assert long <= 1.5 * short, (short, long)
