@@ -78,6 +78,7 @@ class _Wire:
         self.pending: deque = deque()     # (handler, frame) not yet handed to a node
         self.busy = False                 # a drain is on the stack: later frames join its line
         self.free_s = 0.0                 # virtual time: when the wire is free again
+        self.frame_time_s = None          # virtual time: a frame's wire time by its length
         self.buses = 0
 
     def drain(self) -> None:
@@ -152,6 +153,10 @@ class _NodeInbox:
         """From a plain python-can virtual bus on the channel (ours append to the line directly)."""
         wire = self._wire
         with wire.lock:
+            if wire.frame_time_s is not None:
+                # virtual time: the frame carries the sender's wall clock, which means nothing on
+                # this time line; it goes on the wire after the frame before it, as ours do
+                msg.timestamp = wire.free_s = wire.free_s + wire.frame_time_s(msg.dlc)
             wire.pending.append((self.handler, msg))
             wire.drain()         # at once, unless a send or drain up the stack will do it
 
@@ -174,6 +179,8 @@ class InProcessBus(can.BusABC):
         with _CHANNELS_LOCK:
             self._wire = _WIRES.setdefault(channel, _Wire())
             self._wire.buses += 1
+            if virtual_time:
+                self._wire.frame_time_s = self._frame_time_s
             self.channel = _CHANNELS.setdefault(channel, [])
             self.channel.append(self._receiver)
         self._open = True

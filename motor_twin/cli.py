@@ -296,6 +296,9 @@ def _print_runs(reports: list[dict]) -> None:
         for line in (_bus_line(r), _clock_line(r)):
             if line:
                 print(line)
+        warning = (r.get("drive") or {}).get("warning")
+        if warning:
+            print(f"motor-twin: warning: {warning}", file=sys.stderr)
 
 
 def _partial(exc: BaseException):

@@ -110,7 +110,7 @@ def test_target_above_max_force_faults_and_fault_reset_recovers(pair_factory):
     with pytest.raises(DriveFault, match="0x8311"):
         m.read(ts)
     m.send_rpdo(0x80, 0, 0)                       # fault reset: rising edge of bit 7
-    m.send_sync(2 * ts)
+    m.send_sync(m.t0_s + 2 * ts)                  # SYNCs on the master's time line (lockstep)
     assert twin.state == p.SWITCH_ON_DISABLED and twin.object_value(p.ERROR_CODE) == 0
     assert _emcy_codes(pair.frames()) == [p.EMCY_EXCESS_FORCE, p.EMCY_NO_ERROR]
 
@@ -134,7 +134,7 @@ def test_quick_stop_brakes_the_axis_to_rest_then_switches_off(pair_factory):
     states, forces = [], []
     for i in range(200):
         pair.now_s = (k + i) * pair.ts
-        m.send_sync(pair.now_s)
+        m.send_sync(m.t0_s + pair.now_s)
         states.append(twin.state)
         forces.append(twin.applied_force_N)
     assert states[0] == p.QUICK_STOP_ACTIVE and states[-1] == p.SWITCH_ON_DISABLED
@@ -153,10 +153,10 @@ def test_a_quick_stop_that_holds_stays_active_until_enable_resumes(pair_factory)
     k = _moving(pair)
     m.send_rpdo(p.CW_QUICK_STOP, 0, 0)
     for i in range(100):
-        m.send_sync((k + i) * pair.ts)
+        m.send_sync(m.t0_s + (k + i) * pair.ts)
     assert twin.state == p.QUICK_STOP_ACTIVE and abs(twin.plant.velocity_m_s) < 1e-3
     m.send_rpdo(p.CW_ENABLE_OPERATION, 200, twin.plant.encoder_counts())   # transition 16, no following error
-    m.send_sync((k + 100) * pair.ts)
+    m.send_sync(m.t0_s + (k + 100) * pair.ts)
     assert twin.state == p.OPERATION_ENABLED and twin.applied_force_N == pytest.approx(20.0)
 
 
@@ -377,9 +377,9 @@ def test_a_setting_mapped_into_the_rpdo_acts_in_the_same_cycle(pair_factory):
 
     def cycle(k, target, max_permille):
         m.bus.send(can.Message(arbitration_id=cob, data=struct.pack("<HhH", 0x0F, target, max_permille),
-                               is_extended_id=False, timestamp=k * ts))
+                               is_extended_id=False, timestamp=1.0 + k * ts))
         m.bus.send(can.Message(arbitration_id=p.SYNC_COB, data=b"", is_extended_id=False,
-                               timestamp=k * ts + 1e-4))
+                               timestamp=1.0 + k * ts + 1e-4))
 
     cycle(1, 200, 5000)
     assert twin.state == p.OPERATION_ENABLED and twin.applied_force_N == pytest.approx(20.0)
@@ -423,8 +423,8 @@ def test_a_mode_the_drive_does_not_have_sent_by_rpdo_is_dropped_and_counted(pair
     cob = _remap_rpdo1(m, [(p.CONTROLWORD, 16), (p.TARGET_TORQUE, 16), (p.MODES_OF_OPERATION, 8)])
     for k, mode in ((1, 7), (2, 0)):
         m.bus.send(can.Message(arbitration_id=cob, data=struct.pack("<Hhb", 0x0F, 200, mode),
-                               is_extended_id=False, timestamp=k * ts))
-        m.send_sync(k * ts + 1e-4)
+                               is_extended_id=False, timestamp=1.0 + k * ts))
+        m.send_sync(1.0 + k * ts + 1e-4)           # on a time line after the remapping's frames
         if mode == 7:                                      # not a mode of this drive: CST stays
             assert twin.object_value(p.MODES_OF_OPERATION) == twin.object_value(p.MODES_DISPLAY) == p.MODE_CST
             assert twin.applied_force_N == pytest.approx(20.0) and twin.counts["malformed"] == 1

@@ -131,7 +131,9 @@ class Cia402Drive(Drive):
         self.skipped_objects: list[str] = []
         self.emcy_log: list[tuple[float, int, int]] = []
         self.counts = {"sync": 0, "tpdo": 0, "rpdo": 0, "emcy": 0, "heartbeat": 0, "heartbeat_out": 0,
-                       "unknown": 0, "late_tpdo": 0, "tpdo_missing": 0, "malformed": 0}
+                       "unknown": 0, "late_tpdo": 0, "tpdo_missing": 0, "malformed": 0,
+                       "foreign_sync": 0, "duplicate_tpdo": 0}
+        self._malformed = None         # (COB-ID, length, mapped length) of the last bad-length TPDO
         self._bits = 0
         self._arrival_s = 0.0
         self._missing = 0              # consecutive cycles without all TPDOs
@@ -386,6 +388,8 @@ class Cia402Drive(Drive):
         self._bits += self.timing.frame_bits(msg.dlc)
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self.counts["unknown"] += 1
+        elif cid == p.SYNC_COB:           # the master is the SYNC producer: any other is foreign
+            self.counts["foreign_sync"] += 1
         elif cid == self._cob_emcy:
             self.counts["emcy"] += 1
             data = bytes(msg.data) + bytes(8)
@@ -397,14 +401,21 @@ class Cia402Drive(Drive):
             self.counts["heartbeat"] += 1
             self._drive_heartbeat = (time.monotonic(), msg.data[0] if msg.dlc else None)
         elif cid in self._tpdo_slots:
-            self.counts["late_tpdo"] += 1
+            # lockstep: the drive answered a SYNC that was not ours (a second producer); realtime:
+            # it may also be our last cycle's, come too late. Either way not this cycle's.
+            if msg.dlc != self._tpdo_slots[cid][3]:
+                self.counts["malformed"] += 1
+            else:
+                self.counts["duplicate_tpdo" if self._lockstep else "late_tpdo"] += 1
         else:
             self.counts["unknown"] += 1
 
     def read(self, t_s: float) -> tuple[float, float]:
         lockstep = self._lockstep
-        if not lockstep:
-            self._drain(t_s)              # a TPDO that came too late for its cycle is not this one's
+        # What waits before our SYNC is not this cycle's: a TPDO that came too late for its
+        # cycle, or, in lockstep, the drive's answer to a foreign SYNC (taken as ours, it
+        # would leave every later cycle one behind).
+        self._drain(t_s)
         if self._load_buf is not None:    # row k shows the bus time of cycle k-1's frames
             self._load_buf[self._recorder.slot] = (self._bits - self._bits_at_sync) * self._load_per_bit
             self._bits_at_sync = self._bits
@@ -446,8 +457,13 @@ class Cia402Drive(Drive):
         self._next_heartbeat_t_s = max(self._next_heartbeat_t_s + self.heartbeat_s, t_s)
 
     def _silence(self) -> str:
-        """Why a drive may have gone quiet, from its heartbeat: gone, another NMT state, or a bus stall."""
+        """Why a drive may have gone quiet: a TPDO of the wrong length, or from its heartbeat:
+        gone, another NMT state, or a bus stall."""
         self._drain(self._last_t_s)
+        if self._malformed is not None:
+            cob, dlc, want = self._malformed
+            return (f"a TPDO 0x{cob:03X} came with {dlc} bytes where its mapping has {want} "
+                    f"(counted as malformed): the drive's mapping changed, or another node sends on its COB-ID")
         hb = self._drive_heartbeat
         if not self.drive_heartbeat_s:
             return "the drive sends no heartbeat (0x1017 = 0), so whether it is still there is unknown"
@@ -484,8 +500,14 @@ class Cia402Drive(Drive):
             slot = slots.get(msg.arbitration_id)
             if slot is None or msg.dlc != slot[3] or msg.is_remote_frame or msg.is_extended_id or \
                     msg.is_error_frame:
-                if slot is not None and msg.dlc != slot[3]:
+                if slot is not None and msg.dlc != slot[3] and not (
+                        msg.is_remote_frame or msg.is_extended_id or msg.is_error_frame):
+                    # a TPDO of the wrong length: its values cannot be read; the cycle waits on
+                    # for the right one and, without it, fails naming this one
                     self.counts["malformed"] += 1
+                    self._bits += self.timing.frame_bits(msg.dlc)
+                    self._malformed = (msg.arbitration_id, msg.dlc, slot[3])
+                    continue
                 self._other(msg, t_s)
                 continue
             st, keys, bits, _ = slot
@@ -558,7 +580,7 @@ class Cia402Drive(Drive):
             t_s += self.period_s
             if not self._lockstep:
                 time.sleep(self.period_s)              # pace the stop by the wall clock, roughly
-                self._drain(t_s)
+            self._drain(t_s)                           # not this cycle's (see read)
             if t_s >= self._next_heartbeat_t_s - 1e-9:
                 self._send_heartbeat(t_s)
             self.send_sync(self.t0_s + t_s)
@@ -622,7 +644,22 @@ class Cia402Drive(Drive):
                           "tpdo": {m.name: [f"0x{e.index:04X}" for e in m.entries] for m in self.plan.tpdos}}
         if self.skipped_objects:
             out["objects_not_on_drive"] = self.skipped_objects
+        warning = self.bus_warning()
+        if warning:
+            out["warning"] = warning
         return out
+
+    def bus_warning(self) -> str | None:
+        """One line for the end of a run when the bus carried frames this master did not
+        expect (they were counted and not used): a second SYNC producer, the drive's answers
+        to it, frames of unknown kind or COB-ID."""
+        c = self.counts
+        seen = [f"{c[k]} {what}" for k, what in (("foreign_sync", "foreign SYNC"), ("duplicate_tpdo", "duplicate TPDO"),
+                                                ("unknown", "unknown"), ("malformed", "malformed")) if c[k]]
+        if not seen:
+            return None
+        return (f"{self.node} on {self.where}: the bus carried frames that were not this cycle's: "
+                f"{', '.join(seen)} (counted, not used; drive.frames in the report)")
 
 def _interpolation_period(period_us: int) -> tuple[int, int]:
     """0x60C2: value (UNSIGNED8) * 10**index s; the finest index that fits."""

@@ -79,7 +79,11 @@ K_SI_UNIT = (p.SI_UNIT_POSITION, 0)
 
 _ABORT_GENERAL = 0x08000000
 _ABORT_RANGE = 0x06090030
+_ABORT_TOO_HIGH = 0x06090031
 _ABORT_TOO_LOW = 0x06090032
+_ABORT_MAX_BELOW_MIN = 0x06090036
+_ABORT_STATE = 0x08000022          # data cannot be transferred in the present device state
+WATCHDOG_RANGE = (1, 10000)        # 0x2000, as drive.watchdog_cycles
 CLOCKS = ("lockstep", "realtime")
 
 
@@ -136,7 +140,9 @@ class TwinNode:
         self.cob_sdo_rx, self.cob_emcy, self.cob_heartbeat = p.SDO_RX_BASE + n, p.EMCY_BASE + n, p.HEARTBEAT_BASE + n
         self.counts = {"sync": 0, "rpdo": 0, "tpdo": 0, "sdo": 0, "nmt": 0, "emcy": 0,
                        "heartbeat": 0, "heartbeat_in": 0, "ignored": 0, "malformed": 0, "sent": 0,
-                       "tx_errors": 0}
+                       "tx_errors": 0, "foreign_sync": 0, "duplicate_rpdo": 0}
+        # a SYNC's time is the master's cycle time (lockstep, in-process bus in virtual time)
+        self._cycle_times = clock == "lockstep" and getattr(bus, "virtual_time", False) is True
         self.heartbeat_losses: list[tuple[float, int]] = []   # (when, the node that went silent)
         self.logic = DriveLogic(self._emcy)
         self.pdo = PdoEngine()
@@ -337,18 +343,44 @@ class TwinNode:
         if key not in self.obj:
             return
         value = od.decode_raw(data)
+        self._check_setting(key, value)       # refused: the abort code, the old value kept
         if index == p.MODES_OF_OPERATION:
-            if value not in (0, p.MODE_CST):
-                raise SdoAbortedError(_ABORT_RANGE)      # only cyclic synchronous torque
             self.obj[K_MODED] = value
-        elif index in (p.CYCLE_PERIOD, p.RATED_TORQUE) and value == 0:
-            raise SdoAbortedError(_ABORT_TOO_LOW)
         self.obj[key] = value
         if index == p.CONTROLWORD:                       # acyclic controlword: acts at once
             self.logic.controlword(value)
         if index == p.HEARTBEAT_TIME:
             self._next_heartbeat_s = None
         self._derive()
+
+    def _check_setting(self, key, value) -> None:
+        """A setting the drive runs on, checked as the config checks the session value it
+        comes from (motor_twin/config.py): outside its range an SDO abort (CiA 301 codes),
+        so a master cannot write what no session could ask for."""
+        index = key[0]
+        if index == p.MODES_OF_OPERATION and value not in (0, p.MODE_CST):
+            raise SdoAbortedError(_ABORT_RANGE)          # only cyclic synchronous torque
+        if index in (p.CYCLE_PERIOD, p.RATED_TORQUE) and value == 0:
+            raise SdoAbortedError(_ABORT_TOO_LOW)
+        if index == p.CYCLE_PERIOD and self.nmt_state == p.NMT_OPERATIONAL and value != self.obj[key]:
+            # the period is the motion per SYNC (lockstep) and the watchdogs' unit: it changes
+            # only while no PDO runs (CiA 301 "not in the present device state")
+            raise SdoAbortedError(_ABORT_STATE)
+        if index == p.WATCHDOG_CYCLES:                   # drive.watchdog_cycles: 1-10000
+            if value < WATCHDOG_RANGE[0]:
+                raise SdoAbortedError(_ABORT_TOO_LOW)
+            if value > WATCHDOG_RANGE[1]:
+                raise SdoAbortedError(_ABORT_TOO_HIGH)
+        if index == p.FOLLOWING_ERROR_WINDOW and value == 0:     # drive.following_error_limit > 0
+            raise SdoAbortedError(_ABORT_TOO_LOW)
+        if index == p.ABORT_CONNECTION and value not in (0, 1, 2, 3):
+            raise SdoAbortedError(_ABORT_RANGE)          # none, fault, disable voltage, quick stop
+        if index == p.QUICK_STOP_OPTION and value not in (0, 1, 2, 3, 5, 6, 7):
+            raise SdoAbortedError(_ABORT_RANGE)          # the options this drive carries out
+        if key == K_CONSUMER and value & 0xFFFF and not 1 <= (value >> 16 & 0xFF) <= 127:
+            raise SdoAbortedError(_ABORT_RANGE)          # a heartbeat to watch needs a node id
+        if key == K_PMIN and value >= self.obj[K_PMAX] or key == K_PMAX and value <= self.obj[K_PMIN]:
+            raise SdoAbortedError(_ABORT_MAX_BELOW_MIN)
 
     def _check_pdo_write(self, index, subindex, value):
         is_map = (p.RPDO_MAP <= index < p.RPDO_MAP + 0x200) or (p.TPDO_MAP <= index < p.TPDO_MAP + 0x200)
@@ -375,8 +407,14 @@ class TwinNode:
             return
         cid = msg.arbitration_id
         if cid == p.SYNC_COB:
-            self.counts["sync"] += 1
-            if self.nmt_state == p.NMT_OPERATIONAL:
+            if msg.dlc > 1:                          # CiA 301: no data, or a 1-byte counter
+                self.counts["malformed"] += 1
+            elif self.nmt_state != p.NMT_OPERATIONAL:
+                self.counts["sync"] += 1
+            elif self._foreign_sync(now):
+                self.counts["foreign_sync"] += 1
+            else:
+                self.counts["sync"] += 1
                 self._on_sync(now)
         elif cid in self.pdo.rpdos:
             if self.nmt_state == p.NMT_OPERATIONAL:
@@ -406,6 +444,19 @@ class TwinNode:
             self._heartbeat(now)
         if self._consumed:
             self._watch_heartbeats(now)
+
+    def _foreign_sync(self, now: float) -> bool:
+        """Whether this SYNC is not the master's cycle. Every SYNC looks alike (COB-ID 0x080,
+        no data), so only its time can tell, and only where time is the master's cycle time:
+        in lockstep on the in-process bus in virtual time the master's SYNC k ends at
+        t0 + k Ts plus at most a heartbeat's wire time, so two of its SYNCs are never less
+        than half a period apart; a SYNC that is (a second producer, a replayed log, a test
+        tool) would move the motor one period more than the master counts and leave every
+        later cycle one behind. It is counted and otherwise ignored: no motion, no TPDO, no
+        watchdog step. Elsewhere (realtime: the local clock; lockstep over a real bus: a
+        master as fast as it can) a SYNC's time says nothing about whose it is."""
+        last = self._last_sync_s
+        return self._cycle_times and last is not None and now - last < 0.5 * self._period_s
 
     def _drive_time(self, now: float) -> float:
         """The clock the drive's timers run on: ``now`` in realtime; in lockstep the time its
@@ -438,6 +489,8 @@ class TwinNode:
             self._emcy(p.EMCY_PDO_LENGTH, p.ERR_COMMUNICATION)
             return
         self.counts["rpdo"] += 1
+        if cob_id in self._pending:           # two in one cycle: the later one is the command
+            self.counts["duplicate_rpdo"] += 1
         self._pending[cob_id] = values
 
     def tick(self, now_s: float) -> None:
