@@ -16,8 +16,10 @@ from motor_twin.config import (CONTROLLER_KINDS, PARAMETER_NAMES, ConfigError, c
 from motor_twin.control.trajectory import TrajectoryError
 from motor_twin.control.tuning import gain_warning
 from motor_twin.runtime.bus import BusError, BusLost
-from motor_twin.output_paths import output_path_problem
+from motor_twin.output_paths import (incomplete_text, note_incomplete, output_path_problem, rrd_complete,
+                                     take_incomplete)
 from motor_twin.runtime.session import default_trajectory, run_session, session_cycles
+from motor_twin.telemetry.recorder import RecorderError
 from motor_twin.sweep.cli import add_sweep_parser, cmd_sweep
 
 EXIT_RUN_FAILED = 1
@@ -82,9 +84,26 @@ def close_rerun(telemetry) -> None:
         return
     telemetry.close()
     for path in telemetry.files:
+        if not rrd_complete(path):        # cut short (a full disk): never announced as written
+            note_incomplete(path, _disk_reason(path) or "the recording has no footer: cut short")
+            continue
         bin_dir = Path(os.path.relpath(Path(sys.executable).parent))
         print(f"recording written to {path} (inspect: {bin_dir / 'motor-twin'} inspect {path}; "
               f"view: {bin_dir / 'rerun'} {path})")
+
+
+def _disk_reason(path) -> str | None:
+    """'No space left on device' when the file system of ``path`` is full (Rerun's file sink
+    does not tell us why it stopped)."""
+    try:
+        st = os.statvfs(Path(path).resolve().parent)
+    except OSError:
+        return None
+    return os.strerror(28) if st.f_bavail == 0 else None
+
+
+class OutputError(Exception):
+    """An output that could not be written whole: one line naming every incomplete file, exit 1."""
 
 
 def _bus_args(p: argparse.ArgumentParser) -> None:
@@ -215,17 +234,28 @@ def _json_safe(value):
 
 
 def _writing(flag: str, path: str, write) -> None:
-    """Write an output file; a failure is one line naming the flag (the results are printed)."""
+    """Write an output file; a failure is one line naming the flag and every file left
+    incomplete (the results are printed). The path was checked before the run, so this is a
+    failed write (a full disk), not bad input: exit 1."""
     try:
         write()
     except OSError as exc:
-        raise UsageError(f"--{flag} {path}: cannot write: {exc.strerror or exc}") from None
+        note_incomplete(path, exc.strerror or str(exc))
+        raise OutputError(f"--{flag} {path}: cannot write: " + incomplete_text(take_incomplete())) from None
+
+
+_report_error: list[str] = []      # why the last report write failed (for _outputs' one line)
 
 
 def _write_report(path: str | None, payload: dict) -> None:
     if path:
         text = json.dumps(_json_safe(payload), indent=2, allow_nan=False) + "\n"
-        _writing("report", path, lambda: Path(path).write_text(text))
+        try:
+            Path(path).write_text(text)
+        except OSError as exc:
+            _report_error[:] = [exc.strerror or str(exc)]
+            note_incomplete(path, _report_error[0])
+            raise OutputError(f"--report {path}: cannot write: " + incomplete_text(take_incomplete())) from None
         print(f"report written to {path}")
 
 
@@ -328,7 +358,7 @@ def cmd_run(args) -> int:
         result = _run_one(session, args, observers=[telemetry.streamer()] if telemetry else (),
                           frames=args.frames)
     except (DriveFault, KeyboardInterrupt) as exc:
-        _outputs(args, [_partial(exc)], telemetry)
+        _outputs_after(exc, args, [_partial(exc)], telemetry)
         raise
     except BaseException:
         close_rerun(telemetry)
@@ -350,11 +380,27 @@ def _outputs(args, results, telemetry) -> None:
                     print(line)
     finally:
         close_rerun(telemetry)
-    if getattr(args, "frames", None) and Path(args.frames).exists():
-        print(f"frames written to {args.frames}")
+    failed = take_incomplete()           # the recording, the frame log (closed with the bus)
+    frames = getattr(args, "frames", None)
+    if frames and Path(frames).exists() and all(p != frames for p, _ in failed):
+        print(f"frames written to {frames}")
     if results:
         reports = [r.report for r in results]
-        _write_report(args.report, reports[0] if args.command == "run" else {"runs": reports})
+        try:
+            _write_report(args.report, reports[0] if args.command == "run" else {"runs": reports})
+        except OutputError:
+            failed.append((args.report, _report_error.pop()))
+    if failed:
+        raise OutputError(incomplete_text(failed))
+
+
+def _outputs_after(exc, args, results, telemetry) -> None:
+    """The outputs of a run a fault or an interrupt ended: a failed write is its own line, and
+    the fault stays what the command ends with."""
+    try:
+        _outputs(args, results, telemetry)
+    except OutputError as out:
+        print(f"motor-twin: error: {out}", file=sys.stderr)
 
 
 def cmd_compare(args) -> int:
@@ -375,7 +421,7 @@ def cmd_compare(args) -> int:
             observers = [telemetry.streamer(label=kind)] if telemetry else ()
             results.append(_run_one(session, args, kind, label=kind, observers=observers))
     except (DriveFault, KeyboardInterrupt) as exc:     # what ran is kept; the rest does not run
-        _outputs(args, results + [_partial(exc)], telemetry)
+        _outputs_after(exc, args, results + [_partial(exc)], telemetry)
         raise
     except BaseException:
         close_rerun(telemetry)
@@ -561,6 +607,12 @@ def _main(argv: list[str] | None) -> int:
         return EXIT_RUN_FAILED
     except BusLost as exc:               # the bus failed mid-run: the run failed, the input was fine
         print(f"motor-twin: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    except OutputError as exc:           # a full disk: the input was fine, the outputs are not whole
+        print(f"motor-twin: error: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    except RecorderError as exc:         # the run's own store (TMPDIR) failed: its report cannot be built
+        print(f"motor-twin: error: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
     except BrokenPipeError:              # `motor-twin check ... | head`: the reader left
         if not _stdout_reader_gone():

@@ -82,10 +82,12 @@ def test_an_output_that_fails_while_written_is_one_line_after_the_printed_result
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(Path, "write_text", refuse)
-    assert main(["run", "--in-process", "--set", "duration_s=0.05", "--report", str(tmp_path / "r.json")]) == 2
+    # a failed write, not bad input (the path was checked before the run): exit 1
+    assert main(["run", "--in-process", "--set", "duration_s=0.05", "--report", str(tmp_path / "r.json")]) == 1
     err = capsys.readouterr()
     assert "e_rms" in err.out                                   # the results were printed first
-    assert err.err.strip() == f"motor-twin: error: --report {tmp_path / 'r.json'}: cannot write: No space left on device"
+    assert err.err.strip() == ("motor-twin: error: writing the outputs failed (No space left on device); "
+                               f"incomplete: {tmp_path / 'r.json'}")
 
 
 def test_unknown_truth_is_null_in_the_json_and_a_dash_in_the_table(tmp_path):

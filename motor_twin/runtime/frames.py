@@ -17,6 +17,7 @@ import socket
 import can
 
 from drivers.transport import InProcessBus
+from motor_twin.output_paths import note_incomplete
 from motor_twin.runtime.bus import BusError, open_bus
 
 # What the kernel may queue for the log's socket (SO_RCVBUF): room for several seconds of
@@ -30,14 +31,23 @@ _SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
 
 class _Counted(can.Listener):
     """Hands frames to the writer and counts them. The Notifier stops its listeners when it
-    stops; the writer is closed only after the frames still queued are written too."""
+    stops; the writer is closed only after the frames still queued are written too. A write
+    that fails (a full disk) is kept as ``error``; later frames are dropped, so the run goes
+    on and the command names the log as incomplete."""
 
     def __init__(self, writer):
         self.writer = writer
         self.count = 0
+        self.error: str | None = None
 
     def on_message_received(self, msg) -> None:
-        self.writer(msg)
+        if self.error is not None:
+            return
+        try:
+            self.writer(msg)
+        except OSError as exc:
+            self.error = exc.strerror or str(exc)
+            return
         self.count += 1
 
 
@@ -98,6 +108,11 @@ class FrameLog:
                 msg = self._bus.recv(0)
         except can.CanError as exc:
             self._errors.errors.append(exc)
-        self._writer.stop()
+        try:
+            self._writer.stop()            # flushes: a full disk may show only here
+        except OSError as exc:
+            self._out.error = self._out.error or exc.strerror or str(exc)
         self._bus.shutdown()
+        if self._out.error is not None:
+            note_incomplete(self.path, self._out.error)
         return self.count

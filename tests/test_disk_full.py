@@ -1,0 +1,84 @@
+"""A full disk or a failed write: one line, exit code 1, every incomplete file named; a
+recording is announced as written only when it ends with its footer."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from motor_twin.cli import close_rerun, main
+from motor_twin.output_paths import rrd_complete, take_incomplete
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 256 KB tmpfs: room for the start of a recording, not for a run's outputs."""
+    where = tmp_path / "disk"
+    where.mkdir()
+    try:
+        done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(where)],
+                              capture_output=True, text=True)
+    except OSError as exc:
+        pytest.skip(f"cannot mount a tmpfs here: {exc}")
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip() or done.returncode}")
+    yield where
+    subprocess.run(["umount", str(where)], check=False)
+
+
+def test_a_full_disk_is_one_line_exit_1_naming_every_incomplete_file(small_disk):
+    d = small_disk
+    outputs = {"report": d / "r.json", "frames": d / "f.log", "rrd": d / "r.rrd"}
+    done = subprocess.run([sys.executable, "-m", "motor_twin.cli", "run", "--set", "duration_s=2",
+                           "--set", "bus.channel=disk_full", "--report", str(outputs["report"]),
+                           "--frames", str(outputs["frames"]), "--rerun", f"save={outputs['rrd']}"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1, done.stderr
+    assert "Traceback" not in done.stderr
+    errors = [line for line in done.stderr.splitlines() if line.startswith("motor-twin: error:")]
+    assert len(errors) == 1 and "No space left on device" in errors[0], done.stderr
+    for path in outputs.values():
+        assert str(path) in errors[0]
+    assert "e_rms um" in done.stdout                       # the results are still printed
+    for announced in ("recording written to", "frames written to", "report written to"):
+        assert announced not in done.stdout
+    assert not rrd_complete(outputs["rrd"])
+
+
+def test_a_report_that_cannot_be_written_fails_in_one_line_after_the_results(capsys):
+    rc = main(["run", "--in-process", "--set", "duration_s=0.2", "--report", "/dev/full"])
+    out, err = capsys.readouterr()
+    assert rc == 1
+    assert err.strip().splitlines() == ["motor-twin: error: writing the outputs failed (No space left on "
+                                        "device); incomplete: /dev/full"]
+    assert "e_rms um" in out and "report written" not in out
+
+
+class _Telemetry:
+    def __init__(self, path):
+        self.files = [str(path)]
+
+    def close(self):
+        pass
+
+
+def test_a_recording_without_its_footer_is_never_announced(tmp_path, capsys):
+    import rerun as rr
+
+    whole = tmp_path / "whole.rrd"
+    rec = rr.RecordingStream("motor_twin_test")
+    rec.save(str(whole))
+    rec.log("x", rr.Scalars(1.0))
+    rec.flush()
+    rec.disconnect()
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(whole.read_bytes()[:-20])
+    take_incomplete()
+    close_rerun(_Telemetry(whole))
+    close_rerun(_Telemetry(cut))
+    out = capsys.readouterr().out
+    assert f"recording written to {whole}" in out and str(cut) not in out
+    assert [p for p, _ in take_incomplete()] == [str(cut)]
