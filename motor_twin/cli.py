@@ -302,6 +302,26 @@ def _check_where_it_runs(session, args) -> None:
         check_bus_use(session)
 
 
+def _check_inputs(session, args, kinds) -> None:
+    """Every input a run reads, read and checked before any output is opened (the recording,
+    the frame log, the report): a bad trajectory CSV or drive EDS must leave yesterday's
+    files as they were. The run reads them again; they are small."""
+    from motor_twin.control.registry import build_controller
+
+    trajectory = default_trajectory(session)          # a CSV trajectory is read here
+    if session.drive.eds:
+        from drivers.protocol.eds import import_eds
+
+        import_eds(session.drive.eds, session.drive.node_id)
+    for kind in kinds:
+        build_controller(session, trajectory, kind)
+    if not args.in_process and session.motor.model == "rigid":
+        from motor_twin.runtime.drives import check_bus_budget
+        from motor_twin.runtime.timing import BusTiming
+
+        check_bus_budget(session, BusTiming(session.bus.bitrate, session.bus.worst_case_stuffing))
+
+
 def _run_one(session, args, kind=None, label=None, observers=(), frames=None):
     """One session: over the configured bus (default) or in-process (``--in-process``)."""
     if session.motor.model == "electrical" and not args.in_process:
@@ -352,6 +372,7 @@ def cmd_run(args) -> int:
     if args.frames and args.in_process:
         raise UsageError("--frames needs the bus; drop --in-process")
     _check_where_it_runs(session, args)
+    _check_inputs(session, args, [session.controller.kind])
     _warn_about_gains(session)
     telemetry = open_rerun(args, session, [session.controller.kind])
     try:
@@ -412,6 +433,7 @@ def cmd_compare(args) -> int:
         for kind in kinds:
             check_controller_for_model(kind, session.motor.model, "--controllers")
     _check_where_it_runs(session, args)
+    _check_inputs(session, args, kinds)
     _warn_about_gains(session)
     # one recording, one entity tree per controller: the runs overlay in the same plots
     telemetry = open_rerun(args, session, kinds)
@@ -437,6 +459,10 @@ def cmd_drive(args) -> int:
     from motor_twin.runtime.hil import serve_drive
 
     session = _session_from(args)
+    if session.drive.eds:                # read before the frame log or recording is opened
+        from drivers.protocol.eds import import_eds
+
+        import_eds(session.drive.eds, session.drive.node_id)
     stop = threading.Event()
     ended = {"by": "completed"}
     telemetry = open_rerun(args, session, ["drive"])
