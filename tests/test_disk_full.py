@@ -82,3 +82,14 @@ def test_a_recording_without_its_footer_is_never_announced(tmp_path, capsys):
     out = capsys.readouterr().out
     assert f"recording written to {whole}" in out and str(cut) not in out
     assert [p for p, _ in take_incomplete()] == [str(cut)]
+
+
+def test_a_full_disk_under_the_recorders_store_is_one_line_exit_1(small_disk):
+    """A run longer than one chunk keeps its rows in TMPDIR; there the disk fills."""
+    env = {**os.environ, "TMPDIR": str(small_disk)}
+    done = subprocess.run([sys.executable, "-m", "motor_twin.cli", "run", "--in-process", "--set", "duration_s=40"],
+                          capture_output=True, text=True, timeout=300, env=env)
+    assert done.returncode == 1 and "Traceback" not in done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("motor-twin: error: the run's store lost cycles 0-32767 (")
+    assert "No space left on device" in lines[0]

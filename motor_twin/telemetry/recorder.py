@@ -260,8 +260,9 @@ class Recorder:
             elif on_disk:
                 piece = np.fromfile(self._path(name), dtype=np.float64, count=end - pos, offset=8 * pos)
             else:
-                raise RecorderError(f"rows {pos}-{end} of {name} were not kept"
-                                    + (f" ({error})" if error else ""))
+                raise RecorderError(f"the run's store lost cycles {pos}-{end - 1}"
+                                    + (f" ({error})" if error else "")
+                                    + ": no report; give TMPDIR a file system with room")
             out[pos - start:end - start] = piece
             pos = end
         return out
