@@ -97,3 +97,22 @@ def test_a_long_run_needs_no_more_memory_than_a_one_minute_run():
     cycle, 265 MB more for the long run."""
     short, long = _peak_rss_kb(60), _peak_rss_kb(720)
     assert long <= 1.5 * short, (short, long)
+
+
+def test_a_recording_streamed_from_a_chunked_run_reads_back_with_the_runs_figures(tmp_path, capsys, monkeypatch):
+    """The Rerun thread reads rows from memory, from chunks on their way to disk and from the
+    store: the recording holds every cycle once, and inspect gives the run's own report."""
+    import json
+
+    from motor_twin.cli import main
+
+    monkeypatch.setattr(recorder_module, "CHUNK_CYCLES", 256)
+    rrd, run_json, inspect_json = tmp_path / "run.rrd", tmp_path / "run.json", tmp_path / "inspect.json"
+    assert main(["run", "--in-process", "--set", "duration_s=1", "--rerun", f"save={rrd}",
+                 "--report", str(run_json)]) == 0
+    assert main(["inspect", str(rrd), "--report", str(inspect_json)]) == 0
+    capsys.readouterr()
+    ran, read = json.loads(run_json.read_text()), json.loads(inspect_json.read_text())
+    assert read["loop"]["cycles"] == ran["loop"]["cycles"] == 2000
+    for key, value in ran["metrics"].items():
+        assert read["metrics"][key] == pytest.approx(value, rel=1e-9), key
