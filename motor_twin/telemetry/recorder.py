@@ -85,6 +85,8 @@ class Recorder:
         self._store_lock = threading.Condition(threading.Lock())
         self._writer = None
         self.store_error: str | None = None
+        if self.chunk >= cycles:
+            self.store = self._store_whole
 
     # ------------------------------------------------------------------ set-up
 
@@ -142,6 +144,34 @@ class Recorder:
             j = 0
         self.slot = j
         self.count = k + 1
+
+    def _store_whole(self, k: int, t: float, ctrl, force_applied: float, compute_us: float, truth) -> None:
+        """``store`` of a run that fits one chunk: the buffers are the whole run, indexed by
+        the cycle itself, with no spill check (the loop costs what it cost before chunks)."""
+        tr = ctrl.track
+        j = k
+        self._t[j] = t
+        self._x[j] = tr.x
+        self._xd[j] = tr.xd
+        self._z1[j] = ctrl.z1
+        self._z2[j] = ctrl.z2
+        self._u[j] = ctrl.u
+        self._fa[j] = force_applied
+        self._dc[j] = ctrl.dc_hat
+        self._eps[j] = ctrl.eps
+        self._gt[j] = ctrl.gamma_trace
+        self._exc[j] = ctrl.excitation
+        self._ad[j] = ctrl.adapting
+        self._cu[j] = compute_us
+        th = ctrl.theta
+        for i, buf in enumerate(self._theta):
+            buf[j] = th[i]
+            self._truth[i][j] = truth[i]
+        if self._cov is not None and j % COV_EVERY == 0:
+            g, jc = self._cov, j // COV_EVERY
+            for buf, (r, c) in zip(self._cov_buf, self._cov_pairs):
+                buf[jc] = g[r][c]
+        self.slot = self.count = k + 1
 
     def _columns(self):
         """(name, buffer) of every per-cycle column, in a fixed order; the covariance last."""
