@@ -176,3 +176,11 @@ def test_a_run_with_a_foreign_sync_warns_in_one_line_and_gives_the_clean_figures
     assert len(lines) == 1 and lines[0].startswith("motor-twin: warning: node 1 on virtual:frames_hit")
     assert hit["metrics"] == clean["metrics"]
     assert hit["drive"]["frames"]["foreign_sync"] == 1 and hit["drive"]["twin"]["frames"]["foreign_sync"] == 1
+
+
+@pytest.mark.parametrize("cob, data", [(0x581, b"\x43"), (0x081, b"\x10\x82")])
+def test_a_short_sdo_response_or_emcy_is_dropped_and_counted_never_a_struct_error(pair_factory, cob, data):
+    pair = pair_factory()
+    pair.sniffer.send(can.Message(arbitration_id=cob, data=data, is_extended_id=False))
+    assert pair.master.sdo_read(p.DEVICE_TYPE) == 0x00020192          # the twin's device type (its EDS)
+    assert pair.master.stats()["frames"]["malformed"] == 1

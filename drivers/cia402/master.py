@@ -78,6 +78,17 @@ class _Network(canopen.Network):
     def __init__(self, bus, listeners):
         super().__init__(bus)
         self.listeners = listeners
+        self.malformed = 0               # SDO responses / EMCY not 8 bytes, dropped here
+
+    def notify(self, can_id, data, timestamp):
+        # CiA 301: an SDO response and an EMCY are 8 bytes. canopen unpacks them with struct
+        # and would raise struct.error from a shorter one (a traceback mid-configuration, or
+        # in the notifier thread); dropped and counted, the SDO then times out in one line.
+        if (p.SDO_TX_BASE <= can_id < p.SDO_TX_BASE + 0x80 or p.EMCY_BASE < can_id < p.EMCY_BASE + 0x80) \
+                and len(data) != 8:
+            self.malformed += 1
+            return
+        super().notify(can_id, data, timestamp)
 
     def send_message(self, can_id, data, remote=False):
         super().send_message(can_id, data, remote)
@@ -630,6 +641,9 @@ class Cia402Drive(Drive):
         return self._fault
 
     def stats(self) -> dict:
+        if self._network is not None and self._network.malformed:     # acyclic frames of the wrong length
+            self.counts["malformed"] += self._network.malformed
+            self._network.malformed = 0
         elapsed_s = self.counts["sync"] * self.period_s          # the shutdown cycle included
         load = 100.0 * self._bits / (self.timing.bitrate * elapsed_s) if elapsed_s else 0.0
         out = {"kind": "cia402", "clock": self.clock, "bus": self.where, "bitrate": self.timing.bitrate,
