@@ -502,7 +502,16 @@ def cmd_drive(args) -> int:
           f"{f['tpdo']} TPDO, {f['sdo']} SDO, {f['emcy']} EMCY, {f['ignored']} ignored, {f['malformed']} malformed")
     for fault in stats["faults"]:
         print(f"fault at {fault['t_s']:.4f} s: EMCY {fault['emcy']} {fault['text']}")
-    _write_report(args.report, stats)
+    failed = take_incomplete()           # the frame log (closed with the bus), the recording
+    try:
+        _write_report(args.report, stats)
+    except OutputError:
+        failed.append((args.report, _report_error.pop()))
+    if failed:
+        if lost:
+            print(f"motor-twin: error: {incomplete_text(failed)}", file=sys.stderr)
+        else:
+            raise OutputError(incomplete_text(failed))
     if lost:                             # everything above is written; then the one line
         raise BusLost(lost)
     return 0

@@ -93,3 +93,30 @@ def test_a_full_disk_under_the_recorders_store_is_one_line_exit_1(small_disk):
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("motor-twin: error: the run's store lost cycles 0-32767 (")
     assert "No space left on device" in lines[0]
+
+
+def test_a_frame_log_on_a_full_disk_is_noted_incomplete_never_raised(small_disk):
+    """The frame log as ``motor-twin drive`` and realtime runs write it (a notifier thread):
+    a full disk is kept and named, the bus and the writer are closed all the same."""
+    import can
+
+    from motor_twin.config import load_session
+    from motor_twin.runtime.frames import FrameLog
+
+    filler = small_disk / "filler"
+    with open(filler, "wb", buffering=0) as f:    # the disk full before the log starts
+        try:
+            while True:
+                f.write(bytes(4096))
+                f.flush()
+        except OSError:
+            pass
+    session = load_session(None, ["bus.channel=disk_full_log"])
+    log = FrameLog(str(small_disk / "f.log"), session.bus, lockstep=False)
+    sender = can.Bus(interface="virtual", channel="disk_full_log")
+    take_incomplete()
+    for i in range(2000):
+        sender.send(can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False))
+    log.close()
+    sender.shutdown()
+    assert take_incomplete() == [(str(small_disk / "f.log"), "No space left on device")]
