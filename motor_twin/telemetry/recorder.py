@@ -34,7 +34,7 @@ SCALARS = ("t_s", "position_m", "desired_m", "z1_m", "z2_m_s", "force_cmd_N", "f
 
 COV_EVERY = 8   # covariance sampled every 8th cycle (4 ms at 2 kHz): enough to plot, ~0.1 us/cycle
 CHUNK_CYCLES = 1 << 15       # rows held in memory (16 s at 2 kHz); a multiple of COV_EVERY
-WHOLE_RUN_LIMIT = 1 << 22    # runs up to this many cycles (35 min at 2 kHz) get whole-run arrays
+WHOLE_RUN_LIMIT = 1 << 20    # runs up to this many cycles (8.7 min at 2 kHz) get whole-run arrays
 MAX_PENDING = 4              # chunks copied but not yet on disk: beyond it the loop waits (memory)
 
 
