@@ -18,6 +18,7 @@ import time
 import can
 
 from drivers.transport import InProcessBus
+from motor_twin.output_paths import note_incomplete
 from motor_twin.runtime.bus import BusError, open_bus
 
 # What the kernel may queue for the log's socket (SO_RCVBUF): room for several seconds of
@@ -31,22 +32,31 @@ _SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
 
 class _Counted(can.Listener):
     """Hands frames to the writer and counts them. The Notifier stops its listeners when it
-    stops; the writer is closed only after the frames still queued are written too.
-    ``offset_s`` is added to every timestamp (virtual time as epoch time), on a copy: the
-    frames themselves are shared with the other receivers and never changed."""
+    stops; the writer is closed only after the frames still queued are written too. A write
+    that fails (a full disk) is kept as ``error``; later frames are dropped, so the run goes
+    on and the command names the log as incomplete. ``offset_s`` is added to every timestamp
+    (virtual time as epoch time), on a copy: the frames are shared with the other receivers
+    and never changed."""
 
     def __init__(self, writer, offset_s: float = 0.0):
         self.writer = writer
         self.offset_s = offset_s
         self.count = 0
+        self.error: str | None = None
 
     def on_message_received(self, msg) -> None:
+        if self.error is not None:
+            return
         if self.offset_s:
             msg = can.Message(timestamp=msg.timestamp + self.offset_s, arbitration_id=msg.arbitration_id,
                               is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
                               is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=bytes(msg.data),
                               channel=msg.channel, is_rx=msg.is_rx)
-        self.writer(msg)
+        try:
+            self.writer(msg)
+        except OSError as exc:
+            self.error = exc.strerror or str(exc)
+            return
         self.count += 1
 
 
@@ -114,6 +124,11 @@ class FrameLog:
                 msg = self._bus.recv(0)
         except can.CanError as exc:
             self._errors.errors.append(exc)
-        self._writer.stop()
+        try:
+            self._writer.stop()            # flushes: a full disk may show only here
+        except OSError as exc:
+            self._out.error = self._out.error or exc.strerror or str(exc)
         self._bus.shutdown()
+        if self._out.error is not None:
+            note_incomplete(self.path, self._out.error)
         return self.count

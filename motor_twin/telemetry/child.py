@@ -218,6 +218,10 @@ class SharedRecorderView:
         with self._lock:
             return self.events[index:]
 
+    def fits_whole(self) -> bool:
+        """A shared recorder holds the whole run (it does not chunk): whole-run arrays exist."""
+        return True
+
     def view(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
         stop = self.count if stop is None else stop
         return (self._arrays[name] if name in self._arrays else self.channels[name])[start:stop]
