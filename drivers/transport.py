@@ -120,11 +120,13 @@ class _Inbox:
     def get(self, timeout: float | None):
         """The oldest frame, waiting up to ``timeout`` s (None: for ever, 0: not at all)."""
         items = self._items
-        try:
-            return items.popleft()
-        except IndexError:
-            if timeout == 0:
-                return None
+        if items:                       # the lockstep path: there, or not (no exception raised)
+            try:
+                return items.popleft()
+            except IndexError:          # another reader took it in between
+                pass
+        if timeout == 0:
+            return None
         deadline = None if timeout is None else time.monotonic() + timeout
         with self._ready:
             self._waiting += 1
