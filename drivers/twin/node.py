@@ -444,8 +444,8 @@ class TwinNode:
             self.counts["ignored"] += 1
         if self._hb_s:
             self._heartbeat(now)
-        if self._consumed:
-            self._watch_heartbeats(now)
+        if self._consumed and cid == p.SYNC_COB:    # the consumer's timer runs on the SYNC path
+            self._watch_heartbeats(now)             # (and on tick(), serving a real bus)
 
     def _foreign_sync(self, now: float) -> bool:
         """Whether this SYNC is not the master's cycle. Every SYNC looks alike (COB-ID 0x080,
