@@ -87,6 +87,11 @@ WATCHDOG_RANGE = (1, 10000)        # 0x2000, as drive.watchdog_cycles
 CLOCKS = ("lockstep", "realtime")
 
 
+def _bus_is_down(exc: BaseException) -> bool:
+    """A send refused because the interface is down (ENETDOWN), not one lost frame."""
+    return getattr(exc, "error_code", None) == 100 or "Network is down" in str(exc)
+
+
 class _PeriodicStub:
     """canopen's NmtSlave wants a periodic heartbeat task; the node sends heartbeats itself."""
 
@@ -534,12 +539,15 @@ class TwinNode:
         frame is handled at the local monotonic time it was read."""
         clock = time.monotonic
         recv = self.bus.recv
+        self._bus_down = None
         while not stop.is_set():
             msg = recv(tick_s)
             now = clock()
             if msg is not None:
                 self.handle(msg, now)
             self.tick(now)
+            if self._bus_down is not None:
+                raise self._bus_down
 
     # ------------------------------------------------------------------ the SYNC cycle
 
@@ -643,8 +651,10 @@ class TwinNode:
         self.counts["sent"] += 1
         try:
             self.bus.send(msg)
-        except can.CanError:                     # a lost transmit is not a crash; the master notices
+        except can.CanError as exc:              # a lost transmit is not a crash; the master notices
             self.counts["tx_errors"] += 1
+            if _bus_is_down(exc):                # ... but an interface that is down is the end of serving:
+                self._bus_down = exc             # the kernel may report it to this send and never to a recv
 
     def stats(self) -> dict:
         return {"node_id": self.node_id, "clock": self.clock,
