@@ -286,7 +286,7 @@ def rigid_theorem1(session, trajectory, fast_term: bool, sample_s: float = 1e-3)
 
 
 def _apriori_check(th1: Theorem1, t, z1, z2, v0=None) -> dict:
-    """The (29) check of ``_order_n_report`` on the recorded z1, z2 (n = 2: V(0) from them)."""
+    """The (29) check on the recorded z1, z2; ``v0`` = V(0) (default: from the recorded z1, z2)."""
     report = {"lambda_v_1_s": th1.lambda_v, "eps_v_W": th1.eps_v, "h_max": list(th1.h),
               "eps_c": list(th1.eps_c), "weights": list(th1.weights),
               "z2_max_m_s": float(np.max(np.abs(z2))), "z1_max_m": float(np.max(np.abs(z1)))}
@@ -342,20 +342,8 @@ def _order_n_report(session, trajectory, t, z1, z2, fast_term: bool) -> dict:
     names = parameter_names(session)
     compiled = compiled_design(session)
     th1 = a_priori_theorem1(session, trajectory, fast_term)
-    # per channel, in the channel's force unit (N, V) and power unit (W, V^2/Ohm-like for i)
-    report = {"lambda_v_1_s": th1.lambda_v, "eps_v_W": th1.eps_v, "h_max": list(th1.h),
-              "eps_c": list(th1.eps_c), "weights": list(th1.weights),
-              "z2_max_m_s": float(np.max(np.abs(z2))), "z1_max_m": float(np.max(np.abs(z1)))}
-    if th1.lambda_v <= 0:                                             # (28) fails: no bound
-        return report | {"z1_bound_m": math.inf, "z2_bound_m_s": math.inf, "within_bound": False}
+    # per channel, in the channel's force unit (N, V) and power unit (W, V^2/Ohm-like for i);
+    # V(0) from the initial estimates (what the design starts with), then the same (29) check
     v0 = th1.V(_initial_errors(compiled, session, trajectory, c.initial.as_list(names),
-                               float(z1[0]), float(z2[0])))
-    e = np.exp(-th1.lambda_v * np.asarray(t))
-    bound = e * v0 + th1.eps_v / th1.lambda_v * (1.0 - e)            # (29)
-    c1m1, c2m2 = th1.weights[0] * th1.inertia[0], th1.weights[1] * th1.inertia[1]
-    part = 0.5 * (c1m1 * np.asarray(z1) ** 2 + c2m2 * np.asarray(z2) ** 2)
-    return report | {
-        "z1_bound_m": float(np.sqrt(2.0 * bound.max() / c1m1)),
-        "z2_bound_m_s": float(np.sqrt(2.0 * bound.max() / c2m2)),
-        "within_bound": bool(np.all(part <= bound * (1 + 1e-9))),
-    }
+                               float(z1[0]), float(z2[0]))) if th1.lambda_v > 0 else None
+    return _apriori_check(th1, t, z1, z2, v0)
