@@ -209,7 +209,7 @@ def _master_process(url, *settings):
 
 @pytest.mark.parametrize("which", ["twin", "acme"])
 def test_kill_9_of_the_master_mid_move_quick_stops_the_drive_by_its_heartbeat_consumer(tmp_path, which):
-    """The master writes 0x1016 (its heartbeat, 50 ms) and 0x6007 = quick stop; killed with
+    """The master writes 0x1016 (its heartbeat timeout, 1 s here) and 0x6007 = quick stop; killed with
     SIGKILL mid-move, it says nothing more. The realtime drive (its SYNC watchdog off, so
     only the heartbeat guards it) sends EMCY 0x8130 and brakes the axis to rest. For the twin
     and for the Acme drive (its own dictionary)."""
@@ -223,9 +223,11 @@ def test_kill_9_of_the_master_mid_move_quick_stops_the_drive_by_its_heartbeat_co
         drive_args = [f"--set={o}" for o in DRIVE + [f"drive.eds={eds_path}"]]
         master_args = [a for o in MASTER + [f"drive.eds={eds_path}"] for a in ("--set", o)]
     # realtime over a websocket on a loaded machine misses cycles and lags: limits wide enough
-    # that the axis is still under control when the master is killed (the test is the kill)
+    # that the axis is still under control when the master is killed (the test is the kill),
+    # and a heartbeat timeout no stall of a busy CI machine reaches (one took the 50 ms default
+    # before the axis had moved: the drive quick-stopped a master that was alive)
     loose = ["--set", "drive.watchdog_cycles=10000", "--set", "drive.following_error_limit=0.5",
-             "--set", "drive.position_limits=[-3, 3]"]
+             "--set", "drive.position_limits=[-3, 3]", "--set", "drive.heartbeat_timeout_ms=1000"]
     with _remote_drive([*drive_args, *loose, "--report", str(report)], clock="realtime") as (url, drive):
         sniffer = can.Bus(interface="remote", channel=url)
         try:
@@ -234,6 +236,9 @@ def test_kill_9_of_the_master_mid_move_quick_stops_the_drive_by_its_heartbeat_co
                                      *loose, "--set", "duration_s=30", *master_args)
             try:
                 moving = _wait_for(sniffer, lambda m: _moving_tpdo(m, node, units_per_m))
+                if moving is None and master.poll() is not None:
+                    pytest.fail(f"the master ended (exit {master.returncode}) before the axis moved: "
+                                + master.stderr.read()[-600:])
                 assert moving is not None, "the axis never moved"
                 master.kill()
                 master.wait(10)

@@ -123,3 +123,39 @@ def test_the_quick_stop_on_the_way_out_is_in_the_frame_log(pair_factory, tmp_pat
     assert set(rpdos[:-1]) == {(p.CW_QUICK_STOP, 0)}
     assert "quick stop, then switch on disabled" in pair.master.stopped_by
     assert abs(pair.twin.plant.velocity_m_s) < 2e-3            # at rest before the shutdown
+
+
+def test_on_a_bus_other_than_the_in_process_one_only_the_notifier_thread_reads():
+    """A second reader of one bus (the master's thread after an SDO request, beside
+    canopen's notifier) hung both on a python-can-remote websocket. Only the in-process bus,
+    where the answer is there before send returns, is read after a send."""
+    import can
+
+    from drivers.cia402.master import _Network
+    from drivers.transport import InProcessBus
+
+    seen = []
+
+    class Listener(can.Listener):
+        def on_message_received(self, msg):
+            seen.append(msg.arbitration_id)
+
+    for kind in ("virtual", "in-process"):
+        channel = f"one_reader_{kind}"
+        bus = InProcessBus(channel) if kind == "in-process" else can.Bus(interface="virtual", channel=channel)
+        peer = can.Bus(interface="virtual", channel=channel)
+        try:
+            peer.send(can.Message(arbitration_id=0x581, data=bytes(8), is_extended_id=False))
+            if kind == "virtual":
+                assert bus.recv(1.0) is not None        # the frame has reached the master's queue
+                peer.send(can.Message(arbitration_id=0x581, data=bytes(8), is_extended_id=False))
+            net = _Network(bus, [Listener()])
+            seen.clear()
+            net.send_message(0x601, bytes(8))
+            if kind == "virtual":
+                assert seen == [] and bus.recv(1.0) is not None     # left to the notifier
+            else:
+                assert seen == [0x581]                              # taken at once
+        finally:
+            peer.shutdown()
+            bus.shutdown()

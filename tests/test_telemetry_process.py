@@ -23,9 +23,15 @@ def _gone(recorder) -> bool:
     return True
 
 
-def test_a_recording_streamed_by_the_child_holds_every_sample_and_the_same_report(tmp_path):
+@pytest.mark.parametrize("chunk", [None, 256], ids=["one-chunk", "chunked"])
+def test_a_recording_streamed_by_the_child_holds_every_sample_and_the_same_report(tmp_path, monkeypatch, chunk):
+    """Also when the shared buffers hold one chunk of the run (a day's run in bounded memory):
+    the child reads the chunks that left them from the recorder's store."""
     from motor_twin.runtime.hil import run_over_bus
+    from motor_twin.telemetry import recorder as recorder_module
 
+    if chunk:
+        monkeypatch.setattr(recorder_module, "CHUNK_CYCLES", chunk)
     path = tmp_path / "child.rrd"
     warnings = []
     tel = TelemetryProcess(parse_rerun_modes([f"save={path}"]), ["diarc"], warn=warnings.append)
@@ -36,6 +42,7 @@ def test_a_recording_streamed_by_the_child_holds_every_sample_and_the_same_repor
     assert warnings == [] and not tel.process.is_alive()
     rec = result.recorder
     assert rec.segments and _gone(rec)                # shared memory, and no name left in /dev/shm
+    assert (rec.chunk == chunk) if chunk else (rec.chunk == rec.cycles)
     (run,) = read_recording(path)
     for name in ("position_m", "desired_m", "force_cmd_N", "compute_us"):
         assert np.array_equal(run.signals[name], rec.view(name)), name

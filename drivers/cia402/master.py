@@ -46,7 +46,7 @@ from drivers.cia402 import pdo_plan
 from drivers.protocol import profile as p
 from drivers.protocol.eds import import_eds, twin_eds_path
 from drivers.protocol.pdo import COB_DISABLED, picker
-from drivers.transport import Frame
+from drivers.transport import Frame, InProcessBus
 from motor_twin.limits import clamp
 
 # canopen logs an SDO timeout (as an error) before raising it; the master turns the
@@ -70,14 +70,16 @@ class _LatestTimestamp(can.Listener):
 
 
 class _Network(canopen.Network):
-    """canopen's Network that, after each send, hands its listeners the frames that have
-    already arrived. Where the answer comes before ``send`` returns (the in-process bus)
+    """canopen's Network that, on the in-process bus, hands its listeners after each send
+    the frames that have already arrived: there the answer comes before ``send`` returns, so
     an SDO exchange needs no hop through the notifier thread (tens of ms per session on
-    this machine); on any other bus the notifier thread takes the answer when it comes."""
+    this machine). On any other bus only the notifier thread reads: a second reader of a
+    python-can-remote websocket hung both (one thread took half of the other's frame)."""
 
     def __init__(self, bus, listeners):
         super().__init__(bus)
         self.listeners = listeners
+        self._drain = isinstance(bus, InProcessBus)
         self.malformed = 0               # SDO responses / EMCY not 8 bytes, dropped here
 
     def notify(self, can_id, data, timestamp):
@@ -92,6 +94,8 @@ class _Network(canopen.Network):
 
     def send_message(self, can_id, data, remote=False):
         super().send_message(can_id, data, remote)
+        if not self._drain:
+            return
         recv, listeners = self.bus.recv, self.listeners
         msg = recv(0)
         while msg is not None:

@@ -15,19 +15,23 @@ where the child did, and say so when read back: no end-of-session record).
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import sys
 import threading
+import time
 
 import numpy as np
 
 from motor_twin.config import PARAMETER_NAMES, RerunMode
 from motor_twin.output_paths import output_path_problem
-from motor_twin.telemetry.recorder import COV_EVERY, _segment_class, shared_memory_recorders
+from motor_twin.telemetry.recorder import (COV_EVERY, ChunkReader, RecorderError, _segment_class,
+                                           shared_memory_recorders)
 
 START_TIMEOUT_S = 60.0       # the child imports Rerun and opens its sinks: seconds on a slow host
 STOP_TIMEOUT_S = 60.0        # the final batch of a long run, then the summary
 CLOSE_TIMEOUT_S = 30.0
 CHILD_NICE = 10
+STORE_WAIT_S = 30.0         # a chunk on its way to the store: the writer is behind a busy disk
 
 
 def _warn(message: str) -> None:
@@ -175,21 +179,30 @@ class ProcessStreamer:
 
 # ---------------------------------------------------------------------- the child
 
-class SharedRecorderView:
-    """The recorder's read side, over the shared buffers: what RerunStreamer reads."""
+class SharedRecorderView(ChunkReader):
+    """The recorder's read side, over the shared buffers: what RerunStreamer reads. Rows of
+    the current chunk come from the buffers, older ones from the recorder's store files."""
 
     def __init__(self, spec: dict, events):
-
         self.cycles = spec["cycles"]
+        self.chunk = spec["chunk"]
+        self._store_dir = spec["store_dir"]
         self.parameter_names = tuple(spec["parameter_names"])
         self._cov_pairs = [tuple(p) for p in spec["cov_pairs"]]
-        n_cov = (self.cycles + COV_EVERY - 1) // COV_EVERY if self._cov_pairs else 0
+        n_cov = (self.chunk + COV_EVERY - 1) // COV_EVERY if self._cov_pairs else 0
         segment = _segment_class()        # attached, never closed by the collector (see the recorder)
         self._segments = {k: segment(name=name) for k, name in spec["segments"].items()}
-        size = {k: (n_cov if k.startswith("cov") else self.cycles) for k in self._segments}
+        size = {k: (n_cov if k.startswith("cov") else 2 if k == "header" else self.chunk) for k in self._segments}
         self._arrays = {k: np.frombuffer(shm.buf, dtype=np.float64, count=size[k])
                         for k, shm in self._segments.items()}
+        self._header = self._arrays.pop("header")
         self.channels = {name: self._arrays[f"ch:{name}"] for name in spec["channels"]}
+        for k in list(self._arrays):      # the store's names (see Recorder._columns)
+            if k.startswith("ch:"):
+                self._arrays[k[3:]] = self._arrays.pop(k)
+            elif k.startswith("cov"):
+                r, c = self._cov_pairs[int(k[3:])]
+                self._arrays[f"cov{r}_{c}"] = self._arrays.pop(k)
         self._t = self._arrays["t_s"]
         self._count = 0
         self.final_count = None
@@ -201,13 +214,18 @@ class SharedRecorderView:
         """Rows complete so far: those whose t_s (stored last) is a number."""
         if self.final_count is not None:
             return self.final_count
-        while self._count < self.cycles:
-            chunk = self._t[self._count:self._count + 65536]
-            nan = np.flatnonzero(np.isnan(chunk))
+        base = self._memory_base()
+        if base < 0:                       # the loop is starting the next chunk
+            return self._count
+        j = max(self._count - base, 0)
+        while j < self.chunk:
+            nan = np.flatnonzero(np.isnan(self._t[j:j + 65536]))
             if len(nan):
-                self._count += int(nan[0])
+                j += int(nan[0])
                 break
-            self._count += len(chunk)
+            j = min(self.chunk, j + 65536)
+        if self._memory_base() == base:    # not reused meanwhile: the count holds
+            self._count = max(self._count, base + j)
         return self._count
 
     def add_event(self, row: int, level: str, text: str) -> None:
@@ -218,40 +236,28 @@ class SharedRecorderView:
         with self._lock:
             return self.events[index:]
 
-    def fits_whole(self) -> bool:
-        """A shared recorder holds the whole run (it does not chunk): whole-run arrays exist."""
-        return True
+    # the ChunkReader hooks
+    def _memory_base(self) -> int:
+        return int(self._header[0])
 
-    def view(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
-        stop = self.count if stop is None else stop
-        return (self._arrays[name] if name in self._arrays else self.channels[name])[start:stop]
+    def _column(self, name: str):
+        return self._arrays[name]
 
-    def theta(self, start: int = 0, stop: int | None = None) -> np.ndarray:
-        stop = self.count if stop is None else stop
-        cols = [self._arrays[f"theta{i}"][start:stop] for i in range(len(self.parameter_names))]
-        return np.stack(cols, axis=1) if cols else np.zeros((stop - start, 0))
-
-    def theta_true(self, start: int = 0, stop: int | None = None) -> np.ndarray:
-        stop = self.count if stop is None else stop
-        cols = [self._arrays[f"truth{i}"][start:stop] for i in range(len(self.parameter_names))]
-        return np.stack(cols, axis=1) if cols else np.zeros((stop - start, 0))
-
-    def covariance(self, start: int = 0, stop: int | None = None):
-        stop = self.count if stop is None else stop
-        if not self._cov_pairs:
-            return np.zeros(0, dtype=np.int64), np.zeros((0, 0, 0))
-        j0, j1 = -(-start // COV_EVERY), -(-stop // COV_EVERY)
-        p = max(max(r, c) for r, c in self._cov_pairs) + 1
-        out = np.empty((j1 - j0, p, p))
-        for i, (r, c) in enumerate(self._cov_pairs):
-            out[:, r, c] = out[:, c, r] = self._arrays[f"cov{i}"][j0:j1]
-        return np.arange(j0, j1, dtype=np.int64) * COV_EVERY, out
+    def _stored(self, name: str, index: int, pos: int, end: int, per: int) -> np.ndarray:
+        """A chunk that has left the buffers: from the store's file once the recorder's
+        writer has it there (a chunk waits in the control process for milliseconds)."""
+        deadline = time.monotonic() + STORE_WAIT_S
+        while int(self._header[1]) <= index:
+            if self._header[1] < 0 or time.monotonic() > deadline:
+                raise RecorderError(f"cycles {pos * per}-{end * per - 1} never reached the run's store "
+                                    f"({self._store_dir})")
+            time.sleep(0.005)
+        return np.fromfile(os.path.join(self._store_dir, name + ".f64"), dtype=np.float64,
+                           count=end - pos, offset=8 * pos)
 
 
 def child_main(conn, modes, labels, parameter_names) -> None:
     """The child: one RerunTelemetry, one RerunStreamer per run, driven by the pipe."""
-    import os
-
     try:        # below the control loop: where the two want the same CPU, the loop wins
         os.nice(CHILD_NICE)
     except (AttributeError, OSError):

@@ -96,3 +96,17 @@ def recorded_tracking_metrics(rec, last_cycle_start_s: float) -> dict:
     return {"e_max_m": e_max, "e_final_max_m": e_final if any_last else e_max,
             "e_rms_m": math.sqrt(sum_z / n) if n else 0.0, "u_rms": u_rms,
             "c_u": du_rms / u_rms if u_rms > 0 else 0.0}
+
+
+def recorded_marks(rec, last_cycle_start_s: float) -> tuple[int, int, float]:
+    """(first row of the last motion cycle, row of the largest |z1|, that z1), chunk by
+    chunk: what the plots mark at the end of a run of any length."""
+    first, peak, peak_z1 = None, 0, 0.0
+    for a, c in rec.chunks(("t_s", "z1_m")):
+        if first is None:
+            last = np.flatnonzero(c["t_s"] >= last_cycle_start_s)
+            first = a + int(last[0]) if len(last) else None
+        j = int(np.argmax(np.abs(c["z1_m"]))) if len(c["z1_m"]) else 0
+        if len(c["z1_m"]) and abs(c["z1_m"][j]) > abs(peak_z1):
+            peak, peak_z1 = a + j, float(c["z1_m"][j])
+    return (first or 0), peak, peak_z1

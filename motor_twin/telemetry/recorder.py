@@ -19,9 +19,12 @@ are reduced chunk by chunk (``chunks``).
 Shared memory (while :func:`shared_memory_recorders` is on, i.e. while a telemetry child
 process owns the Rerun stream): every buffer is a ``multiprocessing.shared_memory``
 segment seen through a ``memoryview`` cast to doubles (item assignment as fast as into an
-array), sized for the whole run -- the child reads rows by their run index, so these
-recorders do not chunk. ``t_s`` starts as NaN and :meth:`store` writes it last, so a reader
-in another process knows row k is complete once ``t_s[k]`` is a number.
+array). They chunk as the local ones do, and the store directory is created at once, so
+that the child (``telemetry.child.SharedRecorderView``, a :class:`ChunkReader` too) reads a
+chunk that has left the buffers from the same files. ``t_s`` starts as NaN and
+:meth:`store` writes it last, so a reader in another process knows row k is complete once
+``t_s[k]`` is a number; a small header segment says where the buffers' row 0 is in the run
+(-1 while a spill clears ``t_s`` for the next chunk) and how many chunks are on disk.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import os
 import shutil
 import tempfile
 import threading
+import time
 import weakref
 from array import array
 
@@ -79,7 +83,88 @@ def _local(n: int):
     return array("d", bytes(8 * n))
 
 
-class Recorder:
+class ChunkReader:
+    """Rows by their run index, wherever they are: the buffers (the current chunk), a chunk
+    that has left them (on its way to disk, or on disk). The recorder reads itself through
+    it, and so does a telemetry child over the recorder's shared buffers (telemetry.child).
+
+    A subclass has ``count``, ``cycles``, ``chunk``, ``parameter_names``, ``channels``
+    (names), ``_cov_pairs`` and gives ``_memory_base()`` (the run index of the buffers' row
+    0, or -1 while they are being reused), ``_column(name)`` (the buffer of a column) and
+    ``_stored(name, index, pos, end, per)`` (rows of a chunk that has left the buffers)."""
+
+    def fits_whole(self) -> bool:
+        """Whether whole-run arrays of this run are cheap enough to build."""
+        return self.count <= WHOLE_RUN_LIMIT
+
+    def _rows(self, name: str, start: int, stop: int, per: int = 1) -> np.ndarray:
+        """Rows [start, stop) of column ``name`` (``per``: cycles per stored row)."""
+        if self.chunk >= self.cycles:        # the run fits the buffers: never reused, no copy
+            return np.frombuffer(self._column(name), dtype=np.float64)[start:stop]
+        rows_per_chunk = self.chunk // per
+        out = np.empty(max(0, stop - start))
+        pos = start
+        while pos < stop:
+            base = self._memory_base()        # read before the memory, checked after
+            if base < 0:                      # the loop is reusing the buffers: a moment
+                time.sleep(0.001)
+                continue
+            base //= per
+            if pos >= base:
+                buf = self._column(name)
+                piece = np.frombuffer(buf, dtype=np.float64)[pos - base:stop - base].copy()
+                if self._memory_base() // per != base:    # the loop spilled meanwhile: read it again
+                    continue
+                out[pos - start:pos - start + len(piece)] = piece
+                break
+            index = pos // rows_per_chunk
+            end = min(stop, (index + 1) * rows_per_chunk)
+            out[pos - start:end - start] = self._stored(name, index, pos, end, per)
+            pos = end
+        return out
+
+    def view(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """One signal (or extra channel) over [start, stop) (default: all recorded): a
+        zero-copy view while the run fits one chunk, else read from the store."""
+        stop = self.count if stop is None else stop
+        if name not in SCALARS and name not in self.channels:
+            raise KeyError(name)
+        return self._rows(name, start, stop)
+
+    def chunks(self, names, start: int = 0):
+        """(start row, {name: values}) over the run, one chunk at a time: what a reduction
+        over a long run reads, in bounded memory."""
+        count, step = self.count, self.chunk
+        for a in range(start, count, step):
+            b = min(count, a + step)
+            yield a, {n: self.view(n, a, b) for n in names}
+
+    def covariance(self, start: int = 0, stop: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(cycles, Gamma samples of shape (m, p, p)) for the sampled cycles in [start, stop)."""
+        stop = self.count if stop is None else stop
+        if not self._cov_pairs:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 0, 0))
+        j0, j1 = -(-start // COV_EVERY), -(-stop // COV_EVERY)
+        p = max(max(r, c) for r, c in self._cov_pairs) + 1
+        out = np.empty((j1 - j0, p, p))
+        for r, c in self._cov_pairs:
+            out[:, r, c] = out[:, c, r] = self._rows(f"cov{r}_{c}", j0, j1, COV_EVERY)
+        return np.arange(j0, j1, dtype=np.int64) * COV_EVERY, out
+
+    def theta(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Parameter estimates, shape (cycles, p)."""
+        stop = self.count if stop is None else stop
+        return np.stack([self._rows(f"theta{i}", start, stop) for i in range(len(self.parameter_names))], axis=1) \
+            if self.parameter_names else np.zeros((stop - start, 0))
+
+    def theta_true(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """True parameters (twin only; NaN for a real drive), shape (cycles, p)."""
+        stop = self.count if stop is None else stop
+        return np.stack([self._rows(f"truth{i}", start, stop) for i in range(len(self.parameter_names))], axis=1) \
+            if self.parameter_names else np.zeros((stop - start, 0))
+
+
+class Recorder(ChunkReader):
     def __init__(self, cycles: int, parameter_names: tuple[str, ...], covariance=None, *,
                  chunk_cycles: int | None = None, store_dir: str | None = None):
         """``covariance``: the estimator's Gamma (p x p list of lists, updated in place), or
@@ -95,8 +180,7 @@ class Recorder:
         self._alloc = self._shared if shared else (lambda key, n: _local(n))
         chunk = chunk_cycles or CHUNK_CYCLES
         chunk = -(-chunk // COV_EVERY) * COV_EVERY
-        # one chunk for the whole run where it fits, and always in shared memory (see above)
-        self.chunk = c = max(1, cycles) if (cycles <= chunk or shared) else chunk
+        self.chunk = c = max(1, cycles) if cycles <= chunk else chunk     # one chunk where it fits
         self.slot = 0                      # row in the buffers of cycle ``count``
         self.base = 0                      # run index of the buffers' row 0
         self._buf = {name: self._alloc(name, c) for name in SCALARS}
@@ -115,8 +199,13 @@ class Recorder:
         self._cov_pairs = [(i, j) for i in range(p_cov) for j in range(i, p_cov)]
         n_cov = (c + COV_EVERY - 1) // COV_EVERY if p_cov else 0
         self._cov_buf = [self._alloc(f"cov{i}", n_cov) for i in range(len(self._cov_pairs))]
+        self._header = None
         if self.segments:
             np.frombuffer(self._t, dtype=np.float64)[:] = np.nan      # "row not stored yet"
+            # [run index of the buffers' row 0 (-1 while they are reused), chunks on disk
+            # (-1: the store failed)]: what a reader in another process needs besides them
+            self._header = np.frombuffer(self._shared("header", 2), dtype=np.float64)
+            self._header[:] = 0.0
         self.on_event = None     # callable(row, level, text), e.g. forwarding to a telemetry child
         self.channels: dict[str, array] = {}     # extra scalar channels, see add_channel
         self.events: list[tuple[int, str, str]] = []   # (cycle, level, text), see event
@@ -131,6 +220,8 @@ class Recorder:
         self.store_error: str | None = None
         if self.chunk >= cycles:
             self.store = self._store_whole
+        elif self._header is not None:
+            self._open_store()           # now: a reader in another process reads it by name
 
     # ------------------------------------------------------------------ set-up
 
@@ -153,7 +244,8 @@ class Recorder:
         """What a reader in another process needs to attach: sizes, names, segment names."""
         if not self.segments:
             raise ValueError("this recorder is not in shared memory (create it inside shared_memory_recorders())")
-        return {"cycles": self.cycles, "parameter_names": self.parameter_names, "cov_pairs": self._cov_pairs,
+        return {"cycles": self.cycles, "chunk": self.chunk, "store_dir": self._store_dir,
+                "parameter_names": self.parameter_names, "cov_pairs": self._cov_pairs,
                 "channels": list(self.channels), "segments": {k: shm.name for k, shm in self.segments.items()}}
 
     def unlink_shared(self) -> None:
@@ -184,7 +276,6 @@ class Recorder:
     def store(self, k: int, t: float, ctrl, force_applied: float, compute_us: float, truth) -> None:
         tr = ctrl.track
         j = k - self.base
-        self._t[j] = t
         self._x[j] = tr.x
         self._xd[j] = tr.xd
         self._z1[j] = ctrl.z1
@@ -205,6 +296,7 @@ class Recorder:
             g, jc = self._cov, j // COV_EVERY
             for buf, (r, c) in zip(self._cov_buf, self._cov_pairs):
                 buf[jc] = g[r][c]
+        self._t[j] = t           # last: in shared memory, a number here says "row k is complete"
         j += 1
         if j == self.chunk and k + 1 < self.cycles:
             self._spill()
@@ -262,7 +354,16 @@ class Recorder:
             self._store_lock.notify_all()
         if self._writer is None:
             self._open_store()
-        self.base += self.chunk          # after the copy is reachable: readers check the base
+        header = self._header
+        if header is None:
+            self.base += self.chunk      # after the copy is reachable: readers check the base
+            return
+        # a reader in another process counts rows by t_s: the buffers say "reused" (-1) while
+        # t_s is cleared, so it never takes the last chunk's rows for this one's
+        header[0] = -1.0
+        self.base += self.chunk
+        np.frombuffer(self._t, dtype=np.float64)[:] = np.nan
+        header[0] = self.base
 
     # ------------------------------------------------------------------ the store
 
@@ -298,10 +399,14 @@ class Recorder:
                 with self._store_lock:
                     del self._pending[self._written]
                     self._written += 1
+                    if self._header is not None:
+                        self._header[1] = self._written
                     self._store_lock.notify_all()
         except OSError as exc:
             with self._store_lock:
                 self.store_error = f"{self._store_dir}: {exc.strerror or exc}"
+                if self._header is not None:
+                    self._header[1] = -1.0
                 self._pending.clear()             # what cannot be kept is not held in memory
                 self._store_lock.notify_all()
         finally:
@@ -322,47 +427,26 @@ class Recorder:
             self._store_lock.notify_all()
         self._writer.join()
 
-    # ------------------------------------------------------------------ readers
+    # ------------------------------------------------------------------ readers (ChunkReader)
 
-    def fits_whole(self) -> bool:
-        """Whether whole-run arrays of this run are cheap enough to build."""
-        return self.count <= WHOLE_RUN_LIMIT
+    def _memory_base(self) -> int:
+        return self.base
 
-    def _rows(self, name: str, start: int, stop: int, per: int = 1) -> np.ndarray:
-        """Rows [start, stop) of column ``name`` (``per``: cycles per stored row)."""
-        if self._writer is None and self.base == 0:           # one chunk, never spilled
-            buf = self._column(name)
-            return np.frombuffer(buf, dtype=np.float64)[start:stop]
-        rows_per_chunk = self.chunk // per
-        out = np.empty(max(0, stop - start))
-        pos = start
-        while pos < stop:
-            base = self.base // per               # read before the memory, checked after
-            if pos >= base:
-                buf = self._column(name)
-                piece = np.frombuffer(buf, dtype=np.float64)[pos - base:stop - base].copy()
-                if self.base // per != base:      # the loop spilled meanwhile: read it again
-                    continue
-                out[pos - start:pos - start + len(piece)] = piece
-                break
-            index = pos // rows_per_chunk
-            end = min(stop, (index + 1) * rows_per_chunk)
-            with self._store_lock:
-                copy = self._pending.get(index)
-                on_disk = index < self._written
-                error = self.store_error
-            if copy is not None:
-                piece = np.frombuffer(copy[name], dtype=np.float64)[pos - index * rows_per_chunk:
-                                                                     end - index * rows_per_chunk]
-            elif on_disk:
-                piece = np.fromfile(self._path(name), dtype=np.float64, count=end - pos, offset=8 * pos)
-            else:
-                raise RecorderError(f"the run's store lost cycles {pos}-{end - 1}"
-                                    + (f" ({error})" if error else "")
-                                    + ": no report; give TMPDIR a file system with room")
-            out[pos - start:end - start] = piece
-            pos = end
-        return out
+    def _stored(self, name: str, index: int, pos: int, end: int, per: int) -> np.ndarray:
+        """Rows [pos, end) of ``name`` (in its own rows: ``per`` cycles each) from chunk
+        ``index``, which has left the buffers: its copy on the way to disk, or the disk."""
+        with self._store_lock:
+            copy = self._pending.get(index)
+            on_disk = index < self._written
+            error = self.store_error
+        first = index * (self.chunk // per)
+        if copy is not None:
+            return np.frombuffer(copy[name], dtype=np.float64)[pos - first:end - first]
+        if on_disk:
+            return np.fromfile(self._path(name), dtype=np.float64, count=end - pos, offset=8 * pos)
+        raise RecorderError(f"the run's store lost cycles {pos * per}-{end * per - 1}"
+                            + (f" ({error})" if error else "")
+                            + ": no report; give TMPDIR a file system with room")
 
     def _column(self, name: str) -> array:
         """The buffer of a column by its store name (see ``_columns``)."""
@@ -377,42 +461,3 @@ class Recorder:
         r, c = (int(v) for v in name[3:].split("_"))
         return self._cov_buf[self._cov_pairs.index((r, c))]
 
-    def view(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
-        """One signal (or extra channel) over [start, stop) (default: all recorded): a
-        zero-copy view while the run fits one chunk, else read from the store."""
-        stop = self.count if stop is None else stop
-        if name not in self._buf and name not in self.channels:
-            raise KeyError(name)
-        return self._rows(name, start, stop)
-
-    def chunks(self, names, start: int = 0):
-        """(start row, {name: values}) over the run, one chunk at a time: what a reduction
-        over a long run reads, in bounded memory."""
-        count, step = self.count, self.chunk
-        for a in range(start, count, step):
-            b = min(count, a + step)
-            yield a, {n: self.view(n, a, b) for n in names}
-
-    def covariance(self, start: int = 0, stop: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(cycles, Gamma samples of shape (m, p, p)) for the sampled cycles in [start, stop)."""
-        stop = self.count if stop is None else stop
-        if self._cov is None:
-            return np.zeros(0, dtype=np.int64), np.zeros((0, 0, 0))
-        j0, j1 = -(-start // COV_EVERY), -(-stop // COV_EVERY)
-        p = len(self._cov)
-        out = np.empty((j1 - j0, p, p))
-        for r, c in self._cov_pairs:
-            out[:, r, c] = out[:, c, r] = self._rows(f"cov{r}_{c}", j0, j1, COV_EVERY)
-        return np.arange(j0, j1, dtype=np.int64) * COV_EVERY, out
-
-    def theta(self, start: int = 0, stop: int | None = None) -> np.ndarray:
-        """Parameter estimates, shape (cycles, p)."""
-        stop = self.count if stop is None else stop
-        return np.stack([self._rows(f"theta{i}", start, stop) for i in range(len(self._theta))], axis=1) \
-            if self._theta else np.zeros((stop - start, 0))
-
-    def theta_true(self, start: int = 0, stop: int | None = None) -> np.ndarray:
-        """True parameters (twin only; NaN for a real drive), shape (cycles, p)."""
-        stop = self.count if stop is None else stop
-        return np.stack([self._rows(f"truth{i}", start, stop) for i in range(len(self._truth))], axis=1) \
-            if self._truth else np.zeros((stop - start, 0))

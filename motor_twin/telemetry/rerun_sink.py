@@ -35,7 +35,7 @@ from motor_twin.config import PARAMETER_NAMES, Bounds, RerunMode
 from motor_twin.output_paths import output_path_problem
 from motor_twin.telemetry import schema
 from motor_twin.telemetry.blueprint import default_blueprint, z1_range_um
-from motor_twin.telemetry.metrics import parameter_errors, tracking_metrics
+from motor_twin.telemetry.metrics import parameter_errors, recorded_marks, recorded_tracking_metrics
 from motor_twin.telemetry.session_text import session_markdown
 from motor_twin.telemetry.tables import markdown, metric_table
 
@@ -43,6 +43,10 @@ from motor_twin.telemetry.tables import markdown, metric_table
 # 2 kHz realtime over 10 s, batches of 100 cycles made ~900 cycles >100 us late, batches of
 # 0.5 s ~150 (telemetry off: ~90). The live view still scrolls twice a second.
 BATCH_S = 0.5
+# A file sink keeps a few hundred bytes per chunk it wrote until the file's footer (measured
+# with rerun-sdk 0.41, 26 entities at 2 kHz: 0.5 s batches grew the process by ~2.2 MB per
+# minute of session, 16 s batches by ~0.1): files take their batches this much less often.
+FILE_BATCH_S = 10.0
 FLUSH_TIMEOUT_S = 3.0        # bound on waiting for a slow or vanished viewer at the end
 PROBE_TIMEOUT_S = 1.0        # TCP probe of a connect target before it becomes a sink
 SPAWN_PORT = 9876
@@ -299,7 +303,8 @@ class RerunStreamer:
         self.batch_s = batch_s
         self.min_batch = min_batch_cycles          # None: batch_s of session time, set at start
         self.label = label
-        self.sent = 0                 # cycles sent so far
+        self.sent = 0                 # cycles sent so far to the files
+        self.live_sent = 0            # ... and to a live viewer (it gets its batches sooner)
         self.batches = 0
         self.send_s_max = 0.0         # longest single batch send (wall), for the benchmark
         self.error: Exception | None = None
@@ -350,6 +355,7 @@ class RerunStreamer:
         self._warm_up()
         if self.min_batch is None:
             self.min_batch = max(1, round(self.batch_s * session.rate_hz))
+        self.file_batch = max(self.min_batch, round(FILE_BATCH_S * session.rate_hz))
         self._poll_s = min(0.1, max(0.02, self.min_batch * session.period_s / 2))
         self.live_stride = max(1, round(session.rate_hz / self.tel.live_rate_hz))
         self._read_prev = time.perf_counter()
@@ -456,18 +462,14 @@ class RerunStreamer:
         """At the end: +-e_F over the last motion cycle on the z1 plot, and the run's row in
         the results table (the metrics up to where it ended, if it ended early)."""
         r, p = self._recorder, self.prefix
-        t, z1 = r.view("t_s"), r.view("z1_m")
-        metrics = (self._report or {}).get("metrics") or tracking_metrics(
-            t, z1, r.view("force_cmd_N"), summary["last_cycle_start_s"])
-        last = np.flatnonzero(t >= summary["last_cycle_start_s"])
-        first = int(last[0]) if len(last) else 0
+        n, last_start = r.count, summary["last_cycle_start_s"]
+        metrics = (self._report or {}).get("metrics") or recorded_tracking_metrics(r, last_start)
+        first, peak, peak_z1 = recorded_marks(r, last_start)     # chunk by chunk: any length of run
         e_f = metrics["e_final_max_m"] * 1e6
-        rows = np.array([first, len(t) - 1])
-        self.rec.send_columns(f"{p}/{schema.Z1_MARKS}", self._sparse_index(t, 0, rows),
+        self.rec.send_columns(f"{p}/{schema.Z1_MARKS}", self._rows_index([first, n - 1]),
                               rr.Scalars.columns(scalars=np.array([[-e_f, e_f], [-e_f, e_f]])), strict=True)
-        peak = np.array([int(np.argmax(np.abs(z1)))])
-        self.rec.send_columns(f"{p}/{schema.Z1_PEAK}", self._sparse_index(t, 0, peak),
-                              rr.Scalars.columns(scalars=z1[peak] * 1e6), strict=True)
+        self.rec.send_columns(f"{p}/{schema.Z1_PEAK}", self._rows_index([peak]),
+                              rr.Scalars.columns(scalars=np.array([peak_z1 * 1e6])), strict=True)
         row = dict(self._report) if self._report else {
             "controller": self._controller, "metrics": metrics, "parameters": self._final_parameters()}
         self.tel.add_result(p[1:], row, completed=summary["completed"])
@@ -476,7 +478,7 @@ class RerunStreamer:
         r = self._recorder
         if not r.parameter_names:
             return None
-        theta, truth = r.theta()[-1], r.theta_true()[-1]
+        theta, truth = r.theta(r.count - 1)[-1], r.theta_true(r.count - 1)[-1]
         return parameter_errors(r.parameter_names, truth, theta, [hi - lo for lo, hi in self._bounds])
 
     # ---------------------------------------------------------------- the thread
@@ -496,47 +498,50 @@ class RerunStreamer:
             self._send_available(final=False)
 
     def _send_available(self, final: bool) -> None:
+        """What was recorded since the last batch: to a live viewer every ``min_batch``
+        cycles, to the files every ``file_batch`` (at the end, the rest to both)."""
         if self.error is not None:
             return
         read_at = time.perf_counter()
         count = self._recorder.count
-        if count - self.sent < (1 if final else self.min_batch):
-            if final:
-                self._send_events_or_fail(final)
-            return
-        t0 = time.perf_counter()
-        try:
-            self._send(self.sent, count)
-        except Exception as exc:
-            self._fail(exc)
-            return
-        self.sent = count
-        self._read_prev = read_at
+        due = [(rec, live) for rec, live in self.tel.targets
+               if count - (self.live_sent if live else self.sent) >= (1 if final else
+                                                                      self.min_batch if live else self.file_batch)]
+        if due:
+            t0 = time.perf_counter()
+            try:
+                self._send(due, count)
+            except Exception as exc:
+                self._fail(exc)
+                return
+            self._read_prev = read_at
+            self.batches += 1
+            self.send_s_max = max(self.send_s_max, time.perf_counter() - t0)
         self._send_events_or_fail(final)
-        self.batches += 1
-        self.send_s_max = max(self.send_s_max, time.perf_counter() - t0)
 
     def _fail(self, exc: Exception) -> None:
         if self.error is None:
             self.error = exc
             self.tel.warn(f"Rerun streaming of {self.prefix[1:]} stopped: {exc}" + self.tel._file_note())
 
-    def _send(self, start: int, stop: int) -> None:
-        """Rows [start, stop) to every stream: each cycle to the files, every ``stride``-th
+    def _send(self, targets, stop: int) -> None:
+        """Rows up to ``stop`` to ``targets``: each cycle to the files, every ``stride``-th
         (rows k with k % stride == 0) to a live viewer, so that it keeps up."""
         # the live viewer first: the files' full-rate batch must not delay what a person watches
-        for rec, live in sorted(self.tel.targets, key=lambda target: not target[1]):
-            t0 = time.perf_counter()
-            stride = self.live_stride if live else 1
+        for rec, live in sorted(targets, key=lambda target: not target[1]):
             if not live:
-                self._send_to(rec, start, stop, slice((-start) % stride, None, stride))
+                self._send_to(rec, self.sent, stop, slice(None))
+                self.sent = stop
                 continue
+            t0 = time.perf_counter()
+            start, stride = self.live_sent, self.live_stride
             try:
                 self._send_to(rec, start, stop, slice((-start) % stride, None, stride))
                 rec.flush(timeout_sec=LIVE_FLUSH_TIMEOUT_S)     # in the viewer's hands, not ours
             except Exception as exc:     # the viewer went away: the files go on
                 self.tel.live_lost(exc)
                 continue
+            self.live_sent = stop
             self._live_latency(t0)
 
     def _live_latency(self, t_sent0: float) -> None:
@@ -610,6 +615,12 @@ class RerunStreamer:
                                   rr.TimeColumn(schema.CYCLE, sequence=rows[keep])],
                                  rr.Scalars.columns(scalars=err[pick][keep]), strict=True)
 
+    def _rows_index(self, rows):
+        """The timelines of a few rows of the run, each read on its own."""
+        rows = np.asarray(rows, dtype=np.int64)
+        t = np.array([self._recorder.view("t_s", k, k + 1)[0] for k in rows])
+        return [rr.TimeColumn(schema.TIMELINE, duration=t), rr.TimeColumn(schema.CYCLE, sequence=rows)]
+
     @staticmethod
     def _sparse_index(t, start, rows):
         return [rr.TimeColumn(schema.TIMELINE, duration=t[rows]),
@@ -627,28 +638,29 @@ class RerunStreamer:
         whose row is not stored yet waits for it (or, at the end, takes the last row's time
         plus one period). Faults, EMCY and quick stops are also points on the z1 plot."""
         r = self._recorder
+        stored = r.count
         events = r.events_since(self._events_sent)
         if not final:
-            events = [e for e in events if e[0] < self.sent]
+            events = [e for e in events if e[0] < stored]
         if not events:
             return
         self._events_sent += len(events)
-        t_all = r.view("t_s", 0, self.sent)
         rows = np.array([k for k, _, _ in events], dtype=np.int64)
-        stored = rows < len(t_all)
-        t = np.where(stored, t_all[np.minimum(rows, max(len(t_all) - 1, 0))] if len(t_all) else 0.0,
-                     (t_all[-1] if len(t_all) else -self._period_s) + self._period_s)
+        after = (r.view("t_s", stored - 1, stored)[0] if stored else -self._period_s) + self._period_s
+        # each event's own row (a day's run is not read whole for a few events)
+        t = np.array([r.view("t_s", k, k + 1)[0] if k < stored else after for k in rows])
+        z1_um = np.array([r.view("z1_m", min(k, stored - 1), min(k, stored - 1) + 1)[0] * 1e6 if stored else 0.0
+                          for k in rows])
         index = [rr.TimeColumn(schema.TIMELINE, duration=t), rr.TimeColumn(schema.CYCLE, sequence=rows)]
         self.rec.send_columns(f"{self.prefix}/{schema.EVENTS}", index,
                               rr.TextLog.columns(text=[e[2] for e in events], level=[e[1] for e in events]),
                               strict=True)
         marked = np.array([_is_alarm(level, text) for _, level, text in events])
-        if marked.any() and len(t_all):
-            z1_um = r.view("z1_m", 0, self.sent)[np.minimum(rows[marked], len(t_all) - 1)] * 1e6
+        if marked.any() and stored:
             self.rec.send_columns(f"{self.prefix}/{schema.EVENT_MARKS}",
                                   [rr.TimeColumn(schema.TIMELINE, duration=t[marked]),
                                    rr.TimeColumn(schema.CYCLE, sequence=rows[marked])],
-                                  rr.Scalars.columns(scalars=z1_um), strict=True)
+                                  rr.Scalars.columns(scalars=z1_um[marked]), strict=True)
 
 
 def _is_alarm(level: str, text: str) -> bool:
