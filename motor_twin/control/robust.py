@@ -27,6 +27,11 @@ difference between the compensation on desired and actual velocity, and a bound 
 disturbances of the session (ripple amplitudes, constant, step and sine magnitudes,
 4 sigma of random ones). This is continuous-time theory: sampling, delay and quantization
 are not in it, so the check is meaningful only where the bound is not tight.
+
+Both checks read the recorded signals as chunks (``theorem1_report_chunked``): a day's run
+from the recorder's store, in two passes where a maximum is needed first (h_max, then the
+signals against the bound it gives); a short run's whole-run arrays are the one chunk
+(``theorem1_report``). Maxima over chunks are the run's maxima, so the two agree.
 """
 
 from __future__ import annotations
@@ -72,41 +77,83 @@ def lumped_uncertainty_N(session, trajectory, t: np.ndarray, z1: np.ndarray, z2:
     return h + disturbance_bound_N(session.motor)
 
 
+def whole_run(**columns):
+    """Whole-run arrays as the one chunk of a chunked reduction (``chunks`` below)."""
+    return lambda: iter([(0, columns)])
+
+
 def theorem1_report(session, trajectory, t, z1, z2, fast_term: bool) -> dict:
-    """The Theorem 1 section of a report: the bound, next to what was measured."""
+    """The Theorem 1 section of a report from whole-run arrays: the one-chunk case of
+    ``theorem1_report_chunked`` (so a run and a day's soak share every formula)."""
+    return theorem1_report_chunked(session, trajectory, whole_run(t_s=t, z1_m=z1, z2_m_s=z2), fast_term)
+
+
+def theorem1_report_chunked(session, trajectory, chunks, fast_term: bool) -> dict:
+    """The Theorem 1 section of a report: the bound, next to what was measured.
+
+    ``chunks()``: a new iterator, in run order, of (start row, {"t_s", "z1_m", "z2_m_s":
+    values}) -- ``Recorder.chunks`` of a long run, or ``whole_run``. Each pass over the run
+    calls it once; memory is one chunk whatever the run's length."""
     if session.motor.model == "electrical":
-        return _order_n_report(session, trajectory, t, z1, z2, fast_term)
-    report = _rigid_report(session, trajectory, t, z1, z2, fast_term)
+        return _order_n_report(session, trajectory, chunks, fast_term)
+    report = _rigid_report(session, trajectory, chunks, fast_term)
     if report:
         # (28)-(29) a priori, from the configured bounds and gains, checked on the signals
-        report["a_priori"] = _apriori_check(rigid_theorem1(session, trajectory, fast_term), t, z1, z2,
-                                            v0=None)
+        report["a_priori"] = _apriori_check(rigid_theorem1(session, trajectory, fast_term), chunks)
     return report
 
 
-def _rigid_report(session, trajectory, t, z1, z2, fast_term: bool) -> dict:
-    """n = 2: the attenuation bought by k_s2 and the resulting bounds (run-time h)."""
+def _errors(chunks):
+    """(t, z1, z2) of each non-empty chunk, in run order."""
+    for _, cols in chunks():
+        if len(cols["t_s"]):
+            yield cols["t_s"], cols["z1_m"], cols["z2_m_s"]
+
+
+def _peak(maxima: list) -> float:
+    """The maximum of per-chunk maxima: exactly the whole run's (NaN as np.max gives it)."""
+    return float(np.max(maxima))
+
+
+def _rigid_report(session, trajectory, chunks, fast_term: bool) -> dict:
+    """n = 2: the attenuation bought by k_s2 and the resulting bounds (run-time h).
+
+    Two passes: h_max (hence eps_c and the bounds) first, then the signals against them."""
     c = session.controller
-    if c.ks2 <= 0 or len(t) == 0:
+    if c.ks2 <= 0:
         return {}
-    h = lumped_uncertainty_N(session, trajectory, t, z1, z2, fast_term)
-    h_max = float(h.max())
-    eps_c = h_max ** 2 / (4.0 * c.ks2)
+    h_tops, z1_tops, z2_tops, first = [], [], [], None
+    for t, z1, z2 in _errors(chunks):
+        if first is None:
+            first = abs(float(z1[0])), abs(float(z2[0]))
+        h_tops.append(lumped_uncertainty_N(session, trajectory, t, z1, z2, fast_term).max())
+        z1_tops.append(np.max(np.abs(z1)))
+        z2_tops.append(np.max(np.abs(z2)))
+    if first is None:
+        return {}
+    z1_0, z2_0 = first
+    h_max = _peak(h_tops)
+    eps_c = h_max ** 2 / (4.0 * c.ks2)                                # (22): h^2 / (4 k_s2)
     lo, hi = c.bounds.as_lists()
     lam = 2.0 * c.k2 / hi[0]
-    z2_0 = abs(float(z2[0]))
-    z2_bound = np.sqrt(np.exp(-lam * t) * z2_0 ** 2 + eps_c / c.k2 * (1.0 - np.exp(-lam * t)))
     z2_sup = math.sqrt(max(z2_0 ** 2, eps_c / c.k2))
-    z1_bound = np.exp(-c.k1 * t) * abs(float(z1[0])) + z2_sup / c.k1
+    z1_bound_tops, z2_bound_tops, within = [], [], True
+    for t, z1, z2 in _errors(chunks):
+        e = np.exp(-lam * t)
+        z2_bound = np.sqrt(e * z2_0 ** 2 + eps_c / c.k2 * (1.0 - e))  # comparison lemma, as (29)
+        z1_bound = np.exp(-c.k1 * t) * z1_0 + z2_sup / c.k1
+        z2_bound_tops.append(z2_bound.max())
+        z1_bound_tops.append(z1_bound.max())
+        within = within and bool(np.all(np.abs(z2) <= z2_bound * (1 + 1e-9))
+                                 and np.all(np.abs(z1) <= z1_bound * (1 + 1e-9)))
     return {
         "h_max_N": h_max,
         "eps_c_W": eps_c,
-        "z2_bound_m_s": float(z2_bound.max()),
-        "z1_bound_m": float(z1_bound.max()),
-        "z2_max_m_s": float(np.max(np.abs(z2))),
-        "z1_max_m": float(np.max(np.abs(z1))),
-        "within_bound": bool(np.all(np.abs(z2) <= z2_bound * (1 + 1e-9))
-                             and np.all(np.abs(z1) <= z1_bound * (1 + 1e-9))),
+        "z2_bound_m_s": _peak(z2_bound_tops),
+        "z1_bound_m": _peak(z1_bound_tops),
+        "z2_max_m_s": _peak(z2_tops),
+        "z1_max_m": _peak(z1_tops),
+        "within_bound": within,
     }
 
 
@@ -285,23 +332,33 @@ def rigid_theorem1(session, trajectory, fast_term: bool, sample_s: float = 1e-3)
     return Theorem1([0.0, h2], [0.0, eps2], [1.0, 1.0], [1.0, mass], 2.0 * _lambda_min(a), eps2)
 
 
-def _apriori_check(th1: Theorem1, t, z1, z2, v0=None) -> dict:
-    """The (29) check on the recorded z1, z2; ``v0`` = V(0) (default: from the recorded z1, z2)."""
+def _apriori_check(th1: Theorem1, chunks, v0_of=None) -> dict:
+    """The (29) check on the recorded z1, z2 (``chunks`` as for ``theorem1_report_chunked``),
+    in one pass; ``v0_of(z1(0), z2(0))`` = V(0) (default: V of the recorded z1, z2)."""
     report = {"lambda_v_1_s": th1.lambda_v, "eps_v_W": th1.eps_v, "h_max": list(th1.h),
-              "eps_c": list(th1.eps_c), "weights": list(th1.weights),
-              "z2_max_m_s": float(np.max(np.abs(z2))), "z1_max_m": float(np.max(np.abs(z1)))}
+              "eps_c": list(th1.eps_c), "weights": list(th1.weights)}
+    c1m1, c2m2 = th1.weights[0] * th1.inertia[0], th1.weights[1] * th1.inertia[1]
+    z1_tops, z2_tops, bound_tops, within, v0 = [], [], [], True, None
+    for t, z1, z2 in _errors(chunks):
+        z1_tops.append(np.max(np.abs(z1)))
+        z2_tops.append(np.max(np.abs(z2)))
+        if th1.lambda_v <= 0:
+            continue
+        if v0 is None:
+            v0 = (v0_of or (lambda a, b: th1.V([a, b])))(float(z1[0]), float(z2[0]))
+        e = np.exp(-th1.lambda_v * np.asarray(t))
+        bound = e * v0 + th1.eps_v / th1.lambda_v * (1.0 - e)        # (29)
+        part = 0.5 * (c1m1 * np.asarray(z1) ** 2 + c2m2 * np.asarray(z2) ** 2)
+        bound_tops.append(bound.max())
+        within = within and bool(np.all(part <= bound * (1 + 1e-9)))
+    report |= {"z2_max_m_s": _peak(z2_tops), "z1_max_m": _peak(z1_tops)}
     if th1.lambda_v <= 0:                                             # (28) fails: no bound
         return report | {"z1_bound_m": math.inf, "z2_bound_m_s": math.inf, "within_bound": False}
-    if v0 is None:
-        v0 = th1.V([float(z1[0]), float(z2[0])])
-    e = np.exp(-th1.lambda_v * np.asarray(t))
-    bound = e * v0 + th1.eps_v / th1.lambda_v * (1.0 - e)            # (29)
-    c1m1, c2m2 = th1.weights[0] * th1.inertia[0], th1.weights[1] * th1.inertia[1]
-    part = 0.5 * (c1m1 * np.asarray(z1) ** 2 + c2m2 * np.asarray(z2) ** 2)
+    top = _peak(bound_tops)
     return report | {
-        "z1_bound_m": float(np.sqrt(2.0 * bound.max() / c1m1)),
-        "z2_bound_m_s": float(np.sqrt(2.0 * bound.max() / c2m2)),
-        "within_bound": bool(np.all(part <= bound * (1 + 1e-9))),
+        "z1_bound_m": float(np.sqrt(2.0 * top / c1m1)),
+        "z2_bound_m_s": float(np.sqrt(2.0 * top / c2m2)),
+        "within_bound": within,
     }
 
 
@@ -328,7 +385,7 @@ def a_priori_theorem1(session, trajectory, fast_term: bool) -> Theorem1:
                     cache_key=key)
 
 
-def _order_n_report(session, trajectory, t, z1, z2, fast_term: bool) -> dict:
+def _order_n_report(session, trajectory, chunks, fast_term: bool) -> dict:
     """Any n (the electrical motor): (28)-(29) a priori, checked on the recorded z1, z2.
 
     Only z1 and z2 are recorded, so the check is on their part of V, which V bounds from
@@ -336,14 +393,16 @@ def _order_n_report(session, trajectory, t, z1, z2, fast_term: bool) -> dict:
     """
     from motor_twin.control.general.build import compiled_design, parameter_names
 
-    if len(t) == 0:
+    if next(_errors(chunks), None) is None:
         return {}
     c = session.controller
     names = parameter_names(session)
     compiled = compiled_design(session)
     th1 = a_priori_theorem1(session, trajectory, fast_term)
-    # per channel, in the channel's force unit (N, V) and power unit (W, V^2/Ohm-like for i);
-    # V(0) from the initial estimates (what the design starts with), then the same (29) check
-    v0 = th1.V(_initial_errors(compiled, session, trajectory, c.initial.as_list(names),
-                               float(z1[0]), float(z2[0]))) if th1.lambda_v > 0 else None
-    return _apriori_check(th1, t, z1, z2, v0)
+
+    def v0_of(z1_0, z2_0):
+        # per channel, in the channel's force unit (N, V) and power unit (W, V^2/Ohm-like for
+        # i); V(0) from the initial estimates (what the design starts with)
+        return th1.V(_initial_errors(compiled, session, trajectory, c.initial.as_list(names), z1_0, z2_0))
+
+    return _apriori_check(th1, chunks, v0_of)
