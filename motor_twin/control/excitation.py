@@ -13,9 +13,11 @@ the Coulomb and offset columns nearly collinear; they separate at reversals.
 
 The Gram sums are kept cumulatively at the window boundaries (``checkpoints``): the scalar
 run replays the regressor filters over its recorded position and applied force
-(``scalar_gram_sums``), the batch kernel accumulates the same sums as it runs. (The replay
-is plain Python: no scipy import inside a run, which would release objects of a caller's
-``gc.freeze``.)
+(``gram_sums``), the batch kernel accumulates the same sums as it runs. The replay reads
+the run chunk by chunk, carrying the filters' state and the running sum from one chunk to
+the next, so a day's soak (``Recorder.chunks``) and a short run (its whole run as the one
+chunk, ``scalar_excitation``) go through the same lines. (The replay is plain Python: no
+scipy import inside a run, which would release objects of a caller's ``gc.freeze``.)
 """
 
 from __future__ import annotations
@@ -29,11 +31,14 @@ from motor_twin.control.trajectory import PiecewiseCubic, Sinusoid
 from motor_twin.friction import smooth_sign
 
 PAIRS = [(i, j) for i in range(4) for j in range(i, 4)]     # upper triangle, row-major (10)
+BLOCK = 1 << 16      # samples of desired velocity evaluated at a time (memory: a block, not the run)
 
 
 def windows(trajectory, n: int, ts: float) -> dict[str, list[tuple[int, int]]]:
-    """Sample ranges [start, stop) of complete cycles and complete moves within n samples."""
-    t = np.arange(n) * ts
+    """Sample ranges [start, stop) of complete cycles and complete moves within n samples.
+
+    The moves are found block by block (the sign of the desired velocity, with the open
+    move carried from one block to the next): bounded memory for a day's run."""
     cycles: list[tuple[int, int]] = []
     if isinstance(trajectory, PiecewiseCubic):
         starts = list(trajectory.cycle_starts_s) + [trajectory.duration_s]
@@ -46,21 +51,16 @@ def windows(trajectory, n: int, ts: float) -> dict[str, list[tuple[int, int]]]:
         while a + period <= n * ts + 1e-9:
             cycles.append((int(math.ceil(a / ts - 1e-9)), min(n, int(math.ceil((a + period) / ts - 1e-9)))))
             a += period
-    vd = np.array([trajectory.at(float(tk))[1] for tk in t])
-    sign = np.sign(np.where(np.abs(vd) > 1e-12, vd, 0.0))
     moves: list[tuple[int, int]] = []
-    k = 0
-    while k < n:
-        if sign[k] == 0:
-            k += 1
-            continue
-        s = sign[k]
-        j = k
-        while j < n and sign[j] == s:
-            j += 1
-        if j < n and k > 0:                  # complete: it began and ended inside the run
-            moves.append((k, j))
-        k = j
+    sign_prev, begun = 0.0, 0            # sign of sample start - 1 (0 before the run), where its run began
+    for start in range(0, n, BLOCK):
+        t = np.arange(start, min(n, start + BLOCK)) * ts
+        vd = np.array([trajectory.at(float(tk))[1] for tk in t])
+        sign = np.sign(np.where(np.abs(vd) > 1e-12, vd, 0.0))
+        for k in np.flatnonzero(sign != np.concatenate(([sign_prev], sign[:-1]))) + start:
+            if sign_prev != 0 and begun > 0:     # complete: it began and ended inside the run
+                moves.append((begun, int(k)))
+            sign_prev, begun = sign[k - start], int(k)
     return {"cycle": [w for w in cycles if w[1] > w[0]], "move": moves}
 
 
@@ -68,11 +68,16 @@ def checkpoints(wins: dict[str, list[tuple[int, int]]]) -> np.ndarray:
     return np.array(sorted({k for ws in wins.values() for w in ws for k in w}), dtype=np.int64)
 
 
-def filtered_regressor(session, positions_m, forces_N) -> np.ndarray:
-    """phi_f at every sample (n x 4): the loop's own regressor filters (MotorRegressor)
-    replayed over the recorded position and applied force, so the same floats."""
-    reg = MotorRegressor(session.period_s, session.controller.estimator.filter_hz,
-                         smooth_sign(session.motor.friction_shape, session.motor.friction_velocity))
+def motor_regressor(session) -> MotorRegressor:
+    """The loop's own regressor filters (eq. 34), at rest, for a replay."""
+    return MotorRegressor(session.period_s, session.controller.estimator.filter_hz,
+                          smooth_sign(session.motor.friction_shape, session.motor.friction_velocity))
+
+
+def filtered_regressor(reg: MotorRegressor, positions_m, forces_N) -> np.ndarray:
+    """phi_f at every sample (n x 4): ``reg`` (``motor_regressor``) replayed over the
+    recorded position and applied force, so the same floats as the loop's. The filters
+    keep their state in ``reg``: the next chunk of the run continues where this one ended."""
     xs, fs = np.asarray(positions_m, dtype=float).tolist(), np.asarray(forces_N, dtype=float).tolist()
     phi = np.empty((len(xs), 4))
     update = reg.update
@@ -82,12 +87,33 @@ def filtered_regressor(session, positions_m, forces_N) -> np.ndarray:
     return phi
 
 
-def scalar_gram_sums(session, positions_m, forces_N, checks: np.ndarray) -> np.ndarray:
-    """Cumulative sums of phi_f phi_f' (upper triangle) before each checkpoint sample."""
-    phi = filtered_regressor(session, positions_m, forces_N)
-    prods = np.stack([phi[:, i] * phi[:, j] for i, j in PAIRS], axis=1)
-    cum = np.vstack([np.zeros((1, 10)), np.cumsum(prods, axis=0)])
-    return cum[np.clip(checks, 0, len(phi))] if len(checks) else np.zeros((0, 10))
+def gram_sums(session, chunks, checks: np.ndarray) -> np.ndarray:
+    """Cumulative sums of phi_f phi_f' (upper triangle) before each checkpoint sample.
+
+    ``chunks``: (start row, {"position_m", "force_applied_N": values}) over the run in
+    order (``Recorder.chunks``, or the whole run as one). The filters and the running sum
+    carry across chunks, and each chunk's sum starts from the one before (a sequential
+    cumsum): the sums are the whole run's to the bit."""
+    reg = motor_regressor(session)
+    checks = np.asarray(checks, dtype=np.int64)
+    out = np.zeros((len(checks), 10))
+    total, stop = np.zeros(10), 0
+    for start, cols in chunks:
+        phi = filtered_regressor(reg, cols["position_m"], cols["force_applied_N"])
+        prods = np.stack([phi[:, i] * phi[:, j] for i, j in PAIRS], axis=1)
+        # the integral of Omega Omega' in (47), as a running sum: cum[i] = rows before start + i
+        cum = np.cumsum(np.vstack([total[None, :], prods]), axis=0)
+        stop = start + len(phi)
+        here = (checks >= start) & (checks <= stop)
+        out[here] = cum[checks[here] - start]
+        total = cum[-1]
+    out[checks > stop] = total
+    return out
+
+
+def _whole_run(positions_m, forces_N):
+    """Whole-run arrays as the one chunk of ``gram_sums``."""
+    return [(0, {"position_m": positions_m, "force_applied_N": forces_N})]
 
 
 def _gram(v: np.ndarray) -> np.ndarray:
@@ -150,17 +176,20 @@ def session_windows(session, trajectory, n: int):
 
 def scalar_excitation(session, trajectory, positions_m, forces_N) -> dict:
     """The excitation section of a scalar run's report, from its recorded signals."""
-    n = len(positions_m)
-    wins, checks = session_windows(session, trajectory, n)
-    sums = scalar_gram_sums(session, positions_m, forces_N, checks)
-    return excitation_report(wins, checks, sums, session.period_s)
+    return excitation_chunked(session, trajectory, len(positions_m), _whole_run(positions_m, forces_N))
 
 
-def scalar_excitation_series(session, trajectory, positions_m, forces_N) -> dict:
-    """Per window kind, arrays (stop sample, lambda_min, cond) for a plot over the run."""
-    n = len(positions_m)
+def excitation_chunked(session, trajectory, n: int, chunks) -> dict:
+    """The excitation section of a run of n samples read chunk by chunk (``gram_sums``)."""
     wins, checks = session_windows(session, trajectory, n)
-    sums = scalar_gram_sums(session, positions_m, forces_N, checks)
+    return excitation_report(wins, checks, gram_sums(session, chunks, checks), session.period_s)
+
+
+def excitation_series_chunked(session, trajectory, n: int, chunks) -> dict:
+    """Per window kind, arrays (stop sample, lambda_min, cond) for a plot over a run of n
+    samples read chunk by chunk (``gram_sums``)."""
+    wins, checks = session_windows(session, trajectory, n)
+    sums = gram_sums(session, chunks, checks)
     return {kind: (np.array([r[1] for r in rows], dtype=np.int64), np.array([r[2] for r in rows]),
                    np.array([r[3] for r in rows]))
             for kind, rows in window_values(wins, checks, sums, session.period_s).items()}

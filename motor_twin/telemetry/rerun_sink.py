@@ -432,15 +432,17 @@ class RerunStreamer:
             self._fail(exc)
 
     def _send_excitation(self) -> None:
-        """Eq. (47) per window, at each window's end (after the run: windows need all of it)."""
+        """Eq. (47) per window, at each window's end (after the run: windows need all of it).
+        A day's run is read from the recorder's store chunk by chunk (recorder.py)."""
         r = self._recorder
-        if r.count < 3 or not r.fits_whole():     # windows over a day's run: not held (recorder.py)
+        if r.count < 3:
             return
         try:
-            from motor_twin.control.excitation import scalar_excitation_series
+            from motor_twin.control.excitation import excitation_series_chunked
 
-            series = scalar_excitation_series(self._session, self._trajectory, r.view("position_m"),
-                                              r.view("force_applied_N"))
+            names = ("position_m", "force_applied_N")
+            chunks = [(0, {k: r.view(k) for k in names})] if r.fits_whole() else r.chunks(names)
+            series = excitation_series_chunked(self._session, self._trajectory, r.count, chunks)
             for kind, (stops, lam, cond) in series.items():
                 if not len(stops):
                     continue
