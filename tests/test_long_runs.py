@@ -1,6 +1,7 @@
 """Day-long runs in bounded memory: the recorder streams its rows to a chunked store on disk
 and the report of a run too long to hold is reduced chunk by chunk."""
 
+import math
 import resource
 import subprocess
 import sys
@@ -15,8 +16,8 @@ from motor_twin.telemetry import recorder as recorder_module
 from motor_twin.telemetry.recorder import SCALARS
 
 
-def _session(seconds=0.5):
-    return load_session(None, [f"duration_s={seconds}"])
+def _session(*overrides, seconds=0.5):
+    return load_session(None, [f"duration_s={seconds}", *overrides])
 
 
 def test_a_run_in_small_chunks_reads_back_row_for_row_what_one_chunk_holds(monkeypatch):
@@ -36,16 +37,70 @@ def test_a_run_in_small_chunks_reads_back_row_for_row_what_one_chunk_holds(monke
         assert chunked.report[key] == whole.report[key], key
 
 
-def test_the_report_of_a_run_longer_than_the_whole_run_limit_is_reduced_from_the_store(monkeypatch):
-    whole = run_session(_session(), "diarc").report
+def _long_and_whole(monkeypatch, *overrides, kind="diarc"):
+    """The report of one run as a short run gets it (whole-run arrays), and as a run past the
+    whole-run limit gets it (from the store, in chunks of 128 rows)."""
+    whole = run_session(_session(*overrides), kind).report
     monkeypatch.setattr(recorder_module, "CHUNK_CYCLES", 128)
     monkeypatch.setattr(recorder_module, "WHOLE_RUN_LIMIT", 300)
-    long = run_session(_session(), "diarc").report
+    result = run_session(_session(*overrides), kind)
+    assert not result.recorder.fits_whole() and result.recorder.chunk == 128
+    return whole, result.report
+
+
+def _same_section(long: dict, whole: dict, exact=()) -> None:
+    """Equal keys; floats to rel 1e-9 (NaN equals NaN), the keys in ``exact`` to the bit."""
+    assert set(long) == set(whole)
+    for key, value in whole.items():
+        if isinstance(value, dict):
+            _same_section(long[key], value, exact)
+        elif key in exact or not isinstance(value, float) or math.isnan(value) or math.isinf(value):
+            assert long[key] == value or (value != value and long[key] != long[key]), key
+        else:
+            assert long[key] == pytest.approx(value, rel=1e-9, abs=0.0), key
+
+
+# maxima of the recorded signals and of h: a maximum over chunks is the maximum over the run
+MAXIMA = ("h_max_N", "z1_max_m", "z2_max_m_s", "h_max", "within_bound", "move_windows", "cycle_windows")
+
+
+def test_the_report_of_a_run_longer_than_the_whole_run_limit_is_reduced_from_the_store(monkeypatch):
+    whole, long = _long_and_whole(monkeypatch)
     for key, value in whole["metrics"].items():
         assert long["metrics"][key] == pytest.approx(value, rel=1e-12), key
     assert long["parameters"] == whole["parameters"]
     assert long["loop"]["cycles"] == 1000
-    assert set(long["not_computed"]) == {"robust", "excitation"} and "robust" not in long
+    assert "not_computed" not in long
+
+
+def test_a_long_runs_theorem1_and_excitation_are_the_whole_runs(monkeypatch):
+    """DIARC on the default rigid motor (n = 2): the run-time bound (two passes: h_max, then
+    the signals against the bound) with its a priori (28)-(29) check, and eq. (47) per window
+    with the regressor filters carried from chunk to chunk."""
+    whole, long = _long_and_whole(monkeypatch, "duration_s=2.5")
+    assert whole["robust"]["within_bound"] and whole["robust"]["a_priori"]["lambda_v_1_s"] > 0
+    assert whole["excitation"]["move_windows"] >= 3 and whole["excitation"]["cycle_windows"] >= 1
+    _same_section(long["robust"], whole["robust"], MAXIMA)
+    _same_section(long["excitation"], whole["excitation"], MAXIMA)
+
+
+def test_a_long_electrical_runs_theorem1_and_excitation_are_the_whole_runs(monkeypatch):
+    """The electrical motor (n = 3, the derived design): the a priori (28)-(29) check, V(0)
+    from the first chunk's z1(0), z2(0)."""
+    whole, long = _long_and_whole(monkeypatch, "motor.model=electrical")
+    assert set(whole["robust"]) >= {"lambda_v_1_s", "z1_bound_m", "within_bound"}
+    _same_section(long["robust"], whole["robust"], MAXIMA)
+    _same_section(long["excitation"], whole["excitation"], MAXIMA)
+
+
+@pytest.mark.parametrize("kind", ["iarc", "pid"])
+def test_a_long_run_of_another_controller_has_the_short_runs_sections(monkeypatch, kind):
+    """IARC (no fast term in h) and PID (no Theorem 1 section): what a short run has."""
+    whole, long = _long_and_whole(monkeypatch, kind=kind)
+    assert ("robust" in long) == ("robust" in whole) == (kind == "iarc")
+    if kind == "iarc":
+        _same_section(long["robust"], whole["robust"], MAXIMA)
+    _same_section(long["excitation"], whole["excitation"], MAXIMA)
 
 
 def test_the_binned_percentile_is_within_one_bin_of_numpys(monkeypatch):
@@ -116,3 +171,30 @@ def test_a_recording_streamed_from_a_chunked_run_reads_back_with_the_runs_figure
     assert read["loop"]["cycles"] == ran["loop"]["cycles"] == 2000
     for key, value in ran["metrics"].items():
         assert read["metrics"][key] == pytest.approx(value, rel=1e-9), key
+
+
+def test_a_long_runs_recording_carries_its_excitation_windows_and_inspect_gives_its_sections(tmp_path, monkeypatch):
+    """The Rerun streamer sends eq. (47) per window for a run past the whole-run limit too
+    (read from the store chunk by chunk), and ``inspect`` (whole-run arrays read back from
+    the recording) gives the long run's Theorem 1 and excitation sections."""
+    from rerun_helpers import record
+
+    from motor_twin.telemetry import schema
+    from motor_twin.telemetry.recording import _read_chunks, _scalars, read_recording
+
+    monkeypatch.setattr(recorder_module, "CHUNK_CYCLES", 128)
+    monkeypatch.setattr(recorder_module, "WHOLE_RUN_LIMIT", 300)
+    path = tmp_path / "long.rrd"
+    (result,) = record(path, _session("duration_s=2.5"))
+    assert not result.recorder.fits_whole()
+    exc = result.report["excitation"]
+    entities = _read_chunks(path)
+    for kind in ("cycle", "move"):
+        cyc, cond = _scalars(entities[f"/diarc/{schema.excitation_path(kind, 'cond')}"])
+        _, lam = _scalars(entities[f"/diarc/{schema.excitation_path(kind, 'lambda_min')}"])
+        assert len(cyc) == exc[f"{kind}_windows"] >= 1 and np.all(np.diff(cyc) > 0)
+        assert cond.max() == exc[f"{kind}_cond"] and lam.min() == exc[f"{kind}_lambda_min"]
+    (run,) = read_recording(path)
+    read = run.report()
+    _same_section(read["robust"], result.report["robust"], MAXIMA)
+    _same_section(read["excitation"], exc, MAXIMA)
