@@ -1,6 +1,7 @@
 """What the viewer is given to draw: events at the time they happened, estimate errors in %,
 the +-1 count band, e_F and e_M marks, the results table and the readable session text."""
 
+import csv
 from pathlib import Path
 
 import numpy as np
@@ -57,6 +58,34 @@ def test_an_event_after_missed_cycles_is_shown_at_the_time_in_its_own_text(tmp_p
     marks = [b for b in ent["/diarc/" + schema.EVENT_MARKS] if "Scalars:scalars" in b.schema.names]
     mark_s = _time_of(marks).astype("timedelta64[ns]").astype(np.int64) * 1e-9
     assert list(mark_s) == pytest.approx([0.1], abs=1e-9)   # the EMCY is a point on the z1 plot, at its time
+
+
+def test_a_recording_with_missed_cycles_reads_back_on_the_times_they_ran(tmp_path):
+    # Row i of a realtime run is the cycle k >= i that ran: the reader's time axis (metrics,
+    # report, Theorem 1, exports) is the recorded t = k Ts, not i Ts.
+    from motor_twin.telemetry.export import write_csv
+    from motor_twin.telemetry.recording import read_recording
+    from motor_twin.telemetry.rerun_sink import RerunTelemetry
+    from rerun_helpers import assert_same_report
+
+    session = load_session(None, ["duration_s=0.2", "drive.watchdog_cycles=100"])
+    path = tmp_path / "skip.rrd"
+    tel = RerunTelemetry(parse_rerun_modes([f"save={path}"]), ["diarc"])
+    try:
+        result = run_session(session, observers=[tel.streamer()], clock=SkippingClock())
+    finally:
+        tel.close()
+    rec = result.recorder
+    (run,) = read_recording(path)
+    assert len(run.cycle) == rec.count == 350                # 400 scheduled, 50 missed
+    assert run.t_s[99] == pytest.approx(0.0495) and run.t_s[100] == pytest.approx(0.075)   # row 100 ran k = 150
+    assert np.array_equal(run.t_s, rec.view("t_s"))          # t = k Ts, bit for bit
+    assert_same_report(run.report(), result.report)           # e_F's window, Theorem 1 over t
+    csv_path = tmp_path / "skip.csv"
+    write_csv(str(csv_path), [run])
+    with open(csv_path, newline="") as fh:
+        t_col = np.array([float(row["t_s"]) for row in csv.DictReader(fh)])
+    assert np.array_equal(t_col, rec.view("t_s"))             # the export's time column too
 
 
 @pytest.fixture(scope="module")

@@ -32,7 +32,7 @@ class RecordedRun:
     label: str
     meta: dict
     summary: dict
-    cycle: np.ndarray                                    # cycle numbers k, int64
+    cycle: np.ndarray              # the row: the i-th cycle run (the ``cycle`` timeline), int64
     signals: dict[str, np.ndarray] = field(default_factory=dict)   # recorder signal name -> values
     estimates: dict[str, np.ndarray] = field(default_factory=dict)  # parameter -> per-cycle estimate
     truth: dict[str, np.ndarray] = field(default_factory=dict)      # parameter -> per-cycle truth (ffill)
@@ -40,12 +40,17 @@ class RecordedRun:
     events: list[tuple[int, str, str]] = field(default_factory=list)
     # (cycles, lambda_min, lambda_max) of Gamma at its sampled cycles; empty for PID
     gamma_eig: tuple[np.ndarray, np.ndarray, np.ndarray] = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0))
+    # the scheduled cycle k each row ran, from its recorded ``session_time``: the row itself
+    # in lockstep, more than the row once a realtime clock missed cycles (it skips them)
+    scheduled: np.ndarray | None = None
 
     @property
     def t_s(self) -> np.ndarray:
-        # t = k * Ts exactly as the session loop computes it (bit-identical, so e_F's
-        # "t >= last_cycle_start_s" selects the same cycles as in the run).
-        return self.cycle * self.meta["period_s"]
+        # t = k * Ts of the cycle each row ran, exactly as the session loop computes it
+        # (bit-identical, so e_F's "t >= last_cycle_start_s" selects the same cycles as in the
+        # run). Not row * Ts: after missed cycles the rows fall behind the session's clock.
+        k = self.scheduled if self.scheduled is not None else self.cycle
+        return k * self.meta["period_s"]
 
     def report(self) -> dict:
         names = [p["name"] for p in self.meta["parameters"]]
@@ -170,6 +175,22 @@ def _scalars(batches) -> tuple[np.ndarray, np.ndarray]:
     return cycle[order], values[order]
 
 
+def _session_time_ns(batches) -> tuple[np.ndarray, np.ndarray]:
+    """(cycle, session_time in ns) of a Scalars entity's samples, sorted by cycle."""
+    cyc, tns = [], []
+    for b in batches:
+        names = b.schema.names
+        if "Scalars:scalars" not in names or schema.CYCLE not in names or schema.TIMELINE not in names:
+            continue
+        cyc.append(b.column(schema.CYCLE).to_numpy())
+        tns.append(b.column(schema.TIMELINE).to_numpy().astype("timedelta64[ns]").astype(np.int64))
+    if not cyc:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    cycle, t_ns = np.concatenate(cyc), np.concatenate(tns)
+    order = np.argsort(cycle, kind="stable")
+    return cycle[order], t_ns[order]
+
+
 def _read_chunks(path: Path):
     """{entity path: [record batches]} of the first motor_twin recording in the file."""
     try:
@@ -284,4 +305,20 @@ def _assemble_run(path, prefix, meta, summary, entities) -> RecordedRun:
                                   b.column("TextLog:level").to_pylist()):
             run.events.append((k, level[0] if level else "", text[0]))
     run.cycle = cycle_ref if cycle_ref is not None else np.zeros(0, dtype=np.int64)
+    run.scheduled = _scheduled_cycles(path, prefix, entities, run.cycle, meta["period_s"])
     return run
+
+
+def _scheduled_cycles(path, prefix, entities, cycle, period_s: float) -> np.ndarray:
+    """The cycle k each row ran, from the session_time the sink logged with it (t = k Ts,
+    stored in whole ns): rounded back to k, so k * Ts is the loop's own t to the bit."""
+    d = schema.DENSE[0]
+    tc, t_ns = _session_time_ns(entities.get(f"{prefix}/{d.path}", []))
+    if not np.array_equal(tc, cycle):
+        raise RecordingError(f"{path}: truncated recording: {prefix}/{d.path} has {len(tc)} of "
+                             f"{len(cycle)} session times")
+    k = np.rint(t_ns / (period_s * 1e9)).astype(np.int64)
+    if len(k) and (np.any(k < cycle) or np.any(np.diff(k) <= 0)):
+        raise RecordingError(f"{path}: {prefix}/{d.path}: session_time is not on the cycle grid "
+                             f"of {period_s:g} s (not increasing, or behind its cycle)")
+    return k

@@ -16,7 +16,7 @@ FORMAT = "motor_twin.recording"
 FORMAT_VERSION = 1
 
 TIMELINE = "session_time"    # duration timeline: t = k * Ts of the session
-CYCLE = "cycle"              # sequence timeline: the cycle counter k
+CYCLE = "cycle"              # sequence timeline: the i-th cycle run (the recorder row; < k after missed cycles)
 
 SESSION_DOC = "session"              # static JSON: controller, rate, config, bounds, ...
 SUMMARY_DOC = "session/summary"      # static JSON written at the end: wall time, drive stats
