@@ -185,7 +185,9 @@ def test_a_live_viewer_gets_one_cycle_in_ten_and_the_file_every_cycle(tmp_path):
     live = FakeLiveStream()
     tel, result, warnings = _with_fake_live(tmp_path, live)
     n = result.recorder.count
-    assert live.cycles["/diarc/tracking/z1_um"] == list(range(0, n, 10))     # 200 Hz of 2 kHz
+    _assert_one_row_per_block_with_the_peak(live.cycles["/diarc/tracking/z1_um"], result.recorder.view("z1_m"), 10)
+    _assert_one_row_per_block_with_the_peak(live.cycles["/diarc/loop/compute_us"],
+                                            result.recorder.view("compute_us"), 10)
     assert live.cycles["/diarc/" + schema.error_path("mass")] == list(range(0, n, 10))   # 10 >= 8: as sent
     (run,) = read_recording(tmp_path / "run.rrd")
     assert np.array_equal(run.cycle, np.arange(n))                        # the file: every cycle
@@ -196,7 +198,20 @@ def test_a_live_viewer_gets_one_cycle_in_ten_and_the_file_every_cycle(tmp_path):
 def test_live_rate_chooses_the_stride(tmp_path):
     live = FakeLiveStream()
     _, result, _ = _with_fake_live(tmp_path, live, modes=["live-rate=50"])
-    assert live.cycles["/diarc/tracking/z1_um"] == list(range(0, result.recorder.count, 40))
+    _assert_one_row_per_block_with_the_peak(live.cycles["/diarc/tracking/z1_um"], result.recorder.view("z1_m"), 40)
+
+
+def _assert_one_row_per_block_with_the_peak(rows, values, stride):
+    """One row in ``stride`` (each batch's last block may be short), chosen where |value|
+    peaks: the run's largest |value| is among them, and no row between two sent rows is
+    larger than all three around it (it would be its own block's peak, so it was sent)."""
+    n, v = len(values), np.abs(values)
+    assert rows == sorted(set(rows)) and n / stride <= len(rows) <= n / stride + 12
+    assert int(np.argmax(v)) in rows
+    ends = [-1, *rows, n]
+    for a, k, b in zip(ends, ends[1:], ends[2:]):
+        around = max(v[k], v[a] if a >= 0 else 0.0, v[b] if b < n else 0.0)
+        assert v[a + 1:b].max() <= around, (a, k, b)
 
 
 def test_a_live_viewer_that_stops_taking_data_is_one_warning_and_the_file_is_complete(tmp_path):

@@ -553,27 +553,40 @@ class RerunStreamer:
         self.live_latency_s.append(now - (self._read_prev if self._read_prev is not None else t_sent0))
 
     def _send_to(self, rec, start: int, stop: int, pick: slice) -> None:
+        """Rows [start, stop) to one stream. ``pick``: every row (files), or every stride-th
+        (a live viewer); there the per-cycle signals send, of each block of ``stride`` rows,
+        the row where the entity's first signal is largest in magnitude, so that a live plot
+        keeps the peaks (z1's start-up peak, a late cycle) which every 10th row would miss."""
         r, p = self._recorder, self.prefix
         t_all = r.view("t_s", start, stop)
-        t = t_all[pick]
-        if not len(t):
+        if not len(t_all[pick]):
             return
-        cycles = np.arange(start, stop, dtype=np.int64)[pick]
-        index = [rr.TimeColumn(schema.TIMELINE, duration=t), rr.TimeColumn(schema.CYCLE, sequence=cycles)]
+        rows_all = np.arange(start, stop, dtype=np.int64)
+        stride = pick.step or 1
+
+        def index_of(rows):
+            return [rr.TimeColumn(schema.TIMELINE, duration=t_all[rows]),
+                    rr.TimeColumn(schema.CYCLE, sequence=rows_all[rows])]
+
+        def rows_of(first):
+            return pick if stride == 1 else _block_peaks(first, stride)
+
         for d in schema.DENSE:
-            if len(d.signals) == 1:
-                values = r.view(d.signals[0], start, stop)[pick]
-            else:
-                values = np.stack([r.view(s, start, stop)[pick] for s in d.signals], axis=1)
+            cols = [r.view(s, start, stop) for s in d.signals]
+            rows = rows_of(cols[0])
+            values = cols[0][rows] if len(cols) == 1 else np.stack([c[rows] for c in cols], axis=1)
             if d.scale != 1.0:
                 values = values * d.scale
-            rec.send_columns(f"{p}/{d.path}", index, rr.Scalars.columns(scalars=values), strict=True)
+            rec.send_columns(f"{p}/{d.path}", index_of(rows), rr.Scalars.columns(scalars=values), strict=True)
         band = self._band_um
         rec.send_columns(f"{p}/{schema.Z1_BAND}", self._sparse_index(t_all, start, np.array([0, stop - start - 1])),
                          rr.Scalars.columns(scalars=np.array([[-band, band], [-band, band]])), strict=True)
         for name in r.channels:
-            rec.send_columns(f"{p}/{schema.EXTRA_PREFIX}{name}", index,
-                             rr.Scalars.columns(scalars=r.view(name, start, stop)[pick]), strict=True)
+            values = r.view(name, start, stop)
+            rows = rows_of(values)
+            rec.send_columns(f"{p}/{schema.EXTRA_PREFIX}{name}", index_of(rows),
+                             rr.Scalars.columns(scalars=values[rows]), strict=True)
+        index = index_of(pick)
         if r.parameter_names:
             self._send_estimates(rec, start, stop, index, pick)
         cov_cycles, gamma = r.covariance(start, stop)
@@ -663,6 +676,17 @@ class RerunStreamer:
                                   [rr.TimeColumn(schema.TIMELINE, duration=t[marked]),
                                    rr.TimeColumn(schema.CYCLE, sequence=rows[marked])],
                                   rr.Scalars.columns(scalars=z1_um[marked]), strict=True)
+
+
+def _block_peaks(values: np.ndarray, stride: int) -> np.ndarray:
+    """Of each block of ``stride`` rows (the last may be shorter), the row where |value| is
+    largest: one row in ``stride``, peaks kept."""
+    n = len(values)
+    padded = np.full(-(-n // stride) * stride, -1.0)
+    padded[:n] = np.abs(values)
+    padded[:n][np.isnan(padded[:n])] = np.inf      # a NaN is shown, never hidden by a block
+    blocks = padded.reshape(-1, stride)
+    return np.argmax(blocks, axis=1) + np.arange(len(blocks)) * stride
 
 
 def _is_alarm(level: str, text: str) -> bool:
