@@ -154,6 +154,39 @@ def test_a_long_run_needs_no_more_memory_than_a_one_minute_run():
     assert long <= 1.5 * short, (short, long)
 
 
+_MEMORY_CHILD = textwrap.dedent("""
+    import os, resource, sys
+    from motor_twin.config import load_session, parse_rerun_modes
+    from motor_twin.runtime.session import run_session
+    from motor_twin.telemetry.child import TelemetryProcess
+    # the realtime path's telemetry (a child process writes the recording from shared memory),
+    # run in lockstep so that minutes of session take seconds
+    tel = TelemetryProcess(parse_rerun_modes(["save=" + sys.argv[2]]), ["diarc"])
+    try:
+        r = run_session(load_session(None, ["duration_s=" + sys.argv[1]]), "diarc", observers=[tel.streamer()])
+    finally:
+        tel.close()
+    assert r.report["loop"]["cycles"] == round(float(sys.argv[1]) * 2000)
+    assert os.path.getsize(sys.argv[2]) > 100 * float(sys.argv[1]) * 2000       # every cycle in the file
+    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+""")
+
+
+def test_with_the_telemetry_child_a_long_run_needs_no_more_memory_than_a_one_minute_run(tmp_path):
+    """560 s at 2 kHz (1.12 M cycles, past the whole-run limit in both processes, as a day is)
+    against one minute, the recording written by the telemetry child: the peak RSS of the
+    control process and of the child within 1.5x. Before, the shared buffers held the whole
+    run (~33 doubles a cycle: 300 MB more here, 45 GB for a day)."""
+    def peaks(seconds):
+        out = subprocess.run([sys.executable, "-c", _MEMORY_CHILD, str(seconds), str(tmp_path / f"{seconds}.rrd")],
+                             capture_output=True, text=True, check=True)
+        return [int(v) for v in out.stdout.split()[-2:]]
+
+    (short_self, short_child), (long_self, long_child) = peaks(60), peaks(560)
+    assert long_self <= 1.5 * short_self, (short_self, long_self)
+    assert long_child <= 1.5 * short_child, (short_child, long_child)
+
+
 def test_a_recording_streamed_from_a_chunked_run_reads_back_with_the_runs_figures(tmp_path, capsys, monkeypatch):
     """The Rerun thread reads rows from memory, from chunks on their way to disk and from the
     store: the recording holds every cycle once, and inspect gives the run's own report."""
