@@ -388,9 +388,25 @@ def _print_runs(reports: list[dict]) -> None:
         for line in (_bus_line(r), _clock_line(r)):
             if line:
                 print(line)
-        warning = (r.get("drive") or {}).get("warning")
-        if warning:
-            print(f"motor-twin: warning: {warning}", file=sys.stderr)
+        for warning in ((r.get("drive") or {}).get("warning"), _missed_warning(r)):
+            if warning:
+                print(f"motor-twin: warning: {warning}", file=sys.stderr)
+
+
+MISSED_WARN_FRACTION = 0.01
+
+
+def _missed_warning(r: dict) -> str | None:
+    """A realtime run that missed more than 1 % of its cycles: its figures are the machine's."""
+    c = r.get("clock") or {}
+    run = c.get("cycles") or 0
+    missed = c.get("missed") or 0
+    if not run or missed <= MISSED_WARN_FRACTION * (run + missed):
+        return None
+    return (f"{r['controller']}: {missed} of {run + missed} cycles missed ({100 * missed / (run + missed):.1f} %): "
+            f"this machine did not keep {r['rate_hz']:g} Hz, and a missed cycle holds the last force: the "
+            f"tracking figures show the machine as much as the controller; try a quieter machine, a lower "
+            f"rate_hz, or --clock lockstep")
 
 
 def _partial(exc: BaseException):

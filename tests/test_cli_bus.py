@@ -164,3 +164,12 @@ def test_a_lockstep_frame_log_can_carry_epoch_timestamps(tmp_path, capsys):
     assert v[0].timestamp < 1.0 and e[0].timestamp >= before - 1.0       # from 0, or from the wall clock
     offsets = {round(b.timestamp - a.timestamp, 3) for a, b in zip(v, e)}
     assert len(offsets) == 1                                              # the same virtual times, shifted
+
+
+def test_a_realtime_run_that_missed_more_than_one_percent_of_its_cycles_says_so():
+    from motor_twin.cli import _missed_warning
+
+    report = {"controller": "diarc", "rate_hz": 2000.0, "clock": {"cycles": 5880, "missed": 120}}
+    assert _missed_warning(report).startswith("diarc: 120 of 6000 cycles missed (2.0 %): this machine did not keep 2000 Hz")
+    assert _missed_warning({**report, "clock": {"cycles": 5950, "missed": 50}}) is None     # 0.8 %
+    assert _missed_warning({**report, "clock": {}}) is None                               # lockstep

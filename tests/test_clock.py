@@ -44,11 +44,43 @@ def test_missed_cycles_are_skipped_and_counted_not_run_in_a_burst():
     assert clock.wait(0) == 0
     ft.t += 3.5e-3                    # a 3.5 ms stall (hypervisor) during cycle 0
     k = clock.wait(1)
-    # now ~4.5 ms: deadlines 2 and 3 ms are more than a period gone (skipped); the 4 ms one is
-    # less than a period late, so cycle 3 runs at once, late
-    assert k == 3 and clock.missed == 2
-    assert clock.lateness_s()[1] == pytest.approx(0.5e-3, abs=5e-6)
-    assert clock.stats()["missed"] == 2 and clock.stats()["cycles"] == 2
+    # now ~4.5 ms: deadlines 2, 3 and 4 ms are half a period gone or more (skipped); cycle 4
+    # runs at its own deadline, 5 ms, not 0.5 ms late under cycle 3's time
+    assert k == 4 and clock.missed == 3
+    assert 0.0 <= clock.lateness_s()[1] <= 5e-6
+    assert clock.stats()["missed"] == 3 and clock.stats()["cycles"] == 2
+
+
+def test_a_cycle_late_by_less_than_half_a_period_runs_late_as_itself():
+    ft = FakeTime()
+    clock = RealtimeClock("hybrid", now=ft.now, sleep=ft.sleep)
+    clock.start(1e-3, 100)
+    clock.wait(0)
+    ft.t += 1.4e-3                    # cycle 1's deadline (2 ms) is 0.4 ms gone
+    assert clock.wait(1) == 1 and clock.missed == 0
+    assert clock.lateness_s()[1] == pytest.approx(0.4e-3, abs=5e-6)
+
+
+def test_a_stall_inside_the_sleep_skips_to_the_cycle_of_now():
+    """The OS wakes the loop 4.2 ms late from a cycle's sleep (a VM stall): that cycle's time
+    has gone, so the clock hands out the cycle whose time it is now, counted as missed (run
+    under its own time, over the bus, the axis was sampled 4 ms later than the controller
+    thought: 4 mm of false error at 1 m/s)."""
+    ft = FakeTime()
+    clock = RealtimeClock("sleep", now=ft.now, sleep=ft.sleep)
+    clock.start(5e-4, 100)
+    assert clock.wait(0) == 0
+    stall = ft.sleep
+
+    def stalled(dt):
+        stall(dt)
+        ft.t += 4.2e-3 - 80e-6              # this sleep ends 4.2 ms past its deadline
+
+    ft.sleep = stalled
+    clock._sleep = stalled
+    k = clock.wait(1)
+    assert k == 1 + 8 and clock.missed == 8                  # 4.2 ms: the nearest deadline is 8 on
+    assert 0.0 <= clock.lateness_s()[1] < 2.5e-4             # less than half a period late
 
 
 def test_lockstep_never_waits():

@@ -52,9 +52,9 @@ def test_realtime_clock_writes_lateness_and_missed_cycles_into_the_recorder():
     k = clock.wait(0)
     ft.t += 3.5e-3                                # a stall of 3.5 periods
     k = clock.wait(k + 1)
-    assert k == 3 and clock.missed == 2
+    assert k == 4 and clock.missed == 3          # cycles 1-3 gone by half a period or more
     late = np.frombuffer(rec.channels["lateness_us"], dtype=float)[:clock.count]
     missed = np.frombuffer(rec.channels["missed_cycles"], dtype=float)[:clock.count]
     assert late[0] == pytest.approx(80.0, abs=3.0)           # the fake OS oversleeps by 80 us
-    assert list(missed) == [0.0, 2.0]
+    assert list(missed) == [0.0, 3.0]
     assert clock.stats()["late_max_us"] == pytest.approx(late.max())

@@ -9,10 +9,12 @@ sleeps woke, plus a guard, never below ``spin_s`` and otherwise never above
 ``max_spin_fraction`` of the period (on these VMs the sleep's tail swings between ~150
 and ~450 us from one minute to the next: a fixed 150 us margin left 2.7-4.5 % of 2 kHz
 cycles over 100 us late in a noisy phase). ``method="sleep"`` is the plain
-``time.sleep`` loop it is compared with. A cycle whose deadline has passed by a whole
-period or more is skipped and counted, not run in a burst to catch up (engineering
-notes, section 6). Lateness of every cycle that runs is stored in a preallocated buffer:
-the loop allocates nothing per cycle (the quantile, once per window, is the exception).
+``time.sleep`` loop it is compared with. A cycle whose deadline has passed by half a
+period or more is skipped and counted, not run in a burst to catch up (engineering notes,
+section 6), whether it was late before the wait or woke that late from it: the loop runs
+the cycle whose deadline is nearest, at that deadline (see ``_catch_up``). Lateness of
+every cycle that runs is stored in a preallocated buffer: the loop allocates nothing per
+cycle (the quantile, once per window, is the exception).
 """
 
 from __future__ import annotations
@@ -83,14 +85,10 @@ class RealtimeClock:
 
     def wait(self, k: int) -> int:
         """Wait for cycle k's deadline; return the cycle to run (> k when cycles were missed)."""
-        now, ts = self._now, self.period_s
-        deadline = self._t0 + k * ts
+        now = self._now
+        deadline = self._t0 + k * self.period_s
         t = now()
-        if t - deadline >= ts:                      # overran by a period or more: skip, count
-            skip = int((t - deadline) / ts)
-            self.missed += skip
-            k += skip
-            deadline += skip * ts
+        k, deadline = self._catch_up(k, deadline, t)
         remaining = deadline - t - self.spin_s
         if remaining > 0:
             self._sleep(remaining)
@@ -100,11 +98,18 @@ class RealtimeClock:
         if self.spin_s:
             while now() < deadline:
                 pass
+        t = now()
+        if t - deadline >= 0.5 * self.period_s:
+            # the OS stalled us in the sleep itself: this cycle's time has gone (run under its
+            # own time, over the bus, a cycle 4 ms late read 4 mm of false error at speed)
+            k, deadline = self._catch_up(k, deadline, t)
+            while t < deadline:
+                t = now()
         i = self.count
         rec = self._rec
         if rec is not None and i - rec.base < len(self._late):
             j = i - rec.base             # the recorder's row of this cycle (it streams in chunks)
-            late = self._late[j] = (now() - deadline) * 1e6
+            late = self._late[j] = (t - deadline) * 1e6
             self._missed_buf[j] = self.missed
             self.count = i + 1
             if late > self._late_max:    # whole-run figures without holding the whole run
@@ -112,13 +117,27 @@ class RealtimeClock:
             if late > 100.0:
                 self._late_over += 1
         elif i < len(self._late):
-            self._late[i] = (now() - deadline) * 1e6
+            self._late[i] = (t - deadline) * 1e6
             self.count = i + 1
         if self.spin_s:
             self._window_cycles += 1
             if self._window_cycles == self.window:
                 self._adapt_margin()      # after the deadline: its cost is the cycle's, not lateness
         return k
+
+    def _catch_up(self, k: int, deadline: float, t: float) -> tuple[int, float]:
+        """The cycle to run at time ``t``: k itself while it is less than half a period late,
+        else the cycle whose deadline is nearest (the ones before it skipped, counted). Half
+        a period, as the drive counts: a realtime twin moves the motor by the whole periods
+        nearest to a SYNC's arrival, so a SYNC sent later than that is taken for the next
+        cycle's (a one-period jump of the axis against the controller's time: v * Ts, 0.5 mm
+        at 1 m/s and 2 kHz)."""
+        late = t - deadline
+        if late < 0.5 * self.period_s:
+            return k, deadline
+        skip = int(late / self.period_s + 0.5)
+        self.missed += skip
+        return k + skip, deadline + skip * self.period_s
 
     def _adapt_margin(self) -> None:
         """At the end of each window of cycles: spin for as long as the OS lately overslept
