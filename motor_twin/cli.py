@@ -212,7 +212,12 @@ def format_table(reports: list[dict], labels: list[str] | None = None) -> str:
     from motor_twin.telemetry.tables import fixed_width, metric_table
 
     header, rows = metric_table(reports, labels)
-    table = fixed_width([h.replace(" err %", " %") for h in header], rows)
+    header = [h.replace(" err %", " %") for h in header]
+    table = fixed_width(header, rows)
+    if max(len(line) for line in table.splitlines()) > 100:
+        # many parameters (the electrical motor's seven): the errors get a table of their own
+        table = (fixed_width(header[:6], [r[:6] for r in rows]) + "\n\n"
+                 + fixed_width(header[:1] + header[6:], [r[:1] + r[6:] for r in rows]))
     if len(header) > 6:
         table += "\n(parameter columns: the final estimate's error in % of the truth)"
     return table

@@ -176,3 +176,20 @@ def test_the_results_table_fits_100_columns_with_file_labels():
     lines = format_table(reports, labels).splitlines()
     assert max(map(len, lines)) <= 100, "\n".join(lines)
     assert all(label in text for label, text in zip(labels, lines[2:]))
+
+
+def test_seven_parameters_get_their_own_table_and_a_voltage_command_its_unit():
+    """The electrical motor: u_rms in V, and the parameter errors below the metrics (beside
+    them the rows were 115 columns)."""
+    from motor_twin.cli import format_table
+
+    names = ["mass", "viscous", "coulomb", "offset", "inductance", "resistance", "back_emf"]
+    reports = [{"controller": k, "command": "voltage_V",
+                "metrics": {"e_max_m": 15e-6, "e_final_max_m": 1.3e-6, "e_rms_m": 0.6e-6, "u_rms": 33.2, "c_u": 0.006},
+                "parameters": {"names": names, "error_pct": [22.25] * 7}} for k in ("diarc", "iarc", "darc")]
+    lines = format_table(reports).splitlines()
+    assert max(map(len, lines)) <= 100, "\n".join(lines)
+    assert "u_rms V" in lines[0] and "mass" not in lines[0]
+    assert "" in lines and "back_emf %" in lines[lines.index("") + 1]
+    rigid = format_table([{**reports[0], "command": "force_N", "parameters": {"names": names[:4], "error_pct": [1] * 4}}])
+    assert "u_rms N" in rigid.splitlines()[0] and "mass %" in rigid.splitlines()[0]

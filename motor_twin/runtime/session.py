@@ -186,6 +186,7 @@ def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive:
         truth_final=rec.theta_true(rec.count - 1)[-1] if has_params else [],
         bounds_lo=lo, bounds_hi=hi, wall_s=wall_s, robust=robust,
         drive_stats=drive.stats() if drive is not None else None)
+    report["command"] = ctrl.command_interface          # what u_rms is in (force_N, voltage_V)
     if rec.count > 2:
         # persistent excitation of the estimator's filtered regressor, eq. (47), replayed
         # from the recorded position and applied force (the loop computes none of it)
@@ -209,7 +210,7 @@ def _long_run_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, dr
         "metrics": recorded_tracking_metrics(rec, trajectory.last_cycle_start(n / session.rate_hz)),
         "parameters": None,
         "loop": {"cycles": n, "compute_p50_us": p50, "compute_p99_us": p99},
-        "wall_s": wall_s,
+        "wall_s": wall_s, "command": ctrl.command_interface,
     }
     if ctrl.parameter_names:
         lo, hi = session.controller.bounds.as_lists(ctrl.parameter_names)

@@ -66,6 +66,8 @@ class RecordedRun:
             bounds_hi=[p["hi"] for p in self.meta["parameters"]],
             wall_s=self.summary.get("wall_s") or 0.0, robust=self._robust(),
             drive_stats=self.summary.get("drive"))
+        model = (self.meta.get("config") or {}).get("motor", {}).get("model")
+        report["command"] = "voltage_V" if model == "electrical" else "force_N"
         # how the run ended: recorded by the session; a recording cut short by something else
         # (a crash, a kill) says what it saw
         report["ended"] = self.summary.get("ended") or (

@@ -10,6 +10,9 @@ METRIC_COLUMNS = (("e_M um", "e_max_m", 1e6, "{:.2f}"), ("e_F um", "e_final_max_
                   ("c_u", "c_u", 1.0, "{:.3f}"))
 
 
+COMMAND_UNITS = {"force_N": "N", "voltage_V": "V"}
+
+
 def parameter_names(reports) -> list[str]:
     names: list[str] = []
     for r in reports:
@@ -24,7 +27,10 @@ def metric_table(reports: list[dict], labels: list[str] | None = None) -> tuple[
     in % of the truth ('-' where unknown: a real drive, or PID which estimates nothing)."""
     labels = labels or [r["controller"] for r in reports]
     names = parameter_names(reports)
-    header = ["run", *[c[0] for c in METRIC_COLUMNS], *[f"{n} err %" for n in names]]
+    units = {COMMAND_UNITS.get(r.get("command", "force_N"), "") for r in reports}
+    u_name = f"u_rms {units.pop()}" if len(units) == 1 else "u_rms"      # N, or V for a voltage command
+    header = ["run", *[u_name if c[1] == "u_rms" else c[0] for c in METRIC_COLUMNS],
+              *[f"{n} err %" for n in names]]
     rows = []
     for r, label in zip(reports, labels):
         m = r["metrics"]
