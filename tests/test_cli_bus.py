@@ -173,3 +173,29 @@ def test_a_realtime_run_that_missed_more_than_one_percent_of_its_cycles_says_so(
     assert _missed_warning(report).startswith("diarc: 120 of 6000 cycles missed (2.0 %): this machine did not keep 2000 Hz")
     assert _missed_warning({**report, "clock": {"cycles": 5950, "missed": 50}}) is None     # 0.8 %
     assert _missed_warning({**report, "clock": {}}) is None                               # lockstep
+
+
+def test_the_frame_log_reads_what_is_queued_after_a_bus_error(tmp_path):
+    """Linux reports ENETDOWN (an interface taken down) at the first recv after it, before
+    the frames still queued: the log reads on after the error and keeps them."""
+    import can
+
+    from motor_twin.config import load_session
+    from motor_twin.runtime.frames import FrameLog
+
+    log = FrameLog(str(tmp_path / "f.log"), load_session(None, [f"bus.channel={channel()}"]).bus, lockstep=False)
+    log._notifier.stop(1.0)
+    log._notifier = None
+    queued = [can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False, timestamp=1.0),
+              can.Message(arbitration_id=0x080, data=b"", is_extended_id=False, timestamp=2.0)]
+    answers = iter([can.CanOperationError("Network is down"), *queued, None])
+
+    def recv(timeout=None):
+        answer = next(answers)
+        if isinstance(answer, Exception):
+            raise answer
+        return answer
+
+    log._bus.recv = recv
+    assert log.close() == 2
+    assert [m.arbitration_id for m in can.LogReader(str(tmp_path / "f.log"))] == [0x181, 0x080]

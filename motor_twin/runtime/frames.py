@@ -62,8 +62,9 @@ class _Counted(can.Listener):
 
 class _ErrorCatcher(can.Listener):
     """The Notifier thread's error handler: an interface taken down mid-run makes one recv
-    raise (ENETDOWN) after the frames already queued are read. Kept, so the thread goes on
-    and nothing is printed from it; the session reports the loss itself, in one line."""
+    raise (ENETDOWN; on Linux before the frames still queued, which the next recvs return).
+    Kept, so the thread goes on and nothing is printed from it; the session reports the
+    loss itself, in one line."""
 
     def __init__(self):
         self.errors: list[BaseException] = []
@@ -116,14 +117,24 @@ class FrameLog:
     def close(self) -> int:
         if self._notifier is not None:
             self._notifier.stop(1.0)
-        # What is still queued; a bus that failed reports its error once the queue is empty.
-        try:
-            msg = self._bus.recv(0)
-            while msg is not None:
-                self._out.on_message_received(msg)
+        # What is still queued. Linux reports a socket's error (ENETDOWN: the interface went
+        # down) at the first recv after it, before the frames still queued, and only once:
+        # so after an error the queue is read on, until it is empty or fails again. Stopping
+        # at the first error lost the last frames of the log now and then (tests/test_kernel_can).
+        failed = False
+        while True:
+            try:
                 msg = self._bus.recv(0)
-        except can.CanError as exc:
-            self._errors.errors.append(exc)
+            except can.CanError as exc:
+                self._errors.errors.append(exc)
+                if failed:
+                    break
+                failed = True
+                continue
+            if msg is None:
+                break
+            failed = False
+            self._out.on_message_received(msg)
         try:
             self._writer.stop()            # flushes: a full disk may show only here
         except OSError as exc:
