@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 from drivers.base import Drive, DriveFault
 from motor_twin.control.registry import build_controller
-from motor_twin.control.excitation import excitation_chunked, scalar_excitation
-from motor_twin.control.robust import theorem1_report, theorem1_report_chunked
+from motor_twin.control.excitation import scalar_excitation
+from motor_twin.control.robust import theorem1_report
 from motor_twin.control.trajectory import build_trajectory
 from motor_twin.runtime.clock import LockstepClock
 from motor_twin.runtime.drives import open_drive
@@ -197,33 +197,11 @@ def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive:
 
 def _long_run_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive: Drive | None) -> dict:
     """The report of a run longer than the recorder's whole-run limit (a day's soak), read
-    from its store chunk by chunk: the metrics exact, the compute-time percentiles binned,
-    Theorem 1 and the excitation windows by the same reductions as a short run's (whose
-    whole run is their one chunk), in two passes where a maximum comes first."""
-    from motor_twin.telemetry.metrics import (parameter_errors, recorded_percentiles,
-                                              recorded_tracking_metrics)
+    from its store chunk by chunk (``telemetry.report.chunked_report``, which ``inspect``
+    of a long recording calls too)."""
+    from motor_twin.telemetry.report import chunked_report
 
-    n = rec.count
-    p50, p99 = recorded_percentiles(rec, "compute_us", (50, 99))
-    report = {
-        "controller": ctrl.kind, "rate_hz": session.rate_hz, "duration_s": n / session.rate_hz,
-        "metrics": recorded_tracking_metrics(rec, trajectory.last_cycle_start(n / session.rate_hz)),
-        "parameters": None,
-        "loop": {"cycles": n, "compute_p50_us": p50, "compute_p99_us": p99},
-        "wall_s": wall_s, "command": ctrl.command_interface,
-    }
-    if ctrl.parameter_names:
-        lo, hi = session.controller.bounds.as_lists(ctrl.parameter_names)
-        report["parameters"] = parameter_errors(ctrl.parameter_names, rec.theta_true(n - 1)[-1],
-                                                rec.theta(n - 1)[-1], [h - l for l, h in zip(lo, hi)])
-    if ctrl.kind in ("diarc", "iarc", "darc"):
-        report["robust"] = theorem1_report_chunked(session, trajectory,
-                                                   lambda: rec.chunks(("t_s", "z1_m", "z2_m_s")),
-                                                   fast_term=ctrl.kind == "diarc")
-    if drive is not None and drive.stats():
-        report["drive"] = drive.stats()
-    if n > 2:
-        # eq. (47), the regressor filters replayed chunk after chunk (their state carried)
-        report["excitation"] = excitation_chunked(session, trajectory, n,
-                                                  rec.chunks(("position_m", "force_applied_N")))
-    return report
+    return chunked_report(session, trajectory, rec, controller=ctrl.kind, parameter_names=ctrl.parameter_names,
+                          command=ctrl.command_interface,
+                          last_cycle_start_s=trajectory.last_cycle_start(rec.count / session.rate_hz),
+                          wall_s=wall_s, drive_stats=drive.stats() if drive is not None else None)

@@ -38,3 +38,40 @@ def assemble_report(*, controller: str, rate_hz: float, t_s: np.ndarray, z1_m: n
     if drive_stats:
         report["drive"] = drive_stats
     return report
+
+
+def chunked_report(session, trajectory, rec, *, controller: str, parameter_names, command: str,
+                   last_cycle_start_s: float, wall_s: float, drive_stats: dict | None = None) -> dict:
+    """The report of a run too long for whole-run arrays, read chunk by chunk from ``rec``
+    (a ``telemetry.recorder.ChunkReader``: the session's recorder, or a long recording read
+    back by ``telemetry.recording``): the metrics exact, the compute-time percentiles binned,
+    Theorem 1 and the excitation windows by the same reductions as a short run's (whose
+    whole run is their one chunk), in two passes where a maximum comes first."""
+    from motor_twin.control.excitation import excitation_chunked
+    from motor_twin.control.robust import theorem1_report_chunked
+    from motor_twin.telemetry.metrics import recorded_percentiles, recorded_tracking_metrics
+
+    n = rec.count
+    p50, p99 = recorded_percentiles(rec, "compute_us", (50, 99))
+    report = {
+        "controller": controller, "rate_hz": session.rate_hz, "duration_s": n / session.rate_hz,
+        "metrics": recorded_tracking_metrics(rec, last_cycle_start_s),
+        "parameters": None,
+        "loop": {"cycles": n, "compute_p50_us": p50, "compute_p99_us": p99},
+        "wall_s": wall_s, "command": command,
+    }
+    if parameter_names and n:
+        lo, hi = session.controller.bounds.as_lists(parameter_names)
+        report["parameters"] = parameter_errors(parameter_names, rec.theta_true(n - 1)[-1],
+                                                rec.theta(n - 1)[-1], [h - l for l, h in zip(lo, hi)])
+    if controller in ("diarc", "iarc", "darc"):
+        report["robust"] = theorem1_report_chunked(session, trajectory,
+                                                   lambda: rec.chunks(("t_s", "z1_m", "z2_m_s")),
+                                                   fast_term=controller == "diarc")
+    if drive_stats:
+        report["drive"] = drive_stats
+    if n > 2:
+        # eq. (47), the regressor filters replayed chunk after chunk (their state carried)
+        report["excitation"] = excitation_chunked(session, trajectory, n,
+                                                  rec.chunks(("position_m", "force_applied_N")))
+    return report
