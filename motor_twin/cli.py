@@ -684,8 +684,8 @@ def cmd_inspect(args) -> int:
         state = ("complete" if run.summary.get("completed")
                  else f"ended early ({run.summary.get('ended_by') or 'the session raised'})")
         who = run.label if run.label == m["controller"] else f"{run.label} ({m['controller']})"
-        print(f"{run.source}: {who} at {m['rate_hz']:g} Hz, {len(run.cycle)} cycles "
-              f"({len(run.cycle) / m['rate_hz']:g} s), trajectory {m['config']['trajectory']['kind']}, "
+        print(f"{run.source}: {who} at {m['rate_hz']:g} Hz, {run.count} cycles "
+              f"({run.count / m['rate_hz']:g} s), trajectory {m['config']['trajectory']['kind']}, "
               f"{len(run.events)} events, {state}")
     several_files = len(args.recordings) > 1
     labels = [f"{Path(r.source).stem}:{r.label}" if several_files else r.label for r in runs]

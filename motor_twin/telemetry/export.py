@@ -11,45 +11,47 @@ import csv
 import numpy as np
 
 
-def _columns(runs) -> tuple[list[str], list[dict[str, np.ndarray]]]:
-    tables = [r.table() for r in runs]
+def _names(runs) -> list[str]:
     names: list[str] = []
-    for t in tables:
-        names.extend(n for n in t if n not in names)
-    return names, tables
+    for r in runs:
+        names.extend(n for n in r.units() if n not in names)
+    return names
 
 
 def write_csv(path: str, runs) -> None:
-    names, tables = _columns(runs)
+    """Row by row, a chunk of rows at a time (a long run is never whole in memory)."""
+    names = _names(runs)
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["source", "run", *names])
-        for run, t in zip(runs, tables):
-            n = len(run.cycle)
-            cols = [t.get(c, np.full(n, np.nan)) for c in names]
-            # repr of a float round-trips exactly: the CSV holds the recorded values
-            for i in range(n):
-                w.writerow([run.source, run.label, *(repr(c[i].item()) for c in cols)])
+        for run in runs:
+            for t in run.table_chunks():
+                n = len(t["cycle"])
+                cols = [t.get(c, np.full(n, np.nan)) for c in names]
+                # repr of a float round-trips exactly: the CSV holds the recorded values
+                for i in range(n):
+                    w.writerow([run.source, run.label, *(repr(c[i].item()) for c in cols)])
 
 
 def write_parquet(path: str, runs) -> None:
+    """One row group per chunk of rows (a long run is never whole in memory)."""
     import json
 
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    names, tables = _columns(runs)
+    names = _names(runs)
     units: dict[str, str] = {}
     for r in runs:
-        units.update({n: u for n, (u, _) in r.columns().items()})
+        units.update(r.units())
     fields = [pa.field("source", pa.string(), metadata={"unit": ""}), pa.field("run", pa.string(), metadata={"unit": ""})]
     fields += [pa.field(c, pa.int64() if c == "cycle" else pa.float64(), metadata={"unit": units.get(c, "")})
                for c in names]
     schema = pa.schema(fields, metadata={"motor_twin.units": json.dumps({c: units.get(c, "") for c in names})})
-    parts = []
-    for run, t in zip(runs, tables):
-        n = len(run.cycle)
-        data = [pa.array([run.source] * n), pa.array([run.label] * n)]
-        data += [pa.array(t.get(c, np.full(n, np.nan))) for c in names]
-        parts.append(pa.Table.from_arrays(data, schema=schema))
-    pq.write_table(pa.concat_tables(parts), path)
+    with pq.ParquetWriter(path, schema) as writer:
+        for run in runs:
+            for t in run.table_chunks():
+                n = len(t["cycle"])
+                data = [pa.array([run.source] * n), pa.array([run.label] * n)]
+                data += [pa.array(t.get(c, np.full(n, np.nan))) for c in names]
+                writer.write_table(pa.Table.from_arrays(data, schema=schema))

@@ -9,16 +9,23 @@ The report is rebuilt from the recorded signals with the same function the sessi
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
+import os
+import shutil
+import tempfile
 import warnings
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from motor_twin.telemetry import recorder as recorder_module
 from motor_twin.telemetry import schema
-from motor_twin.telemetry.report import assemble_report
+from motor_twin.telemetry.recorder import ChunkReader
+from motor_twin.telemetry.report import assemble_report, chunked_report
 
 
 class RecordingError(Exception):
@@ -43,6 +50,15 @@ class RecordedRun:
     # the scheduled cycle k each row ran, from its recorded ``session_time``: the row itself
     # in lockstep, more than the row once a realtime clock missed cycles (it skips them)
     scheduled: np.ndarray | None = None
+    # a run past the whole-run limit: no arrays above (``cycle`` empty), its rows read chunk
+    # by chunk through this reader instead (``report``, ``table_chunks``)
+    reader: RecordingReader | None = field(default=None, repr=False)
+    store: object = field(default=None, repr=False)      # keeps the spilled rows' directory
+
+    @property
+    def count(self) -> int:
+        """Cycles recorded (rows)."""
+        return self.reader.count if self.reader is not None else len(self.cycle)
 
     @property
     def t_s(self) -> np.ndarray:
@@ -53,6 +69,8 @@ class RecordedRun:
         return k * self.meta["period_s"]
 
     def report(self) -> dict:
+        if self.reader is not None:
+            return self._chunked_report()
         names = [p["name"] for p in self.meta["parameters"]]
         have = bool(names) and len(self.cycle) > 0
         report = assemble_report(
@@ -66,12 +84,8 @@ class RecordedRun:
             bounds_hi=[p["hi"] for p in self.meta["parameters"]],
             wall_s=self.summary.get("wall_s") or 0.0, robust=self._robust(),
             drive_stats=self.summary.get("drive"))
-        model = (self.meta.get("config") or {}).get("motor", {}).get("model")
-        report["command"] = "voltage_V" if model == "electrical" else "force_N"
-        # how the run ended: recorded by the session; a recording cut short by something else
-        # (a crash, a kill) says what it saw
-        report["ended"] = self.summary.get("ended") or (
-            "completed" if self.summary.get("completed") else f"cut short: {self.summary.get('ended_by') or 'unknown'}")
+        report["command"] = self._command()
+        report["ended"] = self._ended()
         if len(self.cycle) > 2 and "position_m" in self.signals and "force_applied_N" in self.signals:
             # eq. (47) from the recorded position and applied force, as the session computes it
             from motor_twin.control.excitation import scalar_excitation
@@ -80,6 +94,26 @@ class RecordedRun:
             report["excitation"] = scalar_excitation(session, self._trajectory(session),
                                                      self.signals["position_m"],
                                                      self.signals["force_applied_N"])
+        return report
+
+    def _command(self) -> str:
+        model = (self.meta.get("config") or {}).get("motor", {}).get("model")
+        return "voltage_V" if model == "electrical" else "force_N"
+
+    def _ended(self) -> str:
+        # how the run ended: recorded by the session; a recording cut short by something else
+        # (a crash, a kill) says what it saw
+        return self.summary.get("ended") or (
+            "completed" if self.summary.get("completed") else f"cut short: {self.summary.get('ended_by') or 'unknown'}")
+
+    def _chunked_report(self) -> dict:
+        """The report of a long run, by the function the session's own long report uses."""
+        session = self.session()
+        report = chunked_report(session, self._trajectory(session), self.reader, controller=self.meta["controller"],
+                                parameter_names=[p["name"] for p in self.meta["parameters"]],
+                                command=self._command(), last_cycle_start_s=self.summary["last_cycle_start_s"],
+                                wall_s=self.summary.get("wall_s") or 0.0, drive_stats=self.summary.get("drive"))
+        report["ended"] = self._ended()
         return report
 
     @staticmethod
@@ -122,20 +156,52 @@ class RecordedRun:
         """{column name: (unit, per-cycle values)}; the name ends in its unit (``z1_m``,
         ``estimate_mass_kg``), the unit is also given alone (Parquet field metadata).
         Estimates come with their truth and their bounds (constant columns)."""
-        n = len(self.cycle)
-        cols: dict[str, tuple[str, np.ndarray]] = {"cycle": ("count", self.cycle), "t_s": ("s", self.t_s)}
-        for name, values in self.signals.items():
-            cols[name] = (SIGNAL_UNITS.get(name, _unit_from_name(name)), values)
-        for p in self.meta["parameters"]:
+        return {name: (unit, self._rows(key, 0, self.count)) for name, unit, key in self.column_sources()}
+
+    def units(self) -> dict[str, str]:
+        """{column name: unit} of the export's columns."""
+        return {name: unit for name, unit, _ in self.column_sources()}
+
+    def table_chunks(self):
+        """The export's table in pieces of rows, in order: one piece for a short run, a chunk
+        at a time for a long one (bounded memory)."""
+        sources = self.column_sources()
+        step = self.reader.chunk if self.reader is not None else max(1, self.count)
+        for a in range(0, self.count, step):
+            b = min(self.count, a + step)
+            yield {name: self._rows(key, a, b) for name, _, key in sources}
+
+    def column_sources(self) -> list[tuple[str, str, tuple]]:
+        """(column name, unit, what its rows are: see ``_rows``) of every export column."""
+        cols = [("cycle", "count", ("cycle",)), ("t_s", "s", ("t_s",))]
+        signals = [s for d in schema.DENSE for s in d.signals] if self.reader is not None else list(self.signals)
+        cols += [(name, SIGNAL_UNITS.get(name, _unit_from_name(name)), ("signal", name)) for name in signals]
+        for i, p in enumerate(self.meta["parameters"]):
             name, unit = p["name"], p.get("unit", "")
             tail = f"_{_unit_slug(unit)}" if unit else ""
-            cols[f"estimate_{name}{tail}"] = (unit, self.estimates[name])
-            cols[f"true_{name}{tail}"] = (unit, self.truth[name])
-            cols[f"{name}_min{tail}"] = (unit, np.full(n, p["lo"], dtype=float))
-            cols[f"{name}_max{tail}"] = (unit, np.full(n, p["hi"], dtype=float))
-        for name, values in self.channels.items():
-            cols[name] = (_unit_from_name(name), values)
+            cols += [(f"estimate_{name}{tail}", unit, ("estimate", i, name)), (f"true_{name}{tail}", unit, ("truth", i, name)),
+                     (f"{name}_min{tail}", unit, ("constant", p["lo"])), (f"{name}_max{tail}", unit, ("constant", p["hi"]))]
+        channels = list(self.reader.channels) if self.reader is not None else list(self.channels)
+        cols += [(name, _unit_from_name(name), ("channel", name)) for name in channels]
         return cols
+
+    def _rows(self, key: tuple, a: int, b: int) -> np.ndarray:
+        """Rows [a, b) of one export column: from the whole-run arrays, or the reader."""
+        what, rec = key[0], self.reader
+        if what == "constant":
+            return np.full(b - a, key[1], dtype=float)
+        if rec is None:
+            whole = {"cycle": lambda: self.cycle, "t_s": lambda: self.t_s, "signal": lambda: self.signals[key[1]],
+                     "estimate": lambda: self.estimates[key[2]], "truth": lambda: self.truth[key[2]],
+                     "channel": lambda: self.channels[key[1]]}[what]()
+            return whole[a:b]
+        if what == "cycle":
+            return rec.first + np.arange(a, b, dtype=np.int64)
+        if what == "estimate":
+            return rec._rows(f"theta{key[1]}", a, b)
+        if what == "truth":
+            return rec._rows(f"truth{key[1]}", a, b)
+        return rec.view(key[-1], a, b)
 
 
 SIGNAL_UNITS = {"gamma_trace": "mixed (sum of the parameters' squared units)", "excitation": "1",
@@ -158,17 +224,18 @@ def _text(batch, column: str) -> str:
 
 
 def _scalars(batches) -> tuple[np.ndarray, np.ndarray]:
-    """(cycle, values) of a Scalars entity from its chunks, sorted by cycle; values 1-D for a
-    single series, (n, series) for several."""
+    """(cycle, values) of a Scalars entity from its chunks (or its spilled series), sorted by
+    cycle; values 1-D for a single series, (n, series) for several."""
+    if isinstance(batches, _Series):
+        order = batches.order()
+        return batches.cycles()[order], batches.values()[order]
     cyc, vals = [], []
     for b in batches:
-        if "Scalars:scalars" not in b.schema.names or schema.CYCLE not in b.schema.names:
+        if not _is_scalars(b):
             continue                     # the static SeriesLines style of the same entity
-        col = b.column("Scalars:scalars")
-        width = len(col[0]) if len(col) else 1
-        flat = col.flatten().to_numpy(zero_copy_only=False)
-        cyc.append(b.column(schema.CYCLE).to_numpy())
-        vals.append(flat.reshape(-1, width) if width > 1 else flat)
+        c, v = _batch_scalars(b)
+        cyc.append(c)
+        vals.append(v)
     if not cyc:
         return np.zeros(0, dtype=np.int64), np.zeros(0)
     cycle = np.concatenate(cyc)
@@ -177,15 +244,36 @@ def _scalars(batches) -> tuple[np.ndarray, np.ndarray]:
     return cycle[order], values[order]
 
 
+def _is_scalars(b) -> bool:
+    return "Scalars:scalars" in b.schema.names and schema.CYCLE in b.schema.names
+
+
+def _batch_scalars(b) -> tuple[np.ndarray, np.ndarray]:
+    col = b.column("Scalars:scalars")
+    width = len(col[0]) if len(col) else 1
+    flat = col.flatten().to_numpy(zero_copy_only=False)
+    return b.column(schema.CYCLE).to_numpy(), (flat.reshape(-1, width) if width > 1 else flat)
+
+
+def _batch_time_ns(b) -> np.ndarray | None:
+    if schema.TIMELINE not in b.schema.names:
+        return None
+    return b.column(schema.TIMELINE).to_numpy().astype("timedelta64[ns]").astype(np.int64)
+
+
 def _session_time_ns(batches) -> tuple[np.ndarray, np.ndarray]:
     """(cycle, session_time in ns) of a Scalars entity's samples, sorted by cycle."""
+    if isinstance(batches, _Series):
+        if not batches.has_time:
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        order = batches.order()
+        return batches.cycles()[order], batches.time_ns()[order]
     cyc, tns = [], []
     for b in batches:
-        names = b.schema.names
-        if "Scalars:scalars" not in names or schema.CYCLE not in names or schema.TIMELINE not in names:
+        if not _is_scalars(b) or schema.TIMELINE not in b.schema.names:
             continue
         cyc.append(b.column(schema.CYCLE).to_numpy())
-        tns.append(b.column(schema.TIMELINE).to_numpy().astype("timedelta64[ns]").astype(np.int64))
+        tns.append(_batch_time_ns(b))
     if not cyc:
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     cycle, t_ns = np.concatenate(cyc), np.concatenate(tns)
@@ -193,8 +281,105 @@ def _session_time_ns(batches) -> tuple[np.ndarray, np.ndarray]:
     return cycle[order], t_ns[order]
 
 
-def _read_chunks(path: Path):
-    """{entity path: [record batches]} of the first motor_twin recording in the file."""
+_KEYS = itertools.count()   # file names of spilled entities
+SPILL_ROWS = 1 << 14    # a Scalars entity past this many rows goes to raw files, not memory
+
+
+class _Series(list):
+    """A per-cycle Scalars entity of a recording read back, its rows in raw files in a
+    private directory (values float64 (rows, width), session_time int64 ns where it is
+    needed, cycles int64 only once they are not contiguous) instead of Arrow batches in
+    memory. Still a list: of the entity's other batches (its static style)."""
+
+    def __init__(self, directory: str, key: int, keep_time: bool):
+        super().__init__()
+        self._base = os.path.join(directory, str(key))
+        self.keep_time = keep_time
+        self.has_time = False
+        self.count = 0
+        self.width = 1
+        self.first = self.last = None
+        self.contiguous = True          # cycles first, first + 1, ...: not stored
+        self.ascending = True           # strictly increasing over the whole entity
+        self._files: dict[str, object] = {}
+
+    def _write(self, what: str, data: np.ndarray) -> None:
+        f = self._files.get(what)
+        if f is None:
+            f = self._files[what] = open(f"{self._base}.{what}", "ab")
+        f.write(np.ascontiguousarray(data).tobytes())
+
+    def add(self, b) -> None:
+        if not _is_scalars(b):
+            self.append(b)
+            return
+        cycle, values = _batch_scalars(b)
+        if not len(cycle):
+            return
+        cycle = cycle.astype(np.int64)
+        if self.count == 0:
+            self.first, self.width = int(cycle[0]), (values.shape[1] if values.ndim == 2 else 1)
+        elif (values.shape[1] if values.ndim == 2 else 1) != self.width:
+            raise RecordingError("a Scalars entity changes its number of series")
+        step = np.diff(cycle)
+        ascending = bool(np.all(step > 0)) and (self.last is None or cycle[0] > self.last)
+        self.ascending &= ascending
+        if self.contiguous and not (ascending and cycle[0] == self.first + self.count
+                                    and cycle[-1] - cycle[0] == len(cycle) - 1):
+            self.contiguous = False      # from here on the cycles are stored: the ones so far first
+            self._write("cycle", np.arange(self.first, self.first + self.count, dtype=np.int64))
+        if not self.contiguous:
+            self._write("cycle", cycle)
+        self._write("values", values.astype(np.float64, copy=False))
+        if self.keep_time:
+            t_ns = _batch_time_ns(b)
+            if t_ns is not None and (self.has_time or self.count == 0):
+                self.has_time = True
+                self._write("time", t_ns)
+            elif self.has_time:
+                self.has_time = False    # some rows without session_time: "truncated" below
+        self.count += len(cycle)
+        self.last = int(cycle[-1]) if self.last is None else max(self.last, int(cycle[-1]))
+
+    def close(self) -> None:
+        for f in self._files.values():
+            f.close()
+        self._files.clear()
+
+    def _read(self, what: str, dtype, a: int, b: int, width: int = 1) -> np.ndarray:
+        b = self.count if b is None else b
+        return np.fromfile(f"{self._base}.{what}", dtype=dtype, count=(b - a) * width, offset=8 * width * a)
+
+    def cycles(self, a: int = 0, b: int | None = None) -> np.ndarray:
+        b = self.count if b is None else b
+        if self.contiguous:
+            return np.arange(self.first + a, self.first + b, dtype=np.int64) if self.count else \
+                np.zeros(0, dtype=np.int64)
+        return self._read("cycle", np.int64, a, b)
+
+    def values(self, a: int = 0, b: int | None = None) -> np.ndarray:
+        v = self._read("values", np.float64, a, b, self.width)
+        return v.reshape(-1, self.width) if self.width > 1 else v
+
+    def time_ns(self, a: int = 0, b: int | None = None) -> np.ndarray:
+        return self._read("time", np.int64, a, b)
+
+    def order(self):
+        return slice(None) if self.ascending else np.argsort(self.cycles(), kind="stable")
+
+
+def _as_series(batches, directory: str, entity: str) -> _Series:
+    series = _Series(directory, next(_KEYS), keep_time=entity.endswith("/" + schema.DENSE[0].path))
+    for b in batches:
+        series.add(b)
+    return series
+
+
+def _read_chunks(path: Path, spill_dir: str | None = None):
+    """{entity path: [record batches]} of the first motor_twin recording in the file, read
+    in one pass. With ``spill_dir``, a Scalars entity past SPILL_ROWS rows (a per-cycle one)
+    keeps its rows in raw files there instead (a :class:`_Series`): memory then holds the
+    small entities only, whatever the length of the run."""
     try:
         from rerun.chunk import RrdReader
     except ImportError as exc:   # pragma: no cover - rerun-sdk is a dependency
@@ -216,8 +401,25 @@ def _read_chunks(path: Path):
                 raise RecordingError(f"{path}: a Rerun recording of another application "
                                      f"({stores[0].application_id!r}), not of motor_twin")
             entities: dict[str, list] = {}
-            for chunk in reader.stream(store=ours[0]):
-                entities.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+            rows: dict[str, int] = {}
+            spill = None if spill_dir is None else min(SPILL_ROWS, recorder_module.WHOLE_RUN_LIMIT)
+            try:
+                for chunk in reader.stream(store=ours[0]):
+                    ent, b = chunk.entity_path, chunk.to_record_batch()
+                    held = entities.get(ent)
+                    if isinstance(held, _Series):
+                        held.add(b)
+                        continue
+                    held = entities.setdefault(ent, [])
+                    held.append(b)
+                    if spill is not None and _is_scalars(b):
+                        rows[ent] = rows.get(ent, 0) + b.num_rows
+                        if rows[ent] > spill:      # a per-cycle entity: its rows go to disk from here on
+                            entities[ent] = _as_series(held, spill_dir, ent)
+            finally:
+                for held in entities.values():
+                    if isinstance(held, _Series):
+                        held.close()
         except RecordingError:
             raise
         except Exception as exc:       # Rerun says RuntimeError / ValueError with its reason
@@ -230,13 +432,23 @@ def _read_chunks(path: Path):
     return entities
 
 
+class _SpillDir:
+    """The private directory of a recording's spilled rows: removed with the last run that
+    reads it (or at exit)."""
+
+    def __init__(self):
+        self.path = tempfile.mkdtemp(prefix="motor_twin_read_")
+        weakref.finalize(self, shutil.rmtree, self.path, True)
+
+
 _NO_FOOTER = "\0no footer"      # marks a file that ended without Rerun's footer (cut short)
 
 
 def read_recording(path: str | Path) -> list[RecordedRun]:
     """All runs in a motor_twin recording, in the order they were logged."""
     path = Path(path)
-    entities = _read_chunks(path)
+    store = _SpillDir()
+    entities = _read_chunks(path, store.path)
     runs = []
     for ent, batches in entities.items():
         if not ent.endswith("/" + schema.SESSION_DOC):
@@ -256,7 +468,9 @@ def read_recording(path: str | Path) -> list[RecordedRun]:
             raise RecordingError(f"{path}: truncated recording: run {prefix[1:]!r} has no "
                                  f"end-of-session record (cut short, or still being written)")
         summary = json.loads(_text(summary_batches[-1], "TextDocument:text"))
-        runs.append(_assemble_run(path, prefix, meta, summary, entities))
+        run = _assemble_run(path, prefix, meta, summary, entities, store.path)
+        run.store = store             # the spilled rows live as long as a run reads them
+        runs.append(run)
     if not runs:
         if _NO_FOOTER in entities:
             raise RecordingError(f"{path}: truncated recording: no footer and no motor_twin session metadata "
@@ -265,7 +479,29 @@ def read_recording(path: str | Path) -> list[RecordedRun]:
     return sorted(runs, key=lambda r: r.meta.get("run_order", 0))
 
 
-def _assemble_run(path, prefix, meta, summary, entities) -> RecordedRun:
+def _events(prefix, entities) -> list[tuple[int, str, str]]:
+    out = []
+    for b in entities.get(f"{prefix}/{schema.EVENTS}", []):
+        if "TextLog:text" not in b.schema.names:
+            continue
+        for k, text, level in zip(b.column(schema.CYCLE).to_pylist(), b.column("TextLog:text").to_pylist(),
+                                  b.column("TextLog:level").to_pylist()):
+            out.append((k, level[0] if level else "", text[0]))
+    return out
+
+
+def _forward_fill(tc: np.ndarray, tv: np.ndarray, cycles: np.ndarray) -> np.ndarray:
+    """A piecewise constant series (the truth, logged where it changes) on every cycle."""
+    if not len(tc):
+        return np.full(len(cycles), math.nan)
+    return tv[np.clip(np.searchsorted(tc, cycles, side="right") - 1, 0, len(tc) - 1)]
+
+
+def _assemble_run(path, prefix, meta, summary, entities, spill_dir) -> RecordedRun:
+    first = entities.get(f"{prefix}/{schema.DENSE[0].path}", [])
+    rows = first.count if isinstance(first, _Series) else sum(b.num_rows for b in first if _is_scalars(b))
+    if rows > recorder_module.WHOLE_RUN_LIMIT:     # as the session decides: too long for whole-run arrays
+        return _assemble_long(path, prefix, meta, summary, entities, spill_dir)
     expected = summary.get("cycles")
     cycle_ref = None
     run = RecordedRun(str(path), prefix[1:], meta, summary, np.zeros(0, dtype=np.int64))
@@ -289,26 +525,109 @@ def _assemble_run(path, prefix, meta, summary, entities) -> RecordedRun:
     for p in meta["parameters"]:
         n = p["name"]
         run.estimates[n] = dense(schema.estimate_path(n))
-        tc, tv = _scalars(entities.get(f"{prefix}/{schema.truth_path(n)}", []))
-        if len(tc):    # piecewise constant: forward-fill onto every cycle
-            idx = np.clip(np.searchsorted(tc, cycle_ref, side="right") - 1, 0, len(tc) - 1)
-            run.truth[n] = tv[idx]
-        else:
-            run.truth[n] = np.full(len(cycle_ref), math.nan)
+        run.truth[n] = _forward_fill(*_scalars(entities.get(f"{prefix}/{schema.truth_path(n)}", [])), cycle_ref)
     for name in meta.get("extra_channels", []):
         run.channels[name] = dense(schema.EXTRA_PREFIX + name)
     ec, ev = _scalars(entities.get(f"{prefix}/{schema.COV_EIG.path}", []))
     if len(ec):
         run.gamma_eig = (ec, ev[:, 0], ev[:, 1])
-    for b in entities.get(f"{prefix}/{schema.EVENTS}", []):
-        if "TextLog:text" not in b.schema.names:
-            continue
-        for k, text, level in zip(b.column(schema.CYCLE).to_pylist(), b.column("TextLog:text").to_pylist(),
-                                  b.column("TextLog:level").to_pylist()):
-            run.events.append((k, level[0] if level else "", text[0]))
+    run.events = _events(prefix, entities)
     run.cycle = cycle_ref if cycle_ref is not None else np.zeros(0, dtype=np.int64)
     run.scheduled = _scheduled_cycles(path, prefix, entities, run.cycle, meta["period_s"])
     return run
+
+
+def _assemble_long(path, prefix, meta, summary, entities, spill_dir) -> RecordedRun:
+    """A run past the whole-run limit: its per-cycle entities stay in their files, read
+    back through a :class:`RecordingReader` chunk by chunk."""
+    expected = summary.get("cycles")
+    ref = None
+
+    def dense(entity):
+        nonlocal ref
+        held = entities.get(f"{prefix}/{entity}", [])
+        series = held if isinstance(held, _Series) else _as_series(held, spill_dir, f"{prefix}/{entity}")
+        series.close()
+        if ref is None:
+            ref = series
+        # the cycle timeline is the recorder's row: every entity has each row once, in order
+        if not (series.contiguous and series.count == ref.count and series.first == ref.first) \
+                or (expected is not None and series.count != expected):
+            raise RecordingError(f"{path}: truncated recording: {prefix}/{entity} has {series.count} of "
+                                 f"{expected} cycles")
+        return series
+
+    signals = {}
+    for d in schema.DENSE:
+        series = dense(d.path)
+        for i, sig in enumerate(d.signals):
+            signals[sig] = (series, i if series.width > 1 else None, d.scale)
+    names = [p["name"] for p in meta["parameters"]]
+    theta = [dense(schema.estimate_path(n)) for n in names]
+    truth = [_scalars(entities.get(f"{prefix}/{schema.truth_path(n)}", [])) for n in names]
+    channels = {name: dense(schema.EXTRA_PREFIX + name) for name in meta.get("extra_channels", [])}
+    time = signals[schema.DENSE[0].signals[0]][0]
+    if not time.has_time:
+        raise RecordingError(f"{path}: truncated recording: {prefix}/{schema.DENSE[0].path} has not every "
+                             f"row's session time")
+    reader = RecordingReader(meta["period_s"], ref.first, ref.count, signals, names, theta, truth, channels, time)
+    _check_grid(path, prefix, reader)
+    run = RecordedRun(str(path), prefix[1:], meta, summary, np.zeros(0, dtype=np.int64))
+    run.events = _events(prefix, entities)
+    run.reader = reader
+    return run
+
+
+def _check_grid(path, prefix, reader) -> None:
+    """_scheduled_cycles' check, chunk by chunk."""
+    prev = None
+    for a in range(0, reader.count, reader.chunk):
+        b = min(reader.count, a + reader.chunk)
+        k = reader.scheduled(a, b)
+        if prev is not None:
+            k_ext = np.concatenate(([prev], k))
+        else:
+            k_ext = k
+        if np.any(k < reader.first + np.arange(a, b)) or np.any(np.diff(k_ext) <= 0):
+            raise RecordingError(f"{path}: {prefix}/{schema.DENSE[0].path}: session_time is not on the cycle grid "
+                                 f"of {reader.period_s:g} s (not increasing, or behind its cycle)")
+        prev = k[-1]
+
+
+class RecordingReader(ChunkReader):
+    """The rows of a long recorded run by their run index, read from the files its per-cycle
+    entities were spilled to: the recorder's reader interface (``count``, ``view``,
+    ``chunks``, ``theta``, ``theta_true``), so that the session's chunked report functions
+    reduce a recording as they reduce a run."""
+
+    def __init__(self, period_s, first, count, signals, parameter_names, theta, truth, channels, time):
+        self.period_s, self.first, self.count = period_s, first, count
+        self.cycles = count
+        self.chunk = max(1, min(count, recorder_module.CHUNK_CYCLES))
+        self.parameter_names = tuple(parameter_names)
+        self._signals, self._theta, self._truth, self._time = signals, theta, truth, time
+        self.channels = channels
+        self._cov_pairs = []
+
+    def scheduled(self, start: int, stop: int) -> np.ndarray:
+        """The cycle k each row ran (see _scheduled_cycles)."""
+        return np.rint(self._time.time_ns(start, stop) / (self.period_s * 1e9)).astype(np.int64)
+
+    def _rows(self, name: str, start: int, stop: int, per: int = 1) -> np.ndarray:
+        if name == "t_s":
+            return self.scheduled(start, stop) * self.period_s
+        if name in self._signals:
+            series, col, scale = self._signals[name]
+            values = series.values(start, stop)
+            values = values[:, col] if col is not None else values
+            return values / scale if scale != 1.0 else values
+        if name in self.channels:
+            return self.channels[name].values(start, stop)
+        if name.startswith("theta"):
+            return self._theta[int(name[5:])].values(start, stop)
+        if name.startswith("truth"):
+            return _forward_fill(*self._truth[int(name[5:])], self.first + np.arange(start, stop, dtype=np.int64))
+        raise KeyError(name)
 
 
 def _scheduled_cycles(path, prefix, entities, cycle, period_s: float) -> np.ndarray:
