@@ -231,3 +231,102 @@ def test_a_long_runs_recording_carries_its_excitation_windows_and_inspect_gives_
     read = run.report()
     _same_section(read["robust"], result.report["robust"], MAXIMA)
     _same_section(read["excitation"], exc, MAXIMA)
+
+
+def test_inspect_reads_a_long_recording_back_chunk_by_chunk_with_the_runs_report(tmp_path, monkeypatch):
+    """A recording of two runs past the whole-run limit: inspect spills their per-cycle
+    entities to files while the file streams, and reduces them with the session's own
+    chunked report (maxima to the bit, the rest to rel 1e-9); CSV and Parquet hold every
+    row, written chunk by chunk; the spilled files go with the runs."""
+    import csv
+    import gc
+    import json
+    import os
+
+    import pyarrow.parquet as pq
+    from rerun_helpers import record
+
+    from motor_twin.cli import main
+    from motor_twin.telemetry import recording as recording_module
+    from motor_twin.telemetry.recording import read_recording
+
+    monkeypatch.setattr(recorder_module, "CHUNK_CYCLES", 128)
+    monkeypatch.setattr(recorder_module, "WHOLE_RUN_LIMIT", 300)
+    monkeypatch.setattr(recording_module, "SPILL_ROWS", 200)
+    path = tmp_path / "long.rrd"
+    results = record(path, _session("duration_s=2.5"), kinds=("diarc", "pid"))
+    assert all(not r.recorder.fits_whole() for r in results)
+    runs = read_recording(path)
+    assert [r.label for r in runs] == ["diarc", "pid"]
+    spill = runs[0].store.path
+    assert os.listdir(spill)                               # rows on disk, not in memory
+    exact = MAXIMA + ("e_max_m", "e_final_max_m", "compute_p50_us", "compute_p99_us", "cycles", "names",
+                      "true", "final")
+    for run, result in zip(runs, results):
+        assert run.reader is not None and len(run.cycle) == 0 and run.count == 5000
+        assert run.reader.chunk == 128
+        _same_section(run.report(), result.report, exact)
+        # the rows themselves, as the recorder holds them
+        rec = result.recorder
+        assert np.array_equal(run.reader.view("position_m"), rec.view("position_m"))
+        assert np.array_equal(run.reader.view("t_s", 1000, 3000), rec.view("t_s", 1000, 3000))
+        assert np.array_equal(run.reader.theta(), rec.theta())
+        assert np.allclose(run.reader.view("z1_m"), rec.view("z1_m"), rtol=1e-12, atol=0)
+    del runs, run
+    gc.collect()
+    assert not os.path.exists(spill)
+
+    csv_path, pq_path, report = tmp_path / "long.csv", tmp_path / "long.parquet", tmp_path / "inspect.json"
+    assert main(["inspect", str(path), "--csv", str(csv_path), "--parquet", str(pq_path), "--report", str(report)]) == 0
+    read = json.loads(report.read_text())["runs"]
+    assert [r["loop"]["cycles"] for r in read] == [5000, 5000]
+    assert read[0]["metrics"]["e_max_m"] == results[0].report["metrics"]["e_max_m"]
+    table = pq.read_table(pq_path)
+    assert table.num_rows == 10000
+    assert table.column("run").to_pylist() == ["diarc"] * 5000 + ["pid"] * 5000
+    assert table.column("cycle").to_pylist() == list(range(5000)) * 2
+    for i, r in enumerate(results):
+        got = table.column("position_m").to_numpy()[5000 * i:5000 * (i + 1)]
+        assert np.array_equal(got, r.recorder.view("position_m"))
+    assert np.array_equal(table.column("estimate_mass_kg").to_numpy()[:5000], results[0].recorder.theta()[:, 0])
+    with open(csv_path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert len(rows) == 1 + 10000 and rows[0][:4] == ["source", "run", "cycle", "t_s"]
+    assert [float(row[rows[0].index("position_m")]) for row in rows[1:5001]] == list(results[0].recorder.view("position_m"))
+
+
+_MEMORY_INSPECT = textwrap.dedent("""
+    import resource, sys
+    from motor_twin.cli import main
+    # inspect of a recording: its report, and every row exported to Parquet
+    assert main(["inspect", sys.argv[1], "--report", sys.argv[2], "--parquet", sys.argv[3]]) == 0
+    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+""")
+
+
+def test_inspect_of_a_long_recording_needs_no_more_memory_than_of_a_one_minute_one(tmp_path):
+    """560 s at 2 kHz (1.12 M cycles, past the default whole-run limit, as a day is) against
+    one minute, recorded in lockstep: the peak RSS of ``inspect`` (report and Parquet export)
+    within 1.5x. The reader that kept every Arrow batch of the file and built whole-run arrays
+    needed memory in proportion to the run."""
+    import json
+
+    import pyarrow.parquet as pq
+
+    from motor_twin.cli import main
+
+    def peak(seconds):
+        rrd, ran = tmp_path / f"{seconds}.rrd", tmp_path / f"{seconds}.json"
+        assert main(["run", "--in-process", "--set", f"duration_s={seconds}", "--rerun", f"save={rrd}",
+                     "--report", str(ran)]) == 0
+        read, parquet = tmp_path / f"{seconds}-inspect.json", tmp_path / f"{seconds}.parquet"
+        out = subprocess.run([sys.executable, "-c", _MEMORY_INSPECT, str(rrd), str(read), str(parquet)],
+                             capture_output=True, text=True, check=True)
+        run_report, inspect_report = json.loads(ran.read_text()), json.loads(read.read_text())
+        assert inspect_report["loop"]["cycles"] == run_report["loop"]["cycles"] == seconds * 2000
+        assert inspect_report["metrics"]["e_max_m"] == run_report["metrics"]["e_max_m"]
+        assert pq.ParquetFile(parquet).metadata.num_rows == seconds * 2000
+        return int(out.stdout.split()[-1])
+
+    short, long = peak(60), peak(560)
+    assert long <= 1.5 * short, (short, long)
