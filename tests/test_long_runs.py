@@ -330,3 +330,26 @@ def test_inspect_of_a_long_recording_needs_no_more_memory_than_of_a_one_minute_o
 
     short, long = peak(60), peak(560)
     assert long <= 1.5 * short, (short, long)
+
+
+def test_the_html_report_of_a_long_recording_plots_min_max_per_column(tmp_path, monkeypatch):
+    """``motor-twin report`` of a run past the whole-run limit: the run's own report in the
+    tables, the figures from min/max per bucket (every peak kept), no whole-run arrays."""
+    from rerun_helpers import record
+
+    from motor_twin.telemetry import recording as recording_module
+    from motor_twin.telemetry.report_html import write_report
+
+    monkeypatch.setattr(recorder_module, "CHUNK_CYCLES", 128)
+    monkeypatch.setattr(recorder_module, "WHOLE_RUN_LIMIT", 300)
+    monkeypatch.setattr(recording_module, "SPILL_ROWS", 200)
+    path = tmp_path / "long.rrd"
+    (result,) = record(path, _session("duration_s=2.5"))
+    report = write_report([path], tmp_path / "report.html")
+    assert report.reports[0]["metrics"]["e_max_m"] == result.report["metrics"]["e_max_m"]
+    (run,) = report.runs
+    assert run.reader is None and len(run.cycle) <= 2 * 1200
+    z1 = result.recorder.view("z1_m")
+    assert run.signals["z1_m"].max() == pytest.approx(z1.max(), rel=1e-12)
+    assert run.signals["z1_m"].min() == pytest.approx(z1.min(), rel=1e-12)
+    assert "<svg" in (tmp_path / "report.html").read_text()

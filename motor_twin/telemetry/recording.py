@@ -96,6 +96,50 @@ class RecordedRun:
                                                      self.signals["force_applied_N"])
         return report
 
+    def final_estimates(self) -> dict[str, float]:
+        """{parameter: its estimate at the last cycle}."""
+        names = [p["name"] for p in self.meta["parameters"]]
+        if self.reader is not None:
+            return dict(zip(names, (float(v) for v in self.reader.theta(self.count - 1)[-1])))
+        return {n: float(self.estimates[n][-1]) for n in names}
+
+    def decimated(self, columns: int = 1200) -> RecordedRun:
+        """A long run for plotting (``motor-twin report``): each of ``columns`` buckets of rows
+        becomes two rows, its min and its max of every signal (at the bucket's first and last
+        t), read chunk by chunk; events move to their bucket's first row. A short run is
+        returned as it is. The report stays the run's own (``report()`` of the long run)."""
+        if self.reader is None:
+            return self
+        rec, n = self.reader, self.reader.count
+        per = max(1, -(-n // columns))
+        starts = range(0, n, per)
+        sources = [(name, key) for name, _, key in self.column_sources() if key[0] not in ("cycle", "t_s", "constant")]
+        pieces: dict[str, list] = {name: [] for name, _ in sources}
+        t, cycle = [], []
+        for a in starts:
+            b = min(n, a + per)
+            ts = rec.view("t_s", a, b)
+            t.append((ts[0], ts[-1]))
+            cycle.append((rec.first + a, rec.first + b - 1))
+            for name, key in sources:
+                v = self._rows(key, a, b)
+                pieces[name].append((v.min(), v.max()))
+        flat = {name: np.array(v, dtype=float).reshape(-1) for name, v in pieces.items()}
+        out = RecordedRun(self.source, self.label, self.meta, self.summary, np.array(cycle, dtype=np.int64).reshape(-1))
+        out.scheduled = np.rint(np.array(t).reshape(-1) / self.meta["period_s"]).astype(np.int64)
+        columns_of = {name: key for name, key in sources}
+        for name, key in columns_of.items():
+            if key[0] == "signal":
+                out.signals[key[1]] = flat[name]
+            elif key[0] == "estimate":
+                out.estimates[key[2]] = flat[name]
+            elif key[0] == "truth":
+                out.truth[key[2]] = flat[name]
+            else:
+                out.channels[key[1]] = flat[name]
+        out.events = [(2 * (k // per), level, text) for k, level, text in self.events]
+        return out
+
     def _command(self) -> str:
         model = (self.meta.get("config") or {}).get("motor", {}).get("model")
         return "voltage_V" if model == "electrical" else "force_N"

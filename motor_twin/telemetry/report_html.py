@@ -38,6 +38,9 @@ class Report:
             spare = (c for c in schema.SPARE_COLORS if c not in self.colors)
             self.colors.append(color if color not in self.colors else next(spare, color))
         self.reports = [r.report() for r in runs]
+        self.counts = [r.count for r in runs]
+        # a long run is plotted from its min/max per pixel column, never whole in memory
+        self.runs = runs = [r.decimated() for r in runs]
         self.sections: list[tuple[str, list[tuple[str, Figure]]]] = []
         self._build()
 
@@ -160,10 +163,10 @@ class Report:
                  "<p class=\"note\">e_M = max |z1|, e_F = max |z1| over the last motion cycle, e_rms = rms z1, "
                  "c_u = rms(u<sub>k</sub> &minus; u<sub>k&minus;1</sub>) / rms(u); parameter errors in % of the "
                  "truth at the end of the run (&ndash; where unknown).</p>"]
-        ended = [(label, r) for label, r in zip(self.labels, self.runs) if not r.summary.get("completed")]
-        for label, r in ended:
+        ended = [(label, r, n) for label, r, n in zip(self.labels, self.runs, self.counts) if not r.summary.get("completed")]
+        for label, r, n in ended:
             parts.append(f"<p class=\"fault\">{h(label)} ended early ({h(r.summary.get('ended_by') or 'raised')}): "
-                         f"its figures cover the {len(r.cycle)} cycles up to there.</p>")
+                         f"its figures cover the {n} cycles up to there.</p>")
         ident = 0
         for title, figs in self.sections:
             parts.append(f"<h2>{h(title)}</h2><div class=\"plots\">")

@@ -32,10 +32,11 @@ class TwinConfigError(ValueError):
 def twin_config(run) -> tuple[dict, dict]:
     """(session data for the twin, the final estimates by name) from a RecordedRun."""
     names = [p["name"] for p in run.meta["parameters"]]
-    if not set(PARAMETER_NAMES) <= set(names) or not len(run.cycle):
+    if not set(PARAMETER_NAMES) <= set(names) or not run.count:
         raise TwinConfigError(f"{run.source}: run {run.label!r} ({run.meta['controller']}) has no estimates of "
                               f"{', '.join(PARAMETER_NAMES)}: record a run of diarc or iarc against the axis")
-    final = {n: float(run.estimates[n][-1]) for n in PARAMETER_NAMES}
+    estimates = run.final_estimates()
+    final = {n: estimates[n] for n in PARAMETER_NAMES}
     if not all(math.isfinite(v) for v in final.values()):
         raise TwinConfigError(f"{run.source}: run {run.label!r} ends with estimates that are not numbers: {final}")
     data = dict(run.meta["config"])
