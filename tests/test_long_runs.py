@@ -300,7 +300,10 @@ _MEMORY_INSPECT = textwrap.dedent("""
     from motor_twin.cli import main
     # inspect of a recording: its report, and every row exported to Parquet
     assert main(["inspect", sys.argv[1], "--report", sys.argv[2], "--parquet", sys.argv[3]]) == 0
-    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    # this process's own peak (VmHWM): ru_maxrss keeps the parent's across fork/exec, and
+    # the parent here is a test process of any size
+    hwm = [l for l in open("/proc/self/status") if l.startswith("VmHWM:")]
+    print(int(hwm[0].split()[1]) if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """)
 
 
@@ -313,12 +316,11 @@ def test_inspect_of_a_long_recording_needs_no_more_memory_than_of_a_one_minute_o
 
     import pyarrow.parquet as pq
 
-    from motor_twin.cli import main
-
     def peak(seconds):
         rrd, ran = tmp_path / f"{seconds}.rrd", tmp_path / f"{seconds}.json"
-        assert main(["run", "--in-process", "--set", f"duration_s={seconds}", "--rerun", f"save={rrd}",
-                     "--report", str(ran)]) == 0
+        subprocess.run([sys.executable, "-c", "import sys; from motor_twin.cli import main; sys.exit(main(sys.argv[1:]))",
+                        "run", "--in-process", "--set", f"duration_s={seconds}", "--rerun", f"save={rrd}",
+                        "--report", str(ran)], capture_output=True, check=True)
         read, parquet = tmp_path / f"{seconds}-inspect.json", tmp_path / f"{seconds}.parquet"
         out = subprocess.run([sys.executable, "-c", _MEMORY_INSPECT, str(rrd), str(read), str(parquet)],
                              capture_output=True, text=True, check=True)
