@@ -128,7 +128,7 @@ def test_the_binned_percentile_is_within_one_bin_of_numpys(monkeypatch):
 
 
 _MEMORY = textwrap.dedent("""
-    import resource, sys
+    import sys
     from motor_twin.telemetry import recorder
     from motor_twin.config import load_session
     from motor_twin.runtime.session import run_session
@@ -136,7 +136,8 @@ _MEMORY = textwrap.dedent("""
     recorder.WHOLE_RUN_LIMIT = 150_000
     r = run_session(load_session(None, ["duration_s=" + sys.argv[1]]), "diarc")
     assert r.report["loop"]["cycles"] == round(float(sys.argv[1]) * 2000)
-    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    # this process's own peak (VmHWM): ru_maxrss keeps the parent's (pytest's) across fork/exec
+    print(next(line for line in open("/proc/self/status") if line.startswith("VmHWM:")).split()[1])
 """)
 
 
@@ -155,20 +156,27 @@ def test_a_long_run_needs_no_more_memory_than_a_one_minute_run():
 
 
 _MEMORY_CHILD = textwrap.dedent("""
-    import os, resource, sys
+    import os, sys
     from motor_twin.config import load_session, parse_rerun_modes
     from motor_twin.runtime.session import run_session
     from motor_twin.telemetry.child import TelemetryProcess
     # the realtime path's telemetry (a child process writes the recording from shared memory),
     # run in lockstep so that minutes of session take seconds
+    def peak_kb(pid):
+        # the process's own peak (VmHWM): ru_maxrss keeps the parent's across fork/exec, and
+        # the parent here is a test process of any size
+        with open(f"/proc/{pid}/status") as f:
+            return int(next(line for line in f if line.startswith("VmHWM:")).split()[1])
+
     tel = TelemetryProcess(parse_rerun_modes(["save=" + sys.argv[2]]), ["diarc"])
     try:
         r = run_session(load_session(None, ["duration_s=" + sys.argv[1]]), "diarc", observers=[tel.streamer()])
+        peaks = peak_kb("self"), peak_kb(tel.process.pid)     # the child has sent its last batch
     finally:
         tel.close()
     assert r.report["loop"]["cycles"] == round(float(sys.argv[1]) * 2000)
     assert os.path.getsize(sys.argv[2]) > 100 * float(sys.argv[1]) * 2000       # every cycle in the file
-    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+    print(*peaks)
 """)
 
 
