@@ -768,29 +768,16 @@ def _stdout_reader_gone() -> bool:
         return False                                # not provably ours, so not hidden
 
 
-def _interrupt_on_sigterm():
-    """SIGTERM (a service manager, `kill`) ends a run as Ctrl-C does: the axis is stopped and
-    every output written. The previous handler is given back."""
-    import signal
-
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
-
-    try:
-        return signal.signal(signal.SIGTERM, interrupt)
-    except ValueError:                   # not the main thread (a caller's thread): leave it
-        return None
-
-
 def main(argv: list[str] | None = None) -> int:
-    import signal
+    # SIGTERM (a service manager, `kill`) ends a run as Ctrl-C does: the axis is stopped and
+    # every output written; neither lands inside a frame's read or write (drivers.interrupts)
+    from drivers import interrupts
 
-    previous = _interrupt_on_sigterm()
+    previous = interrupts.install()
     try:
         return _main(argv)
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        interrupts.restore(previous)
 
 
 def _main(argv: list[str] | None) -> int:

@@ -199,3 +199,28 @@ def test_the_frame_log_reads_what_is_queued_after_a_bus_error(tmp_path):
     log._bus.recv = recv
     assert log.close() == 2
     assert [m.arbitration_id for m in can.LogReader(str(tmp_path / "f.log"))] == [0x181, 0x080]
+
+
+def test_an_interrupt_inside_a_bus_call_waits_for_the_loop_and_elsewhere_raises_at_once():
+    """Ctrl-C inside python-can-remote's read left half a websocket frame, and the quick stop
+    after it read garbage: inside a bus interface's code the handler only marks it."""
+    import sys
+
+    from drivers import interrupts
+
+    inside = {"__name__": "can_remote.websocket", "interrupts": interrupts, "sys": sys}
+    exec("def read():\n    interrupts.handler(2, sys._getframe())\n", inside)
+    try:
+        inside["read"]()                                   # no raise: marked
+        assert interrupts.PENDING[0]
+        with pytest.raises(KeyboardInterrupt):
+            interrupts.check()                             # the loop raises it
+        assert not interrupts.PENDING[0]
+        with pytest.raises(KeyboardInterrupt):
+            interrupts.handler(2, sys._getframe())         # anywhere else: at once
+        inside["read"]()
+        with pytest.raises(KeyboardInterrupt):
+            inside["read"]()                               # a second one while it waits: at once
+        assert not interrupts.PENDING[0]
+    finally:
+        interrupts.PENDING[0] = False

@@ -11,6 +11,7 @@ import gc
 import time
 from dataclasses import dataclass
 
+from drivers import interrupts
 from drivers.base import Drive, DriveFault
 from motor_twin.control.registry import build_controller
 from motor_twin.control.excitation import scalar_excitation
@@ -118,8 +119,11 @@ def run_session(session, kind: str | None = None, drive: Drive | None = None, pr
                 with Progress(label or ctrl.kind, rec, n):
                     pace.start(ts, n)
                     wait, track, store = pace.wait, ctrl.track, rec.store
+                    deferred = interrupts.PENDING      # Ctrl-C / SIGTERM a bus call held back
                     k = i = 0
                     while True:
+                        if deferred[0]:
+                            interrupts.check()
                         k = wait(k)
                         if k >= n:
                             break
