@@ -770,8 +770,8 @@ def _stdout_reader_gone() -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     # SIGTERM (a service manager, `kill`) ends a run as Ctrl-C does: the axis is stopped and
-    # every output written; neither lands inside a frame's read or write (drivers.interrupts)
-    from drivers import interrupts
+    # every output written; neither lands inside a frame's read or write (runtime.interrupts)
+    from motor_twin.runtime import interrupts
 
     previous = interrupts.install()
     try:

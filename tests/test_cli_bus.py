@@ -206,7 +206,7 @@ def test_an_interrupt_inside_a_bus_call_waits_for_the_loop_and_elsewhere_raises_
     after it read garbage: inside a bus interface's code the handler only marks it."""
     import sys
 
-    from drivers import interrupts
+    from motor_twin.runtime import interrupts
 
     inside = {"__name__": "can_remote.websocket", "interrupts": interrupts, "sys": sys}
     exec("def read():\n    interrupts.handler(2, sys._getframe())\n", inside)

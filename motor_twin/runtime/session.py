@@ -11,12 +11,12 @@ import gc
 import time
 from dataclasses import dataclass
 
-from drivers import interrupts
 from drivers.base import Drive, DriveFault
 from motor_twin.control.registry import build_controller
 from motor_twin.control.excitation import scalar_excitation
 from motor_twin.control.robust import theorem1_report
 from motor_twin.control.trajectory import build_trajectory
+from motor_twin.runtime import interrupts
 from motor_twin.runtime.clock import LockstepClock
 from motor_twin.runtime.drives import open_drive
 from motor_twin.runtime.progress import Progress

@@ -23,7 +23,6 @@ import time
 import numpy as np
 
 from motor_twin.config import PARAMETER_NAMES, RerunMode
-from motor_twin.output_paths import output_path_problem
 from motor_twin.telemetry.recorder import (COV_EVERY, ChunkReader, RecorderError, _segment_class,
                                            shared_memory_recorders)
 
@@ -45,14 +44,10 @@ class TelemetryProcess:
 
     def __init__(self, modes: tuple[RerunMode, ...], labels=("diarc",), parameter_names=PARAMETER_NAMES,
                  *, warn=_warn, start_timeout_s: float = START_TIMEOUT_S):
-        from motor_twin.telemetry.rerun_sink import TelemetryError
+        from motor_twin.telemetry.rerun_sink import checked_files
 
         self.warn = warn
-        self.files = [m.target for m in modes if m.kind == "save"]
-        for path in self.files:
-            problem = output_path_problem(path)
-            if problem:
-                raise TelemetryError(f"telemetry.rerun: save={path}: {problem}")
+        self.files = checked_files(modes)
         self.dead = False
         self.closed = False
         self._lock = threading.Lock()

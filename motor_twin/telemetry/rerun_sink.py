@@ -59,6 +59,16 @@ class TelemetryError(Exception):
     """A telemetry setting the user must fix (e.g. the directory of save=PATH is missing)."""
 
 
+def checked_files(modes) -> list[str]:
+    """The ``save=`` targets of the modes, each one a file that can be written (else one line)."""
+    files = [m.target for m in modes if m.kind == "save"]
+    for path in files:
+        problem = output_path_problem(path)
+        if problem:
+            raise TelemetryError(f"telemetry.rerun: save={path}: {problem}")
+    return files
+
+
 def warn(message: str) -> None:
     print(f"motor-twin: warning: {message}", file=sys.stderr, flush=True)
 
@@ -143,11 +153,7 @@ class RerunTelemetry:
                  *, warn=warn, flush_timeout_s: float = FLUSH_TIMEOUT_S):
         self.warn = warn
         self.flush_timeout_s = flush_timeout_s
-        self.files = [m.target for m in modes if m.kind == "save"]
-        for path in self.files:
-            problem = output_path_problem(path)
-            if problem:
-                raise TelemetryError(f"telemetry.rerun: save={path}: {problem}")
+        self.files = checked_files(modes)
         self.viewers: list[str] = []
         self.labels = [schema.entity_label(x) for x in labels]
         rates = [float(m.target) for m in modes if m.kind == "live-rate"]
