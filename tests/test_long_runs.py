@@ -214,6 +214,29 @@ def test_a_recording_streamed_from_a_chunked_run_reads_back_with_the_runs_figure
         assert read["metrics"][key] == pytest.approx(value, rel=1e-9), key
 
 
+def test_a_streamer_that_fell_behind_still_writes_chunks_of_at_most_a_file_batch(tmp_path, monkeypatch):
+    """A lockstep run outruns the Rerun thread, and at the end the rest is sent at once:
+    sent whole, a day's catch-up would be one chunk that every reader must hold whole. Here
+    the thread sends nothing until the end of 3000 cycles, and each chunk still holds at most
+    one file batch (here 1000 rows: FILE_BATCH_S made shorter than a live batch, 0.5 s),
+    every cycle once."""
+    from rerun_helpers import record
+
+    from motor_twin.telemetry import rerun_sink, schema
+    from motor_twin.telemetry.recording import _read_chunks, _scalars
+
+    monkeypatch.setattr(rerun_sink, "FILE_BATCH_S", 0.1)
+    monkeypatch.setattr(rerun_sink.RerunStreamer, "_run", lambda self: None)   # never sends mid-run
+    path = tmp_path / "behind.rrd"
+    (result,) = record(path, _session("duration_s=1.5"))
+    entities = _read_chunks(path)
+    for dense in schema.DENSE:
+        batches = [b for b in entities[f"/diarc/{dense.path}"] if "Scalars:scalars" in b.schema.names]
+        assert max(b.num_rows for b in batches) <= 1000, dense.path
+        cycles, _ = _scalars(batches)
+        assert np.array_equal(cycles, np.arange(result.recorder.count)), dense.path
+
+
 def test_a_long_runs_recording_carries_its_excitation_windows_and_inspect_gives_its_sections(tmp_path, monkeypatch):
     """The Rerun streamer sends eq. (47) per window for a run past the whole-run limit too
     (read from the store chunk by chunk), and ``inspect`` (whole-run arrays read back from
@@ -318,8 +341,10 @@ _MEMORY_INSPECT = textwrap.dedent("""
 def test_inspect_of_a_long_recording_needs_no_more_memory_than_of_a_one_minute_one(tmp_path):
     """560 s at 2 kHz (1.12 M cycles, past the default whole-run limit, as a day is) against
     one minute, recorded in lockstep: the peak RSS of ``inspect`` (report and Parquet export)
-    within 1.5x. The reader that kept every Arrow batch of the file and built whole-run arrays
-    needed memory in proportion to the run."""
+    within 1.5x; and 1120 s against 560 s within 1.1x, as a day is 77 times 1120 s. The reader
+    that kept every Arrow batch of the file needed memory in proportion to the run (560 s:
+    3.1x); with the file's chunks as large as the Rerun thread's catch-ups (up to 100 s of
+    rows in a lockstep run), it still grew 1.21x from 560 to 1120 s."""
     import json
 
     import pyarrow.parquet as pq
@@ -336,10 +361,13 @@ def test_inspect_of_a_long_recording_needs_no_more_memory_than_of_a_one_minute_o
         assert inspect_report["loop"]["cycles"] == run_report["loop"]["cycles"] == seconds * 2000
         assert inspect_report["metrics"]["e_max_m"] == run_report["metrics"]["e_max_m"]
         assert pq.ParquetFile(parquet).metadata.num_rows == seconds * 2000
+        for f in (rrd, parquet):     # 1 GB between them at 1120 s
+            f.unlink()
         return int(out.stdout.split()[-1])
 
-    short, long = peak(60), peak(560)
+    short, long, longer = peak(60), peak(560), peak(1120)
     assert long <= 1.5 * short, (short, long)
+    assert longer <= 1.1 * long, (long, longer)
 
 
 def test_the_html_report_of_a_long_recording_plots_min_max_per_column(tmp_path, monkeypatch):

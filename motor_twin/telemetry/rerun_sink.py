@@ -534,23 +534,28 @@ class RerunStreamer:
 
     def _send(self, targets, stop: int) -> None:
         """Rows up to ``stop`` to ``targets``: each cycle to the files, every ``stride``-th
-        (rows k with k % stride == 0) to a live viewer, so that it keeps up."""
+        (rows k with k % stride == 0) to a live viewer, so that it keeps up. However far
+        this thread fell behind (a lockstep run outruns it; at the end it sends the rest),
+        a chunk holds at most ``file_batch`` rows: a reader holds a chunk whole, so one
+        chunk of a day's catch-up would cost it gigabytes."""
         # the live viewer first: the files' full-rate batch must not delay what a person watches
         for rec, live in sorted(targets, key=lambda target: not target[1]):
-            if not live:
-                self._send_to(rec, self.sent, stop, slice(None))
-                self.sent = stop
-                continue
-            t0 = time.perf_counter()
-            start, stride = self.live_sent, self.live_stride
-            try:
-                self._send_to(rec, start, stop, slice((-start) % stride, None, stride))
-                rec.flush(timeout_sec=LIVE_FLUSH_TIMEOUT_S)     # in the viewer's hands, not ours
-            except Exception as exc:     # the viewer went away: the files go on
-                self.tel.live_lost(exc)
-                continue
-            self.live_sent = stop
-            self._live_latency(t0)
+            for start in range(self.live_sent if live else self.sent, stop, self.file_batch):
+                end = min(stop, start + self.file_batch)
+                if not live:
+                    self._send_to(rec, start, end, slice(None))
+                    self.sent = end
+                    continue
+                t0 = time.perf_counter()
+                stride = self.live_stride
+                try:
+                    self._send_to(rec, start, end, slice((-start) % stride, None, stride))
+                    rec.flush(timeout_sec=LIVE_FLUSH_TIMEOUT_S)     # in the viewer's hands, not ours
+                except Exception as exc:     # the viewer went away: the files go on
+                    self.tel.live_lost(exc)
+                    break
+                self.live_sent = end
+                self._live_latency(t0)
 
     def _live_latency(self, t_sent0: float) -> None:
         # the newest rows of this batch were stored at the latest just before this poll read
