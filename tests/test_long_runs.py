@@ -278,12 +278,10 @@ def test_inspect_reads_a_long_recording_back_chunk_by_chunk_with_the_runs_report
     from rerun_helpers import record
 
     from motor_twin.cli import main
-    from motor_twin.telemetry import recording as recording_module
     from motor_twin.telemetry.recording import read_recording
 
     monkeypatch.setattr(recorder_module, "CHUNK_CYCLES", 128)
     monkeypatch.setattr(recorder_module, "WHOLE_RUN_LIMIT", 300)
-    monkeypatch.setattr(recording_module, "SPILL_ROWS", 200)
     path = tmp_path / "long.rrd"
     results = record(path, _session("duration_s=2.5"), kinds=("diarc", "pid"))
     assert all(not r.recorder.fits_whole() for r in results)
@@ -343,8 +341,8 @@ def test_inspect_of_a_long_recording_needs_no_more_memory_than_of_a_one_minute_o
     one minute, recorded in lockstep: the peak RSS of ``inspect`` (report and Parquet export)
     within 1.5x; and 1120 s against 560 s within 1.1x, as a day is 77 times 1120 s. The reader
     that kept every Arrow batch of the file needed memory in proportion to the run (560 s:
-    3.1x); with the file's chunks as large as the Rerun thread's catch-ups (up to 100 s of
-    rows in a lockstep run), it still grew 1.21x from 560 to 1120 s."""
+    3.1x); recordings whose chunks were as large as the Rerun thread's catch-ups (up to 100 s
+    of rows) grew 1.21x from 560 to 1120 s."""
     import json
 
     import pyarrow.parquet as pq
@@ -370,17 +368,36 @@ def test_inspect_of_a_long_recording_needs_no_more_memory_than_of_a_one_minute_o
     assert longer <= 1.1 * long, (long, longer)
 
 
+def test_reading_a_recording_back_holds_no_scalars_batch_in_memory(tmp_path):
+    """Every Scalars row read back goes to the private files, the small entities' too (the
+    bounds and the truth: two rows a file batch, but 11 KB an Arrow batch, 800 MB over a day
+    in 10 s batches); memory keeps the styles and the text only."""
+    import os
+
+    from rerun_helpers import record
+
+    from motor_twin.telemetry.recording import _is_scalars, _read_chunks, _Series
+
+    path, spill = tmp_path / "run.rrd", tmp_path / "spill"
+    spill.mkdir()
+    record(path, _session("duration_s=1.5"))
+    entities = _read_chunks(path, str(spill))
+    truth = entities["/diarc/estimates/mass/true"]
+    assert isinstance(truth, _Series) and truth.count >= 2
+    for ent, held in entities.items():
+        assert not any(_is_scalars(b) for b in held), ent
+    assert len(os.listdir(spill)) >= 20
+
+
 def test_the_html_report_of_a_long_recording_plots_min_max_per_column(tmp_path, monkeypatch):
     """``motor-twin report`` of a run past the whole-run limit: the run's own report in the
     tables, the figures from min/max per bucket (every peak kept), no whole-run arrays."""
     from rerun_helpers import record
 
-    from motor_twin.telemetry import recording as recording_module
     from motor_twin.telemetry.report_html import write_report
 
     monkeypatch.setattr(recorder_module, "CHUNK_CYCLES", 128)
     monkeypatch.setattr(recorder_module, "WHOLE_RUN_LIMIT", 300)
-    monkeypatch.setattr(recording_module, "SPILL_ROWS", 200)
     path = tmp_path / "long.rrd"
     (result,) = record(path, _session("duration_s=2.5"))
     report = write_report([path], tmp_path / "report.html")

@@ -326,7 +326,6 @@ def _session_time_ns(batches) -> tuple[np.ndarray, np.ndarray]:
 
 
 _KEYS = itertools.count()   # file names of spilled entities
-SPILL_ROWS = 1 << 14    # a Scalars entity past this many rows goes to raw files, not memory
 
 
 class _Series(list):
@@ -392,6 +391,8 @@ class _Series(list):
 
     def _read(self, what: str, dtype, a: int, b: int, width: int = 1) -> np.ndarray:
         b = self.count if b is None else b
+        if b <= a:                       # an entity with no rows has no files
+            return np.zeros(0, dtype=dtype)
         return np.fromfile(f"{self._base}.{what}", dtype=dtype, count=(b - a) * width, offset=8 * width * a)
 
     def cycles(self, a: int = 0, b: int | None = None) -> np.ndarray:
@@ -412,18 +413,16 @@ class _Series(list):
         return slice(None) if self.ascending else np.argsort(self.cycles(), kind="stable")
 
 
-def _as_series(batches, directory: str, entity: str) -> _Series:
-    series = _Series(directory, next(_KEYS), keep_time=entity.endswith("/" + schema.DENSE[0].path))
-    for b in batches:
-        series.add(b)
-    return series
+def _new_series(directory: str, entity: str) -> _Series:
+    return _Series(directory, next(_KEYS), keep_time=entity.endswith("/" + schema.DENSE[0].path))
 
 
 def _read_chunks(path: Path, spill_dir: str | None = None):
     """{entity path: [record batches]} of the first motor_twin recording in the file, read
-    in one pass. With ``spill_dir``, a Scalars entity past SPILL_ROWS rows (a per-cycle one)
-    keeps its rows in raw files there instead (a :class:`_Series`): memory then holds the
-    small entities only, whatever the length of the run."""
+    in one pass. With ``spill_dir``, every entity is a :class:`_Series`: its Scalars rows go
+    to raw files there, and only its other batches (styles, text) stay in memory, whatever the
+    length of the run. Small Scalars entities too: the bounds and the truth are two rows a
+    file batch, but an Arrow batch costs about 11 KB however few its rows (a day: 800 MB)."""
     try:
         from rerun.chunk import RrdReader
     except ImportError as exc:   # pragma: no cover - rerun-sdk is a dependency
@@ -445,21 +444,16 @@ def _read_chunks(path: Path, spill_dir: str | None = None):
                 raise RecordingError(f"{path}: a Rerun recording of another application "
                                      f"({stores[0].application_id!r}), not of motor_twin")
             entities: dict[str, list] = {}
-            rows: dict[str, int] = {}
-            spill = None if spill_dir is None else min(SPILL_ROWS, recorder_module.WHOLE_RUN_LIMIT)
             try:
                 for chunk in reader.stream(store=ours[0]):
                     ent, b = chunk.entity_path, chunk.to_record_batch()
                     held = entities.get(ent)
+                    if held is None:
+                        held = entities[ent] = [] if spill_dir is None else _new_series(spill_dir, ent)
                     if isinstance(held, _Series):
                         held.add(b)
-                        continue
-                    held = entities.setdefault(ent, [])
-                    held.append(b)
-                    if spill is not None and _is_scalars(b):
-                        rows[ent] = rows.get(ent, 0) + b.num_rows
-                        if rows[ent] > spill:      # a per-cycle entity: its rows go to disk from here on
-                            entities[ent] = _as_series(held, spill_dir, ent)
+                    else:
+                        held.append(b)
             finally:
                 for held in entities.values():
                     if isinstance(held, _Series):
@@ -589,9 +583,9 @@ def _assemble_long(path, prefix, meta, summary, entities, spill_dir) -> Recorded
 
     def dense(entity):
         nonlocal ref
-        held = entities.get(f"{prefix}/{entity}", [])
-        series = held if isinstance(held, _Series) else _as_series(held, spill_dir, f"{prefix}/{entity}")
-        series.close()
+        series = entities.get(f"{prefix}/{entity}")
+        if series is None:                        # never logged: no rows
+            series = _new_series(spill_dir, f"{prefix}/{entity}")
         if ref is None:
             ref = series
         # the cycle timeline is the recorder's row: every entity has each row once, in order
