@@ -121,3 +121,17 @@ def test_a_frame_log_on_a_full_disk_is_noted_incomplete_never_raised(small_disk)
     log.close()
     sender.shutdown()
     assert take_incomplete() == [(str(small_disk / "f.log"), "No space left on device")]
+
+
+def test_reading_a_recording_back_on_a_full_tmpdir_is_one_line_exit_1(small_disk, tmp_path):
+    """inspect keeps a recording's rows in TMPDIR while it reads: there the disk fills. The
+    machine's fault, not the input's: exit 1 and what to do, never 'truncated recording'."""
+    rrd = tmp_path / "run.rrd"
+    assert main(["run", "--in-process", "--set", "duration_s=1", "--rerun", f"save={rrd}"]) == 0
+    env = {**os.environ, "TMPDIR": str(small_disk)}
+    done = subprocess.run([sys.executable, "-m", "motor_twin.cli", "inspect", str(rrd)],
+                          capture_output=True, text=True, timeout=300, env=env)
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+    (line,) = done.stderr.strip().splitlines()
+    assert line.startswith(f"motor-twin: error: reading {rrd} back needs room for its rows under "), line
+    assert "No space left on device" in line and "give TMPDIR a file system with room" in line

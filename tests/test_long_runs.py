@@ -389,6 +389,30 @@ def test_reading_a_recording_back_holds_no_scalars_batch_in_memory(tmp_path):
     assert len(os.listdir(spill)) >= 20
 
 
+_FEW_DESCRIPTORS = textwrap.dedent("""
+    import os, resource, sys
+    from motor_twin.telemetry.recording import read_recording
+    # 20 descriptors to spare above the highest in use (a fresh process: no holes below it)
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    top = max(int(fd) for fd in os.listdir("/proc/self/fd"))
+    resource.setrlimit(resource.RLIMIT_NOFILE, (top + 21, hard))
+    (run,) = read_recording(sys.argv[1])
+    print(run.count)
+""")
+
+
+def test_reading_a_recording_back_holds_no_file_open_per_entity(tmp_path):
+    """A compare recording has hundreds of entities: a descriptor held open for each one's
+    private files would run into the process's limit (one run: 52 at once before, about 8
+    now). With 20 descriptors to spare, a recording still reads back."""
+    from rerun_helpers import record
+
+    path = tmp_path / "run.rrd"
+    record(path, _session("duration_s=1.5"))
+    out = subprocess.run([sys.executable, "-c", _FEW_DESCRIPTORS, str(path)], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.split()[-1] == "3000", out.stderr[-2000:]
+
+
 def test_the_html_report_of_a_long_recording_plots_min_max_per_column(tmp_path, monkeypatch):
     """``motor-twin report`` of a run past the whole-run limit: the run's own report in the
     tables, the figures from min/max per bucket (every peak kept), no whole-run arrays."""

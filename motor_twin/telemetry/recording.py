@@ -344,13 +344,16 @@ class _Series(list):
         self.first = self.last = None
         self.contiguous = True          # cycles first, first + 1, ...: not stored
         self.ascending = True           # strictly increasing over the whole entity
-        self._files: dict[str, object] = {}
 
     def _write(self, what: str, data: np.ndarray) -> None:
-        f = self._files.get(what)
-        if f is None:
-            f = self._files[what] = open(f"{self._base}.{what}", "ab")
-        f.write(np.ascontiguousarray(data).tobytes())
+        # opened per batch, not held: a compare recording has hundreds of entities, and
+        # a descriptor each would reach the process's limit (1024)
+        name = f"{self._base}.{what}"
+        try:
+            with open(name, "ab") as f:
+                f.write(np.ascontiguousarray(data).tobytes())
+        except OSError as exc:      # a write's error names no file: _read_chunks needs to know it is ours
+            raise OSError(exc.errno, exc.strerror, name) from None
 
     def add(self, b) -> None:
         if not _is_scalars(b):
@@ -383,11 +386,6 @@ class _Series(list):
                 self.has_time = False    # some rows without session_time: "truncated" below
         self.count += len(cycle)
         self.last = int(cycle[-1]) if self.last is None else max(self.last, int(cycle[-1]))
-
-    def close(self) -> None:
-        for f in self._files.values():
-            f.close()
-        self._files.clear()
 
     def _read(self, what: str, dtype, a: int, b: int, width: int = 1) -> np.ndarray:
         b = self.count if b is None else b
@@ -444,22 +442,24 @@ def _read_chunks(path: Path, spill_dir: str | None = None):
                 raise RecordingError(f"{path}: a Rerun recording of another application "
                                      f"({stores[0].application_id!r}), not of motor_twin")
             entities: dict[str, list] = {}
-            try:
-                for chunk in reader.stream(store=ours[0]):
-                    ent, b = chunk.entity_path, chunk.to_record_batch()
-                    held = entities.get(ent)
-                    if held is None:
-                        held = entities[ent] = [] if spill_dir is None else _new_series(spill_dir, ent)
-                    if isinstance(held, _Series):
-                        held.add(b)
-                    else:
-                        held.append(b)
-            finally:
-                for held in entities.values():
-                    if isinstance(held, _Series):
-                        held.close()
+            for chunk in reader.stream(store=ours[0]):
+                ent, b = chunk.entity_path, chunk.to_record_batch()
+                held = entities.get(ent)
+                if held is None:
+                    held = entities[ent] = [] if spill_dir is None else _new_series(spill_dir, ent)
+                if isinstance(held, _Series):
+                    held.add(b)
+                else:
+                    held.append(b)
         except RecordingError:
             raise
+        except OSError as exc:
+            if spill_dir is not None and str(exc.filename or "").startswith(spill_dir):
+                # our own files, not the recording: the machine's fault, not the input's
+                raise recorder_module.RecorderError(
+                    f"reading {path} back needs room for its rows under {spill_dir} ({exc.strerror}): "
+                    f"give TMPDIR a file system with room (the rows take about the file's size)") from None
+            raise RecordingError(f"{path}: unreadable recording ({exc.strerror or exc})") from None
         except Exception as exc:       # Rerun says RuntimeError / ValueError with its reason
             reason = str(exc).split(": ", 1)[-1] if "Failed to read RRD" in str(exc) else str(exc)
             if "FourCC" in reason or "too small" in reason:
