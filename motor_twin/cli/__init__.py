@@ -813,7 +813,3 @@ def _main(argv: list[str] | None) -> int:
     except KeyboardInterrupt:
         print("motor-twin: interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())
