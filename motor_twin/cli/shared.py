@@ -1,0 +1,171 @@
+"""What several commands use: the session from the arguments, Rerun telemetry opened and
+closed, the results table and the report's lines, and writing an output file (a failed
+write is an OutputError: exit 1)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+from motor_twin.cli.errors import OutputError
+from motor_twin.config import PARAMETER_NAMES, load_session, parse_rerun_modes
+from motor_twin.output_paths import incomplete_text, note_incomplete, rrd_complete, take_incomplete
+
+
+def _session_from(args, extra=()) -> object:
+    overrides = list(args.overrides) + list(extra)
+    if getattr(args, "drive", None):
+        overrides.append(f"drive.kind={args.drive}")
+    if getattr(args, "clock", None):
+        overrides.append(f"clock={args.clock}")
+    if getattr(args, "reset_fault", False):
+        overrides.append("drive.reset_fault=true")
+    return load_session(args.session, overrides)
+
+
+def open_rerun(args, session, labels, process: bool = False):
+    """The command's Rerun telemetry (None when off): ``--rerun`` replaces telemetry.rerun.
+    ``process``: a child process owns the Rerun stream (the loop only fills shared memory).
+
+    Imports Rerun only when it is used: the SDK is large and ``off`` must cost nothing."""
+    if args.rerun:
+        modes = parse_rerun_modes(args.rerun, "--rerun")
+    else:
+        modes = parse_rerun_modes(session.telemetry.rerun, "telemetry.rerun")
+    if not modes:
+        return None
+    params = PARAMETER_NAMES if any(k != "pid" for k in labels) else ()
+    if process:
+        from motor_twin.telemetry.child import TelemetryProcess
+
+        return TelemetryProcess(modes, labels, params)
+    from motor_twin.telemetry.rerun_sink import RerunTelemetry
+
+    return RerunTelemetry(modes, labels, params)
+
+
+def close_rerun(telemetry) -> None:
+    if telemetry is None:
+        return
+    telemetry.close()
+    for path in telemetry.files:
+        if not rrd_complete(path):        # cut short (a full disk): never announced as written
+            note_incomplete(path, _disk_reason(path) or "the recording has no footer: cut short")
+            continue
+        bin_dir = Path(os.path.relpath(Path(sys.executable).parent))
+        print(f"recording written to {path} (inspect: {bin_dir / 'motor-twin'} inspect {path}; "
+              f"view: {bin_dir / 'rerun'} {path})")
+
+
+def _disk_reason(path) -> str | None:
+    """'No space left on device' when the file system of ``path`` is full (Rerun's file sink
+    does not tell us why it stopped)."""
+    try:
+        st = os.statvfs(Path(path).resolve().parent)
+    except OSError:
+        return None
+    return os.strerror(28) if st.f_bavail == 0 else None
+
+
+def format_table(reports: list[dict], labels: list[str] | None = None) -> str:
+    """The results table, within 100 columns (the final estimates: estimates_lines)."""
+    from motor_twin.telemetry.tables import fixed_width, metric_table
+
+    header, rows = metric_table(reports, labels)
+    header = [h.replace(" err %", " %") for h in header]
+    table = fixed_width(header, rows)
+    if max(len(line) for line in table.splitlines()) > 100:
+        # many parameters (the electrical motor's seven): the errors get a table of their own
+        table = (fixed_width(header[:6], [r[:6] for r in rows]) + "\n\n"
+                 + fixed_width(header[:1] + header[6:], [r[:1] + r[6:] for r in rows]))
+    if len(header) > 6:
+        table += "\n(parameter columns: the final estimate's error in % of the truth)"
+    return table
+
+
+def estimates_lines(reports: list[dict], labels: list[str] | None = None) -> list[str]:
+    """One line per run with parameters: its final estimates (the table has their errors)."""
+    from motor_twin.telemetry.schema import parameter_unit
+
+    labels = labels or [r["controller"] for r in reports]
+    out = []
+    for r, label in zip(reports, labels):
+        p = r.get("parameters")
+        if p:
+            out.append(f"{label} final estimates: " + ", ".join(
+                f"{n} {f:.4g}{' ' + parameter_unit(n) if parameter_unit(n) else ''}"
+                for n, f in zip(p["names"], p["final"])))
+    return out
+
+
+def _loop_line(r: dict, label: str | None = None) -> str:
+    lp = r["loop"]
+    sim_rate = r["duration_s"] / r["wall_s"] if r["wall_s"] > 0 else float("inf")
+    return (f"{label or r['controller']}: {lp['cycles']} cycles at {r['rate_hz']:g} Hz, control step "
+            f"p50 {lp['compute_p50_us']:.1f} us / p99 {lp['compute_p99_us']:.1f} us, "
+            f"{sim_rate:.1f} simulated s per wall s")
+
+
+def _bus_line(r: dict) -> str | None:
+    d = r.get("drive")
+    if not d:
+        return None
+    f = d["frames"]
+    line = (f"bus {d['bus']} at {d['bitrate'] / 1e6:g} Mbit/s: load {d['bus_load_pct']:.1f} %, "
+            f"{d['cycle_bus_time_us']:.0f} us of frames per cycle, {f['sync']} SYNC / {f['tpdo']} TPDO / "
+            f"{f['rpdo']} RPDO, {f['emcy']} EMCY, {f['unknown']} unknown")
+    return line
+
+
+def _clock_line(r: dict) -> str | None:
+    c = r.get("clock")
+    if not (c and c.get("cycles")):
+        return None
+    return (f"clock realtime ({c['method']}): lateness p50 {c['late_p50_us']:.1f} us, p99 "
+            f"{c['late_p99_us']:.1f} us, max {c['late_max_us']:.0f} us, {c['late_over_100us']} cycles "
+            f"> 100 us late, {c['missed']} missed"
+            + (f"; spin margin {c['spin_us']:.0f} us" if c.get("spin_us") else ""))
+
+
+def _hex(value) -> str:
+    return "-" if value is None else f"0x{value:08X}"
+
+
+def _json_safe(value):
+    """NaN (a truth the run cannot know: a real drive) as null, so the file is strict JSON."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def _writing(flag: str, path: str, write) -> None:
+    """Write an output file; a failure is one line naming the flag and every file left
+    incomplete (the results are printed). The path was checked before the run, so this is a
+    failed write (a full disk), not bad input: exit 1."""
+    try:
+        write()
+    except OSError as exc:
+        note_incomplete(path, exc.strerror or str(exc))
+        raise OutputError(f"--{flag} {path}: cannot write: " + incomplete_text(take_incomplete())) from None
+
+
+_report_error: list[str] = []      # why the last report write failed (for _outputs' one line)
+
+
+def _write_report(path: str | None, payload: dict) -> None:
+    if path:
+        text = json.dumps(_json_safe(payload), indent=2, allow_nan=False) + "\n"
+        try:
+            Path(path).write_text(text)
+        except OSError as exc:
+            _report_error[:] = [exc.strerror or str(exc)]
+            note_incomplete(path, _report_error[0])
+            raise OutputError(f"--report {path}: cannot write: " + incomplete_text(take_incomplete())) from None
+        print(f"report written to {path}")
