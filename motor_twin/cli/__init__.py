@@ -8,238 +8,24 @@ from pathlib import Path
 
 from drivers.base import DriveFault
 from drivers.protocol.eds import EdsError
+from motor_twin.cli.cmd_compare import cmd_compare
+from motor_twin.cli.cmd_run import cmd_run
 from motor_twin.cli.errors import OutputError, UsageError
 from motor_twin.cli.parser import add_rerun_option, build_parser
-from motor_twin.cli.shared import (_bus_line, _clock_line, _hex, _json_safe, _loop_line, _report_error, _session_from,
+from motor_twin.cli.session_runs import _missed_warning
+from motor_twin.cli.shared import (_hex, _json_safe, _loop_line, _report_error, _session_from,
                                    _write_report, _writing, close_rerun, estimates_lines, format_table, open_rerun)
-from motor_twin.config import (CONTROLLER_KINDS, ConfigError, check_controller_for_model,
-                               controllers_for, describe, load_session)
+from motor_twin.config import ConfigError, describe, load_session
 from motor_twin.control.trajectory import TrajectoryError
-from motor_twin.control.tuning import gain_warning
 from motor_twin.runtime.bus import BusError, BusLost
 from motor_twin.output_paths import incomplete_text, output_path_problem, take_incomplete
-from motor_twin.runtime.session import default_trajectory, run_session, session_cycles
+from motor_twin.runtime.session import default_trajectory
 from motor_twin.telemetry.recorder import RecorderError
 from motor_twin.sweep.cli import cmd_sweep
 
 EXIT_RUN_FAILED = 1
 
 EXIT_BAD_INPUT = 2
-
-
-def _parse_controllers(text: str) -> list[str]:
-    kinds = [k.strip() for k in text.split(",") if k.strip()]
-    bad = [k for k in kinds if k not in CONTROLLER_KINDS]
-    if bad or not kinds:
-        raise UsageError(f"--controllers: {bad[0] if bad else text!r} is not a controller; "
-                         f"choose from {', '.join(CONTROLLER_KINDS)}")
-    twice = next((k for i, k in enumerate(kinds) if k in kinds[:i]), None)
-    if twice:
-        raise UsageError(f"--controllers: {twice} is given twice; each controller runs once")
-    return kinds
-
-
-def _warn_about_gains(session) -> None:
-    message = gain_warning(session)
-    if message:
-        print(f"motor-twin: {message}", file=sys.stderr)
-    from motor_twin.fault_hints import idle_tail_warning
-
-    message = idle_tail_warning(session, default_trajectory(session))
-    if message:
-        print(f"motor-twin: warning: {message}", file=sys.stderr)
-    change = session.motor.payload_change
-    if change is not None:
-        end_s = session_cycles(session, default_trajectory(session)) / session.rate_hz
-        if change.at_s >= end_s:
-            print(f"motor-twin: warning: motor.payload_change.at_s {change.at_s:g} s is not before the "
-                  f"session ends ({end_s:g} s): the mass never changes; set at_s", file=sys.stderr)
-        elif change.mass == session.motor.mass:
-            print(f"motor-twin: warning: motor.payload_change.mass {change.mass:g} kg equals motor.mass: "
-                  f"nothing changes at {change.at_s:g} s; set mass", file=sys.stderr)
-
-
-def _check_where_it_runs(session, args) -> None:
-    """Before any output is opened: an in-process run needs the twin; a run over the bus
-    needs a bus it can use (electrical runs in-process whatever the flags say)."""
-    if args.in_process and session.drive.kind != "twin":
-        raise UsageError("--in-process runs the twin plant without a bus; it cannot drive a cia402 drive")
-    if not args.in_process and session.motor.model == "rigid":
-        from motor_twin.runtime.bus import check_bus_use
-
-        check_bus_use(session)
-
-
-def _check_inputs(session, args, kinds) -> None:
-    """Every input a run reads, read and checked before any output is opened (the recording,
-    the frame log, the report): a bad trajectory CSV or drive EDS must leave yesterday's
-    files as they were. The run reads them again; they are small."""
-    from motor_twin.control.registry import build_controller
-
-    trajectory = default_trajectory(session)          # a CSV trajectory is read here
-    if session.drive.eds:
-        from drivers.protocol.eds import import_eds
-
-        import_eds(session.drive.eds, session.drive.node_id)
-    for kind in kinds:
-        build_controller(session, trajectory, kind)
-    if not args.in_process and session.motor.model == "rigid":
-        from motor_twin.runtime.drives import check_bus_budget
-        from motor_twin.runtime.timing import BusTiming
-
-        check_bus_budget(session, BusTiming(session.bus.bitrate, session.bus.worst_case_stuffing))
-
-
-def _run_one(session, args, kind=None, label=None, observers=(), frames=None):
-    """One session: over the configured bus (default) or in-process (``--in-process``)."""
-    if session.motor.model == "electrical" and not args.in_process:
-        if frames:
-            raise UsageError("--frames: motor.model electrical runs in-process only (no bus)")
-        print("motor-twin: note: motor.model electrical runs in-process: the twin's CiA 402 profile carries "
-              "a force command, not a voltage", file=sys.stderr)
-        args.in_process = True
-    if args.in_process:
-        from motor_twin.runtime.clock import make_clock
-
-        return run_session(session, kind, label=label, observers=observers, clock=make_clock(session.clock))
-    from motor_twin.runtime.hil import run_over_bus
-
-    return run_over_bus(session, kind, frames=frames, label=label, observers=observers,
-                        frames_time=getattr(args, "frames_time", "virtual"))
-
-
-def _print_runs(reports: list[dict]) -> None:
-    print(format_table(reports))
-    for line in estimates_lines(reports):
-        print(line)
-    for r in reports:
-        print(_loop_line(r))
-        for line in (_bus_line(r), _clock_line(r)):
-            if line:
-                print(line)
-        for warning in ((r.get("drive") or {}).get("warning"), _missed_warning(r)):
-            if warning:
-                print(f"motor-twin: warning: {warning}", file=sys.stderr)
-
-
-MISSED_WARN_FRACTION = 0.01
-
-
-def _missed_warning(r: dict) -> str | None:
-    """A realtime run that missed more than 1 % of its cycles: its figures are the machine's."""
-    c = r.get("clock") or {}
-    run = c.get("cycles") or 0
-    missed = c.get("missed") or 0
-    if not run or missed <= MISSED_WARN_FRACTION * (run + missed):
-        return None
-    return (f"{r['controller']}: {missed} of {run + missed} cycles missed ({100 * missed / (run + missed):.1f} %): "
-            f"this machine did not keep {r['rate_hz']:g} Hz, and a missed cycle holds the last force: the "
-            f"tracking figures show the machine as much as the controller; try a quieter machine, a lower "
-            f"rate_hz, or --clock lockstep")
-
-
-def _partial(exc: BaseException):
-    """The run a fault or an interrupt ended: its result, when the session could build one."""
-    return getattr(exc, "result", None)
-
-
-def _ended_line(report: dict, session) -> str | None:
-    ended = report.get("ended", "completed")
-    if ended == "completed":
-        return None
-    if ended == "interrupted":
-        return "run interrupted: the figures above cover the cycles up to it"
-    from motor_twin.fault_hints import fault_hint
-
-    return ("run ended in a drive fault: the figures above cover the cycles up to it; the drive is safe "
-            f"({(report.get('drive') or {}).get('stopped') or 'stopped'}).\nwhat to try: "
-            f"{fault_hint(ended[len('fault: '):], session)}")
-
-
-def cmd_run(args) -> int:
-    session = _session_from(args, [f"controller.kind={args.controller}"] if args.controller else [])
-    if args.frames and args.in_process:
-        raise UsageError("--frames needs the bus; drop --in-process")
-    _check_where_it_runs(session, args)
-    _check_inputs(session, args, [session.controller.kind])
-    _warn_about_gains(session)
-    # realtime: Rerun's encoding would hold the GIL for ms in the loop's process; a child does it
-    telemetry = open_rerun(args, session, [session.controller.kind], process=session.clock == "realtime")
-    try:
-        result = _run_one(session, args, observers=[telemetry.streamer()] if telemetry else (),
-                          frames=args.frames)
-    except (DriveFault, KeyboardInterrupt) as exc:
-        _outputs_after(exc, args, [_partial(exc)], telemetry, session)
-        raise
-    except BaseException:
-        close_rerun(telemetry)
-        raise
-    _outputs(args, [result], telemetry, session)
-    return 0
-
-
-def _outputs(args, results, telemetry, session) -> None:
-    """What a run leaves behind, also one a fault or an interrupt ended: the table, the
-    recording, the frame log, the report (each ``ended``: completed, interrupted, fault: ...)."""
-    results = [r for r in results if r is not None and r.report is not None and r.report.get("metrics")]
-    try:
-        if results:
-            _print_runs([r.report for r in results])
-            for r in results:
-                line = _ended_line(r.report, session)
-                if line:
-                    print(line)
-    finally:
-        close_rerun(telemetry)
-    failed = take_incomplete()           # the recording, the frame log (closed with the bus)
-    frames = getattr(args, "frames", None)
-    if frames and Path(frames).exists() and all(p != frames for p, _ in failed):
-        print(f"frames written to {frames}")
-    if results:
-        reports = [r.report for r in results]
-        try:
-            _write_report(args.report, reports[0] if args.command == "run" else {"runs": reports})
-        except OutputError:
-            failed.append((args.report, _report_error.pop()))
-    if failed:
-        raise OutputError(incomplete_text(failed))
-
-
-def _outputs_after(exc, args, results, telemetry, session) -> None:
-    """The outputs of a run a fault or an interrupt ended: a failed write is its own line, and
-    the fault stays what the command ends with."""
-    try:
-        _outputs(args, results, telemetry, session)
-    except OutputError as out:
-        print(f"motor-twin: error: {out}", file=sys.stderr)
-
-
-def cmd_compare(args) -> int:
-    session = _session_from(args)
-    if args.controllers is None:
-        kinds = list(controllers_for(session.motor.model))
-    else:
-        kinds = _parse_controllers(args.controllers)
-        for kind in kinds:
-            check_controller_for_model(kind, session.motor.model, "--controllers")
-    _check_where_it_runs(session, args)
-    _check_inputs(session, args, kinds)
-    _warn_about_gains(session)
-    # one recording, one entity tree per controller: the runs overlay in the same plots
-    telemetry = open_rerun(args, session, kinds, process=session.clock == "realtime")
-    results = []
-    try:
-        for kind in kinds:
-            observers = [telemetry.streamer(label=kind)] if telemetry else ()
-            results.append(_run_one(session, args, kind, label=kind, observers=observers))
-    except (DriveFault, KeyboardInterrupt) as exc:     # what ran is kept; the rest does not run
-        _outputs_after(exc, args, results + [_partial(exc)], telemetry, session)
-        raise
-    except BaseException:
-        close_rerun(telemetry)
-        raise
-    _outputs(args, results, telemetry, session)    # "recording written to ..." after the table, as in run
-    return 0
 
 
 def cmd_drive(args) -> int:
