@@ -1,0 +1,75 @@
+"""``motor-twin drive``: the twin drive node alone on the configured bus, for a master elsewhere."""
+
+from __future__ import annotations
+
+import sys
+
+from motor_twin.cli.errors import OutputError
+from motor_twin.cli.shared import _report_error, _session_from, _write_report, close_rerun, open_rerun
+from motor_twin.output_paths import incomplete_text, take_incomplete
+from motor_twin.runtime.bus import BusLost
+
+
+def cmd_drive(args) -> int:
+    import signal
+    import threading
+
+    from motor_twin.runtime.hil import serve_drive
+
+    session = _session_from(args)
+    if session.drive.eds:                # read before the frame log or recording is opened
+        from drivers.protocol.eds import import_eds
+
+        import_eds(session.drive.eds, session.drive.node_id)
+    stop = threading.Event()
+    ended = {"by": "completed"}
+    telemetry = open_rerun(args, session, ["drive"])
+    monitor = None
+    if telemetry is not None:
+        from motor_twin.telemetry.drive_monitor import DriveMonitor
+
+        def monitor(twin):
+            return DriveMonitor(telemetry, twin)
+
+    def ready(twin, where):
+        print(f"twin drive node {twin.node_id} on {where} at {session.bus.bitrate} bit/s, {session.clock} "
+              f"({'Ctrl-C to stop' if args.duration is None else f'for {args.duration:g} s'})", flush=True)
+        if args.duration is not None:
+            timer = threading.Timer(args.duration, stop.set)
+            timer.daemon = True               # Ctrl-C before the time is up must not wait for it
+            timer.start()
+
+    def interrupted(signum, frame):           # Ctrl-C and SIGTERM: stop serving, then report
+        ended["by"] = "interrupted"
+        stop.set()
+
+    previous = {sig: signal.signal(sig, interrupted) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        stats = serve_drive(session, stop, frames=args.frames, ready=ready, monitor=monitor)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        close_rerun(telemetry)
+    lost = stats.pop("bus_lost", None)
+    if lost:
+        ended["by"] = "bus lost"
+        stats["bus_lost"] = lost
+    stats["ended"] = ended["by"]
+    f = stats["frames"]
+    print(f"drive stopped ({ended['by']}): NMT {stats['nmt']}, {stats['state']}; {f['sync']} SYNC, {f['rpdo']} RPDO, "
+          f"{f['tpdo']} TPDO, {f['sdo']} SDO, {f['emcy']} EMCY, {f['ignored']} ignored, {f['malformed']} malformed")
+    for fault in stats["faults"]:
+        print(f"fault at {fault['t_s']:.4f} s: EMCY {fault['emcy']} {fault['text']}")
+    failed = take_incomplete()           # the frame log (closed with the bus), the recording
+    try:
+        _write_report(args.report, stats)
+    except OutputError:
+        failed.append((args.report, _report_error.pop()))
+    if failed:
+        if lost:
+            print(f"motor-twin: error: {incomplete_text(failed)}", file=sys.stderr)
+        else:
+            raise OutputError(incomplete_text(failed))
+    if lost:                             # everything above is written; then the one line
+        raise BusLost(lost)
+    return 0

@@ -1,0 +1,38 @@
+"""``motor-twin inspect``: recordings read back: metadata, the recomputed metrics, exports."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from motor_twin.cli.shared import _loop_line, _write_report, _writing, estimates_lines, format_table
+
+
+def cmd_inspect(args) -> int:
+    from motor_twin.telemetry.recording import read_recording
+    from motor_twin.telemetry.export import write_csv, write_parquet
+
+    runs = [run for path in args.recordings for run in read_recording(path)]
+    for run in runs:
+        m = run.meta
+        state = ("complete" if run.summary.get("completed")
+                 else f"ended early ({run.summary.get('ended_by') or 'the session raised'})")
+        who = run.label if run.label == m["controller"] else f"{run.label} ({m['controller']})"
+        print(f"{run.source}: {who} at {m['rate_hz']:g} Hz, {run.count} cycles "
+              f"({run.count / m['rate_hz']:g} s), trajectory {m['config']['trajectory']['kind']}, "
+              f"{len(run.events)} events, {state}")
+    several_files = len(args.recordings) > 1
+    labels = [f"{Path(r.source).stem}:{r.label}" if several_files else r.label for r in runs]
+    reports = [r.report() for r in runs]
+    print(format_table(reports, labels))
+    for line in estimates_lines(reports, labels):
+        print(line)
+    for r, label in zip(reports, labels):
+        print(_loop_line(r, label))
+    _write_report(args.report, reports[0] if len(reports) == 1 else {"runs": reports})
+    if args.csv:
+        _writing("csv", args.csv, lambda: write_csv(args.csv, runs))
+        print(f"signals written to {args.csv}")
+    if args.parquet:
+        _writing("parquet", args.parquet, lambda: write_parquet(args.parquet, runs))
+        print(f"signals written to {args.parquet}")
+    return 0
