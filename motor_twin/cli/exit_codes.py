@@ -1,0 +1,121 @@
+"""``main``: parse, run the command, and the one mapping from what a command raised to its
+exit code and its one line on stderr (1: the run or an output failed; 2: bad input; 130:
+interrupted)."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+from drivers.base import DriveFault
+from drivers.protocol.eds import EdsError
+from motor_twin.cli.cmd_check import cmd_check
+from motor_twin.cli.cmd_compare import cmd_compare
+from motor_twin.cli.cmd_drive import cmd_drive
+from motor_twin.cli.cmd_inspect import cmd_inspect
+from motor_twin.cli.cmd_report import cmd_report
+from motor_twin.cli.cmd_run import cmd_run
+from motor_twin.cli.cmd_scan import cmd_scan
+from motor_twin.cli.cmd_twin_config import cmd_twin_config
+from motor_twin.cli.errors import OutputError, UsageError
+from motor_twin.cli.parser import build_parser
+from motor_twin.config import ConfigError
+from motor_twin.control.trajectory import TrajectoryError
+from motor_twin.output_paths import output_path_problem
+from motor_twin.runtime.bus import BusError, BusLost
+from motor_twin.sweep.cli import cmd_sweep
+from motor_twin.telemetry.recorder import RecorderError
+
+EXIT_RUN_FAILED = 1
+
+EXIT_BAD_INPUT = 2
+
+
+COMMANDS = {"report": cmd_report, "run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect,
+            "scan": cmd_scan, "twin-config": cmd_twin_config,
+            "drive": cmd_drive}
+COMMANDS["sweep"] = cmd_sweep           # motor_twin/sweep/cli.py
+
+
+def _bad_input_errors() -> tuple[type[Exception], ...]:
+    errors: list[type[Exception]] = [ConfigError, TrajectoryError, UsageError, BusError, EdsError]
+    # Only if already imported: `off` and `check` must not pay for importing Rerun.
+    rs = sys.modules.get("motor_twin.telemetry.rerun_sink")
+    rd = sys.modules.get("motor_twin.telemetry.recording")
+    if rs is not None:
+        errors.append(rs.TelemetryError)
+    if rd is not None:
+        errors.append(rd.RecordingError)
+    return tuple(errors)
+
+
+OUTPUT_FLAGS = ("report", "csv", "parquet", "frames")
+
+
+def _check_output_paths(args) -> None:
+    """Refuse an output file that cannot be written before any run starts: a session must
+    not be lost to a typo in where its report goes."""
+    for flag in OUTPUT_FLAGS:
+        path = getattr(args, flag, None)
+        if path:
+            problem = output_path_problem(path)
+            if problem:
+                raise UsageError(f"--{flag} {path}: {problem}")
+
+
+def _stdout_reader_gone() -> bool:
+    try:
+        import select
+
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(ev & (select.POLLERR | select.POLLHUP) for _, ev in poller.poll(0))
+    except (AttributeError, OSError, ValueError):   # no poll() here, or no real stdout:
+        return False                                # not provably ours, so not hidden
+
+
+def main(argv: list[str] | None = None) -> int:
+    # SIGTERM (a service manager, `kill`) ends a run as Ctrl-C does: the axis is stopped and
+    # every output written; neither lands inside a frame's read or write (runtime.interrupts)
+    from motor_twin.runtime import interrupts
+
+    previous = interrupts.install()
+    try:
+        return _main(argv)
+    finally:
+        interrupts.restore(previous)
+
+
+def _main(argv: list[str] | None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        _check_output_paths(args)
+        rc = COMMANDS[args.command](args)
+        sys.stdout.flush()               # a closed pipe shows here, where it is handled
+        return rc
+    except DriveFault as exc:
+        print(f"motor-twin: drive: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    except BusLost as exc:               # the bus failed mid-run: the run failed, the input was fine
+        print(f"motor-twin: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    except OutputError as exc:           # a full disk: the input was fine, the outputs are not whole
+        print(f"motor-twin: error: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    except RecorderError as exc:         # the run's own store (TMPDIR) failed: its report cannot be built
+        print(f"motor-twin: error: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    except BrokenPipeError:              # `motor-twin check ... | head`: the reader left
+        if not _stdout_reader_gone():
+            raise                        # a broken pipe elsewhere (a bus, a socket) is not ours to hide
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())   # no second error when Python flushes stdout
+        return 1
+    except Exception as exc:
+        if not isinstance(exc, _bad_input_errors()):
+            raise
+        print(f"motor-twin: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("motor-twin: interrupted", file=sys.stderr)
+        return 130
