@@ -237,6 +237,49 @@ def test_a_streamer_that_fell_behind_still_writes_chunks_of_at_most_a_file_batch
         assert np.array_equal(cycles, np.arange(result.recorder.count)), dense.path
 
 
+def test_a_streamer_catching_up_waits_for_the_file_sink_after_each_chunk(tmp_path, monkeypatch):
+    """The file sink encodes and writes in a thread of its own. A streamer that fell behind
+    sends the rest as fast as it can: not waiting for the sink after each chunk, it queued
+    the rest of the run in memory (4480 s in lockstep: 540 MB). Here the thread sends nothing
+    until the end of 3000 cycles, and never more than one file batch (1000 rows) waits."""
+    from motor_twin.config import parse_rerun_modes
+    from motor_twin.telemetry import rerun_sink, schema
+    from motor_twin.telemetry.recording import read_recording
+
+    class Waited:
+        """The file stream, counting the rows sent since the sink was last waited for."""
+
+        def __init__(self, rec):
+            self.rec, self.queued, self.most = rec, 0, 0
+
+        def send_columns(self, entity, index, columns, strict=True):
+            if entity.endswith(schema.DENSE[0].path):
+                cycle = next(c for c in index if c.timeline_name() == schema.CYCLE)
+                self.queued += len(cycle.as_arrow_array())
+                self.most = max(self.most, self.queued)
+            self.rec.send_columns(entity, index, columns, strict=strict)
+
+        def flush(self, timeout_sec):
+            self.rec.flush(timeout_sec=timeout_sec)
+            self.queued = 0
+
+    monkeypatch.setattr(rerun_sink, "FILE_BATCH_S", 0.1)
+    monkeypatch.setattr(rerun_sink.RerunStreamer, "_run", lambda self: None)   # never sends mid-run
+    path = tmp_path / "behind.rrd"
+    tel = rerun_sink.RerunTelemetry(parse_rerun_modes([f"save={path}"]), ["diarc"])
+    ((rec, live),) = tel.targets
+    waited = Waited(rec)
+    tel.targets = [(waited, live)]
+    try:
+        result = run_session(_session("duration_s=1.5"), "diarc", observers=[tel.streamer()])
+    finally:
+        tel.close()
+    assert result.recorder.count == 3000
+    assert 0 < waited.most <= 1000
+    (run,) = read_recording(path)
+    assert np.array_equal(run.cycle, np.arange(3000))
+
+
 def test_a_long_runs_recording_carries_its_excitation_windows_and_inspect_gives_its_sections(tmp_path, monkeypatch):
     """The Rerun streamer sends eq. (47) per window for a run past the whole-run limit too
     (read from the store chunk by chunk), and ``inspect`` (whole-run arrays read back from

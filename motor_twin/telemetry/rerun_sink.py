@@ -52,6 +52,7 @@ PROBE_TIMEOUT_S = 1.0        # TCP probe of a connect target before it becomes a
 SPAWN_PORT = 9876
 LIVE_RATE_HZ = 200.0         # samples per second of session time sent to a live viewer (files: every cycle)
 LIVE_FLUSH_TIMEOUT_S = 1.0
+FILE_FLUSH_TIMEOUT_S = 60.0  # a file batch is written in ms; only a disk that hangs takes this
 ERROR_EVERY = 8              # estimate errors in % (display only): every 8th cycle, 4 ms at 2 kHz
 
 
@@ -544,6 +545,10 @@ class RerunStreamer:
                 end = min(stop, start + self.file_batch)
                 if not live:
                     self._send_to(rec, start, end, slice(None))
+                    # the sink encodes and writes in a thread of its own: not waiting for it,
+                    # a catch-up (the end of a lockstep run that outran this thread) queued
+                    # the rest of the run in memory (4480 s: 540 MB, against 190 MB)
+                    rec.flush(timeout_sec=FILE_FLUSH_TIMEOUT_S)
                     self.sent = end
                     continue
                 t0 = time.perf_counter()
