@@ -214,6 +214,15 @@ def test_a_recording_streamed_from_a_chunked_run_reads_back_with_the_runs_figure
         assert read["metrics"][key] == pytest.approx(value, rel=1e-9), key
 
 
+def _a_streamer_that_sends_only_at_the_end(monkeypatch):
+    """The Rerun thread never sends mid-run (as far behind as it can fall), and a file batch
+    is one live batch: 0.5 s, 1000 rows at 2 kHz (FILE_BATCH_S below it)."""
+    from motor_twin.telemetry import rerun_sink
+
+    monkeypatch.setattr(rerun_sink, "FILE_BATCH_S", 0.1)
+    monkeypatch.setattr(rerun_sink.RerunStreamer, "_run", lambda self: None)
+
+
 def test_a_streamer_that_fell_behind_still_writes_chunks_of_at_most_a_file_batch(tmp_path, monkeypatch):
     """A lockstep run outruns the Rerun thread, and at the end the rest is sent at once:
     sent whole, a day's catch-up would be one chunk that every reader must hold whole. Here
@@ -222,11 +231,10 @@ def test_a_streamer_that_fell_behind_still_writes_chunks_of_at_most_a_file_batch
     every cycle once."""
     from rerun_helpers import record
 
-    from motor_twin.telemetry import rerun_sink, schema
+    from motor_twin.telemetry import schema
     from motor_twin.telemetry.recording import _read_chunks, _scalars
 
-    monkeypatch.setattr(rerun_sink, "FILE_BATCH_S", 0.1)
-    monkeypatch.setattr(rerun_sink.RerunStreamer, "_run", lambda self: None)   # never sends mid-run
+    _a_streamer_that_sends_only_at_the_end(monkeypatch)
     path = tmp_path / "behind.rrd"
     (result,) = record(path, _session("duration_s=1.5"))
     entities = _read_chunks(path)
@@ -263,8 +271,7 @@ def test_a_streamer_catching_up_waits_for_the_file_sink_after_each_chunk(tmp_pat
             self.rec.flush(timeout_sec=timeout_sec)
             self.queued = 0
 
-    monkeypatch.setattr(rerun_sink, "FILE_BATCH_S", 0.1)
-    monkeypatch.setattr(rerun_sink.RerunStreamer, "_run", lambda self: None)   # never sends mid-run
+    _a_streamer_that_sends_only_at_the_end(monkeypatch)
     path = tmp_path / "behind.rrd"
     tel = rerun_sink.RerunTelemetry(parse_rerun_modes([f"save={path}"]), ["diarc"])
     ((rec, live),) = tel.targets
@@ -436,7 +443,7 @@ _FEW_DESCRIPTORS = textwrap.dedent("""
     import os, resource, sys
     from motor_twin.telemetry.recording import read_recording
     # 20 descriptors to spare above the highest in use (a fresh process: no holes below it)
-    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    _, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
     top = max(int(fd) for fd in os.listdir("/proc/self/fd"))
     resource.setrlimit(resource.RLIMIT_NOFILE, (top + 21, hard))
     (run,) = read_recording(sys.argv[1])
