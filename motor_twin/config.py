@@ -390,6 +390,20 @@ def parse_rerun_modes(values: tuple[str, ...] | list[str], path: str = "telemetr
     return tuple(modes)
 
 
+# --------------------------------------------------------------------------- health
+
+@dataclass(frozen=True)
+class Health:
+    """The session's health record (motor_twin/health, docs/health.md)."""
+    store: str = _spec("", doc="SQLite health store the session's record is appended to ('': none; "
+                               "--health STORE sets it)", max_len=MAX_PATH)
+    axis: str = _spec("", doc="the axis's name: the record's key for an in-process run (required there); "
+                              "over a bus the drive's 0x1018 identity is the key and this is kept beside it")
+    temperature_C: float | None = _spec(None, lo=-60.0, hi=300.0, unit="degC",
+                                        doc="the axis's temperature during the session, recorded as a "
+                                            "condition (the baseline regresses friction on it)")
+
+
 # --------------------------------------------------------------------------- session
 
 @dataclass(frozen=True)
@@ -408,6 +422,7 @@ class Session:
     drive: Drive = _spec(factory=Drive)
     master: Master = _spec(factory=Master)
     telemetry: Telemetry = _spec(factory=Telemetry)
+    health: Health = _spec(factory=Health)
 
     @property
     def period_s(self) -> float:
@@ -670,6 +685,14 @@ def check_consistency(s: Session) -> None:
     if t.kind == "csv" and not t.file:
         raise ConfigError("trajectory.file: required when trajectory.kind is csv")
     parse_rerun_modes(s.telemetry.rerun, "telemetry.rerun")
+    _check_health(s.health)
+
+
+def _check_health(h: Health) -> None:
+    """An axis name is a key a person reads and types again (``health --axis``)."""
+    if h.axis and (h.axis != h.axis.strip() or not h.axis.isprintable()):
+        raise ConfigError(f"health.axis: {quoted(h.axis)}: a name of printable characters without leading "
+                          f"or trailing spaces, e.g. x-axis")
 
 
 def _check_parameter_box(names, lows, highs, initials, nominals, nominal_inside: bool = True) -> None:

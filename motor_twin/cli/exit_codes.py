@@ -42,6 +42,9 @@ def _bad_input_errors() -> tuple[type[Exception], ...]:
     # Only if already imported: `off` and `check` must not pay for importing Rerun.
     rs = sys.modules.get("motor_twin.telemetry.rerun_sink")
     rd = sys.modules.get("motor_twin.telemetry.recording")
+    hs = sys.modules.get("motor_twin.health.store")
+    if hs is not None:                   # a missing, empty, corrupt or foreign store
+        errors.append(hs.StoreError)
     if rs is not None:
         errors.append(rs.TelemetryError)
     if rd is not None:

@@ -43,6 +43,12 @@ def add_rerun_option(p: argparse.ArgumentParser) -> None:
                         "(viewer and file at once); default: telemetry.rerun of the session")
 
 
+def _health_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--health", metavar="STORE",
+                   help="append the session's health record (estimates, confidence, conditions) to this SQLite "
+                        "store (shorthand for --set health.store=...; motor-twin health STORE reads it)")
+
+
 def _bus_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--drive", choices=("twin", "cia402"),
                    help="shorthand for --set drive.kind=...: the twin on the bus, or any CiA 402 drive")
@@ -72,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     _session_args(run)
     run.add_argument("--controller", choices=CONTROLLER_KINDS, help="shorthand for --set controller.kind=...")
     add_rerun_option(run)
+    _health_arg(run)
     _bus_args(run)
     run.add_argument("--frames", metavar="OUT.log",
                      help="log every bus frame (.log candump, .asc, .blf, ... by suffix)")
@@ -84,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help=f"comma-separated list (default: {','.join(CONTROLLER_KINDS)}; "
                            f"without pid for motor.model electrical)")
     add_rerun_option(cmp_)
+    _health_arg(cmp_)
     _bus_args(cmp_)
     drv = sub.add_parser("drive", help="run the twin drive node alone on the configured bus "
                          "(for a controller in another process or a third-party CANopen master)")

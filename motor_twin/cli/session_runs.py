@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from motor_twin.cli.errors import OutputError, UsageError
+from motor_twin.cli.health_record import append_health, check_health_target
 from motor_twin.cli.shared import (_bus_line, _clock_line, _loop_line, _report_error, _write_report, close_rerun,
                                    estimates_lines, format_table)
 from motor_twin.control.tuning import gain_warning
@@ -53,6 +54,7 @@ def _check_inputs(session, args, kinds) -> None:
     from motor_twin.control.registry import build_controller
 
     trajectory = default_trajectory(session)          # a CSV trajectory is read here
+    check_health_target(session, args)                # the store opens, the axis has a name
     if session.drive.eds:
         from drivers.protocol.eds import import_eds
 
@@ -145,6 +147,14 @@ def _outputs(args, results, telemetry, session) -> None:
                     print(line)
     finally:
         close_rerun(telemetry)
+    health_error = None
+    if results:
+        try:
+            line = append_health(session, args, results)
+            if line:
+                print(line)
+        except OutputError as exc:       # the runs are fine; the store did not take them
+            health_error = str(exc)
     failed = take_incomplete()           # the recording, the frame log (closed with the bus)
     frames = getattr(args, "frames", None)
     if frames and Path(frames).exists() and all(p != frames for p, _ in failed):
@@ -156,7 +166,11 @@ def _outputs(args, results, telemetry, session) -> None:
         except OutputError:
             failed.append((args.report, _report_error.pop()))
     if failed:
+        if health_error:
+            print(f"motor-twin: error: {health_error}", file=sys.stderr)
         raise OutputError(incomplete_text(failed))
+    if health_error:
+        raise OutputError(health_error)
 
 
 def _outputs_after(exc, args, results, telemetry, session) -> None:

@@ -1,0 +1,67 @@
+"""``--health STORE`` of run and compare: the store checked before the first session, and
+the session's records (one per controller) appended after it, also after a fault or an
+interrupt (each record says how its session ended)."""
+
+from __future__ import annotations
+
+import time
+
+from motor_twin.cli.errors import OutputError, UsageError
+
+
+def health_store_path(session, args) -> str:
+    """``--health`` wins over ``health.store``; '' when no record is kept."""
+    return getattr(args, "health", None) or session.health.store
+
+
+def runs_in_process(session, args) -> bool:
+    # the electrical motor runs in-process whatever the flags say (session_runs._run_one)
+    return bool(args.in_process) or session.motor.model == "electrical"
+
+
+def check_health_target(session, args) -> None:
+    """Before any session: the store opens (a foreign or corrupt file is refused now, not
+    after the run), and an in-process run has an axis name to key its records by."""
+    path = health_store_path(session, args)
+    if not path:
+        return
+    if runs_in_process(session, args) and not session.health.axis:
+        raise UsageError(f"--health {path}: an in-process run has no drive identity (0x1018) to key its "
+                         f"record by; name the axis with --set health.axis=NAME (or health.axis in the session file)")
+    from motor_twin.health.store import HealthStore
+
+    HealthStore.create_or_open(path).close()
+
+
+def append_health(session, args, results) -> str | None:
+    """Append the records of this session's runs; the line to print (None: no store). A
+    store that cannot take them is an OutputError (the runs themselves are fine)."""
+    path = health_store_path(session, args)
+    if not path:
+        return None
+    from motor_twin.health.record import from_run, identity_of
+    from motor_twin.health.store import HealthStore, StoreError
+
+    wall = time.time()
+    records = []
+    for r in results:
+        ident = None if runs_in_process(session, args) else identity_of(r.report)
+        if ident is None and not session.health.axis:
+            raise OutputError(f"health store {path}: the drive reported no 0x1018 identity and health.axis is "
+                              f"not set: no record appended; set health.axis")
+        axis, revision = ident if ident is not None else (session.health.axis, "")
+        rec = from_run(session, r, axis, axis_name=session.health.axis, revision=revision,
+                       temperature_C=session.health.temperature_C, wall_s=wall)
+        if rec is not None:
+            records.append(rec)
+    if not records:
+        return f"health store {path}: nothing to record (no controller with estimates ran)"
+    try:
+        with HealthStore.create_or_open(path) as store:
+            numbers = store.append_session(records)
+    except StoreError as exc:
+        raise OutputError(str(exc)) from None
+    ended = records[0].ended
+    what = ", ".join(f"{r.controller} #{n}" for r, n in zip(records, numbers))
+    return (f"health record appended to {path}: axis {records[0].axis}, {what}"
+            + ("" if ended == "completed" else f" (ended: {ended.split(':')[0]})"))

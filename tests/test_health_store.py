@@ -1,0 +1,162 @@
+"""The health store under concurrent writers and a killed writer, and the record a run
+appends with --health (axis key, confidence, excitation, how the session ended)."""
+
+import math
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from motor_twin.cli import main
+from motor_twin.health.record import Estimate, Record
+from motor_twin.health.store import HealthStore
+
+WRITER = textwrap.dedent("""
+    import sys, time
+    from motor_twin.health.record import Estimate, Record
+    from motor_twin.health.store import HealthStore
+    path, count, tag = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+    store = HealthStore.create_or_open(path)
+    print("ready", flush=True)
+    i = 0
+    while count < 0 or i < count:
+        rec = Record(axis="x", controller="diarc", wall_s=time.time(), rate_hz=2000.0, trajectory="sine",
+                     duration_s=1.0, ended="completed", e_rms_m=1e-6, e_final_m=1e-6, speed_rms_m_s=0.5,
+                     speed_peak_m_s=1.0, axis_name=tag,
+                     estimates=[Estimate(n, 1.0 + i, 0.01, True, 0.5) for n in ("mass", "viscous", "coulomb", "offset")])
+        store.append_session([rec, Record(**{**rec.__dict__, "controller": "iarc"})])
+        i += 1
+        print(i, flush=True)
+""")
+
+
+def _writer(tmp_path, store, count, tag):
+    script = tmp_path / "writer.py"
+    script.write_text(WRITER)
+    return subprocess.Popen([sys.executable, str(script), str(store), str(count), tag],
+                            stdout=subprocess.PIPE, text=True)
+
+
+def test_two_processes_appending_at_once_lose_nothing(tmp_path):
+    store = tmp_path / "h.db"
+    procs = [_writer(tmp_path, store, 200, tag) for tag in ("a", "b")]
+    for p in procs:
+        out, _ = p.communicate(timeout=300)
+        assert p.returncode == 0, out[-500:]
+    with HealthStore.open_existing(store) as s:
+        recs = s.records(axis="x", controller="diarc")
+        assert len(recs) == 400
+        assert sorted(r.session for r in recs) == list(range(1, 401))       # no number taken twice
+        assert {r.axis_name for r in recs} == {"a", "b"}
+        assert len(s.records(controller="iarc")) == 400
+        assert all(len(r.estimates) == 4 for r in recs)
+
+
+def test_a_writer_killed_mid_run_leaves_every_finished_session(tmp_path):
+    store = tmp_path / "h.db"
+    p = _writer(tmp_path, store, -1, "k")
+    assert p.stdout.readline().strip() == "ready"
+    done = 0
+    while done < 30:
+        done = int(p.stdout.readline())
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait(timeout=30)
+    with HealthStore.open_existing(store) as s:
+        diarc, iarc = s.records(controller="diarc"), s.records(controller="iarc")
+        assert len(diarc) >= done and len(diarc) == len(iarc)       # a session is whole or absent
+        assert all(len(r.estimates) == 4 for r in diarc + iarc)
+    assert sqlite3.connect(store).execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+
+
+def _records(path):
+    with HealthStore.open_existing(path) as s:
+        return s.records()
+
+
+def test_run_appends_one_record_per_controller_with_confidence(tmp_path, capsys):
+    store = tmp_path / "h.db"
+    rc = main(["compare", "--in-process", "--controllers", "diarc,darc", "--health", str(store),
+               "--set", "duration_s=4", "--set", "health.axis=x-axis", "--set", "health.temperature_C=31.5"])
+    assert rc == 0
+    assert "health record appended" in capsys.readouterr().out
+    recs = _records(store)
+    assert [(r.axis, r.controller, r.session) for r in recs] == [("x-axis", "darc", 1), ("x-axis", "diarc", 1)]
+    diarc = recs[1]
+    assert diarc.ended == "completed" and diarc.temperature_C == 31.5 and diarc.speed_peak_m_s == pytest.approx(1.0)
+    assert [e.name for e in diarc.estimates] == ["mass", "viscous", "coulomb", "offset"]
+    for e in diarc.estimates:
+        assert e.identified and 0 < e.se < 0.2 * abs(e.value)
+        assert abs(e.value - e.true) < 6 * e.se + 0.01 * abs(e.true)
+    assert all(math.isnan(e.se) for e in recs[0].estimates)        # DARC: no covariance
+
+
+def test_a_one_way_move_leaves_coulomb_and_offset_not_identified(tmp_path):
+    csv = tmp_path / "oneway.csv"
+    rows = [f"{0.01 * i:.2f},{0.2 * (1 - math.cos(math.pi * min(0.01 * i, 3.0) / 3.0)):.6f}" for i in range(351)]
+    csv.write_text("t_s,position_m\n" + "\n".join(rows) + "\n")
+    store = tmp_path / "h.db"
+    assert main(["run", "--in-process", "--health", str(store), "--set", "health.axis=y",
+                 "--set", "trajectory.kind=csv", "--set", f"trajectory.file={csv}"]) == 0
+    flags = {e.name: e.identified for e in _records(store)[0].estimates}
+    assert flags == {"mass": True, "viscous": False, "coulomb": False, "offset": False}
+
+
+def test_an_interrupted_run_is_recorded_as_interrupted(tmp_path, monkeypatch):
+    from motor_twin.runtime import session as rs
+
+    real = rs.build_controller
+
+    def interrupted_at_1_5_s(*args, **kw):      # Ctrl-C in the middle of the run
+        ctrl = real(*args, **kw)
+        step = ctrl.step
+
+        def step_until(t, *a):
+            if t >= 1.5:
+                raise KeyboardInterrupt
+            return step(t, *a)
+        ctrl.step = step_until
+        return ctrl
+
+    monkeypatch.setattr(rs, "build_controller", interrupted_at_1_5_s)
+    store = tmp_path / "h.db"
+    assert main(["run", "--in-process", "--health", str(store), "--set", "health.axis=z"]) == 130
+    (rec,) = _records(store)
+    assert rec.ended == "interrupted" and rec.duration_s == pytest.approx(1.5)
+
+
+def test_bus_run_keys_the_record_by_the_drive_identity(tmp_path):
+    store = tmp_path / "h.db"
+    assert main(["run", "--health", str(store), "--set", "duration_s=1"]) == 0
+    (rec,) = _records(store)
+    assert rec.axis == "cia402:00000000-00004D54-00000001" and rec.revision == "0x00010000"
+
+
+@pytest.mark.parametrize("content, says", [
+    (None, "no such file"), (b"", "the file is empty"), (b"not sqlite at all" * 20, "not a readable SQLite store"),
+    ("foreign", "another program"),
+])
+def test_a_store_that_is_not_ours_is_one_line_exit_2(tmp_path, capsys, content, says):
+    path = tmp_path / "h.db"
+    if content == "foreign":
+        sqlite3.connect(path).execute("CREATE TABLE t (x)")
+    elif content is not None:
+        path.write_bytes(content)
+    if content in (None, b""):           # a writer starts a new store there; a reader refuses
+        with pytest.raises(Exception, match=says):
+            HealthStore.open_existing(path)
+        return
+    rc = main(["run", "--in-process", "--health", str(path), "--set", "health.axis=a", "--set", "duration_s=0.1"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and says in err and len(err.splitlines()) == 1
+
+
+def test_in_process_run_without_an_axis_name_is_refused_before_it_runs(tmp_path, capsys):
+    rc = main(["run", "--in-process", "--health", str(tmp_path / "h.db")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "health.axis" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "h.db").exists()
