@@ -12,6 +12,7 @@ from drivers.protocol.eds import EdsError
 from motor_twin.cli.cmd_check import cmd_check
 from motor_twin.cli.cmd_compare import cmd_compare
 from motor_twin.cli.cmd_drive import cmd_drive
+from motor_twin.cli.cmd_health import cmd_health
 from motor_twin.cli.cmd_inspect import cmd_inspect
 from motor_twin.cli.cmd_report import cmd_report
 from motor_twin.cli.cmd_run import cmd_run
@@ -33,7 +34,7 @@ EXIT_BAD_INPUT = 2
 
 COMMANDS = {"report": cmd_report, "run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect,
             "scan": cmd_scan, "twin-config": cmd_twin_config,
-            "drive": cmd_drive}
+            "drive": cmd_drive, "health": cmd_health}
 COMMANDS["sweep"] = cmd_sweep           # motor_twin/sweep/cli.py
 
 
@@ -91,7 +92,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(argv: list[str] | None) -> int:
     try:
-        args = build_parser().parse_args(argv)
+        parser = build_parser()
+        args, extra = parser.parse_known_args(argv)
+        if args.command == "health":         # its forms parse their own arguments (cmd_health)
+            args.health_args = list(args.health_args) + extra
+        elif extra:
+            parser.parse_args(argv)          # the usual one-line error for what is left over
         _check_output_paths(args)
         rc = COMMANDS[args.command](args)
         sys.stdout.flush()               # a closed pipe shows here, where it is handled

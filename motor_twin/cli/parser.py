@@ -124,7 +124,44 @@ def build_parser() -> argparse.ArgumentParser:
     ins.add_argument("--parquet", metavar="OUT.parquet", help="export every per-cycle signal as Parquet")
     add_sweep_parser(sub)
     _report_parser(sub)
+    hl = sub.add_parser("health", help="health of each axis from its sessions' estimates: drift, steps, "
+                        "baseline, simulated life, export (motor-twin health STORE; health baseline|simulate|export)",
+                        add_help=False)
+    hl.add_argument("health_args", nargs=argparse.REMAINDER)
     return parser
+
+
+def health_subparser(form: str) -> argparse.ArgumentParser:
+    """The arguments of one form of ``motor-twin health`` (status, baseline, simulate, export)."""
+    if form == "status":
+        p = _Parser(prog="motor-twin health", description="per axis and parameter: baseline, latest value, "
+                    "change, state (ok / drift / step / not identified); exit 3 when an alarm stands. Other forms: "
+                    "motor-twin health baseline|simulate|export ... --help")
+        p.add_argument("store", metavar="STORE", help="the SQLite health store run/compare --health wrote")
+        p.add_argument("--axis", metavar="ID", help="only this axis")
+        p.add_argument("--json", metavar="OUT.json", help="write the same for scripts")
+        p.add_argument("--baseline-sessions", type=int, default=20, metavar="N",
+                       help="identified sessions the baseline is fitted on (default 20) unless marked")
+        p.add_argument("--without-conditions", action="store_true",
+                       help="ignore the recorded conditions (temperature, speed): a plain mean baseline")
+    elif form == "baseline":
+        p = _Parser(prog="motor-twin health baseline", description="mark the sessions an axis's baseline is fitted on")
+        p.add_argument("store", metavar="STORE")
+        p.add_argument("--axis", required=True, metavar="ID")
+        p.add_argument("--sessions", required=True, metavar="FIRST..LAST")
+        p.add_argument("--controller", choices=CONTROLLER_KINDS, help="only this controller's history")
+    elif form == "simulate":
+        p = _Parser(prog="motor-twin health simulate", description="simulate an axis's life (configs/life/*.yaml) "
+                    "into a health store")
+        p.add_argument("life", metavar="LIFE.yaml")
+        p.add_argument("-o", "--output", required=True, metavar="STORE", help="the store to write (must not exist)")
+        p.add_argument("--sessions", type=int, help="override the life's number of sessions")
+        p.add_argument("--seed", type=int, help="override the life's seed")
+    else:
+        p = _Parser(prog="motor-twin health export", description="one Parquet row per record")
+        p.add_argument("store", metavar="STORE")
+        p.add_argument("-o", "--output", required=True, metavar="OUT.parquet")
+    return p
 
 
 def _report_parser(sub) -> None:

@@ -1,0 +1,262 @@
+"""Where each parameter of each history stands: its baseline on the recorded conditions,
+the latest value with its confidence, the change, and a state (ok, drift, step, not
+identified, or baseline while the baseline is still being collected), with the likely
+cause in words.
+
+Baseline. The first ``baseline_n`` identified sessions (or the sessions the user marked,
+``health baseline``) fit value = b0 + b1 (T - T0) + b2 (v - v0) by least squares, where T
+is the recorded temperature and v the rms speed; a condition enters only when every
+baseline session recorded it and it varied there (a fixed trajectory's speed does not). So
+a warm day's lower viscous friction is predicted, not alarmed on. Each later identified
+session's deviation from the prediction at its own conditions, over the prediction's
+standard deviation, is the z the detectors watch (``detect``).
+
+Trend points are identified sessions that completed: an interrupted or faulted session's
+estimate may not have converged, a not-identified one says nothing of the parameter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from motor_twin.health import detect
+
+DEFAULT_BASELINE_N = 20
+MIN_MARKED = 5                 # sessions a marked baseline needs at least
+REL_SPREAD_FLOOR = 1e-4        # least spread assumed, relative to the value (a noise-free twin)
+
+CAUSES = {
+    ("viscous", 1): "viscous friction up: lubrication ageing or missing, wear, chips, dragging covers or seals",
+    ("viscous", -1): "viscous friction down: thinner (warmer) lubricant than in the baseline, or a seal or wiper gone",
+    ("coulomb", 1): "Coulomb friction up: wear of guides or bearings, preload, chips, covers, cable carrier",
+    ("coulomb", -1): "Coulomb friction down: preload lost, a wiper or cover removed",
+    ("mass", 1): "moved mass up: payload or tooling changed (a step), or something accumulating (a drift)",
+    ("mass", -1): "moved mass down: payload or tooling removed or changed",
+    ("offset", 1): "constant force changed: cable carrier, tilt of the axis, a vertical load, a hose or spring",
+    ("offset", -1): "constant force changed: cable carrier, tilt of the axis, a vertical load, a hose or spring",
+    ("resistance", 1): "winding resistance up: winding temperature, a connection or cable",
+    ("resistance", -1): "winding resistance down: a cooler winding than in the baseline",
+    ("inductance", 1): "inductance changed: winding or connection",
+    ("inductance", -1): "inductance changed: winding or connection",
+    ("back_emf", 1): "back-EMF constant changed: magnets, air gap",
+    ("back_emf", -1): "back-EMF constant down: magnets weakened (temperature, demagnetisation)",
+}
+NOT_IDENTIFIED = "not excited by the recent sessions (speed, reversals): excitation, not the axis"
+
+
+@dataclass
+class ParameterState:
+    parameter: str
+    state: str                        # ok | drift | step | not identified | baseline
+    since_session: int | None
+    baseline: float | None            # the baseline's prediction at the latest conditions
+    baseline_sd: float | None
+    latest: float | None
+    latest_se: float | None
+    latest_session: int | None
+    change_pct: float | None
+    cause: str
+    points: int                       # identified trend points
+    conditions: list[str] = field(default_factory=list)
+
+
+@dataclass
+class History:
+    axis: str
+    controller: str
+    sessions: int
+    parameters: list[ParameterState]
+
+    @property
+    def alarm(self) -> bool:
+        return any(p.state in ("drift", "step") for p in self.parameters)
+
+
+def _conditions(recs, use_conditions: bool) -> list[str]:
+    if not use_conditions:
+        return []
+    out = []
+    for name, floor in (("temperature_C", 0.1), ("speed_rms_m_s", 1e-3)):
+        vals = [getattr(r, name) for r in recs]
+        if any(v is None or not math.isfinite(v) for v in vals):
+            continue
+        arr = np.array(vals, dtype=float)
+        spread = arr.std()
+        if name == "temperature_C" and spread > floor:
+            out.append(name)
+        elif name == "speed_rms_m_s" and spread > floor * max(abs(arr.mean()), 1e-9):
+            out.append(name)
+    return out
+
+
+class Baseline:
+    """The regression of one parameter on the conditions over the baseline sessions."""
+
+    def __init__(self, recs, values, use_conditions: bool = True):
+        self.names = _conditions(recs, use_conditions)
+        self.center = {n: float(np.mean([getattr(r, n) for r in recs])) for n in self.names}
+        x = self._design(recs)
+        y = np.asarray(values, dtype=float)
+        self.xtx_inv = np.linalg.pinv(x.T @ x)
+        self.beta = self.xtx_inv @ x.T @ y
+        dof = max(1, len(y) - x.shape[1])
+        s2 = float(((y - x @ self.beta) ** 2).sum() / dof)
+        floor = REL_SPREAD_FLOOR * max(abs(float(np.mean(y))), 1e-12)
+        self.sd = math.sqrt(max(s2, floor * floor))
+        self.terms = x.shape[1]
+
+    def _design(self, recs) -> np.ndarray:
+        cols = [np.ones(len(recs))] + [np.array([getattr(r, n) - self.center[n] for r in recs], dtype=float)
+                                       for n in self.names]
+        return np.stack(cols, axis=1)
+
+    def predict(self, recs) -> tuple[np.ndarray, np.ndarray]:
+        """Prediction and its standard deviation (a new session's spread included)."""
+        x = self._design(recs)
+        lev = np.einsum("ni,ij,nj->n", x, self.xtx_inv, x)
+        return x @ self.beta, self.sd * np.sqrt(1.0 + lev)
+
+
+def assess_history(recs, *, baseline_n: int = DEFAULT_BASELINE_N, marked: tuple[int, int] | None = None,
+                   use_conditions: bool = True, arl: float = detect.DEFAULT_ARL) -> History:
+    """The state of every parameter of one history (records in session order)."""
+    names = [e.name for e in recs[-1].estimates] if recs else []
+    out = []
+    for name in names:
+        out.append(_assess_parameter(recs, name, baseline_n, marked, use_conditions, arl))
+    return History(recs[0].axis if recs else "", recs[0].controller if recs else "", len(recs), out)
+
+
+def _estimate(rec, name):
+    return next((e for e in rec.estimates if e.name == name), None)
+
+
+def trend_points(recs, name):
+    """(record, estimate) of the sessions that count for this parameter's trend."""
+    pts = []
+    for r in recs:
+        e = _estimate(r, name)
+        if e is not None and e.identified and r.ended == "completed" and math.isfinite(e.value):
+            pts.append((r, e))
+    return pts
+
+
+def _assess_parameter(recs, name, baseline_n, marked, use_conditions, arl) -> ParameterState:
+    pts = trend_points(recs, name)
+    latest_rec = recs[-1]
+    if marked is not None:
+        base = [(r, e) for r, e in pts if marked[0] <= r.session <= marked[1]]
+        after = [(r, e) for r, e in pts if r.session > marked[1]]
+        need = MIN_MARKED
+    else:
+        base, after = pts[:baseline_n], pts[baseline_n:]
+        need = baseline_n
+    last = pts[-1] if pts else None
+    state = ParameterState(name, "baseline", None, None, None, last[1].value if last else None,
+                           last[1].se if last else None, last[0].session if last else None, None, "", len(pts))
+    if len(base) < need:
+        if _not_identified_now(latest_rec, name):
+            state.state, state.cause = "not identified", NOT_IDENTIFIED
+            state.since_session = _not_identified_since(recs, name)
+        else:
+            state.cause = f"baseline: {len(base)} of {need} identified sessions so far"
+        return state
+    model = Baseline([r for r, _ in base], [e.value for _, e in base], use_conditions)
+    state.conditions = list(model.names)
+    th = detect.calibrate(len(base), model.terms, arl)
+    pred_all, sd_all = model.predict([r for r, _ in after]) if after else (np.zeros(0), np.zeros(0))
+    z = (np.array([e.value for _, e in after]) - pred_all) / sd_all if after else np.zeros(0)
+    ref_rec = last[0]
+    pred, sd = model.predict([ref_rec])
+    state.baseline, state.baseline_sd = float(pred[0]), float(sd[0])
+    if state.latest is not None and state.baseline:
+        state.change_pct = 100.0 * (state.latest - state.baseline) / abs(state.baseline)
+    alarm = detect.first_alarm(z, th)
+    if alarm is not None:
+        state.state = alarm.kind
+        state.since_session = after[alarm.since_index][0].session
+        state.cause = CAUSES.get((name, alarm.direction), f"{name} changed")
+        return state
+    if _not_identified_now(latest_rec, name):
+        state.state = "not identified"
+        state.since_session = _not_identified_since(recs, name)
+        state.cause = NOT_IDENTIFIED
+        return state
+    state.state = "ok"
+    state.since_session = after[0][0].session if after else None
+    state.cause = "within its baseline"
+    return state
+
+
+def _not_identified_now(rec, name) -> bool:
+    e = _estimate(rec, name)
+    return e is not None and not e.identified
+
+
+def _not_identified_since(recs, name) -> int | None:
+    since = None
+    for r in reversed(recs):
+        if not _not_identified_now(r, name):
+            break
+        since = r.session
+    return since
+
+
+def assess_store(store, axis: str | None = None, *, baseline_n: int = DEFAULT_BASELINE_N,
+                 use_conditions: bool = True, arl: float = detect.DEFAULT_ARL) -> list[History]:
+    marks = store.baseline_marks()
+    out = []
+    for ax, ctrl in store.histories():
+        if axis is not None and ax != axis:
+            continue
+        recs = store.records(ax, ctrl)
+        out.append(assess_history(recs, baseline_n=baseline_n, marked=marks.get((ax, ctrl)),
+                                  use_conditions=use_conditions, arl=arl))
+    return out
+
+
+def life_outcomes(store, histories: list[History], recs_by_history: dict) -> list[dict]:
+    """For a simulated life: per controller and scheduled event, its onset, the first session
+    that alarmed on its parameter at or after it (null: never), that alarm's kind, and the
+    false alarms (any parameter) in the sessions before the onset."""
+    out = []
+    events = store.life_events()
+    for hist in histories:
+        recs = recs_by_history[(hist.axis, hist.controller)]
+        for ax, param, kind, onset, size in events:
+            if ax != hist.axis:
+                continue
+            cut = [r for r in recs if r.session < onset]
+            false = _alarm_sessions(cut, None)
+            detected = _first_alarm_from(recs, param, onset)
+            out.append({"axis": ax, "controller": hist.controller, "parameter": param, "event": kind, "size": size,
+                        "onset_session": onset, "detected_session": detected[0] if detected else None,
+                        "detected_as": detected[1] if detected else None,
+                        "delay_sessions": (detected[0] - onset) if detected else None,
+                        "false_alarms": len(false), "false_alarm_sessions": false})
+    return out
+
+
+def _alarm_sessions(recs, param) -> list[int]:
+    """Sessions at which a parameter first alarmed in these records (the monitor latches:
+    at most one per parameter)."""
+    if not recs:
+        return []
+    hist = assess_history(recs)
+    return sorted(p.since_session if p.since_session is not None else -1 for p in hist.parameters
+                  if p.state in ("drift", "step") and (param is None or p.parameter == param))
+
+
+def _first_alarm_from(recs, param, onset) -> tuple[int, str] | None:
+    """The first session >= onset whose records so far show an alarm on ``param``."""
+    for r in recs:
+        if r.session < onset:
+            continue
+        upto = [x for x in recs if x.session <= r.session]
+        st = next(p for p in assess_history(upto).parameters if p.parameter == param)
+        if st.state in ("drift", "step"):
+            return r.session, st.state
+    return None

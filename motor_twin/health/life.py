@@ -1,0 +1,258 @@
+"""The simulated life of an axis: N sessions of a base session, each with that day's true
+plant (nuisance variation, a temperature cycle that moves friction, scheduled drifts and
+steps), run for each controller and appended to a health store as a real axis's would be.
+
+LIFE.yaml (configs/life/wear.yaml):
+
+    base: ../default.yaml            # the session every day runs (relative to this file)
+    axis: wear                       # the axis name in the store (default: the file's stem)
+    sessions: 150
+    seed: 3
+    controllers: [diarc, iarc, darc] # one history each, the same plants
+    conditions:
+      temperature_C: {mean: 30, amplitude: 5, period_sessions: 20}
+    temperature_coefficients: {motor.viscous: -0.005, motor.coulomb: -0.002}   # per K, relative
+    nuisance: {motor.viscous: 0.03, motor.coulomb: 0.03}                        # relative sd
+    drift:
+      - {key: motor.viscous, from_session: 100, per_session: 0.01}   # + 1 % of the base a session
+      - {key: motor.mass, at_session: 130, step: 1.0}                # + 1 kg from session 130 on
+    record_temperature: true         # false: the store holds no temperature (as a site without a sensor)
+
+Session s (1-based) has temperature T_s = mean + amplitude sin(2 pi s / period) and, for each
+key, value = base (1 + nuisance_sd n_s) (1 + coefficient (T_s - mean)) + the scheduled
+changes (a drift adds per_session x base for every session from its start, a step its size
+from its session on). The sessions run in the batch engine where it supports the session
+(``motor_twin.batch``), in the scalar loop otherwise; the kernel does not return the
+estimator's covariance, so batch records carry no standard error.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from motor_twin.config import CONTROLLER_KINDS, ConfigError, session_data, session_from_data, set_value
+from motor_twin.safe_text import InputError, load_yaml, quoted, read_utf8
+
+KEYS = ("motor.mass", "motor.viscous", "motor.coulomb", "motor.offset")
+TOP = ("base", "axis", "sessions", "seed", "controllers", "conditions", "temperature_coefficients", "nuisance",
+       "drift", "record_temperature")
+BATCH_CHUNK = 30                 # sessions run in one batch call (and appended in order)
+
+
+@dataclass(frozen=True)
+class Event:
+    key: str
+    kind: str                    # drift | step
+    onset: int                   # first session it acts in
+    size: float                  # drift: relative to the base per session; step: in the key's unit
+
+
+@dataclass(frozen=True)
+class Life:
+    path: Path
+    base: Path
+    axis: str
+    sessions: int
+    seed: int
+    controllers: tuple[str, ...]
+    t_mean: float | None
+    t_amp: float
+    t_period: float
+    coefficients: dict
+    nuisance: dict
+    events: tuple[Event, ...]
+    record_temperature: bool
+
+    def with_sessions(self, n: int) -> "Life":
+        if n < 1:
+            raise ConfigError(f"--sessions: {n} is not a number of sessions (1 or more)")
+        return dataclasses.replace(self, sessions=n)
+
+    def with_seed(self, seed: int) -> "Life":
+        return dataclasses.replace(self, seed=seed)
+
+
+def _err(path, key, what) -> ConfigError:
+    return ConfigError(f"{path}: {key}: {what}")
+
+
+def _number(path, key, v, lo=-math.inf, hi=math.inf, integer=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not float(v).is_integer()):
+        raise _err(path, key, f"expected {'an integer' if integer else 'a number'}, got {quoted(v)}")
+    if not lo <= v <= hi or not math.isfinite(v):
+        raise _err(path, key, f"{v} is out of range [{lo:g}, {hi:g}]")
+    return int(v) if integer else float(v)
+
+
+def _keyed(path, name, value) -> dict:
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise _err(path, name, f"expected a mapping of {', '.join(KEYS)} to numbers, got {quoted(value)}")
+    out = {}
+    for k, v in value.items():
+        if k not in KEYS:
+            raise _err(path, f"{name}.{k}", f"not a parameter the life varies; choose from {', '.join(KEYS)}")
+        out[k] = _number(path, f"{name}.{k}", v, -10.0, 10.0)
+    return out
+
+
+def load_life(path) -> Life:
+    path = Path(path)
+    try:
+        data = load_yaml(read_utf8(path)) or {}
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+    except InputError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    except Exception as exc:            # noqa: BLE001 - a YAML error: one line
+        raise ConfigError(f"{path}: malformed YAML ({type(exc).__name__})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: the top level must be a mapping of keys")
+    unknown = [k for k in data if k not in TOP]
+    if unknown:
+        raise _err(path, unknown[0], f"unknown key; allowed: {', '.join(TOP)}")
+    if "base" not in data or not isinstance(data["base"], str):
+        raise _err(path, "base", "required: the session file every day runs, e.g. ../default.yaml")
+    base = (path.parent / data["base"]).resolve()
+    if not base.is_file():
+        raise _err(path, "base", f"{base} is not a file")
+    ctrls = data.get("controllers", ["diarc", "iarc", "darc"])
+    if not isinstance(ctrls, list) or not ctrls or any(c not in CONTROLLER_KINDS or c == "pid" for c in ctrls):
+        raise _err(path, "controllers", f"a list of {', '.join(k for k in CONTROLLER_KINDS if k != 'pid')}, "
+                                        f"got {quoted(ctrls)}")
+    cond = data.get("conditions") or {}
+    if not isinstance(cond, dict) or any(k != "temperature_C" for k in cond):
+        raise _err(path, "conditions", "only temperature_C: {mean, amplitude, period_sessions}")
+    temp = cond.get("temperature_C")
+    t_mean, t_amp, t_period = None, 0.0, 1.0
+    if temp is not None:
+        if not isinstance(temp, dict) or set(temp) - {"mean", "amplitude", "period_sessions"} or "mean" not in temp:
+            raise _err(path, "conditions.temperature_C", "a mapping {mean, amplitude, period_sessions}")
+        t_mean = _number(path, "conditions.temperature_C.mean", temp["mean"], -60, 300)
+        t_amp = _number(path, "conditions.temperature_C.amplitude", temp.get("amplitude", 0.0), 0, 200)
+        t_period = _number(path, "conditions.temperature_C.period_sessions", temp.get("period_sessions", 20), 1, 1e6)
+    events = []
+    for i, d in enumerate(data.get("drift") or []):
+        where = f"drift[{i}]"
+        if not isinstance(d, dict) or d.get("key") not in KEYS:
+            raise _err(path, where, f"a mapping with key one of {', '.join(KEYS)} and from_session/per_session "
+                                    f"or at_session/step")
+        if set(d) == {"key", "from_session", "per_session"}:
+            events.append(Event(d["key"], "drift", _number(path, f"{where}.from_session", d["from_session"], 1, 1e6, True),
+                                _number(path, f"{where}.per_session", d["per_session"], -1, 1)))
+        elif set(d) == {"key", "at_session", "step"}:
+            events.append(Event(d["key"], "step", _number(path, f"{where}.at_session", d["at_session"], 1, 1e6, True),
+                                _number(path, f"{where}.step", d["step"], -1e4, 1e4)))
+        else:
+            raise _err(path, where, "give key with from_session and per_session (a drift) or at_session and step")
+    rec_t = data.get("record_temperature", True)
+    if not isinstance(rec_t, bool):
+        raise _err(path, "record_temperature", "expected true or false")
+    axis = data.get("axis", path.stem)
+    if not isinstance(axis, str) or not axis.strip():
+        raise _err(path, "axis", "a name")
+    life = Life(path, base, axis, _number(path, "sessions", data.get("sessions", 150), 1, 1e6, True),
+                _number(path, "seed", data.get("seed", 1), 0, 2**32 - 1, True), tuple(ctrls), t_mean, t_amp, t_period,
+                _keyed(path, "temperature_coefficients", data.get("temperature_coefficients")),
+                _keyed(path, "nuisance", data.get("nuisance")), tuple(events), rec_t)
+    if life.coefficients and t_mean is None:
+        raise _err(path, "temperature_coefficients", "need conditions.temperature_C to act on")
+    return life
+
+
+def temperature(life: Life, s: int) -> float | None:
+    if life.t_mean is None:
+        return None
+    return life.t_mean + life.t_amp * math.sin(2.0 * math.pi * s / life.t_period)
+
+
+def day_values(life: Life, base: dict, s: int, rng) -> dict:
+    """The true parameters of session s: nuisance, temperature, scheduled changes."""
+    t = temperature(life, s)
+    out = {}
+    for key in KEYS:
+        v = base[key]
+        v *= 1.0 + life.nuisance.get(key, 0.0) * rng.standard_normal()
+        if t is not None:
+            v *= 1.0 + life.coefficients.get(key, 0.0) * (t - life.t_mean)
+        for e in life.events:
+            if e.key == key and s >= e.onset:
+                v += e.size * base[key] * (s - e.onset + 1) if e.kind == "drift" else e.size
+        out[key] = v
+    return out
+
+
+def simulate_life(life: Life, store_path, progress=print) -> str:
+    from motor_twin.batch.engine import run_many
+    from motor_twin.health.confidence import identified_flags, share_of, trajectory_shares
+    from motor_twin.health.record import Estimate, Record, commanded_speed
+    from motor_twin.health.store import HealthStore
+    from motor_twin.runtime.session import default_trajectory, session_cycles
+
+    if Path(store_path).exists():
+        raise ConfigError(f"-o {store_path}: exists; a simulated life goes into a new store")
+    data, base_dir = session_data(life.base)
+    base_session = session_from_data(data, base_dir)
+    base = {k: getattr(base_session.motor, k.split(".")[1]) for k in KEYS}
+    rng = np.random.default_rng(life.seed)
+    days = []
+    for s in range(1, life.sessions + 1):
+        values = day_values(life, base, s, rng)
+        d = {**data}
+        d = _deep_copy(d)
+        for k, v in values.items():
+            set_value(d, k, v)
+        set_value(d, "seed", (life.seed * 100003 + s) % (2**32))
+        try:
+            days.append(session_from_data(d, base_dir))
+        except ConfigError as exc:
+            raise ConfigError(f"{life.path}: session {s}: {exc}") from None
+    trajectory = default_trajectory(base_session)
+    n = session_cycles(base_session, trajectory)
+    shares = trajectory_shares(base_session, trajectory, n)      # the same trajectory every day
+    names = ["mass", "viscous", "coulomb", "offset"]
+    flags, share_list = identified_flags(names, shares), share_of(names, shares)
+    vrms, vpeak = commanded_speed(trajectory, n, base_session.period_s)
+    t0 = time.perf_counter()
+    with HealthStore.create_or_open(store_path) as store:
+        for e in life.events:
+            store.add_life_event(life.axis, e.key.split(".")[1], e.kind, e.onset, e.size)
+        for a in range(0, len(days), BATCH_CHUNK):
+            chunk = days[a:a + BATCH_CHUNK]
+            items = [(s, k) for s in chunk for k in life.controllers]
+            rows = run_many(items)
+            for j, s in enumerate(chunk):
+                number = a + j + 1
+                recs = []
+                for c, kind in enumerate(life.controllers):
+                    row = rows[j * len(life.controllers) + c]
+                    temp = temperature(life, number) if life.record_temperature else None
+                    recs.append(Record(
+                        axis=life.axis, controller=kind, wall_s=time.time(), rate_hz=s.rate_hz,
+                        trajectory=s.trajectory.kind, duration_s=n * s.period_s, ended="completed",
+                        e_rms_m=row["e_rms_m"], e_final_m=row["e_final_max_m"], speed_rms_m_s=vrms,
+                        speed_peak_m_s=vpeak, temperature_C=temp, source="life",
+                        estimates=[Estimate(nm, row[f"{nm}_final"], math.nan, f, sh, row[f"{nm}_true"])
+                                   for nm, f, sh in zip(names, flags, share_list)]))
+                store.append_session(recs)
+            if progress:
+                progress(f"life {life.axis}: {min(a + BATCH_CHUNK, len(days))} of {len(days)} sessions "
+                         f"x {len(life.controllers)} controllers")
+    wall = time.perf_counter() - t0
+    return (f"simulated {len(days)} sessions x {len(life.controllers)} controllers of {life.axis} into {store_path} "
+            f"in {wall:.1f} s (motor-twin health {store_path} assesses it)")
+
+
+def _deep_copy(d):
+    if isinstance(d, dict):
+        return {k: _deep_copy(v) for k, v in d.items()}
+    if isinstance(d, list):
+        return [_deep_copy(v) for v in d]
+    return d
