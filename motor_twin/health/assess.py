@@ -26,6 +26,7 @@ from motor_twin.health import detect
 
 DEFAULT_BASELINE_N = 20
 MIN_MARKED = 5                 # sessions a marked baseline needs at least
+MIN_T = 2.5                    # least |t| of a condition's slope in the baseline to keep it
 REL_SPREAD_FLOOR = 1e-4        # least spread assumed, relative to the value (a noise-free twin)
 
 CAUSES = {
@@ -98,8 +99,8 @@ class Baseline:
     def __init__(self, recs, values, use_conditions: bool = True):
         self.names = _conditions(recs, use_conditions)
         self.center = {n: float(np.mean([getattr(r, n) for r in recs])) for n in self.names}
-        x = self._design(recs)
         y = np.asarray(values, dtype=float)
+        x = self._fit_terms(recs, y)
         self.xtx_inv = np.linalg.pinv(x.T @ x)
         self.beta = self.xtx_inv @ x.T @ y
         dof = max(1, len(y) - x.shape[1])
@@ -107,6 +108,22 @@ class Baseline:
         floor = REL_SPREAD_FLOOR * max(abs(float(np.mean(y))), 1e-12)
         self.sd = math.sqrt(max(s2, floor * floor))
         self.terms = x.shape[1]
+
+    def _fit_terms(self, recs, y) -> np.ndarray:
+        """Keep a condition only where the baseline shows its effect (|t| >= MIN_T): a slope
+        fitted on noise would be extrapolated to every later session alike."""
+        while True:
+            x = self._design(recs)
+            inv = np.linalg.pinv(x.T @ x)
+            beta = inv @ x.T @ y
+            dof = max(1, len(y) - x.shape[1])
+            s2 = float(((y - x @ beta) ** 2).sum() / dof)
+            t = [abs(beta[i]) / math.sqrt(max(s2 * inv[i, i], 1e-300)) for i in range(1, x.shape[1])]
+            if not t or min(t) >= MIN_T:
+                return x
+            drop = self.names[int(np.argmin(t))]
+            self.names.remove(drop)
+            del self.center[drop]
 
     def _design(self, recs) -> np.ndarray:
         cols = [np.ones(len(recs))] + [np.array([getattr(r, n) - self.center[n] for r in recs], dtype=float)
@@ -230,7 +247,9 @@ def life_outcomes(store, histories: list[History], recs_by_history: dict) -> lis
             if ax != hist.axis:
                 continue
             cut = [r for r in recs if r.session < onset]
-            false = _alarm_sessions(cut, None)
+            # an alarm on a parameter whose own scheduled change had begun is not false
+            false = [s for p, s in _alarm_sessions(cut, None)
+                     if not any(e[1] == p and e[3] <= s for e in events if e[0] == ax)]
             detected = _first_alarm_from(recs, param, onset)
             out.append({"axis": ax, "controller": hist.controller, "parameter": param, "event": kind, "size": size,
                         "onset_session": onset, "detected_session": detected[0] if detected else None,
@@ -241,13 +260,13 @@ def life_outcomes(store, histories: list[History], recs_by_history: dict) -> lis
 
 
 def _alarm_sessions(recs, param) -> list[int]:
-    """Sessions at which a parameter first alarmed in these records (the monitor latches:
-    at most one per parameter)."""
+    """(parameter, session its change is estimated to begin) of each alarm in these records
+    (the monitor latches: at most one per parameter)."""
     if not recs:
         return []
     hist = assess_history(recs)
-    return sorted(p.since_session if p.since_session is not None else -1 for p in hist.parameters
-                  if p.state in ("drift", "step") and (param is None or p.parameter == param))
+    return sorted(((p.parameter, p.since_session if p.since_session is not None else -1) for p in hist.parameters
+                   if p.state in ("drift", "step") and (param is None or p.parameter == param)), key=lambda x: x[1])
 
 
 def _first_alarm_from(recs, param, onset) -> tuple[int, str] | None:

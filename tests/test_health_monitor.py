@@ -1,0 +1,140 @@
+"""motor-twin health: states and exit codes from a store, the baseline on conditions, the
+detectors' false-alarm rate, a short simulated life, the Parquet export."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from motor_twin.cli import main
+from motor_twin.health import detect
+from motor_twin.health.record import Estimate, Record
+from motor_twin.health.store import HealthStore
+
+TRUE = {"mass": 2.75, "viscous": 11.25, "coulomb": 6.25, "offset": 5.0}
+
+
+def _write_history(path, n, *, temp=lambda s: 30.0, value=None, identified=lambda s, name: True, seed=1,
+                   viscous_sd=0.03):
+    """n sessions of one axis: viscous 3 % session-to-session, -0.5 %/K, others 0.1 %."""
+    rng = np.random.default_rng(seed)
+    with HealthStore.create_or_open(path) as store:
+        for s in range(1, n + 1):
+            t = temp(s)
+            vals = {k: v * (1 + (viscous_sd if k == "viscous" else 0.001) * rng.standard_normal()) for k, v in TRUE.items()}
+            vals["viscous"] *= 1 - 0.005 * (t - 30.0)
+            if value:
+                vals.update(value(s, vals))
+            store.append_session([Record(
+                axis="x", controller="diarc", wall_s=1e9 + s, rate_hz=2000.0, trajectory="point_to_point",
+                duration_s=9.0, ended="completed", e_rms_m=5e-7, e_final_m=1e-6, speed_rms_m_s=0.68,
+                speed_peak_m_s=1.0, temperature_C=t,
+                estimates=[Estimate(k, v, 0.001 * v, identified(s, k), 0.5) for k, v in vals.items()])])
+
+
+def _health(path, *extra, capsys=None):
+    rc = main(["health", str(path), "--json", str(path) + ".json", *extra])
+    return rc, json.loads(open(str(path) + ".json").read())
+
+
+def test_a_healthy_axis_is_ok_and_a_payload_step_is_a_mass_step_at_its_session(tmp_path):
+    ok = tmp_path / "ok.db"
+    _write_history(ok, 45)
+    rc, out = _health(ok)
+    assert rc == 0
+    assert {p["state"] for p in out["histories"][0]["parameters"].values()} == {"ok"}
+    step = tmp_path / "step.db"
+    _write_history(step, 45, value=lambda s, v: {"mass": v["mass"] + 1.0} if s >= 40 else {})
+    rc, out = _health(step)
+    mass = out["histories"][0]["parameters"]["mass"]
+    assert rc == 3 and mass["state"] == "step" and mass["since_session"] == 40
+    assert mass["change_pct"] == pytest.approx(100 / 2.75, rel=0.02)
+
+
+def test_a_viscous_drift_is_a_drift_found_within_ten_sessions(tmp_path):
+    path = tmp_path / "drift.db"
+    _write_history(path, 50, value=lambda s, v: {"viscous": v["viscous"] + 0.01 * 11.25 * max(0, s - 35 + 1)})
+    rc, out = _health(path)
+    visc = out["histories"][0]["parameters"]["viscous"]
+    assert rc == 3 and visc["state"] == "drift" and 35 <= visc["since_session"] <= 45
+    for n in range(36, 51):                      # the session it is first seen at
+        rc, _ = _health(_truncated(path, tmp_path, n))
+        if rc == 3:
+            break
+    assert n <= 45
+
+
+def _truncated(path, tmp_path, n):
+    out = tmp_path / f"cut{n}.db"
+    with HealthStore.open_existing(path) as src, HealthStore.create_or_open(out) as dst:
+        for r in src.records():
+            if r.session <= n:
+                dst.append_session([r])
+    return out
+
+
+def test_a_warm_season_is_not_wear_with_the_temperature_in_the_baseline(tmp_path):
+    path = tmp_path / "warm.db"
+    # a baseline over a whole season (20..40 C), then a long warm spell at 38..40 C: viscous
+    # friction 4-5 % below the season's mean, and nothing worn
+    _write_history(path, 70, viscous_sd=0.01,
+                   temp=lambda s: 30.0 + 10.0 * math.sin(2 * math.pi * s / 20) if s <= 20 else 39.0 + math.sin(s))
+    rc, out = _health(path)
+    assert rc == 0 and out["histories"][0]["parameters"]["viscous"]["conditions"] == ["temperature_C"]
+    rc, out = _health(path, "--without-conditions")
+    assert rc == 3 and out["histories"][0]["parameters"]["viscous"]["state"] in ("drift", "step")
+
+
+def test_a_session_that_did_not_excite_a_parameter_is_no_trend_point(tmp_path):
+    path = tmp_path / "ni.db"
+    # every 5th session moves one way only: its Coulomb and offset estimates are wrong, and flagged
+    _write_history(path, 44, identified=lambda s, k: not (s % 5 == 0 and k in ("coulomb", "offset")),
+                   value=lambda s, v: {"coulomb": 2.7, "offset": 1.3} if s % 5 == 0 else {})
+    rc, out = _health(path)
+    params = out["histories"][0]["parameters"]
+    assert rc == 0 and params["coulomb"]["state"] == "ok" and params["coulomb"]["latest_session"] == 44
+    _write_history(path, 1, identified=lambda s, k: k != "offset")     # the latest did not excite the offset
+    rc, out = _health(path)
+    assert out["histories"][0]["parameters"]["offset"]["state"] == "not identified"
+
+
+@pytest.mark.parametrize("content, says", [(None, "no such file"), (b"", "empty"), (b"x" * 300, "not a readable")])
+def test_health_of_a_store_that_is_not_one_is_one_line_exit_2(tmp_path, capsys, content, says):
+    path = tmp_path / "h.db"
+    if content is not None:
+        path.write_bytes(content)
+    rc = main(["health", str(path)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and says in err and len(err.splitlines()) == 1
+
+
+def test_the_thresholds_keep_the_stated_false_alarm_rate_on_fresh_healthy_histories():
+    th = detect.calibrate(20, 2)
+    rate = detect.false_alarm_rate(th, histories=3000, sessions=1000, seed=11)
+    # per parameter: the axis's 1 in 1000 shared among its 4 parameters (sampling margin 25 %)
+    assert rate <= 1.25 / (1000 * detect.PARAMETERS_PER_AXIS)
+
+
+def test_a_short_simulated_life_finds_its_payload_step(tmp_path, capsys):
+    base = tmp_path / "base.yaml"
+    base.write_text("duration_s: 1.0\ntrajectory: {kind: sine, frequency_hz: 2.0, amplitude: 0.05}\n")
+    life = tmp_path / "life.yaml"
+    life.write_text("base: base.yaml\nsessions: 26\nseed: 2\ncontrollers: [diarc]\n"
+                    "nuisance: {motor.viscous: 0.03}\ndrift:\n  - {key: motor.mass, at_session: 24, step: 1.0}\n")
+    store = tmp_path / "life.db"
+    assert main(["health", "simulate", str(life), "-o", str(store)]) == 0
+    rc, out = _health(store)
+    (ev,) = out["life"]
+    assert rc == 3 and ev["detected_session"] == 24 and ev["detected_as"] == "step" and ev["false_alarms"] == 0
+    assert main(["health", "simulate", str(life), "-o", str(store)]) == 2       # never over an old store
+    assert main(["health", "export", str(store), "-o", str(tmp_path / "h.parquet")]) == 0
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(tmp_path / "h.parquet")
+    assert table.num_rows == 26
+    for col in ("axis", "session", "wall_s", "controller", "ended", "mass", "mass_se", "mass_identified",
+                "temperature_C", "speed_rms_m_s"):
+        assert col in table.column_names
+    assert table.schema.field("viscous").metadata[b"unit"] == b"N*s/m"
+    assert table.column("mass").to_pylist()[-1] == pytest.approx(3.75, rel=0.01)
