@@ -54,7 +54,13 @@ O_THETA = 16       # 4 final estimates
 O_TRUTH = 20       # 4 final true parameters
 O_AP_REQ = 24      # least eps_v / lambda_v for which every sample is inside (29)
 O_AP_V0 = 25       # V(0)
-NO = 26
+O_GAMMA = 26       # 16 entries: the estimator's final Gamma (row-major)
+# prediction error (39) over the second half of the run where the estimator adapted: count,
+# sum, sum of squares, and the blocks of EPS_BLOCK samples (count, sum of squared block sums)
+# for the batch-means variance of motor_twin/health/confidence.py
+O_EPS_N, O_EPS_SUM, O_EPS_SQ, O_EPS_BLOCKS, O_EPS_BLOCKSQ = 42, 43, 44, 45, 46
+NO = 47
+EPS_BLOCK = 256    # the same as motor_twin/health/confidence.EPS_BLOCK (a test holds them equal)
 
 TWO_OVER_PI = 2.0 / math.pi
 TWO_PI = 2.0 * math.pi
@@ -421,6 +427,14 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
     ap_v0 = 0.0
     ap_req = 0.0
     h_step = ts / substeps
+    half = n // 2
+    eps_n = 0.0
+    eps_s = 0.0
+    eps_q = 0.0
+    blk = 0.0
+    blk_n = 0
+    nblk = 0.0
+    blk_sq = 0.0
     for k in range(n):
         t = k * ts
         # ====== drive.read(t): the held command over [t_{k-1}, t_k), then sample
@@ -565,6 +579,17 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
             eps = p0 * theta[0] + p1 * theta[1] + p2 * theta[2] + p3 * theta[3] - rforce   # (39)
             if rcount >= 3 and rspeed >= min_speed:
                 adapt_count += 1
+                if k >= half:
+                    eps_n += 1.0
+                    eps_s += eps
+                    eps_q += eps * eps
+                    blk += eps
+                    blk_n += 1
+                    if blk_n == EPS_BLOCK:
+                        blk_sq += blk * blk
+                        nblk += 1.0
+                        blk = 0.0
+                        blk_n = 0
                 if est == 0:
                     q0 = g[0, 0] * p0 + g[0, 1] * p1 + g[0, 2] * p2 + g[0, 3] * p3
                     q1 = g[1, 0] * p0 + g[1, 1] * p1 + g[1, 2] * p2 + g[1, 3] * p3
@@ -695,6 +720,13 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
     out[O_RATE_LIMITED] = limited_count
     for i in range(4):
         out[O_THETA + i] = theta[i]
+        for j in range(4):
+            out[O_GAMMA + 4 * i + j] = g[i, j]
+    out[O_EPS_N] = eps_n
+    out[O_EPS_SUM] = eps_s
+    out[O_EPS_SQ] = eps_q
+    out[O_EPS_BLOCKS] = nblk
+    out[O_EPS_BLOCKSQ] = blk_sq
     out[O_TRUTH + 0] = mass
     out[O_TRUTH + 1] = visc
     out[O_TRUTH + 2] = coul

@@ -22,8 +22,8 @@ Session s (1-based) has temperature T_s = mean + amplitude sin(2 pi s / period) 
 key, value = base (1 + nuisance_sd n_s) (1 + coefficient (T_s - mean)) + the scheduled
 changes (a drift adds per_session x base for every session from its start, a step its size
 from its session on). The sessions run in the batch engine where it supports the session
-(``motor_twin.batch``), in the scalar loop otherwise; the kernel does not return the
-estimator's covariance, so batch records carry no standard error.
+(``motor_twin.batch``), in the scalar loop otherwise; both give the same record (the kernel
+returns the final Gamma and the prediction error's running sums for the standard error).
 """
 
 from __future__ import annotations
@@ -190,9 +190,8 @@ def day_values(life: Life, base: dict, s: int, rng) -> dict:
 
 
 def simulate_life(life: Life, store_path, progress=print) -> str:
-    from motor_twin.batch.engine import run_many
     from motor_twin.health.confidence import identified_flags, share_of, trajectory_shares
-    from motor_twin.health.record import Estimate, Record, commanded_speed
+    from motor_twin.health.record import commanded_speed
     from motor_twin.health.store import HealthStore
     from motor_twin.runtime.session import default_trajectory, session_cycles
 
@@ -227,20 +226,15 @@ def simulate_life(life: Life, store_path, progress=print) -> str:
         for a in range(0, len(days), BATCH_CHUNK):
             chunk = days[a:a + BATCH_CHUNK]
             items = [(s, k) for s in chunk for k in life.controllers]
-            rows = run_many(items)
+            results = run_sessions(items)
             for j, s in enumerate(chunk):
                 number = a + j + 1
+                temp = temperature(life, number) if life.record_temperature else None
                 recs = []
                 for c, kind in enumerate(life.controllers):
-                    row = rows[j * len(life.controllers) + c]
-                    temp = temperature(life, number) if life.record_temperature else None
-                    recs.append(Record(
-                        axis=life.axis, controller=kind, wall_s=time.time(), rate_hz=s.rate_hz,
-                        trajectory=s.trajectory.kind, duration_s=n * s.period_s, ended="completed",
-                        e_rms_m=row["e_rms_m"], e_final_m=row["e_final_max_m"], speed_rms_m_s=vrms,
-                        speed_peak_m_s=vpeak, temperature_C=temp, source="life",
-                        estimates=[Estimate(nm, row[f"{nm}_final"], math.nan, f, sh, row[f"{nm}_true"])
-                                   for nm, f, sh in zip(names, flags, share_list)]))
+                    rec = record_of(s, kind, results[j * len(life.controllers) + c], life.axis, temp, n,
+                                    (flags, share_list, vrms, vpeak))
+                    recs.append(rec)
                 store.append_session(recs)
             if progress:
                 progress(f"life {life.axis}: {min(a + BATCH_CHUNK, len(days))} of {len(days)} sessions "
@@ -248,6 +242,54 @@ def simulate_life(life: Life, store_path, progress=print) -> str:
     wall = time.perf_counter() - t0
     return (f"simulated {len(days)} sessions x {len(life.controllers)} controllers of {life.axis} into {store_path} "
             f"in {wall:.1f} s (motor-twin health {store_path} assesses it)")
+
+
+def run_sessions(items) -> list:
+    """Each (session, kind) run: ("batch", the kernel's output row) where the batch kernel
+    supports it, ("scalar", RunResult) otherwise."""
+    from motor_twin.batch.pack import Packed, supported
+    from motor_twin.runtime.session import run_session
+
+    out: list = [None] * len(items)
+    fast = [i for i, (s, k) in enumerate(items) if supported(s, k) is None]
+    if fast:
+        packed = Packed([items[i] for i in fast])
+        packed.run()
+        for j, i in enumerate(fast):
+            out[i] = ("batch", packed.out[j].copy())
+    for i, (s, k) in enumerate(items):
+        if out[i] is None:
+            out[i] = ("scalar", run_session(s, k))
+    return out
+
+
+def record_of(session, kind, result, axis, temp, n, excitation):
+    """The health record of one simulated session, from the kernel's outputs (the same
+    quantities ``record.from_run`` takes from a scalar run) or from a scalar run."""
+    from motor_twin.batch import kernel as K
+    from motor_twin.health import confidence as cf
+    from motor_twin.health.record import Estimate, Record, from_run
+
+    how, value = result
+    if how == "scalar":
+        rec = from_run(session, value, axis, temperature_C=temp, wall_s=time.time())
+        rec.source = "life"
+        return rec
+    flags, shares, vrms, vpeak = excitation
+    o = value
+    names = ["mass", "viscous", "coulomb", "offset"]
+    se = [math.nan] * 4
+    if kind in ("diarc", "iarc") and session.controller.estimator.kind == "least_squares":
+        moments = cf.EpsMoments(int(o[K.O_EPS_N]), float(o[K.O_EPS_SUM]), float(o[K.O_EPS_SQ]),
+                                int(o[K.O_EPS_BLOCKS]), float(o[K.O_EPS_BLOCKSQ]))
+        se = cf.standard_errors(o[K.O_GAMMA:K.O_GAMMA + 16].reshape(4, 4), moments.long_run_variance(),
+                                session.period_s, 4)
+    return Record(axis=axis, controller=kind, wall_s=time.time(), rate_hz=session.rate_hz,
+                  trajectory=session.trajectory.kind, duration_s=n * session.period_s, ended="completed",
+                  e_rms_m=math.sqrt(o[K.O_Z1SQ] / n), e_final_m=float(o[K.O_EFINAL]), speed_rms_m_s=vrms,
+                  speed_peak_m_s=vpeak, temperature_C=temp, source="life",
+                  estimates=[Estimate(nm, float(o[K.O_THETA + i]), se[i], flags[i], shares[i], float(o[K.O_TRUTH + i]))
+                             for i, nm in enumerate(names)])
 
 
 def _deep_copy(d):
