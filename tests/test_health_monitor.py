@@ -124,7 +124,9 @@ def test_a_short_simulated_life_finds_its_payload_step(tmp_path, capsys):
                     "nuisance: {motor.viscous: 0.03}\ndrift:\n  - {key: motor.mass, at_session: 24, step: 1.0}\n")
     store = tmp_path / "life.db"
     assert main(["health", "simulate", str(life), "-o", str(store)]) == 0
-    rc, out = _health(store)
+    rc, out = _health(store, "--report", str(tmp_path / "health.html"))
+    page = (tmp_path / "health.html").read_text()
+    assert page.count("<svg") == 4 and "mass [kg]: step since session 24" in page and "<tr class=alarm>" in page
     (ev,) = out["life"]
     assert rc == 3 and ev["detected_session"] == 24 and ev["detected_as"] == "step" and ev["false_alarms"] == 0
     assert main(["health", "simulate", str(life), "-o", str(store)]) == 2       # never over an old store

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from pathlib import Path
 
 from motor_twin.cli.errors import OutputError, UsageError
 
@@ -77,6 +78,8 @@ def _status(a) -> int:
     from motor_twin.health.assess import assess_store, life_outcomes
     from motor_twin.health.store import HealthStore
 
+    if a.png and not a.report:
+        raise UsageError("--png DIR draws the plots of --report; give --report HEALTH.html too")
     with HealthStore.open_existing(a.store) as store:
         if store.count() == 0:
             raise UsageError(f"health store {a.store}: holds no records yet")
@@ -89,6 +92,15 @@ def _status(a) -> int:
         if store.life_events():
             recs = {(h.axis, h.controller): store.records(h.axis, h.controller) for h in histories}
             life = life_outcomes(store, histories, recs)
+        if a.report:
+            from motor_twin.health.page import write_page
+
+            try:
+                if a.png:
+                    Path(a.png).mkdir(parents=True, exist_ok=True)
+                write_page(store, a.report, histories, a.baseline_sessions, not a.without_conditions, a.png)
+            except OSError as exc:
+                raise OutputError(f"--report {a.report}: {exc.strerror}") from None
     for line in _status_lines(histories):
         print(line)
     for ev in life or []:
@@ -96,6 +108,8 @@ def _status(a) -> int:
               + (f"detected at {ev['detected_session']} as {ev['detected_as']} (delay {ev['delay_sessions']})"
                  if ev["detected_session"] is not None else "never detected")
               + f"; false alarms before it: {ev['false_alarms']}")
+    if a.report:
+        print(f"page written to {a.report}" + (f", plots as PNG in {a.png}" if a.png else ""))
     if a.json:
         _write_json(a.json, _as_json(histories, life))
     return EXIT_ALARM if any(h.alarm for h in histories) else 0

@@ -140,6 +140,9 @@ def health_subparser(form: str) -> argparse.ArgumentParser:
         p.add_argument("store", metavar="STORE", help="the SQLite health store run/compare --health wrote")
         p.add_argument("--axis", metavar="ID", help="only this axis")
         p.add_argument("--json", metavar="OUT.json", help="write the same for scripts")
+        p.add_argument("--report", metavar="HEALTH.html", help="a page per store: each parameter's trend with its "
+                       "baseline band, confidence bars, not-identified sessions greyed, changes and alarms marked")
+        p.add_argument("--png", metavar="DIR", help="also write each plot of --report as a PNG into DIR")
         p.add_argument("--baseline-sessions", type=int, default=20, metavar="N",
                        help="identified sessions the baseline is fitted on (default 20) unless marked")
         p.add_argument("--without-conditions", action="store_true",

@@ -1,0 +1,148 @@
+"""``motor-twin health STORE --report health.html``: one self-contained page per store,
+drawn with the report's plot machinery (``telemetry.plots``: inline SVG, no script).
+
+Per history (axis and controller) the state table, and per parameter its trend: each
+identified session's estimate (dots joined) with its 95 % confidence bar, the sessions that
+did not identify it (grey crosses at their value, never joined), the baseline's prediction
+at each session's conditions with a +-3 sd band, the truth where a simulated life knows it
+(dashed), its scheduled changes (grey vertical lines) and the alarm (a red circle at the
+session it was raised, and a red vertical line at the estimated start of the change).
+"""
+
+from __future__ import annotations
+
+import html
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from motor_twin.health.assess import Baseline, assess_history, trend_points
+from motor_twin.telemetry.plots import SVG_STYLE, Figure, to_png, to_svg
+
+POINT = (31, 119, 180)
+BAND = (150, 150, 150)
+GREY = (180, 180, 180)
+MARK = (220, 30, 30)
+TRUTH = (40, 40, 40)
+UNITS = {"mass": "kg", "viscous": "N*s/m", "coulomb": "N", "offset": "N", "inductance": "H",
+         "resistance": "Ohm", "back_emf": "V*s/m"}
+
+
+def _vertical(fig: Figure, x: float, lo: float, hi: float, color, dashed=False) -> None:
+    fig.add(np.array([x, x]), np.array([lo, hi]), color, width=1.2, dashed=dashed)
+
+
+def parameter_figure(recs, name: str, state, events, baseline_n: int, use_conditions: bool) -> Figure:
+    unit = UNITS.get(name, "")
+    fig = Figure(f"{name} [{unit}]: {state.state}" + (f" since session {state.since_session}"
+                                                        if state.since_session and state.state != "ok" else ""),
+                 f"{name} [{unit}]", x_label="session", width=620, height=260)
+    pts = trend_points(recs, name)
+    if not pts:
+        fig.note = "never identified"
+        return fig
+    sx = np.array([r.session for r, _ in pts], dtype=float)
+    sy = np.array([e.value for _, e in pts])
+    lo_y, hi_y = float(sy.min()), float(sy.max())
+    base = pts[:baseline_n]
+    if len(base) >= 3:
+        model = Baseline([r for r, _ in base], [e.value for _, e in base], use_conditions)
+        pred, sd = model.predict([r for r, _ in pts])
+        fig.add(sx, pred + 3 * sd, BAND, width=1.0)
+        fig.add(sx, pred - 3 * sd, BAND, width=1.0)
+        fig.add(sx, pred, BAND, width=1.2, dashed=True, label="baseline +-3 sd")
+        lo_y, hi_y = min(lo_y, float((pred - 3 * sd).min())), max(hi_y, float((pred + 3 * sd).max()))
+    for (r, e) in pts:
+        if math.isfinite(e.se) and e.se > 0:
+            fig.add(np.array([r.session, r.session]), np.array([e.value - 1.96 * e.se, e.value + 1.96 * e.se]),
+                    POINT, width=0.8)
+    fig.add(sx, sy, POINT, width=1.0, label="identified")
+    fig.add(sx, sy, POINT, kind="circle", width=1.0)
+    others = [(r, next((x for x in r.estimates if x.name == name), None)) for r in recs]
+    grey = [(r.session, e.value) for r, e in others if e is not None and (r, e) not in pts and math.isfinite(e.value)]
+    if grey:
+        gx, gy = np.array(grey).T
+        fig.add(gx, np.clip(gy, lo_y - 0.1 * (hi_y - lo_y + 1e-12), hi_y + 0.1 * (hi_y - lo_y + 1e-12)), GREY,
+                kind="cross", label="not identified")
+    truth = [(r.session, e.true) for r, e in others if e is not None and math.isfinite(e.true)]
+    if truth:
+        tx, ty = np.array(truth).T
+        fig.add(tx, ty, TRUTH, width=1.0, dashed=True, label="truth")
+        lo_y, hi_y = min(lo_y, float(ty.min())), max(hi_y, float(ty.max()))
+    pad = 0.08 * (hi_y - lo_y) or 0.01 * abs(hi_y) or 1.0
+    lo_y, hi_y = lo_y - pad, hi_y + pad
+    fig.y_range = (lo_y, hi_y)
+    for param, kind, onset in events:
+        if param == name:
+            _vertical(fig, onset, lo_y, hi_y, BAND)
+    if state.state in ("drift", "step") and state.since_session is not None:
+        _vertical(fig, state.since_session, lo_y, hi_y, MARK)
+        raised = _raised_at(recs, name, baseline_n, use_conditions)
+        if raised is not None:
+            r, e = raised
+            fig.add(np.array([r.session], dtype=float), np.array([e.value]), MARK, kind="circle", label="alarm")
+    return fig
+
+
+def _raised_at(recs, name, baseline_n, use_conditions):
+    """The (record, estimate) of the session whose arrival raised the alarm."""
+    for i in range(len(recs)):
+        st = next(p for p in assess_history(recs[:i + 1], baseline_n=baseline_n,
+                                            use_conditions=use_conditions).parameters if p.parameter == name)
+        if st.state in ("drift", "step"):
+            e = next(x for x in recs[i].estimates if x.name == name)
+            return recs[i], e
+    return None
+
+
+def write_page(store, out, histories, baseline_n: int, use_conditions: bool, png_dir=None) -> None:
+    """The page; with ``png_dir`` each plot also as AXIS_CONTROLLER_PARAMETER.png there."""
+    h = html.escape
+    events = store.life_events()
+    parts = [_HEAD.replace("/*SVG*/", SVG_STYLE), f"<h1>motor_twin health: {h(str(store.path))}</h1>"]
+    n = 0
+    for hist in histories:
+        recs = store.records(hist.axis, hist.controller)
+        parts.append(f"<h2>axis {h(hist.axis)} &middot; {h(hist.controller)} &middot; {hist.sessions} sessions</h2>")
+        parts.append("<table><tr><th class=l>parameter</th><th>state</th><th>since</th><th>baseline</th>"
+                     "<th>latest</th><th>change %</th><th class=l>cause</th></tr>")
+        for p in hist.parameters:
+            cls = " class=alarm" if p.state in ("drift", "step") else ""
+            parts.append(f"<tr{cls}><td class=l>{h(p.parameter)}</td><td>{h(p.state)}</td>"
+                         f"<td>{p.since_session if p.since_session is not None else '-'}</td>"
+                         f"<td>{_num(p.baseline)}</td><td>{_num(p.latest)}</td><td>{_num(p.change_pct, 3)}</td>"
+                         f"<td class=l>{h(p.cause)}</td></tr>")
+        parts.append("</table><div class=plots>")
+        ev = [(param, kind, onset) for ax, param, kind, onset, _ in events if ax == hist.axis]
+        for p in hist.parameters:
+            fig = parameter_figure(recs, p.parameter, p, ev, baseline_n, use_conditions)
+            parts.append(f"<figure>{to_svg(fig, str(n))}</figure>")
+            if png_dir is not None:
+                slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{hist.axis}_{hist.controller}_{p.parameter}")
+                to_png(fig, Path(png_dir) / f"{slug}.png")
+            n += 1
+        parts.append("</div>")
+    parts.append("</body></html>\n")
+    Path(out).write_text("\n".join(parts), encoding="utf-8")
+
+
+def _num(x, digits=4) -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}g}"
+
+
+_HEAD = """<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>motor_twin health</title>
+<style>
+body { font-family: DejaVu Sans, Arial, sans-serif; color: #222; margin: 24px 32px; background: #fafafa; }
+h1 { font-size: 20px; } h2 { font-size: 16px; margin: 26px 0 8px; border-bottom: 1px solid #ddd; }
+table { border-collapse: collapse; font-size: 12.5px; background: white; margin-bottom: 10px; }
+th, td { border: 1px solid #ddd; padding: 3px 8px; text-align: right; white-space: nowrap; }
+th.l, td.l { text-align: left; white-space: normal; } tr.alarm td { color: #b00; font-weight: bold; }
+.plots { display: flex; flex-wrap: wrap; gap: 10px; }
+figure { margin: 0; border: 1px solid #ddd; background: white; }
+/*SVG*/
+</style></head><body>"""
