@@ -167,3 +167,15 @@ def test_a_simulated_session_gets_the_record_a_scalar_run_gets():
         assert eb.value == pytest.approx(es.value, rel=1e-6) and eb.identified == es.identified
         assert math.isfinite(es.se) and eb.se == pytest.approx(es.se, rel=0.01)
     assert rb.e_rms_m == pytest.approx(rs.e_rms_m, rel=0.01)
+
+
+def test_a_known_temperature_coefficient_carries_a_baseline_from_spring_into_summer(tmp_path):
+    path = tmp_path / "summer.db"
+    # the baseline sees 24..26 C only (no slope can be learnt there); the summer runs at 38 C,
+    # where viscous friction is 9 % lower
+    _write_history(path, 60, viscous_sd=0.01, temp=lambda s: 25.0 + math.sin(s) if s <= 20 else 38.0 + math.sin(s))
+    rc, out = _health(path)
+    assert rc == 3 and out["histories"][0]["parameters"]["viscous"]["state"] in ("drift", "step")
+    rc, out = _health(path, "--temperature-coefficient", "viscous=-0.005")
+    assert rc == 0 and out["histories"][0]["parameters"]["viscous"]["state"] == "ok"
+    assert main(["health", str(path), "--temperature-coefficient", "viscous"]) == 2

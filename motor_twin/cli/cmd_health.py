@@ -75,7 +75,7 @@ def _write_json(path, data) -> None:
 
 
 def _status(a) -> int:
-    from motor_twin.health.assess import assess_store, life_outcomes
+    from motor_twin.health.assess import Options, assess_store, life_outcomes
     from motor_twin.health.store import HealthStore
 
     if a.png and not a.report:
@@ -86,19 +86,20 @@ def _status(a) -> int:
         if a.axis is not None and a.axis not in {ax for ax, _ in store.histories()}:
             known = ", ".join(sorted({ax for ax, _ in store.histories()}))
             raise UsageError(f"--axis {a.axis}: no such axis in {a.store}; it holds {known}")
-        histories = assess_store(store, a.axis, baseline_n=a.baseline_sessions,
-                                 use_conditions=not a.without_conditions)
+        opts = Options(baseline_n=a.baseline_sessions, use_conditions=not a.without_conditions,
+                       coefficients=_coefficients(a.temperature_coefficient))
+        histories = assess_store(store, a.axis, opts)
         life = None
         if store.life_events():
             recs = {(h.axis, h.controller): store.records(h.axis, h.controller) for h in histories}
-            life = life_outcomes(store, histories, recs)
+            life = life_outcomes(store, histories, recs, opts)
         if a.report:
             from motor_twin.health.page import write_page
 
             try:
                 if a.png:
                     Path(a.png).mkdir(parents=True, exist_ok=True)
-                write_page(store, a.report, histories, a.baseline_sessions, not a.without_conditions, a.png)
+                write_page(store, a.report, histories, opts, a.png)
             except OSError as exc:
                 raise OutputError(f"--report {a.report}: {exc.strerror}") from None
     for line in _status_lines(histories):
@@ -113,6 +114,21 @@ def _status(a) -> int:
     if a.json:
         _write_json(a.json, _as_json(histories, life))
     return EXIT_ALARM if any(h.alarm for h in histories) else 0
+
+
+def _coefficients(items) -> tuple:
+    out = []
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        try:
+            c = float(value)
+        except ValueError:
+            c = math.nan
+        if not sep or name not in UNITS or not math.isfinite(c) or abs(c) >= 0.1:
+            raise UsageError(f"--temperature-coefficient {item}: expected PARAMETER=PER_K with PARAMETER one of "
+                             f"{', '.join(UNITS)} and |PER_K| < 0.1, e.g. viscous=-0.005")
+        out.append((name, c))
+    return tuple(out)
 
 
 def _baseline(a) -> int:

@@ -147,6 +147,9 @@ def health_subparser(form: str) -> argparse.ArgumentParser:
                        help="identified sessions the baseline is fitted on (default 20) unless marked")
         p.add_argument("--without-conditions", action="store_true",
                        help="ignore the recorded conditions (temperature, speed): a plain mean baseline")
+        p.add_argument("--temperature-coefficient", action="append", metavar="PARAMETER=PER_K",
+                       help="a known relative temperature coefficient (e.g. viscous=-0.005): that parameter is compared "
+                            "at 20 C instead of fitting a slope on its baseline; repeatable")
     elif form == "baseline":
         p = _Parser(prog="motor-twin health baseline", description="mark the sessions an axis's baseline is fitted on")
         p.add_argument("store", metavar="STORE")

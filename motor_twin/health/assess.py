@@ -27,7 +27,9 @@ from motor_twin.health import detect
 DEFAULT_BASELINE_N = 20
 MIN_MARKED = 5                 # sessions a marked baseline needs at least
 MIN_T = 2.5                    # least |t| of a condition's slope in the baseline to keep it
-REL_SPREAD_FLOOR = 1e-4        # least spread assumed, relative to the value (a noise-free twin)
+# least spread assumed, relative to the value: a change of a few tenths of a percent is the
+# estimator's own scatter from session to session (the noise-free twin shows it), not health
+REL_SPREAD_FLOOR = 1e-3
 
 CAUSES = {
     ("viscous", 1): "viscous friction up: lubrication ageing or missing, wear, chips, dragging covers or seals",
@@ -46,6 +48,22 @@ CAUSES = {
     ("back_emf", -1): "back-EMF constant down: magnets weakened (temperature, demagnetisation)",
 }
 NOT_IDENTIFIED = "not excited by the recent sessions (speed, reversals): excitation, not the axis"
+
+
+@dataclass(frozen=True)
+class Options:
+    """How histories are judged. ``coefficients``: known relative temperature coefficients
+    per parameter (per K, e.g. {"viscous": -0.005}); a parameter that has one is compared at
+    ``reference_C`` (value / (1 + c (T - reference_C))) and its baseline does not fit a
+    temperature slope of its own."""
+    baseline_n: int = 20
+    use_conditions: bool = True
+    coefficients: tuple = ()          # ((parameter, per K), ...): hashable
+    reference_C: float = 20.0
+    arl: float = detect.DEFAULT_ARL
+
+    def coefficient(self, name: str) -> float | None:
+        return dict(self.coefficients).get(name)
 
 
 @dataclass
@@ -76,11 +94,13 @@ class History:
         return any(p.state in ("drift", "step") for p in self.parameters)
 
 
-def _conditions(recs, use_conditions: bool) -> list[str]:
+def _conditions(recs, use_conditions: bool, temperature: bool = True) -> list[str]:
     if not use_conditions:
         return []
     out = []
     for name, floor in (("temperature_C", 0.1), ("speed_rms_m_s", 1e-3)):
+        if name == "temperature_C" and not temperature:
+            continue
         vals = [getattr(r, name) for r in recs]
         if any(v is None or not math.isfinite(v) for v in vals):
             continue
@@ -96,8 +116,8 @@ def _conditions(recs, use_conditions: bool) -> list[str]:
 class Baseline:
     """The regression of one parameter on the conditions over the baseline sessions."""
 
-    def __init__(self, recs, values, use_conditions: bool = True):
-        self.names = _conditions(recs, use_conditions)
+    def __init__(self, recs, values, use_conditions: bool = True, temperature: bool = True):
+        self.names = _conditions(recs, use_conditions, temperature)
         self.center = {n: float(np.mean([getattr(r, n) for r in recs])) for n in self.names}
         y = np.asarray(values, dtype=float)
         x = self._fit_terms(recs, y)
@@ -137,13 +157,10 @@ class Baseline:
         return x @ self.beta, self.sd * np.sqrt(1.0 + lev)
 
 
-def assess_history(recs, *, baseline_n: int = DEFAULT_BASELINE_N, marked: tuple[int, int] | None = None,
-                   use_conditions: bool = True, arl: float = detect.DEFAULT_ARL) -> History:
+def assess_history(recs, opts: Options = Options(), marked: tuple[int, int] | None = None) -> History:
     """The state of every parameter of one history (records in session order)."""
     names = [e.name for e in recs[-1].estimates] if recs else []
-    out = []
-    for name in names:
-        out.append(_assess_parameter(recs, name, baseline_n, marked, use_conditions, arl))
+    out = [_assess_parameter(recs, name, opts, marked) for name in names]
     return History(recs[0].axis if recs else "", recs[0].controller if recs else "", len(recs), out)
 
 
@@ -151,29 +168,41 @@ def _estimate(rec, name):
     return next((e for e in rec.estimates if e.name == name), None)
 
 
-def trend_points(recs, name):
-    """(record, estimate) of the sessions that count for this parameter's trend."""
+def trend_points(recs, name, opts: Options = Options()):
+    """(record, value) of the sessions that count for this parameter's trend; the value at
+    the reference temperature where a known coefficient applies."""
+    c = opts.coefficient(name) if opts.use_conditions else None
     pts = []
     for r in recs:
         e = _estimate(r, name)
         if e is not None and e.identified and r.ended == "completed" and math.isfinite(e.value):
-            pts.append((r, e))
+            value = e.value
+            if c is not None and r.temperature_C is not None:
+                value = value / (1.0 + c * (r.temperature_C - opts.reference_C))
+            pts.append((r, value, e))
     return pts
 
 
-def _assess_parameter(recs, name, baseline_n, marked, use_conditions, arl) -> ParameterState:
-    pts = trend_points(recs, name)
-    latest_rec = recs[-1]
+def split_baseline(pts, opts: Options, marked):
+    """(baseline points, later points, how many the baseline needs)."""
     if marked is not None:
-        base = [(r, e) for r, e in pts if marked[0] <= r.session <= marked[1]]
-        after = [(r, e) for r, e in pts if r.session > marked[1]]
-        need = MIN_MARKED
-    else:
-        base, after = pts[:baseline_n], pts[baseline_n:]
-        need = baseline_n
+        return ([p for p in pts if marked[0] <= p[0].session <= marked[1]],
+                [p for p in pts if p[0].session > marked[1]], MIN_MARKED)
+    return pts[:opts.baseline_n], pts[opts.baseline_n:], opts.baseline_n
+
+
+def baseline_model(base, name, opts: Options) -> Baseline:
+    return Baseline([p[0] for p in base], [p[1] for p in base], opts.use_conditions,
+                    temperature=opts.coefficient(name) is None)
+
+
+def _assess_parameter(recs, name, opts: Options, marked) -> ParameterState:
+    pts = trend_points(recs, name, opts)
+    latest_rec = recs[-1]
+    base, after, need = split_baseline(pts, opts, marked)
     last = pts[-1] if pts else None
-    state = ParameterState(name, "baseline", None, None, None, last[1].value if last else None,
-                           last[1].se if last else None, last[0].session if last else None, None, "", len(pts))
+    state = ParameterState(name, "baseline", None, None, None, last[1] if last else None,
+                           last[2].se if last else None, last[0].session if last else None, None, "", len(pts))
     if len(base) < need:
         if _not_identified_now(latest_rec, name):
             state.state, state.cause = "not identified", NOT_IDENTIFIED
@@ -181,13 +210,13 @@ def _assess_parameter(recs, name, baseline_n, marked, use_conditions, arl) -> Pa
         else:
             state.cause = f"baseline: {len(base)} of {need} identified sessions so far"
         return state
-    model = Baseline([r for r, _ in base], [e.value for _, e in base], use_conditions)
-    state.conditions = list(model.names)
-    th = detect.calibrate(len(base), model.terms, arl)
-    pred_all, sd_all = model.predict([r for r, _ in after]) if after else (np.zeros(0), np.zeros(0))
-    z = (np.array([e.value for _, e in after]) - pred_all) / sd_all if after else np.zeros(0)
-    ref_rec = last[0]
-    pred, sd = model.predict([ref_rec])
+    model = baseline_model(base, name, opts)
+    state.conditions = list(model.names) + (["temperature_C (known coefficient)"] if opts.coefficient(name) is not None
+                                             and opts.use_conditions else [])
+    th = detect.calibrate(len(base), model.terms, opts.arl)
+    pred_all, sd_all = model.predict([p[0] for p in after]) if after else (np.zeros(0), np.zeros(0))
+    z = (np.array([p[1] for p in after]) - pred_all) / sd_all if after else np.zeros(0)
+    pred, sd = model.predict([last[0]])
     state.baseline, state.baseline_sd = float(pred[0]), float(sd[0])
     if state.latest is not None and state.baseline:
         state.change_pct = 100.0 * (state.latest - state.baseline) / abs(state.baseline)
@@ -222,35 +251,34 @@ def _not_identified_since(recs, name) -> int | None:
     return since
 
 
-def assess_store(store, axis: str | None = None, *, baseline_n: int = DEFAULT_BASELINE_N,
-                 use_conditions: bool = True, arl: float = detect.DEFAULT_ARL) -> list[History]:
+def assess_store(store, axis: str | None = None, opts: Options = Options()) -> list[History]:
     marks = store.baseline_marks()
     out = []
     for ax, ctrl in store.histories():
         if axis is not None and ax != axis:
             continue
-        recs = store.records(ax, ctrl)
-        out.append(assess_history(recs, baseline_n=baseline_n, marked=marks.get((ax, ctrl)),
-                                  use_conditions=use_conditions, arl=arl))
+        out.append(assess_history(store.records(ax, ctrl), opts, marks.get((ax, ctrl))))
     return out
 
 
-def life_outcomes(store, histories: list[History], recs_by_history: dict) -> list[dict]:
+def life_outcomes(store, histories: list[History], recs_by_history: dict, opts: Options = Options()) -> list[dict]:
     """For a simulated life: per controller and scheduled event, its onset, the first session
     that alarmed on its parameter at or after it (null: never), that alarm's kind, and the
     false alarms (any parameter) in the sessions before the onset."""
     out = []
     events = store.life_events()
+    marks = store.baseline_marks()
     for hist in histories:
         recs = recs_by_history[(hist.axis, hist.controller)]
+        mark = marks.get((hist.axis, hist.controller))
         for ax, param, kind, onset, size in events:
             if ax != hist.axis:
                 continue
             cut = [r for r in recs if r.session < onset]
             # an alarm on a parameter whose own scheduled change had begun is not false
-            false = [s for p, s in _alarm_sessions(cut, None)
+            false = [s for p, s in _alarm_sessions(cut, opts, mark)
                      if not any(e[1] == p and e[3] <= s for e in events if e[0] == ax)]
-            detected = _first_alarm_from(recs, param, onset)
+            detected = first_alarm_from(recs, param, onset, opts, mark)
             out.append({"axis": ax, "controller": hist.controller, "parameter": param, "event": kind, "size": size,
                         "onset_session": onset, "detected_session": detected[0] if detected else None,
                         "detected_as": detected[1] if detected else None,
@@ -259,23 +287,24 @@ def life_outcomes(store, histories: list[History], recs_by_history: dict) -> lis
     return out
 
 
-def _alarm_sessions(recs, param) -> list[int]:
+def _alarm_sessions(recs, opts: Options, mark) -> list[tuple[str, int]]:
     """(parameter, session its change is estimated to begin) of each alarm in these records
     (the monitor latches: at most one per parameter)."""
     if not recs:
         return []
-    hist = assess_history(recs)
+    hist = assess_history(recs, opts, mark)
     return sorted(((p.parameter, p.since_session if p.since_session is not None else -1) for p in hist.parameters
-                   if p.state in ("drift", "step") and (param is None or p.parameter == param)), key=lambda x: x[1])
+                   if p.state in ("drift", "step")), key=lambda x: x[1])
 
 
-def _first_alarm_from(recs, param, onset) -> tuple[int, str] | None:
-    """The first session >= onset whose records so far show an alarm on ``param``."""
+def first_alarm_from(recs, param, start, opts: Options = Options(), mark=None) -> tuple[int, str] | None:
+    """(session, kind) of the first session >= start whose records so far show an alarm on
+    ``param`` (each session judged as it arrived)."""
     for r in recs:
-        if r.session < onset:
+        if r.session < start:
             continue
         upto = [x for x in recs if x.session <= r.session]
-        st = next(p for p in assess_history(upto).parameters if p.parameter == param)
+        st = next(p for p in assess_history(upto, opts, mark).parameters if p.parameter == param)
         if st.state in ("drift", "step"):
             return r.session, st.state
     return None

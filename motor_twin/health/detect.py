@@ -15,15 +15,17 @@ conditions, over the prediction's standard deviation (``baseline``). Two tests w
   max over m <= STEP_WINDOW of |z_{n-m+1} + ... + z_n| / sqrt(m) > c. With the window of one
   session it asks whether the newest session jumped: a payload change, a crash.
 
-A history's first alarm names its kind: a step when the change-point test fires at a
-session where the CUSUM had not fired before, else a drift.
+A history's first alarm names its kind: a step when the change-point test fires out of a
+quiet history (the CUSUM below half its threshold the session before), else a drift.
 
 Thresholds. The baseline's mean, slope and spread are estimated from a few sessions (20 by
 default), so z is not standard normal and successive z share the baseline's errors; no
 textbook table holds. h and c are found by simulating healthy histories (normal estimates,
 the same baseline fit on N sessions with the same number of condition terms) so that the
 false-alarm rate per session is at most 1 / ARL for the whole axis, shared equally among
-its parameters, and within a parameter 90 % to the drift test (``DRIFT_SHARE``). ``calibrate`` is deterministic
+its parameters, and within a parameter 90 % to the drift test (``DRIFT_SHARE``), over every
+horizon from the baseline's end (``HORIZONS``: a badly estimated baseline alarms early, so
+the first tens of sessions set the thresholds). ``calibrate`` is deterministic
 (a fixed seed) and cached; ``false_alarm_rate`` measures a threshold pair on fresh
 histories, so the rate is checked, not assumed.
 """
@@ -108,15 +110,26 @@ def _per_test_probability(arl: float, sessions: int, share: float) -> float:
     return 1.0 - math.exp(-rate * sessions)           # an alarm within `sessions` at that rate
 
 
+HORIZONS = (20, 50, 100, 200, 500, 1000)
+
+
+def _threshold(stat: np.ndarray, arl: float, share: float) -> float:
+    """The least threshold whose alarms, counted from the baseline's end over each horizon,
+    keep the rate: a history whose baseline came out badly alarms early, so the rate over
+    the first sessions is the binding one, not the rate over a thousand."""
+    run_max = np.maximum.accumulate(stat, axis=1)
+    return float(max(np.quantile(run_max[:, m - 1], 1.0 - _per_test_probability(arl, m, share))
+                     for m in HORIZONS if m <= stat.shape[1]))
+
+
 @lru_cache(maxsize=16)
 def calibrate(baseline_n: int, terms: int = 1, arl: float = DEFAULT_ARL) -> Thresholds:
     """h and c for which a healthy history alarms at most once in arl * 8 sessions per test."""
     rng = np.random.default_rng(20261221)
     z = _healthy_z(rng, CAL_HISTORIES, baseline_n, CAL_SESSIONS, terms)
     hi, lo = cusum(z)
-    h = float(np.quantile(np.maximum(hi, lo).max(axis=1), 1.0 - _per_test_probability(arl, CAL_SESSIONS, DRIFT_SHARE)))
-    c = float(np.quantile(step_statistic(z)[0].max(axis=1),
-                          1.0 - _per_test_probability(arl, CAL_SESSIONS, 1.0 - DRIFT_SHARE)))
+    h = _threshold(np.maximum(hi, lo), arl, DRIFT_SHARE)
+    c = _threshold(step_statistic(z)[0], arl, 1.0 - DRIFT_SHARE)
     return Thresholds(h=h, c=c, arl=arl, baseline_n=baseline_n, terms=terms)
 
 
@@ -149,12 +162,15 @@ def first_alarm(z: np.ndarray, th: Thresholds) -> Alarm | None:
     for i in range(len(z)):
         step = stat[i] > th.c
         drift = hi[i] > th.h or lo[i] > th.h
-        if step:
+        # a jump out of a quiet history is a step; one on top of a change already summing
+        # up (the CUSUM past half its threshold the session before) is that change, a drift
+        building = i > 0 and max(hi[i - 1], lo[i - 1]) > 0.5 * th.h
+        if step and not building:
             m = int(seg[i])
             total = float(z[i - m + 1:i + 1].sum())
             return Alarm("step", i, i - m + 1, 1 if total > 0 else -1)
-        if drift:
-            up = hi[i] > th.h
+        if drift or step:
+            up = hi[i] >= lo[i]
             s = hi if up else lo
             start = i
             while start > 0 and s[start - 1] > 0:

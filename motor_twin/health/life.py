@@ -10,7 +10,7 @@ LIFE.yaml (configs/life/wear.yaml):
     seed: 3
     controllers: [diarc, iarc, darc] # one history each, the same plants
     conditions:
-      temperature_C: {mean: 30, amplitude: 5, period_sessions: 20}
+      temperature_C: {mean: 30, amplitude: 5, period_sessions: 20}   # trend_per_session: K a session
     temperature_coefficients: {motor.viscous: -0.005, motor.coulomb: -0.002}   # per K, relative
     nuisance: {motor.viscous: 0.03, motor.coulomb: 0.03}                        # relative sd
     drift:
@@ -18,8 +18,8 @@ LIFE.yaml (configs/life/wear.yaml):
       - {key: motor.mass, at_session: 130, step: 1.0}                # + 1 kg from session 130 on
     record_temperature: true         # false: the store holds no temperature (as a site without a sensor)
 
-Session s (1-based) has temperature T_s = mean + amplitude sin(2 pi s / period) and, for each
-key, value = base (1 + nuisance_sd n_s) (1 + coefficient (T_s - mean)) + the scheduled
+Session s (1-based) has temperature T_s = mean + amplitude sin(2 pi s / period) + trend (s - 1)
+and, for each key, value = base (1 + nuisance_sd n_s) (1 + coefficient (T_s - mean)) + the scheduled
 changes (a drift adds per_session x base for every session from its start, a step its size
 from its session on). The sessions run in the batch engine where it supports the session
 (``motor_twin.batch``), in the scalar loop otherwise; both give the same record (the kernel
@@ -64,6 +64,7 @@ class Life:
     t_mean: float | None
     t_amp: float
     t_period: float
+    t_trend: float               # K a session: a season coming on
     coefficients: dict
     nuisance: dict
     events: tuple[Event, ...]
@@ -131,13 +132,17 @@ def load_life(path) -> Life:
     if not isinstance(cond, dict) or any(k != "temperature_C" for k in cond):
         raise _err(path, "conditions", "only temperature_C: {mean, amplitude, period_sessions}")
     temp = cond.get("temperature_C")
-    t_mean, t_amp, t_period = None, 0.0, 1.0
+    t_mean, t_amp, t_period, t_trend = None, 0.0, 1.0, 0.0
     if temp is not None:
-        if not isinstance(temp, dict) or set(temp) - {"mean", "amplitude", "period_sessions"} or "mean" not in temp:
-            raise _err(path, "conditions.temperature_C", "a mapping {mean, amplitude, period_sessions}")
+        if (not isinstance(temp, dict) or set(temp) - {"mean", "amplitude", "period_sessions", "trend_per_session"}
+                or "mean" not in temp):
+            raise _err(path, "conditions.temperature_C", "a mapping {mean, amplitude, period_sessions, "
+                                                         "trend_per_session}")
         t_mean = _number(path, "conditions.temperature_C.mean", temp["mean"], -60, 300)
         t_amp = _number(path, "conditions.temperature_C.amplitude", temp.get("amplitude", 0.0), 0, 200)
         t_period = _number(path, "conditions.temperature_C.period_sessions", temp.get("period_sessions", 20), 1, 1e6)
+        t_trend = _number(path, "conditions.temperature_C.trend_per_session", temp.get("trend_per_session", 0.0),
+                          -10, 10)
     events = []
     for i, d in enumerate(data.get("drift") or []):
         where = f"drift[{i}]"
@@ -159,7 +164,7 @@ def load_life(path) -> Life:
     if not isinstance(axis, str) or not axis.strip():
         raise _err(path, "axis", "a name")
     life = Life(path, base, axis, _number(path, "sessions", data.get("sessions", 150), 1, 1e6, True),
-                _number(path, "seed", data.get("seed", 1), 0, 2**32 - 1, True), tuple(ctrls), t_mean, t_amp, t_period,
+                _number(path, "seed", data.get("seed", 1), 0, 2**32 - 1, True), tuple(ctrls), t_mean, t_amp, t_period, t_trend,
                 _keyed(path, "temperature_coefficients", data.get("temperature_coefficients")),
                 _keyed(path, "nuisance", data.get("nuisance")), tuple(events), rec_t)
     if life.coefficients and t_mean is None:
@@ -170,7 +175,7 @@ def load_life(path) -> Life:
 def temperature(life: Life, s: int) -> float | None:
     if life.t_mean is None:
         return None
-    return life.t_mean + life.t_amp * math.sin(2.0 * math.pi * s / life.t_period)
+    return life.t_mean + life.t_amp * math.sin(2.0 * math.pi * s / life.t_period) + life.t_trend * (s - 1)
 
 
 def day_values(life: Life, base: dict, s: int, rng) -> dict:

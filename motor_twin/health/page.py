@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from motor_twin.health.assess import Baseline, assess_history, trend_points
+from motor_twin.health.assess import Options, baseline_model, first_alarm_from, split_baseline, trend_points
 from motor_twin.telemetry.plots import SVG_STYLE, Figure, to_png, to_svg
 
 POINT = (31, 119, 180)
@@ -34,34 +34,35 @@ def _vertical(fig: Figure, x: float, lo: float, hi: float, color, dashed=False) 
     fig.add(np.array([x, x]), np.array([lo, hi]), color, width=1.2, dashed=dashed)
 
 
-def parameter_figure(recs, name: str, state, events, baseline_n: int, use_conditions: bool) -> Figure:
+def parameter_figure(recs, name: str, state, events, opts: Options, marked=None) -> Figure:
     unit = UNITS.get(name, "")
     fig = Figure(f"{name} [{unit}]: {state.state}" + (f" since session {state.since_session}"
                                                         if state.since_session and state.state != "ok" else ""),
                  f"{name} [{unit}]", x_label="session", width=620, height=260)
-    pts = trend_points(recs, name)
+    pts = trend_points(recs, name, opts)
     if not pts:
         fig.note = "never identified"
         return fig
-    sx = np.array([r.session for r, _ in pts], dtype=float)
-    sy = np.array([e.value for _, e in pts])
+    sx = np.array([p[0].session for p in pts], dtype=float)
+    sy = np.array([p[1] for p in pts])
     lo_y, hi_y = float(sy.min()), float(sy.max())
-    base = pts[:baseline_n]
+    base, _, _ = split_baseline(pts, opts, marked)
     if len(base) >= 3:
-        model = Baseline([r for r, _ in base], [e.value for _, e in base], use_conditions)
-        pred, sd = model.predict([r for r, _ in pts])
+        model = baseline_model(base, name, opts)
+        pred, sd = model.predict([p[0] for p in pts])
         fig.add(sx, pred + 3 * sd, BAND, width=1.0)
         fig.add(sx, pred - 3 * sd, BAND, width=1.0)
         fig.add(sx, pred, BAND, width=1.2, dashed=True, label="baseline +-3 sd")
         lo_y, hi_y = min(lo_y, float((pred - 3 * sd).min())), max(hi_y, float((pred + 3 * sd).max()))
-    for (r, e) in pts:
+    for r, v, e in pts:
         if math.isfinite(e.se) and e.se > 0:
-            fig.add(np.array([r.session, r.session]), np.array([e.value - 1.96 * e.se, e.value + 1.96 * e.se]),
-                    POINT, width=0.8)
+            half = 1.96 * e.se * (v / e.value if e.value else 1.0)
+            fig.add(np.array([r.session, r.session]), np.array([v - half, v + half]), POINT, width=0.8)
     fig.add(sx, sy, POINT, width=1.0, label="identified")
     fig.add(sx, sy, POINT, kind="circle", width=1.0)
     others = [(r, next((x for x in r.estimates if x.name == name), None)) for r in recs]
-    grey = [(r.session, e.value) for r, e in others if e is not None and (r, e) not in pts and math.isfinite(e.value)]
+    used = {p[0].session for p in pts}
+    grey = [(r.session, e.value) for r, e in others if e is not None and r.session not in used and math.isfinite(e.value)]
     if grey:
         gx, gy = np.array(grey).T
         fig.add(gx, np.clip(gy, lo_y - 0.1 * (hi_y - lo_y + 1e-12), hi_y + 0.1 * (hi_y - lo_y + 1e-12)), GREY,
@@ -79,28 +80,18 @@ def parameter_figure(recs, name: str, state, events, baseline_n: int, use_condit
             _vertical(fig, onset, lo_y, hi_y, BAND)
     if state.state in ("drift", "step") and state.since_session is not None:
         _vertical(fig, state.since_session, lo_y, hi_y, MARK)
-        raised = _raised_at(recs, name, baseline_n, use_conditions)
-        if raised is not None:
-            r, e = raised
-            fig.add(np.array([r.session], dtype=float), np.array([e.value]), MARK, kind="circle", label="alarm")
+        raised = first_alarm_from(recs, name, 1, opts, marked)
+        at = next((p for p in pts if raised and p[0].session == raised[0]), None)
+        if at is not None:
+            fig.add(np.array([at[0].session], dtype=float), np.array([at[1]]), MARK, kind="circle", label="alarm")
     return fig
 
 
-def _raised_at(recs, name, baseline_n, use_conditions):
-    """The (record, estimate) of the session whose arrival raised the alarm."""
-    for i in range(len(recs)):
-        st = next(p for p in assess_history(recs[:i + 1], baseline_n=baseline_n,
-                                            use_conditions=use_conditions).parameters if p.parameter == name)
-        if st.state in ("drift", "step"):
-            e = next(x for x in recs[i].estimates if x.name == name)
-            return recs[i], e
-    return None
-
-
-def write_page(store, out, histories, baseline_n: int, use_conditions: bool, png_dir=None) -> None:
+def write_page(store, out, histories, opts: Options, png_dir=None) -> None:
     """The page; with ``png_dir`` each plot also as AXIS_CONTROLLER_PARAMETER.png there."""
     h = html.escape
     events = store.life_events()
+    marks = store.baseline_marks()
     parts = [_HEAD.replace("/*SVG*/", SVG_STYLE), f"<h1>motor_twin health: {h(str(store.path))}</h1>"]
     n = 0
     for hist in histories:
@@ -117,7 +108,7 @@ def write_page(store, out, histories, baseline_n: int, use_conditions: bool, png
         parts.append("</table><div class=plots>")
         ev = [(param, kind, onset) for ax, param, kind, onset, _ in events if ax == hist.axis]
         for p in hist.parameters:
-            fig = parameter_figure(recs, p.parameter, p, ev, baseline_n, use_conditions)
+            fig = parameter_figure(recs, p.parameter, p, ev, opts, marks.get((hist.axis, hist.controller)))
             parts.append(f"<figure>{to_svg(fig, str(n))}</figure>")
             if png_dir is not None:
                 slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{hist.axis}_{hist.controller}_{p.parameter}")
