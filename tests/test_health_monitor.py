@@ -94,6 +94,9 @@ def test_a_session_that_did_not_excite_a_parameter_is_no_trend_point(tmp_path):
     rc, out = _health(path)
     params = out["histories"][0]["parameters"]
     assert rc == 0 and params["coulomb"]["state"] == "ok" and params["coulomb"]["latest_session"] == 44
+    # the baseline is the identified sessions' alone (with the one-way sessions it would be 5.5 N)
+    assert params["coulomb"]["baseline"] == pytest.approx(6.25, rel=0.01)
+    assert params["offset"]["baseline"] == pytest.approx(5.0, rel=0.01)
     _write_history(path, 1, identified=lambda s, k: k != "offset")     # the latest did not excite the offset
     rc, out = _health(path)
     assert out["histories"][0]["parameters"]["offset"]["state"] == "not identified"

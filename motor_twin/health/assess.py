@@ -26,7 +26,6 @@ from motor_twin.health import detect
 
 DEFAULT_BASELINE_N = 20
 MIN_MARKED = 5                 # sessions a marked baseline needs at least
-MIN_T = 2.5                    # least |t| of a condition's slope in the baseline to keep it
 # least spread assumed, relative to the value: a change of a few tenths of a percent is the
 # estimator's own scatter from session to session (the noise-free twin shows it), not health
 REL_SPREAD_FLOOR = 1e-3
@@ -119,8 +118,12 @@ class Baseline:
     def __init__(self, recs, values, use_conditions: bool = True, temperature: bool = True):
         self.names = _conditions(recs, use_conditions, temperature)
         self.center = {n: float(np.mean([getattr(r, n) for r in recs])) for n in self.names}
+        # the range each condition had in the baseline: a later session beyond it is predicted
+        # at the nearest edge (a slope is known only where it was seen)
+        self.span = {n: (float(min(getattr(r, n) for r in recs)), float(max(getattr(r, n) for r in recs)))
+                     for n in self.names}
         y = np.asarray(values, dtype=float)
-        x = self._fit_terms(recs, y)
+        x = self._design(recs)
         self.xtx_inv = np.linalg.pinv(x.T @ x)
         self.beta = self.xtx_inv @ x.T @ y
         dof = max(1, len(y) - x.shape[1])
@@ -129,25 +132,9 @@ class Baseline:
         self.sd = math.sqrt(max(s2, floor * floor))
         self.terms = x.shape[1]
 
-    def _fit_terms(self, recs, y) -> np.ndarray:
-        """Keep a condition only where the baseline shows its effect (|t| >= MIN_T): a slope
-        fitted on noise would be extrapolated to every later session alike."""
-        while True:
-            x = self._design(recs)
-            inv = np.linalg.pinv(x.T @ x)
-            beta = inv @ x.T @ y
-            dof = max(1, len(y) - x.shape[1])
-            s2 = float(((y - x @ beta) ** 2).sum() / dof)
-            t = [abs(beta[i]) / math.sqrt(max(s2 * inv[i, i], 1e-300)) for i in range(1, x.shape[1])]
-            if not t or min(t) >= MIN_T:
-                return x
-            drop = self.names[int(np.argmin(t))]
-            self.names.remove(drop)
-            del self.center[drop]
-
     def _design(self, recs) -> np.ndarray:
-        cols = [np.ones(len(recs))] + [np.array([getattr(r, n) - self.center[n] for r in recs], dtype=float)
-                                       for n in self.names]
+        cols = [np.ones(len(recs))] + [np.clip(np.array([getattr(r, n) for r in recs], dtype=float),
+                                               *self.span[n]) - self.center[n] for n in self.names]
         return np.stack(cols, axis=1)
 
     def predict(self, recs) -> tuple[np.ndarray, np.ndarray]:
