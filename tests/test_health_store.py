@@ -160,3 +160,14 @@ def test_in_process_run_without_an_axis_name_is_refused_before_it_runs(tmp_path,
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "health.axis" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "h.db").exists()
+
+
+def test_a_run_a_drive_fault_ended_is_recorded_as_a_fault_and_never_a_trend_point(tmp_path):
+    from motor_twin.health.assess import assess_history
+
+    store = tmp_path / "h.db"
+    rc = main(["run", "--health", str(store), "--set", "drive.following_error_limit=0.000003", "--set", "duration_s=1"])
+    assert rc == 1
+    (rec,) = _records(store)
+    assert rec.ended.startswith("fault: ") and "following error" in rec.ended
+    assert all(p.points == 0 for p in assess_history([rec]).parameters)
