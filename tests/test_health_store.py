@@ -8,18 +8,15 @@ import sqlite3
 import subprocess
 import sys
 import textwrap
-import time
 
 import pytest
 
 from motor_twin.cli import main
-from motor_twin.health.record import Estimate, Record
 from motor_twin.health.store import HealthStore
 
 WRITER = textwrap.dedent("""
     import sys, time
-    from motor_twin.health.record import Estimate, Record
-    from motor_twin.health.store import HealthStore
+        from motor_twin.health.store import HealthStore
     path, count, tag = sys.argv[1], int(sys.argv[2]), sys.argv[3]
     store = HealthStore.create_or_open(path)
     print("ready", flush=True)
@@ -131,7 +128,7 @@ def test_an_interrupted_run_is_recorded_as_interrupted(tmp_path, monkeypatch):
 
 def test_bus_run_keys_the_record_by_the_drive_identity(tmp_path):
     store = tmp_path / "h.db"
-    assert main(["run", "--health", str(store), "--set", "duration_s=1"]) == 0
+    assert main(["run", "--set", f"health.store={store}", "--set", "duration_s=1"]) == 0     # the session's key
     (rec,) = _records(store)
     assert rec.axis == "cia402:00000000-00004D54-00000001" and rec.revision == "0x00010000"
 
@@ -171,3 +168,19 @@ def test_a_run_a_drive_fault_ended_is_recorded_as_a_fault_and_never_a_trend_poin
     (rec,) = _records(store)
     assert rec.ended.startswith("fault: ") and "following error" in rec.ended
     assert all(p.points == 0 for p in assess_history([rec]).parameters)
+
+
+def test_a_second_drive_node_keys_its_record_by_its_own_identity(tmp_path):
+    from pathlib import Path
+
+    import drivers.twin
+
+    eds = (Path(drivers.twin.__file__).parent / "motor_twin.eds").read_text()
+    head, sub4 = eds.split("[1018sub4]", 1)
+    eds2 = tmp_path / "second.eds"
+    eds2.write_text(head + "[1018sub4]" + sub4.replace("DefaultValue=0x00000001", "DefaultValue=0x0000002A", 1))
+    store = tmp_path / "h.db"
+    for extra in ([], ["--set", "drive.node_id=2", "--set", f"drive.eds={eds2}"]):
+        assert main(["run", "--health", str(store), "--set", "duration_s=0.5", *extra]) == 0
+    axes = [r.axis for r in _records(store)]
+    assert sorted(axes) == ["cia402:00000000-00004D54-00000001", "cia402:00000000-00004D54-0000002A"]

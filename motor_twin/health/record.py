@@ -2,9 +2,10 @@
 what it estimated (with a standard error and whether the session excited it), and the
 conditions that move friction (speed, temperature).
 
-A record is a plain dict (``Record`` documents its keys); ``from_run`` builds it from what
-a finished scalar run reports (its report and recorder: nothing in the loop is added for
-it), the life simulator builds the same from the batch kernel's outputs.
+``Record`` and ``Estimate`` are plain dataclasses (the store's rows, docs/health.md);
+``from_run`` builds a record from what a finished scalar run reports (its report and
+recorder: nothing in the loop is added for it), the life simulator builds the same from the
+batch kernel's outputs (``life.record_of``).
 """
 
 from __future__ import annotations
