@@ -123,7 +123,7 @@ class Baseline:
         self.span = {n: (float(min(getattr(r, n) for r in recs)), float(max(getattr(r, n) for r in recs)))
                      for n in self.names}
         y = np.asarray(values, dtype=float)
-        x = self._design(recs)
+        x = self.design(recs)
         self.xtx_inv = np.linalg.pinv(x.T @ x)
         self.beta = self.xtx_inv @ x.T @ y
         dof = max(1, len(y) - x.shape[1])
@@ -132,14 +132,15 @@ class Baseline:
         self.sd = math.sqrt(max(s2, floor * floor))
         self.terms = x.shape[1]
 
-    def _design(self, recs) -> np.ndarray:
+    def design(self, recs) -> np.ndarray:
+        """The regression's rows for these sessions (conditions clipped to the baseline's range)."""
         cols = [np.ones(len(recs))] + [np.clip(np.array([getattr(r, n) for r in recs], dtype=float),
                                                *self.span[n]) - self.center[n] for n in self.names]
         return np.stack(cols, axis=1)
 
     def predict(self, recs) -> tuple[np.ndarray, np.ndarray]:
         """Prediction and its standard deviation (a new session's spread included)."""
-        x = self._design(recs)
+        x = self.design(recs)
         lev = np.einsum("ni,ij,nj->n", x, self.xtx_inv, x)
         return x @ self.beta, self.sd * np.sqrt(1.0 + lev)
 
@@ -200,7 +201,7 @@ def _assess_parameter(recs, name, opts: Options, marked) -> ParameterState:
     model = baseline_model(base, name, opts)
     state.conditions = list(model.names) + (["temperature_C (known coefficient)"] if opts.coefficient(name) is not None
                                              and opts.use_conditions else [])
-    th = detect.calibrate(len(base), model.terms, opts.arl)
+    th = detect.calibrate_design(model.design([p[0] for p in base]), model.design([p[0] for p in after]), opts.arl)
     pred_all, sd_all = model.predict([p[0] for p in after]) if after else (np.zeros(0), np.zeros(0))
     z = (np.array([p[1] for p in after]) - pred_all) / sd_all if after else np.zeros(0)
     pred, sd = model.predict([last[0]])

@@ -113,13 +113,13 @@ def _per_test_probability(arl: float, sessions: int, share: float) -> float:
 HORIZONS = (20, 50, 100, 200, 500, 1000)
 
 
-def _threshold(stat: np.ndarray, arl: float, share: float) -> float:
+def _threshold(stat: np.ndarray, arl: float, share: float, horizons=HORIZONS) -> float:
     """The least threshold whose alarms, counted from the baseline's end over each horizon,
     keep the rate: a history whose baseline came out badly alarms early, so the rate over
     the first sessions is the binding one, not the rate over a thousand."""
     run_max = np.maximum.accumulate(stat, axis=1)
     return float(max(np.quantile(run_max[:, m - 1], 1.0 - _per_test_probability(arl, m, share))
-                     for m in HORIZONS if m <= stat.shape[1]))
+                     for m in horizons if m <= stat.shape[1]))
 
 
 @lru_cache(maxsize=16)
@@ -131,6 +131,43 @@ def calibrate(baseline_n: int, terms: int = 1, arl: float = DEFAULT_ARL) -> Thre
     h = _threshold(np.maximum(hi, lo), arl, DRIFT_SHARE)
     c = _threshold(step_statistic(z)[0], arl, 1.0 - DRIFT_SHARE)
     return Thresholds(h=h, c=c, arl=arl, baseline_n=baseline_n, terms=terms)
+
+
+DESIGN_HISTORIES = 3000
+_DESIGNS: dict = {}
+
+
+def calibrate_design(x_base: np.ndarray, x_mon: np.ndarray, arl: float = DEFAULT_ARL) -> Thresholds:
+    """Thresholds for one history's own conditions: the baseline's design rows and the
+    monitored sessions' rows (as the baseline predicts them). A condition that moves slowly
+    (a season, a temperature cycle as long as the baseline) turns the slope's estimation
+    error into a slow wave in every later deviation, which a CUSUM sums: healthy histories
+    simulated with these very rows keep the rate where independent conditions would not.
+    Never below the thresholds for independent conditions (``calibrate``); with fewer
+    monitored sessions than the shortest horizon those are used alone."""
+    x_base, x_mon = np.asarray(x_base, dtype=float), np.asarray(x_mon, dtype=float)
+    n, terms = x_base.shape
+    base = calibrate(n, terms, arl)
+    m = len(x_mon)
+    if terms == 1 or m < HORIZONS[0]:
+        return base
+    key = (x_base.tobytes(), x_mon.tobytes(), arl)
+    if key not in _DESIGNS:
+        if len(_DESIGNS) > 512:
+            _DESIGNS.clear()
+        rng = np.random.default_rng(20261222)
+        y = rng.standard_normal((DESIGN_HISTORIES, n + m))
+        inv = np.linalg.pinv(x_base.T @ x_base)
+        beta = y[:, :n] @ x_base @ inv.T                          # (histories, terms)
+        s2 = ((y[:, :n] - beta @ x_base.T) ** 2).sum(axis=1) / max(1, n - terms)
+        lev = np.einsum("ni,ij,nj->n", x_mon, inv, x_mon)
+        z = (y[:, n:] - beta @ x_mon.T) / np.sqrt(s2[:, None] * (1.0 + lev[None, :]))
+        hi, lo = cusum(z)
+        horizons = tuple(h for h in HORIZONS if h <= m) + ((m,) if m not in HORIZONS else ())
+        h = _threshold(np.maximum(hi, lo), arl, DRIFT_SHARE, horizons)
+        c = _threshold(step_statistic(z)[0], arl, 1.0 - DRIFT_SHARE, horizons)
+        _DESIGNS[key] = Thresholds(h=max(h, base.h), c=max(c, base.c), arl=arl, baseline_n=n, terms=terms)
+    return _DESIGNS[key]
 
 
 def false_alarm_rate(th: Thresholds, histories: int = 4000, sessions: int = 1000, seed: int = 7) -> float:
