@@ -16,7 +16,8 @@ from motor_twin.health.store import HealthStore
 
 WRITER = textwrap.dedent("""
     import sys, time
-        from motor_twin.health.store import HealthStore
+    from motor_twin.health.record import Estimate, Record
+    from motor_twin.health.store import HealthStore
     path, count, tag = sys.argv[1], int(sys.argv[2]), sys.argv[3]
     store = HealthStore.create_or_open(path)
     print("ready", flush=True)
