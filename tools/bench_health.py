@@ -8,7 +8,7 @@
   printed apart), and the same sessions' simulated seconds per wall second;
 * the false-alarm rate on simulated healthy sessions: the life with its scheduled drifts and
   steps removed, ``--healthy-histories`` histories of ``--healthy-sessions`` sessions each
-  (seeds 1, 2, ...; 100 x 100 = 10 000 sessions of DIARC), each assessed as
+  (seeds ``--first-seed``, +1, ...; 100 x 100 = 10 000 sessions of DIARC), each assessed as
   ``motor-twin health`` does; an alarm there is false. The first 20 sessions of a history are
   its baseline; the rate is per monitored axis-session, with every parameter counted.
 Figures go to docs/health.md, dated; nothing here is a test.
@@ -35,6 +35,7 @@ def main() -> int:
     ap.add_argument("--life", default="configs/life/wear.yaml")
     ap.add_argument("--healthy-histories", type=int, default=100)
     ap.add_argument("--healthy-sessions", type=int, default=100)
+    ap.add_argument("--first-seed", type=int, default=1, help="seed of the first healthy life (then +1 each)")
     a = ap.parse_args()
     life = load_life(a.life)
     with tempfile.TemporaryDirectory() as tmp:
@@ -54,7 +55,7 @@ def main() -> int:
         t0 = time.perf_counter()
         for h in range(a.healthy_histories):
             path = Path(tmp) / f"healthy{h}.db"
-            simulate_life(healthy.with_seed(h + 1), path, progress=None)
+            simulate_life(healthy.with_seed(a.first_seed + h), path, progress=None)
             with HealthStore.open_existing(path) as store:
                 recs = store.records()
             # each session judged as it arrives: an alarm latches, the history's monitor then counts no more
@@ -64,7 +65,7 @@ def main() -> int:
                     alarms += 1
                     break
         total = a.healthy_histories * a.healthy_sessions
-        print(f"healthy: {a.healthy_histories} histories x {a.healthy_sessions} sessions = {total} sessions "
+        print(f"healthy (seeds {a.first_seed}..{a.first_seed + a.healthy_histories - 1}): {a.healthy_histories} histories x {a.healthy_sessions} sessions = {total} sessions "
               f"({monitored} monitored after the baselines) in {time.perf_counter() - t0:.0f} s: {alarms} false "
               f"alarms, {1000.0 * alarms / max(1, monitored):.2f} per 1000 monitored sessions (stated: <= 1)")
     return 0
