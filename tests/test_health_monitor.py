@@ -182,3 +182,31 @@ def test_a_known_temperature_coefficient_carries_a_baseline_from_spring_into_sum
     rc, out = _health(path, "--temperature-coefficient", "viscous=-0.005")
     assert rc == 0 and out["histories"][0]["parameters"]["viscous"]["state"] == "ok"
     assert main(["health", str(path), "--temperature-coefficient", "viscous"]) == 2
+
+
+def test_thresholds_on_a_history_s_own_slow_conditions_keep_the_rate():
+    """A condition as slow as a season makes the fitted slope's error a wave in every later
+    deviation; thresholds from independent conditions would alarm on it far too often."""
+    s = np.arange(1, 121)
+    x = np.ones((120, 2))
+    x[:, 1] = np.sin(2 * np.pi * s / 100.0)
+    xb, xm = x[:20], x[20:]
+    th = detect.calibrate_design(xb, xm)
+    assert th.h > detect.calibrate(20, 2).h
+
+    def rate(t):                                  # fresh healthy histories on the same rows
+        rng = np.random.default_rng(99)
+        y = rng.standard_normal((3000, 120))
+        inv = np.linalg.inv(xb.T @ xb)
+        beta = y[:, :20] @ xb @ inv.T
+        s2 = ((y[:, :20] - beta @ xb.T) ** 2).sum(axis=1) / 18
+        lev = np.einsum("ni,ij,nj->n", xm, inv, xm)
+        z = (y[:, 20:] - beta @ xm.T) / np.sqrt(s2[:, None] * (1 + lev[None, :]))
+        hi, lo = detect.cusum(z)
+        alarm = (np.maximum(hi, lo) > t.h) | (detect.step_statistic(z)[0] > t.c)
+        first = np.where(alarm.any(axis=1), alarm.argmax(axis=1) + 1, 100)
+        return alarm.any(axis=1).sum() / first.sum()
+
+    budget = 1.0 / (1000 * detect.PARAMETERS_PER_AXIS)
+    assert rate(detect.calibrate(20, 2)) > 3 * budget          # independent conditions: far too many
+    assert rate(th) <= 1.5 * budget
