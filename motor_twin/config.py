@@ -466,6 +466,46 @@ def session_from_data(data: dict, base: Path = Path(".")) -> Session:
     return session
 
 
+def session_to_data(session: Session) -> dict:
+    """The plain data of ``session`` as a session file holds it: mappings and lists, each
+    disturbance with only the keys its kind reads (what ``build`` accepts from a user).
+    ``session_from_data`` reads it back into an equal Session; a recording stores it and
+    ``twin-config`` writes it."""
+    data = _plain(dataclasses.asdict(session))
+    data["motor"]["disturbances"] = [_disturbance_keys(d) for d in data["motor"]["disturbances"]]
+    return data
+
+
+def session_from_record(data: dict) -> Session:
+    """The Session a recording stored (``session_to_data``). Recordings written before the
+    disturbances were stored by their kind hold every field of each one; the fields a kind
+    does not read are dropped here (they held their defaults: the loader refuses any other
+    value), so those recordings read back too. Every other check is the user's file's."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"the recorded session: expected a mapping of keys, got {quoted(data)}")
+    motor = data.get("motor")
+    if isinstance(motor, dict) and isinstance(motor.get("disturbances"), list):
+        data = {**data, "motor": {**motor, "disturbances": [
+            _disturbance_keys(d) if isinstance(d, dict) else d for d in motor["disturbances"]]}}
+    return session_from_data(data)
+
+
+def _disturbance_keys(d: dict) -> dict:
+    uses = DISTURBANCE_KEYS.get(d.get("kind", "constant"))
+    if uses is None:                     # an unknown kind: left for build to name
+        return d
+    return {k: v for k, v in d.items() if k == "kind" or k in uses}
+
+
+def _plain(value: Any) -> Any:
+    """Tuples as lists, recursively: data any YAML or JSON writer takes as it is."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
 def _apply_override(data: dict, item: str) -> None:
     key, sep, raw = item.partition("=")
     key = key.strip()

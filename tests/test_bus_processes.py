@@ -22,6 +22,8 @@ from drivers.protocol.eds import twin_eds_path
 from motor_twin.config import load_session
 from motor_twin.runtime.hil import run_over_bus
 
+from terminal import assert_within_columns
+
 
 def _free_port() -> int:
     with socket.socket() as s:
@@ -94,7 +96,8 @@ def test_a_second_process_serves_sdo_to_canopens_own_client():
         finally:
             net.disconnect()
         out = _stop(drive)
-    assert "drive stopped (interrupted): NMT pre-operational, switch on disabled;" in out
+    assert "drive stopped (interrupted): NMT pre-operational, switch on disabled\n" in out
+    assert_within_columns(out, url)
 
 
 def test_lockstep_across_processes_gives_the_in_process_figures_run_after_run(tmp_path):
@@ -313,8 +316,9 @@ def test_scan_and_check_drive_read_a_live_drive_without_enabling_it(tmp_path):
                                 "--set", "encoder.resolution=5e-7"], capture_output=True, text=True, timeout=120)
         out = _stop(drive)
     assert scan.returncode == 0, scan.stderr
-    assert (f"node   5: device type 0x00020192 (CiA 402), vendor 0x{VENDOR:08X}, product 0x{PRODUCT:08X}, "
-            f"revision 0x00020003, NMT pre-operational") in scan.stdout
+    assert (f"node   5: device type 0x00020192 (CiA 402), NMT pre-operational\n"
+            f"          vendor 0x{VENDOR:08X}, product 0x{PRODUCT:08X}, revision 0x00020003") in scan.stdout
+    assert_within_columns(scan.stdout + ok.stdout + out, url, eds)
     assert ok.returncode == 0, ok.stderr
     assert "drive: position unit 1e-07 m = encoder.resolution; 5 units per encoder increment" in ok.stdout
     assert "drive: node 5 fits" in ok.stdout

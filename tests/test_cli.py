@@ -6,6 +6,8 @@ from pathlib import Path
 
 from motor_twin.cli import main
 
+from terminal import assert_within_columns
+
 REPORT_KEYS = {"controller", "rate_hz", "duration_s", "metrics", "parameters", "loop", "wall_s"}
 METRIC_KEYS = {"e_max_m", "e_final_max_m", "e_rms_m", "u_rms", "c_u"}
 
@@ -15,6 +17,7 @@ def test_run_writes_the_documented_report(tmp_path, capsys):
     assert main(["run", "--set", "duration_s=1", "--report", str(out)]) == 0
     table = capsys.readouterr().out
     assert "diarc" in table and "e_rms um" in table and "simulated s per wall s" in table
+    assert_within_columns(table, out)
     r = json.loads(out.read_text())
     assert REPORT_KEYS <= set(r) and METRIC_KEYS <= set(r["metrics"])
     assert set(r["parameters"]) == {"names", "true", "final", "error_pct"}
@@ -29,7 +32,9 @@ def test_compare_runs_each_controller_on_the_same_scenario(tmp_path, capsys):
     runs = json.loads(out.read_text())["runs"]
     assert [r["controller"] for r in runs] == ["diarc", "pid"]
     assert runs[1]["parameters"] is None
-    lines = capsys.readouterr().out.splitlines()
+    text = capsys.readouterr().out
+    assert_within_columns(text, out)
+    lines = text.splitlines()
     assert lines[2].startswith("diarc") and lines[3].startswith("pid")
 
 

@@ -12,6 +12,7 @@ import pytest
 from motor_twin.cli import main
 
 from bus_helpers import channel
+from terminal import assert_within_columns
 
 
 def test_run_goes_over_the_bus_by_default_and_reports_bus_load(capsys, tmp_path):
@@ -20,7 +21,8 @@ def test_run_goes_over_the_bus_by_default_and_reports_bus_load(capsys, tmp_path)
     out = capsys.readouterr().out
     assert rc == 0
     # 500 cycles, the quick stop (the run ends mid-move) and the shutdown cycle
-    assert f"bus virtual:{ch} at 1 Mbit/s: load 54." in out and ", 269 us of frames per cycle, " in out
+    assert f"bus virtual:{ch} at 1 Mbit/s: load 54." in out and ", 269 us of frames per cycle\n" in out
+    assert_within_columns(out, tmp_path)
     report = json.loads((tmp_path / "r.json").read_text())
     f = report["drive"]["frames"]
     assert f["sync"] == f["tpdo"] == f["rpdo"] > 501 and f["tpdo_missing"] == 0
@@ -34,6 +36,7 @@ def test_realtime_run_prints_its_lateness_and_the_spin_margin_it_used(capsys):
     out = capsys.readouterr().out
     assert rc == 0
     assert "clock realtime (hybrid): lateness p50 " in out and " missed; spin margin " in out
+    assert_within_columns(out)
 
 
 def test_in_process_realtime_run_prints_its_lateness_too(capsys):
@@ -138,9 +141,12 @@ def test_a_missing_or_broken_eds_is_one_line_naming_drive_eds(tmp_path, capsys, 
 def test_scan_finds_the_twin_on_the_in_process_bus_and_says_when_nothing_answers(capsys):
     assert main(["scan", "--set", f"bus.channel={channel()}"]) == 0
     out = capsys.readouterr().out
-    assert out.startswith("node   1: device type 0x00020192 (CiA 402), vendor 0x00000000, product 0x00004D54")
+    assert out.startswith("node   1: device type 0x00020192 (CiA 402), NMT pre-operational (boot-up seen)\n"
+                          "          vendor 0x00000000, product 0x00004D54")
     assert main(["scan", "--set", f"bus.channel={channel()}", "--set", "drive.kind=cia402"]) == 1
-    assert "no node answered on virtual:" in capsys.readouterr().out
+    none = capsys.readouterr().out
+    assert "no node answered on virtual:" in none
+    assert_within_columns(out + none)
 
 
 def test_check_drive_against_the_twin_on_the_in_process_bus(capsys):

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -41,6 +42,8 @@ def test_run_saves_and_inspect_prints_the_same_table_and_report(tmp_path):
     assert "recording written to run.rrd" in run.stdout
     ins = cli("inspect", "run.rrd", "--report", "inspect.json", "--csv", "run.csv", cwd=tmp_path)
     assert ins.returncode == 0, ins.stderr
+    from terminal import assert_within_columns
+    assert_within_columns(run.stdout + ins.stdout, Path(sys.executable).parent)
     assert "run.rrd: diarc at 2000 Hz, 2000 cycles (1 s)" in ins.stdout
     table = [line for line in run.stdout.splitlines() if line.startswith("diarc ")]
     assert table and table[0] in ins.stdout          # the same metrics row, digit for digit

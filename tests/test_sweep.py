@@ -12,6 +12,8 @@ from motor_twin.sweep.runner import execute
 from motor_twin.sweep.spec import load_sweep
 from motor_twin.sweep.summary import html_report, summarize
 
+from terminal import assert_within_columns
+
 SWEEP = """\
 base: {base}
 samples: 3
@@ -62,6 +64,7 @@ def test_sweep_writes_one_row_per_run_with_named_columns(sweep_file, tmp_path, c
     assert set(t.column("controller").to_pylist()) == {"diarc", "darc"}
     text = capsys.readouterr().out
     assert "12 runs done on this machine" in text and "worst diarc" in text and "DIARC does not win in" in text
+    assert_within_columns(text, out, report)
     page = report.read_text()
     assert "<svg" in page and "Worst cases" in page
     assert "http://" not in page.replace("http://www.w3.org/2000/svg", "") and "https://" not in page

@@ -35,9 +35,10 @@ def _check_live_drive(session) -> None:
     master = check_drive(session)             # a DriveFault (exit 1) names what does not fit
     f, plan = master.facts, master.plan
     ident = f.identity
-    print(f"drive: node {master.node_id} on {where(session.bus)}: device type 0x{f.device_type:08X}, vendor "
-          f"{_hex(ident.get('vendor id'))}, product {_hex(ident.get('product code'))}, revision "
-          f"{_hex(ident.get('revision number'))} (as {master.eds_path} says)")
+    print(f"drive: node {master.node_id} on {where(session.bus)}: device type 0x{f.device_type:08X}, "
+          f"as {master.eds_path} says\n"
+          f"drive: vendor {_hex(ident.get('vendor id'))}, product {_hex(ident.get('product code'))}, revision "
+          f"{_hex(ident.get('revision number'))}")
     modes = "not given (0x6502 missing)" if f.supported_modes is None else f"0x{f.supported_modes:08X}, CST supported"
     print(f"drive: modes {modes}; rated force 0x6076 = {f.rated_force_N:g} N")
     unit = ("not given (0x60A8 missing)" if f.metres_per_unit is None

@@ -56,8 +56,9 @@ def cmd_drive(args) -> int:
         stats["bus_lost"] = lost
     stats["ended"] = ended["by"]
     f = stats["frames"]
-    print(f"drive stopped ({ended['by']}): NMT {stats['nmt']}, {stats['state']}; {f['sync']} SYNC, {f['rpdo']} RPDO, "
-          f"{f['tpdo']} TPDO, {f['sdo']} SDO, {f['emcy']} EMCY, {f['ignored']} ignored, {f['malformed']} malformed")
+    print(f"drive stopped ({ended['by']}): NMT {stats['nmt']}, {stats['state']}\n"
+          f"  frames: {f['sync']} SYNC, {f['rpdo']} RPDO, {f['tpdo']} TPDO, {f['sdo']} SDO, {f['emcy']} EMCY, "
+          f"{f['ignored']} ignored, {f['malformed']} malformed")
     for fault in stats["faults"]:
         print(f"fault at {fault['t_s']:.4f} s: EMCY {fault['emcy']} {fault['text']}")
     failed = take_incomplete()           # the frame log (closed with the bus), the recording

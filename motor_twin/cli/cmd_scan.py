@@ -13,12 +13,13 @@ def cmd_scan(args) -> int:
     session = load_session(args.session, args.overrides)
     nodes = scan_bus(session)
     if not nodes:
-        print(f"no node answered on {where(session.bus)} (heartbeat or SDO 0x1000 within 0.8 s); check "
-              f"bus.interface, bus.channel, bus.bitrate and the drive's power")
+        print(f"no node answered on {where(session.bus)} (heartbeat or SDO 0x1000 within 0.8 s)\n"
+              f"check bus.interface, bus.channel, bus.bitrate and the drive's power")
         return 1
     for n in nodes:
         dt = n["device_type"]
         profile = f" (CiA {dt & 0xFFFF})" if dt is not None else ""
-        print(f"node {n['node_id']:3d}: device type {_hex(dt)}{profile}, vendor {_hex(n['vendor_id'])}, product "
-              f"{_hex(n['product_code'])}, revision {_hex(n['revision'])}, NMT {n['nmt']}")
+        print(f"node {n['node_id']:3d}: device type {_hex(dt)}{profile}, NMT {n['nmt']}\n"
+              f"          vendor {_hex(n['vendor_id'])}, product {_hex(n['product_code'])}, "
+              f"revision {_hex(n['revision'])}")
     return 0

@@ -13,6 +13,7 @@ from motor_twin.cli.shared import (_bus_line, _clock_line, _loop_line, _report_e
 from motor_twin.control.tuning import gain_warning
 from motor_twin.output_paths import incomplete_text, take_incomplete
 from motor_twin.runtime.session import default_trajectory, run_session, session_cycles
+from motor_twin.telemetry.tables import within_columns
 
 
 def _warn_about_gains(session) -> None:
@@ -142,7 +143,7 @@ def _outputs(args, results, telemetry, session) -> None:
             for r in results:
                 line = _ended_line(r.report, session)
                 if line:
-                    print(line)
+                    print("\n".join(within_columns(line)))
     finally:
         close_rerun(telemetry)
     failed = take_incomplete()           # the recording, the frame log (closed with the bus)

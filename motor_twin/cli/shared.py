@@ -56,8 +56,8 @@ def close_rerun(telemetry) -> None:
             note_incomplete(path, _disk_reason(path) or "the recording has no footer: cut short")
             continue
         bin_dir = Path(os.path.relpath(Path(sys.executable).parent))
-        print(f"recording written to {path} (inspect: {bin_dir / 'motor-twin'} inspect {path}; "
-              f"view: {bin_dir / 'rerun'} {path})")
+        print(f"recording written to {path}\n  inspect: {bin_dir / 'motor-twin'} inspect {path}\n"
+              f"  view:    {bin_dir / 'rerun'} {path}")
 
 
 def _disk_reason(path) -> str | None:
@@ -114,10 +114,11 @@ def _bus_line(r: dict) -> str | None:
     if not d:
         return None
     f = d["frames"]
-    line = (f"bus {d['bus']} at {d['bitrate'] / 1e6:g} Mbit/s: load {d['bus_load_pct']:.1f} %, "
-            f"{d['cycle_bus_time_us']:.0f} us of frames per cycle, {f['sync']} SYNC / {f['tpdo']} TPDO / "
-            f"{f['rpdo']} RPDO, {f['emcy']} EMCY, {f['unknown']} unknown")
-    return line
+    # two lines: a run's figures stay within 100 columns
+    return (f"bus {d['bus']} at {d['bitrate'] / 1e6:g} Mbit/s: load {d['bus_load_pct']:.1f} %, "
+            f"{d['cycle_bus_time_us']:.0f} us of frames per cycle\n"
+            f"  frames: {f['sync']} SYNC / {f['tpdo']} TPDO / {f['rpdo']} RPDO, {f['emcy']} EMCY, "
+            f"{f['unknown']} unknown")
 
 
 def _clock_line(r: dict) -> str | None:
@@ -125,8 +126,8 @@ def _clock_line(r: dict) -> str | None:
     if not (c and c.get("cycles")):
         return None
     return (f"clock realtime ({c['method']}): lateness p50 {c['late_p50_us']:.1f} us, p99 "
-            f"{c['late_p99_us']:.1f} us, max {c['late_max_us']:.0f} us, {c['late_over_100us']} cycles "
-            f"> 100 us late, {c['missed']} missed"
+            f"{c['late_p99_us']:.1f} us, max {c['late_max_us']:.0f} us\n"
+            f"  {c['late_over_100us']} cycles > 100 us late, {c['missed']} missed"
             + (f"; spin margin {c['spin_us']:.0f} us" if c.get("spin_us") else ""))
 
 

@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from motor_twin.telemetry.tables import within_columns
+
 
 def _frame(table):
     """Columns as numpy / lists, without pandas."""
@@ -89,16 +91,20 @@ def format_summary(s: dict, losses_shown: int = 5) -> str:
     unit = 1e6 if m.endswith("_m") else 1.0
     u = " um" if m.endswith("_m") else ""
     lines = [f"{s['runs']} runs" + (f", {s['errors']} refused (see the error column)" if s["errors"] else ""),
-             f"{'controller':<10} {'runs':>6} {'median':>9} {'p95':>9} {'worst':>9}  {m}{u}; e_F um median/p95/worst;"
-             f" Theorem 1 within bound; excitation cond (cycle/move, median)"]
+             f"{'controller':<10} {'runs':>6} {'median':>9} {'p95':>9} {'worst':>9}  "
+             f"{'e_F median/p95/worst':<22} {'bound':>7} {'cond':>9}"]
     for k, p in s["per"].items():
         wb = p["within_bound"]
         wbt = f"{wb[0]}/{wb[1]}" if wb[1] else "-"
+        e_f = f"{p['e_F_median'] * 1e6:.2f}/{p['e_F_p95'] * 1e6:.2f}/{p['e_F_worst'] * 1e6:.2f}"
+        cond = f"{p['pe_cycle_cond_median']:.0f}/{p['pe_move_cond_median']:.0f}"
         lines.append(f"{k:<10} {p['runs']:>6} {p['median'] * unit:9.3f} {p['p95'] * unit:9.3f} {p['worst'] * unit:9.3f}"
-                     f"  e_F {p['e_F_median'] * 1e6:.2f}/{p['e_F_p95'] * 1e6:.2f}/{p['e_F_worst'] * 1e6:.2f}"
-                     f"  bound {wbt}  cond {p['pe_cycle_cond_median']:.0f}/{p['pe_move_cond_median']:.0f}")
+                     f"  {e_f:<22} {wbt:>7} {cond:>9}")
+    lines.append(f"(median, p95, worst: {m}{u}; e_F in um; bound: runs within Theorem 1's bound;")
+    lines.append(" cond: median condition number of the excitation (47), per cycle / per move)")
     for k, p in s["per"].items():
-        lines.append(f"worst {k}: {m} {p['worst'] * unit:.3f}{u} at {p['worst_settings']} (run {p['worst_run']})")
+        lines += within_columns(f"worst {k}: {m} {p['worst'] * unit:.3f}{u} at {p['worst_settings']} "
+                             f"(run {p['worst_run']})")
     if s["scenarios"]:
         w = ", ".join(f"{k} {v}" for k, v in s["wins"].items())
         lines.append(f"best {m} per scenario ({s['scenarios']} scenarios): {w}")
@@ -107,8 +113,8 @@ def format_summary(s: dict, losses_shown: int = 5) -> str:
             lines.append(f"DIARC does not win in {len(lost)} of {s['scenarios']} scenarios"
                          + (":" if lost else ""))
             for r in lost[:losses_shown]:
-                lines.append(f"  {r['winner']} {r['best'] * unit:.3f} vs DIARC {r['diarc'] * unit:.3f}{u} "
-                             f"(x{r['ratio']:.2f}) at {r['settings']}")
+                lines += within_columns(f"  {r['winner']} {r['best'] * unit:.3f} vs DIARC {r['diarc'] * unit:.3f}{u} "
+                                     f"(x{r['ratio']:.2f}) at {r['settings']}", indent="      ")
             if len(lost) > losses_shown:
                 lines.append(f"  ... {len(lost) - losses_shown} more in the table")
     return "\n".join(lines)

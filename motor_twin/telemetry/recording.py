@@ -170,11 +170,9 @@ class RecordedRun:
 
     def session(self):
         """The run's Session, rebuilt from the resolved config stored in the recording."""
-        from motor_twin.config import Session, build, check_consistency
+        from motor_twin.config import session_from_record
 
-        session = build(Session, self.meta["config"], "")
-        check_consistency(session)
-        return session
+        return session_from_record(self.meta["config"])
 
     def _robust(self) -> dict | None:
         # The Theorem 1 section, recomputed from the recorded z1, z2 with the run's own

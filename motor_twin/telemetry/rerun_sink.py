@@ -31,7 +31,7 @@ import numpy as np
 
 import rerun as rr  # after motor_twin.telemetry has set RUST_LOG (see its __init__)
 
-from motor_twin.config import PARAMETER_NAMES, Bounds, RerunMode
+from motor_twin.config import PARAMETER_NAMES, Bounds, RerunMode, session_to_data
 from motor_twin.output_paths import output_path_problem
 from motor_twin.telemetry import schema
 from motor_twin.telemetry.blueprint import default_blueprint, z1_range_um
@@ -349,7 +349,7 @@ class RerunStreamer:
             "parameters": [{"name": n, "unit": _unit_of(n), "lo": b[0], "hi": b[1]}
                            for n, b in zip(names, self._bounds)],
             "extra_channels": list(recorder.channels),
-            "config": dataclasses.asdict(session),
+            "config": session_to_data(session),
         }
         rec, p = self.rec, self.prefix
         rec.log(f"{p}/{schema.SESSION_DOC}",

@@ -4,6 +4,7 @@ text views (Markdown) and the HTML report, so that all three show the same figur
 from __future__ import annotations
 
 import math
+import textwrap
 
 METRIC_COLUMNS = (("e_M um", "e_max_m", 1e6, "{:.2f}"), ("e_F um", "e_final_max_m", 1e6, "{:.2f}"),
                   ("e_rms um", "e_rms_m", 1e6, "{:.3f}"), ("u_rms N", "u_rms", 1.0, "{:.2f}"),
@@ -11,6 +12,18 @@ METRIC_COLUMNS = (("e_M um", "e_max_m", 1e6, "{:.2f}"), ("e_F um", "e_final_max_
 
 
 COMMAND_UNITS = {"force_N": "N", "voltage_V": "V"}
+
+TERMINAL_COLUMNS = 100
+
+
+def within_columns(text: str, indent: str = "  ") -> list[str]:
+    """Each line of ``text`` wrapped at its spaces to fit a 100-column terminal, the
+    continuations indented (a path or a token longer than that stays whole)."""
+    out: list[str] = []
+    for line in text.splitlines():
+        out += textwrap.wrap(line, width=TERMINAL_COLUMNS, subsequent_indent=indent, break_long_words=False,
+                             break_on_hyphens=False) or [line]
+    return out
 
 
 def parameter_names(reports) -> list[str]:

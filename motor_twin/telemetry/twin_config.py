@@ -19,7 +19,7 @@ from datetime import datetime, timezone
 
 import yaml
 
-from motor_twin.config import PARAMETER_NAMES, ConfigError, build, check_consistency, Session
+from motor_twin.config import PARAMETER_NAMES, ConfigError, session_from_data, session_to_data
 
 _SPREAD = {"mass": (0.5, 1.5), "viscous": (0.5, 1.5), "coulomb": (0.5, 1.5)}
 _OFFSET_SPAN_N = 50.0
@@ -39,7 +39,7 @@ def twin_config(run) -> tuple[dict, dict]:
     final = {n: estimates[n] for n in PARAMETER_NAMES}
     if not all(math.isfinite(v) for v in final.values()):
         raise TwinConfigError(f"{run.source}: run {run.label!r} ends with estimates that are not numbers: {final}")
-    data = dict(run.meta["config"])
+    data = session_to_data(run.session())
     data["motor"] = {**data["motor"], **final}
     controller = dict(data["controller"])
     bounds, initial = dict(controller["bounds"]), dict(controller["initial"])
@@ -56,7 +56,7 @@ def twin_config(run) -> tuple[dict, dict]:
     data["drive"] = {**data["drive"], "kind": "twin", "eds": "", "rated_force": None}
     data["bus"] = {**data["bus"], "interface": "virtual", "channel": "motor_twin"}
     try:
-        check_consistency(build(Session, data, ""))
+        session_from_data(data)
     except ConfigError as exc:
         raise TwinConfigError(f"{run.source}: the twin of run {run.label!r} is not a valid session: {exc}") from None
     return data, final
@@ -70,14 +70,5 @@ def write_twin_config(run, path: str) -> dict:
               f"# bounds are centred on them. `motor-twin compare {path}` predicts that axis.\n")
     with open(path, "w", encoding="utf-8") as f:
         f.write(header)
-        yaml.safe_dump(_plain(data), f, sort_keys=False, default_flow_style=None)
+        yaml.safe_dump(data, f, sort_keys=False, default_flow_style=None)
     return final
-
-
-def _plain(value):
-    """Tuples as lists, for YAML that any reader (and ``load_session``) takes."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
