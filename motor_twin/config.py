@@ -293,6 +293,12 @@ class Drive:
     response_timeout_s: float = _spec(5.0, lo=0.0, hi=3600.0, lo_open=True, unit="s",
                                       doc="lockstep: how long the master waits for the drive's TPDOs "
                                           "after a SYNC before it gives up")
+    sdo_timeout_s: float = _spec(0.3, lo=0.0, hi=60.0, lo_open=True, unit="s",
+                                 doc="how long the master waits for the drive's answer to one SDO request "
+                                     "(canopen's default 0.3 s; a slow guest or a loaded bus needs more)")
+    sdo_retries: int = _spec(2, lo=0, hi=10,
+                             doc="how often an SDO request left unanswered is sent again before the "
+                                 "set-up fails (every request the master sends is safe to repeat)")
     heartbeat_timeout_ms: int = _spec(50, lo=0, hi=65535, unit="ms",
                                       doc="0x1016: the drive reacts (drive.abort_connection) when the "
                                           "master's heartbeat stays away this long; 0: not watched")

@@ -11,13 +11,19 @@ target force in RPDO2).
 
 ``write_eds(path, **variant)`` writes the EDS; ``DRIVE`` are the drive side's settings,
 ``MASTER`` the master's for this drive (``drive.eds`` added by the caller).
+``FixedMappingDrive`` is the drive whose mapping is fixed in its firmware while its EDS
+(a generic one) marks the mapping objects rw: it refuses every mapping write.
 """
 
 from __future__ import annotations
 
 import configparser
 
+from canopen.sdo import SdoAbortedError
+
+from drivers.protocol import profile as p
 from drivers.protocol.eds import twin_eds_path
+from drivers.twin.node import TwinNode
 
 VENDOR, PRODUCT, REVISION = 0x0000ACE1, 0x00000250, 0x00020003
 NODE = 5
@@ -99,3 +105,16 @@ def write_eds(path, *, static: bool = False, modes: int = 0x00000280, force_actu
     with open(path, "w") as f:
         eds.write(f, space_around_delimiters=False)
     return str(path)
+
+
+READ_ONLY = 0x06010002           # SDO abort: attempt to write a read-only object
+
+
+class FixedMappingDrive(TwinNode):
+    """Refuses any write of a PDO mapping object (0x1600.., 0x1A00..) as read-only, whatever
+    its EDS says; the communication objects (COB-ID, transmission type) stay writable."""
+
+    def _check_pdo_write(self, index, subindex, value):
+        if p.RPDO_MAP <= index < p.RPDO_MAP + 0x200 or p.TPDO_MAP <= index < p.TPDO_MAP + 0x200:
+            raise SdoAbortedError(READ_ONLY)
+        super()._check_pdo_write(index, subindex, value)

@@ -28,9 +28,10 @@ class Pair:
     (the twin reads it when a frame arrives), so realtime behaviour is tested without
     depending on the wall clock."""
 
-    def __init__(self, *overrides, enable=True, lockstep=True, drive=None, drive_eds=None):
+    def __init__(self, *overrides, enable=True, lockstep=True, drive=None, drive_eds=None, node_class=TwinNode):
         """``drive``: the drive side's own settings (its motor, encoder, node id), when it is
-        not the twin of the master's session; ``drive_eds``: its dictionary."""
+        not the twin of the master's session; ``drive_eds``: its dictionary; ``node_class``:
+        the drive's code (a TwinNode that behaves as some real drive does)."""
         self.channel = channel()
         clock = "lockstep" if lockstep else "realtime"
         common = [f"bus.channel={self.channel}", f"clock={clock}"]
@@ -40,7 +41,7 @@ class Pair:
         self.sniffer = open_bus(self.session.bus, lockstep, self.timing)
         self.master_bus = open_bus(self.session.bus, lockstep, self.timing)
         self.twin_bus = open_bus(self.session.bus, lockstep, self.timing)
-        self.twin = TwinNode(self.twin_bus, drive_session, clock=clock, eds_path=drive_eds)
+        self.twin = node_class(self.twin_bus, drive_session, clock=clock, eds_path=drive_eds)
         self.now_s = 0.0
         if lockstep:
             self.twin_bus.deliver_to(self.twin.handle)

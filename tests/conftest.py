@@ -14,8 +14,8 @@ def pair_factory():
 
     made = []
 
-    def make(*overrides, enable=True, lockstep=True, drive=None, drive_eds=None):
-        pair = Pair(*overrides, enable=enable, lockstep=lockstep, drive=drive, drive_eds=drive_eds)
+    def make(*overrides, enable=True, lockstep=True, drive=None, drive_eds=None, **kw):
+        pair = Pair(*overrides, enable=enable, lockstep=lockstep, drive=drive, drive_eds=drive_eds, **kw)
         made.append(pair)
         return pair
 

@@ -54,6 +54,9 @@ from motor_twin.limits import clamp
 logging.getLogger("canopen").setLevel(logging.CRITICAL)
 
 _MISSING_OBJECT = (0x06020000, 0x06090011)     # object / sub-index does not exist
+# A drive whose mapping is fixed in firmware answers a mapping write with one of these,
+# whatever its EDS says: read-only object, or value range of parameter exceeded.
+_FIXED_MAPPING = (0x06010002, 0x06090030)
 _K_SW, _K_POS, _K_TQ = (p.STATUSWORD, 0), (p.POSITION_ACTUAL, 0), (p.TORQUE_ACTUAL, 0)
 _ABORT_OPTIONS = {"none": 0, "fault": 1, "disable_voltage": 2, "quick_stop": 3}     # 0x6007
 
@@ -104,6 +107,14 @@ class _Network(canopen.Network):
             msg = recv(0)
 
 
+class _MappingRefused(DriveFault):
+    """The drive refused a write of its PDO mapping as a fixed mapping refuses it."""
+
+    def __init__(self, text: str, where: str, code: int):
+        super().__init__(text)
+        self.where, self.code = where, code
+
+
 CLOCKS = ("lockstep", "realtime")
 
 
@@ -129,6 +140,9 @@ class Cia402Drive(Drive):
         self.following_error_m = d.following_error_limit
         self.watchdog_cycles = d.watchdog_cycles
         self.response_timeout_s = d.response_timeout_s
+        self.sdo_timeout_s = d.sdo_timeout_s
+        self.sdo_retries = d.sdo_retries
+        self.sdo_retried: list[str] = []     # the object of each request sent again (no answer came)
         self.drive_cfg = d
         self.master_id = session.master.node_id
         self.heartbeat_s = session.master.heartbeat_ms * 1e-3
@@ -178,11 +192,27 @@ class Cia402Drive(Drive):
         obj = self._node.sdo[index]          # (no hasattr(obj, "raw"): reading .raw is an upload)
         return obj if isinstance(obj, canopen.sdo.base.SdoVariable) else obj[sub]
 
+    def _transfer(self, index: int, sub: int, transfer):
+        """One SDO exchange; a request left unanswered for drive.sdo_timeout_s is sent again,
+        up to drive.sdo_retries times, each one counted. Safe for every request the master
+        sends: each is an expedited read, or an expedited write of a value, which a second
+        copy leaves as the first did (a controlword of 0x80 resets a fault on the rising
+        edge of bit 7, which a repeat does not make again). A write that acts each time it
+        arrives (0x1010 store, 0x1011 restore, a program download) would not be; the master
+        makes none."""
+        for attempt in range(self.sdo_retries + 1):
+            try:
+                return transfer(self._sdo_var(index, sub))
+            except SdoCommunicationError:
+                if attempt == self.sdo_retries:
+                    raise
+                self.sdo_retried.append(f"0x{index:04X}:{sub}")
+
     def sdo_write(self, index: int, sub: int, value: int, optional: bool = False) -> None:
         """Write one object of the drive by SDO (``optional``: an object the drive does not
         have is noted and skipped); a refusal or silence is a DriveFault naming it."""
         try:
-            self._sdo_var(index, sub).raw = value
+            self._transfer(index, sub, lambda var: setattr(var, "raw", value))
         except KeyError:                      # not in the EDS: the drive does not have it either
             if optional:
                 self.skipped_objects.append(f"0x{index:04X}:{sub}")
@@ -192,7 +222,10 @@ class Cia402Drive(Drive):
             if optional and exc.code in _MISSING_OBJECT:
                 self.skipped_objects.append(f"0x{index:04X}:{sub}")
                 return
-            raise DriveFault(f"{self.node} refused SDO write 0x{index:04X}:{sub} = {value}: {exc}") from exc
+            text = f"{self.node} refused SDO write 0x{index:04X}:{sub} = {value}: {exc}"
+            if exc.code in _FIXED_MAPPING and p.RPDO_COMM <= index < p.TPDO_MAP + 0x200:
+                raise _MappingRefused(text, f"0x{index:04X}:{sub} = {value}", exc.code) from exc
+            raise DriveFault(text) from exc
         except SdoCommunicationError as exc:
             raise self._no_answer(index, exc) from None
 
@@ -200,7 +233,7 @@ class Cia402Drive(Drive):
         """Read one object of the drive by SDO (``optional``: None for an object it does not
         have); a refusal or silence is a DriveFault naming it."""
         try:
-            return self._sdo_var(index, sub).raw
+            return self._transfer(index, sub, lambda var: var.raw)
         except KeyError:
             if optional:
                 return None
@@ -234,6 +267,9 @@ class Cia402Drive(Drive):
         # a short read timeout: stopping the notifier at enable() waits for its current read
         self._network.notifier = can.Notifier(self.bus, self._network.listeners, 0.002)
         self._node = canopen.RemoteNode(self.node_id, self._od)
+        # the master asks again itself (_transfer), counting it; canopen's client asks once
+        self._node.sdo.RESPONSE_TIMEOUT = self.sdo_timeout_s
+        self._node.sdo.MAX_RETRIES = 1
         self._network.add_node(self._node)
 
     def inspect(self) -> None:
@@ -281,8 +317,11 @@ class Cia402Drive(Drive):
         self.sdo_write(p.FOLLOWING_ERROR_WINDOW, 0, round(self.following_error_m / res), optional=True)
         self._protect()
         if self.plan.mode == "write":
-            for m in pdo_plan.packed(self._od, "RPDO") + pdo_plan.packed(self._od, "TPDO"):
-                self._write_mapping(m)
+            try:
+                for m in pdo_plan.packed(self._od, "RPDO") + pdo_plan.packed(self._od, "TPDO"):
+                    self._write_mapping(m)
+            except _MappingRefused as refused:
+                self.plan = self._plan_fixed(refused)
         self._compile()
 
     def _protect(self) -> None:
@@ -303,16 +342,43 @@ class Cia402Drive(Drive):
                 self._event("WARNING", f"{self.node}: {self.facts.notes[-1]}")
 
     def _write_mapping(self, m) -> None:
-        """CiA 301 mapping procedure: disable, clear, fill, set count, set type, enable."""
+        """CiA 301 mapping procedure: disable, clear, fill, set count, set type, enable. A
+        drive that refuses it as a fixed mapping does (_MappingRefused) gets this PDO's
+        COB-ID back as it was, so its own mapping runs as before."""
+        cob_before = self.sdo_read(m.comm_index, 1)
         self.sdo_write(m.comm_index, 1, m.cob_id | COB_DISABLED)
-        if not m.enabled:
-            return
-        self.sdo_write(m.map_index, 0, 0)
-        for i, e in enumerate(m.entries, 1):
-            self.sdo_write(m.map_index, i, e.word)
-        self.sdo_write(m.map_index, 0, len(m.entries))
-        self.sdo_write(m.comm_index, 2, m.transmission)
-        self.sdo_write(m.comm_index, 1, m.cob_id)
+        try:
+            if not m.enabled:
+                return
+            self.sdo_write(m.map_index, 0, 0)
+            for i, e in enumerate(m.entries, 1):
+                self.sdo_write(m.map_index, i, e.word)
+            self.sdo_write(m.map_index, 0, len(m.entries))
+            self.sdo_write(m.comm_index, 2, m.transmission)
+            self.sdo_write(m.comm_index, 1, m.cob_id)
+        except _MappingRefused:
+            try:
+                self.sdo_write(m.comm_index, 1, cob_before)
+            except _MappingRefused:
+                pass                  # left disabled: the mapping read back shows it
+            raise
+
+    def _plan_fixed(self, refused: _MappingRefused):
+        """The drive refused its mapping as a fixed one does (its EDS said nothing of it):
+        its mapping, read back, is used as with drive.pdo: keep when it carries what the
+        master needs; else the refusal names what is missing."""
+        fixed = (f"the drive refused the mapping write {refused.where} (SDO abort 0x{refused.code:08X}), "
+                 f"so its mapping is fixed")
+        note = f"{fixed}; its own mapping carries what the master needs: kept, as with drive.pdo: keep"
+        try:
+            plan = pdo_plan.check(pdo_plan.read_from_drive(self._pdo_read, self._od, "RPDO"),
+                                  pdo_plan.read_from_drive(self._pdo_read, self._od, "TPDO"), "keep", note,
+                                  fixed=fixed)
+        except pdo_plan.PlanError as exc:
+            raise DriveFault(f"{self.node}: {exc}") from None
+        self.facts.notes.append(note)
+        self._event("WARNING", f"{self.node}: {note}")
+        return plan
 
     def _compile(self) -> None:
         """The cyclic path: one precompiled struct and slot picker per PDO."""
@@ -666,6 +732,8 @@ class Cia402Drive(Drive):
                           "tpdo": {m.name: [f"0x{e.index:04X}" for e in m.entries] for m in self.plan.tpdos}}
         if self.skipped_objects:
             out["objects_not_on_drive"] = self.skipped_objects
+        out["sdo"] = {"timeout_s": self.sdo_timeout_s, "retries": len(self.sdo_retried),
+                      "retried": list(self.sdo_retried)}
         warning = self.bus_warning()
         if warning:
             out["warning"] = warning

@@ -9,7 +9,9 @@ drive's following-error monitor) and force offset 0x60B2 where the drive maps th
   own PDOs (as many as needed, 8 bytes each, the COB-IDs its EDS gives), every other PDO
   disabled; written by the CiA 301 procedure.
 - ``keep`` (``drive.pdo: keep``, and any drive whose EDS marks the mapping read-only): the
-  mapping the drive has now, read by SDO, used as it is.
+  mapping the drive has now, read by SDO, used as it is. A drive that refuses the mapping
+  writes of ``write`` as a fixed mapping does (many EDS files are generic and mark it
+  writable) is kept the same way, read back after the refusal.
 
 Either way the plan is checked before anything runs: a needed object no enabled PDO
 carries, an RPDO object the master would not fill, or a TPDO that is not sent on every
@@ -91,8 +93,9 @@ def read_from_drive(sdo_read, od, kind: str) -> list[PdoMap]:
     return _maps(sdo_read, od, kind)
 
 
-def check(rpdos, tpdos, mode: str, note: str = "") -> Plan:
-    """The plan the master runs with, or a PlanError naming what is missing."""
+def check(rpdos, tpdos, mode: str, note: str = "", fixed: str = "") -> Plan:
+    """The plan the master runs with, or a PlanError naming what is missing. ``fixed``: why
+    the mapping cannot be changed, when it cannot (the EDS, or the drive's own refusal)."""
     rpdos = [m for m in rpdos if m.enabled]
     tpdos = [m for m in tpdos if m.enabled]
     for m in tpdos:
@@ -100,8 +103,10 @@ def check(rpdos, tpdos, mode: str, note: str = "") -> Plan:
             raise PlanError(f"{m.name} (COB-ID 0x{m.cob_id:03X}) has transmission type {m.transmission}: "
                             f"the master needs it on every SYNC (type 1)")
     carried = {e.index for m in tpdos for e in m.entries}
-    remedy = ("its mapping is fixed (read-only in its EDS): only the drive's own tool can change it"
-              if note else "map it: drive.pdo: write" if mode == "keep" else "its EDS must allow it")
+    if note and not fixed:
+        fixed = "its mapping is fixed (read-only in its EDS)"
+    remedy = (f"{fixed}: only the drive's own tool can change it" if fixed
+              else "map it: drive.pdo: write" if mode == "keep" else "its EDS must allow it")
     for index, name in NEEDED_TPDO:
         if index not in carried:
             raise PlanError(f"no enabled TPDO carries 0x{index:04X} {name}"
@@ -111,9 +116,12 @@ def check(rpdos, tpdos, mode: str, note: str = "") -> Plan:
         foreign = [f"0x{e.index:04X}" for e in m.entries if e.index not in RPDO_SLOTS]
         if foreign:
             raise PlanError(f"{m.name} (COB-ID 0x{m.cob_id:03X}) maps {', '.join(foreign)}, which the master "
-                            f"does not fill: it would send them as 0; remap it or use drive.pdo: write")
+                            f"does not fill: it would send them as 0; "
+                            + (f"{fixed}: only the drive's own tool can change it" if fixed
+                               else "remap it or use drive.pdo: write"))
     sent = {e.index for m in rpdos for e in m.entries}
     for index, name in NEEDED_RPDO:
         if index not in sent:
-            raise PlanError(f"no enabled RPDO carries 0x{index:04X} {name}: the drive would never get it")
+            raise PlanError(f"no enabled RPDO carries 0x{index:04X} {name}: the drive would never get it"
+                            + (f"; {fixed}" if fixed else ""))
     return Plan(tuple(m for m in rpdos if m.entries), tuple(tpdos), mode, note)

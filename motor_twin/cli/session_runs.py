@@ -93,6 +93,9 @@ def _print_runs(reports: list[dict]) -> None:
         for line in (_bus_line(r), _clock_line(r)):
             if line:
                 print(line)
+        note = ((r.get("drive") or {}).get("pdo") or {}).get("note")
+        if note:               # the mapping the drive runs with is not the one asked for
+            print(f"motor-twin: note: node {r['drive']['node_id']}: {note}", file=sys.stderr)
         for warning in ((r.get("drive") or {}).get("warning"), _missed_warning(r)):
             if warning:
                 print(f"motor-twin: warning: {warning}", file=sys.stderr)

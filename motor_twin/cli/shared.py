@@ -117,6 +117,10 @@ def _bus_line(r: dict) -> str | None:
     line = (f"bus {d['bus']} at {d['bitrate'] / 1e6:g} Mbit/s: load {d['bus_load_pct']:.1f} %, "
             f"{d['cycle_bus_time_us']:.0f} us of frames per cycle, {f['sync']} SYNC / {f['tpdo']} TPDO / "
             f"{f['rpdo']} RPDO, {f['emcy']} EMCY, {f['unknown']} unknown")
+    retries = (d.get("sdo") or {}).get("retries")
+    if retries:                # the set-up survived lost answers: worth seeing on a slow bus
+        line += f"; {retries} SDO request{'s' if retries != 1 else ''} sent again (no answer within " \
+                f"drive.sdo_timeout_s {d['sdo']['timeout_s']:g} s)"
     return line
 
 
