@@ -147,7 +147,8 @@ def test_drive_with_rerun_records_motor_state_and_drive_events(tmp_path):
 @pytest.mark.kernel_can
 def test_socketcan_vcan0_closed_loop_in_lockstep_gives_the_in_process_figures():
     """The twin served from its own thread on vcan0 (a real kernel's CAN stack), lockstep."""
-    s = load_session(None, ["bus.interface=socketcan", "bus.channel=vcan0", "duration_s=1.0"])
+    s = load_session(None, ["bus.interface=socketcan", "bus.channel=vcan0", "duration_s=1.0",
+                            "drive.sdo_timeout_s=5"])       # a slow guest (see test_kernel_can.py)
     report = run_over_bus(s).report
     here = run_over_bus(load_session(None, [f"bus.channel=vcan_ref_{os.getpid()}", "duration_s=1.0"])).report
     assert report["metrics"] == here["metrics"]

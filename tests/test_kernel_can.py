@@ -31,6 +31,10 @@ pytestmark = pytest.mark.kernel_can
 MOTOR_TWIN = str(Path(sys.executable).with_name("motor-twin"))
 VCAN = ["--set", "bus.interface=socketcan", "--set", "bus.channel=vcan0"]
 WAIT_S = 600.0                  # only so that a hung process fails the test; never a timing check
+# The drive process in the guest answers an SDO request in ms, but a slow guest (the ptrace
+# wrapper costs ~15x) has left it silent for more than canopen's 0.3 s: 5 s, as the master's
+# own wait for TPDOs, is a silence no live drive there reaches; it costs nothing when answers come.
+SDO_TIMEOUT = ["--set", "drive.sdo_timeout_s=5"]
 DURATION_S = 0.5
 SYNC_PER_RUN = round(DURATION_S * 2000) + 1          # 2 kHz, plus the master's shutdown SYNC
 SDO_RX, SDO_TX, SYNC, TPDO1, RPDO1 = 0x601, 0x581, 0x080, 0x181, 0x201
@@ -108,9 +112,10 @@ def stop_drive(proc) -> tuple[str, dict]:
 
 def run_master(tmp_path: Path, *extra: str, name: str = "run") -> subprocess.CompletedProcess:
     """`motor-twin run --drive cia402` on vcan0 (default clock: lockstep) in its own process."""
-    return subprocess.run([MOTOR_TWIN, "run", "--drive", "cia402", *VCAN, "--set", f"duration_s={DURATION_S}",
-                           "--frames", str(tmp_path / f"{name}.log"), "--report", str(tmp_path / f"{name}.json"),
-                           *extra], capture_output=True, text=True, timeout=WAIT_S)
+    return subprocess.run([MOTOR_TWIN, "run", "--drive", "cia402", *VCAN, *SDO_TIMEOUT,
+                           "--set", f"duration_s={DURATION_S}", "--frames", str(tmp_path / f"{name}.log"),
+                           "--report", str(tmp_path / f"{name}.json"), *extra],
+                          capture_output=True, text=True, timeout=WAIT_S)
 
 
 _reference: dict = {}
