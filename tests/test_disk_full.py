@@ -29,6 +29,99 @@ def small_disk(tmp_path):
     subprocess.run(["umount", str(where)], check=False)
 
 
+@pytest.fixture
+def full_disk(tmp_path):
+    """A 64 KB tmpfs filled before anything runs."""
+    where = _tmpfs(tmp_path / "full", "size=64k")
+    with open(where / "filler", "wb", buffering=0) as f:
+        try:
+            while True:
+                f.write(bytes(4096))
+        except OSError:
+            pass
+    yield where
+    subprocess.run(["umount", str(where)], check=False)
+
+
+@pytest.fixture
+def read_only_disk(tmp_path):
+    where = _tmpfs(tmp_path / "ro", "size=64k,ro")
+    yield where
+    subprocess.run(["umount", str(where)], check=False)
+
+
+def _tmpfs(where: Path, options: str) -> Path:
+    where.mkdir()
+    try:
+        done = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)],
+                              capture_output=True, text=True)
+    except OSError as exc:
+        pytest.skip(f"cannot mount a tmpfs here: {exc}")
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip() or done.returncode}")
+    return where
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    rrd = tmp_path_factory.mktemp("rec") / "run.rrd"
+    assert main(["run", "--in-process", "--set", "duration_s=0.2", "--rerun", f"save={rrd}"]) == 0
+    return rrd
+
+
+# (the command with OUT where the output goes, how the one line names it)
+OUTPUTS = [
+    (["run", "--set", "duration_s=0.2", "--report", "OUT/r.json"], "--report OUT/r.json"),
+    (["run", "--set", "duration_s=0.2", "--frames", "OUT/f.log"], "--frames OUT/f.log"),
+    (["run", "--set", "duration_s=0.2", "--rerun", "save=OUT/r.rrd"], "telemetry.rerun: save=OUT/r.rrd"),
+    (["run", "--clock", "realtime", "--set", "duration_s=0.2", "--rerun", "save=OUT/r.rrd"],
+     "telemetry.rerun: save=OUT/r.rrd"),                                # the telemetry child's file
+    (["inspect", "REC", "--csv", "OUT/x.csv"], "--csv OUT/x.csv"),
+    (["inspect", "REC", "--parquet", "OUT/x.parquet"], "--parquet OUT/x.parquet"),
+    (["inspect", "REC", "--report", "OUT/x.json"], "--report OUT/x.json"),
+    (["report", "REC", "-o", "OUT/r.html"], "-o OUT/r.html"),
+]
+
+
+def _fill(args, out: Path, rec: Path) -> list[str]:
+    return [a.replace("OUT", str(out)).replace("REC", str(rec)) for a in args]
+
+
+@pytest.mark.parametrize("args, named", OUTPUTS, ids=[" ".join(a[:1] + a[-2:-1]) for a, _ in OUTPUTS])
+def test_an_output_on_a_disk_full_before_the_start_is_one_line_exit_1(full_disk, recording, capsys, args, named):
+    before = sorted(p.name for p in full_disk.iterdir())
+    rc = main(_fill(args, full_disk, recording))
+    out, err = capsys.readouterr()
+    assert rc == 1
+    assert err.splitlines() == [f"motor-twin: error: {_fill([named], full_disk, recording)[0]}: cannot write there "
+                                f"(No space left on device: the file system of {full_disk} is full); nothing was "
+                                f"run or written"]
+    assert "written" not in out and "e_rms" not in out              # nothing ran, nothing is claimed
+    assert sorted(p.name for p in full_disk.iterdir()) == before    # and nothing was left there
+
+
+def test_an_output_on_a_read_only_file_system_is_one_line_exit_1(read_only_disk, capsys):
+    rc = main(["run", "--set", "duration_s=0.2", "--report", str(read_only_disk / "r.json")])
+    out, err = capsys.readouterr()
+    assert rc == 1 and out == ""
+    assert err.splitlines() == [f"motor-twin: error: --report {read_only_disk}/r.json: cannot write there "
+                                f"(Read-only file system); nothing was run or written"]
+
+
+def test_a_disk_that_fills_between_the_probe_and_rerun_is_the_files_one_line(full_disk, capsys, monkeypatch):
+    """Rerun writes the start of a recording when its file sink is set: on a full disk its
+    own error ("Failed to encode LogMsg") becomes one line naming the file."""
+    from motor_twin.telemetry import rerun_sink
+
+    monkeypatch.setattr(rerun_sink, "probe_output", lambda path, label, directory=False: None, raising=False)
+    rrd = full_disk / "r.rrd"
+    rc = main(["run", "--in-process", "--set", "duration_s=0.2", "--rerun", f"save={rrd}"])
+    out, err = capsys.readouterr()
+    assert rc == 1 and out == ""
+    (line,) = err.splitlines()
+    assert line.startswith(f"motor-twin: error: telemetry.rerun: save={rrd}: cannot write there (No space left")
+
+
 def test_a_full_disk_is_one_line_exit_1_naming_every_incomplete_file(small_disk):
     d = small_disk
     outputs = {"report": d / "r.json", "frames": d / "f.log", "rrd": d / "r.rrd"}
@@ -40,6 +133,8 @@ def test_a_full_disk_is_one_line_exit_1_naming_every_incomplete_file(small_disk)
     assert "Traceback" not in done.stderr
     errors = [line for line in done.stderr.splitlines() if line.startswith("motor-twin: error:")]
     assert len(errors) == 1 and "No space left on device" in errors[0], done.stderr
+    # the recording's trouble is the file's: never put on a viewer there is none of
+    assert "viewer" not in done.stderr and f"the Rerun recording {outputs['rrd']} (No space left" in done.stderr
     for path in outputs.values():
         assert str(path) in errors[0]
     assert "e_rms um" in done.stdout                       # the results are still printed

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from motor_twin.cli.errors import UsageError
-from motor_twin.output_paths import output_path_problem
+from motor_twin.output_paths import output_path_problem, probe_output
 
 
 def cmd_twin_config(args) -> int:
@@ -13,6 +13,7 @@ def cmd_twin_config(args) -> int:
     problem = output_path_problem(args.output)
     if problem:
         raise UsageError(f"-o {args.output}: {problem}")
+    probe_output(args.output, f"-o {args.output}")
     runs = read_recording(args.recording)
     if args.run:
         chosen = [r for r in runs if r.label == args.run]

@@ -21,7 +21,7 @@ from motor_twin.cli.errors import OutputError, UsageError
 from motor_twin.cli.parser import build_parser
 from motor_twin.config import ConfigError
 from motor_twin.control.trajectory import TrajectoryError
-from motor_twin.output_paths import output_path_problem
+from motor_twin.output_paths import OutputUnwritable, output_path_problem, probe_output
 from motor_twin.runtime.bus import BusError, BusLost
 from motor_twin.sweep.cli import cmd_sweep
 from motor_twin.telemetry.recorder import RecorderError
@@ -54,13 +54,16 @@ OUTPUT_FLAGS = ("report", "csv", "parquet", "frames")
 
 def _check_output_paths(args) -> None:
     """Refuse an output file that cannot be written before any run starts: a session must
-    not be lost to a typo in where its report goes."""
-    for flag in OUTPUT_FLAGS:
-        path = getattr(args, flag, None)
-        if path:
-            problem = output_path_problem(path)
-            if problem:
-                raise UsageError(f"--{flag} {path}: {problem}")
+    not be lost to a typo in where its report goes (exit 2), nor run for nothing on a full
+    or read-only file system (exit 1). Every path is checked before any is probed."""
+    paths = [(flag, getattr(args, flag, None)) for flag in OUTPUT_FLAGS]
+    paths = [(flag, path) for flag, path in paths if path]
+    for flag, path in paths:
+        problem = output_path_problem(path)
+        if problem:
+            raise UsageError(f"--{flag} {path}: {problem}")
+    for flag, path in paths:
+        probe_output(path, f"--{flag} {path}")
 
 
 def _stdout_reader_gone() -> bool:
@@ -100,6 +103,9 @@ def _main(argv: list[str] | None) -> int:
         print(f"motor-twin: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
     except OutputError as exc:           # a full disk: the input was fine, the outputs are not whole
+        print(f"motor-twin: error: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    except OutputUnwritable as exc:      # full or read-only before the start: nothing ran
         print(f"motor-twin: error: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
     except RecorderError as exc:         # the run's own store (TMPDIR) failed: its report cannot be built

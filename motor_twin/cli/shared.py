@@ -12,7 +12,7 @@ from pathlib import Path
 
 from motor_twin.cli.errors import OutputError
 from motor_twin.config import PARAMETER_NAMES, load_session, parse_rerun_modes
-from motor_twin.output_paths import incomplete_text, note_incomplete, rrd_complete, take_incomplete
+from motor_twin.output_paths import disk_reason, incomplete_text, note_incomplete, rrd_complete, take_incomplete
 
 
 def _session_from(args, extra=()) -> object:
@@ -53,21 +53,11 @@ def close_rerun(telemetry) -> None:
     telemetry.close()
     for path in telemetry.files:
         if not rrd_complete(path):        # cut short (a full disk): never announced as written
-            note_incomplete(path, _disk_reason(path) or "the recording has no footer: cut short")
+            note_incomplete(path, disk_reason(path) or "the recording has no footer: cut short")
             continue
         bin_dir = Path(os.path.relpath(Path(sys.executable).parent))
         print(f"recording written to {path} (inspect: {bin_dir / 'motor-twin'} inspect {path}; "
               f"view: {bin_dir / 'rerun'} {path})")
-
-
-def _disk_reason(path) -> str | None:
-    """'No space left on device' when the file system of ``path`` is full (Rerun's file sink
-    does not tell us why it stopped)."""
-    try:
-        st = os.statvfs(Path(path).resolve().parent)
-    except OSError:
-        return None
-    return os.strerror(28) if st.f_bavail == 0 else None
 
 
 def format_table(reports: list[dict], labels: list[str] | None = None) -> str:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from motor_twin.output_paths import output_path_problem
+from motor_twin.output_paths import output_path_problem, probe_output
 
 
 def add_sweep_parser(sub) -> None:
@@ -33,6 +33,9 @@ def cmd_sweep(args) -> int:
             raise UsageError(f"{flag} {path}: {problem}")
     if not args.output.endswith(".parquet"):
         raise UsageError(f"-o {args.output}: the results file must end in .parquet")
+    for flag, path in (("-o", args.output), ("--report", args.report)):
+        if path:
+            probe_output(path, f"{flag} {path}")
     if args.cluster is not None and not args.cluster.startswith(("tcp://", "tls://", "inproc://")):
         raise UsageError(f"--cluster {args.cluster}: expected a scheduler address such as tcp://HOST:8786")
     sweep = load_sweep(args.sweep, args.overrides)

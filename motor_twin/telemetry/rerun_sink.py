@@ -32,7 +32,7 @@ import numpy as np
 import rerun as rr  # after motor_twin.telemetry has set RUST_LOG (see its __init__)
 
 from motor_twin.config import PARAMETER_NAMES, Bounds, RerunMode
-from motor_twin.output_paths import output_path_problem
+from motor_twin.output_paths import OutputUnwritable, disk_reason, output_path_problem, probe_output
 from motor_twin.telemetry import schema
 from motor_twin.telemetry.blueprint import default_blueprint, z1_range_um
 from motor_twin.telemetry.metrics import parameter_errors, recorded_marks, recorded_tracking_metrics
@@ -61,12 +61,15 @@ class TelemetryError(Exception):
 
 
 def checked_files(modes) -> list[str]:
-    """The ``save=`` targets of the modes, each one a file that can be written (else one line)."""
+    """The ``save=`` targets of the modes, each one a file that can be written (else one line:
+    a bad path is TelemetryError, a full or read-only file system OutputUnwritable)."""
     files = [m.target for m in modes if m.kind == "save"]
     for path in files:
         problem = output_path_problem(path)
         if problem:
             raise TelemetryError(f"telemetry.rerun: save={path}: {problem}")
+    for path in files:
+        probe_output(path, f"telemetry.rerun: save={path}")
     return files
 
 
@@ -187,18 +190,40 @@ class RerunTelemetry:
         blueprint = default_blueprint(self.labels, parameter_names)
         for rec, sinks, live in ((self._file_rec, file_sinks, False), (self._live_rec, live_sinks, True)):
             if sinks:
-                rec.set_sinks(*sinks, default_blueprint=blueprint)
+                try:
+                    rec.set_sinks(*sinks, default_blueprint=blueprint)
+                except RuntimeError as exc:
+                    if live:
+                        raise
+                    # the file system filled after the probe: Rerun writes the start of the
+                    # recording here and says only "Failed to write: <why>"
+                    why = str(exc).rpartition("Failed to write: ")[2] or str(exc)
+                    raise OutputUnwritable(f"telemetry.rerun: save={', '.join(self.files)}: cannot write "
+                                           f"there ({why}); nothing was run") from None
                 rec.send_recording_name("motor_twin " + " vs ".join(self.labels))
                 self.targets.append((rec, live))
         self.enabled = bool(self.targets)
         self.rec = _Fanout([rec for rec, _ in self.targets])
         self.parameter_names = tuple(parameter_names)
         self._closed = False
+        self._file_trouble_told = False
         self._results: list[tuple[str, dict, bool]] = []
         self._streamers: list[RerunStreamer] = []
 
     def _file_note(self) -> str:
         return f"; data still saved to {', '.join(self.files)}" if self.files else ""
+
+    def file_trouble(self, exc: Exception) -> bool:
+        """Whether ``exc`` is a recording file's: its file system is full or read-only (Rerun's
+        file sink stops without saying why). Then one warning naming the file, once."""
+        troubled = [(path, why) for path in self.files if (why := disk_reason(path))]
+        if not troubled:
+            return False
+        if not self._file_trouble_told:
+            self._file_trouble_told = True
+            self.warn("the Rerun recording " + ", ".join(f"{path} ({why})" for path, why in troubled)
+                      + f" stopped taking data ({exc}): the file is cut short; the session runs on")
+        return True
 
     def _spawn(self) -> str | None:
         if sys.platform.startswith("linux") and not any(
@@ -272,12 +297,16 @@ class RerunTelemetry:
         self._closed = True
         if self._results:
             self._send_final_blueprint()
-        try:
-            self.rec.flush(timeout_sec=self.flush_timeout_s)
-        except Exception:
-            who = ", ".join(self.viewers) if self.viewers else "a sink"
-            self.warn(f"the Rerun viewer at {who} did not take all data within "
-                      f"{self.flush_timeout_s:g} s (closed?)" + self._file_note())
+        for rec, live in self.targets:         # each stream on its own: a failure names its sink
+            try:
+                rec.flush(timeout_sec=self.flush_timeout_s)
+            except Exception as exc:
+                if live:
+                    self.warn(f"the Rerun viewer at {', '.join(self.viewers)} did not take all data within "
+                              f"{self.flush_timeout_s:g} s (closed?)" + self._file_note())
+                elif not self.file_trouble(exc):
+                    self.warn(f"the Rerun recording {', '.join(self.files)} was not written whole within "
+                              f"{self.flush_timeout_s:g} s ({exc})")
         try:
             self.rec.disconnect()   # closes the files (writes their footer)
         except Exception as exc:
@@ -531,7 +560,8 @@ class RerunStreamer:
     def _fail(self, exc: Exception) -> None:
         if self.error is None:
             self.error = exc
-            self.tel.warn(f"Rerun streaming of {self.prefix[1:]} stopped: {exc}" + self.tel._file_note())
+            if not self.tel.file_trouble(exc):
+                self.tel.warn(f"Rerun streaming of {self.prefix[1:]} stopped: {exc}" + self.tel._file_note())
 
     def _send(self, targets, stop: int) -> None:
         """Rows up to ``stop`` to ``targets``: each cycle to the files, every ``stride``-th
