@@ -249,8 +249,11 @@ class Cia402Drive(Drive):
         return self.sdo_read(index, sub, optional=True)
 
     def _no_answer(self, index, exc) -> DriveFault:
-        return DriveFault(f"{self.node} does not answer SDO 0x{index:04X} on {self.where} ({exc}); "
-                          f"check that the drive is powered and that drive.node_id and bus.bitrate match it")
+        tries = self.sdo_retries + 1
+        return DriveFault(f"{self.node} does not answer SDO 0x{index:04X} on {self.where} ({exc}; asked {tries} "
+                          f"time{'s' if tries != 1 else ''}, {self.sdo_timeout_s:g} s each: drive.sdo_retries, "
+                          f"drive.sdo_timeout_s); check that the drive is powered and that drive.node_id and "
+                          f"bus.bitrate match it")
 
     def nmt(self, command: int) -> None:
         """Send an NMT command (CiA 301: 0x01 start, 0x02 stop, 0x80 pre-operational, ...) to the drive."""

@@ -80,6 +80,7 @@ def scan_bus(session, listen_s: float = 0.3, answer_s: float = 0.5) -> list[dict
         found = []
         for node in nodes:
             remote = canopen.RemoteNode(node, canopen.ObjectDictionary())
+            remote.sdo.RESPONSE_TIMEOUT = session.drive.sdo_timeout_s
             net.add_node(remote)
             row = {"node_id": node, "device_type": answered.get(node), "nmt": heard.get(node, "no heartbeat")}
             for sub, name in ((1, "vendor_id"), (2, "product_code"), (3, "revision")):
