@@ -6,6 +6,8 @@
    processes (`motor-twin drive --clock lockstep` over python-can-remote on loopback):
    cycles per second, x real time, and each one's ratio to the in-process loop. The
    cross-process run also checks that its figures equal the in-process bus run's.
+   The cross-process run goes over both python-can-remote and the tcp interface, with the
+   per-cycle cost split into the control step, the transport's round trip and the rest.
 2. The cyclic PDO path: canopen's PDO classes (RemoteNode.rpdo[1] variables + transmit)
    against the hand-encoded struct path the master uses, per frame.
 3. Realtime closed loop over the bus at 1 kHz and 2 kHz: hybrid sleep-then-spin clock next
@@ -57,47 +59,124 @@ def lockstep(repeats: int) -> None:
     across_processes(s, d)
 
 
-def across_processes(s, direct_rate: float) -> None:
-    """The twin in a second process, lockstep over python-can-remote (a websocket on 127.0.0.1)."""
+def _free_port() -> int:
     import socket
-    import subprocess
 
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
-    url = f"ws://127.0.0.1:{port}/"
-    procs = [subprocess.Popen([sys.executable, "-m", "can_remote", "--interface=virtual", f"--channel=bench_{port}",
-                               "--host", "127.0.0.1", f"--port={port}"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    try:
-        deadline = time.monotonic() + 20
+        return sock.getsockname()[1]
+
+
+def _wait_listening(port: int) -> None:
+    import socket
+
+    deadline = time.monotonic() + 20
+    while True:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+            return
+        except OSError:
+            if time.monotonic() > deadline:
+                raise SystemExit(f"bench_bus: nothing listens on 127.0.0.1:{port}") from None
+            time.sleep(0.05)
+
+
+def _echo(interface: str, channel: str, rounds: int, ready) -> None:
+    """The other end of a round trip: a TPDO-sized answer to every SYNC, nothing else."""
+    import can
+
+    bus = can.Bus(interface=interface, channel=channel)
+    ready.set()
+    for _ in range(rounds):
         while True:
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+            msg = bus.recv(10)
+            if msg is None:
+                return
+            if msg.arbitration_id == 0x80:
                 break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise SystemExit("bench_bus: can_remote did not start") from None
-                time.sleep(0.05)
-        procs.append(subprocess.Popen([sys.executable, "-m", "motor_twin.cli", "drive", "--clock", "lockstep",
-                                       "--set", "bus.interface=remote", "--set", f"bus.channel={url}"],
-                                      stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True))
-        procs[1].stdout.readline()                                    # "twin drive node 1 on ..."
-        there = load_session(None, ["drive.kind=cia402", "bus.interface=remote", f"bus.channel={url}"])
-        r = run_over_bus(there).report
-        ref = run_over_bus(s).report
+        bus.send(can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False))
+    bus.shutdown()
+
+
+def _round_trip_us(interface: str, channel: str, rounds: int = 2000) -> float:
+    """SYNC out, an 8-byte answer back from another process: the transport alone, per cycle."""
+    import multiprocessing
+
+    import can
+
+    ready = multiprocessing.Event()
+    peer = multiprocessing.Process(target=_echo, args=(interface, channel, rounds + 100, ready), daemon=True)
+    peer.start()
+    ready.wait(20)
+    bus = can.Bus(interface=interface, channel=channel)
+    sync = can.Message(arbitration_id=0x80, data=b"", is_extended_id=False)
+
+    def trips(n):
+        for _ in range(n):
+            bus.send(sync)
+            while (msg := bus.recv(10)) is not None and msg.arbitration_id != 0x181:
+                pass
+    trips(100)                                   # connections and caches warm
+    t0 = time.perf_counter()
+    trips(rounds)
+    us = (time.perf_counter() - t0) / rounds * 1e6
+    bus.shutdown()
+    peer.join(10)
+    return us
+
+
+def across_processes(s, direct_rate: float) -> None:
+    """The twin in a second process (`motor-twin drive --clock lockstep`), lockstep, over the
+    two cross-process buses: python-can-remote (a websocket to a relay process on 127.0.0.1)
+    and the tcp interface (drivers/tcp_bus.py: the drive is the hub, one hop a frame). Per
+    cycle: the whole cycle, the master's control step, the transport's round trip alone
+    (measured apart in the same command), and the rest (both nodes' frame handling, the
+    drive's plant step, the master's waits)."""
+    import subprocess
+
+    ref = run_over_bus(s).report
+    print("lockstep across processes (the twin in its own process); per cycle, us:")
+    print(f"  {'bus':<26} {'cycles/s':>8} {'x real':>6} {'/ in-proc':>9} {'cycle':>6} {'control':>7} "
+          f"{'round trip':>10} {'rest':>6}")
+    same_as = []
+    for interface in ("remote", "tcp"):
+        port = _free_port()
+        procs = []
+        try:
+            if interface == "remote":
+                channel = f"ws://127.0.0.1:{port}/"
+                procs.append(subprocess.Popen([sys.executable, "-m", "can_remote", "--interface=virtual",
+                                               f"--channel=bench_{port}", "--host", "127.0.0.1", f"--port={port}"],
+                                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                _wait_listening(port)
+                trip_us = _round_trip_us(interface, channel)
+            else:
+                channel = f"127.0.0.1:{_free_port()}"
+                trip_us = _round_trip_us(interface, channel)     # a hub of its own, gone before the drive's
+                channel = f"127.0.0.1:{port}"
+            procs.append(subprocess.Popen([sys.executable, "-m", "motor_twin.cli", "drive", "--clock", "lockstep",
+                                           "--set", f"bus.interface={interface}", "--set", f"bus.channel={channel}"],
+                                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True))
+            procs[-1].stdout.readline()                                # "twin drive node 1 on ..."
+            there = load_session(None, ["drive.kind=cia402", f"bus.interface={interface}", f"bus.channel={channel}"])
+            r = run_over_bus(there).report
+        finally:
+            for proc in reversed(procs):
+                proc.terminate()
+                try:
+                    proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
         rate = r["loop"]["cycles"] / r["wall_s"]
+        cycle_us, control_us = 1e6 / rate, r["loop"]["compute_p50_us"]
         same = r["metrics"] == ref["metrics"] and r["parameters"]["final"] == ref["parameters"]["final"]
-        print(f"lockstep across processes    : {rate:8.0f} cycles/s = {rate / s.rate_hz:5.1f} x real time; "
-              f"/ in-process = {rate / direct_rate:.3f} (python-can-remote websocket); "
-              f"figures {'identical to' if same else 'DIFFERENT from'} the in-process bus run")
-    finally:
-        for proc in reversed(procs):
-            proc.terminate()
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        label = "python-can-remote" if interface == "remote" else "tcp (drivers/tcp_bus.py)"
+        print(f"  {label:<26} {rate:8.0f} {rate / s.rate_hz:6.2f} {rate / direct_rate:9.3f} {cycle_us:6.0f} "
+              f"{control_us:7.1f} {trip_us:10.0f} {cycle_us - control_us - trip_us:6.0f}")
+        same_as.append(f"{interface} {'yes' if same else 'NO'}")
+    print(f"  figures identical to the in-process bus run: {', '.join(same_as)}")
+    print("  (target: tcp >= 1 x real time; control: the master's control step, p50; round trip: SYNC out,")
+    print("   an 8-byte answer back, measured apart; rest: frame handling at both ends, the drive's plant step)")
 
 
 def pdo_path(n: int = 20000) -> None:
