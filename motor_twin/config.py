@@ -293,6 +293,12 @@ class Drive:
     response_timeout_s: float = _spec(5.0, lo=0.0, hi=3600.0, lo_open=True, unit="s",
                                       doc="lockstep: how long the master waits for the drive's TPDOs "
                                           "after a SYNC before it gives up")
+    sdo_timeout_s: float = _spec(0.3, lo=0.0, hi=60.0, lo_open=True, unit="s",
+                                 doc="how long the master waits for the drive's answer to one SDO request "
+                                     "(canopen's default 0.3 s; a slow guest or a loaded bus needs more)")
+    sdo_retries: int = _spec(2, lo=0, hi=10,
+                             doc="how often an SDO request left unanswered is sent again before the "
+                                 "set-up fails (every request the master sends is safe to repeat)")
     heartbeat_timeout_ms: int = _spec(50, lo=0, hi=65535, unit="ms",
                                       doc="0x1016: the drive reacts (drive.abort_connection) when the "
                                           "master's heartbeat stays away this long; 0: not watched")
@@ -479,6 +485,46 @@ def session_from_data(data: dict, base: Path = Path(".")) -> Session:
             session, trajectory=dataclasses.replace(session.trajectory, file=str(csv_path)))
     check_consistency(session)
     return session
+
+
+def session_to_data(session: Session) -> dict:
+    """The plain data of ``session`` as a session file holds it: mappings and lists, each
+    disturbance with only the keys its kind reads (what ``build`` accepts from a user).
+    ``session_from_data`` reads it back into an equal Session; a recording stores it and
+    ``twin-config`` writes it."""
+    data = _plain(dataclasses.asdict(session))
+    data["motor"]["disturbances"] = [_disturbance_keys(d) for d in data["motor"]["disturbances"]]
+    return data
+
+
+def session_from_record(data: dict) -> Session:
+    """The Session a recording stored (``session_to_data``). Recordings written before the
+    disturbances were stored by their kind hold every field of each one; the fields a kind
+    does not read are dropped here (they held their defaults: the loader refuses any other
+    value), so those recordings read back too. Every other check is the user's file's."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"the recorded session: expected a mapping of keys, got {quoted(data)}")
+    motor = data.get("motor")
+    if isinstance(motor, dict) and isinstance(motor.get("disturbances"), list):
+        data = {**data, "motor": {**motor, "disturbances": [
+            _disturbance_keys(d) if isinstance(d, dict) else d for d in motor["disturbances"]]}}
+    return session_from_data(data)
+
+
+def _disturbance_keys(d: dict) -> dict:
+    uses = DISTURBANCE_KEYS.get(d.get("kind", "constant"))
+    if uses is None:                     # an unknown kind: left for build to name
+        return d
+    return {k: v for k, v in d.items() if k == "kind" or k in uses}
+
+
+def _plain(value: Any) -> Any:
+    """Tuples as lists, recursively: data any YAML or JSON writer takes as it is."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
 
 
 def _apply_override(data: dict, item: str) -> None:

@@ -14,6 +14,7 @@ from motor_twin.cli.shared import (_bus_line, _clock_line, _loop_line, _report_e
 from motor_twin.control.tuning import gain_warning
 from motor_twin.output_paths import incomplete_text, take_incomplete
 from motor_twin.runtime.session import default_trajectory, run_session, session_cycles
+from motor_twin.telemetry.tables import within_columns
 
 
 def _warn_about_gains(session) -> None:
@@ -95,6 +96,9 @@ def _print_runs(reports: list[dict]) -> None:
         for line in (_bus_line(r), _clock_line(r)):
             if line:
                 print(line)
+        note = ((r.get("drive") or {}).get("pdo") or {}).get("note")
+        if note:               # the mapping the drive runs with is not the one asked for
+            print(f"motor-twin: note: node {r['drive']['node_id']}: {note}", file=sys.stderr)
         for warning in ((r.get("drive") or {}).get("warning"), _missed_warning(r)):
             if warning:
                 print(f"motor-twin: warning: {warning}", file=sys.stderr)
@@ -144,7 +148,7 @@ def _outputs(args, results, telemetry, session) -> None:
             for r in results:
                 line = _ended_line(r.report, session)
                 if line:
-                    print(line)
+                    print("\n".join(within_columns(line)))
     finally:
         close_rerun(telemetry)
     health_error = None
