@@ -44,6 +44,8 @@ def test_a_healthy_axis_is_ok_and_a_payload_step_is_a_mass_step_at_its_session(t
     rc, out = _health(ok)
     assert rc == 0
     assert {p["state"] for p in out["histories"][0]["parameters"].values()} == {"ok"}
+    assert main(["health", "--axis", "x", str(ok)]) == 0            # options before the store too
+    assert main(["health", "--axis", "y", str(ok)]) == 2            # an axis the store does not hold
     step = tmp_path / "step.db"
     _write_history(step, 45, value=lambda s, v: {"mass": v["mass"] + 1.0} if s >= 40 else {})
     rc, out = _health(step)

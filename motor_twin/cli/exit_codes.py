@@ -95,12 +95,13 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(argv: list[str] | None) -> int:
     try:
-        parser = build_parser()
-        args, extra = parser.parse_known_args(argv)
-        if args.command == "health":         # its forms parse their own arguments (cmd_health)
-            args.health_args = list(args.health_args) + extra
-        elif extra:
-            parser.parse_args(argv)          # the usual one-line error for what is left over
+        words = list(sys.argv[1:] if argv is None else argv)
+        if words[:1] == ["health"]:         # its forms parse their own arguments (cmd_health)
+            import argparse
+
+            args = argparse.Namespace(command="health", health_args=words[1:])
+        else:
+            args = build_parser().parse_args(words)
         _check_output_paths(args)
         rc = COMMANDS[args.command](args)
         sys.stdout.flush()               # a closed pipe shows here, where it is handled
