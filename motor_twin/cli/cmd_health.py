@@ -10,6 +10,7 @@ import re
 from pathlib import Path
 
 from motor_twin.cli.errors import OutputError, UsageError
+from motor_twin.telemetry.tables import within_columns
 
 EXIT_ALARM = 3
 UNITS = {"mass": "kg", "viscous": "N*s/m", "coulomb": "N", "offset": "N", "inductance": "H",
@@ -37,11 +38,15 @@ def _status_lines(histories) -> list[str]:
     for h in histories:
         lines.append(f"axis {h.axis}  controller {h.controller}  sessions {h.sessions}")
         lines.append(f"  {'parameter':<11}{'state':<15}{'since':>6}  {'baseline':>10}  {'latest':>10} {'+-95%':>9}"
-                     f"  {'change %':>8}  cause")
+                     f"  {'change %':>8}")
         for p in h.parameters:
             ci = 1.96 * p.latest_se if p.latest_se is not None and math.isfinite(p.latest_se) else None
             lines.append(f"  {p.parameter:<11}{p.state:<15}{_fmt(p.since_session):>6}  {_fmt(p.baseline):>10}  "
-                         f"{_fmt(p.latest):>10} {_fmt(ci, 2):>9}  {_fmt(p.change_pct, 3):>8}  {p.cause}")
+                         f"{_fmt(p.latest):>10} {_fmt(ci, 2):>9}  {_fmt(p.change_pct, 3):>8}")
+        # the likely causes below the table: a 100-column terminal keeps the table's rows whole
+        for p in h.parameters:
+            if p.state != "ok":
+                lines += within_columns(f"  {p.parameter}: {p.cause}", indent="    ")
     return lines
 
 
@@ -108,7 +113,7 @@ def _status(a) -> int:
         print(f"life: {ev['controller']} {ev['parameter']} {ev['event']} at session {ev['onset_session']}: "
               + (f"detected at {ev['detected_session']} as {ev['detected_as']} (delay {ev['delay_sessions']})"
                  if ev["detected_session"] is not None else "never detected")
-              + f"; false alarms before it: {ev['false_alarms']}")
+              + f"; {ev['false_alarms']} false alarms before")
     if a.report:
         print(f"page written to {a.report}" + (f", plots as PNG in {a.png}" if a.png else ""))
     if a.json:
