@@ -43,6 +43,7 @@ from canopen.sdo import SdoAbortedError, SdoCommunicationError
 from drivers.base import Drive, DriveFault
 from drivers.cia402 import commissioning as cm
 from drivers.cia402 import pdo_plan
+from drivers.cia402.heartbeat import HeartbeatThread
 from drivers.protocol import profile as p
 from drivers.protocol.eds import import_eds, twin_eds_path
 from drivers.protocol.pdo import COB_DISABLED, picker
@@ -146,7 +147,7 @@ class Cia402Drive(Drive):
         self.skipped_objects: list[str] = []
         self.emcy_log: list[tuple[float, int, int]] = []
         self.counts = {"sync": 0, "tpdo": 0, "rpdo": 0, "emcy": 0, "heartbeat": 0, "heartbeat_out": 0,
-                       "unknown": 0, "late_tpdo": 0, "tpdo_missing": 0, "malformed": 0,
+                       "heartbeat_wall": 0, "unknown": 0, "late_tpdo": 0, "tpdo_missing": 0, "malformed": 0,
                        "foreign_sync": 0, "duplicate_tpdo": 0}
         self._malformed = None         # (COB-ID, length, mapped length) of the last bad-length TPDO
         self._bits = 0
@@ -154,6 +155,12 @@ class Cia402Drive(Drive):
         self._missing = 0              # consecutive cycles without all TPDOs
         self._last_t_s = 0.0           # the cycle time of the last SYNC
         self._next_heartbeat_t_s = 0.0
+        # A bus whose time line is virtual (the in-process bus in lockstep) is shared by every
+        # node on it, so no consumer there runs on the wall clock, and a frame sent by the wall
+        # clock would change the time line of a run that is frame-for-frame reproducible.
+        self._wall_heartbeat = getattr(bus, "virtual_time", False) is not True
+        self._wall_due_s = math.inf    # monotonic time the next heartbeat is due by the wall clock
+        self._heartbeat_thread = None  # the acyclic phase's (``drivers.cia402.heartbeat``)
         self._drive_heartbeat = None   # (monotonic time, NMT state) of the drive's last heartbeat
         self._position_inc = self._previous_inc = 0
         self.t0_s = 0.0                # time of cycle 0 on the bus's time line
@@ -288,8 +295,14 @@ class Cia402Drive(Drive):
     def _protect(self) -> None:
         """The drive watches the master (0x1016, 0x6007) and the master the drive (0x1017).
         A drive without a heartbeat consumer is noted: losing the master is then guarded
-        only by its SYNC/RPDO watchdogs, if it has those."""
+        only by its SYNC/RPDO watchdogs, if it has those. The master's heartbeat goes out by
+        the wall clock from here on (``drivers.cia402.heartbeat``), before the drive is asked
+        to watch it."""
         d = self.drive_cfg
+        if self._wall_heartbeat and self._heartbeat_thread is None:
+            self._heartbeat_thread = HeartbeatThread(self.bus, self._network.send_lock, self.master_id,
+                                                     self.heartbeat_s)
+            self._heartbeat_thread.start()
         if d.heartbeat_ms:
             self.sdo_write(p.HEARTBEAT_TIME, 0, d.heartbeat_ms, optional=True)
         self.drive_heartbeat_s = (self._optional_read(p.HEARTBEAT_TIME) or 0) * 1e-3
@@ -383,8 +396,14 @@ class Cia402Drive(Drive):
             time.sleep(0.002)
 
     def close(self) -> None:
-        """Stop listening (canopen's notifier thread); sends nothing to the drive."""
+        """Stop listening (canopen's notifier thread) and heartbeating; sends nothing to the drive."""
+        self._stop_heartbeat_thread()
         self._stop_notifier()
+
+    def _stop_heartbeat_thread(self) -> None:
+        if self._heartbeat_thread is not None:
+            self._take_over_heartbeat()
+        self._wall_due_s = math.inf             # the master says goodbye (NMT) or is gone
 
     def _stop_notifier(self) -> None:
         if self._network is not None and self._network.notifier is not None:
@@ -431,6 +450,8 @@ class Cia402Drive(Drive):
 
     def read(self, t_s: float) -> tuple[float, float]:
         lockstep = self._lockstep
+        if self._heartbeat_thread is not None:
+            self._take_over_heartbeat()
         # What waits before our SYNC is not this cycle's: a TPDO that came too late for its
         # cycle, or, in lockstep, the drive's answer to a foreign SYNC (taken as ours, it
         # would leave every later cycle one behind).
@@ -438,8 +459,11 @@ class Cia402Drive(Drive):
         if self._load_buf is not None:    # row k shows the bus time of cycle k-1's frames
             self._load_buf[self._recorder.slot] = (self._bits - self._bits_at_sync) * self._load_per_bit
             self._bits_at_sync = self._bits
+        now_s = time.monotonic()
         if t_s >= self._next_heartbeat_t_s - 1e-9:
-            self._send_heartbeat(t_s)
+            self._send_heartbeat(t_s, now_s)
+        elif now_s >= self._wall_due_s:
+            self._send_wall_heartbeat(t_s, now_s)
         self.send_sync(self.t0_s + t_s)
         self._last_t_s = t_s
         if lockstep:                           # the drive's time stands still until it answers
@@ -466,14 +490,36 @@ class Cia402Drive(Drive):
         return ((self._position_inc - self.origin_inc) * self.resolution_m,
                 values[_K_TQ] * self._N_per_permille)
 
-    def _send_heartbeat(self, t_s: float) -> None:
+    def _send_heartbeat(self, t_s: float, now_s: float) -> None:
         """The master's heartbeat (CiA 301: its NMT state, operational), every master.heartbeat_ms
-        of cycle time: the drive's consumer (0x1016) takes its silence for a dead master."""
+        of cycle time: the drive's consumer (0x1016) takes its silence for a dead master. A
+        consumer that counts SYNCs (a lockstep drive) is then served whatever the wall clock
+        does; one on the wall clock is served by ``_send_wall_heartbeat`` as well."""
         self.bus.send(Frame(self._own_heartbeat, b"\x05", self.t0_s + t_s))
         self._bits += self._bits_heartbeat
         self.counts["heartbeat_out"] += 1
         # on the grid of heartbeat periods (no drift from cycle rounding); after a stall, from now
         self._next_heartbeat_t_s = max(self._next_heartbeat_t_s + self.heartbeat_s, t_s)
+        if self._wall_heartbeat:
+            self._wall_due_s = now_s + self.heartbeat_s
+
+    def _send_wall_heartbeat(self, t_s: float, now_s: float) -> None:
+        """A heartbeat because master.heartbeat_ms of wall time passed since the last one
+        (CiA 301 times the consumer in real time): a drive slower than real time in lockstep,
+        or a wait for its TPDOs. Counted apart (``heartbeat_wall``), so the cycle-time ones
+        stay the same run after run; it does not move their grid."""
+        self.bus.send(Frame(self._own_heartbeat, b"\x05", self.t0_s + t_s))
+        self._bits += self._bits_heartbeat
+        self.counts["heartbeat_wall"] += 1
+        self._wall_due_s = now_s + self.heartbeat_s
+
+    def _take_over_heartbeat(self) -> None:
+        """The first cycle: the loop sends the heartbeat from now on, not the acyclic thread."""
+        thread, self._heartbeat_thread = self._heartbeat_thread, None
+        thread.stop()
+        self.counts["heartbeat_wall"] += thread.sent
+        if thread.last_s is not None:
+            self._wall_due_s = thread.last_s + self.heartbeat_s
 
     def _silence(self) -> str:
         """Why a drive may have gone quiet: a TPDO of the wrong length, or from its heartbeat:
@@ -510,10 +556,13 @@ class Cia402Drive(Drive):
             if msg is None:
                 if deadline is None:
                     deadline = lazy() + wait_s
-                remaining = deadline - time.monotonic()
+                now_s = time.monotonic()
+                if now_s >= self._wall_due_s:        # a long wait: the drive still hears the master
+                    self._send_wall_heartbeat(t_s, now_s)
+                remaining = deadline - now_s
                 if remaining <= 0:
                     break
-                msg = recv(remaining)
+                msg = recv(min(remaining, self._wall_due_s - now_s))
                 if msg is None:
                     continue
             slot = slots.get(msg.arbitration_id)
@@ -600,8 +649,11 @@ class Cia402Drive(Drive):
             if not self._lockstep:
                 time.sleep(self.period_s)              # pace the stop by the wall clock, roughly
             self._drain(t_s)                           # not this cycle's (see read)
+            now_s = time.monotonic()
             if t_s >= self._next_heartbeat_t_s - 1e-9:
-                self._send_heartbeat(t_s)
+                self._send_heartbeat(t_s, now_s)
+            elif now_s >= self._wall_due_s:
+                self._send_wall_heartbeat(t_s, now_s)
             self.send_sync(self.t0_s + t_s)
             self._last_t_s = t_s
             wait = self.response_timeout_s if self._lockstep else 0.9 * self.period_s
