@@ -87,6 +87,11 @@ WATCHDOG_RANGE = (1, 10000)        # 0x2000, as drive.watchdog_cycles
 CLOCKS = ("lockstep", "realtime")
 
 
+# what the drive did on losing its master, by 0x6007 (CiA 402 abort connection option code)
+_LOSS_REACTIONS = {0: "no reaction of its own (0x6007 = 0)", 1: "fault (0x6007 = 1)",
+                   2: "disable voltage (0x6007 = 2)", 3: "quick stop to rest (0x6007 = 3)"}
+
+
 def _bus_is_down(exc: BaseException) -> bool:
     """A send refused because the interface is down (ENETDOWN), not one lost frame."""
     return getattr(exc, "error_code", None) == 100 or "Network is down" in str(exc)
@@ -149,6 +154,10 @@ class TwinNode:
         # a SYNC's time is the master's cycle time (lockstep, in-process bus in virtual time)
         self._cycle_times = clock == "lockstep" and getattr(bus, "virtual_time", False) is True
         self.heartbeat_losses: list[tuple[float, int]] = []   # (when, the node that went silent)
+        self.notices: list[str] = []         # what the node had to tell its user, one line each
+        self.on_notice = None                # called with each of them as it happens (a terminal)
+        # serving a bus in lockstep, the consumer also runs on the wall clock (``serve``)
+        self._wall_watch = False
         self.logic = DriveLogic(self._emcy)
         self.pdo = PdoEngine()
         self._now = 0.0
@@ -238,6 +247,8 @@ class TwinNode:
         self._sync_origin_s, self._periods_run = 0.0, 0
         self._next_heartbeat_s = None
         self._consumed = {}                 # heartbeat COB-ID watched -> (timeout s, last seen or None)
+        self._wall_heard = {}               # heartbeat COB-ID watched -> wall time last heard (serve)
+        self._wall_sync_s = None            # wall time of the last SYNC (serve)
         self._maps_dirty = True
         self.pdo = PdoEngine()
         self._derive()
@@ -414,6 +425,7 @@ class TwinNode:
             return
         cid = msg.arbitration_id
         if cid == p.SYNC_COB:
+            self._wall_sync_s = now                  # (read only when serving: then ``now`` is wall time)
             if msg.dlc > 1:                          # CiA 301: no data, or a 1-byte counter
                 self.counts["malformed"] += 1
             elif self.nmt_state != p.NMT_OPERATIONAL:
@@ -432,6 +444,7 @@ class TwinNode:
             self._on_nmt(msg.data)
         elif cid in self._consumed:                    # a heartbeat this drive watches
             self._consumed[cid] = (self._consumed[cid][0], self._drive_time(now))
+            self._wall_heard[cid] = now
             self.counts["heartbeat_in"] += 1
         elif cid == self.cob_sdo_rx:
             if self.nmt_state == p.NMT_STOPPED:
@@ -484,6 +497,64 @@ class TwinNode:
                 self._emcy(p.EMCY_HEARTBEAT, p.ERR_GENERIC | p.ERR_COMMUNICATION)
                 self.logic.lost_connection(self._abort_option, seen + timeout)
 
+    def _wall_silence(self, now: float) -> list[tuple[int, float, float]]:
+        """Serving in lockstep: the watched producers silent -- no heartbeat of theirs and no
+        SYNC -- for longer than their consumer time of wall time (CiA 301 times the consumer in
+        real time), as (COB-ID, timeout s, silence s). The SYNC counts because the master that
+        sends it is there, whatever it does with its heartbeat; a producer not heard since the
+        last NMT command is not watched yet."""
+        sync, heard, out = self._wall_sync_s, self._wall_heard, []
+        for cob, (timeout, seen) in self._consumed.items():
+            last = heard.get(cob)
+            if seen is None or last is None:
+                continue
+            if sync is not None and sync > last:
+                last = sync
+            if now - last > timeout:
+                out.append((cob, timeout, now - last))
+        return out
+
+    def _lost_on_wall_clock(self, cob: int, timeout_s: float, silent_s: float) -> None:
+        """A master gone while this lockstep drive serves its bus: the heartbeat event
+        (EMCY 0x8130), the reaction 0x6007 asks for, carried out to its end at once (no SYNC
+        will come to pace it), then NMT pre-operational, as CiA 301's error behaviour 0x1029
+        has a communication error do by default. The next master finds the axis at rest (a
+        quick stop), no force held, the drive not enabled; one line says so."""
+        t_s = self._drive_time(0.0)
+        node = cob - p.HEARTBEAT_BASE
+        self._consumed[cob] = (timeout_s, None)               # one event, until it is heard again
+        self.heartbeat_losses.append((t_s, node))
+        self._emcy(p.EMCY_HEARTBEAT, p.ERR_GENERIC | p.ERR_COMMUNICATION)
+        enabled = self.logic.enabled
+        self.logic.lost_connection(self._abort_option, t_s)
+        self._brake_to_rest()
+        if self.nmt_state == p.NMT_OPERATIONAL:
+            self._leave_operational()
+            self.nmt_state = p.NMT_PRE_OPERATIONAL
+        reaction = (_LOSS_REACTIONS.get(self._abort_option, "no reaction of its own") if enabled
+                    else "it was not enabled")
+        self._notice(f"node {self.node_id} lost its master: node {node} silent for {silent_s * 1e3:.0f} ms of wall "
+                     f"time (no heartbeat, no SYNC; 0x1016: {timeout_s * 1e3:g} ms); {reaction}, EMCY 0x8130 sent; "
+                     f"now NMT {p.NMT_NAMES.get(self.nmt_state, hex(self.nmt_state))}, {self.state}, "
+                     f"force actual {self.object_value(p.TORQUE_ACTUAL)}: ready for the next master")
+
+    def _brake_to_rest(self) -> None:
+        """Lockstep: the quick stop of a lost master, lived through in the drive's own cycle
+        periods now (at most 10 s of them) -- the braking a real drive's clock would carry out,
+        so the axis is not left moving for whoever connects next."""
+        logic, plant, period = self.logic, self.plant, self._period_s
+        rest_m_s = logic.settings.rest_velocity_m_s
+        for _ in range(round(10.0 / period)):
+            if logic.state != p.QUICK_STOP_ACTIVE or abs(plant.velocity_m_s) <= rest_m_s:
+                return
+            logic.brake(plant.velocity_m_s)
+            plant.advance(logic.applied_N, period)
+
+    def _notice(self, text: str) -> None:
+        self.notices.append(text)
+        if self.on_notice is not None:
+            self.on_notice(text)
+
     def _sdo_abort(self, data, code):
         index = data[1] | data[2] << 8 if len(data) >= 3 else 0
         sub = data[3] if len(data) >= 4 else 0
@@ -516,6 +587,9 @@ class TwinNode:
             self._last_sync_s = None
         if self._consumed:
             self._watch_heartbeats(now_s)
+            if self._wall_watch:
+                for cob, timeout_s, silent_s in self._wall_silence(now_s):
+                    self._lost_on_wall_clock(cob, timeout_s, silent_s)
         if self.clock == "realtime" and not self.logic.enabled:
             self._free_run(now_s)
         if self._hb_s:
@@ -536,15 +610,27 @@ class TwinNode:
 
     def serve(self, stop: threading.Event, tick_s: float = 0.002) -> None:
         """Serve ``bus`` until ``stop`` is set (a thread, or ``motor-twin drive``); every
-        frame is handled at the local monotonic time it was read."""
+        frame is handled at the local monotonic time it was read. In lockstep the heartbeat
+        consumer watches this wall clock too (``_wall_silence``): a master that died sends no
+        SYNC, and SYNC time then stands still for ever."""
         clock = time.monotonic
         recv = self.bus.recv
         self._bus_down = None
+        self._wall_watch = self.clock == "lockstep"
         while not stop.is_set():
             msg = recv(tick_s)
             now = clock()
             if msg is not None:
                 self.handle(msg, now)
+            if self._wall_watch and self._consumed and self._wall_silence(now):
+                # before the master is judged silent, what queued up while this process was not
+                # running (a busy core) is read: a heartbeat waiting there is a live master
+                for _ in range(10000):
+                    msg = recv(0)
+                    if msg is None:
+                        break
+                    self.handle(msg, clock())
+                now = clock()
             self.tick(now)
             if self._bus_down is not None:
                 raise self._bus_down
@@ -659,6 +745,7 @@ class TwinNode:
     def stats(self) -> dict:
         return {"node_id": self.node_id, "clock": self.clock,
                 "heartbeat_losses": [{"t_s": t, "node": n} for t, n in self.heartbeat_losses],
+                "notices": list(self.notices),
                 "nmt": p.NMT_NAMES.get(self.nmt_state, hex(self.nmt_state)),
                 "state": self.state, "frames": dict(self.counts),
                 "faults": [{"t_s": t, "emcy": f"0x{c:04X}", "text": txt} for t, c, txt in self.faults]}

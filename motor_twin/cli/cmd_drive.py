@@ -39,13 +39,16 @@ def cmd_drive(args) -> int:
             timer.daemon = True               # Ctrl-C before the time is up must not wait for it
             timer.start()
 
+    def say(text):                            # as it happens, on the terminal's error stream
+        print(f"motor-twin: drive: {text}", file=sys.stderr, flush=True)
+
     def interrupted(signum, frame):           # Ctrl-C and SIGTERM: stop serving, then report
         ended["by"] = "interrupted"
         stop.set()
 
     previous = {sig: signal.signal(sig, interrupted) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        stats = serve_drive(session, stop, frames=args.frames, ready=ready, monitor=monitor)
+        stats = serve_drive(session, stop, frames=args.frames, ready=ready, monitor=monitor, say=say)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

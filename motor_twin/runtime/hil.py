@@ -37,12 +37,13 @@ def run_over_bus(session, kind=None, frames: str | None = None, label=None, obse
 
 
 def serve_drive(session, stop: threading.Event, frames: str | None = None, ready=None,
-                monitor=None) -> dict:
+                monitor=None, say=None) -> dict:
     """Run the twin node alone on the configured bus until ``stop`` is set; its stats.
 
     ``session.clock`` is the node's: lockstep moves the motor one cycle period per SYNC,
     whatever the wall clock does. ``monitor(twin)``, if given, returns a context manager
-    that watches the node while it serves (the Rerun drive monitor).
+    that watches the node while it serves (the Rerun drive monitor). ``say(text)``, if given,
+    gets each line the node has for its user as it happens (a lost master).
 
     A bus that fails while serving (an interface taken down) ends the serving like a stop:
     the stats come back with ``bus_lost`` (one line) for the caller to report and fail on."""
@@ -60,6 +61,7 @@ def serve_drive(session, stop: threading.Event, frames: str | None = None, ready
             log = FrameLog(frames, session.bus, False)
             stack.callback(log.close)
         twin = TwinNode(bus, session, clock=session.clock, eds_path=session.drive.eds or None)
+        twin.on_notice = say
         if ready is not None:
             ready(twin, describe(session.bus))
         if monitor is not None:
