@@ -546,9 +546,10 @@ class TwinNode:
         rest_m_s = logic.settings.rest_velocity_m_s
         for _ in range(round(10.0 / period)):
             if logic.state != p.QUICK_STOP_ACTIVE or abs(plant.velocity_m_s) <= rest_m_s:
-                return
+                break
             logic.brake(plant.velocity_m_s)
             plant.advance(logic.applied_N, period)
+        self._sample_encoder()              # what the next master reads before its first SYNC
 
     def _notice(self, text: str) -> None:
         self.notices.append(text)
@@ -681,11 +682,7 @@ class TwinNode:
         self._last_sync_s = now
         pending, self._pending = self._pending, {}
         logic.rpdo_watchdog(bool(pending), now)
-        counts = plant.encoder_counts()
-        if self.units_per_count != 1.0:     # a drive that counts position in finer units
-            counts = round(counts * self.units_per_count)
-        obj[K_POS] = counts                 # out-of-range values are clamped when packed
-        obj[K_VEL] = round(plant.velocity_m_s * self._inc_per_m)
+        counts = self._sample_encoder()
         # force actual: what the drive held since the last SYNC (its limit applied)
         obj[K_TQ] = round(plant.clamp(logic.applied_N) * self._permille_per_N)
         if pending:                             # the RPDOs received since SYNC k-1 take effect
@@ -702,6 +699,16 @@ class TwinNode:
         for tpdo in self.pdo.tpdos:
             self._send_msg(Frame(tpdo.cob_id, tpdo.pack(obj), now))
         self.counts["tpdo"] += len(self.pdo.tpdos)
+
+    def _sample_encoder(self) -> int:
+        """Position and velocity actual (0x6064, 0x606C) from the plant now; the position."""
+        plant = self.plant
+        counts = plant.encoder_counts()
+        if self.units_per_count != 1.0:     # a drive that counts position in finer units
+            counts = round(counts * self.units_per_count)
+        self.obj[K_POS] = counts            # out-of-range values are clamped when packed
+        self.obj[K_VEL] = round(plant.velocity_m_s * self._inc_per_m)
+        return counts
 
     def _settings_from_rpdo(self) -> None:
         """An RPDO that maps settings: the same rules as an SDO write, but a PDO cannot be

@@ -1,0 +1,168 @@
+"""Heartbeats across clocks, across processes over python-can-remote on 127.0.0.1, with a CPU
+hog beside: a lockstep master heard by a drive whose consumer runs on the wall clock, and a
+twin served in lockstep that notices its master killed by the wall clock and takes the next."""
+
+import contextlib
+import json
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import canopen
+import pytest
+
+from drivers.protocol.eds import twin_eds_path
+from motor_twin.runtime.hil import run_over_bus
+from test_bus_processes import _across, _free_port, _master_process, _moving_tpdo, _remote_drive, _wait_for, _wait_port
+
+_EMCY_HEARTBEAT = b"\x30\x81"
+
+
+@pytest.fixture
+def cpu_hog():
+    """A process that keeps one core busy for the whole test (of the 2 this machine has)."""
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    yield hog
+    hog.kill()
+    hog.wait(10)
+
+
+@contextlib.contextmanager
+def _server():
+    port = _free_port()
+    server = subprocess.Popen([sys.executable, "-m", "can_remote", "--interface=virtual",
+                               f"--channel=hb_{port}", "--host", "127.0.0.1", f"--port={port}"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _wait_port(port, server)
+        yield f"ws://127.0.0.1:{port}/"
+    finally:
+        server.kill()
+        server.wait(10)
+
+
+def _lines(stream, into: list) -> threading.Thread:
+    """Every line of ``stream`` into ``into``, as it comes."""
+    reader = threading.Thread(target=lambda: into.extend(iter(stream.readline, "")), daemon=True)
+    reader.start()
+    return reader
+
+
+def _until(lines: list, prefix: str, timeout_s: float = 60.0) -> str | None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for line in list(lines):
+            if line.startswith(prefix):
+                return line
+        time.sleep(0.02)
+    return None
+
+
+def _kill_mid_move(url, sniffer, *settings) -> float:
+    """A lockstep master process on ``url``, killed with SIGKILL once the axis moves; when."""
+    master = _master_process(url, "--clock", "lockstep", "--set", "duration_s=60", *settings)
+    try:
+        moving = _wait_for(sniffer, _moving_tpdo)
+        if moving is None and master.poll() is not None:
+            pytest.fail(f"the master ended (exit {master.returncode}) before the axis moved: "
+                        + master.stderr.read()[-600:])
+        assert moving is not None, "the axis never moved"
+        master.kill()
+        killed_s = time.monotonic()
+        master.wait(10)
+        return killed_s
+    finally:
+        if master.poll() is None:
+            master.kill()
+            master.wait(10)
+
+
+def test_a_slow_drive_timing_heartbeats_by_the_wall_clock_hears_a_live_master_and_loses_a_killed_one(
+        tmp_path, cpu_hog):
+    """The drive takes 5 ms of wall time per SYNC at 2 kHz (10x slower than real time) and
+    times the master's heartbeat by its monotonic clock (0x1016: 50 ms). A lockstep session
+    of 2000 cycles (more than 10 s of wall time) completes with no heartbeat event: the
+    master heartbeats every 10 ms of wall time, not only every 20 cycles (100 ms here). Then
+    a master killed mid-move: the drive's wall-clock consumer fires, having measured about
+    its 50 ms of silence (at most 50 ms more, with slack for a loaded machine)."""
+    report_path = tmp_path / "slow_drive.json"
+    with _server() as url:
+        drive = subprocess.Popen([sys.executable, str(Path(__file__).parent / "slow_drive.py"), url,
+                                  str(report_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        out: list[str] = []
+        try:
+            _lines(drive.stdout, out)
+            assert _until(out, "slow drive node 1 on ") is not None, drive.poll()
+            report = run_over_bus(_across(url, "duration_s=1.0")).report
+            assert report["ended"] == "completed", report.get("fault")
+            assert report["drive"]["frames"]["sync"] > 2001 and report["drive"]["frames"]["tpdo_missing"] == 0
+            assert report["drive"]["frames"]["heartbeat_wall"] > 0           # the wall clock's own
+            assert not [line for line in out if line.startswith("heartbeat event")], out
+            sniffer = can.Bus(interface="remote", channel=url)
+            try:
+                _kill_mid_move(url, sniffer)
+                emcy = _wait_for(sniffer, lambda m: m.arbitration_id == 0x81 and bytes(m.data[:2]) == _EMCY_HEARTBEAT,
+                                 timeout_s=30)
+            finally:
+                sniffer.shutdown()
+            assert emcy is not None, "no EMCY 0x8130 (heartbeat) from the drive"
+        finally:
+            drive.terminate()
+            drive.wait(30)
+    served = json.loads(report_path.read_text())
+    (event,) = served["events"]                    # the kill's, and only it
+    assert event["node"] == 127 and event["timeout_s"] == pytest.approx(0.050)
+    # noticed by the wall-clock timer (no SYNC came after the kill) at 50 ms of silence; the
+    # bound is 0.25 s, not 0.1 s, so a busy machine that delays one tick does not fail it
+    assert 0.050 < event["silence_s"] < 0.25, event
+
+
+def test_a_twin_served_in_lockstep_notices_its_master_killed_and_takes_the_next(tmp_path, cpu_hog):
+    """`motor-twin drive --clock lockstep`, its master killed with SIGKILL mid-move: no SYNC
+    comes any more, but the twin's consumer also runs on the wall clock. Within 0.5 s of
+    the master's last sign of life (by the twin's own clock; the test's own end-to-end bound
+    is 2 s, for a loaded machine) EMCY 0x8130, the axis quick-stopped and not enabled, no
+    force held, NMT pre-operational, one line on the drive's terminal; the next run works."""
+    report_path = tmp_path / "drive.json"
+    with _remote_drive(["--report", str(report_path)]) as (url, drive):
+        err: list[str] = []
+        _lines(drive.stderr, err)
+        sniffer = can.Bus(interface="remote", channel=url)
+        try:
+            killed_s = _kill_mid_move(url, sniffer)
+            emcy = _wait_for(sniffer, lambda m: m.arbitration_id == 0x81 and bytes(m.data[:2]) == _EMCY_HEARTBEAT,
+                             timeout_s=30)
+            emcy_after_s = time.monotonic() - killed_s
+            assert emcy is not None, "no EMCY 0x8130 (heartbeat) from the drive"
+            # its own heartbeat (0x1017, written by the dead master) says NMT pre-operational
+            nmt = _wait_for(sniffer, lambda m: m.arbitration_id == 0x701 and m.dlc == 1, timeout_s=10)
+        finally:
+            sniffer.shutdown()
+        assert emcy_after_s < 2.0, emcy_after_s
+        assert nmt is not None and nmt.data[0] == 0x7F
+        net = canopen.Network()
+        net.connect(interface="remote", channel=url)
+        try:
+            node = net.add_node(1, twin_eds_path())
+            assert node.sdo[0x6041].raw & 0x4F == 0x40           # switch on disabled
+            assert node.sdo[0x6077].raw == 0                     # no force held
+        finally:
+            net.disconnect()
+        line = _until(err, "motor-twin: drive: node 1 lost its master", timeout_s=10)
+        assert line is not None, err
+        silent_ms = float(re.search(r"silent for (\d+) ms of wall time", line).group(1))
+        assert 50 < silent_ms < 500, line
+        assert "quick stop to rest (0x6007 = 3), EMCY 0x8130 sent; now NMT pre-operational, switch on disabled, " \
+               "force actual 0: ready for the next master" in line
+        after = run_over_bus(_across(url, "duration_s=0.5")).report       # the next master
+        assert after["ended"] == "completed" and after["metrics"]["e_rms_m"] < 5e-6
+        drive.terminate()                  # its stderr is this test's reader's: wait, not communicate
+        assert drive.wait(30) == 0
+    assert len([e for e in err if "lost its master" in e]) == 1, err       # one line, and no false one
+    served = json.loads(report_path.read_text())
+    assert [loss["node"] for loss in served["heartbeat_losses"]] == [127]
+    assert served["notices"] == [line.removeprefix("motor-twin: drive: ").rstrip("\n")]
