@@ -46,7 +46,8 @@ class Pair:
             self.twin_bus.deliver_to(self.twin.handle)
         else:
             self.twin_bus.deliver_to(lambda msg: self.twin.handle(msg, self.now_s))
-        self.master = Cia402Drive(self.master_bus, self.session, self.timing)
+        # the master's heartbeat by cycle time only: the realtime twin's clock here is the test's
+        self.master = Cia402Drive(self.master_bus, self.session, self.timing, wall_heartbeat=False)
         if enable:
             self.master.configure()
             self.master.enable()

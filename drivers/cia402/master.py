@@ -112,7 +112,7 @@ class Cia402Drive(Drive):
     name = "cia402"
 
     def __init__(self, bus, session, timing, *, clock: str | None = None, eds_path: str | None = None,
-                 state_timeout_s: float = 1.0):
+                 state_timeout_s: float = 1.0, wall_heartbeat: bool | None = None):
         d = session.drive
         clock = clock or session.clock
         if clock not in CLOCKS:
@@ -155,10 +155,12 @@ class Cia402Drive(Drive):
         self._missing = 0              # consecutive cycles without all TPDOs
         self._last_t_s = 0.0           # the cycle time of the last SYNC
         self._next_heartbeat_t_s = 0.0
-        # A bus whose time line is virtual (the in-process bus in lockstep) is shared by every
-        # node on it, so no consumer there runs on the wall clock, and a frame sent by the wall
+        # Whether the heartbeat also goes out by the wall clock. Not by default on a bus whose
+        # time line is virtual (the in-process bus in lockstep): every node on it shares that
+        # time line, so no consumer there runs on the wall clock, and a frame sent by the wall
         # clock would change the time line of a run that is frame-for-frame reproducible.
-        self._wall_heartbeat = getattr(bus, "virtual_time", False) is not True
+        self._wall_heartbeat = (getattr(bus, "virtual_time", False) is not True if wall_heartbeat is None
+                                else wall_heartbeat)
         self._wall_due_s = math.inf    # monotonic time the next heartbeat is due by the wall clock
         self._heartbeat_thread = None  # the acyclic phase's (``drivers.cia402.heartbeat``)
         self._drive_heartbeat = None   # (monotonic time, NMT state) of the drive's last heartbeat
