@@ -5,6 +5,7 @@ twin served in lockstep that notices its master killed by the wall clock and tak
 import contextlib
 import json
 import re
+import struct
 import subprocess
 import sys
 import threading
@@ -15,8 +16,15 @@ import can
 import canopen
 import pytest
 
+from bus_helpers import channel
+
+from drivers.cia402.master import Cia402Drive
+from drivers.protocol import profile as p
 from drivers.protocol.eds import twin_eds_path
+from drivers.twin.node import TwinNode
+from motor_twin.config import load_session
 from motor_twin.runtime.hil import run_over_bus
+from motor_twin.runtime.timing import BusTiming
 from test_bus_processes import _across, _free_port, _master_process, _moving_tpdo, _remote_drive, _wait_for, _wait_port
 
 _EMCY_HEARTBEAT = b"\x30\x81"
@@ -166,3 +174,65 @@ def test_a_twin_served_in_lockstep_notices_its_master_killed_and_takes_the_next(
     served = json.loads(report_path.read_text())
     assert [loss["node"] for loss in served["heartbeat_losses"]] == [127]
     assert served["notices"] == [line.removeprefix("motor-twin: drive: ").rstrip("\n")]
+
+
+_LATE_S = 0.15                     # three times the drive's 50 ms consumer time
+
+
+class _LateTwin(TwinNode):
+    """The twin, late once with an SDO answer (enable operation) and once with its TPDOs."""
+
+    late_sync = 50
+
+    def _sdo_write(self, index, subindex, od, data):
+        if index == p.CONTROLWORD and od.decode_raw(data) == p.CW_ENABLE_OPERATION:
+            time.sleep(_LATE_S)
+        super()._sdo_write(index, subindex, od, data)
+
+    def _on_sync(self, now):
+        if self.counts["sync"] == self.late_sync:
+            time.sleep(_LATE_S)
+        super()._on_sync(now)
+
+
+def test_the_master_heartbeats_by_the_wall_clock_while_an_sdo_answer_or_a_tpdo_is_late():
+    """A drive on a plain python-can virtual bus, served from its thread, answers one SDO and
+    one SYNC 150 ms late; the lockstep master keeps heartbeating meanwhile (every 10 ms of
+    wall time; at least 3 asked here, so a loaded machine still meets it), for a consumer
+    on the wall clock would take 50 ms of silence for a dead master."""
+    ch = channel()
+    session = load_session(None, [f"bus.channel={ch}", "clock=lockstep"])
+    master_bus, twin_bus, sniffer = (can.Bus(interface="virtual", channel=ch) for _ in range(3))
+    twin = _LateTwin(twin_bus, session)
+    stop = threading.Event()
+    server = threading.Thread(target=twin.serve, args=(stop,), daemon=True)
+    server.start()
+    master = Cia402Drive(master_bus, session, BusTiming(session.bus.bitrate))
+    try:
+        master.configure()
+        master.enable()
+        for k in range(2 * _LateTwin.late_sync):
+            master.read(k * session.period_s)
+            master.write(0.0)
+    finally:
+        master.disable()
+        stop.set()
+        server.join(5)
+    frames = []
+    msg = sniffer.recv(0)
+    while msg is not None:
+        frames.append(msg)
+        msg = sniffer.recv(0)
+    for bus in (master_bus, twin_bus, sniffer):
+        bus.shutdown()
+    enable = struct.pack("<BHBH", 0x2B, p.CONTROLWORD, 0, p.CW_ENABLE_OPERATION)
+    asked = next(i for i, f in enumerate(frames) if f.arbitration_id == 0x601 and bytes(f.data[:6]) == enable)
+    answered = next(i for i in range(asked, len(frames)) if frames[i].arbitration_id == 0x581)
+    syncs = [i for i, f in enumerate(frames) if f.arbitration_id == 0x080]
+    late_sync = syncs[_LateTwin.late_sync - 1]
+    tpdo = next(i for i in range(late_sync, len(frames)) if frames[i].arbitration_id == 0x181)
+    for what, first, last in (("SDO answer", asked, answered), ("TPDO", late_sync, tpdo)):
+        assert frames[last].timestamp - frames[first].timestamp >= _LATE_S - 0.01, what
+        heartbeats = [f for f in frames[first:last] if f.arbitration_id == 0x77F]
+        assert len(heartbeats) >= 3, (what, len(heartbeats))
+    assert master.stats()["frames"]["heartbeat_wall"] >= 3

@@ -156,7 +156,7 @@ class TwinNode:
         self.heartbeat_losses: list[tuple[float, int]] = []   # (when, the node that went silent)
         self.notices: list[str] = []         # what the node had to tell its user, one line each
         self.on_notice = None                # called with each of them as it happens (a terminal)
-        # serving a bus in lockstep, the consumer also runs on the wall clock (``serve``)
+        # serving a bus in lockstep from a process of its own, the consumer also runs on the wall clock
         self._wall_watch = False
         self.logic = DriveLogic(self._emcy)
         self.pdo = PdoEngine()
@@ -609,15 +609,18 @@ class TwinNode:
             plant.advance(logic.applied_N, period)
         self._periods_run = max(due, self._periods_run)
 
-    def serve(self, stop: threading.Event, tick_s: float = 0.002) -> None:
+    def serve(self, stop: threading.Event, tick_s: float = 0.002, *, wall_clock_consumer: bool = False) -> None:
         """Serve ``bus`` until ``stop`` is set (a thread, or ``motor-twin drive``); every
-        frame is handled at the local monotonic time it was read. In lockstep the heartbeat
-        consumer watches this wall clock too (``_wall_silence``): a master that died sends no
-        SYNC, and SYNC time then stands still for ever."""
+        frame is handled at the local monotonic time it was read. ``wall_clock_consumer``
+        (a drive in a process of its own): in lockstep the heartbeat consumer watches this
+        wall clock too (``_wall_silence``), since a master that died sends no SYNC and SYNC
+        time then stands still for ever. A twin served from a thread of the master's own
+        process dies with it, and shares its interpreter lock: a long hold of it would look
+        like a silent master there."""
         clock = time.monotonic
         recv = self.bus.recv
         self._bus_down = None
-        self._wall_watch = self.clock == "lockstep"
+        self._wall_watch = wall_clock_consumer and self.clock == "lockstep"
         while not stop.is_set():
             msg = recv(tick_s)
             now = clock()

@@ -67,7 +67,7 @@ def serve_drive(session, stop: threading.Event, frames: str | None = None, ready
         if monitor is not None:
             stack.enter_context(monitor(twin))
         try:
-            twin.serve(stop)
+            twin.serve(stop, wall_clock_consumer=True)       # a process of its own: see TwinNode.serve
         except can.CanError as exc:
             stats = twin.stats()
             stats["bus_lost"] = bus_lost_text(session.bus, exc, f"after {stats['frames']['sync']} SYNC")
