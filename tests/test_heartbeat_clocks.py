@@ -28,6 +28,7 @@ from motor_twin.runtime.timing import BusTiming
 from test_bus_processes import _across, _free_port, _master_process, _moving_tpdo, _remote_drive, _wait_for, _wait_port
 
 _EMCY_HEARTBEAT = b"\x30\x81"
+_CONSUMER_80MS = ["drive.heartbeat_timeout_ms=80"]
 
 
 @pytest.fixture
@@ -92,11 +93,12 @@ def _kill_mid_move(url, sniffer, *settings) -> float:
 def test_a_slow_drive_timing_heartbeats_by_the_wall_clock_hears_a_live_master_and_loses_a_killed_one(
         tmp_path, cpu_hog):
     """The drive takes 5 ms of wall time per SYNC at 2 kHz (10x slower than real time) and
-    times the master's heartbeat by its monotonic clock (0x1016: 50 ms). A lockstep session
-    of 2000 cycles (more than 10 s of wall time) completes with no heartbeat event: the
-    master heartbeats every 10 ms of wall time, not only every 20 cycles (100 ms here). Then
-    a master killed mid-move: the drive's wall-clock consumer fires, having measured about
-    its 50 ms of silence (at most 50 ms more, with slack for a loaded machine)."""
+    times the master's heartbeat by its monotonic clock (0x1016: 80 ms, above the default 50
+    so that a stall of the whole machine is not what is tested). A lockstep session of 2000
+    cycles (more than 10 s of wall time) completes with no heartbeat event: the master
+    heartbeats every 10 ms of wall time, not only every 20 cycles (at least 100 ms here).
+    Then a master killed mid-move: the drive's wall-clock consumer fires, having measured
+    about its 80 ms of silence (at most 50 ms more, with slack for a loaded machine)."""
     report_path = tmp_path / "slow_drive.json"
     with _server() as url:
         drive = subprocess.Popen([sys.executable, str(Path(__file__).parent / "slow_drive.py"), url,
@@ -105,14 +107,14 @@ def test_a_slow_drive_timing_heartbeats_by_the_wall_clock_hears_a_live_master_an
         try:
             _lines(drive.stdout, out)
             assert _until(out, "slow drive node 1 on ") is not None, drive.poll()
-            report = run_over_bus(_across(url, "duration_s=1.0")).report
+            report = run_over_bus(_across(url, "duration_s=1.0", *_CONSUMER_80MS)).report
             assert report["ended"] == "completed", report.get("fault")
             assert report["drive"]["frames"]["sync"] > 2001 and report["drive"]["frames"]["tpdo_missing"] == 0
             assert report["drive"]["frames"]["heartbeat_wall"] > 0           # the wall clock's own
             assert not [line for line in out if line.startswith("heartbeat event")], out
             sniffer = can.Bus(interface="remote", channel=url)
             try:
-                _kill_mid_move(url, sniffer)
+                _kill_mid_move(url, sniffer, *[a for o in _CONSUMER_80MS for a in ("--set", o)])
                 emcy = _wait_for(sniffer, lambda m: m.arbitration_id == 0x81 and bytes(m.data[:2]) == _EMCY_HEARTBEAT,
                                  timeout_s=30)
             finally:
@@ -123,10 +125,10 @@ def test_a_slow_drive_timing_heartbeats_by_the_wall_clock_hears_a_live_master_an
             drive.wait(30)
     served = json.loads(report_path.read_text())
     (event,) = served["events"]                    # the kill's, and only it
-    assert event["node"] == 127 and event["timeout_s"] == pytest.approx(0.050)
-    # noticed by the wall-clock timer (no SYNC came after the kill) at 50 ms of silence; the
-    # bound is 0.25 s, not 0.1 s, so a busy machine that delays one tick does not fail it
-    assert 0.050 < event["silence_s"] < 0.25, event
+    assert event["node"] == 127 and event["timeout_s"] == pytest.approx(0.080)
+    # noticed by the wall-clock timer (no SYNC came after the kill) at 80 ms of silence; the
+    # bound is 0.3 s, not 0.13 s, so a busy machine that delays one tick does not fail it
+    assert 0.080 < event["silence_s"] < 0.3, event
 
 
 def test_a_twin_served_in_lockstep_notices_its_master_killed_and_takes_the_next(tmp_path, cpu_hog):
