@@ -165,7 +165,7 @@ def test_a_twin_served_in_lockstep_notices_its_master_killed_and_takes_the_next(
         line = _until(err, "motor-twin: drive: node 1 lost its master", timeout_s=10)
         assert line is not None, err
         silent_ms = float(re.search(r"silent for (\d+) ms of wall time", line).group(1))
-        assert 50 < silent_ms < 500, line
+        assert 50 <= silent_ms < 500, line                      # (printed to the ms)
         assert "quick stop to rest (0x6007 = 3), EMCY 0x8130 sent; now NMT pre-operational, switch on disabled, " \
                "force actual 0: ready for the next master" in line
         after = run_over_bus(_across(url, "duration_s=0.5")).report       # the next master
