@@ -166,7 +166,7 @@ def test_a_twin_served_in_lockstep_notices_its_master_killed_and_takes_the_next(
         assert line is not None, err
         silent_ms = float(re.search(r"silent for (\d+) ms of wall time", line).group(1))
         assert 50 <= silent_ms < 500, line                      # (printed to the ms)
-        assert "quick stop to rest (0x6007 = 3), EMCY 0x8130 sent; now NMT pre-operational, switch on disabled, " \
+        assert "quick stop (0x6007 = 3), the axis at rest, EMCY 0x8130 sent; now NMT pre-operational, switch on disabled, " \
                "force actual 0: ready for the next master" in line
         after = run_over_bus(_across(url, "duration_s=0.5")).report       # the next master
         assert after["ended"] == "completed" and after["metrics"]["e_rms_m"] < 5e-6
@@ -238,3 +238,52 @@ def test_the_master_heartbeats_by_the_wall_clock_while_an_sdo_answer_or_a_tpdo_i
         heartbeats = [f for f in frames[first:last] if f.arbitration_id == 0x77F]
         assert len(heartbeats) >= 3, (what, len(heartbeats))
     assert master.stats()["frames"]["heartbeat_wall"] >= 3
+
+
+@pytest.mark.parametrize("option, state", [("quick_stop", p.SWITCH_ON_DISABLED), ("fault", p.FAULT),
+                                           ("disable_voltage", p.SWITCH_ON_DISABLED), ("none", p.SWITCH_ON_DISABLED)])
+def test_a_twin_serving_alone_in_lockstep_reacts_to_a_master_that_hangs_as_0x6007_says(option, state):
+    """The twin served as `motor-twin drive` serves it (its wall-clock consumer on), in
+    lockstep; the master moves the axis, then stops cycling (hung: no SYNC, no heartbeat).
+    Whatever 0x6007 says, the twin ends NMT pre-operational, not enabled, no force, with
+    EMCY 0x8130 and one notice; a quick stop has brought the axis to rest first."""
+    ch = channel()
+    session = load_session(None, [f"bus.channel={ch}", "clock=lockstep", f"drive.abort_connection={option}"])
+    master_bus, twin_bus, sniffer = (can.Bus(interface="virtual", channel=ch) for _ in range(3))
+    twin = TwinNode(twin_bus, session)
+    stop = threading.Event()
+    server = threading.Thread(target=twin.serve, args=(stop,), kwargs={"wall_clock_consumer": True}, daemon=True)
+    server.start()
+    master = Cia402Drive(master_bus, session, BusTiming(session.bus.bitrate))
+    try:
+        master.configure()
+        master.enable()
+        k = 0
+        while abs(twin.plant.velocity_m_s) < 0.05:          # under way
+            master.read(k * session.period_s)
+            master.write(30.0)
+            k += 1
+        deadline = time.monotonic() + 10.0
+        while twin.nmt_state == p.NMT_OPERATIONAL and time.monotonic() < deadline:
+            time.sleep(0.01)                                  # the master hangs
+    finally:
+        stop.set()
+        server.join(5)
+        master.close()
+    codes = []
+    msg = sniffer.recv(0)
+    while msg is not None:
+        if msg.arbitration_id == 0x81:
+            codes.append(bytes(msg.data[:2]))
+        msg = sniffer.recv(0)
+    for bus in (master_bus, twin_bus, sniffer):
+        bus.shutdown()
+    assert twin.nmt_state == p.NMT_PRE_OPERATIONAL and twin.state == state
+    assert twin.object_value(p.TORQUE_ACTUAL) == 0 and twin.applied_force_N == 0.0
+    assert _EMCY_HEARTBEAT in codes and [n for _, n in twin.heartbeat_losses] == [127]
+    (notice,) = twin.notices
+    assert "node 1 lost its master: node 127 silent for " in notice and "now NMT pre-operational" in notice
+    if option == "quick_stop":
+        assert abs(twin.plant.velocity_m_s) <= 2e-3 and "the axis at rest" in notice
+    else:
+        assert abs(twin.plant.velocity_m_s) >= 0.05 and "the axis coasting" in notice

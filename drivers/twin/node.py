@@ -89,7 +89,7 @@ CLOCKS = ("lockstep", "realtime")
 
 # what the drive did on losing its master, by 0x6007 (CiA 402 abort connection option code)
 _LOSS_REACTIONS = {0: "no reaction of its own (0x6007 = 0)", 1: "fault (0x6007 = 1)",
-                   2: "disable voltage (0x6007 = 2)", 3: "quick stop to rest (0x6007 = 3)"}
+                   2: "disable voltage (0x6007 = 2)", 3: "quick stop (0x6007 = 3)"}
 
 
 def _bus_is_down(exc: BaseException) -> bool:
@@ -520,7 +520,7 @@ class TwinNode:
         will come to pace it), then NMT pre-operational, as CiA 301's error behaviour 0x1029
         has a communication error do by default. The next master finds the axis at rest (a
         quick stop), no force held, the drive not enabled; one line says so."""
-        t_s = self._drive_time(0.0)
+        t_s = self._periods_run * self._period_s          # the cycle time its SYNCs counted
         node = cob - p.HEARTBEAT_BASE
         self._consumed[cob] = (timeout_s, None)               # one event, until it is heard again
         self.heartbeat_losses.append((t_s, node))
@@ -531,8 +531,12 @@ class TwinNode:
         if self.nmt_state == p.NMT_OPERATIONAL:
             self._leave_operational()
             self.nmt_state = p.NMT_PRE_OPERATIONAL
-        reaction = (_LOSS_REACTIONS.get(self._abort_option, "no reaction of its own") if enabled
-                    else "it was not enabled")
+        if not enabled:
+            reaction = "it was not enabled"
+        else:
+            reaction = _LOSS_REACTIONS.get(self._abort_option, "no reaction of its own")
+            at_rest = abs(self.plant.velocity_m_s) <= self.logic.settings.rest_velocity_m_s
+            reaction += ", the axis at rest" if at_rest else ", the axis coasting"
         self._notice(f"node {self.node_id} lost its master: node {node} silent for {silent_s * 1e3:.0f} ms of wall "
                      f"time (no heartbeat, no SYNC; 0x1016: {timeout_s * 1e3:g} ms); {reaction}, EMCY 0x8130 sent; "
                      f"now NMT {p.NMT_NAMES.get(self.nmt_state, hex(self.nmt_state))}, {self.state}, "
