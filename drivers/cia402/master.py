@@ -461,7 +461,7 @@ class Cia402Drive(Drive):
         if self._load_buf is not None:    # row k shows the bus time of cycle k-1's frames
             self._load_buf[self._recorder.slot] = (self._bits - self._bits_at_sync) * self._load_per_bit
             self._bits_at_sync = self._bits
-        now_s = time.monotonic()
+        now_s = time.monotonic() if self._wall_heartbeat else 0.0    # (never due without it)
         if t_s >= self._next_heartbeat_t_s - 1e-9:
             self._send_heartbeat(t_s, now_s)
         elif now_s >= self._wall_due_s:
