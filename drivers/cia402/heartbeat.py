@@ -17,6 +17,8 @@ import time
 
 import can
 
+from drivers.protocol import profile as p
+
 
 class HeartbeatThread:
     """Sends the master's heartbeat (0x700 + ``node_id``, NMT operational) every ``period_s``
@@ -24,7 +26,7 @@ class HeartbeatThread:
 
     def __init__(self, bus, lock, node_id: int, period_s: float):
         self._bus, self._lock = bus, lock
-        self._cob = 0x700 + node_id
+        self._cob = p.HEARTBEAT_BASE + node_id
         self._period_s = period_s
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
