@@ -175,6 +175,7 @@ def test_a_twin_served_in_lockstep_notices_its_master_killed_and_takes_the_next(
     assert len([e for e in err if "lost its master" in e]) == 1, err       # one line, and no false one
     served = json.loads(report_path.read_text())
     assert [loss["node"] for loss in served["heartbeat_losses"]] == [127]
+    assert served["frames"]["ignored"] == 0          # every heartbeat of the masters was one it watched
     assert served["notices"] == [line.removeprefix("motor-twin: drive: ").rstrip("\n")]
 
 

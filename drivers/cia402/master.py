@@ -298,13 +298,9 @@ class Cia402Drive(Drive):
         """The drive watches the master (0x1016, 0x6007) and the master the drive (0x1017).
         A drive without a heartbeat consumer is noted: losing the master is then guarded
         only by its SYNC/RPDO watchdogs, if it has those. The master's heartbeat goes out by
-        the wall clock from here on (``drivers.cia402.heartbeat``), before the drive is asked
-        to watch it."""
+        the wall clock from here on (``drivers.cia402.heartbeat``), once the drive knows whose
+        it is (a heartbeat a drive does not watch is a frame it counts as ignored)."""
         d = self.drive_cfg
-        if self._wall_heartbeat and self._heartbeat_thread is None:
-            self._heartbeat_thread = HeartbeatThread(self.bus, self._network.send_lock, self.master_id,
-                                                     self.heartbeat_s)
-            self._heartbeat_thread.start()
         if d.heartbeat_ms:
             self.sdo_write(p.HEARTBEAT_TIME, 0, d.heartbeat_ms, optional=True)
         self.drive_heartbeat_s = (self._optional_read(p.HEARTBEAT_TIME) or 0) * 1e-3
@@ -316,6 +312,10 @@ class Cia402Drive(Drive):
                 self.facts.notes.append("the drive has no heartbeat consumer 0x1016 or no 0x6007: it will not "
                                         "stop by itself if the master dies")
                 self._event("WARNING", f"{self.node}: {self.facts.notes[-1]}")
+        if self._wall_heartbeat and self._heartbeat_thread is None:
+            self._heartbeat_thread = HeartbeatThread(self.bus, self._network.send_lock, self.master_id,
+                                                     self.heartbeat_s)
+            self._heartbeat_thread.start()
 
     def _write_mapping(self, m) -> None:
         """CiA 301 mapping procedure: disable, clear, fill, set count, set type, enable."""
