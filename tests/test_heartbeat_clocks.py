@@ -28,7 +28,10 @@ from motor_twin.runtime.timing import BusTiming
 from test_bus_processes import _across, _free_port, _master_process, _moving_tpdo, _remote_drive, _wait_for, _wait_port
 
 _EMCY_HEARTBEAT = b"\x30\x81"
-_CONSUMER_80MS = ["drive.heartbeat_timeout_ms=80"]
+# the master's heartbeat every 20 ms (40 cycles at 2 kHz: at least 200 ms of the slow drive's
+# wall time), its consumer at 150 ms: a heartbeat by cycle time only starves it, one by the
+# wall clock as well meets it 7 times over, so a stall of the whole machine is not what is tested
+_SLOW_DRIVE_SESSION = ["master.heartbeat_ms=20", "drive.heartbeat_timeout_ms=150"]
 
 
 @pytest.fixture
@@ -93,12 +96,11 @@ def _kill_mid_move(url, sniffer, *settings) -> float:
 def test_a_slow_drive_timing_heartbeats_by_the_wall_clock_hears_a_live_master_and_loses_a_killed_one(
         tmp_path, cpu_hog):
     """The drive takes 5 ms of wall time per SYNC at 2 kHz (10x slower than real time) and
-    times the master's heartbeat by its monotonic clock (0x1016: 80 ms, above the default 50
-    so that a stall of the whole machine is not what is tested). A lockstep session of 2000
-    cycles (more than 10 s of wall time) completes with no heartbeat event: the master
-    heartbeats every 10 ms of wall time, not only every 20 cycles (at least 100 ms here).
-    Then a master killed mid-move: the drive's wall-clock consumer fires, having measured
-    about its 80 ms of silence (at most 50 ms more, with slack for a loaded machine)."""
+    times the master's heartbeat by its monotonic clock (0x1016: 150 ms). A lockstep session
+    of 2000 cycles (more than 10 s of wall time) completes with no heartbeat event: the
+    master heartbeats every 20 ms of wall time, not only every 40 cycles (at least 200 ms
+    here). Then a master killed mid-move: the drive's wall-clock consumer fires, having
+    measured about its 150 ms of silence (at most 50 ms more, with slack for a loaded machine)."""
     report_path = tmp_path / "slow_drive.json"
     with _server() as url:
         drive = subprocess.Popen([sys.executable, str(Path(__file__).parent / "slow_drive.py"), url,
@@ -107,14 +109,14 @@ def test_a_slow_drive_timing_heartbeats_by_the_wall_clock_hears_a_live_master_an
         try:
             _lines(drive.stdout, out)
             assert _until(out, "slow drive node 1 on ") is not None, drive.poll()
-            report = run_over_bus(_across(url, "duration_s=1.0", *_CONSUMER_80MS)).report
+            report = run_over_bus(_across(url, "duration_s=1.0", *_SLOW_DRIVE_SESSION)).report
             assert report["ended"] == "completed", report.get("fault")
             assert report["drive"]["frames"]["sync"] > 2001 and report["drive"]["frames"]["tpdo_missing"] == 0
             assert report["drive"]["frames"]["heartbeat_wall"] > 0           # the wall clock's own
             assert not [line for line in out if line.startswith("heartbeat event")], out
             sniffer = can.Bus(interface="remote", channel=url)
             try:
-                _kill_mid_move(url, sniffer, *[a for o in _CONSUMER_80MS for a in ("--set", o)])
+                _kill_mid_move(url, sniffer, *[a for o in _SLOW_DRIVE_SESSION for a in ("--set", o)])
                 emcy = _wait_for(sniffer, lambda m: m.arbitration_id == 0x81 and bytes(m.data[:2]) == _EMCY_HEARTBEAT,
                                  timeout_s=30)
             finally:
@@ -125,17 +127,17 @@ def test_a_slow_drive_timing_heartbeats_by_the_wall_clock_hears_a_live_master_an
             drive.wait(30)
     served = json.loads(report_path.read_text())
     (event,) = served["events"]                    # the kill's, and only it
-    assert event["node"] == 127 and event["timeout_s"] == pytest.approx(0.080)
-    # noticed by the wall-clock timer (no SYNC came after the kill) at 80 ms of silence; the
-    # bound is 0.3 s, not 0.13 s, so a busy machine that delays one tick does not fail it
-    assert 0.080 < event["silence_s"] < 0.3, event
+    assert event["node"] == 127 and event["timeout_s"] == pytest.approx(0.150)
+    # noticed by the wall-clock timer (no SYNC came after the kill) at 150 ms of silence; the
+    # bound is 0.4 s, not 0.2 s, so a busy machine that delays one tick does not fail it
+    assert 0.150 < event["silence_s"] < 0.4, event
 
 
 def test_a_twin_served_in_lockstep_notices_its_master_killed_and_takes_the_next(tmp_path, cpu_hog):
     """`motor-twin drive --clock lockstep`, its master killed with SIGKILL mid-move: no SYNC
-    comes any more, but the twin's consumer also runs on the wall clock. Within 0.5 s of
-    the master's last sign of life (by the twin's own clock; the test's own end-to-end bound
-    is 2 s, for a loaded machine) EMCY 0x8130, the axis quick-stopped and not enabled, no
+    comes any more, but the twin's consumer also runs on the wall clock (0x1016's 50 ms, and
+    at least 250 ms there). Within 0.5 s of the master's last sign of life (by the twin's own
+    clock; the test's own end-to-end bound is 2 s, for a loaded machine) EMCY 0x8130, the axis quick-stopped and not enabled, no
     force held, NMT pre-operational, one line on the drive's terminal; the next run works."""
     report_path = tmp_path / "drive.json"
     with _remote_drive(["--report", str(report_path)]) as (url, drive):
@@ -165,7 +167,7 @@ def test_a_twin_served_in_lockstep_notices_its_master_killed_and_takes_the_next(
         line = _until(err, "motor-twin: drive: node 1 lost its master", timeout_s=10)
         assert line is not None, err
         silent_ms = float(re.search(r"silent for (\d+) ms of wall time", line).group(1))
-        assert 50 <= silent_ms < 500, line                      # (printed to the ms)
+        assert 250 <= silent_ms < 500, line                     # (printed to the ms)
         assert "quick stop (0x6007 = 3), the axis at rest, EMCY 0x8130 sent; now NMT pre-operational, switch on disabled, " \
                "force actual 0: ready for the next master" in line
         after = run_over_bus(_across(url, "duration_s=0.5")).report       # the next master

@@ -660,6 +660,9 @@ class Cia402Drive(Drive):
             self._last_t_s = t_s
             wait = self.response_timeout_s if self._lockstep else 0.9 * self.period_s
             if self._take_tpdos(t_s, wait, time.monotonic if self._lockstep else None):
+                if self._lockstep:      # a lockstep drive that does not answer is gone or stopped by itself
+                    return (f"quick stop, then no TPDO within drive.response_timeout_s "
+                            f"{self.response_timeout_s:g} s at t = {t_s:.4f} s: {self._silence()}")
                 continue
             self._previous_inc, self._position_inc = self._position_inc, self._values[_K_POS]
             state = p.state_of(self._values[_K_SW])

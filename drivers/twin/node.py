@@ -87,6 +87,12 @@ WATCHDOG_RANGE = (1, 10000)        # 0x2000, as drive.watchdog_cycles
 CLOCKS = ("lockstep", "realtime")
 
 
+# Serving in lockstep, the wall clock only tells a master that is gone (one that is slow is
+# watched on SYNC time at 0x1016's time): it waits at least this long, for on a loaded machine a
+# live lockstep master, or the relay between processes, falls silent for longer than 50 ms at
+# times (104 ms seen over python-can-remote here)
+WALL_SILENCE_MIN_S = 0.25
+
 # what the drive did on losing its master, by 0x6007 (CiA 402 abort connection option code)
 _LOSS_REACTIONS = {0: "no reaction of its own (0x6007 = 0)", 1: "fault (0x6007 = 1)",
                    2: "disable voltage (0x6007 = 2)", 3: "quick stop (0x6007 = 3)"}
@@ -500,9 +506,9 @@ class TwinNode:
     def _wall_silence(self, now: float) -> list[tuple[int, float, float]]:
         """Serving in lockstep: the watched producers silent -- no heartbeat of theirs and no
         SYNC -- for longer than their consumer time of wall time (CiA 301 times the consumer in
-        real time), as (COB-ID, timeout s, silence s). The SYNC counts because the master that
-        sends it is there, whatever it does with its heartbeat; a producer not heard since the
-        last NMT command is not watched yet."""
+        real time), and at least ``WALL_SILENCE_MIN_S``, as (COB-ID, timeout s, silence s). The
+        SYNC counts because the master that sends it is there, whatever it does with its
+        heartbeat; a producer not heard since the last NMT command is not watched yet."""
         sync, heard, out = self._wall_sync_s, self._wall_heard, []
         for cob, (timeout, seen) in self._consumed.items():
             last = heard.get(cob)
@@ -510,7 +516,7 @@ class TwinNode:
                 continue
             if sync is not None and sync > last:
                 last = sync
-            if now - last > timeout:
+            if now - last > (timeout if timeout > WALL_SILENCE_MIN_S else WALL_SILENCE_MIN_S):
                 out.append((cob, timeout, now - last))
         return out
 
@@ -538,7 +544,8 @@ class TwinNode:
             at_rest = abs(self.plant.velocity_m_s) <= self.logic.settings.rest_velocity_m_s
             reaction += ", the axis at rest" if at_rest else ", the axis coasting"
         self._notice(f"node {self.node_id} lost its master: node {node} silent for {silent_s * 1e3:.0f} ms of wall "
-                     f"time (no heartbeat, no SYNC; 0x1016: {timeout_s * 1e3:g} ms); {reaction}, EMCY 0x8130 sent; "
+                     f"time (no heartbeat, no SYNC; 0x1016: {timeout_s * 1e3:g} ms, on the wall clock at least "
+                     f"{WALL_SILENCE_MIN_S * 1e3:g} ms); {reaction}, EMCY 0x8130 sent; "
                      f"now NMT {p.NMT_NAMES.get(self.nmt_state, hex(self.nmt_state))}, {self.state}, "
                      f"force actual {self.object_value(p.TORQUE_ACTUAL)}: ready for the next master")
 
