@@ -430,3 +430,17 @@ def test_a_mode_the_drive_does_not_have_sent_by_rpdo_is_dropped_and_counted(pair
             assert twin.applied_force_N == pytest.approx(20.0) and twin.counts["malformed"] == 1
         else:                                              # mode 0: no mode, no force
             assert twin.object_value(p.MODES_DISPLAY) == 0 and twin.applied_force_N == 0.0
+
+
+def test_a_lockstep_quick_stop_ends_at_once_when_the_drive_stops_answering(pair_factory):
+    """A drive that left NMT operational mid-move (a lockstep drive that took its master for
+    lost, say) sends no TPDO: the master's quick stop on the way out waits
+    drive.response_timeout_s once, says why, and goes on to shut down -- not that wait again
+    for each of the stop's cycles (2 s of them: 4000 here)."""
+    pair = pair_factory("drive.response_timeout_s=0.05")
+    _moving(pair)
+    pair.master.nmt(p.NMT_PREOP)                    # the drive stops sending PDOs
+    pair.master.disable()
+    stopped = pair.master.stopped_by
+    assert stopped.startswith("quick stop, then no TPDO within drive.response_timeout_s 0.05 s"), stopped
+    assert pair.master.counts["sync"] == 400 + 1 + 1  # the run's, the stop's one, the shutdown's
