@@ -34,7 +34,10 @@ WAIT_S = 600.0                  # only so that a hung process fails the test; ne
 # The drive process in the guest answers an SDO request in ms, but a slow guest (the ptrace
 # wrapper costs ~15x) has left it silent for more than canopen's 0.3 s: 5 s, as the master's
 # own wait for TPDOs, is a silence no live drive there reaches; it costs nothing when answers come.
-SDO_TIMEOUT = ["--set", "drive.sdo_timeout_s=5"]
+SDO_TIMEOUT = ["--set", "drive.sdo_timeout_s=5",
+               # the served twin also watches the master on the wall clock; the guest has
+               # stalled for longer than the default 50 ms (a live master must not look lost)
+               "--set", "drive.heartbeat_timeout_ms=2000"]
 DURATION_S = 0.5
 SYNC_PER_RUN = round(DURATION_S * 2000) + 1          # 2 kHz, plus the master's shutdown SYNC
 SDO_RX, SDO_TX, SYNC, TPDO1, RPDO1 = 0x601, 0x581, 0x080, 0x181, 0x201
