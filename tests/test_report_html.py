@@ -2,16 +2,13 @@
 and the page as a real browser (headless Chromium, where installed) shows it."""
 
 import re
-import shutil
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from motor_twin.cli import main
 from motor_twin.telemetry import schema
+from browser_helpers import browser_test, load_in_chromium
 from rerun_helpers import record, short_session
 
 
@@ -64,36 +61,20 @@ def test_report_bad_input_is_one_line_exit_2(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
-def _chromium() -> str | None:
-    return next((p for p in map(shutil.which, ("chromium", "chromium-browser", "google-chrome")) if p), None)
-
-
-def _load_in_chromium(page: Path, shot: Path) -> list[str]:
-    """Load the page in headless Chromium, screenshot it; the console messages it logged."""
-    proc = subprocess.run([_chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
-                           "--enable-logging=stderr", "--v=0", "--host-resolver-rules=MAP * ~NOTFOUND",
-                           "--window-size=1400,2400", f"--screenshot={shot}", page.as_uri()],
-                          capture_output=True, text=True, timeout=120)
-    assert shot.exists(), proc.stderr[-2000:]
-    return [line for line in proc.stderr.splitlines() if ":CONSOLE" in line]
-
-
-@pytest.mark.skipif(_chromium() is None, reason="no Chromium here (Debian: apt-get install chromium); "
-                                                "the browser test needs a real browser")
-@pytest.mark.skipif(sys.platform != "linux", reason="the headless Chromium flags used are Linux ones")
+@browser_test
 def test_the_page_loads_in_a_real_browser_without_console_errors_and_shows_the_plots(recordings, tmp_path):
     from PIL import Image
 
     # the check itself can fail: a page with a script error is caught
     bad = tmp_path / "bad.html"
     bad.write_text("<!DOCTYPE html><html><body><script>console.error('boom'); nosuch();</script></body></html>")
-    assert any("boom" in line for line in _load_in_chromium(bad, tmp_path / "bad.png"))
+    assert any("boom" in line for line in load_in_chromium(bad, tmp_path / "bad.png"))
 
     d, cmp_path, _, _ = recordings
     page = d / "browser.html"
     assert main(["report", str(cmp_path), "-o", str(page)]) == 0
     shot = tmp_path / "page.png"
-    assert _load_in_chromium(page, shot) == []
+    assert load_in_chromium(page, shot) == []
     img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
     for kind in ("diarc", "pid"):                 # both runs' plots are on the screen, in their colours
         near = np.abs(img - np.array(schema.RUN_COLORS[kind])).sum(axis=2) < 60

@@ -30,6 +30,7 @@ class Series:
     width: float = 1.4
     kind: str = "line"          # line | step (piecewise constant) | cross | circle (markers)
     dashed: bool = False        # (SVG only; the PNG draws it solid)
+    size: float = 4.0           # a marker's half-width in px (cross, circle)
 
 
 @dataclass
@@ -177,11 +178,12 @@ def to_svg(fig: Figure, ident: str) -> str:
         if s.kind in ("cross", "circle"):
             for x, y in zip(f.px(s.x), f.py(s.y)):
                 if s.kind == "circle":
-                    out.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="4" fill="none" stroke="{color}" '
+                    out.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="{s.size:g}" fill="none" stroke="{color}" '
                                f'stroke-width="1.8"/>')
                 else:
-                    out.append(f'<path d="M{x - 4:.1f} {y - 4:.1f}l8 8m0 -8l-8 8" stroke="{color}" '
-                               f'stroke-width="2"/>')
+                    r = s.size
+                    out.append(f'<path d="M{x - r:.1f} {y - r:.1f}l{2 * r:g} {2 * r:g}m0 {-2 * r:g}l{-2 * r:g} {2 * r:g}" '
+                               f'stroke="{color}" stroke-width="2"/>')
             continue
         x, y = s.x, s.y
         if s.kind == "step" and len(x) > 1:
@@ -262,7 +264,7 @@ def to_png(fig: Figure, path, scale: int = 2) -> None:
             continue
         if s.kind in ("cross", "circle"):
             for x, y in zip(f.px(s.x) * S - left, f.py(s.y) * S - top):
-                r = 4 * S
+                r = s.size * S
                 if s.kind == "circle":
                     pd.ellipse([x - r, y - r, x + r, y + r], outline=s.color, width=2 * S)
                 else:
