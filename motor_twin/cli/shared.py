@@ -4,6 +4,7 @@ write is an OutputError: exit 1)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -23,7 +24,12 @@ def _session_from(args, extra=()) -> object:
         overrides.append(f"clock={args.clock}")
     if getattr(args, "reset_fault", False):
         overrides.append("drive.reset_fault=true")
-    return load_session(args.session, overrides)
+    session = load_session(args.session, overrides)
+    if getattr(args, "health", None):
+        # into the session itself, so its recording names the store (motor-twin report reads it);
+        # set after loading: a path is not a YAML value to parse
+        session = dataclasses.replace(session, health=dataclasses.replace(session.health, store=args.health))
+    return session
 
 
 def open_rerun(args, session, labels, process: bool = False):

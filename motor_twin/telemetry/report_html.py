@@ -29,7 +29,7 @@ MARK = (220, 30, 30)
 class Report:
     """The figures and tables of one report, from :class:`RecordedRun` objects."""
 
-    def __init__(self, runs, labels: list[str]):
+    def __init__(self, runs, labels: list[str], standing=None):
         self.runs = runs
         self.labels = labels
         self.colors = []
@@ -38,6 +38,9 @@ class Report:
             spare = (c for c in schema.SPARE_COLORS if c not in self.colors)
             self.colors.append(color if color not in self.colors else next(spare, color))
         self.reports = [r.report() for r in runs]
+        # where each run's session stands against its axis: (header, rows, note) or None, from
+        # the caller (the health store is read above this room)
+        self.standings = [standing(r, rep) if standing else None for r, rep in zip(runs, self.reports)]
         self.counts = [r.count for r in runs]
         # a long run is plotted from its min/max per pixel column, never whole in memory
         self.runs = runs = [r.decimated() for r in runs]
@@ -163,6 +166,16 @@ class Report:
                  "<p class=\"note\">e_M = max |z1|, e_F = max |z1| over the last motion cycle, e_rms = rms z1, "
                  "c_u = rms(u<sub>k</sub> &minus; u<sub>k&minus;1</sub>) / rms(u); parameter errors in % of the "
                  "truth at the end of the run (&ndash; where unknown).</p>"]
+        if any(self.standings):
+            parts.append("<h2>Against its axis</h2><div class=\"cols\">")
+            for label, st in zip(self.labels, self.standings):
+                if st is None:
+                    continue
+                title, header, rows, note = st
+                parts.append(f"<section class=\"card\"><h3>{h(label)}: {h(title)}</h3>"
+                             + (_table(header, rows, first_left=True) if rows else "")
+                             + (f"<p class=\"note\">{h(note)}</p>" if note else "") + "</section>")
+            parts.append("</div>")
         ended = [(label, r, n) for label, r, n in zip(self.labels, self.runs, self.counts) if not r.summary.get("completed")]
         for label, r, n in ended:
             parts.append(f"<p class=\"fault\">{h(label)} ended early ({h(r.summary.get('ended_by') or 'raised')}): "
@@ -229,12 +242,14 @@ def run_labels(runs, several_files: bool) -> list[str]:
     return [f"{Path(r.source).stem}:{r.label}" if several_files else r.label for r in runs]
 
 
-def write_report(paths, out: str | Path, png_dir: str | Path | None = None, command: str = "") -> Report:
-    """Read the recordings, write the page (and the PNGs); returns the report."""
+def write_report(paths, out: str | Path, png_dir: str | Path | None = None, command: str = "",
+                 standing=None) -> Report:
+    """Read the recordings, write the page (and the PNGs); returns the report. ``standing(run,
+    report)``: the run's standing against its axis as (title, header, rows, note), or None."""
     from motor_twin.telemetry.recording import read_recording
 
     runs = [run for path in paths for run in read_recording(path)]
-    report = Report(runs, run_labels(runs, len(paths) > 1))
+    report = Report(runs, run_labels(runs, len(paths) > 1), standing)
     Path(out).write_text(report.html(command), encoding="utf-8")
     if png_dir is not None:
         report.write_pngs(Path(png_dir))
