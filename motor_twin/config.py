@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -32,11 +33,11 @@ MAX_PATH = 4096         # characters of a file path setting (PATH_MAX on Linux)
 
 def _spec(default: Any = dataclasses.MISSING, *, lo: float | None = None, hi: float | None = None,
           lo_open: bool = False, choices: tuple | None = None, unit: str = "", doc: str = "",
-          factory: Any = dataclasses.MISSING, max_len: int = MAX_STRING):
+          factory: Any = dataclasses.MISSING, max_len: int = MAX_STRING, expect: str = ""):
     """A dataclass field with its allowed range, unit and one-line meaning; a string field
     (or a list of strings) holds at most ``max_len`` characters."""
     meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "unit": unit, "doc": doc,
-            "max_len": max_len}
+            "max_len": max_len, "expect": expect}
     if factory is not dataclasses.MISSING:
         return field(default_factory=factory, metadata=meta)
     return field(default=default, metadata=meta)
@@ -408,6 +409,24 @@ class Health:
     temperature_C: float | None = _spec(None, lo=-60.0, hi=300.0, unit="degC",
                                         doc="the axis's temperature during the session, recorded as a "
                                             "condition (the baseline regresses friction on it)")
+    temperature_object: str = _spec("", doc="a drive object holding the axis's temperature, INDEX:SUB "
+                                            "(e.g. 0x2100:0, manufacturer-specific), read by SDO at the end "
+                                            "of a run over the bus when temperature_C is not given",
+                                    expect="a drive object in quotes, e.g. '0x2100:0' (unquoted, YAML reads "
+                                           "0x2100 or 2100:0 as a number)")
+    temperature_scale: float = _spec(1.0, lo=0.0, hi=1e3, lo_open=True, unit="degC per unit",
+                                     doc="temperature_object's value times this is degrees C (0.1: the "
+                                         "drive counts tenths of a degree)")
+
+    @property
+    def temperature_address(self) -> tuple[int, int] | None:
+        """(index, subindex) of temperature_object; None when not given."""
+        m = _OBJECT_ADDRESS.fullmatch(self.temperature_object)
+        return (int(m.group(1), 16), int(m.group(2))) if m else None
+
+
+# a drive object as a user writes it: hex index, decimal subindex
+_OBJECT_ADDRESS = re.compile(r"0x([0-9A-Fa-f]{4}):(\d{1,3})")
 
 
 # --------------------------------------------------------------------------- session
@@ -652,7 +671,7 @@ def _convert(tp: Any, value: Any, path: str, meta: Any):
             raise ConfigError(f"{path}: expected true or false, got {quoted(value)}")
     elif tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{path}: expected a string, got {quoted(value)}")
+            raise ConfigError(f"{path}: expected {(meta or {}).get('expect') or 'a string'}, got {quoted(value)}")
         limit = (meta or {}).get("max_len") or MAX_STRING
         if len(value) > limit:
             raise ConfigError(f"{path}: a string of {len(value)} characters is too long; "
@@ -735,10 +754,16 @@ def check_consistency(s: Session) -> None:
 
 
 def _check_health(h: Health) -> None:
-    """An axis name is a key a person reads and types again (``health --axis``)."""
+    """An axis name is a key a person reads and types again (``health --axis``); a
+    temperature object is an address the master can ask for."""
     if h.axis and (h.axis != h.axis.strip() or not h.axis.isprintable()):
         raise ConfigError(f"health.axis: {quoted(h.axis)}: a name of printable characters without leading "
                           f"or trailing spaces, e.g. x-axis")
+    if h.temperature_object:
+        address = h.temperature_address
+        if address is None or address[0] < 0x1000 or address[1] > 255:
+            raise ConfigError(f"health.temperature_object: {quoted(h.temperature_object)}: expected a drive "
+                              f"object as 0xINDEX:SUB (index 0x1000-0xFFFF in hex, subindex 0-255), e.g. 0x2100:0")
 
 
 def _check_parameter_box(names, lows, highs, initials, nominals, nominal_inside: bool = True) -> None:

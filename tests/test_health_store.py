@@ -185,3 +185,50 @@ def test_a_second_drive_node_keys_its_record_by_its_own_identity(tmp_path):
         assert main(["run", "--health", str(store), "--set", "duration_s=0.5", *extra]) == 0
     axes = [r.axis for r in _records(store)]
     assert sorted(axes) == ["cia402:00000000-00004D54-00000001", "cia402:00000000-00004D54-0000002A"]
+
+
+def _eds_with_a_temperature(tmp_path, raw: int):
+    """The twin's EDS with a manufacturer-specific temperature 0x2200:0 (INTEGER16, tenths of
+    a degree C) holding ``raw``: the twin answers its SDO upload as a drive would."""
+    from pathlib import Path
+
+    import drivers.twin
+
+    eds = (Path(drivers.twin.__file__).parent / "motor_twin.eds").read_text()
+    eds = eds.replace("[ManufacturerObjects]\nSupportedObjects=3\n", "[ManufacturerObjects]\nSupportedObjects=4\n4=0x2200\n", 1)
+    eds += ("\n[2200]\nParameterName=Motor temperature\nObjectType=0x7\nDataType=0x0003\nAccessType=ro\n"
+            f"DefaultValue={raw}\nPDOMapping=0\n")
+    path = tmp_path / "warm.eds"
+    path.write_text(eds)
+    return path
+
+
+def test_a_run_over_the_bus_records_the_temperature_the_drive_object_holds(tmp_path, capsys):
+    store = tmp_path / "h.db"
+    eds = _eds_with_a_temperature(tmp_path, 412)
+    common = ["run", "--health", str(store), "--set", "duration_s=0.5", "--set", f"drive.eds={eds}"]
+    assert main([*common, "--set", "health.temperature_object='0x2200:0'", "--set", "health.temperature_scale=0.1"]) == 0
+    assert "41.2 C from 0x2200:0" in capsys.readouterr().out
+    # given by hand, health.temperature_C wins; an object the drive lacks: the record without one, said so
+    assert main([*common, "--set", "health.temperature_object=0x2200:0", "--set", "health.temperature_C=25"]) == 0
+    assert main([*common, "--set", "health.temperature_object=0x2300:0"]) == 0
+    out = capsys.readouterr().out
+    assert "0x2300:0: the drive has no such object: no temperature recorded" in out
+    temps = [r.temperature_C for r in _records(store)]
+    assert temps[0] == pytest.approx(41.2) and temps[1:] == [25.0, None]
+
+
+@pytest.mark.parametrize("value, says", [("0x2200", "in quotes"), ("'2200:0'", "0xINDEX:SUB"),
+                                         ("'0x2200:256'", "subindex 0-255")])
+def test_a_temperature_object_not_an_address_is_one_line_exit_2(tmp_path, capsys, value, says):
+    rc = main(["run", "--health", str(tmp_path / "h.db"), "--set", f"health.temperature_object={value}"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "health.temperature_object" in err and says in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "h.db").exists()
+
+
+def test_an_in_process_run_cannot_read_a_temperature_object(tmp_path, capsys):
+    rc = main(["run", "--in-process", "--health", str(tmp_path / "h.db"), "--set", "health.axis=a",
+               "--set", "health.temperature_object=0x2200:0"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "no drive to read it from" in err and len(err.splitlines()) == 1

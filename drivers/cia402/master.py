@@ -159,6 +159,10 @@ class Cia402Drive(Drive):
         self._fault: str | None = None
         self.stopped_by: str | None = None         # how the last disable() left the axis
         self.skipped_objects: list[str] = []
+        # objects read by SDO once the axis is stopped at the end of a run (a temperature the
+        # session records as a condition): "0xIIII:S" -> the value, or why it was not read
+        self.read_at_end = tuple(a for a in (session.health.temperature_address,) if a is not None)
+        self.objects_at_end: dict[str, int | str] = {}
         self.emcy_log: list[tuple[float, int, int]] = []
         self.counts = {"sync": 0, "tpdo": 0, "rpdo": 0, "emcy": 0, "heartbeat": 0, "heartbeat_out": 0,
                        "heartbeat_wall": 0, "unknown": 0, "late_tpdo": 0, "tpdo_missing": 0, "malformed": 0,
@@ -758,6 +762,7 @@ class Cia402Drive(Drive):
                 if self._lockstep:                            # its answer, so it is on the log too
                     self._take_tpdos(t_s, min(self.response_timeout_s, 1.0), time.monotonic)
             if self._network is not None:
+                self._read_objects_at_end()
                 self.nmt(p.NMT_PREOP)
         except Exception:       # noqa: BLE001 - leaving the drive safe must not mask the first error
             pass
@@ -769,6 +774,32 @@ class Cia402Drive(Drive):
                     self._drain(self._last_t_s)
                 except Exception:   # noqa: BLE001
                     pass
+
+    def _read_objects_at_end(self) -> None:
+        """``read_at_end`` by SDO, the axis at rest: canopen's notifier listens again for the
+        answers (the cyclic phase read the bus itself). An object the EDS does not describe
+        is uploaded as it is and read as a signed little-endian integer; a refusal or silence
+        is kept as text, never raised (the drive is left safe first)."""
+        if not self.read_at_end:
+            return
+        if self._network.notifier is None:
+            self._network.notifier = can.Notifier(self.bus, self._network.listeners, 0.002)
+        for index, sub in self.read_at_end:
+            key = f"0x{index:04X}:{sub}"
+            try:
+                if index in self._od:
+                    value = self.sdo_read(index, sub, optional=True)
+                else:
+                    data = self._node.sdo.upload(index, sub)
+                    value = int.from_bytes(data, "little", signed=True) if 1 <= len(data) <= 8 else None
+                self.objects_at_end[key] = value if value is not None else "the drive has no such object"
+            except SdoAbortedError as exc:
+                self.objects_at_end[key] = ("the drive has no such object" if exc.code in _MISSING_OBJECT
+                                            else f"refused: {exc}")
+            except (DriveFault, SdoCommunicationError) as exc:
+                self.objects_at_end[key] = f"no answer: {exc}"
+            except Exception as exc:     # noqa: BLE001 - a value not understood must not undo the safe stop
+                self.objects_at_end[key] = f"not read: {type(exc).__name__}: {exc}"
 
     @property
     def fault(self) -> str | None:
@@ -792,6 +823,8 @@ class Cia402Drive(Drive):
                           "tpdo": {m.name: [f"0x{e.index:04X}" for e in m.entries] for m in self.plan.tpdos}}
         if self.skipped_objects:
             out["objects_not_on_drive"] = self.skipped_objects
+        if self.objects_at_end:
+            out["objects_at_end"] = dict(self.objects_at_end)
         out["sdo"] = {"timeout_s": self.sdo_timeout_s, "retries": len(self.sdo_retried),
                       "retried": list(self.sdo_retried)}
         warning = self.bus_warning()

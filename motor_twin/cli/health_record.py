@@ -25,6 +25,10 @@ def check_health_target(session, args) -> None:
     path = health_store_path(session, args)
     if not path:
         return
+    h = session.health
+    if runs_in_process(session, args) and h.temperature_object and h.temperature_C is None:
+        raise UsageError(f"health.temperature_object {h.temperature_object}: an in-process run has no drive to "
+                         f"read it from; run over the bus, or give health.temperature_C")
     if runs_in_process(session, args) and not session.health.axis:
         raise UsageError(f"--health {path}: an in-process run has no drive identity (0x1018) to key its "
                          f"record by; name the axis with --set health.axis=NAME (or health.axis in the session file)")
@@ -43,15 +47,18 @@ def append_health(session, args, results) -> str | None:
     from motor_twin.health.store import HealthStore, StoreError
 
     wall = time.time()
-    records = []
+    records, notes = [], []
     for r in results:
         ident = None if runs_in_process(session, args) else identity_of(r.report)
         if ident is None and not session.health.axis:
             raise OutputError(f"health store {path}: the drive reported no 0x1018 identity and health.axis is "
                               f"not set: no record appended; set health.axis")
         axis, revision = ident if ident is not None else (session.health.axis, "")
+        temperature, note = session_temperature(session, r.report)
+        if note and note not in notes:
+            notes.append(note)
         rec = from_run(session, r, axis, axis_name=session.health.axis, revision=revision,
-                       temperature_C=session.health.temperature_C, wall_s=wall)
+                       temperature_C=temperature, wall_s=wall)
         if rec is not None:
             records.append(rec)
     if not records:
@@ -63,5 +70,30 @@ def append_health(session, args, results) -> str | None:
         raise OutputError(str(exc)) from None
     ended = records[0].ended
     what = ", ".join(f"{r.controller} #{n}" for r, n in zip(records, numbers))
-    return (f"health record appended to {path}: axis {records[0].axis}, {what}"
-            + ("" if ended == "completed" else f" (ended: {ended.split(':')[0]})"))
+    temp = records[0].temperature_C
+    return "\n".join([f"health record appended to {path}: axis {records[0].axis}, {what}"
+                      + ("" if temp is None or session.health.temperature_C is not None
+                         else f", {temp:g} C from {session.health.temperature_object}")
+                      + ("" if ended == "completed" else f" (ended: {ended.split(':')[0]})"), *notes])
+
+
+def session_temperature(session, report: dict) -> tuple[float | None, str]:
+    """The session's temperature in degrees C: ``health.temperature_C`` when given, else the
+    drive object ``health.temperature_object`` the master read at the end of the run, times
+    ``health.temperature_scale``; and a line saying why there is none when that object was
+    named but not read (the record is kept, without a temperature)."""
+    h = session.health
+    if h.temperature_C is not None or not h.temperature_object:
+        return h.temperature_C, ""
+    index, sub = h.temperature_address
+    key = f"0x{index:04X}:{sub}"
+    read = (((report or {}).get("drive") or {}).get("objects_at_end") or {}).get(key)
+    if isinstance(read, int) and not isinstance(read, bool):
+        value = read * h.temperature_scale
+        if -60.0 <= value <= 300.0:
+            return value, ""
+        return None, (f"health.temperature_object {key}: the drive holds {read}, x temperature_scale "
+                      f"{h.temperature_scale:g} = {value:g} C, outside -60..300 C: no temperature recorded; "
+                      f"check health.temperature_scale")
+    why = read if isinstance(read, str) else "not read (the run did not reach the end over the bus)"
+    return None, f"health.temperature_object {key}: {why}: no temperature recorded"
