@@ -225,3 +225,45 @@ def test_ctrl_c_in_the_command_keeps_the_table_and_says_how_to_finish(sweep_file
     monkeypatch.setattr(runner, "run_batch_task", real)
     assert main(["sweep", str(sweep_file), "-o", str(out), "--no-progress"]) == 0
     assert "8 runs done on this machine, 4 already in" in capsys.readouterr().out
+
+
+def test_sweep_with_a_health_store_appends_every_run_as_a_session_of_its_axis(tmp_path, capsys):
+    from motor_twin.health.store import HealthStore
+
+    base = tmp_path / "base.yaml"
+    base.write_text("duration_s: 2.0\n")
+    path = tmp_path / "sweep.yaml"
+    path.write_text(f"base: {base.name}\nbatch: 2\naxes:\n  health.temperature_C: [22.0, 31.0]\n"
+                    "  controller.kind: [diarc, darc, pid]\n")
+    out, store = tmp_path / "r.parquet", tmp_path / "h.db"
+    args = ["sweep", str(path), "-o", str(out), "--no-progress", "--health", str(store), "--set", "health.axis=x"]
+    assert main(args) == 0
+    assert "4 health records appended to" in capsys.readouterr().out
+    with HealthStore.open_existing(store) as s:
+        recs = s.records()
+    # every run with estimates is a session of axis x (PID has none), in run order, with its conditions
+    assert [(r.axis, r.controller, r.session, r.temperature_C) for r in recs] == [
+        ("x", "darc", 1, 22.0), ("x", "darc", 2, 31.0), ("x", "diarc", 1, 22.0), ("x", "diarc", 2, 31.0)]
+    table = {(r["controller"], r["health.temperature_C"]): r for r in pq.read_table(out).to_pylist()}
+    for r in recs:
+        row = table[(r.controller, r.temperature_C)]
+        assert r.source == "sweep" and r.ended == "completed" and r.e_rms_m == pytest.approx(row["e_rms_m"], rel=1e-6)
+        for e in r.estimates:
+            assert e.value == pytest.approx(row[f"{e.name}_final"], rel=1e-9) and e.identified
+            assert math.isfinite(e.se) == (r.controller == "diarc")      # DARC: a fixed gain, no covariance
+    assert main(args) == 0                       # a rerun runs nothing, so appends nothing
+    with HealthStore.open_existing(store) as s:
+        assert s.count() == 4
+    assert main(["health", str(store)]) == 0     # the store reads back: baselines still collecting
+
+
+def test_sweep_health_needs_one_axis_name_before_it_runs(tmp_path, capsys):
+    base = tmp_path / "base.yaml"
+    base.write_text("duration_s: 1.0\n")
+    path = tmp_path / "sweep.yaml"
+    path.write_text(f"base: {base.name}\naxes:\n  controller.kind: [diarc]\n")
+    rc = main(["sweep", str(path), "-o", str(tmp_path / "r.parquet"), "--no-progress", "--health",
+               str(tmp_path / "h.db")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "health.axis" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "h.db").exists() and not (tmp_path / "r.parquet").exists()

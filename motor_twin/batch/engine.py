@@ -48,11 +48,12 @@ def _empty_row(kind, engine):
     return row
 
 
-def scalar_row(session, kind: str) -> dict:
-    """The row of one session from the scalar reference loop (in-process drive)."""
+def scalar_row(session, kind: str, result=None) -> dict:
+    """The row of one session from the scalar reference loop (in-process drive); ``result``:
+    that run's RunResult when it has run already."""
     from motor_twin.runtime.session import run_session
 
-    rep = run_session(session, kind).report
+    rep = (result or run_session(session, kind)).report
     row = _empty_row(kind, "scalar")
     row.update({k: rep["metrics"][k] for k in ROW_METRICS})
     p = rep.get("parameters")
@@ -73,7 +74,7 @@ def scalar_row(session, kind: str) -> dict:
     return row
 
 
-def _batch_rows(items, threads: int | None) -> list[dict]:
+def _batch_rows(items, threads: int | None, outputs: list | None = None) -> list[dict]:
     from motor_twin.batch import kernel as K
     from motor_twin.batch.pack import Packed
     from motor_twin.control.excitation import PAIRS  # noqa: F401  (layout of the Gram sums)
@@ -85,6 +86,8 @@ def _batch_rows(items, threads: int | None) -> list[dict]:
 
         numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
     packed.run()
+    if outputs is not None:
+        outputs.extend(packed.out[b].copy() for b in range(len(items)))
     rows = []
     for b, ((s, kind), (n, trajectory, wins, checks)) in enumerate(zip(items, packed.parts)):
         o = packed.out[b]
@@ -142,18 +145,29 @@ def _apriori_cells(o, K, th1, n, ts) -> dict:
                     "t1ap_within_bound": bool(eps_v / lam >= o[K.O_AP_REQ])}
 
 
-def run_many(items, threads: int | None = None, batch: bool = True) -> list[dict]:
-    """Rows for ``[(session, kind), ...]`` in order; kernel where supported (``batch``)."""
+def run_many(items, threads: int | None = None, batch: bool = True, raw: list | None = None) -> list[dict]:
+    """Rows for ``[(session, kind), ...]`` in order; kernel where supported (``batch``).
+    ``raw``, a list: also each run's own output, ("batch", the kernel's output row) or
+    ("scalar", its RunResult), in order (what a health record is built from)."""
     from motor_twin.batch.pack import supported
+    from motor_twin.runtime.session import run_session
 
     rows: list[dict | None] = [None] * len(items)
+    outs: list = [None] * len(items)
     fast = [i for i, (s, k) in enumerate(items) if batch and supported(s, k) is None]
     if fast:
-        for i, row in zip(fast, _batch_rows([items[i] for i in fast], threads)):
+        kernel_out: list | None = [] if raw is not None else None
+        for j, (i, row) in enumerate(zip(fast, _batch_rows([items[i] for i in fast], threads, kernel_out))):
             rows[i] = row
+            if kernel_out is not None:
+                outs[i] = ("batch", kernel_out[j])
     for i, (s, k) in enumerate(items):
         if rows[i] is None:
-            rows[i] = scalar_row(s, k)
+            result = run_session(s, k) if raw is not None else None
+            rows[i] = scalar_row(s, k, result)
+            outs[i] = ("scalar", result)
+    if raw is not None:
+        raw[:] = outs
     return rows
 
 

@@ -251,21 +251,12 @@ def simulate_life(life: Life, store_path, progress=print) -> str:
 
 def run_sessions(items) -> list:
     """Each (session, kind) run: ("batch", the kernel's output row) where the batch kernel
-    supports it, ("scalar", RunResult) otherwise."""
-    from motor_twin.batch.pack import Packed, supported
-    from motor_twin.runtime.session import run_session
+    supports it, ("scalar", RunResult) otherwise (the batch engine's own outputs)."""
+    from motor_twin.batch.engine import run_many
 
-    out: list = [None] * len(items)
-    fast = [i for i, (s, k) in enumerate(items) if supported(s, k) is None]
-    if fast:
-        packed = Packed([items[i] for i in fast])
-        packed.run()
-        for j, i in enumerate(fast):
-            out[i] = ("batch", packed.out[j].copy())
-    for i, (s, k) in enumerate(items):
-        if out[i] is None:
-            out[i] = ("scalar", run_session(s, k))
-    return out
+    raw: list = []
+    run_many(items, raw=raw)
+    return raw
 
 
 def record_of(session, kind, result, axis, temp, n, excitation):
@@ -295,6 +286,42 @@ def record_of(session, kind, result, axis, temp, n, excitation):
                   speed_peak_m_s=vpeak, temperature_C=temp, source="life",
                   estimates=[Estimate(nm, float(o[K.O_THETA + i]), se[i], flags[i], shares[i], float(o[K.O_TRUTH + i]))
                              for i, nm in enumerate(names)])
+
+
+_EXCITATION: dict = {}          # per trajectory: what the session excites, its speeds (one process's)
+
+
+def record_of_run(session, kind, result, wall_s: float | None = None):
+    """The health record of any session run in the batch engine (a sweep's run): the axis
+    ``health.axis``, the temperature ``health.temperature_C``, the same record a simulated
+    day gets (``record_of``); None for a controller without estimates (PID). The excitation
+    depends on the trajectory alone, so runs that share one compute it once."""
+    from motor_twin.health.confidence import identified_flags, share_of, trajectory_shares
+    from motor_twin.health.record import commanded_speed
+    from motor_twin.runtime.session import default_trajectory, session_cycles
+
+    if kind == "pid":
+        return None
+    m = session.motor
+    key = repr((session.trajectory, session.duration_s, session.rate_hz, session.controller.estimator.min_speed,
+                m.friction_shape, m.friction_velocity))
+    if key not in _EXCITATION:
+        if len(_EXCITATION) > 64:
+            _EXCITATION.clear()
+        trajectory = default_trajectory(session)
+        n = session_cycles(session, trajectory)
+        shares = trajectory_shares(session, trajectory, n)
+        names = ["mass", "viscous", "coulomb", "offset"]
+        _EXCITATION[key] = n, (identified_flags(names, shares), share_of(names, shares),
+                               *commanded_speed(trajectory, n, session.period_s))
+    n, excitation = _EXCITATION[key]
+    rec = record_of(session, kind, result, session.health.axis, session.health.temperature_C, n, excitation)
+    if rec is not None:
+        rec.source = "sweep"
+        rec.axis_name = session.health.axis
+        if wall_s is not None:
+            rec.wall_s = wall_s
+    return rec
 
 
 def _deep_copy(d):

@@ -19,6 +19,9 @@ def add_sweep_parser(sub) -> None:
     p.add_argument("--cluster", metavar="tcp://HOST:8786",
                    help="send the batches to this Dask scheduler (default: run them here, on every core)")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
+    p.add_argument("--health", metavar="STORE",
+                   help="append every run as a session record of the axis health.axis to this SQLite health "
+                        "store (default: health.store of the base session; motor-twin health STORE reads it)")
 
 
 def cmd_sweep(args) -> int:
@@ -39,11 +42,19 @@ def cmd_sweep(args) -> int:
     if args.cluster is not None and not args.cluster.startswith(("tcp://", "tls://", "inproc://")):
         raise UsageError(f"--cluster {args.cluster}: expected a scheduler address such as tcp://HOST:8786")
     sweep = load_sweep(args.sweep, args.overrides)
-    res = execute(sweep, args.output, cluster=args.cluster, progress=not args.no_progress)
+    health = _health_target(sweep, args)
+    try:
+        res = execute(sweep, args.output, cluster=args.cluster, progress=not args.no_progress,
+                      record=health.record if health else None, on_rows=health.append if health else None)
+    finally:
+        if health:
+            health.close()
     table = res["table"]
     where = args.cluster or "this machine"
     print(f"{res['new']} runs done on {where}, {res['skipped']} already in {args.output}; "
           f"{table.num_rows} of {res['total']} in the table")
+    if health:
+        print(health.line())
     if table.num_rows:
         s = summarize(table, sweep.keys, sweep.metric)
         print(format_summary(s))
@@ -56,3 +67,57 @@ def cmd_sweep(args) -> int:
               f"run the same command again to finish", file=sys.stderr)
         return 130
     return 0
+
+
+class _HealthTarget:
+    """The store a sweep's runs go into, open for the whole sweep: one session record per
+    run (its own transaction), appended as each batch's rows arrive."""
+
+    def __init__(self, path: str, axis: str):
+        from motor_twin.health.store import HealthStore
+
+        self.path, self.axis = path, axis
+        self.store = HealthStore.create_or_open(path)
+        self.numbers: dict[str, list[int]] = {}
+
+    @staticmethod
+    def record(session, kind, output):
+        from motor_twin.health.life import record_of_run
+
+        return record_of_run(session, kind, output)
+
+    def append(self, rows) -> None:
+        for row in rows:
+            rec = row.pop("record", None)
+            if rec is None:
+                continue
+            (number,) = self.store.append_session([rec])
+            self.numbers.setdefault(rec.controller, []).append(number)
+
+    def line(self) -> str:
+        if not self.numbers:
+            return f"health store {self.path}: nothing to record (no run with estimates)"
+        what = ", ".join(f"{c} #{min(n)}-{max(n)}" if len(n) > 1 else f"{c} #{n[0]}"
+                         for c, n in sorted(self.numbers.items()))
+        total = sum(len(n) for n in self.numbers.values())
+        return f"{total} health records appended to {self.path}: axis {self.axis}, {what}"
+
+    def close(self) -> None:
+        self.store.close()
+
+
+def _health_target(sweep, args) -> _HealthTarget | None:
+    """``--health`` (else the base session's health.store): checked and opened before any
+    run, so a foreign store or a missing axis name is refused at once (exit 2). With
+    ``--cluster`` the records come back with their rows: only this process writes the store."""
+    from motor_twin.cli import UsageError
+
+    base = sweep.session({})
+    path = args.health or base.health.store
+    if not path:
+        return None
+    if not base.health.axis or "health.axis" in sweep.keys:
+        raise UsageError(f"--health {path}: a sweep's runs are in-process, with no drive identity (0x1018) to "
+                         f"key their records by; name the axis with --set health.axis=NAME (one axis for the "
+                         f"whole sweep, not a sweep axis)")
+    return _HealthTarget(path, base.health.axis)

@@ -68,19 +68,23 @@ def _as_cell(v, typ):
     return v
 
 
-def run_batch_task(items, threads: int | None = None) -> list[dict]:
-    """The work of one batch: ``[(run id, session or error text)]`` -> rows (picklable, for Dask)."""
+def run_batch_task(items, threads: int | None = None, record=None) -> list[dict]:
+    """The work of one batch: ``[(run id, session or error text)]`` -> rows (picklable, for Dask).
+    ``record(session, kind, output)``: each run's health record from its own output (the
+    kernel's row or the scalar run), in its row as ``record`` (None: no record)."""
     from motor_twin.batch.engine import run_many
 
     good = [(rid, s) for rid, s in items if not isinstance(s, str)]
+    raw: list | None = [] if record is not None else None
     rows = dict(zip([rid for rid, _ in good],
-                    run_many([(s, s.controller.kind) for _, s in good], threads=threads))) if good else {}
+                    run_many([(s, s.controller.kind) for _, s in good], threads=threads, raw=raw))) if good else {}
+    records = {rid: record(s, s.controller.kind, out) for (rid, s), out in zip(good, raw)} if raw is not None else {}
     out = []
     for rid, s in items:
         if isinstance(s, str):
             out.append({"run": rid, "error": s})
         else:
-            out.append({"run": rid, **rows[rid], "error": None})
+            out.append({"run": rid, **rows[rid], "error": None, **({"record": records[rid]} if records else {})})
     return out
 
 
@@ -134,8 +138,10 @@ class Progress:
 
 
 def execute(sweep: Sweep, out_path: str, cluster: str | None = None, progress=True,
-            on_batch=None) -> dict:
-    """Run what is not yet in ``out_path``; returns {"table", "new", "total", "interrupted"}."""
+            on_batch=None, record=None, on_rows=None) -> dict:
+    """Run what is not yet in ``out_path``; returns {"table", "new", "total", "interrupted"}.
+    ``record``: see ``run_batch_task``; ``on_rows(rows)``: each batch's rows once its table
+    part is written (a health store takes their records there)."""
     schema = table_schema(sweep)
     old = existing(out_path, sweep)
     done = set(old.column("run").to_pylist()) if old is not None else set()
@@ -152,8 +158,10 @@ def execute(sweep: Sweep, out_path: str, cluster: str | None = None, progress=Tr
     try:
         if old is not None and old.num_rows:
             writer.write_table(old.cast(schema))
-        for rows in _results(batches, cluster):
+        for rows in _results(batches, cluster, record):
             writer.write_table(_to_table(rows, by_id, sweep, schema))
+            if on_rows:
+                on_rows(rows)
             new += len(rows)
             if bar:
                 bar.add(len(rows))
@@ -188,12 +196,12 @@ def _batches(sweep: Sweep, todo) -> list[list]:
     return out
 
 
-def _results(batches, cluster):
+def _results(batches, cluster, record=None):
     if not batches:
         return
     if cluster is None:
         for items in batches:
-            yield run_batch_task(items)
+            yield run_batch_task(items) if record is None else run_batch_task(items, None, record)
         return
     try:
         from distributed import Client, as_completed
@@ -206,7 +214,8 @@ def _results(batches, cluster):
         raise SweepError(f"--cluster {cluster}: cannot reach a Dask scheduler there ({exc})") from None
     futures = []
     try:
-        futures = [client.submit(run_batch_task, items, 1, pure=False) for items in batches]
+        extra = () if record is None else (record,)
+        futures = [client.submit(run_batch_task, items, 1, *extra, pure=False) for items in batches]
         for fut in as_completed(futures):
             yield fut.result()
     finally:
