@@ -402,7 +402,8 @@ def parse_rerun_modes(values: tuple[str, ...] | list[str], path: str = "telemetr
 @dataclass(frozen=True)
 class Health:
     """The session's health record (motor_twin/health, docs/health.md)."""
-    store: str = _spec("", doc="SQLite health store the session's record is appended to ('': none; "
+    store: str = _spec("", doc="health store the session's record is appended to: an SQLite file or a "
+                               "postgresql:// URL ('': none; "
                                "--health STORE sets it)", max_len=MAX_PATH)
     axis: str = _spec("", doc="the axis's name: the record's key for an in-process run (required there); "
                               "over a bus the drive's 0x1018 identity is the key and this is kept beside it")

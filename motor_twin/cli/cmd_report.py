@@ -46,11 +46,11 @@ def run_standing(run, report: dict):
     final = {n: float(v) for n, v in zip(params["names"], params["final"])}
     st = session_standing(store, health.get("axis") or "", run.meta.get("controller", ""), run.summary, final)
     if st.session is None:
-        return f"health store {store}", [], [], st.note
+        return f"health store {st.store}", [], [], st.note
     header = ["parameter", "state", "since", "baseline", "this session", "+-95 %", "change %"]
     rows = [[name, state, "-" if since is None else str(since), _num(base), _num(value), _num(ci, 2),
              _num(change, 3)] for name, state, since, base, value, ci, change in st.rows]
-    return f"axis {st.axis}, session {st.session} of {st.sessions} in {store}", header, rows, st.note
+    return f"axis {st.axis}, session {st.session} of {st.sessions} in {st.store}", header, rows, st.note
 
 
 def _num(x, digits: int = 4) -> str:

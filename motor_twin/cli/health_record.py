@@ -25,12 +25,14 @@ def check_health_target(session, args) -> None:
     path = health_store_path(session, args)
     if not path:
         return
+    from motor_twin.health.store import shown
+
     h = session.health
     if runs_in_process(session, args) and h.temperature_object and h.temperature_C is None:
         raise UsageError(f"health.temperature_object {h.temperature_object}: an in-process run has no drive to "
                          f"read it from; run over the bus, or give health.temperature_C")
     if runs_in_process(session, args) and not session.health.axis:
-        raise UsageError(f"--health {path}: an in-process run has no drive identity (0x1018) to key its "
+        raise UsageError(f"--health {shown(path)}: an in-process run has no drive identity (0x1018) to key its "
                          f"record by; name the axis with --set health.axis=NAME (or health.axis in the session file)")
     from motor_twin.health.store import HealthStore
 
@@ -44,14 +46,14 @@ def append_health(session, args, results) -> str | None:
     if not path:
         return None
     from motor_twin.health.record import from_run, identity_of
-    from motor_twin.health.store import HealthStore, StoreError
+    from motor_twin.health.store import HealthStore, StoreError, shown
 
     wall = time.time()
     records, notes = [], []
     for r in results:
         ident = None if runs_in_process(session, args) else identity_of(r.report)
         if ident is None and not session.health.axis:
-            raise OutputError(f"health store {path}: the drive reported no 0x1018 identity and health.axis is "
+            raise OutputError(f"health store {shown(path)}: the drive reported no 0x1018 identity and health.axis is "
                               f"not set: no record appended; set health.axis")
         axis, revision = ident if ident is not None else (session.health.axis, "")
         temperature, note = session_temperature(session, r.report)
@@ -62,7 +64,7 @@ def append_health(session, args, results) -> str | None:
         if rec is not None:
             records.append(rec)
     if not records:
-        return f"health store {path}: nothing to record (no controller with estimates ran)"
+        return f"health store {shown(path)}: nothing to record (no controller with estimates ran)"
     try:
         with HealthStore.create_or_open(path) as store:
             numbers = store.append_session(records)
@@ -71,7 +73,7 @@ def append_health(session, args, results) -> str | None:
     ended = records[0].ended
     what = ", ".join(f"{r.controller} #{n}" for r, n in zip(records, numbers))
     temp = records[0].temperature_C
-    return "\n".join([f"health record appended to {path}: axis {records[0].axis}, {what}"
+    return "\n".join([f"health record appended to {shown(path)}: axis {records[0].axis}, {what}"
                       + ("" if temp is None or session.health.temperature_C is not None
                          else f", {temp:g} C from {session.health.temperature_object}")
                       + ("" if ended == "completed" else f" (ended: {ended.split(':')[0]})"), *notes])

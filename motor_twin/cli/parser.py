@@ -45,8 +45,9 @@ def add_rerun_option(p: argparse.ArgumentParser) -> None:
 
 def _health_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--health", metavar="STORE",
-                   help="append the session's health record (estimates, confidence, conditions) to this SQLite "
-                        "store (shorthand for --set health.store=...; motor-twin health STORE reads it)")
+                   help="append the session's health record (estimates, confidence, conditions) to this "
+                        "store, an SQLite file or a postgresql:// URL (shorthand for --set health.store=...; "
+                        "motor-twin health STORE reads it)")
 
 
 def _bus_args(p: argparse.ArgumentParser) -> None:

@@ -197,10 +197,14 @@ def day_values(life: Life, base: dict, s: int, rng) -> dict:
 def simulate_life(life: Life, store_path, progress=print) -> str:
     from motor_twin.health.confidence import identified_flags, share_of, trajectory_shares
     from motor_twin.health.record import commanded_speed
-    from motor_twin.health.store import HealthStore
+    from motor_twin.health.store import HealthStore, is_url, shown
     from motor_twin.runtime.session import default_trajectory, session_cycles
 
-    if Path(store_path).exists():
+    if is_url(store_path):
+        with HealthStore.create_or_open(store_path) as store:
+            if store.count():
+                raise ConfigError(f"-o {shown(store_path)}: holds records; a simulated life goes into a new store")
+    elif Path(store_path).exists():
         raise ConfigError(f"-o {store_path}: exists; a simulated life goes into a new store")
     data, base_dir = session_data(life.base)
     base_session = session_from_data(data, base_dir)
@@ -245,8 +249,8 @@ def simulate_life(life: Life, store_path, progress=print) -> str:
                 progress(f"life {life.axis}: {min(a + BATCH_CHUNK, len(days))} of {len(days)} sessions "
                          f"x {len(life.controllers)} controllers")
     wall = time.perf_counter() - t0
-    return (f"simulated {len(days)} sessions x {len(life.controllers)} controllers of {life.axis} into {store_path} "
-            f"in {wall:.1f} s (motor-twin health {store_path} assesses it)")
+    return (f"simulated {len(days)} sessions x {len(life.controllers)} controllers of {life.axis} into {shown(store_path)} "
+            f"in {wall:.1f} s (motor-twin health {shown(store_path)} assesses it)")
 
 
 def run_sessions(items) -> list:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 from motor_twin.health.assess import Options, assess_history
 from motor_twin.health.record import identity_of
-from motor_twin.health.store import HealthStore, StoreError
+from motor_twin.health.store import HealthStore, StoreError, shown
 
 MATCH_REL = 1e-9             # a record is this run's when every final estimate agrees this closely
 
@@ -34,11 +34,11 @@ def session_standing(store_path: str, axis_name: str, controller: str, summary: 
                      final: dict[str, float]) -> Standing:
     """The standing of the run whose recording holds ``summary`` (its end: how it ended, the
     drive's report with its 0x1018 identity) and ``final`` estimates."""
-    out = Standing(store_path, controller=controller)
+    out = Standing(shown(store_path), controller=controller)
     ident = identity_of({"drive": (summary or {}).get("drive")})
     out.axis = ident[0] if ident is not None else axis_name
     if not out.axis:
-        out.note = (f"health store {store_path}: the run has neither a drive identity (0x1018) nor a health.axis "
+        out.note = (f"health store {out.store}: the run has neither a drive identity (0x1018) nor a health.axis "
                     f"name, so no history to look in")
         return out
     try:
@@ -51,7 +51,7 @@ def session_standing(store_path: str, axis_name: str, controller: str, summary: 
     out.sessions = len(recs)
     mine = [r for r in recs if _same_estimates(r, final)]
     if not mine:
-        out.note = (f"health store {store_path}: no record of this run in the history of axis {out.axis}, "
+        out.note = (f"health store {out.store}: no record of this run in the history of axis {out.axis}, "
                     f"controller {controller} ({len(recs)} records)")
         return out
     me = mine[-1]
@@ -74,7 +74,7 @@ def session_standing(store_path: str, axis_name: str, controller: str, summary: 
     if me.ended != "completed":
         notes.append(f"the session ended {me.ended}: its estimates are no trend point")
     if me.session < len(recs):
-        notes.append(f"{len(recs) - me.session} later session(s) in the store: motor-twin health {store_path} "
+        notes.append(f"{len(recs) - me.session} later session(s) in the store: motor-twin health {out.store} "
                      f"judges them")
     out.note = "; ".join(notes)
     return out

@@ -1,4 +1,5 @@
-"""The health store: one SQLite file (standard library), schema in docs/health.md.
+"""The health store: one SQLite file (standard library) by default, or a PostgreSQL database
+a fleet shares (a SQLAlchemy URL, ``postgresql://...``); schema in docs/health.md.
 
 Several processes may append at once (two shells, a sweep's workers): the file is in WAL
 mode and every connection waits up to ``BUSY_TIMEOUT_S`` for a lock instead of failing
@@ -9,11 +10,18 @@ the session numbers are read and written under the one write lock), so a Ctrl-C 
 A history is one (axis, controller): the estimates of different controllers on one axis
 differ (DARC's are biased), so each is compared only with its own past. ``session`` numbers
 a history's records 1, 2, ... in the order they were appended.
+
+The two databases differ in a few words only, kept in one adapter each (``_Sqlite``,
+``_Postgres``: connecting, the write lock, the table list, the column types); every query
+is the same text. On PostgreSQL the write lock is a transaction-scoped advisory lock, taken
+first in every writing transaction, so session numbers are handed out one writer at a time
+as SQLite's ``BEGIN IMMEDIATE`` does.
 """
 
 from __future__ import annotations
 
 import math
+import re
 import sqlite3
 from pathlib import Path
 
@@ -36,7 +44,7 @@ CREATE TABLE records (
 CREATE TABLE estimates (
     record_id INTEGER NOT NULL REFERENCES records(id), parameter TEXT NOT NULL,
     value REAL, se REAL, identified INTEGER NOT NULL, share REAL, true_value REAL,
-    PRIMARY KEY (record_id, parameter));
+    PRIMARY KEY (record_id, parameter) /*SEQ*/);
 CREATE TABLE baselines (
     axis TEXT NOT NULL, controller TEXT NOT NULL, first_session INTEGER NOT NULL,
     last_session INTEGER NOT NULL, PRIMARY KEY (axis, controller));
@@ -50,9 +58,123 @@ RECORD_COLUMNS = ("axis", "controller", "session", "wall_s", "rate_hz", "traject
                   "revision", "source")
 
 
+ESTIMATE_COLUMNS = ("record_id", "parameter", "value", "se", "identified", "share", "true_value")
+PG_LOCK_KEY = 0x6D74_6865        # the advisory lock every writer of a PostgreSQL store takes
+
+
 class StoreError(Exception):
     """A store that cannot be used: missing, empty, corrupt, another program's, too new.
     One line naming the file; bad input (exit 2)."""
+
+
+def is_url(path) -> bool:
+    """A database URL (``postgresql://...``), not a file name."""
+    return "://" in str(path)
+
+
+def shown(path) -> str:
+    """The store's name for a message or a page: a URL without its password."""
+    return re.sub(r"(://[^/@:]*):[^/@]*@", r"\1:***@", str(path))
+
+
+class _Sqlite:
+    """SQLite through the standard library: WAL, a busy timeout, BEGIN IMMEDIATE."""
+
+    estimate_order = "rowid"
+
+    def __init__(self, path):
+        self.errors = (sqlite3.Error,)
+        try:
+            self.conn = sqlite3.connect(str(path), timeout=BUSY_TIMEOUT_S, isolation_level=None)
+            self.conn.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
+        except sqlite3.Error as exc:
+            raise StoreError(f"health store {path}: cannot open ({exc})") from None
+
+    def execute(self, sql: str, args=()):
+        return self.conn.execute(sql, args)
+
+    def executemany(self, sql: str, rows) -> None:
+        self.conn.executemany(sql, rows)
+
+    def begin_write(self) -> None:
+        self.conn.execute("BEGIN IMMEDIATE")
+
+    def tables(self) -> set[str]:
+        return {r[0] for r in self.conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+
+    def create_prologue(self) -> None:
+        self.conn.execute("PRAGMA journal_mode = WAL")
+
+    @staticmethod
+    def ddl(stmt: str) -> str:
+        return stmt.replace("/*SEQ*/", "")
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+class _Postgres:
+    """PostgreSQL through SQLAlchemy (psycopg 3): the queries' ``?`` become the driver's
+    ``%s``; transactions are the store's own BEGIN / COMMIT (the connection in autocommit),
+    each writer serialised by an advisory lock."""
+
+    estimate_order = "seq"
+
+    def __init__(self, url: str):
+        try:
+            import sqlalchemy as sa
+            from sqlalchemy.pool import NullPool
+        except ImportError:
+            raise StoreError(f"health store {shown(url)}: a PostgreSQL store needs SQLAlchemy and psycopg; "
+                             f"pip install 'motor-twin[postgres]'") from None
+        self.errors = (sa.exc.SQLAlchemyError,)
+        # postgresql:// alone would pick psycopg2; the extra installs psycopg (3)
+        url = re.sub(r"^postgres(ql)?://", "postgresql+psycopg://", url)
+        try:
+            engine = sa.create_engine(url, poolclass=NullPool, isolation_level="AUTOCOMMIT",
+                                      connect_args={"connect_timeout": 10})
+            self.conn = engine.connect()
+        except sa.exc.NoSuchModuleError:
+            raise StoreError(f"health store {shown(url)}: not a database URL this program reads; "
+                             f"use postgresql://USER@HOST:PORT/DATABASE") from None
+        except (sa.exc.SQLAlchemyError, ValueError) as exc:
+            reason = str(getattr(exc, "orig", None) or exc).strip().splitlines()
+            raise StoreError(f"health store {shown(url)}: cannot connect ({shown(reason[-1] if reason else exc)})") from None
+        self.conn.exec_driver_sql(f"SET lock_timeout = '{int(BUSY_TIMEOUT_S * 1000)}ms'")
+
+    def execute(self, sql: str, args=()):
+        return self.conn.exec_driver_sql(sql.replace("?", "%s"), tuple(args))
+
+    def executemany(self, sql: str, rows) -> None:
+        rows = [tuple(r) for r in rows]
+        if rows:
+            self.conn.exec_driver_sql(sql.replace("?", "%s"), rows)
+
+    def begin_write(self) -> None:
+        self.execute("BEGIN")
+        self.execute(f"SELECT pg_advisory_xact_lock({PG_LOCK_KEY})")
+
+    def tables(self) -> set[str]:
+        return {r[0] for r in self.execute("SELECT table_name FROM information_schema.tables "
+                                           "WHERE table_schema = current_schema()")}
+
+    def create_prologue(self) -> None:
+        pass
+
+    @staticmethod
+    def ddl(stmt: str) -> str:
+        # REAL is 4 bytes there; the ids and the estimates' order are identity columns
+        stmt = stmt.replace("id INTEGER PRIMARY KEY", "id BIGINT GENERATED BY DEFAULT AS IDENTITY PRIMARY KEY")
+        stmt = stmt.replace("/*SEQ*/", ", seq BIGINT GENERATED ALWAYS AS IDENTITY")
+        stmt = stmt.replace("INTEGER NOT NULL REFERENCES", "BIGINT NOT NULL REFERENCES")
+        return re.sub(r"\bREAL\b", "DOUBLE PRECISION", stmt)
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+            self.conn.engine.dispose()
+        except Exception:       # noqa: BLE001 - a server gone by now changes nothing for the caller
+            pass
 
 
 def _nan_to_none(x):
@@ -67,24 +189,36 @@ class HealthStore:
     """An open store. ``HealthStore.create_or_open(path)`` for a writer (creates a new
     file), ``HealthStore.open_existing(path)`` for a reader (refuses a missing one)."""
 
-    def __init__(self, path: str | Path, conn: sqlite3.Connection):
-        self.path = str(path)
-        self._conn = conn
+    def __init__(self, path: str | Path, db):
+        self.path = shown(path)
+        self._db = db
 
     # ---- opening -------------------------------------------------------------------------
     @classmethod
+    def _opened(cls, path, db, create: bool) -> "HealthStore":
+        store = cls(path, db)
+        try:
+            store._init_or_check(create=create)
+        except BaseException:
+            db.close()
+            raise
+        return store
+
+    @classmethod
     def create_or_open(cls, path: str | Path) -> "HealthStore":
+        if is_url(path):
+            return cls._opened(path, _Postgres(str(path)), create=True)
         p = Path(path)
         if p.is_dir():
             raise StoreError(f"health store {path}: is a directory; give a file name")
         if not p.resolve().parent.is_dir():
             raise StoreError(f"health store {path}: directory {p.resolve().parent} does not exist")
-        store = cls(path, cls._connect(path))
-        store._init_or_check(create=True)
-        return store
+        return cls._opened(path, _Sqlite(path), create=True)
 
     @classmethod
     def open_existing(cls, path: str | Path) -> "HealthStore":
+        if is_url(path):
+            return cls._opened(path, _Postgres(str(path)), create=False)
         p = Path(path)
         if not p.exists():
             raise StoreError(f"health store {path}: no such file")
@@ -93,44 +227,38 @@ class HealthStore:
         if p.stat().st_size == 0:
             raise StoreError(f"health store {path}: the file is empty, not a store "
                              f"(run or compare with --health {path} writes one)")
-        store = cls(path, cls._connect(path))
-        store._init_or_check(create=False)
-        return store
-
-    @staticmethod
-    def _connect(path) -> sqlite3.Connection:
-        try:
-            conn = sqlite3.connect(str(path), timeout=BUSY_TIMEOUT_S, isolation_level=None)
-            conn.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
-        except sqlite3.Error as exc:
-            raise StoreError(f"health store {path}: cannot open ({exc})") from None
-        return conn
+        return cls._opened(path, _Sqlite(path), create=False)
 
     def _init_or_check(self, create: bool) -> None:
-        conn = self._conn
+        db = self._db
+        sqlite = isinstance(db, _Sqlite)
         try:
-            tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            tables = db.tables()
             if not tables and create:
-                conn.execute("PRAGMA journal_mode = WAL")
-                conn.execute("BEGIN IMMEDIATE")
+                db.create_prologue()
+                db.begin_write()
                 try:
                     # another process may have created it between our look and our lock
-                    if not conn.execute("SELECT count(*) FROM sqlite_master WHERE type = 'table'").fetchone()[0]:
+                    if not db.tables():
                         for stmt in filter(str.strip, _SCHEMA.split(";")):
-                            conn.execute(stmt)
-                        conn.execute("INSERT INTO meta VALUES ('format', ?), ('schema_version', ?)",
-                                     (FORMAT, str(SCHEMA_VERSION)))
-                    conn.execute("COMMIT")
+                            db.execute(db.ddl(stmt))
+                        db.execute("INSERT INTO meta VALUES ('format', ?), ('schema_version', ?)",
+                                   (FORMAT, str(SCHEMA_VERSION)))
+                    db.execute("COMMIT")
                 except BaseException:
-                    conn.execute("ROLLBACK")
+                    db.execute("ROLLBACK")
                     raise
-                tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+                tables = db.tables()
+            if not tables and not sqlite:
+                raise StoreError(f"health store {self.path}: the database holds no tables, no store yet "
+                                 f"(run or compare with --health writes one)")
             if "meta" not in tables:
-                raise StoreError(f"health store {self.path}: an SQLite file of another program (no meta table), "
-                                 f"not a motor-twin health store")
-            meta = dict(conn.execute("SELECT key, value FROM meta"))
-        except sqlite3.DatabaseError as exc:
-            raise StoreError(f"health store {self.path}: not a readable SQLite store ({exc})") from None
+                raise StoreError(f"health store {self.path}: {'an SQLite file' if sqlite else 'a PostgreSQL database'} "
+                                 f"of another program (no meta table), not a motor-twin health store")
+            meta = dict(db.execute("SELECT key, value FROM meta").fetchall())
+        except db.errors as exc:
+            raise StoreError(f"health store {self.path}: not a readable {'SQLite' if sqlite else 'PostgreSQL'} "
+                             f"store ({shown(str(exc).strip().splitlines()[0])})") from None
         if meta.get("format") != FORMAT:
             raise StoreError(f"health store {self.path}: its meta table names {meta.get('format')!r}, "
                              f"not a motor-twin health store")
@@ -142,7 +270,7 @@ class HealthStore:
             raise StoreError(f"health store {self.path}: no schema version; not a store this program wrote")
 
     def close(self) -> None:
-        self._conn.close()
+        self._db.close()
 
     def __enter__(self):
         return self
@@ -154,58 +282,61 @@ class HealthStore:
     def append_session(self, records: list[Record]) -> list[int]:
         """Append one session's records (one per axis and controller) in one transaction;
         their session numbers in their histories."""
-        conn = self._conn
+        db = self._db
         numbers = []
         try:
-            conn.execute("BEGIN IMMEDIATE")
+            db.begin_write()
             try:
                 for r in records:
-                    last = conn.execute("SELECT max(session) FROM records WHERE axis = ? AND controller = ?",
-                                        (r.axis, r.controller)).fetchone()[0]
+                    last = db.execute("SELECT max(session) FROM records WHERE axis = ? AND controller = ?",
+                                      (r.axis, r.controller)).fetchone()[0]
                     number = (last or 0) + 1
-                    cur = conn.execute(
-                        f"INSERT INTO records ({', '.join(RECORD_COLUMNS)}) VALUES ({', '.join('?' * len(RECORD_COLUMNS))})",
+                    record_id = db.execute(
+                        f"INSERT INTO records ({', '.join(RECORD_COLUMNS)}) VALUES ({', '.join('?' * len(RECORD_COLUMNS))}) "
+                        f"RETURNING id",
                         (r.axis, r.controller, number, r.wall_s, r.rate_hz, r.trajectory, r.duration_s, r.ended,
                          _nan_to_none(r.e_rms_m), _nan_to_none(r.e_final_m), _nan_to_none(r.speed_rms_m_s),
                          _nan_to_none(r.speed_peak_m_s), _nan_to_none(r.temperature_C), r.axis_name, r.revision,
-                         r.source))
-                    conn.executemany(
-                        "INSERT INTO estimates VALUES (?, ?, ?, ?, ?, ?, ?)",
-                        [(cur.lastrowid, e.name, _nan_to_none(e.value), _nan_to_none(e.se), int(bool(e.identified)),
+                         r.source)).fetchone()[0]
+                    db.executemany(
+                        f"INSERT INTO estimates ({', '.join(ESTIMATE_COLUMNS)}) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                        [(record_id, e.name, _nan_to_none(e.value), _nan_to_none(e.se), int(bool(e.identified)),
                           _nan_to_none(e.share), _nan_to_none(e.true)) for e in r.estimates])
                     numbers.append(number)
-                conn.execute("COMMIT")
+                db.execute("COMMIT")
             except BaseException:
-                conn.execute("ROLLBACK")
+                db.execute("ROLLBACK")
                 raise
-        except sqlite3.Error as exc:
+        except db.errors as exc:
             raise StoreError(f"health store {self.path}: appending failed ({exc})") from None
         return numbers
 
     def set_baseline(self, axis: str, controller: str, first: int, last: int) -> None:
         with self._tx():
-            self._conn.execute("INSERT OR REPLACE INTO baselines VALUES (?, ?, ?, ?)", (axis, controller, first, last))
+            self._db.execute("INSERT INTO baselines VALUES (?, ?, ?, ?) ON CONFLICT (axis, controller) DO UPDATE "
+                             "SET first_session = excluded.first_session, last_session = excluded.last_session",
+                             (axis, controller, first, last))
 
     def add_life_event(self, axis: str, parameter: str, kind: str, onset: int, size: float) -> None:
         with self._tx():
-            self._conn.execute("INSERT INTO life_events VALUES (?, ?, ?, ?, ?)", (axis, parameter, kind, onset, size))
+            self._db.execute("INSERT INTO life_events VALUES (?, ?, ?, ?, ?)", (axis, parameter, kind, onset, size))
 
     def _tx(self):
         store = self
 
         class _Tx:
             def __enter__(self_):
-                store._conn.execute("BEGIN IMMEDIATE")
+                store._db.begin_write()
 
             def __exit__(self_, exc_type, *_):
-                store._conn.execute("COMMIT" if exc_type is None else "ROLLBACK")
+                store._db.execute("COMMIT" if exc_type is None else "ROLLBACK")
         return _Tx()
 
     # ---- reading -------------------------------------------------------------------------
     def _query(self, sql: str, args=()) -> list[tuple]:
         try:
-            return self._conn.execute(sql, args).fetchall()
-        except sqlite3.DatabaseError as exc:
+            return [tuple(r) for r in self._db.execute(sql, args).fetchall()]
+        except self._db.errors as exc:
             raise StoreError(f"health store {self.path}: reading failed ({exc})") from None
 
     def histories(self) -> list[tuple[str, str]]:
@@ -233,7 +364,7 @@ class HealthStore:
             part = ids[i:i + 900]
             for rid, name, value, se, ident, share, true in self._query(
                     f"SELECT record_id, parameter, value, se, identified, share, true_value FROM estimates "
-                    f"WHERE record_id IN ({', '.join('?' * len(part))}) ORDER BY rowid", part):
+                    f"WHERE record_id IN ({', '.join('?' * len(part))}) ORDER BY {self._db.estimate_order}", part):
                 ests.setdefault(rid, []).append(Estimate(name, _none_to_nan(value), _none_to_nan(se), bool(ident),
                                                          _none_to_nan(share), _none_to_nan(true)))
         out = []

@@ -20,8 +20,9 @@ def add_sweep_parser(sub) -> None:
                    help="send the batches to this Dask scheduler (default: run them here, on every core)")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
     p.add_argument("--health", metavar="STORE",
-                   help="append every run as a session record of the axis health.axis to this SQLite health "
-                        "store (default: health.store of the base session; motor-twin health STORE reads it)")
+                   help="append every run as a session record of the axis health.axis to this health store, "
+                        "an SQLite file or a postgresql:// URL (default: health.store of the base session; "
+                        "motor-twin health STORE reads it)")
 
 
 def cmd_sweep(args) -> int:
@@ -74,9 +75,9 @@ class _HealthTarget:
     run (its own transaction), appended as each batch's rows arrive."""
 
     def __init__(self, path: str, axis: str):
-        from motor_twin.health.store import HealthStore
+        from motor_twin.health.store import HealthStore, shown
 
-        self.path, self.axis = path, axis
+        self.path, self.axis = shown(path), axis
         self.store = HealthStore.create_or_open(path)
         self.numbers: dict[str, list[int]] = {}
 
@@ -111,13 +112,14 @@ def _health_target(sweep, args) -> _HealthTarget | None:
     run, so a foreign store or a missing axis name is refused at once (exit 2). With
     ``--cluster`` the records come back with their rows: only this process writes the store."""
     from motor_twin.cli import UsageError
+    from motor_twin.health.store import shown
 
     base = sweep.session({})
     path = args.health or base.health.store
     if not path:
         return None
     if not base.health.axis or "health.axis" in sweep.keys:
-        raise UsageError(f"--health {path}: a sweep's runs are in-process, with no drive identity (0x1018) to "
+        raise UsageError(f"--health {shown(path)}: a sweep's runs are in-process, with no drive identity (0x1018) to "
                          f"key their records by; name the axis with --set health.axis=NAME (one axis for the "
                          f"whole sweep, not a sweep axis)")
     return _HealthTarget(path, base.health.axis)
