@@ -232,3 +232,12 @@ def test_an_in_process_run_cannot_read_a_temperature_object(tmp_path, capsys):
                "--set", "health.temperature_object=0x2200:0"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "no drive to read it from" in err and len(err.splitlines()) == 1
+
+
+def test_a_temperature_object_the_master_s_eds_lacks_is_uploaded_and_read_as_an_integer(tmp_path, pair_factory):
+    # the drive has 0x2200 (its own EDS); the master's dictionary (the twin's EDS) does not
+    pair = pair_factory("health.temperature_object=0x2200:0", drive_eds=str(_eds_with_a_temperature(tmp_path, -7)))
+    for k in range(20):
+        pair.cycle(k, 0.0)
+    pair.master.disable()
+    assert pair.master.stats()["objects_at_end"] == {"0x2200:0": -7}
