@@ -225,6 +225,10 @@ class Controller:
     gamma_d: float = _spec(2.5e5, lo=0.0, hi=1e9, unit="N/(m/s)/s",
                            doc="fast adaptation rate of dc_hat, eq. (21)")
     dc_max: float = _spec(50.0, lo=0.0, hi=1e6, unit="N", doc="projection bound d_cM of eq. (21)")
+    delta_N: float | None = _spec(None, lo=0.0, hi=1e6, unit="N",
+                                  doc="the design's bound delta on the uncertain nonlinearity, "
+                                      "|Delta| <= delta (Assumption 2), used by Theorem 1; default: "
+                                      "what the session's own ripple and disturbances imply")
     k3: float = _spec(2.0, lo=0.0, hi=1e5, lo_open=True, unit="V/A",
                       doc="electrical: k_3s1 of eq. (20), current-error feedback")
     ks3: float = _spec(1.0, lo=0.0, hi=1e5, unit="V/A", doc="electrical: robust gain k_3s2")

@@ -18,10 +18,12 @@ import math
 import numpy as np
 
 from motor_twin.config import PARAMETER_NAMES
+from motor_twin.control.assumptions import theorem1_coverage
 from motor_twin.control.excitation import excitation_report
 
 ROW_METRICS = ("e_max_m", "e_final_max_m", "e_rms_m", "u_rms", "c_u")
-ROW_THEOREM1 = ("h_max_N", "eps_c_W", "z1_bound_m", "z2_bound_m_s", "z1_max_m", "z2_max_m_s", "within_bound")
+ROW_THEOREM1 = ("h_max_N", "eps_c_W", "z1_bound_m", "z2_bound_m_s", "z1_max_m", "z2_max_m_s", "within_bound",
+                "tripped_at_s", "margin")
 ROW_APRIORI = ("lambda_v_1_s", "eps_v_W", "z1_bound_m", "within_bound")
 ROW_PE = ("cycle_lambda_min", "cycle_cond", "cycle_kappa_p", "move_lambda_min", "move_cond", "move_kappa_p")
 
@@ -30,7 +32,7 @@ def row_columns() -> list[str]:
     cols = ["controller", "engine", *ROW_METRICS]
     for name in PARAMETER_NAMES:
         cols += [f"{name}_final", f"{name}_true", f"{name}_err_pct"]
-    cols += [f"t1_{k}" for k in ROW_THEOREM1] + [f"t1ap_{k}" for k in ROW_APRIORI]
+    cols += ["t1_covered"] + [f"t1_{k}" for k in ROW_THEOREM1] + [f"t1ap_{k}" for k in ROW_APRIORI]
     cols += [f"pe_{k}" for k in ROW_PE]
     return cols
 
@@ -44,6 +46,7 @@ def _empty_row(kind, engine):
     row = {c: math.nan for c in row_columns()}
     row["controller"], row["engine"] = kind, engine
     row["t1_within_bound"] = None
+    row["t1_covered"] = None
     row["t1ap_within_bound"] = None
     return row
 
@@ -61,7 +64,9 @@ def scalar_row(session, kind: str) -> dict:
     rob = rep.get("robust") or {}
     for k in ROW_THEOREM1:
         if k in rob:
-            row[f"t1_{k}"] = rob[k]
+            row[f"t1_{k}"] = math.nan if rob[k] is None else rob[k]
+    if "theorem1" in rob:
+        row["t1_covered"] = bool(rob["theorem1"]["covered"])
     ap = rob.get("a_priori") or {}
     for k in ROW_APRIORI:
         if k in ap:
@@ -102,7 +107,8 @@ def _batch_rows(items, threads: int | None) -> list[dict]:
             p = parameter_errors(PARAMETER_NAMES, truth, final, [h - l for l, h in zip(lo, hi)])
             _parameter_cells(row, p["names"], p["true"], p["final"], p["error_pct"])
             if c.ks2 > 0:
-                row.update(_theorem1_cells(o, K, c, hi, n, s.period_s))
+                row.update(_theorem1_cells(o, K, c, lo, hi, n, s.period_s))
+                row["t1_covered"] = theorem1_coverage(s, 2)[0]
             if packed.apriori[b] is not None:
                 row.update(_apriori_cells(o, K, packed.apriori[b], n, s.period_s))
         exc = excitation_report(wins, checks, packed.gram[b, :len(checks)], s.period_s)
@@ -112,20 +118,21 @@ def _batch_rows(items, threads: int | None) -> list[dict]:
     return rows
 
 
-def _theorem1_cells(o, K, c, hi, n, ts) -> dict:
-    """control.robust._rigid_report from the kernel's running maxima (bounds are monotone
-    in t, so their maxima sit at t = 0 or at the last sample)."""
+def _theorem1_cells(o, K, c, lo, hi, n, ts) -> dict:
+    """control.robust._rigid_report from the kernel's running maxima and its per-sample check
+    (the bounds' sup over the run sits at the run's h_max)."""
     h_max = float(o[K.O_HMAX])
     eps_c = h_max ** 2 / (4.0 * c.ks2)
-    lam = 2.0 * c.k2 / hi[0]
+    r = hi[0] / lo[0] * eps_c / c.k2
     z2_0, z1_0 = float(o[K.O_Z2_0]), float(o[K.O_Z1_0])
-    e_last = math.exp(-lam * (n - 1) * ts)
-    z2_bound = max(z2_0, math.sqrt(e_last * z2_0 ** 2 + eps_c / c.k2 * (1.0 - e_last)))
-    z2_sup = math.sqrt(max(z2_0 ** 2, eps_c / c.k2))
-    within = eps_c / c.k2 >= o[K.O_REQ_EPS] and z2_sup >= o[K.O_REQ_SUP]
-    return {"t1_h_max_N": h_max, "t1_eps_c_W": eps_c, "t1_z2_bound_m_s": z2_bound,
+    z2_sup = math.sqrt(max(z2_0 ** 2, r))
+    trip = int(o[K.O_T1_TRIP])
+    margin = float(o[K.O_T1_MARGIN])
+    return {"t1_h_max_N": h_max, "t1_eps_c_W": eps_c, "t1_z2_bound_m_s": z2_sup,
             "t1_z1_bound_m": z1_0 + z2_sup / c.k1, "t1_z2_max_m_s": float(o[K.O_Z2MAX]),
-            "t1_z1_max_m": float(o[K.O_EMAX]), "t1_within_bound": bool(within)}
+            "t1_z1_max_m": float(o[K.O_EMAX]), "t1_within_bound": trip < 0,
+            "t1_tripped_at_s": trip * ts if trip >= 0 else math.nan,
+            "t1_margin": margin if math.isfinite(margin) else math.nan}
 
 
 def _apriori_cells(o, K, th1, n, ts) -> dict:

@@ -48,8 +48,9 @@ NI = 15
 KIND_DIARC, KIND_IARC, KIND_DARC, KIND_PID = 0, 1, 2, 3
 
 # ---- outputs, out[b, O_*] -----------------------------------------------------------------
-(O_EMAX, O_EFINAL, O_Z1SQ, O_USQ, O_DUSQ, O_HMAX, O_REQ_EPS, O_REQ_SUP, O_Z1_0, O_Z2_0,
+(O_EMAX, O_EFINAL, O_Z1SQ, O_USQ, O_DUSQ, O_HMAX, O_T1_TRIP, O_T1_MARGIN, O_Z1_0, O_Z2_0,
  O_Z2MAX, O_DC_FINAL, O_RESETS, O_FROZEN, O_ADAPT, O_RATE_LIMITED) = range(16)
+# O_T1_TRIP: first sample outside the run-time bound (-1: none); O_T1_MARGIN: its margin
 O_THETA = 16       # 4 final estimates
 O_TRUTH = 20       # 4 final true parameters
 O_AP_REQ = 24      # least eps_v / lambda_v for which every sample is inside (29)
@@ -406,8 +407,9 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
     w0, w1, w2, w3 = hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], hi[3] - lo[3]
     h_max = 0.0
     lam = 2.0 * k2 / hi[0]
-    req_eps = 0.0
-    req_sup = 0.0
+    mass_ratio = hi[0] / lo[0]                # M_max / M_min of the run-time bound (robust.py)
+    t1_trip = -1
+    t1_margin = math.inf
     z1_0 = 0.0
     z2_0 = 0.0
     z2max = 0.0
@@ -637,19 +639,21 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
                 h_max = hk
             if k == 0:
                 z1_0, z2_0 = az1, az2
-            else:
-                # the least eps_c / k2 and sup|z2| for which this sample is inside the bounds
+            elif ks2 > 0.0:
+                # robust._rigid_report: this sample against the bound with h_max so far
                 # exp(-lam t) and exp(-k1 t) fall monotonically: once 0.0, they stay 0.0
                 if e2 != 0.0:
                     e2 = math.exp(-lam * t)
-                need = ((az2 / tol) ** 2 - e2 * z2_0 * z2_0) / (1.0 - e2)
-                if need > req_eps:
-                    req_eps = need
                 if e1 != 0.0:
                     e1 = math.exp(-k1 * t)
-                need = k1 * (az1 / tol - e1 * z1_0)
-                if need > req_sup:
-                    req_sup = need
+                r = mass_ratio * h_max * h_max / (4.0 * ks2 * k2)
+                bz2 = math.sqrt(e2 * z2_0 ** 2 + r * (1.0 - e2))
+                bz1 = e1 * z1_0 + math.sqrt(max(z2_0 ** 2, r)) / k1
+                mk = min(1.0 - az2 / bz2, 1.0 - az1 / bz1)
+                if mk < t1_margin:
+                    t1_margin = mk
+                if t1_trip < 0 and (az2 > bz2 * tol or az1 > bz1 * tol):
+                    t1_trip = k
             if ap_lam > 0.0:
                 # (29): 0.5 (c1 m1 z1^2 + c2 m2 z2^2) <= exp(-lam t) V0 + eps_v / lam (1 - exp(-lam t))
                 part = 0.5 * (ap_c1m1 * z1 * z1 + ap_c2m2 * z2 * z2)
@@ -681,8 +685,8 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
     out[O_USQ] = usq
     out[O_DUSQ] = dusq
     out[O_HMAX] = h_max
-    out[O_REQ_EPS] = req_eps
-    out[O_REQ_SUP] = req_sup
+    out[O_T1_TRIP] = t1_trip
+    out[O_T1_MARGIN] = t1_margin
     out[O_Z1_0] = z1_0
     out[O_Z2_0] = z2_0
     out[O_Z2MAX] = z2max

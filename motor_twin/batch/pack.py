@@ -17,7 +17,8 @@ import numpy as np
 from motor_twin.batch import kernel as K
 from motor_twin.config import gamma_matrix
 from motor_twin.control.excitation import session_windows
-from motor_twin.control.robust import disturbance_bound_N, rigid_theorem1
+from motor_twin.control.assumptions import design_delta_N
+from motor_twin.control.robust import rigid_theorem1
 from motor_twin.control.trajectory import PiecewiseCubic, Sinusoid
 from motor_twin.runtime.session import session_cycles
 
@@ -135,7 +136,7 @@ class Packed:
         fp[K.F_RHO0], fp[K.F_RHO1], fp[K.F_RHOMAX] = e.rho0, e.rho1, e.rho_max
         fp[K.F_RATE_LIMIT], fp[K.F_MIN_SPEED] = e.rate_limit, e.min_speed
         fp[K.F_LAST_CYCLE] = trajectory.last_cycle_start(n / s.rate_hz)
-        fp[K.F_DIST_BOUND] = disturbance_bound_N(m)
+        fp[K.F_DIST_BOUND] = design_delta_N(s)
         lo, hi = c.bounds.as_lists()
         fp[K.F_LO:K.F_LO + 4] = lo
         fp[K.F_HI:K.F_HI + 4] = hi

@@ -14,19 +14,32 @@ n = 2. With the force-form error dynamics of the ARC designs,
     w = -phi_c' theta_tilde - dc_tilde + Delta*   (parameter, fast-term and model errors)
 
 the robust term satisfies z2 (-ks2 z2 + w) <= h^2 / (4 ks2) = eps_c: condition (22) with
-attenuation eps_c for a constant k_s2. With V = M z2^2 / 2 this gives
-V' <= -(2 k2 / M) V + eps_c, hence (Comparison Lemma, as for (29))
+attenuation eps_c for a constant k_s2. The mass M is unknown (M_min <= M <= M_max,
+Assumption 1) and a payload change moves it inside that interval, so the bound is built
+for any M(t) there: W = z2^2 obeys W' <= -(2 k2 / M)(W - eps_c / k2), and the comparison
+function B' = -lambda (B - r) with
 
-    z2(t)^2 <= exp(-lambda t) z2(0)^2 + (eps_c / k2) (1 - exp(-lambda t)),  lambda = 2 k2 / M_max
+    lambda = 2 k2 / M_max,   r = (M_max / M_min) eps_c / k2
 
-and, since z1' = -k1 z1 + z2, |z1| <= exp(-k1 t) |z1(0)| + sup|z2| / k1.
+dominates it (at W = B >= eps_c / k2 the slowest decay is 2 k2 / M_max; below, the fastest
+rise 2 k2 / M_min is what the factor M_max / M_min pays for). Hence (Comparison Lemma, as
+for (29))
+
+    z2(t)^2 <= exp(-lambda t) z2(0)^2 + r (1 - exp(-lambda t))
+
+and, since z1' = -k1 z1 + z2, |z1| <= exp(-k1 t) |z1(0)| + sup|z2| / k1. With V = M z2^2 / 2
+and lambda = 2 k2 / M_max the same comparison gives the factor M_max / M; M >= M_min makes it
+the one above.
 
 h is evaluated along the run from the configured bounds (Assumption 1) and the recorded
 signals: |phi_c,i| times the width of theta_i's bound, the fast term's bound d_cM, the
-difference between the compensation on desired and actual velocity, and a bound on the
-disturbances of the session (ripple amplitudes, constant, step and sine magnitudes,
-4 sigma of random ones). This is continuous-time theory: sampling, delay and quantization
-are not in it, so the check is meaningful only where the bound is not tight.
+difference between the compensation on desired and actual velocity, and the design's bound
+delta on the uncertain nonlinearity (``controller.delta_N``; control/assumptions.py). The
+check is of what the design assumed: a plant whose disturbance exceeds delta can leave the
+bound while (28) holds, and the report gives the first sample outside and the margin
+(1 - |z| / bound at the worst sample: negative when it was left). This is continuous-time
+theory: sampling, delay and quantization are not in it, so the check is meaningful only
+where the bound is not tight.
 
 Both checks read the recorded signals as chunks (``theorem1_report_chunked``): a day's run
 from the recorder's store, in two passes where a maximum is needed first (h_max, then the
@@ -41,20 +54,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from motor_twin.control.assumptions import design_delta_N
 from motor_twin.friction import smooth_sign
-
-
-def disturbance_bound_N(motor) -> float:
-    """sup |Delta| over the session: ripple plus every configured disturbance (Assumption 2)."""
-    total = motor.ripple.amplitude + sum(h.amplitude for h in motor.ripple.harmonics)
-    for d in motor.disturbances:
-        if d.kind in ("constant", "step"):
-            total += abs(d.value)
-        elif d.kind == "sine":
-            total += d.amplitude
-        else:
-            total += 4.0 * d.amplitude
-    return total
 
 
 def lumped_uncertainty_N(session, trajectory, t: np.ndarray, z1: np.ndarray, z2: np.ndarray,
@@ -74,7 +75,7 @@ def lumped_uncertainty_N(session, trajectory, t: np.ndarray, z1: np.ndarray, z2:
     h += hi[1] * np.abs(dz1) + hi[2] * np.abs(sf(vd + dz1) - sf(vd))
     if fast_term:
         h += c.dc_max
-    return h + disturbance_bound_N(session.motor)
+    return h + design_delta_N(session)
 
 
 def whole_run(**columns):
@@ -95,12 +96,35 @@ def theorem1_report_chunked(session, trajectory, chunks, fast_term: bool) -> dic
     values}) -- ``Recorder.chunks`` of a long run, or ``whole_run``. Each pass over the run
     calls it once; memory is one chunk whatever the run's length."""
     if session.motor.model == "electrical":
-        return _order_n_report(session, trajectory, chunks, fast_term)
+        report = _order_n_report(session, trajectory, chunks, fast_term)
+        if report:
+            report["theorem1"] = _summary(session, 3, report, None)
+        return report
     report = _rigid_report(session, trajectory, chunks, fast_term)
     if report:
         # (28)-(29) a priori, from the configured bounds and gains, checked on the signals
         report["a_priori"] = _apriori_check(rigid_theorem1(session, trajectory, fast_term), chunks)
+        report["theorem1"] = _summary(session, 2, report["a_priori"], report)
     return report
+
+
+def _summary(session, order: int, a_priori: dict, run_time: dict | None) -> dict:
+    """The ``theorem1`` section: whether the session is one the theorem covers
+    (control/assumptions.py), the a priori bound on |z1|, and the run-time check's first
+    sample outside its bound and margin (n = 2; at n = 3 only the a priori bound exists)."""
+    from motor_twin.control.assumptions import design_delta_N, theorem1_coverage
+
+    covered, why = theorem1_coverage(session, order)
+    return {
+        "covered": covered,
+        "not_covered_because": why,
+        "delta_N": design_delta_N(session),
+        "a_priori": {"bound_m": a_priori.get("z1_bound_m"), "within_bound": a_priori.get("within_bound")},
+        "run_time": {"tripped_at_s": None, "margin": None, "bound_m": None, "within_bound": None,
+                     "note": "no run-time bound at n = 3: the a priori one only"} if run_time is None else {
+            "tripped_at_s": run_time["tripped_at_s"], "margin": run_time["margin"],
+            "bound_m": run_time["z1_bound_m"], "within_bound": run_time["within_bound"]},
+    }
 
 
 def _errors(chunks):
@@ -118,43 +142,62 @@ def _peak(maxima: list) -> float:
 def _rigid_report(session, trajectory, chunks, fast_term: bool) -> dict:
     """n = 2: the attenuation bought by k_s2 and the resulting bounds (run-time h).
 
-    Two passes: h_max (hence eps_c and the bounds) first, then the signals against them."""
+    The bound at sample k uses h_max over the samples up to k (valid: (22) needs h only on
+    [0, t]), so one pass finds the first sample outside it and the margin; the bounds
+    reported are the whole run's (h_max of the run), which dominate every sample's."""
     c = session.controller
     if c.ks2 <= 0:
         return {}
-    h_tops, z1_tops, z2_tops, first = [], [], [], None
+    lo, hi = c.bounds.as_lists()
+    lam, ratio = 2.0 * c.k2 / hi[0], hi[0] / lo[0]
+    h_run, first, trip, margin = 0.0, None, None, math.inf
+    z1_tops, z2_tops = [], []
     for t, z1, z2 in _errors(chunks):
+        t = np.asarray(t, dtype=float)
+        a1, a2 = np.abs(z1), np.abs(z2)
         if first is None:
-            first = abs(float(z1[0])), abs(float(z2[0]))
-        h_tops.append(lumped_uncertainty_N(session, trajectory, t, z1, z2, fast_term).max())
-        z1_tops.append(np.max(np.abs(z1)))
-        z2_tops.append(np.max(np.abs(z2)))
+            first = float(a1[0]), float(a2[0])
+        z1_0, z2_0 = first
+        h = np.maximum.accumulate(np.maximum(
+            lumped_uncertainty_N(session, trajectory, t, z1, z2, fast_term), h_run))
+        h_run = float(h[-1])
+        z2_bound, z1_bound = _run_time_bounds(t, ratio * h * h / (4.0 * c.ks2 * c.k2), lam, c.k1, z1_0, z2_0)
+        inside = t > 0.0                                  # at t = 0 the bound is the sample itself
+        if inside.any():
+            with np.errstate(divide="ignore", invalid="ignore"):
+                m = np.minimum(1.0 - a2 / z2_bound, 1.0 - a1 / z1_bound)[inside]
+            margin = min(margin, float(np.min(m)))
+            out = ((a2 > z2_bound * (1 + 1e-9)) | (a1 > z1_bound * (1 + 1e-9))) & inside
+            if trip is None and out.any():
+                trip = float(t[np.argmax(out)])
+        z1_tops.append(np.max(a1))
+        z2_tops.append(np.max(a2))
     if first is None:
         return {}
     z1_0, z2_0 = first
-    h_max = _peak(h_tops)
-    eps_c = h_max ** 2 / (4.0 * c.ks2)                                # (22): h^2 / (4 k_s2)
-    lo, hi = c.bounds.as_lists()
-    lam = 2.0 * c.k2 / hi[0]
-    z2_sup = math.sqrt(max(z2_0 ** 2, eps_c / c.k2))
-    z1_bound_tops, z2_bound_tops, within = [], [], True
-    for t, z1, z2 in _errors(chunks):
-        e = np.exp(-lam * t)
-        z2_bound = np.sqrt(e * z2_0 ** 2 + eps_c / c.k2 * (1.0 - e))  # comparison lemma, as (29)
-        z1_bound = np.exp(-c.k1 * t) * z1_0 + z2_sup / c.k1
-        z2_bound_tops.append(z2_bound.max())
-        z1_bound_tops.append(z1_bound.max())
-        within = within and bool(np.all(np.abs(z2) <= z2_bound * (1 + 1e-9))
-                                 and np.all(np.abs(z1) <= z1_bound * (1 + 1e-9)))
+    r_end = ratio * h_run ** 2 / (4.0 * c.ks2 * c.k2)
+    z2_sup = math.sqrt(max(z2_0 ** 2, r_end))
     return {
-        "h_max_N": h_max,
-        "eps_c_W": eps_c,
-        "z2_bound_m_s": _peak(z2_bound_tops),
-        "z1_bound_m": _peak(z1_bound_tops),
+        "h_max_N": h_run,
+        "eps_c_W": h_run ** 2 / (4.0 * c.ks2),                       # (22): h^2 / (4 k_s2)
+        "z2_bound_m_s": z2_sup,
+        "z1_bound_m": z1_0 + z2_sup / c.k1,
         "z2_max_m_s": _peak(z2_tops),
         "z1_max_m": _peak(z1_tops),
-        "within_bound": within,
+        "within_bound": trip is None,
+        "tripped_at_s": trip,
+        "margin": margin if math.isfinite(margin) else None,
+        "mass_ratio": ratio,
     }
+
+
+def _run_time_bounds(t, r, lam, k1, z1_0, z2_0):
+    """The n = 2 run-time bounds at times ``t`` for attenuation levels ``r`` = (M_max / M_min)
+    eps_c / k2 (see the module docstring): (|z2| bound, |z1| bound)."""
+    e = np.exp(-lam * t)
+    z2_bound = np.sqrt(e * z2_0 ** 2 + r * (1.0 - e))               # comparison lemma, as (29)
+    z1_bound = np.exp(-k1 * t) * z1_0 + np.sqrt(np.maximum(z2_0 ** 2, r)) / k1
+    return z2_bound, z1_bound
 
 
 # ---- any n: the a priori bound (28)-(29) of a compiled design ----------------------------
@@ -325,7 +368,7 @@ def rigid_theorem1(session, trajectory, fast_term: bool, sample_s: float = 1e-3)
             _, vd, ad, _ = trajectory.at(s * sample_s)
             best = max(best, abs(ad) * width[0] + abs(vd) * width[1] + abs(sf(vd)) * width[2] + width[3])
         _RIGID_H[key] = best
-    h2 = _RIGID_H[key] + (c.dc_max if fast_term else 0.0) + disturbance_bound_N(m)
+    h2 = _RIGID_H[key] + (c.dc_max if fast_term else 0.0) + design_delta_N(session)
     eps2 = h2 * h2 / (4.0 * c.ks2) if c.ks2 > 0 else math.inf
     mass = m.true_parameters[0]
     a = np.array([[c.k1, -0.5 / math.sqrt(mass)], [-0.5 / math.sqrt(mass), c.k2 / mass]])
@@ -376,7 +419,7 @@ def a_priori_theorem1(session, trajectory, fast_term: bool) -> Theorem1:
     truth = list(m.true_parameters) + (list(m.true_electrical) if m.model == "electrical" else [])
     compiled = compiled_design(session)
     n = compiled.derivation.parsed.system.n
-    delta = [0.0, disturbance_bound_N(m)] + [0.0] * (n - 2)          # no voltage disturbance
+    delta = [0.0, design_delta_N(session)] + [0.0] * (n - 2)          # no voltage disturbance
     # At n = 2 the desired states and the regressor of theta_tilde along them do not involve
     # the true parameters (x_2d = x_1d'), so h is cached without them; at n >= 3 they enter.
     key = (session.trajectory, session.duration_s, m.model, tuple(k), tuple(ks),
