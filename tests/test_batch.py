@@ -103,13 +103,17 @@ def test_theorem1_a_priori_at_n2_and_a_case_that_violates_28():
                                         "trajectory.kind=sine"]])
 @pytest.mark.parametrize("fast_term", [True, False])
 def test_rigid_theorem1_written_out_equals_the_derived_design(overrides, fast_term):
+    """Along the desired trajectory (z = 0) the rigid a priori h is the derived design's; the
+    rigid bound then adds the state region and weights V by M_max (control/apriori_rigid.py),
+    which the derived design's walk at the true parameters does not."""
     from motor_twin.control.robust import a_priori_theorem1, rigid_theorem1
     from motor_twin.runtime.session import default_trajectory
 
     s = load_session(None, SHORT + overrides)
     tr = default_trajectory(s)
     hand, derived = rigid_theorem1(s, tr, fast_term), a_priori_theorem1(s, tr, fast_term)
-    assert hand.h == pytest.approx(derived.h, rel=1e-9)
-    assert hand.eps_v == pytest.approx(derived.eps_v, rel=1e-9)
-    assert hand.lambda_v == pytest.approx(derived.lambda_v, rel=1e-9)
-    assert hand.inertia == pytest.approx(derived.inertia, rel=1e-12)
+    from motor_twin.control.assumptions import design_delta_N
+
+    extra = (s.controller.dc_max if fast_term else 0.0) + design_delta_N(s)
+    assert hand.h_desired + extra == pytest.approx(derived.h[1], rel=1e-9)
+    assert hand.h[1] >= derived.h[1] and hand.inertia[1] == s.controller.bounds.mass[1]

@@ -80,3 +80,83 @@ def test_delta_n_is_checked_like_every_key():
 
     with pytest.raises(ConfigError, match="controller.delta_N"):
         load_session(None, ["controller.delta_N=-1"])
+
+
+# ---- a priori: h over Omega and the state region the bound implies -------------------------
+
+BOX = {"mass": (2.25, 3.25), "viscous": (5.0, 17.5), "coulomb": (2.5, 10.0), "offset": (-50.0, 50.0)}
+CLOSING = ["controller.bounds.mass=[2.25, 3.25]", "controller.initial.mass=2.5"]
+
+
+def _corners(box_overrides, box):
+    import itertools
+
+    names = list(box)
+    for corner in itertools.product(*(box[n] for n in names)):
+        yield box_overrides + [f"motor.{n}={v}" for n, v in zip(names, corner)]
+
+
+@pytest.mark.parametrize("compensation", ["desired", "state"])
+def test_no_sample_of_a_campaign_at_the_corners_of_omega_leaves_the_a_priori_bound(compensation):
+    """16 sessions with the true parameters at the corners of the box (and one whose payload
+    jumps from the lightest to the heaviest mass), DIARC and IARC: every recorded sample is
+    inside the a priori bound, and the bound is a priori (its state region closes)."""
+    base = ["duration_s=1.6", f"controller.compensation={compensation}"] + CLOSING
+    sessions = [load_session(None, base + ov) for ov in _corners([], BOX)]
+    sessions.append(load_session(None, base + ["motor.mass=2.25", "motor.payload_change={at_s: 0.7, mass: 3.25}"]))
+    items = [(s, k) for s in sessions for k in ("diarc", "iarc")]
+    rows = run_many(items)
+    for (s, k), row in zip(items, rows):
+        assert row["engine"] == "batch" and row["t1_covered"] is True
+        assert row["t1ap_region_closes"] is True
+        assert row["t1ap_within_bound"] is True, (k, s.motor.true_parameters)
+        assert row["t1_z1_max_m"] < row["t1ap_bound_m"] < 0.01
+    # the scalar report of one corner says the same, with the region it took h over
+    ap = run_session(sessions[0], "diarc").report["robust"]["a_priori"]
+    assert ap["region_closes"] is True and ap["within_bound"] is True
+    assert ap["dz1_max_m_s"] < ap["region_dz1_m_s"]
+    assert ap["compensation"] == compensation
+
+
+def test_the_default_box_does_not_close_and_says_over_which_region_its_bound_is():
+    """With the default mass range (1.25-4.25 kg) h grows with the velocity error faster than
+    the bound shrinks it (k1 times the mass range against the gains): no region closes, and
+    the report gives the bound over the region assumed, which the run stays in."""
+    s = load_session(None, ["duration_s=1.6"])
+    rob = run_session(s, "diarc").report["robust"]
+    ap = rob["a_priori"]
+    assert ap["region_closes"] is False and ap["loop_gain"] > 1
+    assert "region assumed" in ap["notes"][0]
+    assert ap["dz1_max_m_s"] < ap["region_dz1_m_s"] and ap["within_bound"] is True
+    assert rob["theorem1"]["a_priori"]["bound_m"] == ap["bound_m"] > ap["z1_max_m"]
+
+
+def test_the_a_priori_h_counts_the_state_region_and_the_compensation_form():
+    """h at the region is above h along the desired trajectory, by terms that depend on the
+    compensation form: with desired compensation the friction row adds at most 2 A_f,max."""
+    from motor_twin.control.robust import rigid_theorem1
+    from motor_twin.runtime.session import default_trajectory
+
+    s = load_session(None, CLOSING)
+    tr = default_trajectory(s)
+    des = rigid_theorem1(s, tr, True)
+    st = rigid_theorem1(load_session(None, CLOSING + ["controller.compensation=state"]), tr, True)
+    extra = s.controller.dc_max
+    assert des.h[1] > des.h_desired + extra and st.h[1] > st.h_desired + extra
+    assert des.h[1] != pytest.approx(st.h[1], rel=1e-3)
+    e = des.region_m_s
+    lo, hi = s.controller.bounds.as_lists()
+    linear = (s.controller.k1 * (hi[0] - lo[0]) + hi[1]) * e
+    assert des.h[1] - (des.h_desired + extra + linear) <= 2.0 * hi[2] + 1e-9
+
+
+def test_a_random_disturbance_and_parameters_outside_the_box_are_not_covered():
+    rnd = load_session(None, ["duration_s=0.5", "motor.disturbances=[{kind: random, amplitude: 3, bandwidth_hz: 20}]"])
+    th1 = run_session(rnd, "diarc").report["robust"]["theorem1"]
+    assert th1["covered"] is False and "random" in th1["not_covered_because"]
+    out = load_session(None, ["duration_s=0.5", "motor.within_bounds=false", "motor.mass=5.0"])
+    th1 = run_session(out, "diarc").report["robust"]["theorem1"]
+    assert th1["covered"] is False and "mass 5 outside" in th1["not_covered_because"]
+    sti = load_session("configs/stiction.yaml", ["duration_s=0.5"])
+    th1 = run_session(sti, "diarc").report["robust"]["theorem1"]
+    assert th1["covered"] is False and "stiction" in th1["not_covered_because"]

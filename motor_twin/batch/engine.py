@@ -24,7 +24,7 @@ from motor_twin.control.excitation import excitation_report
 ROW_METRICS = ("e_max_m", "e_final_max_m", "e_rms_m", "u_rms", "c_u")
 ROW_THEOREM1 = ("h_max_N", "eps_c_W", "z1_bound_m", "z2_bound_m_s", "z1_max_m", "z2_max_m_s", "within_bound",
                 "tripped_at_s", "margin")
-ROW_APRIORI = ("lambda_v_1_s", "eps_v_W", "z1_bound_m", "within_bound")
+ROW_APRIORI = ("lambda_v_1_s", "eps_v_W", "z1_bound_m", "within_bound", "bound_m", "region_closes")
 ROW_PE = ("cycle_lambda_min", "cycle_cond", "cycle_kappa_p", "move_lambda_min", "move_cond", "move_kappa_p")
 
 
@@ -48,6 +48,7 @@ def _empty_row(kind, engine):
     row["t1_within_bound"] = None
     row["t1_covered"] = None
     row["t1ap_within_bound"] = None
+    row["t1ap_region_closes"] = None
     return row
 
 
@@ -70,7 +71,7 @@ def scalar_row(session, kind: str) -> dict:
     ap = rob.get("a_priori") or {}
     for k in ROW_APRIORI:
         if k in ap:
-            row[f"t1ap_{k}"] = float(ap[k]) if k != "within_bound" else bool(ap[k])
+            row[f"t1ap_{k}"] = bool(ap[k]) if k in ("within_bound", "region_closes") else float(ap[k])
     exc = rep.get("excitation") or {}
     for k in ROW_PE:
         if k in exc:
@@ -136,17 +137,17 @@ def _theorem1_cells(o, K, c, lo, hi, n, ts) -> dict:
 
 
 def _apriori_cells(o, K, th1, n, ts) -> dict:
-    """control.robust._order_n_report's (29) check at n = 2 from the kernel's running maximum."""
+    """control.robust._apriori_check at n = 2 from the kernel's running maxima."""
     lam, eps_v = th1.lambda_v, th1.eps_v
-    cells = {"t1ap_lambda_v_1_s": float(lam), "t1ap_eps_v_W": float(eps_v)}
-    if lam <= 0:                                      # (28) fails: no bound
-        return cells | {"t1ap_z1_bound_m": math.inf, "t1ap_within_bound": False}
-    v0 = float(o[K.O_AP_V0])
-    e = math.exp(-lam * (n - 1) * ts)
-    top = max(v0, e * v0 + eps_v / lam * (1.0 - e))
-    c1m1 = th1.weights[0] * th1.inertia[0]
-    return cells | {"t1ap_z1_bound_m": math.sqrt(2.0 * top / c1m1),
-                    "t1ap_within_bound": bool(eps_v / lam >= o[K.O_AP_REQ])}
+    cells = {"t1ap_lambda_v_1_s": float(lam), "t1ap_eps_v_W": float(eps_v),
+             "t1ap_region_closes": bool(th1.region_closes)}
+    if lam <= 0 or not math.isfinite(eps_v):          # (28) fails: no bound
+        return cells | {"t1ap_z1_bound_m": math.inf, "t1ap_bound_m": math.inf, "t1ap_within_bound": False}
+    tol = 1.0 + 1e-9
+    within = (eps_v / lam >= o[K.O_AP_REQ] and o[K.O_EMAX] <= th1.z1_bound_m * tol
+              and o[K.O_AP_DZ1MAX] <= th1.region_m_s * tol)
+    return cells | {"t1ap_z1_bound_m": th1.z1_bound_m, "t1ap_bound_m": th1.z1_bound_m,
+                    "t1ap_within_bound": bool(within)}
 
 
 def run_many(items, threads: int | None = None, batch: bool = True) -> list[dict]:

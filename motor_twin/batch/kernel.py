@@ -38,7 +38,8 @@ F_THETA0 = 39      # 4 initial estimates
 F_GAMMA = 43       # 16 entries: estimator gradient Gamma (row-major)
 F_DGAMMA = 59      # 16 entries: DARC Gamma
 F_AP_LAM, F_AP_C1M1, F_AP_C2M2 = 75, 76, 77   # Theorem 1 a priori: lambda_v and the weights of V
-NF = 78
+F_AP_V0 = 78       # V(0) the a priori bound assumes
+NF = 79
 
 # ---- integer parameters, ip[b, I_*] -------------------------------------------------------
 (I_N, I_KIND, I_EST, I_SHAPE, I_COMP, I_SUBSTEPS, I_NRIPPLE, I_NSTEP, I_NSINE, I_NRAND,
@@ -55,7 +56,8 @@ O_THETA = 16       # 4 final estimates
 O_TRUTH = 20       # 4 final true parameters
 O_AP_REQ = 24      # least eps_v / lambda_v for which every sample is inside (29)
 O_AP_V0 = 25       # V(0)
-NO = 26
+O_AP_DZ1MAX = 26   # max |z1'| = |z2 - k1 z1|, against the a priori bound's state region
+NO = 27
 
 TWO_OVER_PI = 2.0 / math.pi
 TWO_PI = 2.0 * math.pi
@@ -420,8 +422,9 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
     e2 = 1.0
     e3 = 1.0
     ap_lam, ap_c1m1, ap_c2m2 = fp[F_AP_LAM], fp[F_AP_C1M1], fp[F_AP_C2M2]
-    ap_v0 = 0.0
+    ap_v0 = fp[F_AP_V0]
     ap_req = 0.0
+    dz1max = 0.0
     h_step = ts / substeps
     for k in range(n):
         t = k * ts
@@ -654,11 +657,15 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
                     t1_margin = mk
                 if t1_trip < 0 and (az2 > bz2 * tol or az1 > bz1 * tol):
                     t1_trip = k
+            adz = abs(z2 - k1 * z1)
+            if adz > dz1max:
+                dz1max = adz
             if ap_lam > 0.0:
                 # (29): 0.5 (c1 m1 z1^2 + c2 m2 z2^2) <= exp(-lam t) V0 + eps_v / lam (1 - exp(-lam t))
                 part = 0.5 * (ap_c1m1 * z1 * z1 + ap_c2m2 * z2 * z2)
                 if k == 0:
-                    ap_v0 = part
+                    if part > ap_v0 * tol:          # the run did not start where the bound assumes
+                        ap_req = math.inf
                 else:
                     if e3 != 0.0:
                         e3 = math.exp(-ap_lam * t)
@@ -693,6 +700,7 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
     out[O_DC_FINAL] = dc_hat
     out[O_AP_REQ] = ap_req
     out[O_AP_V0] = ap_v0
+    out[O_AP_DZ1MAX] = dz1max
     out[O_RESETS] = resets
     out[O_FROZEN] = frozen_count
     out[O_ADAPT] = adapt_count

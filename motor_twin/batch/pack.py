@@ -182,6 +182,7 @@ class Packed:
             fp[K.F_AP_LAM] = th1.lambda_v
             fp[K.F_AP_C1M1] = th1.weights[0] * th1.inertia[0]
             fp[K.F_AP_C2M2] = th1.weights[1] * th1.inertia[1]
+            fp[K.F_AP_V0] = th1.v0
         ip[K.I_NCHECK] = len(checks)
         self.checks[b, :len(checks)] = checks
 

@@ -119,7 +119,10 @@ def _summary(session, order: int, a_priori: dict, run_time: dict | None) -> dict
         "covered": covered,
         "not_covered_because": why,
         "delta_N": design_delta_N(session),
-        "a_priori": {"bound_m": a_priori.get("z1_bound_m"), "within_bound": a_priori.get("within_bound")},
+        "a_priori": {"bound_m": a_priori.get("bound_m", a_priori.get("z1_bound_m")),
+                     "within_bound": a_priori.get("within_bound"),
+                     "region_closes": a_priori.get("region_closes"),
+                     "region_dz1_m_s": a_priori.get("region_dz1_m_s")},
         "run_time": {"tripped_at_s": None, "margin": None, "bound_m": None, "within_bound": None,
                      "note": "no run-time bound at n = 3: the a priori one only"} if run_time is None else {
             "tripped_at_s": run_time["tripped_at_s"], "margin": run_time["margin"],
@@ -342,62 +345,58 @@ def _initial_errors(compiled, session, trajectory, theta0, z1_0, z2_0):
     return compiled.law(*x, *theta0, *([0.0] * n), *yd_p, preview_s)[1:1 + n]
 
 
-_RIGID_H: dict = {}
+def rigid_theorem1(session, trajectory, fast_term: bool, sample_s: float = 1e-3):
+    """(28)-(29) at n = 2 for the rigid motor, a priori: h over the box Omega and the state
+    region the bound implies, for the session's compensation form, with V weighted by M_max
+    so a payload change inside the box is covered (control/apriori_rigid.py). Its h along the
+    desired trajectory is what ``theorem1`` computes from the derived design (tested equal)."""
+    from motor_twin.control.apriori_rigid import rigid_apriori
+
+    return rigid_apriori(session, trajectory, fast_term, sample_s)
 
 
-def rigid_theorem1(session, trajectory, fast_term: bool, sample_s: float = 1e-3) -> Theorem1:
-    """(28)-(29) at n = 2 for the rigid motor, written out: what ``theorem1`` computes from
-    the derived design (tested equal), without sympy in every report.
-
-    Along the desired trajectory (z = 0) the regressor of theta_tilde in M z2' is
-    w = [x1d'', x1d', Sf(x1d'), -1], so h = max_t sum_j |w_j| (theta_j,max - theta_j,min)
-    + d_cM (DIARC) + the disturbance bound. Channel 1 (x1' = x2) is exact: h_1 = 0, b_1 = 1,
-    m_1 = 1, and it has no fast term, so the coupling of (28) is -b_1 / 2.
-    """
-    m, c = session.motor, session.controller
-    lo, hi = c.bounds.as_lists()
-    width = [h - l for l, h in zip(lo, hi)]
-    key = (session.trajectory, session.duration_s, m.friction_shape, m.friction_velocity, tuple(width),
-           sample_s)
-    if key not in _RIGID_H:
-        if len(_RIGID_H) > 1024:
-            _RIGID_H.clear()
-        sf = smooth_sign(m.friction_shape, m.friction_velocity)
-        best = 0.0
-        for s in range(max(2, int(trajectory.duration_s / sample_s))):
-            _, vd, ad, _ = trajectory.at(s * sample_s)
-            best = max(best, abs(ad) * width[0] + abs(vd) * width[1] + abs(sf(vd)) * width[2] + width[3])
-        _RIGID_H[key] = best
-    h2 = _RIGID_H[key] + (c.dc_max if fast_term else 0.0) + design_delta_N(session)
-    eps2 = h2 * h2 / (4.0 * c.ks2) if c.ks2 > 0 else math.inf
-    mass = m.true_parameters[0]
-    a = np.array([[c.k1, -0.5 / math.sqrt(mass)], [-0.5 / math.sqrt(mass), c.k2 / mass]])
-    return Theorem1([0.0, h2], [0.0, eps2], [1.0, 1.0], [1.0, mass], 2.0 * _lambda_min(a), eps2)
-
-
-def _apriori_check(th1: Theorem1, chunks, v0_of=None) -> dict:
+def _apriori_check(th1, chunks, v0_of=None) -> dict:
     """The (29) check on the recorded z1, z2 (``chunks`` as for ``theorem1_report_chunked``),
-    in one pass; ``v0_of(z1(0), z2(0))`` = V(0) (default: V of the recorded z1, z2)."""
+    in one pass; ``v0_of(z1(0), z2(0))`` = V(0) (default: V of the recorded z1, z2).
+
+    At n = 2 (``RigidApriori``) V(0) is the design's assumption (the axis at rest where the
+    trajectory starts), and the run must also stay inside the state region the bound was
+    taken over (|z1'| = |z2 - k1 z1| <= E) and inside the |z1| bound."""
+    rigid = hasattr(th1, "region_m_s")
     report = {"lambda_v_1_s": th1.lambda_v, "eps_v_W": th1.eps_v, "h_max": list(th1.h),
               "eps_c": list(th1.eps_c), "weights": list(th1.weights)}
     c1m1, c2m2 = th1.weights[0] * th1.inertia[0], th1.weights[1] * th1.inertia[1]
-    z1_tops, z2_tops, bound_tops, within, v0 = [], [], [], True, None
+    z1_tops, z2_tops, bound_tops, dz1_tops, within, v0 = [], [], [], [], True, None
+    k1 = getattr(th1, "k1", None)
     for t, z1, z2 in _errors(chunks):
         z1_tops.append(np.max(np.abs(z1)))
         z2_tops.append(np.max(np.abs(z2)))
+        if rigid:
+            dz1_tops.append(np.max(np.abs(np.asarray(z2) - k1 * np.asarray(z1))))
         if th1.lambda_v <= 0:
             continue
         if v0 is None:
-            v0 = (v0_of or (lambda a, b: th1.V([a, b])))(float(z1[0]), float(z2[0]))
+            v0 = th1.v0 if rigid else (v0_of or (lambda a, b: th1.V([a, b])))(float(z1[0]), float(z2[0]))
         e = np.exp(-th1.lambda_v * np.asarray(t))
         bound = e * v0 + th1.eps_v / th1.lambda_v * (1.0 - e)        # (29)
         part = 0.5 * (c1m1 * np.asarray(z1) ** 2 + c2m2 * np.asarray(z2) ** 2)
         bound_tops.append(bound.max())
         within = within and bool(np.all(part <= bound * (1 + 1e-9)))
     report |= {"z2_max_m_s": _peak(z2_tops), "z1_max_m": _peak(z1_tops)}
-    if th1.lambda_v <= 0:                                             # (28) fails: no bound
-        return report | {"z1_bound_m": math.inf, "z2_bound_m_s": math.inf, "within_bound": False}
+    if rigid:
+        report |= {"bound_m": th1.z1_bound_m, "region_dz1_m_s": th1.region_m_s,
+                   "region_closes": th1.region_closes, "loop_gain": th1.loop_gain,
+                   "dz1_max_m_s": _peak(dz1_tops), "v0": th1.v0, "mass_ratio": th1.inertia[1] / th1.m_min,
+                   "compensation": th1.compensation, "notes": list(th1.notes)}
+    if th1.lambda_v <= 0 or not math.isfinite(th1.eps_v):             # (28) fails: no bound
+        return report | {"z1_bound_m": math.inf, "z2_bound_m_s": math.inf, "bound_m": math.inf,
+                         "within_bound": False}
     top = _peak(bound_tops)
+    if rigid:
+        within = (within and report["z1_max_m"] <= th1.z1_bound_m * (1 + 1e-9)
+                  and report["dz1_max_m_s"] <= th1.region_m_s * (1 + 1e-9))
+        return report | {"z1_bound_m": th1.z1_bound_m, "z2_bound_m_s": th1.z2_bound_m_s,
+                         "within_bound": within}
     return report | {
         "z1_bound_m": float(np.sqrt(2.0 * top / c1m1)),
         "z2_bound_m_s": float(np.sqrt(2.0 * top / c2m2)),

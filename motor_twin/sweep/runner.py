@@ -49,7 +49,7 @@ def table_schema(sweep: Sweep) -> pa.Schema:
     for c in row_columns():
         if c in ("controller", "engine"):
             fields.append(pa.field(c, pa.string()))
-        elif c in ("t1_within_bound", "t1ap_within_bound", "t1_covered"):
+        elif c in ("t1_within_bound", "t1ap_within_bound", "t1_covered", "t1ap_region_closes"):
             fields.append(pa.field(c, pa.bool_()))
         else:
             fields.append(pa.field(c, pa.float64()))
