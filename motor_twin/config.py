@@ -205,6 +205,13 @@ class Estimator:
                               doc="theta_dot_M of eq. (4), norm of the parameter rate")
     min_speed: float = _spec(0.02, lo=0.0, hi=100.0, unit="m/s",
                              doc="excitation gate: no update below this filtered speed")
+    pe_window_s: float = _spec(2.0, lo=0.0, hi=1e5, lo_open=True, unit="s",
+                               doc="T of the persistent-excitation condition (47): sliding windows "
+                                   "of this length, starting every T/10")
+    kappa_p: float = _spec(0.1, lo=0.0, hi=1e12, lo_open=True, unit="N^2*s",
+                           doc="kappa_p of (47) on the regressor scaled by the bounds' widths: a "
+                               "window is exciting when every box-width parameter error leaves "
+                               "at least this prediction-error energy in it")
 
 
 @dataclass(frozen=True)

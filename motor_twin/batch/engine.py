@@ -20,12 +20,14 @@ import numpy as np
 from motor_twin.config import PARAMETER_NAMES
 from motor_twin.control.assumptions import theorem1_coverage
 from motor_twin.control.excitation import excitation_report
+from motor_twin.control.persistent_excitation import SlidingExcitation
 
 ROW_METRICS = ("e_max_m", "e_final_max_m", "e_rms_m", "u_rms", "c_u")
 ROW_THEOREM1 = ("h_max_N", "eps_c_W", "z1_bound_m", "z2_bound_m_s", "z1_max_m", "z2_max_m_s", "within_bound",
                 "tripped_at_s", "margin")
 ROW_APRIORI = ("lambda_v_1_s", "eps_v_W", "z1_bound_m", "within_bound", "bound_m", "region_closes")
-ROW_PE = ("cycle_lambda_min", "cycle_cond", "cycle_kappa_p", "move_lambda_min", "move_cond", "move_kappa_p")
+ROW_PE = ("cycle_lambda_min", "cycle_cond", "cycle_kappa_p", "move_lambda_min", "move_cond", "move_kappa_p",
+          "persistently_exciting", "kappa_min", "window_s", "weakest_direction")
 
 
 def row_columns() -> list[str]:
@@ -49,6 +51,8 @@ def _empty_row(kind, engine):
     row["t1_covered"] = None
     row["t1ap_within_bound"] = None
     row["t1ap_region_closes"] = None
+    row["pe_persistently_exciting"] = None
+    row["pe_weakest_direction"] = None
     return row
 
 
@@ -73,10 +77,18 @@ def scalar_row(session, kind: str) -> dict:
         if k in ap:
             row[f"t1ap_{k}"] = bool(ap[k]) if k in ("within_bound", "region_closes") else float(ap[k])
     exc = rep.get("excitation") or {}
+    row.update(_pe_cells(exc))
+    return row
+
+
+def _pe_cells(exc: dict) -> dict:
+    """The pe_* cells of an excitation section (a direction as its parameters joined by +)."""
+    cells = {}
     for k in ROW_PE:
         if k in exc:
-            row[f"pe_{k}"] = exc[k]
-    return row
+            v = exc[k]
+            cells[f"pe_{k}"] = "+".join(v) if k == "weakest_direction" and v is not None else v
+    return cells
 
 
 def _batch_rows(items, threads: int | None) -> list[dict]:
@@ -113,8 +125,10 @@ def _batch_rows(items, threads: int | None) -> list[dict]:
             if packed.apriori[b] is not None:
                 row.update(_apriori_cells(o, K, packed.apriori[b], n, s.period_s))
         exc = excitation_report(wins, checks, packed.gram[b, :len(checks)], s.period_s)
-        for k in ROW_PE:
-            row[f"pe_{k}"] = exc[k]
+        sliding = SlidingExcitation(s)
+        for g in range(packed.pe_points[b]):
+            sliding.push(packed.pe_grid[b, g])
+        row.update(_pe_cells(exc | sliding.report()))
         rows.append(row)
     return rows
 

@@ -43,8 +43,8 @@ NF = 79
 
 # ---- integer parameters, ip[b, I_*] -------------------------------------------------------
 (I_N, I_KIND, I_EST, I_SHAPE, I_COMP, I_SUBSTEPS, I_NRIPPLE, I_NSTEP, I_NSINE, I_NRAND,
- I_HAS_PAYLOAD, I_TRAJ_KIND, I_NBREAK, I_NTERM, I_NCHECK) = range(15)
-NI = 15
+ I_HAS_PAYLOAD, I_TRAJ_KIND, I_NBREAK, I_NTERM, I_NCHECK, I_PE_HOP) = range(16)
+NI = 16            # I_PE_HOP: samples per hop of the sliding excitation grid (persistent_excitation.py)
 
 KIND_DIARC, KIND_IARC, KIND_DARC, KIND_PID = 0, 1, 2, 3
 
@@ -276,7 +276,7 @@ def _adapt_step(theta, zeta, g, lo, hi, rate_limit, dt, combos, ncombo, d, work,
 
 @njit(cache=True)
 def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coeffs, terms,
-             checks, gram, out, combos, ncombo):
+             checks, gram, pe_grid, out, combos, ncombo):
     n = ip[I_N]
     kind = ip[I_KIND]
     ts = fp[F_TS]
@@ -399,6 +399,8 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
     ncheck = ip[I_NCHECK]
     ci = 0
     acc = np.zeros(10)
+    pe_hop = ip[I_PE_HOP]
+    pe_acc = np.zeros(10)          # the same sums over the samples the estimator's gate let through
     last_cycle = fp[F_LAST_CYCLE]
     e_max = 0.0
     e_final = 0.0
@@ -677,15 +679,25 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
             for i in range(10):
                 gram[ci, i] = acc[i]
             ci += 1
+        if k % pe_hop == 0:
+            for i in range(10):
+                pe_grid[k // pe_hop, i] = pe_acc[i]
+        gate_open = rcount >= 3 and rspeed >= min_speed
         m_ = 0
         for i in range(4):
             for j in range(i, 4):
-                acc[m_] += phi[i] * phi[j]
+                pp = phi[i] * phi[j]
+                acc[m_] += pp
+                if gate_open:
+                    pe_acc[m_] += pp
                 m_ += 1
     while ci < ncheck:
         for i in range(10):
             gram[ci, i] = acc[i]
         ci += 1
+    if n % pe_hop == 0:
+        for i in range(10):
+            pe_grid[n // pe_hop, i] = pe_acc[i]
     out[O_EMAX] = e_max
     out[O_EFINAL] = e_final
     out[O_Z1SQ] = z1sq
@@ -731,7 +743,7 @@ def _acc(t, x, v, u, visc, coul, shape, inv_vs, offset, const_d, held_random, st
 
 @njit(cache=True, parallel=True)
 def run_batch_kernel(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coeffs,
-                     terms, checks, gram, out, combos, ncombo):
+                     terms, checks, gram, pe_grid, out, combos, ncombo):
     for b in prange(fp.shape[0]):
         _run_one(fp[b], ip[b], ripple[b], steps[b], sines[b], rands[b], mt_state[b], mt_pos[b],
-                 breaks[b], coeffs[b], terms[b], checks[b], gram[b], out[b], combos, ncombo)
+                 breaks[b], coeffs[b], terms[b], checks[b], gram[b], pe_grid[b], out[b], combos, ncombo)

@@ -17,6 +17,7 @@ import numpy as np
 from motor_twin.batch import kernel as K
 from motor_twin.config import gamma_matrix
 from motor_twin.control.excitation import session_windows
+from motor_twin.control.persistent_excitation import layout as pe_layout
 from motor_twin.control.assumptions import design_delta_N
 from motor_twin.control.robust import rigid_theorem1
 from motor_twin.control.trajectory import PiecewiseCubic, Sinusoid
@@ -101,6 +102,9 @@ class Packed:
         self.terms = np.zeros((B, nt, 2))
         self.checks = np.full((B, nc), -1, dtype=np.int64)
         self.gram = np.zeros((B, nc, 10))
+        self.pe_hops = [pe_layout(s)[0] for s, _ in items]
+        self.pe_points = [p[0] // hop + 1 for p, hop in zip(parts, self.pe_hops)]
+        self.pe_grid = np.zeros((B, max(self.pe_points), 10))
         self.out = np.zeros((B, K.NO))
         self.apriori = [None] * B              # Theorem1 of control.robust, per session
         for b, ((s, kind), part) in enumerate(zip(items, parts)):
@@ -184,12 +188,13 @@ class Packed:
             fp[K.F_AP_C2M2] = th1.weights[1] * th1.inertia[1]
             fp[K.F_AP_V0] = th1.v0
         ip[K.I_NCHECK] = len(checks)
+        ip[K.I_PE_HOP] = self.pe_hops[b]
         self.checks[b, :len(checks)] = checks
 
     def run(self) -> None:
         K.run_batch_kernel(self.fp, self.ip, self.ripple, self.steps, self.sines, self.rands,
                            self.mt_state, self.mt_pos, self.breaks, self.coeffs, self.terms,
-                           self.checks, self.gram, self.out, COMBOS, NCOMBO)
+                           self.checks, self.gram, self.pe_grid, self.out, COMBOS, NCOMBO)
 
 
 def _ripple_list(m):

@@ -74,32 +74,38 @@ def motor_regressor(session) -> MotorRegressor:
                           smooth_sign(session.motor.friction_shape, session.motor.friction_velocity))
 
 
-def filtered_regressor(reg: MotorRegressor, positions_m, forces_N) -> np.ndarray:
+def filtered_regressor(reg: MotorRegressor, positions_m, forces_N, min_speed: float | None = None):
     """phi_f at every sample (n x 4): ``reg`` (``motor_regressor``) replayed over the
     recorded position and applied force, so the same floats as the loop's. The filters
-    keep their state in ``reg``: the next chunk of the run continues where this one ended."""
+    keep their state in ``reg``: the next chunk of the run continues where this one ended.
+    With ``min_speed``, also the estimator's gate at each sample (ready and |v_f| >= it)."""
     xs, fs = np.asarray(positions_m, dtype=float).tolist(), np.asarray(forces_N, dtype=float).tolist()
     phi = np.empty((len(xs), 4))
+    gate = np.zeros(len(xs), dtype=bool)
     update = reg.update
     for k, (x, f) in enumerate(zip(xs, fs)):
         update(x, f)
         phi[k] = reg.phi
-    return phi
+        gate[k] = reg.ready and reg.speed >= (min_speed or 0.0)
+    return phi if min_speed is None else (phi, gate)
 
 
-def gram_sums(session, chunks, checks: np.ndarray) -> np.ndarray:
+def gram_sums(session, chunks, checks: np.ndarray, sliding=None) -> np.ndarray:
     """Cumulative sums of phi_f phi_f' (upper triangle) before each checkpoint sample.
 
     ``chunks``: (start row, {"position_m", "force_applied_N": values}) over the run in
     order (``Recorder.chunks``, or the whole run as one). The filters and the running sum
     carry across chunks, and each chunk's sum starts from the one before (a sequential
-    cumsum): the sums are the whole run's to the bit."""
+    cumsum): the sums are the whole run's to the bit. ``sliding`` (a
+    ``persistent_excitation.SlidingExcitation``) is fed, in the same pass, the sums over
+    the samples the estimator's gate let through, at every hop of its grid."""
     reg = motor_regressor(session)
     checks = np.asarray(checks, dtype=np.int64)
     out = np.zeros((len(checks), 10))
     total, stop = np.zeros(10), 0
+    min_speed = session.controller.estimator.min_speed
     for start, cols in chunks:
-        phi = filtered_regressor(reg, cols["position_m"], cols["force_applied_N"])
+        phi, gate = filtered_regressor(reg, cols["position_m"], cols["force_applied_N"], min_speed)
         prods = np.stack([phi[:, i] * phi[:, j] for i, j in PAIRS], axis=1)
         # the integral of Omega Omega' in (47), as a running sum: cum[i] = rows before start + i
         cum = np.cumsum(np.vstack([total[None, :], prods]), axis=0)
@@ -107,7 +113,11 @@ def gram_sums(session, chunks, checks: np.ndarray) -> np.ndarray:
         here = (checks >= start) & (checks <= stop)
         out[here] = cum[checks[here] - start]
         total = cum[-1]
+        if sliding is not None:
+            sliding.add(prods, gate)
     out[checks > stop] = total
+    if sliding is not None:
+        sliding.finish()
     return out
 
 
@@ -180,9 +190,15 @@ def scalar_excitation(session, trajectory, positions_m, forces_N) -> dict:
 
 
 def excitation_chunked(session, trajectory, n: int, chunks) -> dict:
-    """The excitation section of a run of n samples read chunk by chunk (``gram_sums``)."""
+    """The excitation section of a run of n samples read chunk by chunk (``gram_sums``):
+    the per-cycle and per-move windows, and the verdict of (47) over sliding windows
+    (control/persistent_excitation.py) beside them."""
+    from motor_twin.control.persistent_excitation import SlidingExcitation
+
     wins, checks = session_windows(session, trajectory, n)
-    return excitation_report(wins, checks, gram_sums(session, chunks, checks), session.period_s)
+    sliding = SlidingExcitation(session)
+    report = excitation_report(wins, checks, gram_sums(session, chunks, checks, sliding), session.period_s)
+    return report | sliding.report()
 
 
 def excitation_series_chunked(session, trajectory, n: int, chunks) -> dict:

@@ -49,8 +49,11 @@ def table_schema(sweep: Sweep) -> pa.Schema:
     for c in row_columns():
         if c in ("controller", "engine"):
             fields.append(pa.field(c, pa.string()))
-        elif c in ("t1_within_bound", "t1ap_within_bound", "t1_covered", "t1ap_region_closes"):
+        elif c in ("t1_within_bound", "t1ap_within_bound", "t1_covered", "t1ap_region_closes",
+                   "pe_persistently_exciting"):
             fields.append(pa.field(c, pa.bool_()))
+        elif c == "pe_weakest_direction":
+            fields.append(pa.field(c, pa.string()))
         else:
             fields.append(pa.field(c, pa.float64()))
     fields.append(pa.field("error", pa.string()))
