@@ -11,7 +11,10 @@ import gc
 import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from drivers.base import Drive, DriveFault
+from motor_twin.control.convergence import convergence_report
 from motor_twin.control.registry import build_controller
 from motor_twin.control.excitation import scalar_excitation
 from motor_twin.control.robust import theorem1_report
@@ -196,6 +199,14 @@ def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive:
         # from the recorded position and applied force (the loop computes none of it)
         report["excitation"] = scalar_excitation(session, trajectory, rec.view("position_m"),
                                                  rec.view("force_applied_N"))
+        if has_params and ctrl.kind in ("diarc", "iarc", "darc"):
+            # Theorem 2: the decay rate of the parameter error, where the twin knows the truth
+            truth = rec.theta_true()
+            if np.all(np.isfinite(truth)):
+                report["convergence"] = convergence_report(
+                    session, t, rec.theta(), truth, ctrl.parameter_names,
+                    bool(report["excitation"].get("persistently_exciting")),
+                    report["metrics"]["e_final_max_m"])
     return report
 
 
