@@ -94,6 +94,15 @@ class RecordedRun:
             report["excitation"] = scalar_excitation(session, self._trajectory(session),
                                                      self.signals["position_m"],
                                                      self.signals["force_applied_N"])
+            truth = np.stack([self.truth[n] for n in names], axis=1) if have else None
+            if have and self.meta["controller"] in ("diarc", "iarc", "darc") and np.all(np.isfinite(truth)):
+                # Theorem 2's decay rate, as the session computes it from the same rows
+                from motor_twin.control.convergence import convergence_report
+
+                report["convergence"] = convergence_report(
+                    session, self.t_s, np.stack([self.estimates[n] for n in names], axis=1), truth,
+                    tuple(names), bool(report["excitation"].get("persistently_exciting")),
+                    report["metrics"]["e_final_max_m"])
         return report
 
     def final_estimates(self) -> dict[str, float]:
