@@ -160,3 +160,21 @@ def test_a_random_disturbance_and_parameters_outside_the_box_are_not_covered():
     sti = load_session("configs/stiction.yaml", ["duration_s=0.5"])
     th1 = run_session(sti, "diarc").report["robust"]["theorem1"]
     assert th1["covered"] is False and "stiction" in th1["not_covered_because"]
+
+
+# ---- n = 3: the rate-limited terms of P3 ---------------------------------------------------
+
+def test_the_n3_bound_counts_the_rate_limited_estimate_terms():
+    """At n = 3 the current channel's h includes L theta_dot_M max ||d alpha_2 / d theta_hat||
+    (P3): doubling the rate limit doubles that term and moves h_3 by it; a bound wider than
+    the motion is reported as saying nothing."""
+    base = ["trajectory.cycles=1", "duration_s=0.5"]
+    one = run_session(load_session("configs/electrical.yaml", base), "diarc").report["robust"]
+    two = run_session(load_session("configs/electrical.yaml", base + ["controller.estimator.rate_limit=2000"]),
+                      "diarc").report["robust"]
+    assert one["rate_limit"] == 1000.0 and one["rate_terms"][2] > 0
+    assert one["rate_terms"][:2] == [0.0, 0.0]                 # alpha_1 = x1d' - k1 z1 has no theta_hat
+    assert two["rate_terms"][2] == pytest.approx(2.0 * one["rate_terms"][2], rel=1e-12)
+    assert two["h_max"][2] - one["h_max"][2] == pytest.approx(one["rate_terms"][2], rel=1e-9)
+    assert two["z1_bound_m"] > one["z1_bound_m"]
+    assert any("says nothing" in n for n in one["notes"]) == (one["z1_bound_m"] >= 0.4)

@@ -232,6 +232,8 @@ class Theorem1:
     inertia: list      # m_i used in V
     lambda_v: float    # 1/s; <= 0 means (28) does not hold for these gains
     eps_v: float
+    rate_terms: list = None   # m_i theta_dot_M max|d alpha_(i-1) / d theta_hat| per channel (P3)
+    stroke_m: float = math.nan   # the desired trajectory's range, to say when a bound says nothing
 
     def bound_V(self, t_s: float, v0: float) -> float:
         if self.lambda_v <= 0:
@@ -270,34 +272,77 @@ def _lambda_min(a: np.ndarray) -> float:
     return float(np.linalg.eigvalsh(a).min())
 
 
+_GRAD_CACHE: dict = {}
+
+
+def _alpha_gradients(d, k_is1, k_is2):
+    """(x, theta_hat, dc_hat, yd, t) -> d alpha_i / d theta_hat for i = 1..n-1 (row-major),
+    lambdified once per derivation and gains: the terms (22) must dominate at step i + 1,
+    since the law does not compensate theta_hat' (the b_hat are among theta_hat here)."""
+    key = (id(d), tuple(k_is1), tuple(k_is2))
+    fn = _GRAD_CACHE.get(key)
+    if fn is None:
+        import sympy as sp
+
+        from motor_twin.control.general.derive import lambdify
+
+        ps = d.parsed
+        ns = {sym.name: v for sym, v in ps.constants.items()}
+        ns.update({sym.name: float(v) for sym, v in zip(d.k, k_is1)})
+        ns.update({sym.name: float(v) for sym, v in zip(d.ks, k_is2)})
+        grads = [sp.diff(a, th) for a in d.alpha[:-1] for th in d.theta]
+        fn = lambdify([*d.x, *d.theta, *d.dc, *d.yd, ps.t], grads or [sp.Integer(0)], ns)
+        if len(_GRAD_CACHE) > 256:
+            _GRAD_CACHE.clear()
+        _GRAD_CACHE[key] = fn = (d, fn)
+    return fn[1]
+
+
 def theorem1(compiled, theta_true, lo, hi, k_is1, k_is2, gamma_d, dc_max, delta, trajectory,
-             duration_s, sample_s=1e-3, cache_key=None) -> Theorem1:
+             duration_s, sample_s=1e-3, cache_key=None, rate_limit: float = 0.0) -> Theorem1:
     """``cache_key``: what the regressor bound h depends on besides the arguments that
     ``compiled`` fixes (the trajectory's config, bounds, truth where it enters); the walk
-    along the trajectory is then done once per key (sweeps ask for it thousands of times)."""
+    along the trajectory is then done once per key (sweeps ask for it thousands of times).
+
+    ``rate_limit``: theta_dot_M of (4). P3 bounds ||theta_hat'|| by it, so the terms
+    d alpha_(i-1)/d theta_hat theta_hat' of (22) that the law leaves uncompensated add
+    m_i theta_dot_M max_t ||d alpha_(i-1)/d theta_hat|| to h_i (the b_hat' terms included:
+    the gains are among theta_hat). 0 leaves them out."""
     d = compiled.derivation
     ps = d.parsed
     n, p = ps.system.n, len(d.theta)
     width = [h - l for l, h in zip(lo, hi)]
     key = None if cache_key is None else (cache_key, tuple(lo), tuple(hi), duration_s, sample_s)
+    grad = _alpha_gradients(d, k_is1, k_is2) if n > 2 else None
     if key is not None and key in _H_CACHE:
-        h = list(_H_CACHE[key])
+        h, g_max, stroke = _H_CACHE[key]
+        h, g_max = list(h), list(g_max)
     else:
-        h = [0.0] * n
+        h, g_max = [0.0] * n, [0.0] * n
+        x_lo, x_hi = math.inf, -math.inf
         steps = max(2, int(duration_s / sample_s))
         for s in range(steps):
             t = s * sample_s
             yd = list(trajectory.at(t))[: n + 1]
+            x_lo, x_hi = min(x_lo, yd[0]), max(x_hi, yd[0])
             xd = compiled.desired(*theta_true, *yd, t)
             w = compiled.weights(*xd, *theta_true, *yd, t)
             for i in range(n):
                 acc = sum(abs(w[i * p + j]) * width[j] for j in range(p))
                 h[i] = max(h[i], acc)
+            if grad is not None:
+                gr = grad(*xd, *theta_true, *([0.0] * n), *yd, t)
+                for i in range(1, n):
+                    row = gr[(i - 1) * p:i * p]
+                    g_max[i] = max(g_max[i], math.sqrt(sum(v * v for v in row)))
+        stroke = x_hi - x_lo
         if key is not None:
             if len(_H_CACHE) > 1024:
                 _H_CACHE.clear()
-            _H_CACHE[key] = tuple(h)
-    h = [hi_ + dm + de for hi_, dm, de in zip(h, dc_max, delta)]
+            _H_CACHE[key] = (tuple(h), tuple(g_max), stroke)
+    m_true = [float(v) for v in _inertia_and_gain(d)(*theta_true)[0]]
+    rate_terms = [m_true[i] * rate_limit * g_max[i] for i in range(n)]
+    h = [hi_ + dm + de + r for hi_, dm, de, r in zip(h, dc_max, delta, rate_terms)]
     eps_c = []
     for i in range(n):
         if h[i] > 0 and k_is2[i] <= 0:
@@ -319,7 +364,7 @@ def theorem1(compiled, theta_true, lo, hi, k_is1, k_is2, gamma_d, dc_max, delta,
         lam = 2.0 * _lambda_min(dm @ q @ dm)
         eps_v = sum(ci * e for ci, e in zip(c, eps_c))
         if best is None or lam > best.lambda_v:
-            best = Theorem1(h, eps_c, c, m, lam, eps_v)
+            best = Theorem1(h, eps_c, c, m, lam, eps_v, rate_terms, stroke)
         if n < 3:
             break
     return best
@@ -416,15 +461,15 @@ def a_priori_theorem1(session, trajectory, fast_term: bool) -> Theorem1:
         gd, dm = [0.0] * len(gd), [0.0] * len(dm)
     lo, hi = c.bounds.as_lists(names)
     truth = list(m.true_parameters) + (list(m.true_electrical) if m.model == "electrical" else [])
-    compiled = compiled_design(session)
+    compiled = compiled_design(session, session.controller.compensation)
     n = compiled.derivation.parsed.system.n
     delta = [0.0, design_delta_N(session)] + [0.0] * (n - 2)          # no voltage disturbance
     # At n = 2 the desired states and the regressor of theta_tilde along them do not involve
     # the true parameters (x_2d = x_1d'), so h is cached without them; at n >= 3 they enter.
     key = (session.trajectory, session.duration_s, m.model, tuple(k), tuple(ks),
-           tuple(truth) if n > 2 else None)
+           tuple(truth) if n > 2 else None, c.compensation)
     return theorem1(compiled, truth, lo, hi, k, ks, gd, dm, delta, trajectory, trajectory.duration_s,
-                    cache_key=key)
+                    cache_key=key, rate_limit=c.estimator.rate_limit)
 
 
 def _order_n_report(session, trajectory, chunks, fast_term: bool) -> dict:
@@ -439,7 +484,7 @@ def _order_n_report(session, trajectory, chunks, fast_term: bool) -> dict:
         return {}
     c = session.controller
     names = parameter_names(session)
-    compiled = compiled_design(session)
+    compiled = compiled_design(session, session.controller.compensation)
     th1 = a_priori_theorem1(session, trajectory, fast_term)
 
     def v0_of(z1_0, z2_0):
@@ -447,4 +492,11 @@ def _order_n_report(session, trajectory, chunks, fast_term: bool) -> dict:
         # i); V(0) from the initial estimates (what the design starts with)
         return th1.V(_initial_errors(compiled, session, trajectory, c.initial.as_list(names), z1_0, z2_0))
 
-    return _apriori_check(th1, chunks, v0_of)
+    report = _apriori_check(th1, chunks, v0_of)
+    # the rate-limited terms of P3 in h, shown rather than hidden; a bound as wide as the
+    # motion itself guarantees nothing, and the report says so
+    report["rate_terms"] = list(th1.rate_terms or [])
+    report["rate_limit"] = c.estimator.rate_limit
+    report["notes"] = ([f"the z1 bound is at least the trajectory's stroke ({th1.stroke_m:g} m): it says nothing"]
+                       if report["z1_bound_m"] >= th1.stroke_m else [])
+    return report
