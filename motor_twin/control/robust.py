@@ -211,10 +211,13 @@ def _run_time_bounds(t, r, lam, k1, z1_0, z2_0):
 # reported; as for the hand-written n = 2 law). h_i is bounded a priori from the
 # declaration: |w_i' theta_tilde| <= sum_j |w_ij| (theta_j,max - theta_j,min) (P1), plus
 # d_ciM (21), plus delta_i (Assumption 2), with w_i the derived regressor of theta_tilde,
-# evaluated along the desired trajectory (the operating range). Not counted: the
-# d alpha/d theta_hat theta_hat' terms (bounded by P3; small at the rates that occur) and the
-# desired-compensation difference phi(x) - phi(x_d), which is proportional to z and is left
-# to k_is1 -- so this is the continuous-time bound of the paper, checked on the twin.
+# evaluated along the desired trajectory (the operating range), plus the
+# d alpha/d theta_hat theta_hat' terms bounded by P3 (``rate_limit``). Not counted here: the
+# desired-compensation difference phi(x) - phi(x_d) and the parameters' worst case over
+# Omega and the state region -- the n = 2 rigid bound takes both (control/apriori_rigid.py;
+# the friction row's difference is bounded by 2 A_f,max, not dominated by k_is1, whose
+# Lipschitz constant A_f / (1 mm/s) it far exceeds); at n = 3 this is the bound along the
+# desired trajectory at the true parameters, checked on the twin.
 #
 # (28)-(29) in force form: V = 1/2 sum c_i m_i z_i^2 with weights c_i > 0 (c = 1 is the
 # paper's V_n; a weight on the current channel lets the coupling b_2 z_2 z_3 be dominated

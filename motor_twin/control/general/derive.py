@@ -27,8 +27,12 @@ Where the regressors are evaluated (``compensation``):
   "desired" (default) -- phi_i and f0_i at the desired states x_d (x_1d = yd,
       x_(j+1)d = alpha_j at z = 0, dc_hat = 0): Yao's desired compensation, which keeps
       quantization noise of the differenced velocity out of steep terms such as the
-      friction Sf(x_2); phi(x) - phi(x_d) is Lipschitz in z and is dominated by k_is1.
-      This is what the hand-written n = 2 motor law does.
+      friction Sf(x_2). The difference phi(x) - phi(x_d) it leaves in the error dynamics is
+      not dominated by k_is1 for the friction row: A_f Sf(v) has a slope of A_f / (1 mm/s)
+      at reversals, far above the feedback gains; it is bounded, by 2 A_f,max, and the n = 2
+      Theorem 1 bound counts it so (control/apriori_rigid.py). The inertia row here is on
+      the measured states (alpha_1' = x1d'' - k1 z1' at n = 2). This is what the
+      hand-written n = 2 motor law does.
   "state" -- phi_i(x_bar_i, t), the paper's literal certainty-equivalence form.
 
 Tool: sympy (exact partial derivatives of arbitrary declared expressions, common
