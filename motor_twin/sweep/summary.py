@@ -48,6 +48,7 @@ def summarize(table, keys, metric: str = "e_rms_m") -> dict:
                   "e_F_median": float(np.median(ef)), "e_F_p95": float(np.percentile(ef, 95)),
                   "e_F_worst": float(ef.max()),
                   "within_bound": (sum(bool(w) for w in wb), len(wb)),
+                  "persistently_exciting": _count_true([cols["pe_persistently_exciting"][i] for i in idx]),
                   "pe_cycle_cond_median": _nanmedian([cols["pe_cycle_cond"][i] for i in idx]),
                   "pe_move_cond_median": _nanmedian([cols["pe_move_cond"][i] for i in idx]),
                   "pe_cycle_lambda_min": _nanmin([cols["pe_cycle_lambda_min"][i] for i in idx])}
@@ -76,6 +77,12 @@ def summarize(table, keys, metric: str = "e_rms_m") -> dict:
             "scenarios": contested, "diarc_losses": losses}
 
 
+def _count_true(v):
+    """(how many true, of how many known): the runs with a verdict."""
+    known = [bool(x) for x in v if x is not None]
+    return sum(known), len(known)
+
+
 def _nanmedian(v):
     a = np.array([x for x in v if x is not None and math.isfinite(x)])
     return float(np.median(a)) if len(a) else math.nan
@@ -92,16 +99,19 @@ def format_summary(s: dict, losses_shown: int = 5) -> str:
     u = " um" if m.endswith("_m") else ""
     lines = [f"{s['runs']} runs" + (f", {s['errors']} refused (see the error column)" if s["errors"] else ""),
              f"{'controller':<10} {'runs':>6} {'median':>9} {'p95':>9} {'worst':>9}  "
-             f"{'e_F median/p95/worst':<22} {'bound':>7} {'cond':>9}"]
+             f"{'e_F median/p95/worst':<22} {'bound':>7} {'cond':>9} {'PE':>7}"]
     for k, p in s["per"].items():
         wb = p["within_bound"]
         wbt = f"{wb[0]}/{wb[1]}" if wb[1] else "-"
         e_f = f"{p['e_F_median'] * 1e6:.2f}/{p['e_F_p95'] * 1e6:.2f}/{p['e_F_worst'] * 1e6:.2f}"
         cond = f"{p['pe_cycle_cond_median']:.0f}/{p['pe_move_cond_median']:.0f}"
+        pe = p["persistently_exciting"]
+        pet = f"{pe[0]}/{pe[1]}" if pe[1] else "-"
         lines.append(f"{k:<10} {p['runs']:>6} {p['median'] * unit:9.3f} {p['p95'] * unit:9.3f} {p['worst'] * unit:9.3f}"
-                     f"  {e_f:<22} {wbt:>7} {cond:>9}")
+                     f"  {e_f:<22} {wbt:>7} {cond:>9} {pet:>7}")
     lines.append(f"(median, p95, worst: {m}{u}; e_F in um; bound: runs within Theorem 1's bound;")
-    lines.append(" cond: median condition number of the excitation (47), per cycle / per move)")
+    lines.append(" cond: median condition number of the excitation (47), per cycle / per move;")
+    lines.append(" PE: runs persistently exciting, (47) over every window of pe_window_s)")
     for k, p in s["per"].items():
         lines += within_columns(f"worst {k}: {m} {p['worst'] * unit:.3f}{u} at {p['worst_settings']} "
                              f"(run {p['worst_run']})")
