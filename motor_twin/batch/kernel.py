@@ -38,28 +38,31 @@ F_THETA0 = 39      # 4 initial estimates
 F_GAMMA = 43       # 16 entries: estimator gradient Gamma (row-major)
 F_DGAMMA = 59      # 16 entries: DARC Gamma
 F_AP_LAM, F_AP_C1M1, F_AP_C2M2 = 75, 76, 77   # Theorem 1 a priori: lambda_v and the weights of V
-NF = 78
+F_AP_V0 = 78       # V(0) the a priori bound assumes
+NF = 79
 
 # ---- integer parameters, ip[b, I_*] -------------------------------------------------------
 (I_N, I_KIND, I_EST, I_SHAPE, I_COMP, I_SUBSTEPS, I_NRIPPLE, I_NSTEP, I_NSINE, I_NRAND,
- I_HAS_PAYLOAD, I_TRAJ_KIND, I_NBREAK, I_NTERM, I_NCHECK) = range(15)
-NI = 15
+ I_HAS_PAYLOAD, I_TRAJ_KIND, I_NBREAK, I_NTERM, I_NCHECK, I_PE_HOP) = range(16)
+NI = 16            # I_PE_HOP: samples per hop of the sliding excitation grid (persistent_excitation.py)
 
 KIND_DIARC, KIND_IARC, KIND_DARC, KIND_PID = 0, 1, 2, 3
 
 # ---- outputs, out[b, O_*] -----------------------------------------------------------------
-(O_EMAX, O_EFINAL, O_Z1SQ, O_USQ, O_DUSQ, O_HMAX, O_REQ_EPS, O_REQ_SUP, O_Z1_0, O_Z2_0,
+(O_EMAX, O_EFINAL, O_Z1SQ, O_USQ, O_DUSQ, O_HMAX, O_T1_TRIP, O_T1_MARGIN, O_Z1_0, O_Z2_0,
  O_Z2MAX, O_DC_FINAL, O_RESETS, O_FROZEN, O_ADAPT, O_RATE_LIMITED) = range(16)
+# O_T1_TRIP: first sample outside the run-time bound (-1: none); O_T1_MARGIN: its margin
 O_THETA = 16       # 4 final estimates
 O_TRUTH = 20       # 4 final true parameters
 O_AP_REQ = 24      # least eps_v / lambda_v for which every sample is inside (29)
 O_AP_V0 = 25       # V(0)
-O_GAMMA = 26       # 16 entries: the estimator's final Gamma (row-major)
+O_AP_DZ1MAX = 26   # max |z1'| = |z2 - k1 z1|, against the a priori bound's state region
+O_GAMMA = 27       # 16 entries: the estimator's final Gamma (row-major)
 # prediction error (39) over the second half of the run where the estimator adapted: count,
 # sum, sum of squares, and the blocks of EPS_BLOCK samples (count, sum of squared block sums)
 # for the batch-means variance of motor_twin/health/confidence.py
-O_EPS_N, O_EPS_SUM, O_EPS_SQ, O_EPS_BLOCKS, O_EPS_BLOCKSQ = 42, 43, 44, 45, 46
-NO = 47
+O_EPS_N, O_EPS_SUM, O_EPS_SQ, O_EPS_BLOCKS, O_EPS_BLOCKSQ = 43, 44, 45, 46, 47
+NO = 48
 EPS_BLOCK = 256    # the same as motor_twin/health/confidence.EPS_BLOCK (a test holds them equal)
 
 TWO_OVER_PI = 2.0 / math.pi
@@ -279,7 +282,7 @@ def _adapt_step(theta, zeta, g, lo, hi, rate_limit, dt, combos, ncombo, d, work,
 
 @njit(cache=True)
 def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coeffs, terms,
-             checks, gram, out, combos, ncombo):
+             checks, gram, pe_grid, out, combos, ncombo):
     n = ip[I_N]
     kind = ip[I_KIND]
     ts = fp[F_TS]
@@ -402,6 +405,8 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
     ncheck = ip[I_NCHECK]
     ci = 0
     acc = np.zeros(10)
+    pe_hop = ip[I_PE_HOP]
+    pe_acc = np.zeros(10)          # the same sums over the samples the estimator's gate let through
     last_cycle = fp[F_LAST_CYCLE]
     e_max = 0.0
     e_final = 0.0
@@ -412,8 +417,9 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
     w0, w1, w2, w3 = hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], hi[3] - lo[3]
     h_max = 0.0
     lam = 2.0 * k2 / hi[0]
-    req_eps = 0.0
-    req_sup = 0.0
+    mass_ratio = hi[0] / lo[0]                # M_max / M_min of the run-time bound (robust.py)
+    t1_trip = -1
+    t1_margin = math.inf
     z1_0 = 0.0
     z2_0 = 0.0
     z2max = 0.0
@@ -424,8 +430,9 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
     e2 = 1.0
     e3 = 1.0
     ap_lam, ap_c1m1, ap_c2m2 = fp[F_AP_LAM], fp[F_AP_C1M1], fp[F_AP_C2M2]
-    ap_v0 = 0.0
+    ap_v0 = fp[F_AP_V0]
     ap_req = 0.0
+    dz1max = 0.0
     h_step = ts / substeps
     half = n // 2
     eps_n = 0.0
@@ -662,24 +669,30 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
                 h_max = hk
             if k == 0:
                 z1_0, z2_0 = az1, az2
-            else:
-                # the least eps_c / k2 and sup|z2| for which this sample is inside the bounds
+            elif ks2 > 0.0:
+                # robust._rigid_report: this sample against the bound with h_max so far
                 # exp(-lam t) and exp(-k1 t) fall monotonically: once 0.0, they stay 0.0
                 if e2 != 0.0:
                     e2 = math.exp(-lam * t)
-                need = ((az2 / tol) ** 2 - e2 * z2_0 * z2_0) / (1.0 - e2)
-                if need > req_eps:
-                    req_eps = need
                 if e1 != 0.0:
                     e1 = math.exp(-k1 * t)
-                need = k1 * (az1 / tol - e1 * z1_0)
-                if need > req_sup:
-                    req_sup = need
+                r = mass_ratio * h_max * h_max / (4.0 * ks2 * k2)
+                bz2 = math.sqrt(e2 * z2_0 ** 2 + r * (1.0 - e2))
+                bz1 = e1 * z1_0 + math.sqrt(max(z2_0 ** 2, r)) / k1
+                mk = min(1.0 - az2 / bz2, 1.0 - az1 / bz1)
+                if mk < t1_margin:
+                    t1_margin = mk
+                if t1_trip < 0 and (az2 > bz2 * tol or az1 > bz1 * tol):
+                    t1_trip = k
+            adz = abs(z2 - k1 * z1)
+            if adz > dz1max:
+                dz1max = adz
             if ap_lam > 0.0:
                 # (29): 0.5 (c1 m1 z1^2 + c2 m2 z2^2) <= exp(-lam t) V0 + eps_v / lam (1 - exp(-lam t))
                 part = 0.5 * (ap_c1m1 * z1 * z1 + ap_c2m2 * z2 * z2)
                 if k == 0:
-                    ap_v0 = part
+                    if part > ap_v0 * tol:          # the run did not start where the bound assumes
+                        ap_req = math.inf
                 else:
                     if e3 != 0.0:
                         e3 = math.exp(-ap_lam * t)
@@ -691,29 +704,40 @@ def _run_one(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coef
             for i in range(10):
                 gram[ci, i] = acc[i]
             ci += 1
+        if k % pe_hop == 0:
+            for i in range(10):
+                pe_grid[k // pe_hop, i] = pe_acc[i]
+        gate_open = rcount >= 3 and rspeed >= min_speed
         m_ = 0
         for i in range(4):
             for j in range(i, 4):
-                acc[m_] += phi[i] * phi[j]
+                pp = phi[i] * phi[j]
+                acc[m_] += pp
+                if gate_open:
+                    pe_acc[m_] += pp
                 m_ += 1
     while ci < ncheck:
         for i in range(10):
             gram[ci, i] = acc[i]
         ci += 1
+    if n % pe_hop == 0:
+        for i in range(10):
+            pe_grid[n // pe_hop, i] = pe_acc[i]
     out[O_EMAX] = e_max
     out[O_EFINAL] = e_final
     out[O_Z1SQ] = z1sq
     out[O_USQ] = usq
     out[O_DUSQ] = dusq
     out[O_HMAX] = h_max
-    out[O_REQ_EPS] = req_eps
-    out[O_REQ_SUP] = req_sup
+    out[O_T1_TRIP] = t1_trip
+    out[O_T1_MARGIN] = t1_margin
     out[O_Z1_0] = z1_0
     out[O_Z2_0] = z2_0
     out[O_Z2MAX] = z2max
     out[O_DC_FINAL] = dc_hat
     out[O_AP_REQ] = ap_req
     out[O_AP_V0] = ap_v0
+    out[O_AP_DZ1MAX] = dz1max
     out[O_RESETS] = resets
     out[O_FROZEN] = frozen_count
     out[O_ADAPT] = adapt_count
@@ -751,7 +775,7 @@ def _acc(t, x, v, u, visc, coul, shape, inv_vs, offset, const_d, held_random, st
 
 @njit(cache=True, parallel=True)
 def run_batch_kernel(fp, ip, ripple, steps, sines, rands, mt_state, mt_pos, breaks, coeffs,
-                     terms, checks, gram, out, combos, ncombo):
+                     terms, checks, gram, pe_grid, out, combos, ncombo):
     for b in prange(fp.shape[0]):
         _run_one(fp[b], ip[b], ripple[b], steps[b], sines[b], rands[b], mt_state[b], mt_pos[b],
-                 breaks[b], coeffs[b], terms[b], checks[b], gram[b], out[b], combos, ncombo)
+                 breaks[b], coeffs[b], terms[b], checks[b], gram[b], pe_grid[b], out[b], combos, ncombo)

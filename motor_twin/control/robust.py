@@ -14,19 +14,32 @@ n = 2. With the force-form error dynamics of the ARC designs,
     w = -phi_c' theta_tilde - dc_tilde + Delta*   (parameter, fast-term and model errors)
 
 the robust term satisfies z2 (-ks2 z2 + w) <= h^2 / (4 ks2) = eps_c: condition (22) with
-attenuation eps_c for a constant k_s2. With V = M z2^2 / 2 this gives
-V' <= -(2 k2 / M) V + eps_c, hence (Comparison Lemma, as for (29))
+attenuation eps_c for a constant k_s2. The mass M is unknown (M_min <= M <= M_max,
+Assumption 1) and a payload change moves it inside that interval, so the bound is built
+for any M(t) there: W = z2^2 obeys W' <= -(2 k2 / M)(W - eps_c / k2), and the comparison
+function B' = -lambda (B - r) with
 
-    z2(t)^2 <= exp(-lambda t) z2(0)^2 + (eps_c / k2) (1 - exp(-lambda t)),  lambda = 2 k2 / M_max
+    lambda = 2 k2 / M_max,   r = (M_max / M_min) eps_c / k2
 
-and, since z1' = -k1 z1 + z2, |z1| <= exp(-k1 t) |z1(0)| + sup|z2| / k1.
+dominates it (at W = B >= eps_c / k2 the slowest decay is 2 k2 / M_max; below, the fastest
+rise 2 k2 / M_min is what the factor M_max / M_min pays for). Hence (Comparison Lemma, as
+for (29))
+
+    z2(t)^2 <= exp(-lambda t) z2(0)^2 + r (1 - exp(-lambda t))
+
+and, since z1' = -k1 z1 + z2, |z1| <= exp(-k1 t) |z1(0)| + sup|z2| / k1. With V = M z2^2 / 2
+and lambda = 2 k2 / M_max the same comparison gives the factor M_max / M; M >= M_min makes it
+the one above.
 
 h is evaluated along the run from the configured bounds (Assumption 1) and the recorded
 signals: |phi_c,i| times the width of theta_i's bound, the fast term's bound d_cM, the
-difference between the compensation on desired and actual velocity, and a bound on the
-disturbances of the session (ripple amplitudes, constant, step and sine magnitudes,
-4 sigma of random ones). This is continuous-time theory: sampling, delay and quantization
-are not in it, so the check is meaningful only where the bound is not tight.
+difference between the compensation on desired and actual velocity, and the design's bound
+delta on the uncertain nonlinearity (``controller.delta_N``; control/assumptions.py). The
+check is of what the design assumed: a plant whose disturbance exceeds delta can leave the
+bound while (28) holds, and the report gives the first sample outside and the margin
+(1 - |z| / bound at the worst sample: negative when it was left). This is continuous-time
+theory: sampling, delay and quantization are not in it, so the check is meaningful only
+where the bound is not tight.
 
 Both checks read the recorded signals as chunks (``theorem1_report_chunked``): a day's run
 from the recorder's store, in two passes where a maximum is needed first (h_max, then the
@@ -41,20 +54,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from motor_twin.control.assumptions import design_delta_N
 from motor_twin.friction import smooth_sign
-
-
-def disturbance_bound_N(motor) -> float:
-    """sup |Delta| over the session: ripple plus every configured disturbance (Assumption 2)."""
-    total = motor.ripple.amplitude + sum(h.amplitude for h in motor.ripple.harmonics)
-    for d in motor.disturbances:
-        if d.kind in ("constant", "step"):
-            total += abs(d.value)
-        elif d.kind == "sine":
-            total += d.amplitude
-        else:
-            total += 4.0 * d.amplitude
-    return total
 
 
 def lumped_uncertainty_N(session, trajectory, t: np.ndarray, z1: np.ndarray, z2: np.ndarray,
@@ -74,7 +75,7 @@ def lumped_uncertainty_N(session, trajectory, t: np.ndarray, z1: np.ndarray, z2:
     h += hi[1] * np.abs(dz1) + hi[2] * np.abs(sf(vd + dz1) - sf(vd))
     if fast_term:
         h += c.dc_max
-    return h + disturbance_bound_N(session.motor)
+    return h + design_delta_N(session)
 
 
 def whole_run(**columns):
@@ -95,12 +96,38 @@ def theorem1_report_chunked(session, trajectory, chunks, fast_term: bool) -> dic
     values}) -- ``Recorder.chunks`` of a long run, or ``whole_run``. Each pass over the run
     calls it once; memory is one chunk whatever the run's length."""
     if session.motor.model == "electrical":
-        return _order_n_report(session, trajectory, chunks, fast_term)
+        report = _order_n_report(session, trajectory, chunks, fast_term)
+        if report:
+            report["theorem1"] = _summary(session, 3, report, None)
+        return report
     report = _rigid_report(session, trajectory, chunks, fast_term)
     if report:
         # (28)-(29) a priori, from the configured bounds and gains, checked on the signals
         report["a_priori"] = _apriori_check(rigid_theorem1(session, trajectory, fast_term), chunks)
+        report["theorem1"] = _summary(session, 2, report["a_priori"], report)
     return report
+
+
+def _summary(session, order: int, a_priori: dict, run_time: dict | None) -> dict:
+    """The ``theorem1`` section: whether the session is one the theorem covers
+    (control/assumptions.py), the a priori bound on |z1|, and the run-time check's first
+    sample outside its bound and margin (n = 2; at n = 3 only the a priori bound exists)."""
+    from motor_twin.control.assumptions import design_delta_N, theorem1_coverage
+
+    covered, why = theorem1_coverage(session, order)
+    return {
+        "covered": covered,
+        "not_covered_because": why,
+        "delta_N": design_delta_N(session),
+        "a_priori": {"bound_m": a_priori.get("bound_m", a_priori.get("z1_bound_m")),
+                     "within_bound": a_priori.get("within_bound"),
+                     "region_closes": a_priori.get("region_closes"),
+                     "region_dz1_m_s": a_priori.get("region_dz1_m_s")},
+        "run_time": {"tripped_at_s": None, "margin": None, "bound_m": None, "within_bound": None,
+                     "note": "no run-time bound at n = 3: the a priori one only"} if run_time is None else {
+            "tripped_at_s": run_time["tripped_at_s"], "margin": run_time["margin"],
+            "bound_m": run_time["z1_bound_m"], "within_bound": run_time["within_bound"]},
+    }
 
 
 def _errors(chunks):
@@ -118,43 +145,62 @@ def _peak(maxima: list) -> float:
 def _rigid_report(session, trajectory, chunks, fast_term: bool) -> dict:
     """n = 2: the attenuation bought by k_s2 and the resulting bounds (run-time h).
 
-    Two passes: h_max (hence eps_c and the bounds) first, then the signals against them."""
+    The bound at sample k uses h_max over the samples up to k (valid: (22) needs h only on
+    [0, t]), so one pass finds the first sample outside it and the margin; the bounds
+    reported are the whole run's (h_max of the run), which dominate every sample's."""
     c = session.controller
     if c.ks2 <= 0:
         return {}
-    h_tops, z1_tops, z2_tops, first = [], [], [], None
+    lo, hi = c.bounds.as_lists()
+    lam, ratio = 2.0 * c.k2 / hi[0], hi[0] / lo[0]
+    h_run, first, trip, margin = 0.0, None, None, math.inf
+    z1_tops, z2_tops = [], []
     for t, z1, z2 in _errors(chunks):
+        t = np.asarray(t, dtype=float)
+        a1, a2 = np.abs(z1), np.abs(z2)
         if first is None:
-            first = abs(float(z1[0])), abs(float(z2[0]))
-        h_tops.append(lumped_uncertainty_N(session, trajectory, t, z1, z2, fast_term).max())
-        z1_tops.append(np.max(np.abs(z1)))
-        z2_tops.append(np.max(np.abs(z2)))
+            first = float(a1[0]), float(a2[0])
+        z1_0, z2_0 = first
+        h = np.maximum.accumulate(np.maximum(
+            lumped_uncertainty_N(session, trajectory, t, z1, z2, fast_term), h_run))
+        h_run = float(h[-1])
+        z2_bound, z1_bound = _run_time_bounds(t, ratio * h * h / (4.0 * c.ks2 * c.k2), lam, c.k1, z1_0, z2_0)
+        inside = t > 0.0                                  # at t = 0 the bound is the sample itself
+        if inside.any():
+            with np.errstate(divide="ignore", invalid="ignore"):
+                m = np.minimum(1.0 - a2 / z2_bound, 1.0 - a1 / z1_bound)[inside]
+            margin = min(margin, float(np.min(m)))
+            out = ((a2 > z2_bound * (1 + 1e-9)) | (a1 > z1_bound * (1 + 1e-9))) & inside
+            if trip is None and out.any():
+                trip = float(t[np.argmax(out)])
+        z1_tops.append(np.max(a1))
+        z2_tops.append(np.max(a2))
     if first is None:
         return {}
     z1_0, z2_0 = first
-    h_max = _peak(h_tops)
-    eps_c = h_max ** 2 / (4.0 * c.ks2)                                # (22): h^2 / (4 k_s2)
-    lo, hi = c.bounds.as_lists()
-    lam = 2.0 * c.k2 / hi[0]
-    z2_sup = math.sqrt(max(z2_0 ** 2, eps_c / c.k2))
-    z1_bound_tops, z2_bound_tops, within = [], [], True
-    for t, z1, z2 in _errors(chunks):
-        e = np.exp(-lam * t)
-        z2_bound = np.sqrt(e * z2_0 ** 2 + eps_c / c.k2 * (1.0 - e))  # comparison lemma, as (29)
-        z1_bound = np.exp(-c.k1 * t) * z1_0 + z2_sup / c.k1
-        z2_bound_tops.append(z2_bound.max())
-        z1_bound_tops.append(z1_bound.max())
-        within = within and bool(np.all(np.abs(z2) <= z2_bound * (1 + 1e-9))
-                                 and np.all(np.abs(z1) <= z1_bound * (1 + 1e-9)))
+    r_end = ratio * h_run ** 2 / (4.0 * c.ks2 * c.k2)
+    z2_sup = math.sqrt(max(z2_0 ** 2, r_end))
     return {
-        "h_max_N": h_max,
-        "eps_c_W": eps_c,
-        "z2_bound_m_s": _peak(z2_bound_tops),
-        "z1_bound_m": _peak(z1_bound_tops),
+        "h_max_N": h_run,
+        "eps_c_W": h_run ** 2 / (4.0 * c.ks2),                       # (22): h^2 / (4 k_s2)
+        "z2_bound_m_s": z2_sup,
+        "z1_bound_m": z1_0 + z2_sup / c.k1,
         "z2_max_m_s": _peak(z2_tops),
         "z1_max_m": _peak(z1_tops),
-        "within_bound": within,
+        "within_bound": trip is None,
+        "tripped_at_s": trip,
+        "margin": margin if math.isfinite(margin) else None,
+        "mass_ratio": ratio,
     }
+
+
+def _run_time_bounds(t, r, lam, k1, z1_0, z2_0):
+    """The n = 2 run-time bounds at times ``t`` for attenuation levels ``r`` = (M_max / M_min)
+    eps_c / k2 (see the module docstring): (|z2| bound, |z1| bound)."""
+    e = np.exp(-lam * t)
+    z2_bound = np.sqrt(e * z2_0 ** 2 + r * (1.0 - e))               # comparison lemma, as (29)
+    z1_bound = np.exp(-k1 * t) * z1_0 + np.sqrt(np.maximum(z2_0 ** 2, r)) / k1
+    return z2_bound, z1_bound
 
 
 # ---- any n: the a priori bound (28)-(29) of a compiled design ----------------------------
@@ -165,10 +211,13 @@ def _rigid_report(session, trajectory, chunks, fast_term: bool) -> dict:
 # reported; as for the hand-written n = 2 law). h_i is bounded a priori from the
 # declaration: |w_i' theta_tilde| <= sum_j |w_ij| (theta_j,max - theta_j,min) (P1), plus
 # d_ciM (21), plus delta_i (Assumption 2), with w_i the derived regressor of theta_tilde,
-# evaluated along the desired trajectory (the operating range). Not counted: the
-# d alpha/d theta_hat theta_hat' terms (bounded by P3; small at the rates that occur) and the
-# desired-compensation difference phi(x) - phi(x_d), which is proportional to z and is left
-# to k_is1 -- so this is the continuous-time bound of the paper, checked on the twin.
+# evaluated along the desired trajectory (the operating range), plus the
+# d alpha/d theta_hat theta_hat' terms bounded by P3 (``rate_limit``). Not counted here: the
+# desired-compensation difference phi(x) - phi(x_d) and the parameters' worst case over
+# Omega and the state region -- the n = 2 rigid bound takes both (control/apriori_rigid.py;
+# the friction row's difference is bounded by 2 A_f,max, not dominated by k_is1, whose
+# Lipschitz constant A_f / (1 mm/s) it far exceeds); at n = 3 this is the bound along the
+# desired trajectory at the true parameters, checked on the twin.
 #
 # (28)-(29) in force form: V = 1/2 sum c_i m_i z_i^2 with weights c_i > 0 (c = 1 is the
 # paper's V_n; a weight on the current channel lets the coupling b_2 z_2 z_3 be dominated
@@ -186,6 +235,8 @@ class Theorem1:
     inertia: list      # m_i used in V
     lambda_v: float    # 1/s; <= 0 means (28) does not hold for these gains
     eps_v: float
+    rate_terms: list = None   # m_i theta_dot_M max|d alpha_(i-1) / d theta_hat| per channel (P3)
+    stroke_m: float = math.nan   # the desired trajectory's range, to say when a bound says nothing
 
     def bound_V(self, t_s: float, v0: float) -> float:
         if self.lambda_v <= 0:
@@ -224,34 +275,77 @@ def _lambda_min(a: np.ndarray) -> float:
     return float(np.linalg.eigvalsh(a).min())
 
 
+_GRAD_CACHE: dict = {}
+
+
+def _alpha_gradients(d, k_is1, k_is2):
+    """(x, theta_hat, dc_hat, yd, t) -> d alpha_i / d theta_hat for i = 1..n-1 (row-major),
+    lambdified once per derivation and gains: the terms (22) must dominate at step i + 1,
+    since the law does not compensate theta_hat' (the b_hat are among theta_hat here)."""
+    key = (id(d), tuple(k_is1), tuple(k_is2))
+    fn = _GRAD_CACHE.get(key)
+    if fn is None:
+        import sympy as sp
+
+        from motor_twin.control.general.derive import lambdify
+
+        ps = d.parsed
+        ns = {sym.name: v for sym, v in ps.constants.items()}
+        ns.update({sym.name: float(v) for sym, v in zip(d.k, k_is1)})
+        ns.update({sym.name: float(v) for sym, v in zip(d.ks, k_is2)})
+        grads = [sp.diff(a, th) for a in d.alpha[:-1] for th in d.theta]
+        fn = lambdify([*d.x, *d.theta, *d.dc, *d.yd, ps.t], grads or [sp.Integer(0)], ns)
+        if len(_GRAD_CACHE) > 256:
+            _GRAD_CACHE.clear()
+        _GRAD_CACHE[key] = fn = (d, fn)
+    return fn[1]
+
+
 def theorem1(compiled, theta_true, lo, hi, k_is1, k_is2, gamma_d, dc_max, delta, trajectory,
-             duration_s, sample_s=1e-3, cache_key=None) -> Theorem1:
+             duration_s, sample_s=1e-3, cache_key=None, rate_limit: float = 0.0) -> Theorem1:
     """``cache_key``: what the regressor bound h depends on besides the arguments that
     ``compiled`` fixes (the trajectory's config, bounds, truth where it enters); the walk
-    along the trajectory is then done once per key (sweeps ask for it thousands of times)."""
+    along the trajectory is then done once per key (sweeps ask for it thousands of times).
+
+    ``rate_limit``: theta_dot_M of (4). P3 bounds ||theta_hat'|| by it, so the terms
+    d alpha_(i-1)/d theta_hat theta_hat' of (22) that the law leaves uncompensated add
+    m_i theta_dot_M max_t ||d alpha_(i-1)/d theta_hat|| to h_i (the b_hat' terms included:
+    the gains are among theta_hat). 0 leaves them out."""
     d = compiled.derivation
     ps = d.parsed
     n, p = ps.system.n, len(d.theta)
     width = [h - l for l, h in zip(lo, hi)]
     key = None if cache_key is None else (cache_key, tuple(lo), tuple(hi), duration_s, sample_s)
+    grad = _alpha_gradients(d, k_is1, k_is2) if n > 2 else None
     if key is not None and key in _H_CACHE:
-        h = list(_H_CACHE[key])
+        h, g_max, stroke = _H_CACHE[key]
+        h, g_max = list(h), list(g_max)
     else:
-        h = [0.0] * n
+        h, g_max = [0.0] * n, [0.0] * n
+        x_lo, x_hi = math.inf, -math.inf
         steps = max(2, int(duration_s / sample_s))
         for s in range(steps):
             t = s * sample_s
             yd = list(trajectory.at(t))[: n + 1]
+            x_lo, x_hi = min(x_lo, yd[0]), max(x_hi, yd[0])
             xd = compiled.desired(*theta_true, *yd, t)
             w = compiled.weights(*xd, *theta_true, *yd, t)
             for i in range(n):
                 acc = sum(abs(w[i * p + j]) * width[j] for j in range(p))
                 h[i] = max(h[i], acc)
+            if grad is not None:
+                gr = grad(*xd, *theta_true, *([0.0] * n), *yd, t)
+                for i in range(1, n):
+                    row = gr[(i - 1) * p:i * p]
+                    g_max[i] = max(g_max[i], math.sqrt(sum(v * v for v in row)))
+        stroke = x_hi - x_lo
         if key is not None:
             if len(_H_CACHE) > 1024:
                 _H_CACHE.clear()
-            _H_CACHE[key] = tuple(h)
-    h = [hi_ + dm + de for hi_, dm, de in zip(h, dc_max, delta)]
+            _H_CACHE[key] = (tuple(h), tuple(g_max), stroke)
+    m_true = [float(v) for v in _inertia_and_gain(d)(*theta_true)[0]]
+    rate_terms = [m_true[i] * rate_limit * g_max[i] for i in range(n)]
+    h = [hi_ + dm + de + r for hi_, dm, de, r in zip(h, dc_max, delta, rate_terms)]
     eps_c = []
     for i in range(n):
         if h[i] > 0 and k_is2[i] <= 0:
@@ -273,7 +367,7 @@ def theorem1(compiled, theta_true, lo, hi, k_is1, k_is2, gamma_d, dc_max, delta,
         lam = 2.0 * _lambda_min(dm @ q @ dm)
         eps_v = sum(ci * e for ci, e in zip(c, eps_c))
         if best is None or lam > best.lambda_v:
-            best = Theorem1(h, eps_c, c, m, lam, eps_v)
+            best = Theorem1(h, eps_c, c, m, lam, eps_v, rate_terms, stroke)
         if n < 3:
             break
     return best
@@ -299,62 +393,58 @@ def _initial_errors(compiled, session, trajectory, theta0, z1_0, z2_0):
     return compiled.law(*x, *theta0, *([0.0] * n), *yd_p, preview_s)[1:1 + n]
 
 
-_RIGID_H: dict = {}
+def rigid_theorem1(session, trajectory, fast_term: bool, sample_s: float = 1e-3):
+    """(28)-(29) at n = 2 for the rigid motor, a priori: h over the box Omega and the state
+    region the bound implies, for the session's compensation form, with V weighted by M_max
+    so a payload change inside the box is covered (control/apriori_rigid.py). Its h along the
+    desired trajectory is what ``theorem1`` computes from the derived design (tested equal)."""
+    from motor_twin.control.apriori_rigid import rigid_apriori
+
+    return rigid_apriori(session, trajectory, fast_term, sample_s)
 
 
-def rigid_theorem1(session, trajectory, fast_term: bool, sample_s: float = 1e-3) -> Theorem1:
-    """(28)-(29) at n = 2 for the rigid motor, written out: what ``theorem1`` computes from
-    the derived design (tested equal), without sympy in every report.
-
-    Along the desired trajectory (z = 0) the regressor of theta_tilde in M z2' is
-    w = [x1d'', x1d', Sf(x1d'), -1], so h = max_t sum_j |w_j| (theta_j,max - theta_j,min)
-    + d_cM (DIARC) + the disturbance bound. Channel 1 (x1' = x2) is exact: h_1 = 0, b_1 = 1,
-    m_1 = 1, and it has no fast term, so the coupling of (28) is -b_1 / 2.
-    """
-    m, c = session.motor, session.controller
-    lo, hi = c.bounds.as_lists()
-    width = [h - l for l, h in zip(lo, hi)]
-    key = (session.trajectory, session.duration_s, m.friction_shape, m.friction_velocity, tuple(width),
-           sample_s)
-    if key not in _RIGID_H:
-        if len(_RIGID_H) > 1024:
-            _RIGID_H.clear()
-        sf = smooth_sign(m.friction_shape, m.friction_velocity)
-        best = 0.0
-        for s in range(max(2, int(trajectory.duration_s / sample_s))):
-            _, vd, ad, _ = trajectory.at(s * sample_s)
-            best = max(best, abs(ad) * width[0] + abs(vd) * width[1] + abs(sf(vd)) * width[2] + width[3])
-        _RIGID_H[key] = best
-    h2 = _RIGID_H[key] + (c.dc_max if fast_term else 0.0) + disturbance_bound_N(m)
-    eps2 = h2 * h2 / (4.0 * c.ks2) if c.ks2 > 0 else math.inf
-    mass = m.true_parameters[0]
-    a = np.array([[c.k1, -0.5 / math.sqrt(mass)], [-0.5 / math.sqrt(mass), c.k2 / mass]])
-    return Theorem1([0.0, h2], [0.0, eps2], [1.0, 1.0], [1.0, mass], 2.0 * _lambda_min(a), eps2)
-
-
-def _apriori_check(th1: Theorem1, chunks, v0_of=None) -> dict:
+def _apriori_check(th1, chunks, v0_of=None) -> dict:
     """The (29) check on the recorded z1, z2 (``chunks`` as for ``theorem1_report_chunked``),
-    in one pass; ``v0_of(z1(0), z2(0))`` = V(0) (default: V of the recorded z1, z2)."""
+    in one pass; ``v0_of(z1(0), z2(0))`` = V(0) (default: V of the recorded z1, z2).
+
+    At n = 2 (``RigidApriori``) V(0) is the design's assumption (the axis at rest where the
+    trajectory starts), and the run must also stay inside the state region the bound was
+    taken over (|z1'| = |z2 - k1 z1| <= E) and inside the |z1| bound."""
+    rigid = hasattr(th1, "region_m_s")
     report = {"lambda_v_1_s": th1.lambda_v, "eps_v_W": th1.eps_v, "h_max": list(th1.h),
               "eps_c": list(th1.eps_c), "weights": list(th1.weights)}
     c1m1, c2m2 = th1.weights[0] * th1.inertia[0], th1.weights[1] * th1.inertia[1]
-    z1_tops, z2_tops, bound_tops, within, v0 = [], [], [], True, None
+    z1_tops, z2_tops, bound_tops, dz1_tops, within, v0 = [], [], [], [], True, None
+    k1 = getattr(th1, "k1", None)
     for t, z1, z2 in _errors(chunks):
         z1_tops.append(np.max(np.abs(z1)))
         z2_tops.append(np.max(np.abs(z2)))
+        if rigid:
+            dz1_tops.append(np.max(np.abs(np.asarray(z2) - k1 * np.asarray(z1))))
         if th1.lambda_v <= 0:
             continue
         if v0 is None:
-            v0 = (v0_of or (lambda a, b: th1.V([a, b])))(float(z1[0]), float(z2[0]))
+            v0 = th1.v0 if rigid else (v0_of or (lambda a, b: th1.V([a, b])))(float(z1[0]), float(z2[0]))
         e = np.exp(-th1.lambda_v * np.asarray(t))
         bound = e * v0 + th1.eps_v / th1.lambda_v * (1.0 - e)        # (29)
         part = 0.5 * (c1m1 * np.asarray(z1) ** 2 + c2m2 * np.asarray(z2) ** 2)
         bound_tops.append(bound.max())
         within = within and bool(np.all(part <= bound * (1 + 1e-9)))
     report |= {"z2_max_m_s": _peak(z2_tops), "z1_max_m": _peak(z1_tops)}
-    if th1.lambda_v <= 0:                                             # (28) fails: no bound
-        return report | {"z1_bound_m": math.inf, "z2_bound_m_s": math.inf, "within_bound": False}
+    if rigid:
+        report |= {"bound_m": th1.z1_bound_m, "region_dz1_m_s": th1.region_m_s,
+                   "region_closes": th1.region_closes, "loop_gain": th1.loop_gain,
+                   "dz1_max_m_s": _peak(dz1_tops), "v0": th1.v0, "mass_ratio": th1.inertia[1] / th1.m_min,
+                   "compensation": th1.compensation, "notes": list(th1.notes)}
+    if th1.lambda_v <= 0 or not math.isfinite(th1.eps_v):             # (28) fails: no bound
+        return report | {"z1_bound_m": math.inf, "z2_bound_m_s": math.inf, "bound_m": math.inf,
+                         "within_bound": False}
     top = _peak(bound_tops)
+    if rigid:
+        within = (within and report["z1_max_m"] <= th1.z1_bound_m * (1 + 1e-9)
+                  and report["dz1_max_m_s"] <= th1.region_m_s * (1 + 1e-9))
+        return report | {"z1_bound_m": th1.z1_bound_m, "z2_bound_m_s": th1.z2_bound_m_s,
+                         "within_bound": within}
     return report | {
         "z1_bound_m": float(np.sqrt(2.0 * top / c1m1)),
         "z2_bound_m_s": float(np.sqrt(2.0 * top / c2m2)),
@@ -374,15 +464,15 @@ def a_priori_theorem1(session, trajectory, fast_term: bool) -> Theorem1:
         gd, dm = [0.0] * len(gd), [0.0] * len(dm)
     lo, hi = c.bounds.as_lists(names)
     truth = list(m.true_parameters) + (list(m.true_electrical) if m.model == "electrical" else [])
-    compiled = compiled_design(session)
+    compiled = compiled_design(session, session.controller.compensation)
     n = compiled.derivation.parsed.system.n
-    delta = [0.0, disturbance_bound_N(m)] + [0.0] * (n - 2)          # no voltage disturbance
+    delta = [0.0, design_delta_N(session)] + [0.0] * (n - 2)          # no voltage disturbance
     # At n = 2 the desired states and the regressor of theta_tilde along them do not involve
     # the true parameters (x_2d = x_1d'), so h is cached without them; at n >= 3 they enter.
     key = (session.trajectory, session.duration_s, m.model, tuple(k), tuple(ks),
-           tuple(truth) if n > 2 else None)
+           tuple(truth) if n > 2 else None, c.compensation)
     return theorem1(compiled, truth, lo, hi, k, ks, gd, dm, delta, trajectory, trajectory.duration_s,
-                    cache_key=key)
+                    cache_key=key, rate_limit=c.estimator.rate_limit)
 
 
 def _order_n_report(session, trajectory, chunks, fast_term: bool) -> dict:
@@ -397,7 +487,7 @@ def _order_n_report(session, trajectory, chunks, fast_term: bool) -> dict:
         return {}
     c = session.controller
     names = parameter_names(session)
-    compiled = compiled_design(session)
+    compiled = compiled_design(session, session.controller.compensation)
     th1 = a_priori_theorem1(session, trajectory, fast_term)
 
     def v0_of(z1_0, z2_0):
@@ -405,4 +495,11 @@ def _order_n_report(session, trajectory, chunks, fast_term: bool) -> dict:
         # i); V(0) from the initial estimates (what the design starts with)
         return th1.V(_initial_errors(compiled, session, trajectory, c.initial.as_list(names), z1_0, z2_0))
 
-    return _apriori_check(th1, chunks, v0_of)
+    report = _apriori_check(th1, chunks, v0_of)
+    # the rate-limited terms of P3 in h, shown rather than hidden; a bound as wide as the
+    # motion itself guarantees nothing, and the report says so
+    report["rate_terms"] = list(th1.rate_terms or [])
+    report["rate_limit"] = c.estimator.rate_limit
+    report["notes"] = ([f"the z1 bound is at least the trajectory's stroke ({th1.stroke_m:g} m): it says nothing"]
+                       if report["z1_bound_m"] >= th1.stroke_m else [])
+    return report
