@@ -16,15 +16,7 @@ from motor_twin.output_paths import rrd_complete, take_incomplete
 @pytest.fixture
 def small_disk(tmp_path):
     """A 256 KB tmpfs: room for the start of a recording, not for a run's outputs."""
-    where = tmp_path / "disk"
-    where.mkdir()
-    try:
-        done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(where)],
-                              capture_output=True, text=True)
-    except OSError as exc:
-        pytest.skip(f"cannot mount a tmpfs here: {exc}")
-    if done.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip() or done.returncode}")
+    where = _tmpfs(tmp_path / "disk", "size=256k")
     yield where
     subprocess.run(["umount", str(where)], check=False)
 
