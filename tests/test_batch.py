@@ -1,7 +1,7 @@
 """The batch engine against the scalar reference loop, over a sample of every kind of sweep.
 
 Each session of a batch must give the same row (metrics, final estimates and errors,
-Theorem 1 and excitation figures) as its own scalar run, within 1 % (issue 14); the
+Theorem 1 and excitation figures) as its own scalar run, within 1 %; the
 kernel keeps the scalar code's arithmetic, so in practice they agree to round-off.
 """
 

@@ -133,7 +133,7 @@ def _disabled_twin(overrides):
 
 @pytest.mark.parametrize("offset", [5.0, -8.9, 8.99])
 def test_disabled_axis_stays_put_below_static_friction(offset):
-    """The bug of issue 15: the smooth plant's disabled axis crept 1-2 mm/s under the 5 N
+    """The smooth plant's disabled axis creeps 1-2 mm/s under the 5 N
     offset; with stiction it does not move by a single nanometre under any force < Fs."""
     moved = {}
     for model in ("smooth", "stiction"):

@@ -10,7 +10,7 @@ Prints, from runs in this one process:
     per-sample ode45 script does), its rate, the ratio, and how far apart the two
     trajectories end up (so the speed is not bought with accuracy).
   * the plant's own cost per sample, smooth and stiction friction, on a replayed force history.
-Targets (issue 2): >= 40 simulated s per wall s, >= 8x the solve_ivp baseline.
+Targets: >= 40 simulated s per wall s, >= 8x the solve_ivp baseline.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ Prints simulated seconds per wall second of
     sessions: packing, the compiled kernel on all cores numba may use, and the rows;
   * for the choice of engine: the plant alone (the RK4 of plant/motor.py) vectorized with
     numpy across the same N sessions, against the whole compiled loop.
-Targets (issue 14): batch >= 20 x the scalar loop, >= 1000 simulated s per wall s aggregate.
+Targets: batch >= 20 x the scalar loop, >= 1000 simulated s per wall s aggregate.
 """
 
 from __future__ import annotations

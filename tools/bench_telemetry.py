@@ -4,7 +4,7 @@
 Same command, same process, same session: runs alternate off / on (save to a temporary
 .rrd, the background streamer active) ``--repeats`` times, and the p99 of the control
 step over all cycles of each mode is compared as a ratio (target <= 1.10). These VMs
-freeze their vCPU now and then (engineering notes, section 6), so alternating runs and
+freeze their vCPU now and then, so alternating runs and
 pooling them is what makes the two figures comparable. The size is that of the last
 recording written, for ``--duration`` seconds at the session rate (default 60 s, 2 kHz).
 

@@ -8,7 +8,7 @@ projection (5):
     => tau = -phi_c z2,   theta_hat' = sat(Proj(G tau))
 
 The adaptation is driven by z2, which a good controller keeps near the encoder
-resolution: that is why its estimates drift (the paper's motivation, trap 7).
+resolution: that is why its estimates drift (the paper's motivation).
 """
 
 from __future__ import annotations

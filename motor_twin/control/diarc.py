@@ -12,9 +12,9 @@ unknowns). Step 2 (eq. 20 with i = n = 2, in force units) and the input (27):
     dc_hat' = Proj(gamma_d z2), |dc_hat| <= d_cM    eq. (21)
 
 With V = M z2^2 / 2 the fast term enters M z2' = ... - dc_hat + d_c, so its adaptation
-sign is +gamma_d z2 (trap 6). The model compensation uses the desired trajectory at the
+sign is +gamma_d z2 (flipped, dc_hat pins at its bound). The model compensation uses the desired trajectory at the
 preview instant (desired compensation, which keeps quantization noise out of the
-friction term; trap 8). ``controller.compensation: state`` evaluates them at the measured
+friction term at reversals). ``controller.compensation: state`` evaluates them at the measured
 velocity instead, x2 = x1d' + dz1 at the same instant: the paper's literal form (20). theta_hat comes from the indirect estimator of section 3.3;
 IARC is the same law without u_a2.
 

@@ -14,9 +14,9 @@ holds exactly between the filtered signals and the prediction error (39)
 is a static linear model (40). All channels are aligned on one instant, t_{k-1}: from
 quantized positions x_k, x_{k-1}, x_{k-2} and the forces the drive actually applied over
 [t_{k-2}, t_{k-1}) and [t_{k-1}, t_k) (reported by the drive, so limits and delay are
-seen, trap 3 of the engineering notes). For a rigid body under a piecewise-constant
+seen: the force just computed would bias B and Af by a few %). For a rigid body under a piecewise-constant
 force the second difference of position equals the mean of the two forces over M
-exactly, so no continuous-time approximation biases the mass (trap 2).
+exactly, so no continuous-time approximation biases the mass.
 """
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ class LeastSquaresEstimator(EstimatorBase):
 
     Discretized with nu = Ts in the normalization of (42)/(43): the explicit step is then
     exactly the recursive least squares update, which keeps Gamma positive definite
-    (trap 4; nu = 0 can make an Euler step of (42) indefinite).
+    (nu = 0 can make an Euler step of (42) indefinite).
     Bounds: lambda_max(Gamma) <= trace(Gamma) is used for the freeze of (44), and
     lambda_min(Gamma) >= 1 / trace(Gamma^-1) for the reset of (42); trace(Gamma^-1) is
     propagated exactly by Sherman-Morrison. Both tests are conservative, so

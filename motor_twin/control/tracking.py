@@ -3,8 +3,8 @@
 z1 = x - x_1d uses the position sample directly. Its derivative comes from a backward
 difference of the encoder plus a first-order low-pass; the *desired* position is passed
 through the very same difference and filter, so both carry the same lag and the error
-derivative is not polluted by it (trap 1 of the engineering notes: an undelayed desired
-velocity made e_F ten times worse).
+derivative is not polluted by it (an undelayed desired velocity makes e_F about ten
+times worse).
 
 The feed-forward is evaluated ``preview`` samples ahead: a command computed at t_k is
 applied by the drive over [t_{k+1}, t_{k+2}), centred 1.5 samples later.

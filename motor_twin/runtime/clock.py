@@ -10,8 +10,8 @@ sleeps woke, plus a guard, never below ``spin_s`` and otherwise never above
 and ~450 us from one minute to the next: a fixed 150 us margin left 2.7-4.5 % of 2 kHz
 cycles over 100 us late in a noisy phase). ``method="sleep"`` is the plain
 ``time.sleep`` loop it is compared with. A cycle whose deadline has passed by half a
-period or more is skipped and counted, not run in a burst to catch up (engineering notes,
-section 6), whether it was late before the wait or woke that late from it: the loop runs
+period or more is skipped and counted, not run in a burst to catch up (a virtual machine
+freezes its vCPU for ms now and then), whether it was late before the wait or woke that late from it: the loop runs
 the cycle whose deadline is nearest, at that deadline (see ``_catch_up``). Lateness of
 every cycle that runs is stored in a preallocated buffer: the loop allocates nothing per
 cycle (the quantile, once per window, is the exception).

@@ -2,7 +2,7 @@
 
 An 11-bit-identifier frame with n data bytes is 47 + 8 n bits including the 3-bit
 interframe space, before stuffing; worst-case stuffing makes it 55 + 10 n bits
-(engineering notes, section 4). At 1 Mbit/s: SYNC 47..55 us, 8-byte PDO 111..135 us.
+(CAN 2.0A framing). At 1 Mbit/s: SYNC 47..55 us, 8-byte PDO 111..135 us.
 python-can's virtual bus has no timing of its own: in lockstep these durations give the
 frames their (virtual) timestamps, and they give the bus load in every mode.
 """

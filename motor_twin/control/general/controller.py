@@ -4,7 +4,7 @@ One step at t_k (same interface and timing as the hand-written n = 2 law):
 
 1. Measured errors at t_k: e_1 = x_1 - x_1d(t_k) from the encoder; a ``difference`` state
    (velocity) gives e_2 = D[x_1] - D[x_1d] with D the same backward difference + low-pass
-   on both (trap 1: the desired signal carries the same lag); a ``reported`` state
+   on both (the desired signal carries the same lag); a ``reported`` state
    (current = force actual / Kf) gives e_j = x_j - x_jd(t_k).
 2. The command is applied over [t_{k+1}, t_{k+2}), so the law is evaluated at the preview
    instant t_p = t_k + preview * Ts with the errors carried: x_j = x_jd(t_p) + e_j. For the
@@ -77,7 +77,7 @@ class GeneralDIARC(Controller):
                 head[j] = tr.z1                       # e_1 = x_1 - x_1d(t_k)
                 samples[j] = position_m
             elif sensor == "difference":
-                head[j] = tr.dz1                      # D[x_1] - D[x_1d] (trap 1)
+                head[j] = tr.dz1                      # D[x_1] - D[x_1d]: the same lag on both
             else:
                 head[j] = samples[j] = force_actual_N / self._gain[j]
         args = [*head, *self.theta, *self.dc, *tr.ff[: n + 1], t + tr.preview_s]

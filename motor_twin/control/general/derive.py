@@ -38,7 +38,7 @@ Where the regressors are evaluated (``compensation``):
 Tool: sympy (exact partial derivatives of arbitrary declared expressions, common
 subexpression elimination) and ``lambdify(modules="math", cse=True)``: the compiled
 function is straight-line Python over floats, no numpy per call (small sizes: floats are
-several times faster, engineering notes sec. 2). Constants (Kf, gains, friction scale) are
+several times faster than small numpy arrays). Constants (Kf, gains, friction scale) are
 names bound in the function's namespace, so they enter as exact floats, not printed digits.
 """
 

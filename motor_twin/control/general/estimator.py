@@ -11,14 +11,14 @@ low-passes, i.e. A = -a I twice), so F_f' theta_b = y_f holds between filtered s
 
     eps_i = F_f,i' theta_hat - y_f,i                                   (39), (40)
 
-Derivatives are never formed by continuous formulas (trap 2). Each row is a weighted mean
+Derivatives are never formed by continuous formulas (they bias the mass). Each row is a weighted mean
 of its channel equation over [t_{k-2}, t_k] (centred on t_{k-1}), with the weight that
 makes the derivative term exact for the data:
 
   * a ``difference`` channel (velocity from positions): the hat weight
     (Ts - |t - t_{k-1}|) / Ts^2, since (x_k - 2 x_{k-1} + x_{k-2}) / Ts^2 is exactly the
     hat mean of x''. Held inputs: the mean of the two applied over [t_{k-2}, t_{k-1}) and
-    [t_{k-1}, t_k) (trap 3). This is control/estimator.py's MotorRegressor, to round-off.
+    [t_{k-1}, t_k), the forces the drive applied. This is control/estimator.py's MotorRegressor, to round-off.
   * a sampled channel (encoder, reported current): the uniform weight 1 / 2Ts, since
     (s_k - s_{k-2}) / 2Ts is exactly the mean of s'. Held inputs: the same two-input mean;
     the velocity: (x_k - x_{k-2}) / 2Ts, its exact mean.
