@@ -212,7 +212,10 @@ def _assess_parameter(recs, name, opts: Options, marked) -> ParameterState:
     if alarm is not None:
         state.state = alarm.kind
         state.since_session = after[alarm.since_index][0].session
-        state.cause = CAUSES.get((name, alarm.direction), f"{name} changed")
+        # the words follow where the value stands now (a noisy history can alarm on one side
+        # and end on the other); the alarm's own side where no change is known
+        side = alarm.direction if not state.change_pct else (1 if state.change_pct > 0 else -1)
+        state.cause = CAUSES.get((name, side), f"{name} changed")
         return state
     if _not_identified_now(latest_rec, name):
         state.state = "not identified"
