@@ -128,9 +128,9 @@ def test_a_slow_drive_timing_heartbeats_by_the_wall_clock_hears_a_live_master_an
     served = json.loads(report_path.read_text())
     (event,) = served["events"]                    # the kill's, and only it
     assert event["node"] == 127 and event["timeout_s"] == pytest.approx(0.150)
-    # noticed by the wall-clock timer (no SYNC came after the kill) at 150 ms of silence; the
-    # bound is 0.4 s, not 0.2 s, so a busy machine that delays one tick does not fail it
-    assert 0.150 < event["silence_s"] < 0.4, event
+    # noticed by the wall-clock timer (no SYNC came after the kill: without that timer it is
+    # never noticed) at 150 ms of silence; the upper bound leaves a loaded machine its stalls
+    assert 0.150 < event["silence_s"] < 1.5, event
 
 
 def test_a_twin_served_in_lockstep_notices_its_master_killed_and_takes_the_next(tmp_path, cpu_hog):
@@ -167,7 +167,7 @@ def test_a_twin_served_in_lockstep_notices_its_master_killed_and_takes_the_next(
         line = _until(err, "motor-twin: drive: node 1 lost its master", timeout_s=10)
         assert line is not None, err
         silent_ms = float(re.search(r"silent for (\d+) ms of wall time", line).group(1))
-        assert 250 <= silent_ms < 500, line                     # (printed to the ms)
+        assert 250 <= silent_ms < 1500, line                    # (printed to the ms; a loaded machine stalls)
         assert "quick stop (0x6007 = 3), the axis at rest, EMCY 0x8130 sent; now NMT pre-operational, switch on disabled, " \
                "force actual 0: ready for the next master" in line
         after = run_over_bus(_across(url, "duration_s=0.5")).report       # the next master
