@@ -114,6 +114,11 @@ class TcpBus(can.BusABC):
     def is_hub(self) -> bool:
         return self._listener is not None
 
+    @property
+    def connected(self) -> int:
+        """The hub: how many buses it has taken so far (it takes them as it reads)."""
+        return len(self._peers)
+
     def fileno(self) -> int:
         return (self._listener or self._hub.sock).fileno()
 

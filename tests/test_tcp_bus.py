@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 
 import can
 import pytest
@@ -37,8 +38,10 @@ def three_buses():
     a = can.Bus(interface="tcp", channel=ch)
     b = can.Bus(interface="tcp", channel=ch)
     assert hub.is_hub and not a.is_hub and not b.is_hub
-    hub.recv(0.2)                              # the hub takes its two connections
-    hub.recv(0.2)
+    deadline = time.monotonic() + 30
+    while hub.connected < 2 and time.monotonic() < deadline:
+        hub.recv(0.1)                          # the hub takes its connections as it reads
+    assert hub.connected == 2
     yield hub, a, b
     for bus in (b, a, hub):
         bus.shutdown()
