@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from motor_twin.health.assess import Options, baseline_model, first_alarm_from, split_baseline, trend_points
-from motor_twin.telemetry.plots import SVG_STYLE, Figure, to_png, to_svg
+from motor_twin.telemetry.plots import Figure, page_head, to_png, to_svg
 
 POINT = (31, 119, 180)
 BAND = (150, 150, 150)
@@ -105,7 +105,7 @@ def write_page(store, out, histories, opts: Options, png_dir=None) -> None:
     events = store.life_events()
     marks = store.baseline_marks()
     histories = sorted(histories, key=lambda x: (x.axis, _ORDER.get(x.controller, len(_ORDER)), x.controller))
-    parts = [_HEAD.replace("/*SVG*/", SVG_STYLE), f"<h1>motor_twin health: {h(str(store.path))}</h1>",
+    parts = [_HEAD, f"<h1>motor_twin health: {h(str(store.path))}</h1>",
              f"<p class=meta>written {_dt.datetime.now().strftime('%Y-%m-%d %H:%M')} &middot; "
              f"{len(histories)} histor{'ies' if len(histories) != 1 else 'y'} (axis and controller)</p>"]
     parts += _summary(histories)
@@ -180,18 +180,6 @@ def _num(x, digits=4) -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{digits}g}"
 
 
-_HEAD = """<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<title>motor_twin health</title>
-<style>
-body { font-family: DejaVu Sans, Arial, sans-serif; color: #222; margin: 24px 32px; background: #fafafa; }
-h1 { font-size: 20px; } h2 { font-size: 16px; margin: 26px 0 8px; border-bottom: 1px solid #ddd; }
-table { border-collapse: collapse; font-size: 12.5px; background: white; margin-bottom: 10px; }
-th, td { border: 1px solid #ddd; padding: 3px 8px; text-align: right; white-space: nowrap; }
-th.l, td.l { text-align: left; white-space: normal; } tr.alarm td { color: #b00; font-weight: bold; }
-p.meta, p.note { color: #555; font-size: 12.5px; max-width: 1250px; } a { color: inherit; } td.n { text-align: left; }
-.plots { display: flex; flex-wrap: wrap; gap: 10px; }
-figure { margin: 0; border: 1px solid #ddd; background: white; }
-/*SVG*/
-</style></head><body>"""
+_HEAD = page_head("motor_twin health", """h1 { font-size: 20px; } h2 { font-size: 16px; margin: 26px 0 8px; border-bottom: 1px solid #ddd; }
+table { margin-bottom: 10px; } tr.alarm td { color: #b00; font-weight: bold; }
+p.meta, p.note { color: #555; font-size: 12.5px; max-width: 1250px; } a { color: inherit; } td.n { text-align: left; }""")

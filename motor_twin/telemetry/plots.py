@@ -216,6 +216,22 @@ svg.plot .axis { font-size: 11.5px; }
 svg.plot .key { font-size: 10.5px; }
 svg.plot .note { font-size: 12px; fill: rgb(120,120,120); }"""
 
+# what every self-contained page of plots shares (the run report, the health page)
+_PAGE_CSS = """body { font-family: DejaVu Sans, Arial, sans-serif; color: #222; margin: 24px 32px; background: #fafafa; }
+table { border-collapse: collapse; font-size: 12.5px; background: white; }
+th, td { border: 1px solid #ddd; padding: 3px 8px; text-align: right; white-space: nowrap; }
+th.l, td.l { text-align: left; white-space: normal; }
+.plots { display: flex; flex-wrap: wrap; gap: 10px; }
+figure { margin: 0; border: 1px solid #ddd; background: white; }"""
+
+
+def page_head(title: str, css: str) -> str:
+    """The head of a self-contained HTML page of plots: nothing fetched, the plots' style
+    and the page's own ``css`` after the shared rules."""
+    return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">\n'
+            f'<meta name="viewport" content="width=device-width, initial-scale=1">\n'
+            f"<title>{title}</title>\n<style>\n{_PAGE_CSS}\n{css}\n{SVG_STYLE}\n</style></head><body>")
+
 
 # ---------------------------------------------------------------------------- PNG
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from motor_twin.telemetry import schema
-from motor_twin.telemetry.plots import SVG_STYLE, Figure, to_png, to_svg
+from motor_twin.telemetry.plots import Figure, page_head, to_png, to_svg
 from motor_twin.telemetry.session_text import parameter_rows, session_facts
 from motor_twin.telemetry.tables import metric_table
 
@@ -156,7 +156,7 @@ class Report:
     def html(self, command: str = "") -> str:
         h = html.escape
         header, rows = metric_table(self.reports, self.labels)
-        parts = [_HEAD.replace("/*SVG*/", SVG_STYLE),
+        parts = [_HEAD,
                  "<h1>motor_twin report</h1>",
                  f"<p class=\"meta\">{h(', '.join(sorted({r.source for r in self.runs})))} &middot; "
                  f"{len(self.runs)} run{'s' if len(self.runs) != 1 else ''} &middot; written "
@@ -256,23 +256,11 @@ def write_report(paths, out: str | Path, png_dir: str | Path | None = None, comm
     return report
 
 
-_HEAD = """<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8">
-<meta name="viewport" content="width=device-width, initial-scale=1">
-<title>motor_twin report</title>
-<style>
-body { font-family: DejaVu Sans, Arial, sans-serif; color: #222; margin: 24px 32px; background: #fafafa; }
-h1 { font-size: 22px; margin: 0 0 4px; } h2 { font-size: 17px; margin: 26px 0 8px; border-bottom: 1px solid #ddd; }
+_HEAD = page_head("motor_twin report", """h1 { font-size: 22px; margin: 0 0 4px; } h2 { font-size: 17px; margin: 26px 0 8px; border-bottom: 1px solid #ddd; }
 h3 { font-size: 14px; margin: 0 0 6px; }
 p.meta, p.note { color: #666; font-size: 12px; } p.fault { color: #b00; font-weight: bold; }
-table { border-collapse: collapse; font-size: 12.5px; background: white; }
-th, td { border: 1px solid #ddd; padding: 3px 8px; text-align: right; white-space: nowrap; }
-th.l, td.l { text-align: left; white-space: normal; } tr.fault td { color: #b00; }
+tr.fault td { color: #b00; }
 .cols { display: flex; flex-wrap: wrap; gap: 14px; }
 .card { background: white; border: 1px solid #ddd; padding: 10px 12px; flex: 1 1 360px; max-width: 640px; }
 dl { display: grid; grid-template-columns: max-content 1fr; gap: 2px 10px; font-size: 12.5px; margin: 0 0 8px; }
-dt { color: #666; } dd { margin: 0; }
-.plots { display: flex; flex-wrap: wrap; gap: 10px; }
-figure { margin: 0; border: 1px solid #ddd; background: white; }
-/*SVG*/
-</style></head><body>"""
+dt { color: #666; } dd { margin: 0; }""")
