@@ -107,7 +107,7 @@ def test_rigid_theorem1_written_out_equals_the_derived_design(overrides, fast_te
     rigid bound then adds the state region and weights V by M_max (control/apriori_rigid.py),
     which the derived design's walk at the true parameters does not."""
     from motor_twin.control.robust import a_priori_theorem1, rigid_theorem1
-    from motor_twin.runtime.session import default_trajectory
+    from motor_twin.control.trajectory import default_trajectory
 
     s = load_session(None, SHORT + overrides)
     tr = default_trajectory(s)

@@ -4,7 +4,7 @@ to try; a duration far past the trajectory's end is warned about."""
 from motor_twin.cli import main
 from motor_twin.config import load_session
 from motor_twin.fault_hints import fault_hint, idle_tail_warning
-from motor_twin.runtime.session import default_trajectory
+from motor_twin.control.trajectory import default_trajectory
 
 
 def test_a_run_ended_by_a_fault_prints_the_metrics_up_to_it_and_what_to_try(capsys):

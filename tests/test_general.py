@@ -11,7 +11,7 @@ from motor_twin.control.general.derive import derive
 from motor_twin.control.general.system import Channel, DeclarationError, Parameter, System, parse
 from motor_twin.control.registry import build_controller
 from motor_twin.plant.motor import LinearMotor
-from motor_twin.runtime.session import default_trajectory
+from motor_twin.control.trajectory import default_trajectory
 
 CYCLES = 6000   # 3 s at 2 kHz: the first move, a dwell and the way back
 

@@ -18,7 +18,8 @@ from motor_twin.control.general.estimator import GeneralRegressor
 from motor_twin.control.robust import theorem1
 from motor_twin.control.projection import adapt_step
 from motor_twin.runtime.drives import build_plant
-from motor_twin.runtime.session import default_trajectory, run_session
+from motor_twin.control.trajectory import default_trajectory
+from motor_twin.runtime.session import run_session
 
 CONFIG = str(Path(__file__).resolve().parents[1] / "configs" / "electrical.yaml")
 

@@ -155,7 +155,8 @@ def test_a_simulated_session_gets_the_record_a_scalar_run_gets():
     from motor_twin.health import confidence as cf
     from motor_twin.health.life import record_of, run_sessions
     from motor_twin.health.record import commanded_speed, from_run
-    from motor_twin.runtime.session import default_trajectory, run_session, session_cycles
+    from motor_twin.control.trajectory import default_trajectory, session_cycles
+    from motor_twin.runtime.session import run_session
 
     assert K.EPS_BLOCK == cf.EPS_BLOCK
     s = load_session(None, ["duration_s=2.5", "trajectory.kind=sine", "trajectory.frequency_hz=2", "motor.viscous=12"])

@@ -162,7 +162,7 @@ def test_truncated_recordings_are_refused(saved, tmp_path):
 def test_a_recording_without_its_end_record_is_truncated(tmp_path):
     # what a crash mid-session leaves: data and metadata, but no end-of-session summary
     from motor_twin.config import parse_rerun_modes
-    from motor_twin.runtime.session import default_trajectory
+    from motor_twin.control.trajectory import default_trajectory
     from motor_twin.telemetry.recorder import Recorder
     from motor_twin.telemetry.rerun_sink import RerunTelemetry
 

@@ -135,7 +135,7 @@ def test_the_a_priori_h_counts_the_state_region_and_the_compensation_form():
     """h at the region is above h along the desired trajectory, by terms that depend on the
     compensation form: with desired compensation the friction row adds at most 2 A_f,max."""
     from motor_twin.control.robust import rigid_theorem1
-    from motor_twin.runtime.session import default_trajectory
+    from motor_twin.control.trajectory import default_trajectory
 
     s = load_session(None, CLOSING)
     tr = default_trajectory(s)

@@ -30,7 +30,7 @@ from motor_twin.control.general.rls import compile_rls  # noqa: E402
 from motor_twin.control.general.sampled import sampled_rows  # noqa: E402
 from motor_twin.control.registry import build_controller  # noqa: E402
 from motor_twin.runtime.drives import build_plant
-from motor_twin.runtime.session import default_trajectory  # noqa: E402
+from motor_twin.control.trajectory import default_trajectory  # noqa: E402
 
 
 def step_times_us(session, cycles):

@@ -118,7 +118,7 @@ def main() -> int:
 
 
 def session_duration(session) -> float:
-    from motor_twin.runtime.session import default_trajectory, session_cycles
+    from motor_twin.control.trajectory import default_trajectory, session_cycles
 
     return session_cycles(session, default_trajectory(session)) / session.rate_hz
 

@@ -20,8 +20,7 @@ from motor_twin.control.excitation import session_windows
 from motor_twin.control.persistent_excitation import layout as pe_layout
 from motor_twin.control.assumptions import design_delta_N
 from motor_twin.control.robust import rigid_theorem1
-from motor_twin.control.trajectory import PiecewiseCubic, Sinusoid
-from motor_twin.runtime.session import session_cycles
+from motor_twin.control.trajectory import PiecewiseCubic, Sinusoid, session_cycles
 
 KINDS = {"diarc": K.KIND_DIARC, "iarc": K.KIND_IARC, "darc": K.KIND_DARC, "pid": K.KIND_PID}
 
@@ -59,9 +58,9 @@ COMBOS, NCOMBO = _combos()
 
 @lru_cache(maxsize=64)
 def _trajectory(traj_cfg, duration_s):
-    from motor_twin.control.trajectory import build_trajectory
+    from motor_twin.control.trajectory import session_trajectory
 
-    return build_trajectory(traj_cfg, duration_s if duration_s is not None else 10.0)
+    return session_trajectory(traj_cfg, duration_s)
 
 
 def _trajectory_parts(session, n):

@@ -3,10 +3,9 @@
 One module a job, so that no command's change touches another's: parser.py (the arguments),
 exit_codes.py (``main``: what a command raised becomes its exit code, in one place),
 errors.py (UsageError, OutputError), shared.py (what several commands use), session_runs.py
-(what run and compare share) and a cmd_*.py per command (sweep: motor_twin/sweep/cli.py).
+(what run and compare share) and a cmd_*.py per command.
 
-Here only the names used from outside the package (the entry point, motor_twin/sweep/cli.py,
-tests)."""
+Here only the names used from outside the package (the entry point, tests)."""
 
 from motor_twin.cli.errors import OutputError, UsageError
 from motor_twin.cli.exit_codes import COMMANDS, EXIT_BAD_INPUT, EXIT_RUN_FAILED, main

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from motor_twin.cli.shared import _hex
 from motor_twin.config import describe, load_session
-from motor_twin.runtime.session import default_trajectory
+from motor_twin.control.trajectory import default_trajectory
 
 
 def cmd_check(args) -> int:

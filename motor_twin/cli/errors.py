@@ -1,6 +1,5 @@
-"""The command's own two errors. They live apart so that the parser, every command and
-motor_twin/sweep/cli.py can raise them without importing the commands (exit_codes.py maps
-them to an exit code)."""
+"""The command's own two errors. They live apart so that the parser and every command can
+raise them without importing the commands (exit_codes.py maps them to an exit code)."""
 
 from __future__ import annotations
 

@@ -24,7 +24,7 @@ from motor_twin.config import ConfigError
 from motor_twin.control.trajectory import TrajectoryError
 from motor_twin.output_paths import OutputUnwritable, output_path_problem, probe_output
 from motor_twin.runtime.bus import BusError, BusLost
-from motor_twin.sweep.cli import cmd_sweep
+from motor_twin.cli.cmd_sweep import cmd_sweep
 from motor_twin.telemetry.recorder import RecorderError
 
 EXIT_RUN_FAILED = 1
@@ -35,7 +35,7 @@ EXIT_BAD_INPUT = 2
 COMMANDS = {"report": cmd_report, "run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect,
             "scan": cmd_scan, "twin-config": cmd_twin_config,
             "drive": cmd_drive, "health": cmd_health}
-COMMANDS["sweep"] = cmd_sweep           # motor_twin/sweep/cli.py
+COMMANDS["sweep"] = cmd_sweep
 
 
 def _bad_input_errors() -> tuple[type[Exception], ...]:

@@ -1,4 +1,4 @@
-"""``build_parser``: the arguments of every subcommand (sweep's are motor_twin/sweep/cli.py's).
+"""``build_parser``: the arguments of every subcommand (sweep's are cmd_sweep.py's, beside its command).
 A bad argument is a UsageError, like every other bad input."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import argparse
 
 from motor_twin.cli.errors import UsageError
 from motor_twin.config import CONTROLLER_KINDS, describe, load_session
-from motor_twin.sweep.cli import add_sweep_parser
+from motor_twin.cli.cmd_sweep import add_sweep_parser
 
 
 class _Parser(argparse.ArgumentParser):

@@ -13,7 +13,8 @@ from motor_twin.cli.shared import (_bus_line, _clock_line, _loop_line, _report_e
                                    estimates_lines, format_table)
 from motor_twin.control.tuning import gain_warning
 from motor_twin.output_paths import incomplete_text, take_incomplete
-from motor_twin.runtime.session import default_trajectory, run_session, session_cycles
+from motor_twin.control.trajectory import default_trajectory, session_cycles
+from motor_twin.runtime.session import run_session
 from motor_twin.telemetry.tables import within_columns
 
 

@@ -208,7 +208,28 @@ def from_csv(path: str) -> PiecewiseCubic:
     return PiecewiseCubic(breaks, [tuple(map(float, k)) for k in coeffs], [0.0, 0.75 * duration])
 
 
-def build_trajectory(cfg, default_duration_s: float = 10.0):
+# the span of a sine or multisine when the session gives no duration_s
+DEFAULT_SPAN_S = 10.0
+
+
+def session_trajectory(cfg, duration_s: float | None):
+    """A session's desired trajectory: its ``trajectory`` section over ``duration_s``, or over
+    DEFAULT_SPAN_S where the session leaves the length to the trajectory."""
+    return build_trajectory(cfg, duration_s if duration_s is not None else DEFAULT_SPAN_S)
+
+
+def default_trajectory(session):
+    """The desired trajectory of ``session`` (the one rule every path uses)."""
+    return session_trajectory(session.trajectory, session.duration_s)
+
+
+def session_cycles(session, trajectory) -> int:
+    """The cycles a session runs: over duration_s, else over the trajectory's own length."""
+    duration = session.duration_s if session.duration_s is not None else trajectory.duration_s
+    return max(1, int(round(duration * session.rate_hz)))
+
+
+def build_trajectory(cfg, default_duration_s: float = DEFAULT_SPAN_S):
     """The trajectory of a session's ``trajectory`` section."""
     if cfg.kind == "point_to_point":
         return point_to_point(cfg.distance, cfg.v_max, cfg.a_max, cfg.j_max, cfg.dwell_s, cfg.cycles)

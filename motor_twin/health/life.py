@@ -198,7 +198,7 @@ def simulate_life(life: Life, store_path, progress=print) -> str:
     from motor_twin.health.confidence import identified_flags, share_of, trajectory_shares
     from motor_twin.health.record import commanded_speed
     from motor_twin.health.store import HealthStore, is_url, shown
-    from motor_twin.runtime.session import default_trajectory, session_cycles
+    from motor_twin.control.trajectory import default_trajectory, session_cycles
 
     if is_url(store_path):
         with HealthStore.create_or_open(store_path) as store:
@@ -302,7 +302,7 @@ def record_of_run(session, kind, result, wall_s: float | None = None):
     depends on the trajectory alone, so runs that share one compute it once."""
     from motor_twin.health.confidence import identified_flags, share_of, trajectory_shares
     from motor_twin.health.record import commanded_speed
-    from motor_twin.runtime.session import default_trajectory, session_cycles
+    from motor_twin.control.trajectory import default_trajectory, session_cycles
 
     if kind == "pid":
         return None

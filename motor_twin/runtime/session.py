@@ -18,7 +18,7 @@ from motor_twin.control.convergence import convergence_report
 from motor_twin.control.registry import build_controller
 from motor_twin.control.excitation import scalar_excitation
 from motor_twin.control.robust import theorem1_report
-from motor_twin.control.trajectory import build_trajectory
+from motor_twin.control.trajectory import default_trajectory, session_cycles
 from motor_twin.runtime import interrupts
 from motor_twin.runtime.clock import LockstepClock
 from motor_twin.runtime.drives import open_drive
@@ -32,16 +32,6 @@ class RunResult:
     report: dict
     recorder: Recorder
     trajectory: object
-
-
-def session_cycles(session, trajectory) -> int:
-    duration = session.duration_s if session.duration_s is not None else trajectory.duration_s
-    return max(1, int(round(duration * session.rate_hz)))
-
-
-def default_trajectory(session):
-    duration = session.duration_s if session.duration_s is not None else 10.0
-    return build_trajectory(session.trajectory, duration)
 
 
 def run_session(session, kind: str | None = None, drive: Drive | None = None, probe=None,

@@ -258,7 +258,7 @@ def child_main(conn, modes, labels, parameter_names) -> None:
     except (AttributeError, OSError):
         pass
     try:
-        from motor_twin.runtime.session import default_trajectory
+        from motor_twin.control.trajectory import default_trajectory
         from motor_twin.telemetry.rerun_sink import RerunTelemetry
 
         tel = RerunTelemetry(modes, labels, parameter_names)

@@ -171,11 +171,9 @@ class RecordedRun:
 
     @staticmethod
     def _trajectory(session):
-        from motor_twin.control.trajectory import build_trajectory
+        from motor_twin.control.trajectory import default_trajectory
 
-        # the session's own default: the trajectory spans duration_s, else 10 s
-        return build_trajectory(session.trajectory,
-                                session.duration_s if session.duration_s is not None else 10.0)
+        return default_trajectory(session)
 
     def session(self):
         """The run's Session, rebuilt from the resolved config stored in the recording."""
@@ -190,12 +188,9 @@ class RecordedRun:
         if kind not in ("diarc", "iarc", "darc"):
             return None
         from motor_twin.control.robust import theorem1_report
-        from motor_twin.control.trajectory import build_trajectory
 
         session = self.session()
-        # the session's own default: the trajectory spans duration_s, else 10 s
-        trajectory = build_trajectory(session.trajectory,
-                                      session.duration_s if session.duration_s is not None else 10.0)
+        trajectory = self._trajectory(session)
         return theorem1_report(session, trajectory, self.t_s, self.signals["z1_m"],
                                self.signals["z2_m_s"], fast_term=kind == "diarc")
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 
+from motor_twin.cli.errors import UsageError
 from motor_twin.output_paths import output_path_problem, probe_output
 
 
@@ -26,7 +27,6 @@ def add_sweep_parser(sub) -> None:
 
 
 def cmd_sweep(args) -> int:
-    from motor_twin.cli import UsageError
     from motor_twin.sweep.runner import execute
     from motor_twin.sweep.spec import load_sweep
     from motor_twin.sweep.summary import format_summary, html_report, summarize
@@ -111,7 +111,6 @@ def _health_target(sweep, args) -> _HealthTarget | None:
     """``--health`` (else the base session's health.store): checked and opened before any
     run, so a foreign store or a missing axis name is refused at once (exit 2). With
     ``--cluster`` the records come back with their rows: only this process writes the store."""
-    from motor_twin.cli import UsageError
     from motor_twin.health.store import shown
 
     base = sweep.session({})
