@@ -158,7 +158,10 @@ class TcpBus(can.BusABC):
                         raise can.CanOperationError(f"tcp bus: the hub at {self.channel_info[4:]} closed the connection")
                     self._inbox.extend(msg for _, msg in frames)
                 else:
-                    self._from_peer(next(p for p in self._peers if p.sock is sock))
+                    # a peer dropped earlier in this pass (a failed forward) has no frames left
+                    peer = next((p for p in self._peers if p.sock is sock), None)
+                    if peer is not None:
+                        self._from_peer(peer)
             if self._inbox:
                 return self._inbox.popleft(), False
             # a new peer or part of a frame: wait on for the rest

@@ -37,15 +37,16 @@ CAUSES = {
     ("coulomb", -1): "Coulomb friction down: preload lost, a wiper or cover removed",
     ("mass", 1): "moved mass up: payload or tooling changed (a step), or something accumulating (a drift)",
     ("mass", -1): "moved mass down: payload or tooling removed or changed",
-    ("offset", 1): "constant force changed: cable carrier, tilt of the axis, a vertical load, a hose or spring",
-    ("offset", -1): "constant force changed: cable carrier, tilt of the axis, a vertical load, a hose or spring",
     ("resistance", 1): "winding resistance up: winding temperature, a connection or cable",
     ("resistance", -1): "winding resistance down: a cooler winding than in the baseline",
-    ("inductance", 1): "inductance changed: winding or connection",
-    ("inductance", -1): "inductance changed: winding or connection",
     ("back_emf", 1): "back-EMF constant changed: magnets, air gap",
     ("back_emf", -1): "back-EMF constant down: magnets weakened (temperature, demagnetisation)",
 }
+# causes that read the same whichever way the parameter moved
+CAUSES.update({(name, side): text for name, text in {
+    "offset": "constant force changed: cable carrier, tilt of the axis, a vertical load, a hose or spring",
+    "inductance": "inductance changed: winding or connection",
+}.items() for side in (1, -1)})
 NOT_IDENTIFIED = "not excited by the recent sessions (speed, reversals): excitation, not the axis"
 
 
