@@ -63,16 +63,22 @@ def test_the_run_time_bound_dominates_the_fastest_rise_the_box_allows():
     lightest motor's z2 rises at 2 k2 / M_min towards eps_c / k2. The bound's decay rate is
     2 k2 / M_max, so without the factor M_max / M_min on eps_c / k2 that error would be
     outside it; with the factor it is inside at every instant."""
-    from motor_twin.control.robust import _run_time_bounds
+    from motor_twin.control.theorem1_step import NRUN, R_TRIP, run_time_check, run_time_start
 
-    m_min, m_max, k1, k2, eps_c = 1.25, 4.25, 300.0, 1000.0, 20.0
-    t = np.linspace(1e-5, 0.05, 2000)
-    c = eps_c / k2
-    fastest = np.sqrt(c * (1.0 - np.exp(-2.0 * k2 / m_min * t)))
-    z2_bound, _ = _run_time_bounds(t, m_max / m_min * c, 2.0 * k2 / m_max, k1, 0.0, 0.0)
-    assert np.all(fastest <= z2_bound)
-    without, _ = _run_time_bounds(t, c, 2.0 * k2 / m_max, k1, 0.0, 0.0)
-    assert np.any(fastest > without)
+    m_min, m_max, k1, k2, ks2, eps_c = 1.25, 4.25, 300.0, 1000.0, 1.0, 20.0
+    h = math.sqrt(4.0 * ks2 * eps_c)                 # (22) with equality: h^2 / (4 ks2) = eps_c
+    t = np.linspace(0.0, 0.05, 2000)
+    fastest = np.sqrt(eps_c / k2 * (1.0 - np.exp(-2.0 * k2 / m_min * t)))
+
+    def first_outside(ratio):
+        acc = [0.0] * NRUN
+        run_time_start(acc)
+        for k, (tk, z2) in enumerate(zip(t.tolist(), fastest.tolist())):
+            run_time_check(acc, tk, 0.0, z2, h, 2.0 * k2 / m_max, k1, ratio, 4.0 * ks2 * k2, k)
+        return acc[R_TRIP]
+
+    assert first_outside(m_max / m_min) == -1.0
+    assert first_outside(1.0) > 0
 
 
 def test_delta_n_is_checked_like_every_key():

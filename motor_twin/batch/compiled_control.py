@@ -1,9 +1,10 @@
 """The compiled forms of the control functions the batch kernel shares with the scalar loop.
 
 ``control/projection.adapt_into``, ``control/estimator_step.py``, ``control/law_step.py``,
-``control/compensation.py``'s rows and ``control/trajectory_eval.py`` are written in the subset
-of Python numba compiles; the scalar controllers run them as they are, the kernel through
-the dispatchers made here (so ``control`` itself never imports numba).
+``control/compensation.py``'s rows, ``control/theorem1_step.py`` and ``control/trajectory_eval.py``
+are written in the subset of Python numba compiles; the scalar controllers and the report run
+them as they are, the kernel through the dispatchers made here (so ``control`` itself never
+imports numba).
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from motor_twin.control.estimator_step import (
 from motor_twin.control.law_step import (
     arc_step, darc_gain, pid_step, tracking_step)
 from motor_twin.control.projection import adapt_into
+from motor_twin.control.theorem1_step import (
+    lumped_uncertainty, run_time_check, run_time_constants, run_time_start)
 from motor_twin.control.trajectory_eval import KIND_PIECEWISE, piecewise_at, sinusoid_at
 
 adapt_into_compiled = njit(cache=True)(adapt_into)
@@ -36,6 +39,10 @@ tracking_step_compiled = njit(cache=True)(tracking_step)
 arc_step_compiled = njit(cache=True)(arc_step)
 darc_gain_compiled = njit(cache=True)(darc_gain)
 pid_step_compiled = njit(cache=True)(pid_step)
+lumped_uncertainty_compiled = njit(cache=True, inline="always")(lumped_uncertainty)
+run_time_constants_compiled = njit(cache=True)(run_time_constants)
+run_time_start_compiled = njit(cache=True)(run_time_start)
+run_time_check_compiled = njit(cache=True)(run_time_check)
 
 
 @njit(cache=True, inline="always")

@@ -23,6 +23,7 @@ from motor_twin.control.assumptions import theorem1_coverage
 from motor_twin.control.excitation import excitation_report
 from motor_twin.control.persistent_excitation import SlidingExcitation
 from motor_twin.control.projection import NO_KKT_MESSAGE
+from motor_twin.control.theorem1_step import run_time_bounds
 
 ROW_METRICS = ("e_max_m", "e_final_max_m", "e_rms_m", "u_rms", "c_u")
 ROW_THEOREM1 = ("h_max_N", "eps_c_W", "z1_bound_m", "z2_bound_m_s", "z1_max_m", "z2_max_m_s", "within_bound",
@@ -151,14 +152,12 @@ def _theorem1_cells(o, K, c, lo, hi, n, ts) -> dict:
     """control.robust._rigid_report from the kernel's running maxima and its per-sample check
     (the bounds' sup over the run sits at the run's h_max)."""
     h_max = float(o[K.O_HMAX])
-    eps_c = h_max ** 2 / (4.0 * c.ks2)
-    r = hi[0] / lo[0] * eps_c / c.k2
-    z2_0, z1_0 = float(o[K.O_Z2_0]), float(o[K.O_Z1_0])
-    z2_sup = math.sqrt(max(z2_0 ** 2, r))
+    eps_c, z2_sup, z1_sup = run_time_bounds(h_max, float(o[K.O_Z1_0]), float(o[K.O_Z2_0]), c.k1, c.k2, c.ks2,
+                                            hi[0] / lo[0])
     trip = int(o[K.O_T1_TRIP])
     margin = float(o[K.O_T1_MARGIN])
     return {"t1_h_max_N": h_max, "t1_eps_c_W": eps_c, "t1_z2_bound_m_s": z2_sup,
-            "t1_z1_bound_m": z1_0 + z2_sup / c.k1, "t1_z2_max_m_s": float(o[K.O_Z2MAX]),
+            "t1_z1_bound_m": z1_sup, "t1_z2_max_m_s": float(o[K.O_Z2MAX]),
             "t1_z1_max_m": float(o[K.O_EMAX]), "t1_within_bound": trip < 0,
             "t1_tripped_at_s": trip * ts if trip >= 0 else math.nan,
             "t1_margin": margin if math.isfinite(margin) else math.nan}

@@ -13,8 +13,9 @@ the tracking signals and the laws (DIARC / IARC eq. (20), (21), (27), DARC, PID)
 arithmetic without fast-math gives the same floats and the batch reproduces the scalar run
 (tested: ``tests/test_batch.py``).
 
-Nothing is stored per cycle. The metrics of ``telemetry/metrics.py``, the Theorem 1
-quantities of ``control/robust.py`` (n = 2) and the Gram sums of the filtered regressor
+Nothing is stored per cycle. The metrics of ``telemetry/metrics.py``, Theorem 1's run-time
+check (n = 2: ``control/theorem1_step.py``, the step the report runs), the a priori check of
+``control/robust.py`` and the Gram sums of the filtered regressor
 for the excitation measure (eq. 47, ``control/excitation.py``) are accumulated as the loop
 runs. Sessions are independent: ``prange`` spreads them over the cores numba is given.
 
@@ -33,13 +34,14 @@ from motor_twin.batch.compiled_control import (
     adapt_into_compiled, arc_step_compiled, darc_gain_compiled,
     filter_gain_compiled, gradient_gain_compiled, inertia_row_and_velocity_compiled,
     least_squares_covariance_compiled, least_squares_gain_compiled, linear_difference_gain_compiled,
-    pid_step_compiled, prediction_error_compiled, regressor_differences_compiled,
-    regressor_filter_compiled, regressor_reset_compiled, tracking_step_compiled, trajectory_at)
-from motor_twin.control.compensation import STATE
+    lumped_uncertainty_compiled, pid_step_compiled, prediction_error_compiled, regressor_differences_compiled,
+    regressor_filter_compiled, regressor_reset_compiled, run_time_check_compiled, run_time_constants_compiled,
+    run_time_start_compiled, tracking_step_compiled, trajectory_at)
 from motor_twin.control.estimator_step import (
     C_FORCE, C_VELOCITY, FROZEN, NCHANNEL, NHIST, RESET)
 from motor_twin.control.law_step import L_DC_HAT, NLAW, NTRACK
 from motor_twin.control.projection import NO_KKT_POINT, RATE_LIMITED
+from motor_twin.control.theorem1_step import NRUN, R_H_MAX, R_MARGIN, R_TRIP, R_Z1_0, R_Z2_0
 from motor_twin.plant.layout import (
     P_COUL, P_VISC, S_APPLIED, S_MASS, S_TRUTH_OFFSET, S_X, initial_state_compiled)
 from motor_twin.plant.rigid_step import encoder_counts_compiled, limit, smooth_sign, update_truth
@@ -187,20 +189,13 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
     usq = 0.0
     dusq = 0.0
     u_prev = 0.0
-    w0, w1, w2, w3 = hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], hi[3] - lo[3]
-    h_max = 0.0
-    lam = 2.0 * k2 / hi[0]
-    mass_ratio = hi[0] / lo[0]                # M_max / M_min of the run-time bound (robust.py)
-    t1_trip = -1
-    t1_margin = math.inf
-    z1_0 = 0.0
-    z2_0 = 0.0
     z2max = 0.0
-    fast_term = kind == KIND_DIARC
-    dist_bound = fp[F_DIST_BOUND]
+    # Theorem 1's run-time check (control/theorem1_step.py), as control.robust._rigid_report runs it
+    t1 = np.empty(NRUN)
+    run_time_start_compiled(t1)
+    t1_lam, t1_ratio, t1_four = run_time_constants_compiled(k2, ks2, lo, hi)
+    t1_fast = dc_max if kind == KIND_DIARC else 0.0
     tol = 1.0 + 1e-9
-    e1 = 1.0
-    e2 = 1.0
     e3 = 1.0
     ap_lam, ap_c1m1, ap_c2m2 = fp[F_AP_LAM], fp[F_AP_C1M1], fp[F_AP_C2M2]
     ap_v0 = fp[F_AP_V0]
@@ -308,35 +303,18 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
         if az2 > z2max:
             z2max = az2
         if kind != KIND_PID:
-            # h(t) of control.robust.lumped_uncertainty_N, from this sample's signals
+            # h(t) of control.robust.lumped_uncertainty_N from this sample's signals, and the
+            # sample against the run-time bound with h_max so far
             dzr = z2 - k1 * z1
             r0, r1 = inertia_row_and_velocity_compiled(comp, k1, ad, vd, dzr)
-            sfv = smooth_sign(shape, vd, inv_vs)
-            hk = abs(r0) * w0 + abs(r1) * w1 + abs(smooth_sign(shape, r1, inv_vs)) * w2 + w3
-            if comp != STATE:        # (phi_c - phi_x)' theta, control/compensation.py
-                hk += diff_gain * abs(dzr) + hi[2] * abs(smooth_sign(shape, vd + dzr, inv_vs) - sfv)
-            if fast_term:
-                hk += dc_max
-            hk = hk + dist_bound
-            if hk > h_max:
-                h_max = hk
-            if k == 0:
-                z1_0, z2_0 = az1, az2
-            elif ks2 > 0.0:
-                # robust._rigid_report: this sample against the bound with h_max so far
-                # exp(-lam t) and exp(-k1 t) fall monotonically: once 0.0, they stay 0.0
-                if e2 != 0.0:
-                    e2 = math.exp(-lam * t)
-                if e1 != 0.0:
-                    e1 = math.exp(-k1 * t)
-                r = mass_ratio * h_max * h_max / (4.0 * ks2 * k2)
-                bz2 = math.sqrt(e2 * z2_0 ** 2 + r * (1.0 - e2))
-                bz1 = e1 * z1_0 + math.sqrt(max(z2_0 ** 2, r)) / k1
-                mk = min(1.0 - az2 / bz2, 1.0 - az1 / bz1)
-                if mk < t1_margin:
-                    t1_margin = mk
-                if t1_trip < 0 and (az2 > bz2 * tol or az1 > bz1 * tol):
-                    t1_trip = k
+            hk = lumped_uncertainty_compiled(comp, r0, r1, smooth_sign(shape, r1, inv_vs), dzr,
+                                             smooth_sign(shape, vd, inv_vs),
+                                             smooth_sign(shape, vd + dzr, inv_vs), lo, hi, diff_gain, t1_fast,
+                                             fp[F_DIST_BOUND])
+            if ks2 > 0.0:
+                run_time_check_compiled(t1, t, az1, az2, hk, t1_lam, k1, t1_ratio, t1_four, float(k))
+            elif hk > t1[R_H_MAX]:
+                t1[R_H_MAX] = hk
             adz = abs(z2 - k1 * z1)
             if adz > dz1max:
                 dz1max = adz
@@ -381,11 +359,11 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
     out[O_Z1SQ] = z1sq
     out[O_USQ] = usq
     out[O_DUSQ] = dusq
-    out[O_HMAX] = h_max
-    out[O_T1_TRIP] = t1_trip
-    out[O_T1_MARGIN] = t1_margin
-    out[O_Z1_0] = z1_0
-    out[O_Z2_0] = z2_0
+    out[O_HMAX] = t1[R_H_MAX]
+    out[O_T1_TRIP] = t1[R_TRIP]
+    out[O_T1_MARGIN] = t1[R_MARGIN]
+    out[O_Z1_0] = t1[R_Z1_0]
+    out[O_Z2_0] = t1[R_Z2_0]
     out[O_Z2MAX] = z2max
     out[O_DC_FINAL] = law[L_DC_HAT]
     out[O_AP_REQ] = ap_req
@@ -421,13 +399,14 @@ def run_batch_kernel(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs,
 
 def _refresh_caches() -> None:
     from motor_twin.batch import compiled_control
-    from motor_twin.control import compensation, estimator_step, law_step, projection, trajectory_eval
+    from motor_twin.control import (compensation, estimator_step, law_step, projection, theorem1_step,
+                                    trajectory_eval)
     from motor_twin.plant import (compile_cache, disturbance, electrical_step, layout, rigid_step,
                                   stiction_step, step)
 
     compile_cache.refresh_when_sources_change(
         "batch_kernel", [layout, disturbance, rigid_step, stiction_step, electrical_step, step, projection,
-                         estimator_step, law_step, compensation, trajectory_eval, compiled_control,
+                         estimator_step, law_step, compensation, theorem1_step, trajectory_eval, compiled_control,
                          sys.modules[__name__]])
 
 

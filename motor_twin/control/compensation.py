@@ -20,7 +20,8 @@ Its linear part is bounded by sup over the box Omega of |k1 M - B| (resp. B_max)
 the friction part is bounded, not dominated: A_f Sf(v) rises by A_f over about 1 mm/s at a
 reversal, a slope (Lipschitz constant A_f / v_s) far above any feedback gain, but
 |Sf(v) - Sf(v + e)| <= 2 Sf(|e| / 2) <= 2, so it is at most 2 A_f,max. Theorem 1's h counts
-both (``difference_bound_N`` at run time, control/apriori_rigid.py a priori).
+both (``control/theorem1_step.lumped_uncertainty`` at run time, control/apriori_rigid.py a
+priori).
 
 Why the desired forms: the measured velocity is a differenced, quantized encoder signal,
 and Sf(x2) amplifies its noise by the same slope at every reversal; on the desired
@@ -59,11 +60,3 @@ def linear_difference_gain(code: int, k1: float, lo, hi) -> float:
     if code == DESIRED_VELOCITY:
         return hi[1]
     return 0.0
-
-
-def difference_bound_N(code: int, k1: float, lo, hi, vd, dz1, sf):
-    """A bound on |(phi_c - phi_x)' theta| over the box at each sample (arrays or floats),
-    from the desired velocity vd and the velocity error dz1; ``sf`` the friction shape."""
-    if code == STATE:
-        return 0.0 * dz1
-    return linear_difference_gain(code, k1, lo, hi) * abs(dz1) + hi[2] * abs(sf(vd + dz1) - sf(vd))

@@ -56,16 +56,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from motor_twin.control.assumptions import design_delta_N
-from motor_twin.control.compensation import difference_bound_N, form_code, inertia_row_and_velocity
+from motor_twin.control.compensation import form_code, inertia_row_and_velocity, linear_difference_gain
+from motor_twin.control.theorem1_step import (
+    NRUN, R_H_MAX, R_MARGIN, R_STARTED, R_TRIP, R_Z1_0, R_Z2_0, lumped_uncertainty, run_time_bounds,
+    run_time_check, run_time_constants, run_time_start)
 from motor_twin.plant.smooth_sign import smooth_sign
 
 
 def lumped_uncertainty_N(session, trajectory, t: np.ndarray, z1: np.ndarray, z2: np.ndarray,
                          fast_term: bool) -> np.ndarray:
-    """h(t): a bound on |w| of the error dynamics at each recorded sample, in N."""
+    """h(t): a bound on |w| of the error dynamics at each recorded sample, in N
+    (``theorem1_step.lumped_uncertainty`` over the samples, as the batch kernel runs it)."""
     c = session.controller
     lo, hi = c.bounds.as_lists()
-    width = [h - l for l, h in zip(lo, hi)]
     preview = c.preview_samples * session.period_s
     ff = np.array([trajectory.at(float(tk) + preview) for tk in t])
     vd, ad = ff[:, 1], ff[:, 2]
@@ -73,11 +76,9 @@ def lumped_uncertainty_N(session, trajectory, t: np.ndarray, z1: np.ndarray, z2:
     sf = np.vectorize(smooth_sign(session.motor.friction_shape, session.motor.friction_velocity))
     code = form_code(c.compensation)
     p0, v = inertia_row_and_velocity(code, c.k1, ad, vd, dz1)       # the rows phi_c of the law
-    h = np.abs(p0) * width[0] + np.abs(v) * width[1] + np.abs(sf(v)) * width[2] + width[3]
-    h += difference_bound_N(code, c.k1, lo, hi, vd, dz1, sf)         # (phi_c - phi_x)' theta
-    if fast_term:
-        h += c.dc_max
-    return h + design_delta_N(session)
+    return lumped_uncertainty(code, p0, v, sf(v), dz1, sf(vd), sf(vd + dz1), lo, hi,
+                              linear_difference_gain(code, c.k1, lo, hi), c.dc_max if fast_term else 0.0,
+                              design_delta_N(session))
 
 
 def whole_run(**columns):
@@ -155,55 +156,33 @@ def _rigid_report(session, trajectory, chunks, fast_term: bool) -> dict:
     if c.ks2 <= 0:
         return {}
     lo, hi = c.bounds.as_lists()
-    lam, ratio = 2.0 * c.k2 / hi[0], hi[0] / lo[0]
-    h_run, first, trip, margin = 0.0, None, None, math.inf
+    lam, ratio, four_ks2_k2 = run_time_constants(c.k2, c.ks2, lo, hi)
+    acc = [0.0] * NRUN
+    run_time_start(acc)
     z1_tops, z2_tops = [], []
     for t, z1, z2 in _errors(chunks):
-        t = np.asarray(t, dtype=float)
         a1, a2 = np.abs(z1), np.abs(z2)
-        if first is None:
-            first = float(a1[0]), float(a2[0])
-        z1_0, z2_0 = first
-        h = np.maximum.accumulate(np.maximum(
-            lumped_uncertainty_N(session, trajectory, t, z1, z2, fast_term), h_run))
-        h_run = float(h[-1])
-        z2_bound, z1_bound = _run_time_bounds(t, ratio * h * h / (4.0 * c.ks2 * c.k2), lam, c.k1, z1_0, z2_0)
-        inside = t > 0.0                                  # at t = 0 the bound is the sample itself
-        if inside.any():
-            with np.errstate(divide="ignore", invalid="ignore"):
-                m = np.minimum(1.0 - a2 / z2_bound, 1.0 - a1 / z1_bound)[inside]
-            margin = min(margin, float(np.min(m)))
-            out = ((a2 > z2_bound * (1 + 1e-9)) | (a1 > z1_bound * (1 + 1e-9))) & inside
-            if trip is None and out.any():
-                trip = float(t[np.argmax(out)])
+        h = lumped_uncertainty_N(session, trajectory, t, z1, z2, fast_term)
+        for tk, a1k, a2k, hk in zip(np.asarray(t, dtype=float).tolist(), a1.tolist(), a2.tolist(), h.tolist()):
+            run_time_check(acc, tk, a1k, a2k, hk, lam, c.k1, ratio, four_ks2_k2, tk)
         z1_tops.append(np.max(a1))
         z2_tops.append(np.max(a2))
-    if first is None:
+    if acc[R_STARTED] == 0.0:
         return {}
-    z1_0, z2_0 = first
-    r_end = ratio * h_run ** 2 / (4.0 * c.ks2 * c.k2)
-    z2_sup = math.sqrt(max(z2_0 ** 2, r_end))
+    h_run, margin, trip = acc[R_H_MAX], acc[R_MARGIN], acc[R_TRIP]
+    eps_c, z2_sup, z1_sup = run_time_bounds(h_run, acc[R_Z1_0], acc[R_Z2_0], c.k1, c.k2, c.ks2, ratio)
     return {
         "h_max_N": h_run,
-        "eps_c_W": h_run ** 2 / (4.0 * c.ks2),                       # (22): h^2 / (4 k_s2)
+        "eps_c_W": eps_c,                                           # (22): h^2 / (4 k_s2)
         "z2_bound_m_s": z2_sup,
-        "z1_bound_m": z1_0 + z2_sup / c.k1,
+        "z1_bound_m": z1_sup,
         "z2_max_m_s": _peak(z2_tops),
         "z1_max_m": _peak(z1_tops),
-        "within_bound": trip is None,
-        "tripped_at_s": trip,
+        "within_bound": trip < 0.0,
+        "tripped_at_s": None if trip < 0.0 else trip,
         "margin": margin if math.isfinite(margin) else None,
         "mass_ratio": ratio,
     }
-
-
-def _run_time_bounds(t, r, lam, k1, z1_0, z2_0):
-    """The n = 2 run-time bounds at times ``t`` for attenuation levels ``r`` = (M_max / M_min)
-    eps_c / k2 (see the module docstring): (|z2| bound, |z1| bound)."""
-    e = np.exp(-lam * t)
-    z2_bound = np.sqrt(e * z2_0 ** 2 + r * (1.0 - e))               # comparison lemma, as (29)
-    z1_bound = np.exp(-k1 * t) * z1_0 + np.sqrt(np.maximum(z2_0 ** 2, r)) / k1
-    return z2_bound, z1_bound
 
 
 # ---- any n: the a priori bound (28)-(29) of a compiled design ----------------------------
