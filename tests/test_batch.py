@@ -83,7 +83,7 @@ def test_comparison_detects_a_different_session():
 
 def test_unsupported_sessions_run_in_the_scalar_loop():
     s = load_session("configs/electrical.yaml", SHORT)
-    assert supported(s, "diarc") == "motor.model electrical"
+    assert supported(s, "diarc").startswith("motor.model electrical")
     (row,) = run_many([(s, "diarc")], scalar=run_session)
     assert row["engine"] == "scalar"
     assert compare_rows(row, scalar_row(s, "diarc", scalar=run_session), rel=1e-12) == []

@@ -35,9 +35,9 @@ def supported(session, kind: str) -> str | None:
     if kind not in KINDS:
         return f"controller {kind}"
     if m.model != "rigid":
-        return "motor.model electrical"
+        return f"motor.model {m.model} (the derived design: no loop of its own in the kernel yet)"
     if c.design != "hand":
-        return "controller.design general"
+        return "controller.design general (the derived design: no loop of its own in the kernel yet)"
     if session.clock != "lockstep":
         return "clock realtime"
     return None

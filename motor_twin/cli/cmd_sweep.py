@@ -54,6 +54,8 @@ def cmd_sweep(args) -> int:
     where = args.cluster or "this machine"
     print(f"{res['new']} runs done on {where}, {res['skipped']} already in {args.output}; "
           f"{table.num_rows} of {res['total']} in the table")
+    for why, count in sorted(res.get("scalar", {}).items()):
+        print(f"{count} runs in the scalar loop, not the batch kernel: {why}")
     if health:
         print(health.line())
     if table.num_rows:

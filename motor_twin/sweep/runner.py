@@ -144,7 +144,8 @@ class Progress:
 
 def execute(sweep: Sweep, out_path: str, cluster: str | None = None, progress=True,
             on_batch=None, record=None, on_rows=None) -> dict:
-    """Run what is not yet in ``out_path``; returns {"table", "new", "total", "interrupted"}.
+    """Run what is not yet in ``out_path``; returns {"table", "new", "total", "interrupted",
+    "skipped", "scalar"} ("scalar": why runs went to the scalar loop -> how many).
     ``record``: see ``run_batch_task``; ``on_rows(rows)``: each batch's rows once its table
     part is written (a health store takes their records there)."""
     schema = table_schema(sweep)
@@ -153,7 +154,8 @@ def execute(sweep: Sweep, out_path: str, cluster: str | None = None, progress=Tr
     runs = sweep.runs()
     todo = [r for r in runs if r.run not in done]
     by_id = {r.run: r for r in runs}
-    batches = _batches(sweep, todo)
+    scalar_reasons: dict = {}
+    batches = _batches(sweep, todo, scalar_reasons)
     tmp = f"{out_path}.partial"
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     writer = pq.ParquetWriter(tmp, schema)
@@ -180,12 +182,13 @@ def execute(sweep: Sweep, out_path: str, cluster: str | None = None, progress=Tr
         writer.close()
         os.replace(tmp, out_path)
     return {"table": pq.read_table(out_path), "new": new, "total": len(runs), "interrupted": interrupted,
-            "skipped": len(done)}
+            "skipped": len(done), "scalar": scalar_reasons}
 
 
-def _batches(sweep: Sweep, todo) -> list[list]:
+def _batches(sweep: Sweep, todo, scalar_reasons: dict | None = None) -> list[list]:
     """Sessions resolved here (so every worker gets plain data), grouped: kernel-supported
-    sessions in batches of ``sweep.batch``, scalar-loop ones in small batches of their own."""
+    sessions in batches of ``sweep.batch``, scalar-loop ones in small batches of their own.
+    ``scalar_reasons``: filled with why each scalar-loop session is not in the kernel -> count."""
     from motor_twin.batch.pack import supported
 
     fast, slow = [], []
@@ -195,7 +198,13 @@ def _batches(sweep: Sweep, todo) -> list[list]:
         except ConfigError as exc:
             slow.append((r.run, str(exc)))
             continue
-        (fast if supported(s, s.controller.kind) is None else slow).append((r.run, s))
+        why = supported(s, s.controller.kind)
+        if why is None:
+            fast.append((r.run, s))
+        else:
+            slow.append((r.run, s))
+            if scalar_reasons is not None:
+                scalar_reasons[why] = scalar_reasons.get(why, 0) + 1
     out = [fast[i:i + sweep.batch] for i in range(0, len(fast), sweep.batch)]
     out += [slow[i:i + 4] for i in range(0, len(slow), 4)]
     return out

@@ -39,10 +39,11 @@ velocity error. The n = 2 Theorem 1 bound counts both (control/compensation.py,
 control/apriori_rigid.py); the hand-written n = 2 law is each form at n = 2.
 
 Tool: sympy (exact partial derivatives of arbitrary declared expressions, common
-subexpression elimination) and ``lambdify(modules="math", cse=True)``: the compiled
-function is straight-line Python over floats, no numpy per call (small sizes: floats are
-several times faster than small numpy arrays). Constants (Kf, gains, friction scale) are
-names bound in the function's namespace, so they enter as exact floats, not printed digits.
+subexpression elimination) and its Python code printer (``lambdify(modules="math", cse=True)``):
+the generated function is straight-line Python over floats, no numpy per call (small sizes:
+floats are several times faster than small numpy arrays), in the subset numba compiles
+(codegen.py keeps the source). Constants (Kf, gains, friction scale) are module-level names
+assigned exact float literals, so they enter as the same floats, not rounded printed digits.
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from motor_twin.config import COMPENSATION_FORMS
+from motor_twin.control.general.codegen import DesignSource
 from motor_twin.control.general.system import ParsedSystem, System, parse
 
 
@@ -160,6 +162,9 @@ class CompiledDesign:
         its measurement (then e_j = meas_j - x_jd(t_k)); the desired chain is inside, so
         one call per step. The arguments at t_k are present only with a reported state.
     step_law_w: the same with the w rows appended, for the direct design.
+
+    Each is a function of the generated module ``source`` (codegen.py): the source numba
+    compiles for the batch engine, exec'd here as plain Python.
     """
     derivation: Derivation
     law: object
@@ -170,6 +175,7 @@ class CompiledDesign:
     step_law: object
     step_law_w: object
     seconds: float       # compile time (the derivation time is derivation.seconds)
+    source: DesignSource = None   # the generated module these functions are exec'd from (codegen.py)
 
 
 def compile_design(d: Derivation, k_is1, k_is2, with_direct: bool = True) -> CompiledDesign:
@@ -178,22 +184,24 @@ def compile_design(d: Derivation, k_is1, k_is2, with_direct: bool = True) -> Com
     ns = {s.name: v for s, v in ps.constants.items()}
     ns.update({s.name: float(v) for s, v in zip(d.k, k_is1)})
     ns.update({s.name: float(v) for s, v in zip(d.ks, k_is2)})
+    src = DesignSource()
     law_args = [*d.x, *d.theta, *d.dc, *d.yd, ps.t]
-    law = lambdify(law_args, [d.alpha[-1], *d.z], ns)
-    desired = lambdify([*d.theta, *d.yd, ps.t], d.x_desired, ns)
+    law = src.add("gen_law", law_args, [d.alpha[-1], *d.z], ns)
+    desired = src.add("gen_desired", [*d.theta, *d.yd, ps.t], d.x_desired, ns)
     xd_sym = [sp.Symbol(f"dot_{s.name}", real=True) for s in d.x]
     flat_F = [f for row in d.residual_F for f in row]
-    regressor = lambdify([*d.x, *xd_sym, ps.u, ps.t], [*flat_F, *d.residual_y], ns)
+    regressor = src.add("gen_regressor", [*d.x, *xd_sym, ps.u, ps.t], [*flat_F, *d.residual_y], ns)
     carried, step_args = _measured_states(d)
-    step_law = lambdify(step_args, [e.xreplace(carried) for e in (d.alpha[-1], *d.z)], ns)
+    step_law = src.add("gen_step_law", step_args, [e.xreplace(carried) for e in (d.alpha[-1], *d.z)], ns)
     law_w = weights = step_law_w = None
     if with_direct:
         flat_w = [wij for wi in d.w for wij in wi]
-        law_w = lambdify(law_args, [d.alpha[-1], *d.z, *flat_w], ns)
-        weights = lambdify([*d.x, *d.theta, *d.yd, ps.t], flat_w, ns)
-        step_law_w = lambdify(step_args, [e.xreplace(carried) for e in (d.alpha[-1], *d.z, *flat_w)], ns)
+        law_w = src.add("gen_law_w", law_args, [d.alpha[-1], *d.z, *flat_w], ns)
+        weights = src.add("gen_weights", [*d.x, *d.theta, *d.yd, ps.t], flat_w, ns)
+        step_law_w = src.add("gen_step_law_w", step_args,
+                             [e.xreplace(carried) for e in (d.alpha[-1], *d.z, *flat_w)], ns)
     return CompiledDesign(d, law, desired, regressor, law_w, weights, step_law, step_law_w,
-                          time.perf_counter() - t0)
+                          time.perf_counter() - t0, src)
 
 
 def _measured_states(d: Derivation):

@@ -1,0 +1,77 @@
+"""The derived design as generated source: the same floats plain and compiled, one source for both.
+
+The scalar derived controller runs the functions exec'd from the design's generated module
+(control/general/codegen.py); the batch side compiles that module with numba
+(batch/derived.py). Agreement by construction needs the two to evaluate the same IEEE
+operations: checked here bit for bit over many argument vectors, for every function the
+electrical motor's design generates (laws, desired chain, regressors, the sampled rows).
+"""
+
+from __future__ import annotations
+
+import inspect
+import random
+from pathlib import Path
+
+import pytest
+
+from motor_twin.batch.derived import compiled_functions
+from motor_twin.cli import main
+from motor_twin.config import load_session
+from motor_twin.control.general.build import build_general, compiled_design
+from motor_twin.control.general.sampled import sampled_rows
+from motor_twin.control.trajectory import default_trajectory
+
+CONFIG = str(Path(__file__).resolve().parents[1] / "configs" / "electrical.yaml")
+
+
+@pytest.fixture(scope="module")
+def session():
+    return load_session(CONFIG)
+
+
+def _arguments(rng, count):
+    """Signed values over five decades, as a state, an estimate or a time can be."""
+    return [rng.uniform(-1.0, 1.0) * 10.0 ** rng.uniform(-4.0, 1.0) for _ in range(count)]
+
+
+@pytest.mark.parametrize("compensation", ["desired", "desired_velocity", "state"])
+def test_every_generated_function_gives_the_same_floats_compiled_and_plain(session, tmp_path, monkeypatch,
+                                                                             compensation):
+    monkeypatch.setenv("MOTOR_TWIN_DERIVED_DIR", str(tmp_path))
+    design = compiled_design(session, compensation, with_direct=True)
+    sources = [design.source, sampled_rows(design, session.period_s).source]
+    rng = random.Random(23)
+    checked = 0
+    for source in sources:
+        plain = source.load()
+        fast = compiled_functions(source)
+        assert set(fast) == set(source.functions) and fast
+        for name, fn in fast.items():
+            count = len(inspect.signature(plain[name]).parameters)
+            for _ in range(1500):
+                args = _arguments(rng, count)
+                a, b = plain[name](*args), fn(*args)
+                assert [float(v) for v in a] == [float(v) for v in b], (name, args)
+                checked += 1
+    assert checked >= 8 * 1500
+    assert list(tmp_path.glob("motor_twin_derived_*.py")), "the generated module is kept as a file for numba's cache"
+
+
+def test_the_scalar_derived_controller_runs_the_generated_module(session):
+    """The laws the controller calls are the generated module's functions, not a second copy."""
+    ctrl = build_general(session, default_trajectory(session), "diarc")
+    design = compiled_design(session, session.controller.compensation, with_direct=False)
+    assert ctrl._law.__code__.co_filename == f"<derived design {design.source.digest()}>"
+    assert "def gen_step_law(" in design.source.text()
+    assert "**" not in design.source.text()        # integer powers written as products
+
+
+def test_a_sweep_over_the_electrical_motor_names_why_it_ran_in_the_scalar_loop(tmp_path, capsys):
+    (tmp_path / "base.yaml").write_text(Path(CONFIG).read_text() + "duration_s: 0.2\n")
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text("base: base.yaml\nsamples: 1\nseed: 1\naxes:\n  controller.kind: [diarc]\n")
+    out = tmp_path / "r.parquet"
+    assert main(["sweep", str(sweep), "-o", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "1 runs in the scalar loop, not the batch kernel: motor.model electrical" in text
