@@ -49,6 +49,24 @@ def test_the_same_design_without_the_step_holds_with_margin():
     assert row["t1_within_bound"] is True and math.isnan(row["t1_tripped_at_s"])
 
 
+def test_h_counts_every_uncertain_term_even_where_the_axis_stands_still():
+    """h bounds |w| whatever the signals: standing still (every regressor row but the offset's
+    zero, no velocity error) it is still the offset's width, plus d_cM of the fast term
+    (DIARC), plus delta. The run's h_max is at least that floor, in the report and the batch
+    row alike, and a moving axis adds the inertia, viscous and friction rows on top."""
+    s = load_session(None, TIGHT)
+    lo, hi = s.controller.bounds.as_lists()
+    floor = (hi[3] - lo[3]) + 20.0 + 20.0                       # offset width, dc_max, delta_N of TIGHT
+    rob = run_session(s, "diarc").report["robust"]
+    (row,) = run_many([(s, "diarc")])
+    assert row["engine"] == "batch"
+    for h_max in (rob["h_max_N"], row["t1_h_max_N"]):
+        assert h_max > floor * (1 + 1e-6), (h_max, floor)
+    # and IARC, without the fast term, by d_cM less at the same samples' signals
+    iarc = run_session(s, "iarc").report["robust"]
+    assert iarc["h_max_N"] > floor - 20.0
+
+
 def test_delta_defaults_to_what_the_session_disturbances_imply():
     """Without controller.delta_N the design assumes the session's own disturbances: the step
     is then inside delta and the session is covered."""
