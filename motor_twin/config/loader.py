@@ -11,6 +11,7 @@ from typing import Any
 
 import yaml
 
+from motor_twin.config.axes import check_axes, merged_axes_data
 from motor_twin.config.checks import check_consistency
 from motor_twin.config.convert import build
 from motor_twin.config.errors import ConfigError
@@ -44,15 +45,26 @@ def session_data(path: str | Path | None = None,
 def session_from_data(data: dict, base: Path = Path(".")) -> Session:
     """The validated session of plain YAML data (what ``load_session`` reads, overrides
     applied); ``base`` is the folder relative paths in it are taken from."""
-    session = build(Session, data, "")
-    if session.trajectory.kind == "csv" and session.trajectory.file:
-        csv_path = Path(session.trajectory.file)
-        if not csv_path.is_absolute():
-            csv_path = base / csv_path
+    session = build(Session, merged_axes_data(data), "")
+    session = dataclasses.replace(session, trajectory=_with_base(session.trajectory, base))
+    if session.axes:
         session = dataclasses.replace(
-            session, trajectory=dataclasses.replace(session.trajectory, file=str(csv_path)))
+            session, axes=tuple(dataclasses.replace(a, trajectory=_with_base(a.trajectory, base))
+                                for a in session.axes),
+            path=_with_base(session.path, base))
     check_consistency(session)
+    check_axes(session)
     return session
+
+
+def _with_base(section, base: Path):
+    """A trajectory (or XY path) section whose CSV file is taken from ``base`` when relative."""
+    if section is None or not section.file or getattr(section, "kind", "csv") not in ("csv",):
+        return section
+    csv_path = Path(section.file)
+    if csv_path.is_absolute():
+        return section
+    return dataclasses.replace(section, file=str(base / csv_path))
 
 
 def _apply_override(data: dict, item: str) -> None:

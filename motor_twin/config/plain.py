@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from motor_twin.config.axes import plain_without_axes
 from motor_twin.config.errors import ConfigError
 from motor_twin.config.loader import session_from_data
 from motor_twin.config.safe_text import quoted
@@ -18,8 +19,10 @@ def session_to_data(session: Session) -> dict:
     disturbance with only the keys its kind reads (what ``build`` accepts from a user).
     ``session_from_data`` reads it back into an equal Session; a recording stores it and
     ``twin-config`` writes it."""
-    data = _plain(dataclasses.asdict(session))
+    data = plain_without_axes(_plain(dataclasses.asdict(session)))
     data["motor"]["disturbances"] = [_disturbance_keys(d) for d in data["motor"]["disturbances"]]
+    for axis in data.get("axes") or ():
+        axis["motor"]["disturbances"] = [_disturbance_keys(d) for d in axis["motor"]["disturbances"]]
     return data
 
 
@@ -53,12 +56,17 @@ def _plain(value: Any) -> Any:
     return value
 
 
+UNSET_MULTI_AXIS = {"axes": (), "path": None, "gantry": None, "axes_stop": "all", "path_coordinate": 0}
+
+
 def describe(obj: Any, prefix: str = "") -> list[tuple[str, Any]]:
     """Flatten a config into (dotted key, value) rows for ``motor-twin check``."""
     rows: list[tuple[str, Any]] = []
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         key = f"{prefix}{f.name}"
+        if f.name in UNSET_MULTI_AXIS and value == UNSET_MULTI_AXIS[f.name]:
+            continue                   # a one-axis session's rows read as they always have
         if dataclasses.is_dataclass(value):
             rows.extend(describe(value, key + "."))
         elif isinstance(value, tuple) and value and dataclasses.is_dataclass(value[0]):

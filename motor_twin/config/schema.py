@@ -247,9 +247,36 @@ class Controller:
 
 # --------------------------------------------------------------------------- trajectory
 
+PATH_KINDS = ("circle", "line", "figure_eight", "csv")
+
+@dataclass(frozen=True)
+class XYPath:
+    """A path in the plane shared by two axes (an XY stage): each axis follows one coordinate.
+
+    The path starts where the axes stand at rest, (0, 0), and its parameter speeds up and slows
+    down along a quintic smoothstep over ``ramp_s`` so the accelerations stay bounded."""
+    axes: tuple[str, ...] = _spec(("x", "y"), doc="the two axes, first follows the path's x, second its y")
+    kind: str = _spec("circle", choices=PATH_KINDS)
+    center_m: tuple[float, ...] = _spec((0.0, 0.05), unit="m", doc="circle: its centre [x, y]")
+    radius_m: float = _spec(0.05, lo=0.0, hi=10.0, lo_open=True, unit="m", doc="circle: radius")
+    start_angle_deg: float = _spec(-90.0, lo=-360.0, hi=360.0, unit="deg",
+                                   doc="circle: the angle of the start point, which must be (0, 0)")
+    revolutions: float = _spec(1.0, lo=0.0, hi=1e4, lo_open=True,
+                               doc="circle, figure_eight: how many times round")
+    end_m: tuple[float, ...] = _spec((0.1, 0.05), unit="m", doc="line: from (0, 0) to this point [x, y]")
+    size_m: float = _spec(0.05, lo=0.0, hi=10.0, lo_open=True, unit="m",
+                          doc="figure_eight: half its width (x = size sin p, y = size/2 sin 2p)")
+    speed_m_s: float = _spec(0.2, lo=0.0, hi=100.0, lo_open=True, unit="m/s",
+                             doc="cruising speed along the path (figure_eight: at its crossing)")
+    ramp_s: float = _spec(0.2, lo=0.0, hi=1e3, lo_open=True, unit="s",
+                          doc="time to reach the cruising speed, and to stop from it")
+    file: str = _spec("", doc="csv: columns t_s,x_m,y_m, evenly spaced, starting at (0, 0)", max_len=MAX_PATH)
+
+
 @dataclass(frozen=True)
 class Trajectory:
-    kind: str = _spec("point_to_point", choices=("point_to_point", "sine", "multisine", "csv"))
+    kind: str = _spec("point_to_point", choices=("point_to_point", "sine", "multisine", "csv", "path"),
+                      doc="path: one coordinate of trajectory.path (an XY path, set per axis by axes/path)")
     distance: float = _spec(0.4, lo=0.0, hi=100.0, lo_open=True, unit="m")
     v_max: float = _spec(1.0, lo=0.0, hi=100.0, lo_open=True, unit="m/s")
     a_max: float = _spec(12.0, lo=0.0, hi=1e4, lo_open=True, unit="m/s^2")
@@ -262,6 +289,8 @@ class Trajectory:
     amplitudes: tuple[float, ...] = _spec((0.1, 0.03, 0.01), unit="m",
                                           doc="multisine amplitudes")
     file: str = _spec("", doc="csv: columns t_s,position_m", max_len=MAX_PATH)
+    path: XYPath | None = _spec(None, doc="path: the XY path this axis follows one coordinate of")
+    path_coordinate: int = _spec(0, lo=0, hi=1, doc="path: 0 follows the path's x, 1 its y")
 
 
 # --------------------------------------------------------------------------- bus, drive, telemetry
@@ -377,6 +406,52 @@ class Health:
 _OBJECT_ADDRESS = re.compile(r"0x([0-9A-Fa-f]{4}):(\d{1,3})")
 
 
+# --------------------------------------------------------------------------- several axes
+
+AXIS_SECTIONS = ("motor", "encoder", "drive", "controller", "trajectory")   # what an axis entry may set
+SYNC_KINDS = ("cross_coupling", "mean_difference", "none")
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One axis of a multi-axis session: the top-level sections with this entry's keys merged
+    over them (the loader merges; each section here is complete)."""
+    name: str = _spec("", doc="a short identifier, e.g. x, y, y1, y2", max_len=16)
+    motor: Motor = _spec(factory=Motor)
+    encoder: Encoder = _spec(factory=Encoder)
+    drive: Drive = _spec(factory=Drive)
+    controller: Controller = _spec(factory=Controller)
+    trajectory: Trajectory = _spec(factory=Trajectory)
+
+
+@dataclass(frozen=True)
+class Racking:
+    """A force pair twisting the gantry's beam: +F on the first gantry axis, -F on the second."""
+    kind: str = _spec("step", choices=("constant", "step", "sine"))
+    value: float = _spec(0.0, lo=-1e5, hi=1e5, unit="N", doc="constant or step size")
+    at_s: float = _spec(0.0, lo=0.0, hi=1e6, unit="s", doc="step time")
+    amplitude: float = _spec(0.0, lo=0.0, hi=1e5, unit="N", doc="sine amplitude")
+    frequency_hz: float = _spec(1.0, lo=0.0, hi=1e4, unit="Hz", doc="sine frequency")
+
+
+@dataclass(frozen=True)
+class Gantry:
+    """Two parallel axes carrying one beam: they share a trajectory, the beam couples them as a
+    spring and damper on the skew, and a synchronising term holds the skew (docs/axes.md)."""
+    axes: tuple[str, ...] = _spec(("y1", "y2"), doc="the two axes; the second follows the first's trajectory")
+    sync: str = _spec("cross_coupling", choices=SYNC_KINDS,
+                      doc="cross_coupling: each axis's controller, plus -/+ a PD force on the skew; "
+                          "mean_difference: both controllers track the mean position, a PD loop the skew; "
+                          "none: independent axes")
+    sync_kp_N_per_m: float = _spec(1e5, lo=0.0, hi=1e9, unit="N/m", doc="stiffness of the skew term")
+    sync_kd_N_s_per_m: float = _spec(100.0, lo=0.0, hi=1e7, unit="N*s/m", doc="damping of the skew term")
+    beam_stiffness_N_per_m: float = _spec(2e4, lo=0.0, hi=1e10, unit="N/m",
+                                          doc="the beam as a spring on the skew y1 - y2")
+    beam_damping_N_s_per_m: float = _spec(20.0, lo=0.0, hi=1e8, unit="N*s/m",
+                                          doc="the beam's damping on the skew rate")
+    racking: Racking = _spec(factory=Racking)
+
+
 # --------------------------------------------------------------------------- session
 
 @dataclass(frozen=True)
@@ -396,6 +471,12 @@ class Session:
     master: Master = _spec(factory=Master)
     telemetry: Telemetry = _spec(factory=Telemetry)
     health: Health = _spec(factory=Health)
+    # several axes (motor_twin/config/axes.py): each entry's sections merged over the ones above
+    axes: tuple[Axis, ...] = _spec(factory=tuple, doc="the axes of a multi-axis session (default: one axis)")
+    path: XYPath | None = _spec(None, doc="an XY path two of the axes follow")
+    gantry: Gantry | None = _spec(None, doc="two axes driving one beam, held square")
+    axes_stop: str = _spec("all", choices=("all", "own"),
+                           doc="a fault on one axis stops all of them, or its own only")
 
     @property
     def period_s(self) -> float:

@@ -210,4 +210,11 @@ def build_trajectory(cfg, default_duration_s: float = DEFAULT_SPAN_S):
         return Sinusoid(cfg.amplitudes, cfg.frequencies_hz, default_duration_s)
     if cfg.kind == "csv":
         return from_csv(cfg.file)
+    if cfg.kind == "path":
+        from motor_twin.control.path import PathCoordinate, XYPathCurve
+
+        if cfg.path is None:
+            raise TrajectoryError("trajectory.path: required when trajectory.kind is path (an XY path: "
+                                  "kind, and that kind's keys)")
+        return PathCoordinate(XYPathCurve(cfg.path), cfg.path_coordinate)
     raise TrajectoryError(f"trajectory.kind: unknown {quoted(cfg.kind)}")

@@ -36,6 +36,9 @@ class LinearMotor:
         self.force_limit_N = motor.force_limit
         self.command_limit = float(self.par[P_LIMIT])   # the input's limit (volts for the electrical motor)
         self.resolution_m = encoder.resolution
+        # a force from outside the axis held over the next sample, N: the gantry beam's pull
+        # (plant/coupling.py), set once per cycle before the plant steps
+        self.external_force_N = 0.0
         self._disturbance = DisturbanceSum(motor, self.par, self.steps, self.sines, period_s, seed)
         update_truth(self.state, self.par, self.steps)
         self.stick_slip = None
@@ -72,13 +75,16 @@ class LinearMotor:
     def acceleration(self, t: float, x: float, v: float, u: float) -> float:
         """x'' for state (x, v) at time t under applied force u (the model equation)."""
         return acceleration(self.par, self.ripple, self.steps, self.sines, float(self.state[S_MASS]), t, x, v, u,
-                            self._disturbance.held_random)
+                            self._disturbance.held_random + self.external_force_N)
 
     def advance(self, force_N: float, dt_s: float) -> None:
         """Hold the (limited) force for dt_s and integrate with fixed-step RK4."""
         d = self._disturbance
         d.advance()
-        plant_advance(self.state, self.par, self.ripple, self.steps, self.sines, force_N, dt_s, d.held_random)
+        # the external force enters where the sample's random disturbance does: an additive
+        # force held over the sample (0.0 on a lone axis, the same floats as without it)
+        plant_advance(self.state, self.par, self.ripple, self.steps, self.sines, force_N, dt_s,
+                      d.held_random + self.external_force_N)
 
     def encoder_counts(self) -> int:
         """Quantized position in encoder increments (floor, like an incremental counter)."""
