@@ -25,6 +25,9 @@ def _parse_controllers(text: str) -> list[str]:
 
 def cmd_compare(args) -> int:
     session = _session_from(args)
+    if session.axes:
+        raise UsageError("axes: compare runs one-axis sessions for now; run a session with several axes with "
+                         "motor-twin run FILE --in-process (--controller picks the controller of every axis)")
     if args.controllers is None:
         kinds = list(controllers_for(session.motor.model))
     else:

@@ -12,6 +12,10 @@ from motor_twin.telemetry.incomplete import IncompleteOutputs
 
 def cmd_run(args) -> int:
     session = _session_from(args, [f"controller.kind={args.controller}"] if args.controller else [])
+    if session.axes:
+        from motor_twin.cli.axes_run import cmd_run_axes
+
+        return cmd_run_axes(session, args)
     if args.frames and args.in_process:
         raise UsageError("--frames needs the bus; drop --in-process")
     _check_where_it_runs(session, args)

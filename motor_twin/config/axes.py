@@ -144,13 +144,18 @@ def _check_path(s: Session) -> None:
         y0 = p.center_m[1] + p.radius_m * math.sin(a)
         if math.hypot(x0, y0) > PATH_START_TOLERANCE_M + 1e-12 * p.radius_m:
             cx, cy = -p.radius_m * math.cos(a), -p.radius_m * math.sin(a)
-            raise ConfigError(f"path.center_m: the circle starts at ({x0:.6g}, {y0:.6g}) m, but the axes start "
+            raise ConfigError(f"path.center_m: the circle starts at ({_m(x0)}, {_m(y0)}) m, but the axes start "
                               f"at rest at (0, 0); with radius_m {p.radius_m:g} and start_angle_deg "
-                              f"{p.start_angle_deg:g} the centre is [{cx + 0.0:.6g}, {cy + 0.0:.6g}]")
+                              f"{p.start_angle_deg:g} the centre is [{_m(cx)}, {_m(cy)}]")
     if p.kind == "line" and math.hypot(*p.end_m) == 0.0:
         raise ConfigError("path.end_m: the line goes from (0, 0) to end_m; give a point other than (0, 0)")
     if p.kind == "csv" and not p.file:
         raise ConfigError("path.file: required when path.kind is csv (columns t_s,x_m,y_m)")
+
+
+def _m(value: float) -> str:
+    """A coordinate in m for a message: round-off below a nanometre shown as 0."""
+    return f"{round(value, 9) + 0.0:.6g}"
 
 
 def axis_seed(seed: int, name: str) -> int:

@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from motor_twin.config.safe_text import InputError, clip, quoted, read_utf8
-from motor_twin.control.trajectory import TrajectoryError
+from motor_twin.control.trajectory_error import TrajectoryError
 
 SAMPLES_PER_PATH = 20000       # polyline of a path for its contour error: 15 um apart on a 0.3 m path
 WINDOW_FRACTION = 0.05         # the nearest point is searched within +-5 % of the path's parameter span

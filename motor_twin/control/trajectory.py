@@ -12,11 +12,8 @@ import math
 import numpy as np
 
 from motor_twin.config.safe_text import InputError, clip, quoted, read_utf8
+from motor_twin.control.trajectory_error import TrajectoryError
 from motor_twin.control.trajectory_eval import piecewise_at, sinusoid_at
-
-
-class TrajectoryError(ValueError):
-    """A trajectory that cannot be built (names the key or file line)."""
 
 
 class PiecewiseCubic:

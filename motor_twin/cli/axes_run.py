@@ -1,0 +1,91 @@
+"""``motor-twin run`` on a session with several axes: every axis in one lockstep loop,
+in-process, one row per axis, the contour error of an XY path and the skew of a gantry."""
+
+from __future__ import annotations
+
+import sys
+
+from drivers.base import DriveFault
+from motor_twin.cli.errors import UsageError
+from motor_twin.cli.shared import _loop_line, _write_report, estimates_lines, format_table
+from motor_twin.config import axis_sessions
+from motor_twin.telemetry.incomplete import IncompleteOutputs
+from motor_twin.telemetry.tables import within_columns
+
+BUS_NOT_YET = ("axes: a session with several axes runs in-process only for now; add --in-process "
+               "(one master driving several nodes over the bus is not connected yet)")
+
+
+def check_axes_run(session, args) -> None:
+    """Before anything runs: where a multi-axis session can run today, and which of the
+    one-axis outputs it does not give yet."""
+    if not args.in_process:
+        raise UsageError(BUS_NOT_YET)
+    if getattr(args, "rerun", None) and any(m != "off" for m in args.rerun):
+        raise UsageError("--rerun: a session with several axes is not streamed to Rerun yet; drop --rerun")
+    if getattr(args, "health", None) or session.health.store:
+        raise UsageError("health.store: a session with several axes keeps no health record yet; drop --health")
+    if session.telemetry.rerun and any(m != "off" for m in session.telemetry.rerun):
+        print("motor-twin: note: telemetry.rerun is not used by a session with several axes yet", file=sys.stderr)
+
+
+def cmd_run_axes(session, args) -> int:
+    from motor_twin.control.tuning import gain_warning
+    from motor_twin.runtime.axes import run_axes
+    from motor_twin.runtime.clock import make_clock
+
+    check_axes_run(session, args)
+    for name, one in zip((a.name for a in session.axes), axis_sessions(session)):
+        message = gain_warning(one)
+        if message:
+            print(f"motor-twin: axis {name}: {message}", file=sys.stderr)
+    incomplete = IncompleteOutputs()
+    try:
+        result = run_axes(session, clock=make_clock(session.clock))
+    except (DriveFault, KeyboardInterrupt) as exc:
+        partial = getattr(exc, "result", None)
+        if partial is not None and partial.report["duration_s"] > 0:
+            print_axes(partial.report)
+            print("\n".join(within_columns(_ended_text(partial.report["ended"]))))
+            _write_report(args.report, partial.report, incomplete)
+        raise
+    print_axes(result.report)
+    _write_report(args.report, result.report, incomplete)
+    return 0
+
+
+def _ended_text(ended: str) -> str:
+    if ended == "interrupted":
+        return "run interrupted: the figures above cover the cycles up to it"
+    return f"run ended in a drive fault ({ended[len('fault: '):]}): the figures above cover the cycles up to it"
+
+
+def print_axes(report: dict) -> None:
+    """The terminal table of a multi-axis run: a row per axis, then the contour error and
+    the skew, then each axis's loop line."""
+    names = list(report["axes"])
+    reports = [report["axes"][n] for n in names]
+    labels = [f"{n} ({r['controller']})" for n, r in zip(names, reports)]
+    print(format_table(reports, labels))
+    for line in estimates_lines(reports, labels):
+        print(line)
+    for line in summary_lines(report):
+        print(line)
+    for r, label in zip(reports, labels):
+        print(_loop_line(r, label))
+        if r.get("ended", "completed").startswith("stopped"):
+            print(f"  axis {r['axis']} {r['ended']}")
+
+
+def summary_lines(report: dict) -> list[str]:
+    """The lines of what the axes do together: the XY path's contour error, the gantry's skew."""
+    out = []
+    c = report.get("contour")
+    if c:
+        out.append(f"contour error ({c['axes'][0]}, {c['axes'][1]} on the {c['kind'].replace('_', ' ')}, "
+                   f"{c['method']}): rms {c['rms_m'] * 1e6:.2f} um, max {c['max_m'] * 1e6:.2f} um")
+    g = report.get("gantry")
+    if g:
+        out.append(f"gantry skew {g['axes'][0]} - {g['axes'][1]} (sync {g['sync']}): rms {g['rms_m'] * 1e6:.2f} um, "
+                   f"max {g['max_m'] * 1e6:.2f} um")
+    return out
