@@ -96,6 +96,24 @@ def test_a_one_axis_session_is_its_own_only_axis_and_stores_as_before(default_se
     assert not {"path", "path_coordinate"} & set(data["trajectory"])
 
 
+@pytest.mark.parametrize("name", ["xy", "gantry"])
+def test_a_multi_axis_session_reads_back_equal_from_its_stored_data(name):
+    from motor_twin.config import session_from_record
+
+    session = load_session(CONFIGS / f"{name}.yaml")
+    assert session_from_record(json.loads(json.dumps(session_to_data(session)))) == session
+    assert load_session(None, []) == session_from_record(session_to_data(load_session(None)))
+
+
+def test_one_axis_following_a_path_coordinate_is_checked_as_the_path_is():
+    with pytest.raises(ConfigError, match="trajectory.path: required when trajectory.kind is path"):
+        load_session(None, ["trajectory.kind=path"])
+    with pytest.raises(ConfigError, match="trajectory.path.center_m: the circle starts at"):
+        load_session(None, ["trajectory.kind=path", "trajectory.path={kind: circle, center_m: [1, 1]}"])
+    one = load_session(None, ["trajectory.kind=path", "trajectory.path={kind: circle}", "trajectory.path_coordinate=1"])
+    assert default_trajectory(one).at(10.0)[0] == pytest.approx(0.0, abs=1e-12)     # round and back to rest
+
+
 def test_the_gantry_second_axis_follows_the_first_ones_trajectory():
     session = load_session(CONFIGS / "gantry.yaml")
     x, y1, y2 = axis_sessions(session)

@@ -21,7 +21,9 @@ from motor_twin.config import convert, plain, schema as cfg
 from motor_twin.cli import main
 from motor_twin.config import ConfigError, Session, load_session, session_from_data, session_to_data
 
-CONFIGS = sorted((Path(__file__).parent.parent / "configs").glob("*.yaml"))
+# the one-axis configs: a session with several axes writes no recording yet (docs/axes.md)
+CONFIGS = sorted(p for p in (Path(__file__).parent.parent / "configs").glob("*.yaml")
+                 if "axes" not in (yaml.safe_load(p.read_text()) or {}))
 SHORT = ["duration_s=0.3"]
 
 

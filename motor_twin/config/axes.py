@@ -9,17 +9,16 @@ as it is, so it loads and runs exactly as before.
 from __future__ import annotations
 
 import dataclasses
-import math
 import re
 import zlib
 from typing import Any
 
+from motor_twin.config.checks import check_consistency, check_path
 from motor_twin.config.errors import ConfigError
 from motor_twin.config.safe_text import clip, quoted
 from motor_twin.config.schema import AXIS_SECTIONS, Session
 
 _AXIS_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,15}")
-PATH_START_TOLERANCE_M = 1e-9
 
 
 def merged_axes_data(data: dict) -> dict:
@@ -27,7 +26,7 @@ def merged_axes_data(data: dict) -> dict:
     (before any value is built, so every error still names the key the user wrote)."""
     if "axes" not in data:
         for key in ("path", "gantry", "axes_stop"):
-            if data.get(key) is not None:
+            if data.get(key) not in (None, "all"):
                 raise ConfigError(f"{key}: needs axes: a list of the session's axes, e.g. "
                                   f"axes: [{{name: x, drive: {{node_id: 1}}}}, {{name: y, drive: {{node_id: 2}}}}]")
         return data
@@ -79,9 +78,11 @@ def _check_trajectory_owner(data: dict, entries: list) -> None:
         names = gantry.get("axes") or ("y1", "y2")
         if isinstance(names, list) and len(names) == 2:
             owners[names[1]] = f"follows {names[0]}'s trajectory (gantry)"
+    top = data.get("trajectory") if isinstance(data.get("trajectory"), dict) else {}
     for i, entry in enumerate(entries):
-        name = entry.get("name")
-        if isinstance(name, str) and name in owners and entry.get("trajectory"):
+        name, own = entry.get("name"), entry.get("trajectory")
+        # a stored session repeats the shared trajectory in each entry: only a change is refused
+        if isinstance(name, str) and name in owners and own and _merge(top, own) != top:
             raise ConfigError(f"axes[{i}].trajectory: axis {name} {owners[name]}; drop its own trajectory")
 
 
@@ -89,11 +90,11 @@ def check_axes(s: Session) -> None:
     """The rules between the axes of ``s``, and each axis's own one-axis rules."""
     if not s.axes:
         return
-    from motor_twin.config.checks import check_consistency
-
     names: dict[str, int] = {}
     nodes: dict[int, str] = {}
     for i, a in enumerate(s.axes):
+        if not a.name:
+            raise ConfigError(f"axes[{i}].name: required: a short identifier, e.g. x, y, y1")
         if not _AXIS_NAME.fullmatch(a.name):
             raise ConfigError(f"axes[{i}].name: {quoted(a.name)}: a short identifier (a letter, then letters, "
                               f"digits or _; at most 16), e.g. x, y, y1")
@@ -110,7 +111,7 @@ def check_axes(s: Session) -> None:
     used: dict[str, str] = {}
     if s.path is not None:
         _check_pair("path.axes", s.path.axes, names, used, "path")
-        _check_path(s)
+        check_path(s.path, "path")
     if s.gantry is not None:
         _check_pair("gantry.axes", s.gantry.axes, names, used, "gantry")
     for i, one in enumerate(axis_sessions(s)):
@@ -130,32 +131,6 @@ def _check_pair(key: str, pair: tuple[str, ...], names: dict, used: dict, owner:
         if name in used:
             raise ConfigError(f"{key}: axis {name} is in {used[name]} already; an axis follows one of them")
         used[name] = owner
-
-
-def _check_path(s: Session) -> None:
-    p = s.path
-    for key in ("center_m", "end_m"):
-        value = getattr(p, key)
-        if len(value) != 2:
-            raise ConfigError(f"path.{key}: expected [x, y] in m, got {quoted(list(value))}")
-    if p.kind == "circle":
-        a = math.radians(p.start_angle_deg)
-        x0 = p.center_m[0] + p.radius_m * math.cos(a)
-        y0 = p.center_m[1] + p.radius_m * math.sin(a)
-        if math.hypot(x0, y0) > PATH_START_TOLERANCE_M + 1e-12 * p.radius_m:
-            cx, cy = -p.radius_m * math.cos(a), -p.radius_m * math.sin(a)
-            raise ConfigError(f"path.center_m: the circle starts at ({_m(x0)}, {_m(y0)}) m, but the axes start "
-                              f"at rest at (0, 0); with radius_m {p.radius_m:g} and start_angle_deg "
-                              f"{p.start_angle_deg:g} the centre is [{_m(cx)}, {_m(cy)}]")
-    if p.kind == "line" and math.hypot(*p.end_m) == 0.0:
-        raise ConfigError("path.end_m: the line goes from (0, 0) to end_m; give a point other than (0, 0)")
-    if p.kind == "csv" and not p.file:
-        raise ConfigError("path.file: required when path.kind is csv (columns t_s,x_m,y_m)")
-
-
-def _m(value: float) -> str:
-    """A coordinate in m for a message: round-off below a nanometre shown as 0."""
-    return f"{round(value, 9) + 0.0:.6g}"
 
 
 def axis_seed(seed: int, name: str) -> int:
@@ -199,7 +174,14 @@ def plain_without_axes(data: dict[str, Any]) -> dict[str, Any]:
     for key, unset in (("axes", []), ("path", None), ("gantry", None), ("axes_stop", "all")):
         if key in out and out[key] == unset:
             del out[key]
-    traj = out.get("trajectory")
-    if isinstance(traj, dict) and traj.get("path") is None and traj.get("path_coordinate", 0) == 0:
-        out["trajectory"] = {k: v for k, v in traj.items() if k not in ("path", "path_coordinate")}
+    out["trajectory"] = _without_path(out.get("trajectory"))
+    if isinstance(out.get("axes"), list):
+        out["axes"] = [{**a, "trajectory": _without_path(a.get("trajectory"))} if isinstance(a, dict) else a
+                       for a in out["axes"]]
     return out
+
+
+def _without_path(traj):
+    if isinstance(traj, dict) and traj.get("path") is None and traj.get("path_coordinate", 0) == 0:
+        return {k: v for k, v in traj.items() if k not in ("path", "path_coordinate")}
+    return traj

@@ -5,11 +5,16 @@ the drive's objects must hold (drive_ranges.py)."""
 
 from __future__ import annotations
 
+import math
+
 from motor_twin.config.drive_ranges import check_drive_objects
 from motor_twin.config.errors import ConfigError
 from motor_twin.config.rerun_modes import parse_rerun_modes
 from motor_twin.config.safe_text import quoted
 from motor_twin.config.schema import ELECTRICAL_NAMES, PARAMETER_NAMES, Health, Session, controllers_for
+
+
+PATH_START_TOLERANCE_M = 1e-9        # how far from (0, 0) a path may start: round-off, not a jump
 
 
 def check_controller_for_model(kind: str, model: str, key: str = "controller.kind") -> None:
@@ -62,8 +67,39 @@ def check_consistency(s: Session) -> None:
                           f"{len(t.frequencies_hz)} trajectory.frequencies_hz; give one each")
     if t.kind == "csv" and not t.file:
         raise ConfigError("trajectory.file: required when trajectory.kind is csv")
+    if t.kind == "path":
+        if t.path is None:
+            raise ConfigError("trajectory.path: required when trajectory.kind is path (an XY path: its kind "
+                              "and that kind's keys)")
+        check_path(t.path, "trajectory.path")
     parse_rerun_modes(s.telemetry.rerun, "telemetry.rerun")
     _check_health(s.health)
+
+
+def check_path(p, key: str) -> None:
+    """An XY path (``path``, or ``trajectory.path`` of one axis) that the axes can start on."""
+    for name in ("center_m", "end_m"):
+        value = getattr(p, name)
+        if len(value) != 2:
+            raise ConfigError(f"{key}.{name}: expected [x, y] in m, got {quoted(list(value))}")
+    if p.kind == "circle":
+        a = math.radians(p.start_angle_deg)
+        x0 = p.center_m[0] + p.radius_m * math.cos(a)
+        y0 = p.center_m[1] + p.radius_m * math.sin(a)
+        if math.hypot(x0, y0) > PATH_START_TOLERANCE_M + 1e-12 * p.radius_m:
+            cx, cy = -p.radius_m * math.cos(a), -p.radius_m * math.sin(a)
+            raise ConfigError(f"{key}.center_m: the circle starts at ({_m(x0)}, {_m(y0)}) m, but the axes start "
+                              f"at rest at (0, 0); with radius_m {p.radius_m:g} and start_angle_deg "
+                              f"{p.start_angle_deg:g} the centre is [{_m(cx)}, {_m(cy)}]")
+    if p.kind == "line" and math.hypot(*p.end_m) == 0.0:
+        raise ConfigError(f"{key}.end_m: the line goes from (0, 0) to end_m; give a point other than (0, 0)")
+    if p.kind == "csv" and not p.file:
+        raise ConfigError(f"{key}.file: required when path.kind is csv (columns t_s,x_m,y_m)")
+
+
+def _m(value: float) -> str:
+    """A coordinate in m for a message: round-off below a nanometre shown as 0."""
+    return f"{round(value, 9) + 0.0:.6g}"
 
 
 def _check_health(h: Health) -> None:

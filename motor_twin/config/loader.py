@@ -47,6 +47,9 @@ def session_from_data(data: dict, base: Path = Path(".")) -> Session:
     applied); ``base`` is the folder relative paths in it are taken from."""
     session = build(Session, merged_axes_data(data), "")
     session = dataclasses.replace(session, trajectory=_with_base(session.trajectory, base))
+    if session.trajectory.path is not None:
+        session = dataclasses.replace(session, trajectory=dataclasses.replace(
+            session.trajectory, path=_with_base(session.trajectory.path, base)))
     if session.axes:
         session = dataclasses.replace(
             session, axes=tuple(dataclasses.replace(a, trajectory=_with_base(a.trajectory, base))

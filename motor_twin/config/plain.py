@@ -33,11 +33,19 @@ def session_from_record(data: dict) -> Session:
     value), so those recordings read back too. Every other check is the user's file's."""
     if not isinstance(data, dict):
         raise ConfigError(f"the recorded session: expected a mapping of keys, got {quoted(data)}")
+    data = plain_without_axes(data)       # every field stored: the multi-axis ones at their defaults
+    data = _kind_keys_of_motor(data)
+    if isinstance(data.get("axes"), list):
+        data = {**data, "axes": [_kind_keys_of_motor(a) if isinstance(a, dict) else a for a in data["axes"]]}
+    return session_from_data(data)
+
+
+def _kind_keys_of_motor(data: dict) -> dict:
     motor = data.get("motor")
     if isinstance(motor, dict) and isinstance(motor.get("disturbances"), list):
         data = {**data, "motor": {**motor, "disturbances": [
             _disturbance_keys(d) if isinstance(d, dict) else d for d in motor["disturbances"]]}}
-    return session_from_data(data)
+    return data
 
 
 def _disturbance_keys(d: dict) -> dict:
