@@ -190,6 +190,20 @@ def test_the_xy_stage_tracks_a_circle_with_a_small_contour_error_and_reports_it(
     assert c["rms_m"] <= max(report["axes"][a]["metrics"]["e_rms_m"] for a in "xy") * 2
 
 
+def test_compare_runs_the_whole_stage_under_each_controller(tmp_path, capsys):
+    out = tmp_path / "c.json"
+    assert main(["compare", str(CONFIGS / "xy.yaml"), "--in-process", "--controllers", "diarc,pid",
+                 "--set", "duration_s=0.3", "--report", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert [line.split()[0:2] for line in text.splitlines()[2:6]] == [["x", "(diarc)"], ["y", "(diarc)"],
+                                                                      ["x", "(pid)"], ["y", "(pid)"]]
+    runs = json.loads(out.read_text())["runs"]
+    assert [r["controller"] for r in runs] == ["diarc", "pid"]
+    assert runs[0]["axes"]["x"]["controller"] == "diarc" and runs[1]["axes"]["y"]["controller"] == "pid"
+    assert "diarc: contour error" in text and "pid: contour error" in text
+    assert runs[0]["contour"]["rms_m"] < runs[1]["contour"]["rms_m"]      # DIARC holds the circle closer
+
+
 def test_a_multi_axis_session_over_the_bus_is_refused_in_one_line_for_now(capsys):
     assert main(["run", str(CONFIGS / "xy.yaml")]) == 2
     err = capsys.readouterr().err

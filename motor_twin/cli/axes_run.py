@@ -1,5 +1,6 @@
-"""``motor-twin run`` on a session with several axes: every axis in one lockstep loop,
-in-process, one row per axis, the contour error of an XY path and the skew of a gantry."""
+"""``motor-twin run`` and ``compare`` on a session with several axes: every axis in one
+lockstep loop, in-process, one row per axis, the contour error of an XY path and the skew of
+a gantry (``compare``: the whole session once per controller, every axis under it)."""
 
 from __future__ import annotations
 
@@ -51,6 +52,26 @@ def cmd_run_axes(session, args) -> int:
         raise
     print_axes(result.report)
     _write_report(args.report, result.report, incomplete)
+    return 0
+
+
+def cmd_compare_axes(session, args, kinds: list[str]) -> int:
+    from motor_twin.runtime.axes import run_axes
+    from motor_twin.runtime.clock import make_clock
+
+    check_axes_run(session, args)
+    incomplete = IncompleteOutputs()
+    reports = []
+    for kind in kinds:
+        reports.append(run_axes(session, kind, clock=make_clock(session.clock)).report)
+    rows = [(f"{name} ({kind})", r) for kind, rep in zip(kinds, reports) for name, r in rep["axes"].items()]
+    print(format_table([r for _, r in rows], [label for label, _ in rows]))
+    for line in estimates_lines([r for _, r in rows], [label for label, _ in rows]):
+        print(line)
+    for kind, rep in zip(kinds, reports):
+        for line in summary_lines(rep):
+            print(f"{kind}: {line}")
+    _write_report(args.report, {"runs": [{"controller": k, **rep} for k, rep in zip(kinds, reports)]}, incomplete)
     return 0
 
 

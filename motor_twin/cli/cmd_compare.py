@@ -25,15 +25,16 @@ def _parse_controllers(text: str) -> list[str]:
 
 def cmd_compare(args) -> int:
     session = _session_from(args)
-    if session.axes:
-        raise UsageError("axes: compare runs one-axis sessions for now; run a session with several axes with "
-                         "motor-twin run FILE --in-process (--controller picks the controller of every axis)")
     if args.controllers is None:
         kinds = list(controllers_for(session.motor.model))
     else:
         kinds = _parse_controllers(args.controllers)
         for kind in kinds:
             check_controller_for_model(kind, session.motor.model, "--controllers")
+    if session.axes:
+        from motor_twin.cli.axes_run import cmd_compare_axes
+
+        return cmd_compare_axes(session, args, kinds)
     _check_where_it_runs(session, args)
     _check_inputs(session, args, kinds)
     _warn_about_gains(session)
