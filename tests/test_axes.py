@@ -210,6 +210,15 @@ def test_a_multi_axis_session_over_the_bus_is_refused_in_one_line_for_now(capsys
     assert "runs in-process only for now; add --in-process" in err and len(err.strip().splitlines()) == 1
 
 
+def test_a_sweep_over_a_multi_axis_session_is_refused_in_one_line(tmp_path):
+    from motor_twin.sweep.spec import SweepError, load_sweep
+
+    path = tmp_path / "s.yaml"
+    path.write_text(f"base: {CONFIGS / 'xy.yaml'}\naxes:\n  motor.mass: [2.0, 3.0]\n")
+    with pytest.raises(SweepError, match="a session with several axes .axes. is not swept yet"):
+        load_sweep(path)
+
+
 def _gantry_skew(sync: str) -> dict:
     session = load_session(CONFIGS / "gantry.yaml", [f"gantry.sync={sync}"])
     return run_axes(session).report["gantry"]

@@ -253,9 +253,12 @@ def load_sweep(path: str | Path, overrides=()) -> Sweep:
 def _check_values(sweep: Sweep) -> None:
     """Every grid value and both ends of every random range on top of the base session."""
     try:
-        load_session(sweep.base, list(sweep.overrides))
+        base = load_session(sweep.base, list(sweep.overrides))
     except ConfigError as exc:
         raise SweepError(f"base{' ' + clip(sweep.base) if sweep.base else ''}: {exc}") from None
+    if base.axes:         # the batch engine steps one axis: the others would be dropped unseen
+        raise SweepError(f"base{' ' + clip(sweep.base) if sweep.base else ''}: a session with several axes "
+                         f"(axes) is not swept yet; sweep one axis's session")
     for a in sweep.axes:
         probes = a.values if a.kind in ("grid", "choice") else (a.lo, a.hi)
         if a.kind == "randint":
