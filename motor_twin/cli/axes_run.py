@@ -8,7 +8,7 @@ import sys
 
 from drivers.base import DriveFault
 from motor_twin.cli.errors import UsageError
-from motor_twin.cli.shared import _loop_line, _write_report, estimates_lines, format_table
+from motor_twin.cli.shared import _clock_line, _loop_line, _write_report, estimates_lines, format_table
 from motor_twin.config import axis_sessions
 from motor_twin.telemetry.incomplete import IncompleteOutputs
 from motor_twin.telemetry.tables import within_columns
@@ -96,6 +96,9 @@ def print_axes(report: dict) -> None:
         print(_loop_line(r, label))
         if r.get("ended", "completed").startswith("stopped"):
             print(f"  axis {r['axis']} {r['ended']}")
+    line = _clock_line(report)
+    if line:
+        print(line)
 
 
 def summary_lines(report: dict) -> list[str]:

@@ -13,6 +13,7 @@ session's report adds the contour error of an XY path and the skew of a gantry.
 
 from __future__ import annotations
 
+import gc
 import time
 from contextlib import ExitStack
 from dataclasses import dataclass
@@ -78,6 +79,8 @@ def run_axes(session, kind: str | None = None, drives: list[Drive] | None = None
     stopped: dict[str, str] = {}
     ended = "completed"
     pace = clock or LockstepClock()
+    if hasattr(pace, "attach_recorder"):     # lateness and missed cycles, beside the first axis's signals
+        pace.attach_recorder(recs[0])
     wall0 = time.perf_counter()
     ns = time.perf_counter_ns
     m = len(drives)
@@ -90,6 +93,11 @@ def run_axes(session, kind: str | None = None, drives: list[Drive] | None = None
             for rec, drive in zip(recs, drives):
                 if hasattr(drive, "attach_recorder"):
                     drive.attach_recorder(rec)
+            # as in the one-axis loop (runtime/session.py): what lives for the whole run is frozen,
+            # so a full pass of the cyclic collector does not land inside a realtime cycle
+            if gc.get_freeze_count() == 0:
+                gc.freeze()
+                stack.callback(gc.unfreeze)
             pace.start(ts, n)
             deferred = interrupts.PENDING
             k = 0
@@ -131,13 +139,13 @@ def run_axes(session, kind: str | None = None, drives: list[Drive] | None = None
     except (DriveFault, KeyboardInterrupt) as exc:
         ended = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"fault: {exc}"
         report = _session_report(session, sessions, names, ctrls, recs, trajectories, drives, probes,
-                                 times[:i], measured[:i], time.perf_counter() - wall0, ended, stopped)
+                                 times[:i], measured[:i], time.perf_counter() - wall0, ended, stopped, pace.stats())
         exc.result = AxesResult(report, _results(report, recs, trajectories, names), names)
         for rec in recs:
             rec.close()
         raise
     report = _session_report(session, sessions, names, ctrls, recs, trajectories, drives, probes,
-                             times[:i], measured[:i], time.perf_counter() - wall0, ended, stopped)
+                             times[:i], measured[:i], time.perf_counter() - wall0, ended, stopped, pace.stats())
     for rec in recs:
         rec.close()
     return AxesResult(report, _results(report, recs, trajectories, names), names)
@@ -155,7 +163,7 @@ def _results(report, recs, trajectories, names) -> list[RunResult]:
 
 
 def _session_report(session, sessions, names, ctrls, recs, trajectories, drives, probes, t, measured,
-                    wall_s, ended, stopped) -> dict:
+                    wall_s, ended, stopped, clock_stats=None) -> dict:
     axes = {}
     for name, s, ctrl, rec, tr, drive, probe in zip(names, sessions, ctrls, recs, trajectories, drives, probes):
         rep = build_report(s, ctrl, rec, tr, wall_s, drive)
@@ -167,6 +175,8 @@ def _session_report(session, sessions, names, ctrls, recs, trajectories, drives,
         axes[name] = rep
     out = {"axes": axes, "rate_hz": session.rate_hz, "duration_s": len(t) / session.rate_hz,
            "axes_stop": session.axes_stop, "ended": ended}
+    if clock_stats:
+        out["clock"] = clock_stats
     index = {name: j for j, name in enumerate(names)}
     if session.path is not None and len(t):
         jx, jy = index[session.path.axes[0]], index[session.path.axes[1]]
