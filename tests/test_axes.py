@@ -219,14 +219,20 @@ def test_a_sweep_over_a_multi_axis_session_is_refused_in_one_line(tmp_path):
         load_sweep(path)
 
 
-def _gantry_skew(sync: str) -> dict:
-    session = load_session(CONFIGS / "gantry.yaml", [f"gantry.sync={sync}"])
+def _gantry_skew(*sets: str) -> dict:
+    session = load_session(CONFIGS / "gantry.yaml", list(sets))
     return run_axes(session).report["gantry"]
 
 
-def test_the_gantry_synchronising_term_holds_the_skew_within_its_bound_and_without_it_not():
-    held = _gantry_skew("cross_coupling")
-    free = _gantry_skew("none")
+@pytest.mark.parametrize("sync", [
+    ["gantry.sync=cross_coupling"],
+    # the difference loop is the skew's only damping there: its kd is larger (docs/axes.md)
+    ["gantry.sync=mean_difference", "gantry.sync_kp_N_per_m=2e5", "gantry.sync_kd_N_s_per_m=600"],
+], ids=["cross_coupling", "mean_difference"])
+def test_the_gantry_synchronising_term_holds_the_skew_within_its_bound_and_without_it_not(sync):
+    held = _gantry_skew(*sync)
+    free = _gantry_skew("gantry.sync=none")
+    assert held["sync"] == sync[0].split("=")[1] and free["sync"] == "none"
     assert held["max_m"] <= GANTRY_SKEW_BOUND_M < free["max_m"]
     assert held["rms_m"] < 0.7 * free["rms_m"]
 

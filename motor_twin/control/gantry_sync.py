@@ -24,13 +24,18 @@ class GantrySync:
         self.inv_ts = 1.0 / period_s
         self._last_skew = None
         self.term_N = 0.0                   # the last term added to the first axis's command
+        self._given = None
 
     def measurements(self, xs: list[float]) -> list[float]:
         """What each controller is given as its position this cycle."""
         if self.kind != "mean_difference":
             return xs
         mean = 0.5 * (xs[self.first] + xs[self.second])
-        out = list(xs)
+        out = self._given
+        if out is None or len(out) != len(xs):
+            out = self._given = list(xs)          # once: the loop allocates nothing per cycle
+        else:
+            out[:] = xs
         out[self.first] = out[self.second] = mean
         return out
 
