@@ -62,7 +62,7 @@ def session_from_data(data: dict, base: Path = Path(".")) -> Session:
 
 def _with_base(section, base: Path):
     """A trajectory (or XY path) section whose CSV file is taken from ``base`` when relative."""
-    if section is None or not section.file or getattr(section, "kind", "csv") not in ("csv",):
+    if section is None or not section.file or section.kind != "csv":
         return section
     csv_path = Path(section.file)
     if csv_path.is_absolute():
