@@ -7,9 +7,11 @@ from __future__ import annotations
 import sys
 
 from drivers.base import DriveFault
-from motor_twin.cli.errors import UsageError
-from motor_twin.cli.shared import _clock_line, _loop_line, _write_report, estimates_lines, format_table
-from motor_twin.config import axis_sessions
+from motor_twin.cli.axes_health import append_axes_health, check_axes_health
+from motor_twin.cli.errors import OutputError, UsageError
+from motor_twin.cli.shared import _clock_line, _loop_line, _write_report, close_rerun, estimates_lines, format_table
+from motor_twin.config import PARAMETER_NAMES, axis_sessions, parse_rerun_modes
+from motor_twin.telemetry.schema import axis_label
 from motor_twin.telemetry.incomplete import IncompleteOutputs
 from motor_twin.telemetry.tables import within_columns
 
@@ -22,12 +24,7 @@ def check_axes_run(session, args) -> None:
     one-axis outputs it does not give yet."""
     if not args.in_process:
         raise UsageError(BUS_NOT_YET)
-    if getattr(args, "rerun", None) and any(m != "off" for m in args.rerun):
-        raise UsageError("--rerun: a session with several axes is not streamed to Rerun yet; drop --rerun")
-    if getattr(args, "health", None) or session.health.store:
-        raise UsageError("health.store: a session with several axes keeps no health record yet; drop --health")
-    if session.telemetry.rerun and any(m != "off" for m in session.telemetry.rerun):
-        print("motor-twin: note: telemetry.rerun is not used by a session with several axes yet", file=sys.stderr)
+    check_axes_health(session, args)
 
 
 def cmd_run_axes(session, args) -> int:
@@ -41,18 +38,80 @@ def cmd_run_axes(session, args) -> int:
         if message:
             print(f"motor-twin: axis {name}: {message}", file=sys.stderr)
     incomplete = IncompleteOutputs()
+    names = [a.name for a in session.axes]
+    telemetry = open_axes_rerun(args, session, names)
+    observers = [[telemetry.streamer(label=axis_label(n))] for n in names] if telemetry else None
     try:
-        result = run_axes(session, clock=make_clock(session.clock))
+        result = run_axes(session, clock=make_clock(session.clock), observers=observers)
     except (DriveFault, KeyboardInterrupt) as exc:
         partial = getattr(exc, "result", None)
-        if partial is not None and partial.report["duration_s"] > 0:
-            print_axes(partial.report)
-            print("\n".join(within_columns(_ended_text(partial.report["ended"]))))
-            _write_report(args.report, partial.report, incomplete)
+        try:
+            if partial is not None and partial.report["duration_s"] > 0:
+                print_axes(partial.report)
+                print("\n".join(within_columns(_ended_text(partial.report["ended"]))))
+                _axes_outputs(args, session, partial, telemetry, incomplete)
+            else:
+                close_rerun(telemetry, incomplete)
+        except OutputError as out:          # the fault stays what the command ends with
+            print(f"motor-twin: error: {out}", file=sys.stderr)
+        raise
+    except BaseException:
+        close_rerun(telemetry, incomplete)
         raise
     print_axes(result.report)
-    _write_report(args.report, result.report, incomplete)
+    _axes_outputs(args, session, result, telemetry, incomplete)
     return 0
+
+
+def open_axes_rerun(args, session, names):
+    """The run's Rerun telemetry (None when off), as a one-axis run's (``--rerun`` replaces
+    telemetry.rerun), with one entity tree per axis and the multi-axis layout. The streams
+    run in this process's threads, also under a realtime clock (the one-axis run's child
+    process carries one run)."""
+    modes = parse_rerun_modes(args.rerun, "--rerun") if args.rerun else parse_rerun_modes(
+        session.telemetry.rerun, "telemetry.rerun")
+    if not modes:
+        return None
+    from motor_twin.telemetry.axes_view import axes_layout
+    from motor_twin.telemetry.rerun_sink import RerunTelemetry
+
+    kinds = [s.controller.kind for s in axis_sessions(session)]
+    params = PARAMETER_NAMES if any(k != "pid" for k in kinds) else ()
+    return RerunTelemetry(modes, [axis_label(n) for n in names], params,
+                          layout=axes_layout(session, names, params))
+
+
+def _axes_outputs(args, session, result, telemetry, incomplete: IncompleteOutputs) -> None:
+    """What a multi-axis run leaves behind (also one a fault or an interrupt ended): the
+    recording with what the axes did together, the health records, the report."""
+    try:
+        if telemetry is not None and telemetry.enabled:
+            from motor_twin.telemetry.axes_view import log_axes_together
+
+            node_ids = {n: r["node_id"] for n, r in result.report["axes"].items()}
+            try:
+                log_axes_together(telemetry.rec, session, result, node_ids)
+            except Exception as exc:         # the runs are fine and their trees are written
+                telemetry.warn(f"could not log the XY path / skew to the recording: {exc}")
+    finally:
+        close_rerun(telemetry, incomplete)
+    health_error = None
+    try:
+        line = append_axes_health(session, args, result)
+        if line:
+            print(line)
+    except OutputError as exc:
+        health_error = str(exc)
+    try:
+        _write_report(args.report, result.report, incomplete)
+    except OutputError:
+        pass                                 # noted: named below with the others
+    if incomplete:
+        if health_error:
+            print(f"motor-twin: error: {health_error}", file=sys.stderr)
+        raise OutputError(incomplete.line())
+    if health_error:
+        raise OutputError(health_error)
 
 
 def cmd_compare_axes(session, args, kinds: list[str]) -> int:

@@ -39,14 +39,21 @@ class AxesResult:
     report: dict                  # {"axes": {name: report}, "contour": ..., "gantry": ..., "ended": ...}
     results: list[RunResult]      # one per axis, in axis order
     names: list[str]
+    times_s: np.ndarray | None = None     # t of each cycle run
+    measured_m: np.ndarray | None = None  # (cycles, axes): each drive's own position (contour, skew)
+    contour_error_m: np.ndarray | None = None   # per cycle, of an XY path: the distance to the path
 
 
 def run_axes(session, kind: str | None = None, drives: list[Drive] | None = None, probes=None,
-             before_cycle=None, clock=None) -> AxesResult:
+             before_cycle=None, clock=None, observers=None) -> AxesResult:
     """Run every axis of ``session`` in lockstep. Without ``drives``, each axis's twin plant
     is driven in-process and the gantry's beam (if any) couples the plants here; with
     ``drives`` (one per axis, in axis order), ``before_cycle`` is whatever must run before
-    the plants step (None where the drive side does it)."""
+    the plants step (None where the drive side does it).
+
+    ``observers``: one list per axis, in axis order, of background readers of that axis's
+    recorder, with the protocol of ``run_session``'s (``start(recorder, info)`` before the
+    first cycle, ``finish(report)`` with the axis's report, ``stop()`` after the last)."""
     sessions = axis_sessions(session)
     names = axis_names(session)
     trajectories = [default_trajectory(s) for s in sessions]
@@ -86,10 +93,19 @@ def run_axes(session, kind: str | None = None, drives: list[Drive] | None = None
     m = len(drives)
     xs, fs, us = [0.0] * m, [0.0] * m, [0.0] * m
     i = 0
+    observers = observers or [()] * m
+    started: list[tuple[int, object]] = []
+    result = None
     try:
         with ExitStack() as stack:
             for drive in drives:
                 stack.enter_context(drive)       # each left safe on the way out, whatever happens
+            for j, axis_observers in enumerate(observers):
+                info = {"controller": ctrls[j].kind, "session": sessions[j], "trajectory": trajectories[j],
+                        "label": names[j]}
+                for obs in axis_observers:
+                    obs.start(recs[j], info)
+                    started.append((j, obs))
             for rec, drive in zip(recs, drives):
                 if hasattr(drive, "attach_recorder"):
                     drive.attach_recorder(rec)
@@ -140,15 +156,27 @@ def run_axes(session, kind: str | None = None, drives: list[Drive] | None = None
         ended = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"fault: {exc}"
         report = _session_report(session, sessions, names, ctrls, recs, trajectories, drives, probes,
                                  times[:i], measured[:i], time.perf_counter() - wall0, ended, stopped, pace.stats())
-        exc.result = AxesResult(report, _results(report, recs, trajectories, names), names)
-        for rec in recs:
-            rec.close()
+        result = exc.result = AxesResult(report, _results(report, recs, trajectories, names), names,
+                                         times[:i], measured[:i], _contour_errors(session, names, times[:i],
+                                                                                  measured[:i]))
         raise
-    report = _session_report(session, sessions, names, ctrls, recs, trajectories, drives, probes,
-                             times[:i], measured[:i], time.perf_counter() - wall0, ended, stopped, pace.stats())
-    for rec in recs:
-        rec.close()
-    return AxesResult(report, _results(report, recs, trajectories, names), names)
+    else:
+        report = _session_report(session, sessions, names, ctrls, recs, trajectories, drives, probes,
+                                 times[:i], measured[:i], time.perf_counter() - wall0, ended, stopped, pace.stats())
+        result = AxesResult(report, _results(report, recs, trajectories, names), names, times[:i], measured[:i],
+                            _contour_errors(session, names, times[:i], measured[:i]))
+    finally:
+        try:
+            for j, obs in reversed(started):
+                try:
+                    if result is not None and hasattr(obs, "finish"):
+                        obs.finish(result.report["axes"][names[j]])
+                finally:
+                    obs.stop()
+        finally:
+            for rec in recs:
+                rec.close()
+    return result
 
 
 def _truth_of(probe, ctrl):
@@ -185,6 +213,13 @@ def _session_report(session, sessions, names, ctrls, recs, trajectories, drives,
         j1, j2 = index[session.gantry.axes[0]], index[session.gantry.axes[1]]
         out["gantry"] = skew_report(session.gantry, measured[:, j1] - measured[:, j2])
     return out
+
+
+def _contour_errors(session, names, t, measured):
+    if session.path is None or not len(t):
+        return None
+    jx, jy = names.index(session.path.axes[0]), names.index(session.path.axes[1])
+    return XYPathCurve(session.path).contour_error(t, measured[:, jx], measured[:, jy])
 
 
 def contour_report(path_cfg, t, x, y) -> dict:

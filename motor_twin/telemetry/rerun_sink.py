@@ -154,12 +154,16 @@ class RerunTelemetry:
     """
 
     def __init__(self, modes: tuple[RerunMode, ...], labels=("diarc",), parameter_names=PARAMETER_NAMES,
-                 *, warn=warn, flush_timeout_s: float = FLUSH_TIMEOUT_S):
+                 *, warn=warn, flush_timeout_s: float = FLUSH_TIMEOUT_S, layout=None):
         self.warn = warn
         self.flush_timeout_s = flush_timeout_s
         self.files = checked_files(modes)
         self.viewers: list[str] = []
-        self.labels = [schema.entity_label(x) for x in labels]
+        self.labels = [schema.entity_path(x) for x in labels]
+        # the blueprint, given the z1 axis ranges known at the end (None while running);
+        # a multi-axis run brings its own (telemetry/axes_view.py)
+        self._layout = layout or (lambda z1_ranges=None: default_blueprint(self.labels, parameter_names,
+                                                                           z1_ranges=z1_ranges))
         rates = [float(m.target) for m in modes if m.kind == "live-rate"]
         self.live_rate_hz = rates[-1] if rates else LIVE_RATE_HZ
         # Two streams of one recording: the files get every cycle, a live viewer every
@@ -187,7 +191,7 @@ class RerunTelemetry:
             live_sinks.append(rr.GrpcSink(url))
             self.viewers.append(url)
         self.targets: list[tuple[object, bool]] = []     # (stream, live?)
-        blueprint = default_blueprint(self.labels, parameter_names)
+        blueprint = self._layout()
         for rec, sinks, live in ((self._file_rec, file_sinks, False), (self._live_rec, live_sinks, True)):
             if sinks:
                 try:
@@ -258,7 +262,7 @@ class RerunTelemetry:
         """The layout again, now with each z1 axis fitted to its run's e_M (see z1_range_um)."""
         ranges = {label: z1_range_um(r["metrics"]["e_max_m"] * 1e6) for label, r, _ in self._results}
         try:
-            self.rec.send_blueprint(default_blueprint(self.labels, self.parameter_names, z1_ranges=ranges))
+            self.rec.send_blueprint(self._layout(z1_ranges=ranges))
         except Exception as exc:
             self.warn(f"could not send the final Rerun layout: {exc}")
 
@@ -361,7 +365,7 @@ class RerunStreamer:
         self._trajectory = info["trajectory"]
         self._controller = info["controller"]
         session = info["session"]
-        self.prefix = "/" + schema.entity_label(self.label or info["label"])
+        self.prefix = "/" + schema.entity_path(self.label or info["label"])
         self._period_s = session.period_s
         self._session = session
         lo, hi = session.controller.bounds.as_lists()

@@ -139,3 +139,24 @@ def entity_label(text: str) -> str:
     """A run label usable as one entity-path part (letters, digits, _ and -)."""
     label = re.sub(r"[^A-Za-z0-9_-]+", "_", text).strip("_")
     return label or "run"
+
+
+def entity_path(text: str) -> str:
+    """A run label as an entity path: each '/'-separated part an ``entity_label``, so the
+    axes of a multi-axis run nest under ``axes/<name>``; a controller kind is one part."""
+    return "/".join(entity_label(part) for part in text.split("/"))
+
+
+# A session with several axes: each axis's run under AXES/<name>/..., exactly as a one-axis
+# run logs under /<label>/...; what the axes do together beside them.
+AXES = "axes"
+AXES_INFO = "axes/info"                      # static JSON: the axes, the path, the gantry, the figures
+XY_DESIRED = "axes/xy/desired_mm"            # LineStrips2D: the desired path, mm
+XY_ACTUAL = "axes/xy/actual_mm"              # Points2D per cycle: the measured point, mm
+XY_CONTOUR = "axes/xy/contour_error_um"      # Scalars per cycle: distance to the path, um
+GANTRY_SKEW = "axes/gantry/skew_um"          # Scalars per cycle: y1 - y2 measured, um
+
+
+def axis_label(name: str) -> str:
+    """The run label of one axis of a multi-axis run (its entity tree)."""
+    return f"{AXES}/{entity_label(name)}"

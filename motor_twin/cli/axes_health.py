@@ -1,0 +1,68 @@
+"""``--health STORE`` of a multi-axis run: one record per axis, each keyed by its own
+identity, so every axis of the stage keeps its own history (baseline, detectors) in the
+store. In-process there is no drive identity (0x1018) to key it by: the axis's name is,
+after ``health.axis`` when it is set (``stage7/x``), and the record names the axis's node.
+"""
+
+from __future__ import annotations
+
+import time
+
+from motor_twin.cli.errors import OutputError, UsageError
+from motor_twin.cli.health_record import health_store_path, session_temperature
+from motor_twin.config import axis_sessions
+
+
+def axis_identity(session, name: str) -> str:
+    """The key of one axis's history in the store."""
+    base = session.health.axis
+    return f"{base}/{name}" if base else name
+
+
+def check_axes_health(session, args) -> None:
+    """Before the run: the store opens (a foreign or corrupt file is refused now) and the
+    session's temperature can be known in-process."""
+    path = health_store_path(session, args)
+    if not path:
+        return
+    h = session.health
+    if h.temperature_object and h.temperature_C is None:
+        raise UsageError(f"health.temperature_object {h.temperature_object}: an in-process run has no drive to "
+                         f"read it from; give health.temperature_C")
+    from motor_twin.health.store import HealthStore
+
+    HealthStore.create_or_open(path).close()
+
+
+def append_axes_health(session, args, result) -> str | None:
+    """Append one record per axis with estimates (PID has none); the line to print (None:
+    no store). A store that cannot take them is an OutputError (the runs are fine)."""
+    path = health_store_path(session, args)
+    if not path:
+        return None
+    from motor_twin.health.record import from_run
+    from motor_twin.health.store import HealthStore, StoreError, shown
+
+    wall = time.time()
+    records, notes = [], []
+    for name, one, run in zip(result.names, axis_sessions(session), result.results):
+        if run.report is None:
+            continue
+        temperature, note = session_temperature(one, run.report)
+        if note and note not in notes:
+            notes.append(note)
+        rec = from_run(one, run, axis_identity(session, name), axis_name=f"{name} (node {one.drive.node_id})",
+                       temperature_C=temperature, wall_s=wall)
+        if rec is not None:
+            records.append(rec)
+    if not records:
+        return f"health store {shown(path)}: nothing to record (no controller with estimates ran)"
+    try:
+        with HealthStore.create_or_open(path) as store:
+            numbers = store.append_session(records)
+    except StoreError as exc:
+        raise OutputError(str(exc)) from None
+    what = ", ".join(f"axis {r.axis} {r.controller} #{n}" for r, n in zip(records, numbers))
+    ended = records[0].ended
+    return "\n".join([f"health records appended to {shown(path)}: {what}"
+                      + ("" if ended == "completed" else f" (ended: {ended.split(':')[0]})"), *notes])

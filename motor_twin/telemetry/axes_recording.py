@@ -1,0 +1,107 @@
+"""Reading back what a multi-axis recording holds beside its axes (``telemetry/axes_view``):
+the axes' description, the XY path's contour error and the gantry's skew per cycle, and
+their figures, computed from the recorded series as the run computed them from its own
+(rms and largest magnitude: ``runtime/axes.contour_report`` and ``skew_report``)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from motor_twin.telemetry import schema
+from motor_twin.telemetry.recording import RecordingError, _is_scalars, _batch_scalars, _text
+
+
+@dataclass
+class RecordedAxes:
+    """The together-part of a multi-axis recording (None: a one-axis recording)."""
+    info: dict
+    contour_error_m: np.ndarray | None       # per cycle, in cycle order
+    skew_m: np.ndarray | None
+    desired_mm: np.ndarray | None = None     # (points, 2) of the desired XY path
+    actual_mm: np.ndarray | None = None      # (cycles, 2): the measured point
+
+    def axis_name(self, label: str) -> str | None:
+        """The axis whose entity tree is ``label`` (``axes/x`` -> ``x``)."""
+        for a in self.info["axes"]:
+            if a["label"] == label:
+                return a["name"]
+        return None
+
+    def summary(self) -> dict:
+        """The report's ``contour`` and ``gantry`` entries, from the recorded series."""
+        out = {}
+        path, gantry = self.info.get("path"), self.info.get("gantry")
+        if path and self.contour_error_m is not None and len(self.contour_error_m):
+            e = self.contour_error_m
+            out["contour"] = {**path, "rms_m": float(np.sqrt(np.mean(e * e))), "max_m": float(e.max())}
+        if gantry and self.skew_m is not None and len(self.skew_m):
+            s = self.skew_m
+            out["gantry"] = {**gantry, "rms_m": float(np.sqrt(np.mean(s * s))), "max_m": float(np.abs(s).max())}
+        return out
+
+
+def read_axes(path: str | Path) -> RecordedAxes | None:
+    """The together-part of the recording at ``path``; None when it holds none (a one-axis
+    run, or a multi-axis run cut short before its end). Reads only those entities."""
+    from rerun.chunk import RrdReader
+
+    wanted = {f"/{schema.AXES_INFO}", f"/{schema.XY_CONTOUR}", f"/{schema.GANTRY_SKEW}",
+              f"/{schema.XY_DESIRED}", f"/{schema.XY_ACTUAL}"}
+    reader = RrdReader(Path(path))
+    ours = [s for s in reader.recordings() if s.application_id == schema.APPLICATION_ID]
+    if not ours:
+        return None
+    batches: dict[str, list] = {}
+    for chunk in reader.stream(store=ours[0]):
+        if chunk.entity_path in wanted:
+            batches.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+    info_batches = batches.get(f"/{schema.AXES_INFO}")
+    if not info_batches:
+        return None
+    try:
+        info = json.loads(_text(info_batches[-1], "TextDocument:text"))
+    except (KeyError, IndexError, ValueError):
+        raise RecordingError(f"{path}: /{schema.AXES_INFO}: the axes' description is not readable") from None
+    return RecordedAxes(info, _series(batches.get(f"/{schema.XY_CONTOUR}"), 1e-6),
+                        _series(batches.get(f"/{schema.GANTRY_SKEW}"), 1e-6),
+                        _strip(batches.get(f"/{schema.XY_DESIRED}")), _points(batches.get(f"/{schema.XY_ACTUAL}")))
+
+
+def _series(batches, scale: float) -> np.ndarray | None:
+    """A per-cycle Scalars entity in cycle order, times ``scale`` (um back to m)."""
+    if not batches:
+        return None
+    cyc, vals = [], []
+    for b in batches:
+        if _is_scalars(b):
+            c, v = _batch_scalars(b)
+            cyc.append(c)
+            vals.append(v)
+    if not cyc:
+        return None
+    cycle, values = np.concatenate(cyc), np.concatenate(vals)
+    return values[np.argsort(cycle, kind="stable")] * scale
+
+
+def _strip(batches) -> np.ndarray | None:
+    for b in batches or []:
+        if "LineStrips2D:strips" in b.schema.names:
+            strip = b.column("LineStrips2D:strips").to_pylist()[0][0]
+            return np.array(strip, dtype=float)
+    return None
+
+
+def _points(batches) -> np.ndarray | None:
+    cyc, pts = [], []
+    for b in batches or []:
+        if "Points2D:positions" in b.schema.names and schema.CYCLE in b.schema.names:
+            cyc.append(b.column(schema.CYCLE).to_numpy())
+            pts.append(np.array([p[0] for p in b.column("Points2D:positions").to_pylist()], dtype=float))
+    if not cyc:
+        return None
+    cycle, points = np.concatenate(cyc), np.concatenate(pts)
+    return points[np.argsort(cycle, kind="stable")]
