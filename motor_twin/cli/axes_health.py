@@ -15,7 +15,11 @@ from motor_twin.config import axis_sessions
 
 def axis_identity(session, name: str) -> str:
     """The key of one axis's history in the store."""
-    base = session.health.axis
+    return axis_key(session.health.axis, name)
+
+
+def axis_key(base: str, name: str) -> str:
+    """``health.axis`` (the stage, when set) and the axis's name: ``stage7/x``, or ``x``."""
     return f"{base}/{name}" if base else name
 
 

@@ -11,6 +11,7 @@ from motor_twin.cli.axes_health import append_axes_health, check_axes_health
 from motor_twin.cli.errors import OutputError, UsageError
 from motor_twin.cli.shared import _clock_line, _loop_line, _write_report, close_rerun, estimates_lines, format_table
 from motor_twin.config import PARAMETER_NAMES, axis_sessions, parse_rerun_modes
+from motor_twin.telemetry.axes_recording import summary_lines
 from motor_twin.telemetry.schema import axis_label
 from motor_twin.telemetry.incomplete import IncompleteOutputs
 from motor_twin.telemetry.tables import within_columns
@@ -158,17 +159,3 @@ def print_axes(report: dict) -> None:
     line = _clock_line(report)
     if line:
         print(line)
-
-
-def summary_lines(report: dict) -> list[str]:
-    """The lines of what the axes do together: the XY path's contour error, the gantry's skew."""
-    out = []
-    c = report.get("contour")
-    if c:
-        out.append(f"contour error ({c['axes'][0]}, {c['axes'][1]} on the {c['kind'].replace('_', ' ')}, "
-                   f"{c['method']}): rms {c['rms_m'] * 1e6:.2f} um, max {c['max_m'] * 1e6:.2f} um")
-    g = report.get("gantry")
-    if g:
-        out.append(f"gantry skew {g['axes'][0]} - {g['axes'][1]} (sync {g['sync']}): rms {g['rms_m'] * 1e6:.2f} um, "
-                   f"max {g['max_m'] * 1e6:.2f} um")
-    return out

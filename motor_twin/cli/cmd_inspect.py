@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from motor_twin.cli.axes_run import summary_lines
+from motor_twin.telemetry.axes_recording import axis_run_label, summary_lines
 from motor_twin.cli.shared import _loop_line, _write_report, _writing, estimates_lines, format_table
 from motor_twin.telemetry.incomplete import IncompleteOutputs
 
@@ -16,7 +16,7 @@ def cmd_inspect(args) -> int:
     from motor_twin.telemetry.axes_recording import read_axes
 
     runs = [run for path in args.recordings for run in read_recording(path)]
-    together = {path: read_axes(path) for path in args.recordings}     # None: a one-axis recording
+    together = {str(Path(path)): read_axes(path) for path in args.recordings}     # None: a one-axis recording
     for run in runs:
         m = run.meta
         state = ("complete" if run.summary.get("completed")
@@ -26,7 +26,7 @@ def cmd_inspect(args) -> int:
               f"({run.count / m['rate_hz']:g} s), trajectory {m['config']['trajectory']['kind']}, "
               f"{len(run.events)} events, {state}")
     several_files = len(args.recordings) > 1
-    labels = [_label(r, together.get(r.source)) for r in runs]
+    labels = [axis_run_label(r, together.get(r.source)) for r in runs]
     labels = [f"{Path(r.source).stem}:{label}" if several_files else label for r, label in zip(runs, labels)]
     reports = [r.report() for r in runs]
     print(format_table(reports, labels))
@@ -47,9 +47,3 @@ def cmd_inspect(args) -> int:
         _writing("parquet", args.parquet, lambda: write_parquet(args.parquet, runs), incomplete)
         print(f"signals written to {args.parquet}")
     return 0
-
-
-def _label(run, axes) -> str:
-    """A multi-axis run's row as the run printed it (``x (diarc)``); else the run's label."""
-    name = axes.axis_name(run.label) if axes is not None else None
-    return f"{name} ({run.meta['controller']})" if name else run.label

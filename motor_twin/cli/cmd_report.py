@@ -5,7 +5,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from motor_twin.cli.axes_health import axis_key
 from motor_twin.cli.errors import OutputError, UsageError
+from motor_twin.telemetry.schema import AXES
 from motor_twin.telemetry.output_paths import output_path_problem, probe_output
 
 
@@ -44,7 +46,11 @@ def run_standing(run, report: dict):
     from motor_twin.health.standing import session_standing
 
     final = {n: float(v) for n, v in zip(params["names"], params["final"])}
-    st = session_standing(store, health.get("axis") or "", run.meta.get("controller", ""), run.summary, final)
+    axis = health.get("axis") or ""
+    prefix = f"{AXES}/"
+    if run.label.startswith(prefix):        # an axis of a multi-axis run: its own history
+        axis = axis_key(axis, run.label[len(prefix):])
+    st = session_standing(store, axis, run.meta.get("controller", ""), run.summary, final)
     if st.session is None:
         return f"health store {st.store}", [], [], st.note
     header = ["parameter", "state", "since", "baseline", "this session", "+-95 %", "change %"]

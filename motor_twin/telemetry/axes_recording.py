@@ -105,3 +105,23 @@ def _points(batches) -> np.ndarray | None:
         return None
     cycle, points = np.concatenate(cyc), np.concatenate(pts)
     return points[np.argsort(cycle, kind="stable")]
+
+
+def axis_run_label(run, axes: RecordedAxes | None) -> str:
+    """A multi-axis run's row as the run printed it (``x (diarc)``); else the run's label."""
+    name = axes.axis_name(run.label) if axes is not None else None
+    return f"{name} ({run.meta['controller']})" if name else run.label
+
+
+def summary_lines(report: dict) -> list[str]:
+    """The lines of what the axes do together: the XY path's contour error, the gantry's skew."""
+    out = []
+    c = report.get("contour")
+    if c:
+        out.append(f"contour error ({c['axes'][0]}, {c['axes'][1]} on the {c['kind'].replace('_', ' ')}, "
+                   f"{c['method']}): rms {c['rms_m'] * 1e6:.2f} um, max {c['max_m'] * 1e6:.2f} um")
+    g = report.get("gantry")
+    if g:
+        out.append(f"gantry skew {g['axes'][0]} - {g['axes'][1]} (sync {g['sync']}): rms {g['rms_m'] * 1e6:.2f} um, "
+                   f"max {g['max_m'] * 1e6:.2f} um")
+    return out

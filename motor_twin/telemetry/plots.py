@@ -28,7 +28,7 @@ class Series:
     color: tuple[int, int, int]
     label: str = ""
     width: float = 1.4
-    kind: str = "line"          # line | step (piecewise constant) | cross | circle (markers)
+    kind: str = "line"          # line | step (piecewise constant) | path (x not time: drawn as given) | cross | circle
     dashed: bool = False        # (SVG only; the PNG draws it solid)
     size: float = 4.0           # a marker's half-width in px (cross, circle)
 
@@ -43,6 +43,7 @@ class Figure:
     height: int = 250
     y_range: tuple[float, float] | None = None
     note: str = ""               # one line under the plot (what is not drawn, e.g. "no data")
+    equal_scale: bool = False    # one unit the same length on both axes (an XY path: a circle stays round)
 
     def add(self, *args, **kw) -> "Figure":
         self.series.append(Series(*args, **kw))
@@ -137,6 +138,12 @@ def _frame(fig: Figure) -> _Frame:
         y0, y1 = y0 - pad, y1 + pad
     else:
         y0, y1 = -1.0, 1.0
+    if fig.equal_scale:
+        x0, x1 = x0 - (x1 - x0) * 0.04, x1 + (x1 - x0) * 0.04
+        per_px = max((x1 - x0) / w, (y1 - y0) / h)       # the larger of the two, for both
+        xc, yc = (x0 + x1) / 2, (y0 + y1) / 2
+        x0, x1 = xc - per_px * w / 2, xc + per_px * w / 2
+        y0, y1 = yc - per_px * h / 2, yc + per_px * h / 2
     return _Frame(x0, x1, y0, y1, MARGIN["left"], top, w, h, nice_ticks(x0, x1, 8), nice_ticks(y0, y1, 5))
 
 
@@ -189,7 +196,9 @@ def to_svg(fig: Figure, ident: str) -> str:
         if s.kind == "step" and len(x) > 1:
             x = np.repeat(x, 2)[1:]
             y = np.repeat(y, 2)[:-1]
-        x, y = decimate(np.asarray(x, float), np.asarray(y, float), int(f.w))
+        if s.kind != "path":
+            x, y = decimate(np.asarray(x, float), np.asarray(y, float), int(f.w))
+        x, y = np.asarray(x, float), np.asarray(y, float)
         ok = np.isfinite(y)
         pts = " ".join(f"{a:.1f},{b:.1f}" for a, b in zip(f.px(x[ok]), f.py(y[ok])))
         dash = ' stroke-dasharray="6 4"' if s.dashed else ""
@@ -290,7 +299,8 @@ def to_png(fig: Figure, path, scale: int = 2) -> None:
         x, y = np.asarray(s.x, float), np.asarray(s.y, float)
         if s.kind == "step" and len(x) > 1:
             x, y = np.repeat(x, 2)[1:], np.repeat(y, 2)[:-1]
-        x, y = decimate(x, y, int(f.w))
+        if s.kind != "path":
+            x, y = decimate(x, y, int(f.w))
         ok = np.isfinite(y)
         pts = list(zip((f.px(x[ok]) * S - left).tolist(), (f.py(y[ok]) * S - top).tolist()))
         if len(pts) > 1:

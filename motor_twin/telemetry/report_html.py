@@ -29,9 +29,11 @@ MARK = (220, 30, 30)
 class Report:
     """The figures and tables of one report, from :class:`RecordedRun` objects."""
 
-    def __init__(self, runs, labels: list[str], standing=None):
+    def __init__(self, runs, labels: list[str], standing=None, axes: dict | None = None):
         self.runs = runs
         self.labels = labels
+        # {recording path: RecordedAxes} of the multi-axis recordings (telemetry/axes_recording)
+        self.axes = {path: a for path, a in (axes or {}).items() if a is not None}
         self.colors = []
         for i, r in enumerate(runs):      # the controller's colour, unless a run before took it
             color = schema.run_color(r.label, r.meta.get("controller"), i)
@@ -50,6 +52,9 @@ class Report:
     # ------------------------------------------------------------------ figures
 
     def _build(self) -> None:
+        if self.axes:
+            self._build_axes()
+            return
         self.sections.append(("Tracking error z1", [self._z1(i) for i in range(len(self.runs))]))
         names = [n for n in _parameter_names(self.runs)]
         if names:
@@ -60,6 +65,55 @@ class Report:
             self.sections.append(("Parameter estimates", figs))
         self.sections.append(("Force", [self._force(i) for i in range(len(self.runs))]))
         self.sections.append(("Loop health", self._health()))
+
+    def _build_axes(self) -> None:
+        """A multi-axis recording: what the axes do together first (the XY path and its
+        contour error, the gantry's skew), then a section per axis, then loop health."""
+        for path, axes in self.axes.items():
+            stem = f"{Path(path).stem}: " if len(self.axes) > 1 else ""
+            figs = self._xy(axes, stem) + self._skew(axes, stem)
+            if figs:
+                self.sections.append((f"{stem}What the axes do together", figs))
+        names = _parameter_names(self.runs)
+        for i, run in enumerate(self.runs):
+            axes = self.axes.get(run.source)
+            entry = next((a for a in axes.info["axes"] if a["label"] == run.label), None) if axes else None
+            node = f", node {entry['node_id']}" if entry and entry.get("node_id") is not None else ""
+            figs = [self._z1(i), self._force(i)]
+            for n in names:
+                if n in run.estimates:
+                    figs.append((f"error_{n}_{_slug(self.labels[i])}", self._estimate_error(n, only=i)))
+            self.sections.append((f"Axis {self.labels[i]}{node}", figs))
+        self.sections.append(("Loop health", self._health()))
+
+    def _xy(self, axes, stem: str) -> list[tuple[str, Figure]]:
+        path = axes.info.get("path")
+        if not path or axes.actual_mm is None or axes.contour_error_m is None:
+            return []
+        fig = Figure(f"XY path: desired (dashed), measured {path['axes'][0]}, {path['axes'][1]}",
+                     f"{path['axes'][1]} [mm]", x_label=f"{path['axes'][0]} [mm]", width=420, height=420,
+                     equal_scale=True)
+        if axes.desired_mm is not None:
+            fig.add(axes.desired_mm[:, 0], axes.desired_mm[:, 1], REF, kind="path", width=2.4, dashed=True)
+        trail = axes.actual_mm[np.unique(np.linspace(0, len(axes.actual_mm) - 1, 2000).astype(int))]
+        fig.add(trail[:, 0], trail[:, 1], schema.RUN_COLORS["diarc"], kind="path", width=1.2)
+        c = axes.summary()["contour"]
+        err = Figure(f"contour error [um] (distance to the path): rms {c['rms_m'] * 1e6:.2f}, "
+                     f"max {c['max_m'] * 1e6:.2f}", "contour error [um]")
+        t = np.arange(len(axes.contour_error_m)) / axes.info["rate_hz"]
+        err.add(t, axes.contour_error_m * 1e6, MARK, width=1.2)
+        return [(_slug(stem + "xy_path"), fig), (_slug(stem + "contour_error"), err)]
+
+    def _skew(self, axes, stem: str) -> list[tuple[str, Figure]]:
+        g = axes.info.get("gantry")
+        if not g or axes.skew_m is None:
+            return []
+        s = axes.summary()["gantry"]
+        fig = Figure(f"gantry skew {g['axes'][0]} - {g['axes'][1]} [um] (sync {g['sync']}): rms "
+                     f"{s['rms_m'] * 1e6:.2f}, max {s['max_m'] * 1e6:.2f}", "skew [um]")
+        t = np.arange(len(axes.skew_m)) / axes.info["rate_hz"]
+        fig.add(t, axes.skew_m * 1e6, MARK, width=1.2)
+        return [(_slug(stem + "gantry_skew"), fig)]
 
     def _t(self, i: int) -> np.ndarray:
         return self.runs[i].t_s
@@ -86,10 +140,12 @@ class Report:
                 fig.add(t[rows], z1[rows], MARK, kind="cross")
         return f"z1_{_slug(label)}", fig
 
-    def _estimate_error(self, name: str) -> Figure:
-        fig = Figure(f"{name}: estimate error [% of truth]", "error [%]")
+    def _estimate_error(self, name: str, only: int | None = None) -> Figure:
+        """Every run's error in one figure; ``only``: that run's alone (an axis's section)."""
+        title = f"{self.labels[only]}: {name}" if only is not None else name
+        fig = Figure(f"{title}: estimate error [% of truth]", "error [%]")
         for i, run in enumerate(self.runs):
-            if name not in run.estimates:
+            if name not in run.estimates or (only is not None and i != only):
                 continue
             truth, est = run.truth[name], run.estimates[name]
             if not np.isfinite(truth).all():
@@ -166,6 +222,11 @@ class Report:
                  "<p class=\"note\">e_M = max |z1|, e_F = max |z1| over the last motion cycle, e_rms = rms z1, "
                  "c_u = rms(u<sub>k</sub> &minus; u<sub>k&minus;1</sub>) / rms(u); parameter errors in % of the "
                  "truth at the end of the run (&ndash; where unknown).</p>"]
+        for path, axes in self.axes.items():
+            from motor_twin.telemetry.axes_recording import summary_lines
+
+            stem = f"{Path(path).stem}: " if len(self.axes) > 1 else ""
+            parts += [f"<p class=\"together\">{h(stem + line)}</p>" for line in summary_lines(axes.summary())]
         if any(self.standings):
             parts.append("<h2>Against its axis</h2><div class=\"cols\">")
             for label, st in zip(self.labels, self.standings):
@@ -238,18 +299,18 @@ def _table(header, rows, first_left: bool = False) -> str:
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
-def run_labels(runs, several_files: bool) -> list[str]:
-    return [f"{Path(r.source).stem}:{r.label}" if several_files else r.label for r in runs]
-
-
 def write_report(paths, out: str | Path, png_dir: str | Path | None = None, command: str = "",
                  standing=None) -> Report:
     """Read the recordings, write the page (and the PNGs); returns the report. ``standing(run,
     report)``: the run's standing against its axis as (title, header, rows, note), or None."""
+    from motor_twin.telemetry.axes_recording import axis_run_label, read_axes
     from motor_twin.telemetry.recording import read_recording
 
     runs = [run for path in paths for run in read_recording(path)]
-    report = Report(runs, run_labels(runs, len(paths) > 1), standing)
+    axes = {str(Path(path)): read_axes(path) for path in paths}
+    labels = [axis_run_label(r, axes.get(r.source)) for r in runs]
+    labels = [f"{Path(r.source).stem}:{label}" if len(paths) > 1 else label for r, label in zip(runs, labels)]
+    report = Report(runs, labels, standing, axes)
     Path(out).write_text(report.html(command), encoding="utf-8")
     if png_dir is not None:
         report.write_pngs(Path(png_dir))
