@@ -21,8 +21,8 @@ BUS_NOT_YET = ("axes: a session with several axes runs in-process only for now; 
 
 
 def check_axes_run(session, args) -> None:
-    """Before anything runs: where a multi-axis session can run today, and which of the
-    one-axis outputs it does not give yet."""
+    """Before anything runs: where a multi-axis session can run today, and that its health
+    store opens."""
     if not args.in_process:
         raise UsageError(BUS_NOT_YET)
     check_axes_health(session, args)
@@ -119,6 +119,15 @@ def cmd_compare_axes(session, args, kinds: list[str]) -> int:
     from motor_twin.runtime.axes import run_axes
     from motor_twin.runtime.clock import make_clock
 
+    # one recording and one health history per axis and controller is not laid out yet:
+    # refused before anything runs rather than silently left out
+    if (args.rerun and parse_rerun_modes(args.rerun, "--rerun")) or (
+            not args.rerun and parse_rerun_modes(session.telemetry.rerun, "telemetry.rerun")):
+        raise UsageError("--rerun: compare does not record a session with several axes yet; record each "
+                         "controller with motor-twin run FILE --in-process --controller KIND --rerun save=PATH")
+    if getattr(args, "health", None) or session.health.store:
+        raise UsageError("health.store: compare keeps no health record of a session with several axes yet; "
+                         "use motor-twin run FILE --in-process --health STORE")
     check_axes_run(session, args)
     incomplete = IncompleteOutputs()
     reports = []

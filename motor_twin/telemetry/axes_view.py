@@ -32,7 +32,7 @@ from motor_twin.telemetry.blueprint import _plot
 INFO_FORMAT = "motor_twin.axes"
 INFO_VERSION = 1
 DESIRED_POINTS = 4000          # the desired path as a line strip: enough for a smooth circle
-TRAIL_RADIUS_MM = 0.25         # the measured point, drawn large enough to be seen on a 100 mm path
+TRAIL_RADIUS_MM = 0.15         # the measured point: seen on a 100 mm path, the desired line still beside it
 
 
 def axes_info(session, names: list[str], controllers: list[str]) -> dict:
@@ -75,7 +75,7 @@ def log_axes_together(rec, session, result, node_ids: dict[str, int]) -> None:
                             result.results[jy].recorder.view("desired_m", 0, len(t))], axis=1)
         pick = np.unique(np.linspace(0, len(t) - 1, min(len(t), DESIRED_POINTS)).astype(int))
         rec.log(f"/{schema.XY_DESIRED}", rr.LineStrips2D([desired[pick] * 1e3], colors=[schema.REFERENCE],
-                                                          radii=[rr.Radius.ui_points(1.5)]), static=True)
+                                                          radii=[rr.Radius.ui_points(5.0)]), static=True)
         rec.send_columns(f"/{schema.XY_ACTUAL}", timeline,
                          rr.Points2D.columns(positions=np.stack([x, y], axis=1) * 1e3,
                                              radii=np.full(len(t), TRAIL_RADIUS_MM)))

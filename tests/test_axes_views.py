@@ -1,0 +1,152 @@
+"""What a person sees of a multi-axis run: its Rerun recording (one entity tree per axis, the
+XY path with its contour error, the gantry's skew, a layout with the path and each axis),
+``inspect`` printing the figures the run printed, the HTML report's sections, and one health
+record per axis. Lockstep runs: the figures are the same on every machine."""
+
+import contextlib
+import io
+import json
+from pathlib import Path
+
+import pytest
+
+from motor_twin.cli import main
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+def _run(argv) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as exc:          # argparse and the error mapping end this way
+            code = exc.code
+    return code, out.getvalue(), err.getvalue()
+
+
+def _figure_lines(text: str) -> list[str]:
+    """The per-axis rows, the final estimates and the contour / skew lines of a table (not the
+    loop lines: their wall-clock figures are the machine's)."""
+    keep = ("x (diarc)", "y (diarc)", "y1 (diarc)", "y2 (diarc)", "contour error", "gantry skew")
+    return [line for line in text.splitlines() if line.startswith(keep) and "cycles at" not in line]
+
+
+@pytest.fixture(scope="module")
+def xy_run(tmp_path_factory):
+    """A short XY run (a quarter of the circle), recorded, with a health store."""
+    d = tmp_path_factory.mktemp("xy")
+    rrd, store = d / "xy.rrd", d / "health.db"
+    code, out, err = _run(["run", str(CONFIGS / "xy.yaml"), "--in-process", "--set", "duration_s=0.45",
+                           "--rerun", f"save={rrd}", "--health", str(store), "--report", str(d / "xy.json")])
+    assert code == 0, err
+    return {"dir": d, "rrd": rrd, "store": store, "out": out}
+
+
+@pytest.fixture(scope="module")
+def gantry_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("gantry")
+    rrd = d / "g.rrd"
+    code, out, err = _run(["run", str(CONFIGS / "gantry.yaml"), "--in-process", "--set", "duration_s=0.4",
+                           "--rerun", f"save={rrd}"])
+    assert code == 0, err
+    return {"dir": d, "rrd": rrd, "out": out}
+
+
+def _entities(path) -> set[str]:
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    return {chunk.entity_path for chunk in reader.stream(store=reader.recordings()[0])}
+
+
+def test_an_xy_run_writes_a_recording_with_one_entity_tree_per_axis_and_the_path(xy_run):
+    assert f"recording written to {xy_run['rrd']}" in xy_run["out"]
+    entities = _entities(xy_run["rrd"])
+    for axis in ("x", "y"):
+        for path in ("tracking/z1_um", "tracking/position_m", "force_N", "internals/dc_hat_N",
+                     "estimates/mass/estimate", "session", "session/summary"):
+            assert f"/axes/{axis}/{path}" in entities, (axis, path)
+    for path in ("/axes/info", "/axes/xy/desired_mm", "/axes/xy/actual_mm", "/axes/xy/contour_error_um"):
+        assert path in entities, path
+    assert "/axes/gantry/skew_um" not in entities
+
+
+def test_inspect_of_an_xy_recording_prints_the_runs_per_axis_rows_and_contour_line(xy_run):
+    code, out, err = _run(["inspect", str(xy_run["rrd"])])
+    assert code == 0, err
+    ran = _figure_lines(xy_run["out"])
+    assert any(line.startswith("contour error (x, y on the circle") for line in ran)
+    assert [line.split()[0] for line in ran[:2]] == ["x", "y"]
+    assert _figure_lines(out) == ran          # the same digits, read back from the file
+
+
+def test_inspect_of_a_gantry_recording_prints_the_runs_skew_line(gantry_run):
+    code, out, err = _run(["inspect", str(gantry_run["rrd"])])
+    assert code == 0, err
+    ran = _figure_lines(gantry_run["out"])
+    assert any(line.startswith("gantry skew y1 - y2 (sync cross_coupling): rms") for line in ran)
+    assert _figure_lines(out) == ran
+    entities = _entities(gantry_run["rrd"])
+    assert {"/axes/gantry/skew_um", "/axes/y1/tracking/z1_um", "/axes/y2/tracking/z1_um"} <= entities
+
+
+def test_the_recordings_layout_has_the_xy_path_in_a_2d_view_and_each_axis(xy_run):
+    from motor_twin.telemetry.blueprint import views_in_file
+
+    views = views_in_file(xy_run["rrd"])
+    kinds = {name: kind for kind, name in views}
+    path_view = next(name for name in kinds if name.startswith("XY path [mm]"))
+    assert kinds[path_view] == "2D"                   # a spatial view: equal scales, a circle stays round
+    assert any(name.startswith("contour error [um]") for name in kinds)
+    assert any(name.startswith("x: z1 [um]") for name in kinds) and any(name.startswith("y: z1 [um]") for name in kinds)
+
+
+def test_the_html_report_of_an_xy_recording_has_the_path_the_contour_error_and_a_section_per_axis(xy_run):
+    page = xy_run["dir"] / "xy.html"
+    code, out, err = _run(["report", str(xy_run["rrd"]), "-o", str(page)])
+    assert code == 0, err
+    html = page.read_text()
+    assert "<h2>Axis x (diarc), node 1</h2>" in html and "<h2>Axis y (diarc), node 2</h2>" in html
+    assert "<h2>What the axes do together</h2>" in html
+    assert 'aria-label="XY path: desired (dashed), measured x, y"' in html
+    contour = next(line for line in _figure_lines(xy_run["out"]) if line.startswith("contour error"))
+    assert contour in html                                 # the run's own line, same digits
+    assert html.index("Axis x (diarc)") < html.index("Axis y (diarc)")
+
+
+def test_the_html_report_of_a_gantry_recording_shows_the_skew(gantry_run):
+    page = gantry_run["dir"] / "g.html"
+    code, out, err = _run(["report", str(gantry_run["rrd"]), "-o", str(page)])
+    assert code == 0, err
+    html = page.read_text()
+    assert 'aria-label="gantry skew y1 - y2 [um] (sync cross_coupling)' in html
+    assert all(f"<h2>Axis {a} (diarc), node {n}</h2>" in html for a, n in (("x", 1), ("y1", 2), ("y2", 3)))
+
+
+def test_health_keeps_one_record_per_axis_each_in_its_own_history(xy_run):
+    assert f"health records appended to {xy_run['store']}: axis x diarc #1, axis y diarc #1" in xy_run["out"]
+    code, out, err = _run(["health", str(xy_run["store"]), "--json", str(xy_run["dir"] / "h.json")])
+    assert code == 0, err
+    assert "axis x  controller diarc  sessions 1" in out and "axis y  controller diarc  sessions 1" in out
+    from motor_twin.health.store import HealthStore
+
+    with HealthStore.create_or_open(str(xy_run["store"])) as store:
+        axes = sorted(store._db.execute("SELECT axis, axis_name FROM records").fetchall())
+    assert [tuple(a) for a in axes] == [("x", "x (node 1)"), ("y", "y (node 2)")]
+
+
+def test_health_axis_names_the_stage_before_each_axis(tmp_path):
+    store = tmp_path / "h.db"
+    code, out, err = _run(["run", str(CONFIGS / "xy.yaml"), "--in-process", "--set", "duration_s=0.05",
+                           "--set", "health.axis=stage7", "--health", str(store)])
+    assert code == 0, err
+    assert "axis stage7/x diarc #1, axis stage7/y diarc #1" in out
+
+
+def test_compare_of_a_multi_axis_session_refuses_rerun_in_one_line(tmp_path):
+    code, out, err = _run(["compare", str(CONFIGS / "xy.yaml"), "--in-process", "--controllers", "diarc,pid",
+                           "--rerun", f"save={tmp_path / 'c.rrd'}"])
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "--rerun: compare does not record a session with several axes yet" in err
+    assert not (tmp_path / "c.rrd").exists()
