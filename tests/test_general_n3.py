@@ -15,7 +15,7 @@ from motor_twin.cli import main
 from motor_twin.config import load_session
 from motor_twin.control.general.build import build_general, compiled_design, gains, parameter_names
 from motor_twin.control.general.estimator import GeneralRegressor
-from motor_twin.control.robust import theorem1
+from motor_twin.control.robust import order_n_theorem1, theorem1
 from motor_twin.control.projection import adapt_step
 from motor_twin.runtime.drives import build_plant
 from motor_twin.control.trajectory import default_trajectory
@@ -137,14 +137,19 @@ def test_condition_28_fails_for_a_too_weak_current_loop():
 
 
 def test_every_electrical_arc_report_carries_theorem1():
-    s = load_session(CONFIG, ["trajectory.cycles=1"])
+    # a current loop stiff enough for (28) over the whole box (with k3 = 2 it fails at L_max)
+    s = load_session(CONFIG, ["trajectory.cycles=1", "controller.k3=5"])
     robust = {kind: run_session(s, kind).report["robust"] for kind in ("diarc", "iarc", "darc")}
     for kind, r in robust.items():
-        assert r["lambda_v_1_s"] > 0 and r["within_bound"], (kind, r)
-        assert r["z1_max_m"] < r["z1_bound_m"], (kind, r)
-    # Only DIARC has the fast terms: its h counts their bounds d_ciM of (21), IARC's does not.
-    extra = [a - b for a, b in zip(robust["diarc"]["h_max"], robust["iarc"]["h_max"])]
-    assert extra == pytest.approx([0.0, s.controller.dc_max, s.controller.dc3_max])
+        assert r["lambda_v_1_s"] > 0 and r["within_bound"] and r["over_omega"], (kind, r)
+        assert r["z1_max_m"] < r["bound_m"], (kind, r)
+    # Only DIARC has the fast terms: over the same state region its h counts their bounds
+    # d_ciM of (21) (and the dc_hat they put in the law), IARC's does not.
+    traj = default_trajectory(s)
+    region = [1e-5, 1e-3, 0.05]
+    diarc, iarc = (order_n_theorem1(s, traj, fast, region=region).h for fast in (True, False))
+    assert diarc[0] == iarc[0] == 0.0
+    assert diarc[1] - iarc[1] >= s.controller.dc_max and diarc[2] - iarc[2] >= s.controller.dc3_max
 
 
 def test_electrical_report_says_when_condition_28_fails():

@@ -177,27 +177,26 @@ def test_a_random_disturbance_and_parameters_outside_the_box_are_not_covered():
 # ---- n = 3: the rate-limited terms of P3 ---------------------------------------------------
 
 def test_the_n3_bound_counts_the_rate_limited_estimate_terms():
-    """At n = 3 the current channel's h includes L theta_dot_M max ||d alpha_2 / d theta_hat||
-    (P3): doubling the rate limit doubles that term and moves h_3 by it; a bound wider than
-    the motion is reported as saying nothing."""
-    base = ["trajectory.cycles=1", "duration_s=0.5"]
+    """At n = 3 the current channel's h includes L_max theta_dot_M sup ||d alpha_2 / d theta_hat||
+    (P3): doubling the rate limit moves the bound; a bound wider than the motion is reported
+    as saying nothing. (With the configured k3, (28) fails over the box: a stiffer current
+    loop here; tests/test_theorem1_order_n.py checks the term against sampled points.)"""
+    base = ["trajectory.cycles=1", "duration_s=0.5", "controller.k3=5"]
     one = run_session(load_session("configs/electrical.yaml", base), "diarc").report["robust"]
     two = run_session(load_session("configs/electrical.yaml", base + ["controller.estimator.rate_limit=2000"]),
                       "diarc").report["robust"]
     assert one["rate_limit"] == 1000.0 and one["rate_terms"][2] > 0
     assert one["rate_terms"][:2] == [0.0, 0.0]                 # alpha_1 = x1d' - k1 z1 has no theta_hat
-    assert two["rate_terms"][2] == pytest.approx(2.0 * one["rate_terms"][2], rel=1e-12)
-    assert two["h_max"][2] - one["h_max"][2] == pytest.approx(one["rate_terms"][2], rel=1e-9)
-    assert two["z1_bound_m"] > one["z1_bound_m"]
-    assert any("says nothing" in n for n in one["notes"]) == (one["z1_bound_m"] >= 0.4)
+    assert two["rate_terms"][2] > one["rate_terms"][2] and two["h_max"][2] > one["h_max"][2]
+    assert two["bound_m"] > one["bound_m"]
+    assert any("says nothing" in n for n in one["notes"]) == (one["bound_m"] >= 0.4)
 
 
 def test_the_report_says_which_a_priori_bound_is_over_omega():
-    """The rigid bound takes every unknown at its worst in the box; the order-n one is taken
-    at the true parameters, and the report marks it so, with the reason."""
+    """Both the rigid and the order-n bound take every unknown at its worst in the box."""
     rigid = run_session(load_session(None, ["duration_s=0.5"]), "diarc").report["robust"]
     assert rigid["theorem1"]["a_priori"]["over_omega"] is True
-    el = run_session(load_session("configs/electrical.yaml", ["trajectory.cycles=1", "duration_s=0.5"]),
-                     "diarc").report["robust"]
-    assert el["theorem1"]["a_priori"]["over_omega"] is False and el["over_omega"] is False
-    assert any(n.startswith("not over Omega") for n in el["notes"])
+    el = run_session(load_session("configs/electrical.yaml", ["trajectory.cycles=1", "duration_s=0.5",
+                                                              "controller.k3=5"]), "diarc").report["robust"]
+    assert el["theorem1"]["a_priori"]["over_omega"] is True and el["over_omega"] is True
+    assert not any(n.startswith("not over Omega") for n in el["notes"])

@@ -5,8 +5,9 @@ methods, chosen by the order of the design:
 
 * n = 2, the rigid motor (hand-written or derived law: the same law) -- a run-time bound
   from the recorded signals, below;
-* any n, here the electrical motor (n = 3) -- the a priori bound (28)-(29) from the
-  compiled design (``theorem1``), checked on the recorded errors.
+* any n, here the electrical motor (n = 3) -- the a priori bound (28)-(29) over Omega and
+  the state region from the compiled design (``order_n_theorem1``), checked on the
+  recorded errors.
 
 n = 2. With the force-form error dynamics of the ARC designs,
 
@@ -214,14 +215,11 @@ def _run_time_bounds(t, r, lam, k1, z1_0, z2_0):
 # reported; as for the hand-written n = 2 law). h_i is bounded a priori from the
 # declaration: |w_i' theta_tilde| <= sum_j |w_ij| (theta_j,max - theta_j,min) (P1), plus
 # d_ciM (21), plus delta_i (Assumption 2), with w_i the derived regressor of theta_tilde,
-# evaluated along the desired trajectory (the operating range), plus the
-# d alpha/d theta_hat theta_hat' terms bounded by P3 (``rate_limit``). Not counted here: the
-# desired-compensation difference phi(x) - phi(x_d) and the parameters' worst case over
-# Omega and the state region -- the n = 2 rigid bound takes both (control/apriori_rigid.py;
-# the friction row's difference is bounded by 2 A_f,max, not dominated by k_is1, whose
-# Lipschitz constant A_f / (1 mm/s) it far exceeds); at n = 3 this is the bound along the
-# desired trajectory at the true parameters, checked on the twin, and the report marks it
-# ``over_omega: false`` with the reason (``NOT_OVER_OMEGA``).
+# evaluated along the desired trajectory at the true parameters (the operating range), plus
+# the d alpha/d theta_hat theta_hat' terms bounded by P3 (``rate_limit``). That is the
+# design's figure at the twin's truth (``theorem1``); the report's a priori bound is the one
+# over Omega and the state region (``order_n_theorem1``, control/general/apriori.py), which
+# also counts the compensation form's difference and the non-affine dependence on theta.
 #
 # (28)-(29) in force form: V = 1/2 sum c_i m_i z_i^2 with weights c_i > 0 (c = 1 is the
 # paper's V_n; a weight on the current channel lets the coupling b_2 z_2 z_3 be dominated
@@ -479,43 +477,63 @@ def a_priori_theorem1(session, trajectory, fast_term: bool) -> Theorem1:
                     cache_key=key, rate_limit=c.estimator.rate_limit)
 
 
+def order_n_theorem1(session, trajectory, fast_term: bool, region=None):
+    """(28)-(29) a priori over Omega and the state region for the derived design of the
+    session's motor (control/general/apriori.py), for its compensation form, before any
+    signal is seen. The design assumes the axis at rest where the trajectory starts: |z1(0)|
+    <= one encoder increment, z2(0) = 0, and z3(0) what the law makes of that with the
+    initial estimates and zero current. ``region``: the |z_i| assumed (default: the bound's own)."""
+    from motor_twin.control.general.apriori import order_n_apriori
+    from motor_twin.control.general.build import compiled_design, gains, parameter_names
+
+    m, c = session.motor, session.controller
+    names = parameter_names(session)
+    k, ks, gd, dm = gains(session)
+    if not fast_term:                     # IARC, DARC: no dc_hat, so neither (21) nor its bound
+        gd, dm = [0.0] * len(gd), [0.0] * len(dm)
+    lo, hi = c.bounds.as_lists(names)
+    truth = list(m.true_parameters) + (list(m.true_electrical) if m.model == "electrical" else [])
+    compiled = compiled_design(session, c.compensation)
+    n = compiled.derivation.parsed.system.n
+    delta = [0.0, design_delta_N(session)] + [0.0] * (n - 2)          # no voltage disturbance
+    res = session.encoder.resolution
+    starts = [_initial_errors(compiled, session, trajectory, c.initial.as_list(names), s * res, 0.0)
+              for s in (-1.0, 1.0)]
+    z0 = [max(abs(a), abs(b)) for a, b in zip(*starts)]
+    return order_n_apriori(compiled, c.compensation, truth, lo, hi, k, ks, gd, dm, delta, trajectory,
+                           c.estimator.rate_limit, z0, region=region)
+
+
 def _order_n_report(session, trajectory, chunks, fast_term: bool) -> dict:
-    """Any n (the electrical motor): (28)-(29) a priori, checked on the recorded z1, z2.
+    """Any n (the electrical motor): (28)-(29) a priori over Omega, checked on the recorded
+    z1, z2.
 
-    Only z1 and z2 are recorded, so the check is on their part of V, which V bounds from
-    above: c_1 m_1 z1^2 / 2 + c_2 m_2 z2^2 / 2 <= V(t) <= bound (29).
+    Only z1 and z2 are recorded, so the check is on their part of V at the twin's true
+    inertias, which V bounds from above (c_1 m_1 z1^2 / 2 + c_2 m_2 z2^2 / 2 <= V(t) <= bound
+    (29), V(0) the design's), and on the state region the bound was taken over (|z1|, |z2|).
     """
-    from motor_twin.control.general.build import compiled_design, parameter_names
-
     if next(_errors(chunks), None) is None:
         return {}
     c = session.controller
-    names = parameter_names(session)
-    compiled = compiled_design(session, session.controller.compensation)
-    th1 = a_priori_theorem1(session, trajectory, fast_term)
-
-    def v0_of(z1_0, z2_0):
-        # per channel, in the channel's force unit (N, V) and power unit (W, V^2/Ohm-like for
-        # i); V(0) from the initial estimates (what the design starts with)
-        return th1.V(_initial_errors(compiled, session, trajectory, c.initial.as_list(names), z1_0, z2_0))
-
-    report = _apriori_check(th1, chunks, v0_of)
+    th1 = order_n_theorem1(session, trajectory, fast_term)
+    report = _apriori_check(th1, chunks, lambda z1_0, z2_0: th1.v0)
+    region = list(th1.region)
+    if report["within_bound"] and len(region) >= 2:
+        report["within_bound"] = (report["z1_max_m"] <= region[0] * (1 + 1e-9)
+                                  and report["z2_max_m_s"] <= region[1] * (1 + 1e-9))
     # the rate-limited terms of P3 in h, shown rather than hidden; a bound as wide as the
     # motion itself guarantees nothing, and the report says so
-    report["rate_terms"] = list(th1.rate_terms or [])
+    report["rate_terms"] = list(th1.rate_terms)
     report["rate_limit"] = c.estimator.rate_limit
-    report["notes"] = ([f"the z1 bound is at least the trajectory's stroke ({th1.stroke_m:g} m): it says nothing"]
-                       if report["z1_bound_m"] >= th1.stroke_m else [])
-    report["over_omega"] = False
-    report["notes"].append(NOT_OVER_OMEGA)
+    report["over_omega"] = th1.over_omega
+    report["bound_m"] = th1.z1_bound_m if th1.lambda_v > 0 else math.inf
+    report["region_z"] = region
+    report["region_closes"] = th1.region_closes
+    report["v0"] = th1.v0
+    report["compensation"] = c.compensation
+    notes = list(th1.notes)
+    if report["bound_m"] >= th1.stroke_m:
+        notes.append(f"the z1 bound ({report['bound_m']:.3g} m) is at least the trajectory's stroke "
+                     f"({th1.stroke_m:g} m): it says nothing")
+    report["notes"] = notes
     return report
-
-
-# Why the order-n bound is not over Omega (the rigid one is: control/apriori_rigid.py).
-NOT_OVER_OMEGA = ("not over Omega: h, the rate terms and (28)'s m_i, b_i are taken at the true parameters "
-                  "along the desired trajectory; the derived regressor w_i(x_d(theta_hat), theta_hat) is not "
-                  "affine in theta (x_3d carries theta_hat through alpha_2), so its sup over the box is not at "
-                  "a corner and needs interval bounds on the compiled expressions, which are not built; nor is "
-                  "the difference the compensation form leaves (control/compensation.py) counted: this "
-                  "is the design's bound at the twin's truth, checked on the run, not Theorem 1's a priori "
-                  "guarantee")
