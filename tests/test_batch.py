@@ -19,6 +19,9 @@ from motor_twin.config import load_session
 from motor_twin.runtime.session import run_session
 
 SHORT = ["duration_s=2.5"]
+# one move, then at rest with a short window: the estimator's online monitor sees its window
+# empty and leaves friction uninformed before the end
+DWELL = ["trajectory.cycles=1", "trajectory.dwell_s=3", "controller.estimator.pe_window_s=0.5"]
 
 # one or two samples of each kind of axis a sweep can have
 SWEEP_KINDS = {
@@ -47,6 +50,7 @@ SWEEP_KINDS = {
     "stiction": ["motor.friction_model=stiction"],
     "stiction and a sine disturbance": ["motor.friction_model=stiction", "motor.static_friction=12",
                                         "motor.disturbances=[{kind: sine, amplitude: 10, frequency_hz: 2}]"],
+    "one move, then at rest (estimates left uninformed)": DWELL,
 }
 AGREE = 1e-12
 
@@ -62,6 +66,31 @@ def test_batch_rows_match_scalar_runs(case):
         assert ref["engine"] == "scalar"
         assert compare_rows(row, ref, rel=AGREE) == [], f"{case} / {kind}"
         assert row["e_rms_m"] > 0 and math.isfinite(row["e_rms_m"])
+
+
+def test_batch_rows_and_health_records_carry_the_online_excitation_monitor():
+    """The estimator's online window (control/online_excitation.py) runs in the kernel: the
+    rows carry what the scalar rows do (which estimates the data no longer informed, since
+    when), and so does a sweep's health record."""
+    from motor_twin.health.life import record_of_run, run_sessions
+    from motor_twin.health.record import from_run
+
+    s = load_session(None, SHORT + DWELL)
+    (row,) = run_many([(s, "diarc")])
+    ref = scalar_row(s, "diarc", scalar=run_session)
+    assert row["engine"] == "batch" and row["pe_online_uninformed"] == ref["pe_online_uninformed"] != ""
+    for name in ("viscous", "coulomb"):
+        assert 0.6 < row[f"{name}_uninformed_since_s"] < 2.5
+        assert row[f"{name}_uninformed_since_s"] == ref[f"{name}_uninformed_since_s"]
+        assert row[f"{name}_informed"] == pytest.approx(ref[f"{name}_informed"], rel=AGREE)
+    assert row["pe_online_weak_directions"] == ref["pe_online_weak_directions"] >= 1
+    (batch,) = run_sessions([(s, "diarc")])
+    assert batch[0] == "batch"
+    rb = record_of_run(s, "diarc", batch)
+    rs = from_run(s, run_session(s, "diarc"), "a", wall_s=0.0)
+    assert [(e.informed, e.uninformed_since_s) for e in rb.estimates] == \
+        [(e.informed, e.uninformed_since_s) for e in rs.estimates]
+    assert any(e.informed is False for e in rb.estimates)
 
 
 def test_many_different_sessions_in_one_batch_keep_their_own_results():

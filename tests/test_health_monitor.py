@@ -146,8 +146,8 @@ def test_a_short_simulated_life_finds_its_payload_step(tmp_path, capsys):
         assert col in table.column_names
     assert table.schema.field("viscous").metadata[b"unit"] == b"N*s/m"
     assert table.column("mass").to_pylist()[-1] == pytest.approx(3.75, rel=0.01)
-    # the batch kernel keeps no online window (47): the field is empty, not made up
-    assert table.column("mass_informed").to_pylist() == [None] * 26
+    # the batch kernel runs the estimator's online window (47) too: every DIARC record says
+    assert set(table.column("mass_informed").to_pylist()) <= {True, False}
 
 
 def test_a_simulated_session_gets_the_record_a_scalar_run_gets():
@@ -175,6 +175,7 @@ def test_a_simulated_session_gets_the_record_a_scalar_run_gets():
     for eb, es in zip(rb.estimates, rs.estimates):
         assert eb.value == pytest.approx(es.value, rel=1e-6) and eb.identified == es.identified
         assert math.isfinite(es.se) and eb.se == pytest.approx(es.se, rel=0.01)
+        assert (eb.informed, eb.uninformed_since_s) == (es.informed, es.uninformed_since_s)
     assert rb.e_rms_m == pytest.approx(rs.e_rms_m, rel=0.01)
 
 

@@ -1,7 +1,8 @@
 """The compiled forms of the control functions the batch kernel shares with the scalar loop.
 
 ``control/projection.adapt_into``, ``control/estimator_step.py``, ``control/law_step.py``,
-``control/compensation.py``'s rows and ``control/trajectory_eval.py`` are written in the subset
+``control/compensation.py``'s rows, ``control/online_excitation_step.py`` and
+``control/trajectory_eval.py`` are written in the subset
 of Python numba compiles; the scalar controllers run them as they are, the kernel through
 the dispatchers made here (so ``control`` itself never imports numba).
 """
@@ -14,6 +15,8 @@ from motor_twin.control.compensation import inertia_row_and_velocity, linear_dif
 from motor_twin.control.estimator_step import (
     filter_gain, gradient_gain, least_squares_covariance, least_squares_gain, prediction_error,
     regressor_differences, regressor_filter, regressor_reset)
+from motor_twin.control.online_excitation_step import (
+    negative_pivots, online_add4, online_fold_gram, online_since, schur_diagonal)
 from motor_twin.control.law_step import (
     arc_step, darc_gain, pid_step, tracking_step)
 from motor_twin.control.projection import adapt_into
@@ -36,6 +39,11 @@ tracking_step_compiled = njit(cache=True)(tracking_step)
 arc_step_compiled = njit(cache=True)(arc_step)
 darc_gain_compiled = njit(cache=True)(darc_gain)
 pid_step_compiled = njit(cache=True)(pid_step)
+online_add4_compiled = njit(cache=True)(online_add4)
+online_fold_gram_compiled = njit(cache=True)(online_fold_gram)
+negative_pivots_compiled = njit(cache=True)(negative_pivots)
+schur_diagonal_compiled = njit(cache=True)(schur_diagonal)
+online_since_compiled = njit(cache=True)(online_since)
 
 
 @njit(cache=True, inline="always")

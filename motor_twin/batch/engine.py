@@ -38,6 +38,9 @@ def row_columns() -> list[str]:
         cols += [f"{name}_final", f"{name}_true", f"{name}_err_pct"]
     cols += ["t1_covered", "t1_not_covered_because"] + [f"t1_{k}" for k in ROW_THEOREM1] + [f"t1ap_{k}" for k in ROW_APRIORI]
     cols += [f"pe_{k}" for k in ROW_PE]
+    cols += ["pe_online_weak_directions", "pe_online_uninformed"]
+    for name in PARAMETER_NAMES:
+        cols += [f"{name}_informed", f"{name}_uninformed_since_s"]
     return cols
 
 
@@ -57,6 +60,7 @@ def _empty_row(kind, engine):
     row["pe_persistently_exciting"] = None
     row["pe_weakest_direction"] = None
     row["pe_weak_directions"] = None
+    row["pe_online_uninformed"] = None
     return row
 
 
@@ -84,7 +88,26 @@ def scalar_row(session, kind: str, result=None, scalar=None) -> dict:
             row[f"t1ap_{k}"] = bool(ap[k]) if k in ("within_bound", "region_closes") else float(ap[k])
     exc = rep.get("excitation") or {}
     row.update(_pe_cells(exc))
+    online = exc.get("online")
+    if online:
+        names = list(online["informed"])
+        since = online["uninformed_since_s"]
+        row.update(_online_cells(names, online["weak_directions"], [online["informed"][n] for n in names],
+                                 [math.nan if since[n] is None else since[n] for n in names],
+                                 online["kappa_p"]))
     return row
+
+
+def _online_cells(names, weak, informed, since, kappa_p) -> dict:
+    """The cells of the estimator's online excitation monitor at the end of the run
+    (control/online_excitation.py): the weak-direction count, the parameters it left
+    uninformed (joined by "; "), per parameter informed (N^2 s) and since when it was not (s;
+    NaN while informed)."""
+    cells = {"pe_online_weak_directions": float(weak),
+             "pe_online_uninformed": "; ".join(n for n, v in zip(names, informed) if v < kappa_p)}
+    for n, v, t in zip(names, informed, since):
+        cells[f"{n}_informed"], cells[f"{n}_uninformed_since_s"] = float(v), float(t)
+    return cells
 
 
 def _pe_cells(exc: dict) -> dict:
@@ -139,6 +162,10 @@ def _batch_rows(items, threads: int | None, outputs: list | None = None) -> list
                 row["t1_covered"], row["t1_not_covered_because"] = theorem1_coverage(s, 2)
             if packed.apriori[b] is not None:
                 row.update(_apriori_cells(o, K, packed.apriori[b], n, s.period_s))
+            if kind in ("diarc", "iarc"):
+                row.update(_online_cells(PARAMETER_NAMES, o[K.O_ON_WEAK], o[K.O_INFORMED:K.O_INFORMED + 4],
+                                         o[K.O_UNINFORMED_SINCE:K.O_UNINFORMED_SINCE + 4],
+                                         c.estimator.kappa_p))
         exc = excitation_report(wins, checks, packed.gram[b, :len(checks)], s.period_s)
         sliding = SlidingExcitation(s)
         sliding.push_grid(packed.pe_grid[b, :packed.pe_points[b]])

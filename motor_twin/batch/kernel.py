@@ -33,8 +33,10 @@ from motor_twin.batch.compiled_control import (
     adapt_into_compiled, arc_step_compiled, darc_gain_compiled,
     filter_gain_compiled, gradient_gain_compiled, inertia_row_and_velocity_compiled,
     least_squares_covariance_compiled, least_squares_gain_compiled, linear_difference_gain_compiled,
+    negative_pivots_compiled, online_add4_compiled, online_fold_gram_compiled, online_since_compiled,
     pid_step_compiled, prediction_error_compiled, regressor_differences_compiled,
-    regressor_filter_compiled, regressor_reset_compiled, tracking_step_compiled, trajectory_at)
+    regressor_filter_compiled, regressor_reset_compiled, schur_diagonal_compiled, tracking_step_compiled,
+    trajectory_at)
 from motor_twin.control.compensation import STATE
 from motor_twin.control.estimator_step import (
     C_FORCE, C_VELOCITY, FROZEN, NCHANNEL, NHIST, RESET)
@@ -56,13 +58,15 @@ F_GAMMA = 35       # 16 entries: estimator gradient Gamma (row-major)
 F_DGAMMA = 51      # 16 entries: DARC Gamma
 F_AP_LAM, F_AP_C1M1, F_AP_C2M2 = 67, 68, 69   # Theorem 1 a priori: lambda_v and the weights of V
 F_AP_V0 = 70       # V(0) the a priori bound assumes
-NF = 71
+F_ON_DECAY, F_KAPPA_P = 71, 72   # online excitation monitor: decay per hop, kappa_p (N^2 s)
+NF = 73
 # the plant's own parameters are its row of ``par`` (motor_twin/plant/layout.py)
 
 # ---- integer parameters, ip[b, I_*] -------------------------------------------------------
 (I_N, I_KIND, I_EST, I_SHAPE, I_COMP, I_NRAND, I_TRAJ_KIND, I_NBREAK, I_NTERM, I_NCHECK,
- I_PE_HOP) = range(11)
-NI = 11            # I_PE_HOP: samples per hop of the sliding excitation grid (persistent_excitation.py)
+ I_PE_HOP, I_ON_HOP) = range(12)
+NI = 12            # I_PE_HOP: samples per hop of the sliding excitation grid (persistent_excitation.py);
+                   # I_ON_HOP: samples per fold of the online monitor (online_excitation.py)
 
 KIND_DIARC, KIND_IARC, KIND_DARC, KIND_PID = 0, 1, 2, 3
 
@@ -81,8 +85,35 @@ O_GAMMA = 27       # 16 entries: the estimator's final Gamma (row-major)
 # for the batch-means variance of motor_twin/health/confidence.py
 O_EPS_N, O_EPS_SUM, O_EPS_SQ, O_EPS_BLOCKS, O_EPS_BLOCKSQ = 43, 44, 45, 46, 47
 O_NO_KKT = 48      # samples where the projection found no KKT point (the estimate then held)
-NO = 49
+# the online excitation monitor at the end of the run (control/online_excitation.py): the weak
+# direction count, informed[j] (N^2 s) and since when each was uninformed (s; NaN: informed)
+O_ON_WEAK = 49
+O_INFORMED = 50    # 4 entries
+O_UNINFORMED_SINCE = 54   # 4 entries
+NO = 58
 EPS_BLOCK = 256    # the same as motor_twin/health/confidence.EPS_BLOCK (a test holds them equal)
+
+
+# ---- the online excitation monitor ------------------------------------------------------------
+
+@njit(cache=True)
+def _online_excitation_sample(on, gram, sums, widths, work, inv, informed, since, used, phi, ts, decay,
+                              kappa_p, hop):
+    """One sample of the estimator's online monitor, as ``EstimatorBase._monitor`` and
+    ``OnlineExcitation.tick`` / ``fold`` do it (the same step functions, compiled): the
+    sample's products when the gate let it through, and every ``hop`` samples a fold.
+    ``on``: [samples of the current hop, folds, weak count]."""
+    if used:
+        online_add4_compiled(sums, phi[0], phi[1], phi[2], phi[3])
+    on[0] += 1
+    if on[0] < hop:
+        return
+    on[0] = 0
+    on[1] += 1
+    online_fold_gram_compiled(gram, sums, widths, ts, decay)
+    on[2] = negative_pivots_compiled(gram, kappa_p, work)
+    schur_diagonal_compiled(gram, work, inv, informed)
+    online_since_compiled(informed, since, kappa_p, on[1] * hop * ts)
 
 
 # ---- one session ----------------------------------------------------------------------------
@@ -180,6 +211,19 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
     acc = np.zeros(10)
     pe_hop = ip[I_PE_HOP]
     pe_acc = np.zeros(10)          # the same sums over the samples the estimator's gate let through
+    # the estimator's online monitor (DIARC, IARC): control/online_excitation.py's state
+    on_state = np.zeros(3, np.int64)
+    on_state[2] = 4                # no data yet: nothing informed
+    on_gram = np.zeros((4, 4))
+    on_sums = np.zeros(10)
+    on_widths = np.empty(4)
+    for i in range(4):
+        on_widths[i] = hi[i] - lo[i]
+    on_work = np.zeros((4, 4))
+    on_inv = np.zeros((4, 4))
+    on_informed = np.zeros(4)
+    on_since = np.zeros(4)
+    on_decay, on_kappa, on_hop = fp[F_ON_DECAY], fp[F_KAPPA_P], ip[I_ON_HOP]
     last_cycle = fp[F_LAST_CYCLE]
     e_max = 0.0
     e_final = 0.0
@@ -290,6 +334,9 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
                     limited_count += 1
                 if fl & NO_KKT_POINT:
                     no_kkt += 1
+            _online_excitation_sample(on_state, on_gram, on_sums, on_widths, on_work, on_inv, on_informed,
+                                      on_since, reg_ready and rspeed >= min_speed, phi, ts, on_decay,
+                                      on_kappa, on_hop)
         # ====== drive.write(u)
         target = u
         # ====== what the recorder and the report would have computed
@@ -396,6 +443,10 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
     out[O_ADAPT] = adapt_count
     out[O_RATE_LIMITED] = limited_count
     out[O_NO_KKT] = no_kkt
+    out[O_ON_WEAK] = on_state[2]
+    for i in range(4):
+        out[O_INFORMED + i] = on_informed[i]
+        out[O_UNINFORMED_SINCE + i] = on_since[i]
     for i in range(4):
         out[O_THETA + i] = theta[i]
         for j in range(4):
@@ -421,13 +472,15 @@ def run_batch_kernel(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs,
 
 def _refresh_caches() -> None:
     from motor_twin.batch import compiled_control
-    from motor_twin.control import compensation, estimator_step, law_step, projection, trajectory_eval
+    from motor_twin.control import (compensation, estimator_step, law_step, online_excitation_step, projection,
+                                    trajectory_eval)
     from motor_twin.plant import (compile_cache, disturbance, electrical_step, layout, rigid_step,
                                   stiction_step, step)
 
     compile_cache.refresh_when_sources_change(
         "batch_kernel", [layout, disturbance, rigid_step, stiction_step, electrical_step, step, projection,
-                         estimator_step, law_step, compensation, trajectory_eval, compiled_control,
+                         estimator_step, law_step, compensation, online_excitation_step, trajectory_eval,
+                         compiled_control,
                          sys.modules[__name__]])
 
 

@@ -9,6 +9,8 @@ same arrays the scalar plant steps.
 
 from __future__ import annotations
 
+import math
+
 from functools import lru_cache
 
 import numpy as np
@@ -16,6 +18,7 @@ import numpy as np
 from motor_twin.batch import kernel as K
 from motor_twin.config import gamma_matrix
 from motor_twin.control.excitation import session_windows
+from motor_twin.control.online_excitation import hop_and_decay
 from motor_twin.control.persistent_excitation import layout as pe_layout
 from motor_twin.control.assumptions import design_delta_N
 from motor_twin.control.compensation import form_code
@@ -160,6 +163,9 @@ class Packed:
             fp[K.F_AP_V0] = th1.v0
         ip[K.I_NCHECK] = len(checks)
         ip[K.I_PE_HOP] = self.pe_hops[b]
+        # the estimator's online monitor: its own fold (control/online_excitation.py)
+        ip[K.I_ON_HOP], fp[K.F_ON_DECAY] = hop_and_decay(s.period_s, c.estimator.pe_window_s)
+        fp[K.F_KAPPA_P] = c.estimator.kappa_p
         self.checks[b, :len(checks)] = checks
 
     def run(self) -> None:

@@ -27,6 +27,7 @@ from motor_twin.control.estimator_step import (
     C_FORCE, C_VELOCITY, FROZEN, NCHANNEL, RESET, filter_gain, gradient_gain, least_squares_covariance,
     least_squares_gain, prediction_error, regressor_differences, regressor_filter, regressor_new)
 from motor_twin.control.online_excitation import OnlineExcitation
+from motor_twin.control.online_excitation_step import online_add4
 from motor_twin.control.projection import NO_KKT_MESSAGE, NO_KKT_POINT, RATE_LIMITED, adapt_into, scratch
 
 
@@ -114,10 +115,10 @@ class EstimatorBase:
         self.adapting = reg.ready and reg.speed >= self.min_speed
         online = self.online
         if online is not None:
-            # the monitor's own update (one copy of it, tested there): about 0.2 us a
-            # cycle more than writing it out here
+            # the monitor's own update (control/online_excitation_step.py, one copy of it for
+            # this loop, the monitor's tests and the batch kernel), called on its sums directly
             if self.adapting:
-                online.add4(phi[0], phi[1], phi[2], phi[3])
+                online_add4(online.sums, phi[0], phi[1], phi[2], phi[3])
             if online.tick():
                 self.weak_directions = online.weak
         return self.adapting

@@ -18,6 +18,9 @@ Two figures come out of it, and the session records them per cycle:
   best (the Schur complement); below kappa_p the estimate of j is no longer informed by data,
   even where the diagonal alone looks rich (collinear columns).
 
+The update is ``control/online_excitation_step.py``'s step functions, which the batch kernel
+runs compiled on its arrays (so a sweep's rows carry the same figures).
+
 Cost in the loop: the p (p + 1) / 2 products of each used sample are summed (the rank-one
 update); every ``hop`` samples (T / 5) the sums are folded into G with the decay, and the
 two p x p factorisations run (about 0.1 ms for p = 4, once in 800 samples at 2 kHz: out of
@@ -28,7 +31,17 @@ from __future__ import annotations
 
 import math
 
+from motor_twin.control.online_excitation_step import (
+    negative_pivots, online_add4, online_fold_gram, online_since, schur_diagonal)
+
 HOPS_PER_WINDOW = 5              # folds per window: rare enough to stay out of the loop's p99
+
+
+def hop_and_decay(period_s: float, window_s: float) -> tuple[int, float]:
+    """(samples per fold, the weights' decay over one fold) for a window of time constant
+    ``window_s``: one place for the scalar monitor and the batch kernel's."""
+    hop = max(1, int(round(window_s / HOPS_PER_WINDOW / period_s)))
+    return hop, math.exp(-hop * period_s / window_s)
 
 
 class OnlineExcitation:
@@ -38,16 +51,16 @@ class OnlineExcitation:
         self.widths = list(widths)
         self.ts = period_s
         self.kappa_p = kappa_p
-        self.hop = max(1, int(round(window_s / HOPS_PER_WINDOW / period_s)))
-        self.decay = math.exp(-self.hop * period_s / window_s)
+        self.hop, self.decay = hop_and_decay(period_s, window_s)
         self.pairs = [(i, j) for i in range(p) for j in range(i, p)]
         self.sums = [0.0] * len(self.pairs)      # raw products of the used samples since the last fold
         self.gram = [[0.0] * p for _ in range(p)]
         self._work = [[0.0] * p for _ in range(p)]
         self.count = 0                            # samples of the current hop
         self.weak = p                             # no data yet: nothing informed
+        self._inv = [[0.0] * p for _ in range(p)]
         self.informed = [0.0] * p                 # N^2 s per parameter (see the module docstring)
-        self.uninformed_since_s = [0.0] * p       # since when informed[j] < kappa_p (None: informed)
+        self._since = [0.0] * p                   # since when informed[j] < kappa_p (NaN: informed)
         self.folds = 0
         # keep_grid: the cumulative raw sums at every fold, for the sliding-window verdict of
         # the report (control/persistent_excitation.py) where no replay of the regressor exists
@@ -65,18 +78,8 @@ class OnlineExcitation:
         return True
 
     def add4(self, p0: float, p1: float, p2: float, p3: float) -> None:
-        """A used sample of the motor's regressor phi_f (p = 4), written out (the hot path)."""
-        s = self.sums
-        s[0] += p0 * p0
-        s[1] += p0 * p1
-        s[2] += p0 * p2
-        s[3] += p0 * p3
-        s[4] += p1 * p1
-        s[5] += p1 * p2
-        s[6] += p1 * p3
-        s[7] += p2 * p2
-        s[8] += p2 * p3
-        s[9] += p3 * p3
+        """A used sample of the motor's regressor phi_f (p = 4)."""
+        online_add4(self.sums, p0, p1, p2, p3)
 
     def add_rows(self, rows, supports) -> None:
         """A used sample of the general design: the sum over rows of F_r F_r' (rows x p)."""
@@ -88,23 +91,18 @@ class OnlineExcitation:
 
     def fold(self) -> None:
         """Bring G up to date with the sums of the hop just ended (decay, then add)."""
-        p, g, s, w, ts, beta = self.p, self.gram, self.sums, self.widths, self.ts, self.decay
         if self.grid is not None:
-            self.grid.append([a + b for a, b in zip(self.grid[-1], s)])
-        for m, (i, j) in enumerate(self.pairs):
-            v = beta * g[i][j] + ts * w[i] * w[j] * s[m]
-            g[i][j] = g[j][i] = v
-            s[m] = 0.0
+            self.grid.append([a + b for a, b in zip(self.grid[-1], self.sums)])
         self.folds += 1
-        self.weak = _negative_pivots(g, self.kappa_p, self._work)
-        self.informed = informed = _schur_diagonal(g, self._work)
-        now = self.folds * self.hop * ts
-        since = self.uninformed_since_s
-        for j in range(p):
-            if informed[j] >= self.kappa_p:
-                since[j] = None
-            elif since[j] is None:
-                since[j] = now
+        online_fold_gram(self.gram, self.sums, self.widths, self.ts, self.decay)
+        self.weak = negative_pivots(self.gram, self.kappa_p, self._work)
+        schur_diagonal(self.gram, self._work, self._inv, self.informed)
+        online_since(self.informed, self._since, self.kappa_p, self.folds * self.hop * self.ts)
+
+    @property
+    def uninformed_since_s(self) -> list:
+        """Per parameter, since when (s into the session) informed[j] < kappa_p; None while informed."""
+        return [None if math.isnan(v) else v for v in self._since]
 
     def sliding(self, session, names):
         """The sliding-window verdict of (47) over the kept grid: windows of T starting every
@@ -125,58 +123,3 @@ class OnlineExcitation:
                 "informed": dict(zip(names, self.informed)),
                 "uninformed": [n for n, v in zip(names, self.informed) if v < k],
                 "uninformed_since_s": dict(zip(names, self.uninformed_since_s))}
-
-
-def _negative_pivots(g, shift: float, a) -> int:
-    """The number of eigenvalues of g below ``shift``: negative pivots of LDL'(g - shift I)
-    (Sylvester's law of inertia); a zero pivot counts as not above."""
-    p = len(g)
-    for i in range(p):
-        row = a[i]
-        for j in range(p):
-            row[j] = g[i][j] - (shift if i == j else 0.0)
-    count = 0
-    for k in range(p):
-        d = a[k][k]
-        if d <= 0.0:
-            count += 1
-        if d == 0.0:
-            d = -1e-300                      # a zero pivot: perturb, keep counting
-        for i in range(k + 1, p):
-            f = a[i][k] / d
-            if f:
-                for j in range(k + 1, i + 1):
-                    a[i][j] -= f * a[j][k]
-        for i in range(k + 1, p):
-            a[i][k] /= d
-    return count
-
-
-def _schur_diagonal(g, a) -> list[float]:
-    """1 / (g^-1)_jj for each j, by Gauss-Jordan inversion of g + eps I (g positive
-    semi-definite; eps = 1e-12 of its largest diagonal entry keeps the pivots positive, so a
-    direction the data does not separate comes out at eps, not as a division by zero)."""
-    p = len(g)
-    scale = max(g[i][i] for i in range(p))
-    if not scale > 0.0:
-        return [0.0] * p
-    eps = 1e-12 * scale
-    inv = [[1.0 if i == j else 0.0 for j in range(p)] for i in range(p)]
-    for i in range(p):
-        a[i][:] = g[i]
-        a[i][i] += eps
-    for k in range(p):
-        piv = a[k][k]
-        if not piv > 0.0:                 # underflow of a long-decayed G: nothing informed
-            return [0.0] * p
-        for j in range(p):
-            a[k][j] /= piv
-            inv[k][j] /= piv
-        for i in range(p):
-            if i != k:
-                f = a[i][k]
-                if f:
-                    for j in range(p):
-                        a[i][j] -= f * a[k][j]
-                        inv[i][j] -= f * inv[k][j]
-    return [1.0 / inv[j][j] if inv[j][j] > 0.0 else 0.0 for j in range(p)]

@@ -279,11 +279,18 @@ def record_of(session, kind, result, axis, temp, n, excitation):
                                 int(o[K.O_EPS_BLOCKS]), float(o[K.O_EPS_BLOCKSQ]))
         se = cf.standard_errors(o[K.O_GAMMA:K.O_GAMMA + 16].reshape(4, 4), moments.long_run_variance(),
                                 session.period_s, 4)
+    informed, since = [None] * 4, [None] * 4
+    if kind in ("diarc", "iarc"):
+        # the estimator's online monitor at the end, as record.online_informed reads a report
+        kappa_p = session.controller.estimator.kappa_p
+        informed = [bool(o[K.O_INFORMED + i] >= kappa_p) for i in range(4)]
+        since = [None if ok else float(o[K.O_UNINFORMED_SINCE + i]) for i, ok in enumerate(informed)]
     return Record(axis=axis, controller=kind, wall_s=time.time(), rate_hz=session.rate_hz,
                   trajectory=session.trajectory.kind, duration_s=n * session.period_s, ended="completed",
                   e_rms_m=math.sqrt(o[K.O_Z1SQ] / n), e_final_m=float(o[K.O_EFINAL]), speed_rms_m_s=vrms,
                   speed_peak_m_s=vpeak, temperature_C=temp, source="life",
-                  estimates=[Estimate(nm, float(o[K.O_THETA + i]), se[i], flags[i], shares[i], float(o[K.O_TRUTH + i]))
+                  estimates=[Estimate(nm, float(o[K.O_THETA + i]), se[i], flags[i], shares[i], float(o[K.O_TRUTH + i]),
+                                      informed[i], since[i])
                              for i, nm in enumerate(names)])
 
 

@@ -29,7 +29,7 @@ class Estimate:
     share: float              # best unexplained share of its regressor column over the windows
     true: float = math.nan    # known only for a simulated plant
     # what the estimator's own recent window (47) said at the end of the session
-    # (control/online_excitation.py): None where no online monitor ran (DARC, the batch kernel)
+    # (control/online_excitation.py): None where no online monitor ran (DARC)
     informed: bool | None = None
     uninformed_since_s: float | None = None   # seconds into the session; None while informed
 
