@@ -52,7 +52,7 @@ def table_schema(sweep: Sweep) -> pa.Schema:
         elif c in ("t1_within_bound", "t1ap_within_bound", "t1_covered", "t1ap_region_closes",
                    "pe_persistently_exciting"):
             fields.append(pa.field(c, pa.bool_()))
-        elif c in ("pe_weakest_direction", "pe_weak_directions", "t1_not_covered_because"):
+        elif c in ("pe_weakest_direction", "pe_weak_directions", "t1_not_covered_because", "pe_online_uninformed"):
             fields.append(pa.field(c, pa.string()))
         else:
             fields.append(pa.field(c, pa.float64()))
