@@ -51,6 +51,7 @@ signals against the bound it gives); a short run's whole-run arrays are the one 
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -500,8 +501,22 @@ def order_n_theorem1(session, trajectory, fast_term: bool, region=None):
     starts = [_initial_errors(compiled, session, trajectory, c.initial.as_list(names), s * res, 0.0)
               for s in (-1.0, 1.0)]
     z0 = [max(abs(a), abs(b)) for a, b in zip(*starts)]
-    return order_n_apriori(compiled, c.compensation, truth, lo, hi, k, ks, gd, dm, delta, trajectory,
-                           c.estimator.rate_limit, z0, region=region)
+    # a sweep asks for the same design's bound many times: everything it depends on is the key
+    key = (id(compiled), session.trajectory, session.duration_s, c.compensation, tuple(truth), tuple(lo),
+           tuple(hi), tuple(k), tuple(ks), tuple(gd), tuple(dm), tuple(delta), c.estimator.rate_limit,
+           tuple(z0), None if region is None else tuple(region))
+    got = _ORDER_N_CACHE.get(key)
+    if got is not None and got[0] is compiled:
+        return copy.deepcopy(got[1])
+    out = order_n_apriori(compiled, c.compensation, truth, lo, hi, k, ks, gd, dm, delta, trajectory,
+                          c.estimator.rate_limit, z0, region=region)
+    if len(_ORDER_N_CACHE) > 256:
+        _ORDER_N_CACHE.clear()
+    _ORDER_N_CACHE[key] = (compiled, copy.deepcopy(out))
+    return out
+
+
+_ORDER_N_CACHE: dict = {}
 
 
 def _order_n_report(session, trajectory, chunks, fast_term: bool) -> dict:
