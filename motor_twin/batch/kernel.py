@@ -116,6 +116,28 @@ def _online_excitation_sample(on, gram, sums, widths, work, inv, informed, since
     online_since_compiled(informed, since, kappa_p, on[1] * hop * ts)
 
 
+@njit(cache=True)
+def _online_excitation_new(lo, hi):
+    """The monitor's state before the first sample, as OnlineExcitation starts: (counters
+    [samples of the hop, folds, weak = 4: nothing informed], G, sums, widths, scratch x 2,
+    informed, since = 0: uninformed from the start)."""
+    on = np.zeros(3, np.int64)
+    on[2] = 4
+    widths = np.empty(4)
+    for i in range(4):
+        widths[i] = hi[i] - lo[i]
+    return (on, np.zeros((4, 4)), np.zeros(10), widths, np.zeros((4, 4)), np.zeros((4, 4)), np.zeros(4),
+            np.zeros(4))
+
+
+@njit(cache=True)
+def _online_excitation_out(out, on, informed, since):
+    out[O_ON_WEAK] = on[2]
+    for i in range(4):
+        out[O_INFORMED + i] = informed[i]
+        out[O_UNINFORMED_SINCE + i] = since[i]
+
+
 # ---- one session ----------------------------------------------------------------------------
 
 @njit(cache=True)
@@ -212,17 +234,7 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
     pe_hop = ip[I_PE_HOP]
     pe_acc = np.zeros(10)          # the same sums over the samples the estimator's gate let through
     # the estimator's online monitor (DIARC, IARC): control/online_excitation.py's state
-    on_state = np.zeros(3, np.int64)
-    on_state[2] = 4                # no data yet: nothing informed
-    on_gram = np.zeros((4, 4))
-    on_sums = np.zeros(10)
-    on_widths = np.empty(4)
-    for i in range(4):
-        on_widths[i] = hi[i] - lo[i]
-    on_work = np.zeros((4, 4))
-    on_inv = np.zeros((4, 4))
-    on_informed = np.zeros(4)
-    on_since = np.zeros(4)
+    on_state, on_gram, on_sums, on_widths, on_work, on_inv, on_informed, on_since = _online_excitation_new(lo, hi)
     on_decay, on_kappa, on_hop = fp[F_ON_DECAY], fp[F_KAPPA_P], ip[I_ON_HOP]
     last_cycle = fp[F_LAST_CYCLE]
     e_max = 0.0
@@ -443,10 +455,7 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
     out[O_ADAPT] = adapt_count
     out[O_RATE_LIMITED] = limited_count
     out[O_NO_KKT] = no_kkt
-    out[O_ON_WEAK] = on_state[2]
-    for i in range(4):
-        out[O_INFORMED + i] = on_informed[i]
-        out[O_UNINFORMED_SINCE + i] = on_since[i]
+    _online_excitation_out(out, on_state, on_informed, on_since)
     for i in range(4):
         out[O_THETA + i] = theta[i]
         for j in range(4):
