@@ -45,6 +45,7 @@ from drivers.bus_capabilities import capabilities_of
 from drivers.cia402 import commissioning as cm
 from drivers.cia402 import pdo_plan
 from drivers.cia402.heartbeat import HeartbeatThread
+from drivers.cia402.shared_cycle import SharedCycle
 from drivers.protocol import profile as p
 from drivers.protocol.drive_objects import drive_objects
 from drivers.protocol.eds import import_eds, twin_eds_path
@@ -126,7 +127,11 @@ class Cia402Drive(Drive):
     name = "cia402"
 
     def __init__(self, bus, session, timing, *, clock: str | None = None, eds_path: str | None = None,
-                 state_timeout_s: float = 1.0, wall_heartbeat: bool | None = None):
+                 state_timeout_s: float = 1.0, wall_heartbeat: bool | None = None,
+                 cycle: SharedCycle | None = None):
+        """``cycle``: what this drive shares with the other nodes' drives on the same bus (one
+        SYNC, one heartbeat, how a fault stops the axes: ``drivers.cia402.shared_cycle``);
+        by default a cycle of its own."""
         d = session.drive
         clock = clock or session.clock
         if clock not in CLOCKS:
@@ -168,7 +173,7 @@ class Cia402Drive(Drive):
         self.emcy_log: list[tuple[float, int, int]] = []
         self.counts = {"sync": 0, "tpdo": 0, "rpdo": 0, "emcy": 0, "heartbeat": 0, "heartbeat_out": 0,
                        "heartbeat_wall": 0, "unknown": 0, "late_tpdo": 0, "tpdo_missing": 0, "malformed": 0,
-                       "foreign_sync": 0, "duplicate_tpdo": 0}
+                       "foreign_sync": 0, "duplicate_tpdo": 0, "sibling": 0}
         self._malformed = None         # (COB-ID, length, mapped length) of the last bad-length TPDO
         self._bits = 0
         self._arrival_s = 0.0
@@ -181,6 +186,16 @@ class Cia402Drive(Drive):
         # clock would change the time line of a run that is frame-for-frame reproducible.
         self._wall_heartbeat = (not capabilities_of(bus).virtual_time if wall_heartbeat is None
                                 else wall_heartbeat)
+        self._siblings = frozenset()   # the other nodes of the cycle (SharedCycle.join)
+        self._own_heartbeat = p.HEARTBEAT_BASE + self.master_id
+        self._cycle = cycle if cycle is not None else SharedCycle()
+        self._cycle.join(self)
+        # the first node's drive sends the SYNC and the master's heartbeat for all of them
+        self._producer = self._cycle.producer is self
+        if not self._producer:
+            self._wall_heartbeat = False
+        self._out = False              # axes_stop own: faulted, its axis quick-stopped, the others run on
+        self._gone = False             # ... and its TPDOs stopped coming: not waited for again
         self._wall_due_s = math.inf    # monotonic time the next heartbeat is due by the wall clock
         self._heartbeat_thread = None  # the acyclic phase's (``drivers.cia402.heartbeat``)
         self._drive_heartbeat = None   # (monotonic time, NMT state) of the drive's last heartbeat
@@ -472,6 +487,7 @@ class Cia402Drive(Drive):
         # cycle 0 starts at the first whole period after the configuration frames
         self.t0_s = math.ceil(self._heard.latest_s / self.period_s + 1e-9) * self.period_s
         self._cyclic = True
+        self._cycle.enabled()
         self._bits_at_sync = 0
         self._next_heartbeat_t_s = 0.0
         self._event("INFO", f"{self.node} on {self.where}: operation enabled, "
@@ -516,6 +532,10 @@ class Cia402Drive(Drive):
     def _other(self, msg, t_s: float) -> None:
         """A frame that is not an expected TPDO: EMCY, heartbeat, a late TPDO, or unknown."""
         cid = msg.arbitration_id
+        if self._siblings and not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id) \
+                and self._of_sibling(cid, msg):
+            self.counts["sibling"] += 1      # another node's traffic, or the shared SYNC and heartbeat
+            return
         self._bits += self.timing.frame_bits(msg.dlc, msg.is_fd)
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self.counts["unknown"] += 1
@@ -541,14 +561,68 @@ class Cia402Drive(Drive):
         else:
             self.counts["unknown"] += 1
 
+    def _of_sibling(self, cid: int, msg) -> bool:
+        """A frame this drive's handle on the bus sees because several nodes share it: to or
+        from another node of the cycle (its PDOs, SDO, EMCY, heartbeat, an NMT command for it),
+        or the SYNC and heartbeat another drive of the cycle sent for all."""
+        if cid == p.SYNC_COB or cid == self._own_heartbeat:
+            return not self._producer
+        if cid == p.NMT_COB:
+            return msg.dlc == 2 and msg.data[1] in self._siblings
+        return cid > p.SYNC_COB and (cid & 0x7F) in self._siblings
+
+    def _tpdo_wait_s(self) -> float:
+        """How long this cycle's TPDOs are waited for: lockstep, drive.response_timeout_s; in
+        realtime until 90 % of the period after the SYNC (the same deadline for every node)."""
+        if self._lockstep:
+            return self.response_timeout_s
+        return max(0.0, self._cycle.sync_wall_s + 0.9 * self.period_s - time.monotonic())
+
     def read(self, t_s: float) -> tuple[float, float]:
+        if self._out:
+            return self._read_stopped(t_s)
+        try:
+            return self._read(t_s)
+        except DriveFault:
+            if not self._cycle.own_stop():
+                raise
+            self._leave_cycle_alone()
+            return self._position_now()
+
+    def _leave_cycle_alone(self) -> None:
+        """axes_stop own: this node faulted; from now on its axis is quick-stopped (``write``)
+        and its drive waits for no TPDO that does not come, while the other axes run on."""
+        self._out = True
+        self._gone = self._missing > 0 or self._lockstep and self.counts["tpdo"] == 0
+        self._event("WARNING", f"{self.node}: quick stop of its own axis (axes_stop own): {self._fault}")
+
+    def _position_now(self) -> tuple[float, float]:
+        return ((self._position_inc - self.origin_inc) * self.resolution_m,
+                self._values.get(_K_TQ, 0) * self._N_per_permille)
+
+    def _read_stopped(self, t_s: float) -> tuple[float, float]:
+        """A node out of the run (axes_stop own): the cycle goes on for the others; its TPDOs
+        are taken while they come, never raised on."""
+        if not self._cycle.is_open(t_s):
+            self._drain(t_s)
+        self._cycle.open_cycle(t_s, time.monotonic() if self._wall_heartbeat else 0.0)
+        if not self._gone:
+            if self._take_tpdos(t_s, self._tpdo_wait_s(), time.monotonic if self._lockstep else None):
+                self._gone = True
+            else:
+                self._previous_inc, self._position_inc = self._position_inc, self._values[_K_POS]
+        return self._position_now()
+
+    def _read(self, t_s: float) -> tuple[float, float]:
         lockstep = self._lockstep
         if self._heartbeat_thread is not None:
             self._take_over_heartbeat()
         # What waits before our SYNC is not this cycle's: a TPDO that came too late for its
         # cycle, or, in lockstep, the drive's answer to a foreign SYNC (taken as ours, it
-        # would leave every later cycle one behind).
-        self._drain(t_s)
+        # would leave every later cycle one behind). Once another axis's read sent the SYNC,
+        # this drive's queue was drained then (SharedCycle.open_cycle), and its TPDOs wait there.
+        if not self._cycle.is_open(t_s):
+            self._drain(t_s)
         if self._load_buf is not None:    # row k shows the bus time of cycle k-1's frames
             self._load_buf[self._recorder.slot] = (self._bits - self._bits_at_sync) * self._load_per_bit
             self._bits_at_sync = self._bits
@@ -556,7 +630,7 @@ class Cia402Drive(Drive):
         if lockstep:                           # the drive's time stands still until it answers
             missing = self._take_tpdos(t_s, self.response_timeout_s, time.monotonic)
         else:                                  # a drive on a real clock: until 90 % of the period
-            missing = self._take_tpdos(t_s, 0.9 * self.period_s, None)
+            missing = self._take_tpdos(t_s, self._tpdo_wait_s(), None)
         values = self._values
         if missing:
             if lockstep:
@@ -578,6 +652,11 @@ class Cia402Drive(Drive):
                 values[_K_TQ] * self._N_per_permille)
 
     def _open_cycle(self, t_s: float, now_s: float) -> None:
+        """The SYNC of cycle ``t_s`` and the heartbeat before it, once for every node of the
+        cycle (``SharedCycle.open_cycle``)."""
+        self._cycle.open_cycle(t_s, now_s)
+
+    def _send_cycle_opening(self, t_s: float, now_s: float) -> None:
         """The heartbeat that is due (by session time, else by the wall clock ``now_s``), then
         the SYNC that opens cycle ``t_s``: the same order in the loop and in the quick stop."""
         if t_s >= self._next_heartbeat_t_s - 1e-9:
@@ -585,7 +664,6 @@ class Cia402Drive(Drive):
         elif now_s >= self._wall_due_s:
             self._send_wall_heartbeat(t_s, now_s)
         self.send_sync(self.t0_s + t_s)
-        self._last_t_s = t_s
 
     def _send_heartbeat(self, t_s: float, now_s: float) -> None:
         """The master's heartbeat (CiA 301: its NMT state, operational), every master.heartbeat_ms
@@ -684,6 +762,18 @@ class Cia402Drive(Drive):
         return need
 
     def write(self, command: float, demand_m: float | None = None) -> None:
+        if self._out:                             # axes_stop own: this axis is being stopped
+            self.send_rpdo(p.CW_QUICK_STOP, 0, self._position_inc)
+            return
+        try:
+            self._write(command, demand_m)
+        except DriveFault:
+            if not self._cycle.own_stop():
+                raise
+            self._leave_cycle_alone()
+            self.send_rpdo(p.CW_QUICK_STOP, 0, self._position_inc)
+
+    def _write(self, command: float, demand_m: float | None) -> None:
         q = clamp(round(command * self._permille_per_N), self._max_permille)
         if demand_m is None:
             pos = self._position_inc
@@ -728,55 +818,42 @@ class Cia402Drive(Drive):
 
     # ------------------------------------------------------------------ leaving the drive safe
 
-    def _stop_axis(self) -> str:
-        """Quick stop while the axis moves: controlword 0x02 and the cycle runs on (SYNC,
-        TPDOs, heartbeat) until the drive reports the axis at rest -- switch on disabled
-        after its stop (0x605A 1-3), or quick stop active with the position still -- at
-        most drive.stop_timeout_s. How it ended, in words."""
+    def _at_rest_or_stopped(self) -> str | None:
+        """Why this axis needs no quick stop (its drive not enabled, or the axis at rest), or
+        None when it moves."""
         state = p.state_of(self._values.get(_K_SW, 0))
         if state != p.OPERATION_ENABLED:
             return f"drive already {state}"
         if abs(self._position_inc - self._previous_inc) <= 1:
             return "at rest"
-        self._event("WARNING", f"{self.node}: quick stop at t = {self._last_t_s:.4f} s, the axis moving")
-        t_s, still = self._last_t_s, 0
-        for _ in range(max(1, round(self.drive_cfg.stop_timeout_s / self.period_s))):
-            self.send_rpdo(p.CW_QUICK_STOP, 0, self._position_inc)
-            t_s += self.period_s
-            if not self._lockstep:
-                time.sleep(self.period_s)              # pace the stop by the wall clock, roughly
-            self._drain(t_s)                           # not this cycle's (see read)
-            self._open_cycle(t_s, time.monotonic())
-            wait = self.response_timeout_s if self._lockstep else 0.9 * self.period_s
-            if self._take_tpdos(t_s, wait, time.monotonic if self._lockstep else None):
-                if self._lockstep:      # a lockstep drive that does not answer is gone or stopped by itself
-                    return (f"quick stop, then no TPDO within drive.response_timeout_s "
-                            f"{self.response_timeout_s:g} s at t = {t_s:.4f} s: {self._silence()}")
-                continue
-            self._previous_inc, self._position_inc = self._position_inc, self._values[_K_POS]
-            state = p.state_of(self._values[_K_SW])
-            if state not in (p.OPERATION_ENABLED, p.QUICK_STOP_ACTIVE):
-                return f"quick stop, then {state} at t = {t_s:.4f} s"
-            still = still + 1 if abs(self._position_inc - self._previous_inc) <= 1 else 0
-            if state == p.QUICK_STOP_ACTIVE and still >= 5:
-                return f"quick stop, at rest at t = {t_s:.4f} s"
-        return f"quick stop did not bring the axis to rest within drive.stop_timeout_s {self.drive_cfg.stop_timeout_s:g} s"
+        return None
+
+    def _quick_stop_cycle(self, t_s: float, still: dict) -> str | None:
+        """One cycle of the quick stop (controlword 0x02 sent, the SYNC out): this node's TPDOs
+        taken; how the stop ended, in words, once the drive reports the axis at rest -- switch
+        on disabled after its stop (0x605A 1-3), or quick stop active with the position still
+        for 5 cycles (``still`` counts them per node) -- or None while it goes on."""
+        if self._take_tpdos(t_s, self._tpdo_wait_s(), time.monotonic if self._lockstep else None):
+            if self._lockstep:      # a lockstep drive that does not answer is gone or stopped by itself
+                return (f"quick stop, then no TPDO within drive.response_timeout_s "
+                        f"{self.response_timeout_s:g} s at t = {t_s:.4f} s: {self._silence()}")
+            return None
+        self._previous_inc, self._position_inc = self._position_inc, self._values[_K_POS]
+        state = p.state_of(self._values[_K_SW])
+        if state not in (p.OPERATION_ENABLED, p.QUICK_STOP_ACTIVE):
+            return f"quick stop, then {state} at t = {t_s:.4f} s"
+        n = self.node_id
+        still[n] = still[n] + 1 if abs(self._position_inc - self._previous_inc) <= 1 else 0
+        if state == p.QUICK_STOP_ACTIVE and still[n] >= 5:
+            return f"quick stop, at rest at t = {t_s:.4f} s"
+        return None
 
     def disable(self) -> None:
         """Leave the drive safe, whatever happened: quick stop if the axis moves, then zero
         force, shutdown, NMT pre-operational. Never raises (the drive may be gone)."""
         try:
-            if self._cyclic:
-                try:
-                    self.stopped_by = self._stop_axis()
-                except BaseException as exc:          # noqa: BLE001 - a second Ctrl-C: shut down at once
-                    self.stopped_by = f"quick stop cut short ({type(exc).__name__})"
-                self._event("INFO", f"{self.node}: {self.stopped_by}; shutdown, zero force, NMT pre-operational")
-                self.send_rpdo(p.CW_SHUTDOWN, 0, self._position_inc)
-                t_s = self._last_t_s + self.period_s          # the next cycle's SYNC carries it out
-                self.send_sync(self.t0_s + t_s)
-                if self._lockstep:                            # its answer, so it is on the log too
-                    self._take_tpdos(t_s, min(self.response_timeout_s, 1.0), time.monotonic)
+            if self._cyclic:          # every axis of the cycle, together (SharedCycle.stop_all)
+                self._cycle.stop_all()
             if self._network is not None:
                 self._read_objects_at_end()
                 self.nmt(p.NMT_PREOP)

@@ -167,6 +167,9 @@ class TwinNode:
         self.on_notice = None                # called with each of them as it happens (a terminal)
         # serving a bus in lockstep from a process of its own, the consumer also runs on the wall clock
         self._wall_watch = False
+        # Serving with other nodes (drivers.twin.node_group): the TPDOs of a SYNC go into this
+        # list, and the group sends every node's in the order the bus's arbitration gives them.
+        self.tpdo_outbox: list | None = None
         self.logic = DriveLogic(self._emcy)
         self.pdo = PdoEngine()
         self._now = 0.0
@@ -710,8 +713,13 @@ class TwinNode:
         logic.apply(counts, obj[K_TARGET] + obj[K_OFFSET], obj[K_TPOS], now, plant.velocity_m_s)
         obj[K_SW] = logic.end_of_sync()
         obj[K_ERR], obj[K_ERRREG] = logic.error_code, logic.error_register
+        outbox = self.tpdo_outbox
         for tpdo in self.pdo.tpdos:
-            self._send_msg(Frame(tpdo.cob_id, tpdo.pack(obj), now, self._pdo_fd))
+            frame = Frame(tpdo.cob_id, tpdo.pack(obj), now, self._pdo_fd)
+            if outbox is None:
+                self._send_msg(frame)
+            else:
+                outbox.append((tpdo.cob_id, frame, self))
         self.counts["tpdo"] += len(self.pdo.tpdos)
 
     def _sample_encoder(self) -> int:

@@ -38,14 +38,22 @@ class CyclicFrame:
 def cyclic_frames(session) -> list[CyclicFrame]:
     """One axis: SYNC, the drive's enabled RPDOs and TPDOs (from its EDS), the master's
     and the drive's heartbeats."""
-    od = import_eds(session.drive.eds, session.drive.node_id)
+    return cyclic_frames_of([session])
+
+
+def cyclic_frames_of(sessions) -> list[CyclicFrame]:
+    """Every node of one bus together: one SYNC, each drive's enabled RPDOs and TPDOs (from
+    its EDS), the master's one heartbeat and each drive's own."""
+    first = sessions[0]
     frames = [CyclicFrame(f"SYNC 0x{p.SYNC_COB:03X}", 0, False, 1.0)]
-    for kind in ("RPDO", "TPDO"):
-        frames += [CyclicFrame(f"{m.name} 0x{m.cob_id:03X}", m.dlc, True, 1.0)
-                   for m in default_maps(od, kind) if m.enabled]
-    period_ms = session.period_s * 1e3
-    heartbeats = ((session.master.node_id, session.master.heartbeat_ms),
-                  (session.drive.node_id, session.drive.heartbeat_ms))
+    for session in sessions:
+        od = import_eds(session.drive.eds, session.drive.node_id)
+        for kind in ("RPDO", "TPDO"):
+            frames += [CyclicFrame(f"{m.name} 0x{m.cob_id:03X}", m.dlc, True, 1.0)
+                       for m in default_maps(od, kind) if m.enabled]
+    period_ms = first.period_s * 1e3
+    heartbeats = [(first.master.node_id, first.master.heartbeat_ms)]
+    heartbeats += [(s.drive.node_id, s.drive.heartbeat_ms) for s in sessions]
     frames += [CyclicFrame(f"heartbeat 0x{p.HEARTBEAT_BASE + node:03X}", 1, False, min(1.0, period_ms / every_ms))
                for node, every_ms in heartbeats if every_ms]
     return frames
@@ -109,22 +117,33 @@ def budget_of(frames, period_s: float, bus_cfg, fd: bool | None = None, bitrate:
                   BusTiming(bitrate, bus_cfg.worst_case_stuffing, data), bus_cfg.margin_pct)
 
 
-def session_budget(session) -> Budget:
-    return budget_of(cyclic_frames(session), session.period_s, session.bus)
+def _as_list(session_or_sessions) -> list:
+    if isinstance(session_or_sessions, (list, tuple)):
+        return list(session_or_sessions)
+    return [session_or_sessions]
 
 
-def check_bus_budget(session) -> Budget:
-    """The session's budget; a ConfigError (one line: the load, the ways out) when it does not fit."""
-    budget = session_budget(session)
+def session_budget(session_or_sessions) -> Budget:
+    """The budget of one session, or of several axes' sessions on one bus together."""
+    sessions = _as_list(session_or_sessions)
+    return budget_of(cyclic_frames_of(sessions), sessions[0].period_s, sessions[0].bus)
+
+
+def check_bus_budget(session_or_sessions) -> Budget:
+    """The budget of one session, or of several axes on one bus together; a ConfigError
+    (one line: the load, the ways out) when it does not fit."""
+    sessions = _as_list(session_or_sessions)
+    budget = session_budget(sessions)
     if not budget.fits:
-        raise ConfigError(refusal(session, budget))
+        raise ConfigError(refusal(sessions[0], budget, len(sessions)))
     return budget
 
 
-def refusal(session, budget: Budget) -> str:
+def refusal(session, budget: Budget, axes: int = 1) -> str:
     bus = session.bus
     worst = "" if bus.worst_case_stuffing else f" ({budget.worst_pct:.1f} % at worst-case bit stuffing)"
-    text = (f"bus budget: at rate_hz {session.rate_hz:g} one cycle's frames load the {budget.timing.describe()} "
+    whose = "one cycle's frames" if axes == 1 else f"one cycle's frames of {axes} nodes"
+    text = (f"bus budget: at rate_hz {session.rate_hz:g} {whose} load the {budget.timing.describe()} "
             f"bus to {budget.load_pct:.1f} %{worst}, over the {budget.limit_pct:g} % that bus.margin_pct "
             f"{budget.margin_pct:g} leaves for them")
     return f"{text}; ways out: {', '.join(ways_out(session, budget))}"

@@ -25,9 +25,11 @@ import can
 
 from drivers.base import Drive
 from drivers.cia402.master import Cia402Drive
+from drivers.cia402.shared_cycle import SharedCycle
 from drivers.direct import DirectDrive
 from drivers.transport import InProcessBus
 from drivers.twin.node import TwinNode
+from drivers.twin.node_group import TwinGroup
 from motor_twin.config import ConfigError
 from motor_twin.plant.electrical import ElectricalMotor
 from motor_twin.plant.motor import LinearMotor
@@ -81,27 +83,79 @@ def attach_twin(twin: TwinNode, bus, stack) -> None:
 
 def open_drive(session, stack, *, in_process: bool = False, frames: str | None = None,
                frames_time: str = "virtual", incomplete=None) -> DriveSetup:
+    """One axis: ``open_drives`` of one session."""
+    return open_drives([session], stack, in_process=in_process, frames=frames, frames_time=frames_time,
+                       incomplete=incomplete)[0]
+
+
+def open_drives(sessions, stack, *, in_process: bool = False, frames: str | None = None,
+                frames_time: str = "virtual", incomplete=None, axes_stop: str = "all",
+                before_step=None) -> list[DriveSetup]:
+    """One :class:`DriveSetup` per session (an axis), in their order, on one bus.
+
+    The sessions share the ``bus`` section, the clock and the rate, and have distinct
+    ``drive.node_id``s. Over a bus, one master drives every node (``SharedCycle``: one SYNC
+    and one heartbeat per cycle, the first axis's drive sends them; ``axes_stop``: ``all``
+    quick-stops every axis on a fault of one, ``own`` only its own). The twin nodes are served
+    together (``TwinGroup``: ``before_step(plants)`` once per SYNC, the TPDOs in COB-ID order).
+    The bus budget is checked for all the nodes together before anything is opened."""
+    sessions = list(sessions)
+    if not sessions:
+        raise ValueError("open_drives: no session")
     if in_process:
-        if session.drive.kind != "twin":
-            raise ConfigError("--in-process runs the twin plant without a bus; it cannot drive a cia402 drive")
-        direct = DirectDrive(build_plant(session), session.period_s, watchdog_cycles=session.drive.watchdog_cycles)
-        return DriveSetup(direct, direct)
-    if session.drive.kind not in DRIVE_KINDS:
-        raise ConfigError(f"drive.kind: {session.drive.kind!r}; choose from {', '.join(DRIVE_KINDS)}")
-    lockstep = session.clock == "lockstep"
-    timing = bus_timing(session.bus)
-    check_bus_use(session)
-    check_bus_budget(session)
-    master_bus = open_bus(session.bus, lockstep, timing)
-    stack.callback(master_bus.shutdown)
+        for session in sessions:
+            if session.drive.kind != "twin":
+                raise ConfigError("--in-process runs the twin plant without a bus; it cannot drive a cia402 drive")
+        out = []
+        for session in sessions:
+            direct = DirectDrive(build_plant(session), session.period_s, watchdog_cycles=session.drive.watchdog_cycles)
+            out.append(DriveSetup(direct, direct))
+        return out
+    for session in sessions:
+        if session.drive.kind not in DRIVE_KINDS:
+            raise ConfigError(f"drive.kind: {session.drive.kind!r}; choose from {', '.join(DRIVE_KINDS)}")
+    check_shared_bus(sessions)
+    first = sessions[0]
+    lockstep = first.clock == "lockstep"
+    timing = bus_timing(first.bus)
+    check_bus_use(first)
+    check_bus_budget(sessions)
+    masters = [open_bus(first.bus, lockstep, timing) for _ in sessions]
+    for bus in masters:
+        stack.callback(bus.shutdown)
     if frames:
-        log = FrameLog(frames, session.bus, lockstep, timing, frames_time, incomplete)
+        log = FrameLog(frames, first.bus, lockstep, timing, frames_time, incomplete)
         stack.callback(log.close)
-    twin = None
-    if session.drive.kind == "twin":
-        twin_bus = open_bus(session.bus, lockstep, timing)
+    twins = {}
+    served = [s for s in sessions if s.drive.kind == "twin"]
+    if served:
+        twin_bus = open_bus(first.bus, lockstep, timing)
         stack.callback(twin_bus.shutdown)
-        twin = TwinNode(twin_bus, session, clock=session.clock, eds_path=session.drive.eds or None)
-        attach_twin(twin, twin_bus, stack)
-    master = Cia402Drive(master_bus, session, timing)
-    return DriveSetup(master, twin)
+        for session in served:
+            twins[session.drive.node_id] = TwinNode(twin_bus, session, clock=session.clock,
+                                                    eds_path=session.drive.eds or None)
+        if len(twins) == 1 and before_step is None:
+            attach_twin(next(iter(twins.values())), twin_bus, stack)
+        else:
+            attach_twin(TwinGroup(list(twins.values()), before_step=before_step), twin_bus, stack)
+    cycle = SharedCycle(axes_stop)
+    return [DriveSetup(Cia402Drive(bus, session, timing, cycle=cycle), twins.get(session.drive.node_id))
+            for bus, session in zip(masters, sessions)]
+
+
+def check_shared_bus(sessions) -> None:
+    """Several axes on one bus: one bus section, clock and rate, a node id each."""
+    first = sessions[0]
+    seen = {}
+    for i, session in enumerate(sessions):
+        node = session.drive.node_id
+        if node in seen:
+            raise ConfigError(f"drive.node_id: axes {seen[node] + 1} and {i + 1} both have node id {node}; "
+                              f"each node on one bus needs its own (1-127)")
+        seen[node] = i
+        if node == first.master.node_id:
+            raise ConfigError(f"drive.node_id: {node} of axis {i + 1} is the master's own (master.node_id)")
+        for key in ("bus", "clock", "rate_hz"):
+            if getattr(session, key) != getattr(first, key):
+                raise ConfigError(f"{key}: axis {i + 1} differs from axis 1; the axes of one bus share "
+                                  f"the bus section, the clock and the rate")
