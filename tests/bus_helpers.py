@@ -104,3 +104,48 @@ def start_tcp_drive(ch: str, *args: str) -> subprocess.Popen:
         drive.kill()
         raise AssertionError(f"the drive did not start: {line}, exit {drive.poll()}")
     return drive
+
+
+def node_sessions(node_ids, *overrides, channel_name=None, **replace_drive):
+    """Copies of the default session, one per node id, on one private channel (the axes of
+    one bus); ``replace_drive`` maps a node id to its own drive settings (a dict)."""
+    import dataclasses
+
+    base = load_session(None, [f"bus.channel={channel_name or channel()}", *overrides])
+    out = []
+    for node in node_ids:
+        extra = replace_drive.get(f"node{node}", {})
+        out.append(dataclasses.replace(base, drive=dataclasses.replace(base.drive, node_id=node, **extra)))
+    return out
+
+
+def run_axes(setups, sessions, cycles=None):
+    """The multi-axis loop of one bus, as the session loop runs it: per cycle ``read`` on every
+    drive in axis order, every command computed, then ``write`` on every drive in axis order.
+    Per axis the (position, applied force, command) of each cycle; the DriveFault that ended
+    the run, or None. Every drive is left safe (``with``) whatever happened."""
+    from contextlib import ExitStack
+
+    from drivers.base import DriveFault
+    from motor_twin.control.registry import build_controller
+    from motor_twin.control.trajectory import default_trajectory, session_cycles
+
+    ctrls = [build_controller(s, default_trajectory(s), None) for s in sessions]
+    n = cycles or session_cycles(sessions[0], default_trajectory(sessions[0]))
+    ts = sessions[0].period_s
+    traces = [[] for _ in sessions]
+    fault = None
+    try:
+        with ExitStack() as stack:
+            drives = [stack.enter_context(s.drive) for s in setups]
+            for k in range(n):
+                t = k * ts
+                states = [d.read(t) for d in drives]
+                commands = [c.step(t, x, f) for c, (x, f) in zip(ctrls, states)]
+                for d, u, c in zip(drives, commands, ctrls):
+                    d.write(u, c.track.xd)
+                for trace, (x, f), u in zip(traces, states, commands):
+                    trace.append((x, f, u))
+    except DriveFault as exc:
+        fault = exc
+    return traces, fault

@@ -32,7 +32,7 @@ class TwinGroup:
         ids = [n.node_id for n in nodes]
         if len(set(ids)) != len(ids):
             raise ValueError(f"twin nodes with the same node id: {ids}")
-        self.nodes = sorted(nodes, key=lambda n: n.node_id)
+        self.nodes = list(nodes)             # handed each frame in this order (the axes')
         self.before_step = before_step
         self._held: list = []
         for node in self.nodes:

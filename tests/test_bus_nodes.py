@@ -1,0 +1,165 @@
+"""Several nodes on one bus: one master, one SYNC per cycle, the twin serving them all, a fault
+on one node stopping all axes or its own, and the bus budget of all of them together."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from contextlib import ExitStack
+
+import pytest
+
+from bus_helpers import channel, node_sessions, run_axes
+from drivers.protocol import profile as p
+from drivers.transport import InProcessBus
+from motor_twin.config import ConfigError
+from motor_twin.runtime.bus_budget import check_bus_budget
+from motor_twin.runtime.drives import open_drives
+
+CYCLES = 200          # 0.2 s at 1 kHz: the default trajectory is moving throughout
+
+
+def _heavier(session, factor):
+    return dataclasses.replace(session, motor=dataclasses.replace(session.motor, mass=session.motor.mass * factor))
+
+
+def _axes(node_ids, *overrides, **drive):
+    """Axes at 1 kHz (classic CAN carries two or three of them), each a different plant."""
+    sessions = node_sessions(node_ids, "rate_hz=1000", *overrides, **drive)
+    return [_heavier(s, 1.0 + 0.2 * i) for i, s in enumerate(sessions)]
+
+
+def _run(sessions, cycles=CYCLES, **kwargs):
+    with ExitStack() as stack:
+        setups = open_drives(sessions, stack, **kwargs)
+        traces, fault = run_axes(setups, sessions, cycles)
+        return traces, fault, setups
+
+
+# three default axes load classic CAN to 87 % at 1 kHz (worst-case stuffing): 800 Hz fits
+@pytest.mark.parametrize("node_ids,rate", [((1, 2), "rate_hz=1000"), ((3, 1, 2), "rate_hz=800")])
+def test_each_axis_of_several_nodes_runs_as_it_runs_alone_on_the_bus(node_ids, rate):
+    """Only the bus is shared: every axis's positions, forces and commands, cycle by cycle,
+    are those of the same axis alone on its bus (and its own plant: the axes differ)."""
+    together, fault, _ = _run(_axes(node_ids, rate))
+    assert fault is None
+    for i, session in enumerate(_axes(node_ids, rate)):
+        alone, fault, _ = _run([dataclasses.replace(session, bus=dataclasses.replace(session.bus,
+                                                                                     channel=channel()))])
+        assert fault is None
+        assert together[i] == alone[0], f"axis {i + 1} (node {node_ids[i]}) differs from its run alone"
+    # the axes are not one axis repeated: the heavier plants track differently
+    assert together[0] != together[1]
+
+
+def test_one_sync_per_cycle_the_tpdos_in_cob_id_order_the_rpdos_in_axis_order():
+    sessions = _axes((3, 1, 2), "rate_hz=800")
+    sniffer = InProcessBus(sessions[0].bus.channel)
+    try:
+        _, fault, setups = _run(sessions, cycles=40)
+        frames = []
+        msg = sniffer.recv(0)
+        while msg is not None:
+            frames.append(msg)
+            msg = sniffer.recv(0)
+    finally:
+        sniffer.shutdown()
+    assert fault is None
+    syncs = [i for i, f in enumerate(frames) if f.arbitration_id == p.SYNC_COB]
+    assert len(syncs) >= 41                 # 40 cycles, then the stop's and the shutdown's
+    # (after the last cycle the quick stop's RPDOs follow before the next SYNC)
+    cycles = [frames[a:b] for a, b in zip(syncs, syncs[1:])][:39]
+    for k, cycle in enumerate(cycles):
+        ids = [f.arbitration_id for f in cycle]
+        tpdos = [i for i in ids if 0x180 < i < 0x200]
+        rpdos = [i for i in ids if 0x200 < i < 0x280]
+        assert tpdos == [0x181, 0x182, 0x183], f"cycle {k}: {[hex(i) for i in ids]}"
+        assert rpdos == [0x203, 0x201, 0x202], f"cycle {k}: {[hex(i) for i in ids]}"
+        assert ids.count(p.SYNC_COB) == 1
+    heartbeats = [f for f in frames if f.arbitration_id == p.HEARTBEAT_BASE + sessions[0].master.node_id]
+    assert len(heartbeats) == setups[0].drive.counts["heartbeat_out"]       # one master heartbeat
+    for s in setups:                        # the shared frames are no master's "unknown" ones
+        assert s.drive.bus_warning() is None, s.drive.bus_warning()
+
+
+def test_a_fault_on_node_2_quick_stops_every_axis_by_default():
+    sessions = _axes((1, 2), node2={"following_error_limit": 1e-6})
+    traces, fault, setups = _run(sessions)
+    assert fault is not None and "node 2" in str(fault) and "following error" in str(fault)
+    assert len(traces[0]) < CYCLES                     # node 1's axis stopped with it
+    one = setups[0]
+    assert one.drive.stopped_by.startswith("quick stop"), one.drive.stopped_by
+    assert one.probe.state != "operation enabled"
+    assert one.drive.fault is None                     # node 1 itself did nothing wrong
+
+
+def test_with_axes_stop_own_a_fault_on_node_2_stops_only_its_own_axis():
+    sessions = _axes((1, 2), node2={"following_error_limit": 1e-6})
+    traces, fault, setups = _run(sessions, axes_stop="own")
+    assert fault is None
+    assert len(traces[0]) == CYCLES                    # node 1 ran its whole course
+    alone, _, _ = _run([dataclasses.replace(sessions[0], bus=dataclasses.replace(sessions[0].bus,
+                                                                                 channel=channel()))])
+    assert traces[0] == alone[0]
+    two = setups[1]
+    assert "node 2" in two.drive.fault and "following error" in two.drive.fault
+    assert two.probe.state != "operation enabled"     # (its own following-error window faulted it too)
+    # at rest by the end: under the drive's rest speed (2 mm/s) over the last 5 ms
+    assert abs(traces[1][-1][0] - traces[1][-6][0]) < 2e-3 * 5e-3
+
+
+def test_two_axes_at_2_khz_are_refused_in_one_line_naming_the_load_and_the_ways_out():
+    sessions = node_sessions((1, 2))
+    with pytest.raises(ConfigError) as refused:
+        check_bus_budget(sessions)
+    text = str(refused.value)
+    assert "\n" not in text
+    assert "2 nodes" in text and "98.9 %" in text and "119.8 % at worst-case" in text
+    assert "rate_hz 1331 or lower" in text and "CAN FD" in text
+    with pytest.raises(ConfigError):                    # open_drives checks it before any bus opens
+        with ExitStack() as stack:
+            open_drives(sessions, stack)
+    check_bus_budget(node_sessions((1, 2), "rate_hz=1000"))      # 60.3 %: fits
+    check_bus_budget(node_sessions((1, 2), "bus.fd=true"))       # 57.1 %: fits
+    check_bus_budget(node_sessions((1,)))                        # one axis: as before
+
+
+def test_two_axes_at_2_khz_with_can_fd_run_and_their_pdos_are_fd_frames():
+    sessions = node_sessions((1, 2), "bus.fd=true")
+    sniffer = InProcessBus(sessions[0].bus.channel, fd=True)
+    try:
+        _, fault, _ = _run(sessions, cycles=20)
+        frames = []
+        msg = sniffer.recv(0)
+        while msg is not None:
+            frames.append(msg)
+            msg = sniffer.recv(0)
+    finally:
+        sniffer.shutdown()
+    assert fault is None
+    pdos = [f for f in frames if 0x180 < f.arbitration_id < 0x280]
+    assert len(pdos) >= 4 * 20 and all(f.is_fd for f in pdos)
+
+
+def test_the_twin_calls_before_step_once_per_sync_with_every_plant():
+    sessions = _axes((1, 2))
+    seen = []
+
+    def before_step(plants):
+        seen.append(tuple(plant.mass_kg for plant in plants))
+
+    _, fault, _ = _run(sessions, cycles=10, before_step=before_step)
+    assert fault is None
+    masses = (sessions[0].motor.mass, sessions[1].motor.mass)
+    assert len(seen) >= 10 and all(m == pytest.approx(masses) for m in seen)
+    assert not math.isclose(*masses)
+
+
+def test_axes_of_one_bus_need_distinct_node_ids_and_one_rate():
+    with pytest.raises(ConfigError, match="both have node id 1"):
+        with ExitStack() as stack:
+            open_drives(node_sessions((1, 1), "rate_hz=1000"), stack)
+    a, b = node_sessions((1, 2), "rate_hz=1000")
+    with pytest.raises(ConfigError, match="rate_hz: axis 2 differs"):
+        with ExitStack() as stack:
+            open_drives([a, dataclasses.replace(b, rate_hz=500.0)], stack)
