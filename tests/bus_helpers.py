@@ -119,11 +119,12 @@ def node_sessions(node_ids, *overrides, channel_name=None, **replace_drive):
     return out
 
 
-def run_axes(setups, sessions, cycles=None):
+def run_axes(setups, sessions, cycles=None, before_cycle=None):
     """The multi-axis loop of one bus, as the session loop runs it: per cycle ``read`` on every
     drive in axis order, every command computed, then ``write`` on every drive in axis order.
     Per axis the (position, applied force, command) of each cycle; the DriveFault that ended
-    the run, or None. Every drive is left safe (``with``) whatever happened."""
+    the run, or None. Every drive is left safe (``with``) whatever happened. ``before_cycle(k)``,
+    if given, is called before each cycle's reads (a test's event at a known cycle)."""
     from contextlib import ExitStack
 
     from drivers.base import DriveFault
@@ -139,6 +140,8 @@ def run_axes(setups, sessions, cycles=None):
         with ExitStack() as stack:
             drives = [stack.enter_context(s.drive) for s in setups]
             for k in range(n):
+                if before_cycle is not None:
+                    before_cycle(k)
                 t = k * ts
                 states = [d.read(t) for d in drives]
                 commands = [c.step(t, x, f) for c, (x, f) in zip(ctrls, states)]

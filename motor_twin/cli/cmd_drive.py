@@ -1,8 +1,12 @@
-"""``motor-twin drive``: the twin drive node alone on the configured bus, for a master elsewhere."""
+"""``motor-twin drive``: the twin drive node alone on the configured bus, for a master elsewhere
+(``--nodes``: several nodes, one process)."""
 
 from __future__ import annotations
 
+import dataclasses
 import sys
+
+from motor_twin.config import ConfigError
 
 from motor_twin.cli.errors import OutputError
 from motor_twin.cli.shared import _session_from, _write_report, close_rerun, open_rerun
@@ -14,16 +18,22 @@ def cmd_drive(args) -> int:
     import signal
     import threading
 
-    from motor_twin.runtime.hil import serve_drive
+    from motor_twin.runtime.hil import serve_drives
 
     session = _session_from(args)
+    sessions = [dataclasses.replace(session, drive=dataclasses.replace(session.drive, node_id=node))
+                for node in node_ids(args.nodes, session.drive.node_id)]
     if session.drive.eds:                # read before the frame log or recording is opened
         from drivers.protocol.eds import import_eds
 
-        import_eds(session.drive.eds, session.drive.node_id)
+        for s in sessions:
+            import_eds(s.drive.eds, s.drive.node_id)
     stop = threading.Event()
     ended = {"by": "completed"}
     telemetry = open_rerun(args, session, ["drive"])
+    if telemetry is not None and len(sessions) > 1:
+        close_rerun(telemetry, IncompleteOutputs())
+        raise ConfigError("--rerun: the drive monitor watches one node; serve several --nodes without it")
     monitor = None
     if telemetry is not None:
         from motor_twin.telemetry.drive_monitor import DriveMonitor
@@ -50,25 +60,31 @@ def cmd_drive(args) -> int:
     incomplete = IncompleteOutputs()          # the frame log, the recording, the report: what failed
     previous = {sig: signal.signal(sig, interrupted) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        stats = serve_drive(session, stop, frames=args.frames, ready=ready, monitor=monitor, say=say,
-                            incomplete=incomplete)
+        every = serve_drives(sessions, stop, frames=args.frames, ready=ready, monitor=monitor, say=say,
+                             incomplete=incomplete)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         close_rerun(telemetry, incomplete)
-    lost = stats.pop("bus_lost", None)
+    lost = None
+    for stats in every:
+        lost = stats.pop("bus_lost", None) or lost
     if lost:
         ended["by"] = "bus lost"
-        stats["bus_lost"] = lost
-    stats["ended"] = ended["by"]
-    f = stats["frames"]
-    print(f"drive stopped ({ended['by']}): NMT {stats['nmt']}, {stats['state']}\n"
-          f"  frames: {f['sync']} SYNC, {f['rpdo']} RPDO, {f['tpdo']} TPDO, {f['sdo']} SDO, {f['emcy']} EMCY, "
-          f"{f['ignored']} ignored, {f['malformed']} malformed")
-    for fault in stats["faults"]:
-        print(f"fault at {fault['t_s']:.4f} s: EMCY {fault['emcy']} {fault['text']}")
+    for stats in every:
+        if lost:
+            stats["bus_lost"] = lost
+        stats["ended"] = ended["by"]
+        f = stats["frames"]
+        who = f"node {stats['node_id']} " if len(every) > 1 else ""
+        print(f"drive {who}stopped ({ended['by']}): NMT {stats['nmt']}, {stats['state']}\n"
+              f"  frames: {f['sync']} SYNC, {f['rpdo']} RPDO, {f['tpdo']} TPDO, {f['sdo']} SDO, {f['emcy']} EMCY, "
+              f"{f['ignored']} ignored, {f['malformed']} malformed")
+        for fault in stats["faults"]:
+            print(f"fault at {fault['t_s']:.4f} s: EMCY {fault['emcy']} {fault['text']}")
+    report = every[0] if len(every) == 1 else {"nodes": every, "ended": ended["by"]}
     try:
-        _write_report(args.report, stats, incomplete)
+        _write_report(args.report, report, incomplete)
     except OutputError:
         pass                             # noted: named below with the frame log and the recording
     if incomplete:
@@ -79,3 +95,16 @@ def cmd_drive(args) -> int:
     if lost:                             # everything above is written; then the one line
         raise BusLost(lost)
     return 0
+
+
+def node_ids(text: str | None, default: int) -> list[int]:
+    """``--nodes 1,2,3``: distinct CANopen node ids 1-127; without it the session's own."""
+    if text is None:
+        return [default]
+    try:
+        ids = [int(part) for part in text.split(",")]
+    except ValueError:
+        ids = []
+    if not ids or any(not 1 <= n <= 127 for n in ids) or len(set(ids)) != len(ids):
+        raise ConfigError(f"--nodes: {text!r}; give distinct node ids 1-127 separated by commas, e.g. 1,2")
+    return ids

@@ -99,6 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     _session_args(drv)
     drv.add_argument("--frames", metavar="OUT.log", help="log every bus frame")
     drv.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    drv.add_argument("--nodes", metavar="ID,ID,...",
+                     help="serve one twin node per id, each a copy of the session's drive, in this one "
+                          "process (default: drive.node_id alone)")
     drv.add_argument("--clock", choices=("lockstep", "realtime"), default="realtime",
                      help="realtime (default): the motor moves with the wall clock; lockstep: exactly one "
                           "cycle period per SYNC, for a master that runs --clock lockstep in another process")

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import can
 
 from drivers.base import Drive
+from drivers.bus_fanout import BusFanout
 from drivers.cia402.master import Cia402Drive
 from drivers.cia402.shared_cycle import SharedCycle
 from drivers.direct import DirectDrive
@@ -94,7 +95,9 @@ def open_drives(sessions, stack, *, in_process: bool = False, frames: str | None
     """One :class:`DriveSetup` per session (an axis), in their order, on one bus.
 
     The sessions share the ``bus`` section, the clock and the rate, and have distinct
-    ``drive.node_id``s. Over a bus, one master drives every node (``SharedCycle``: one SYNC
+    ``drive.node_id``s. Over a bus, one master drives every node through one handle on it
+    (``BusFanout``: each drive reads every frame, and what they send leaves in send order),
+    sharing one cycle (``SharedCycle``: one SYNC
     and one heartbeat per cycle, the first axis's drive sends them; ``axes_stop``: ``all``
     quick-stops every axis on a fault of one, ``own`` only its own). The twin nodes are served
     together (``TwinGroup``: ``before_step(plants)`` once per SYNC, the TPDOs in COB-ID order).
@@ -120,9 +123,16 @@ def open_drives(sessions, stack, *, in_process: bool = False, frames: str | None
     timing = bus_timing(first.bus)
     check_bus_use(first)
     check_bus_budget(sessions)
-    masters = [open_bus(first.bus, lockstep, timing) for _ in sessions]
-    for bus in masters:
-        stack.callback(bus.shutdown)
+    master_bus = open_bus(first.bus, lockstep, timing)
+    stack.callback(master_bus.shutdown)
+    # one handle for the one master: its drives' frames leave in the order they are sent
+    if len(sessions) == 1:
+        masters = [master_bus]
+    else:
+        fanout = BusFanout(master_bus)
+        masters = [fanout.view() for _ in sessions]
+        for view in masters:
+            stack.callback(view.shutdown)
     if frames:
         log = FrameLog(frames, first.bus, lockstep, timing, frames_time, incomplete)
         stack.callback(log.close)

@@ -13,10 +13,11 @@ from contextlib import ExitStack
 import can
 
 from drivers.twin.node import TwinNode
+from drivers.twin.node_group import TwinGroup
 from motor_twin.config import ConfigError
 from motor_twin.runtime.bus import BusError, BusLost, bus_lost_text, check_bus_use, describe, open_bus
 from motor_twin.runtime.clock import make_clock
-from motor_twin.runtime.drives import open_drive
+from motor_twin.runtime.drives import check_shared_bus, open_drive
 from motor_twin.runtime.frames import FrameLog
 from motor_twin.runtime.session import run_session
 
@@ -50,32 +51,54 @@ def serve_drive(session, stop: threading.Event, frames: str | None = None, ready
 
     A bus that fails while serving (an interface taken down) ends the serving like a stop:
     the stats come back with ``bus_lost`` (one line) for the caller to report and fail on."""
-    if session.bus.interface == "virtual":
+    return serve_drives([session], stop, frames=frames, ready=ready, monitor=monitor, say=say,
+                        incomplete=incomplete)[0]
+
+
+def serve_drives(sessions, stop: threading.Event, frames: str | None = None, ready=None,
+                 monitor=None, say=None, incomplete=None, before_step=None) -> list[dict]:
+    """The twin nodes of ``sessions`` (one bus section, a node id each) served by this one
+    process until ``stop`` is set, as ``serve_drive`` serves one; their stats, in order.
+    Several nodes are one ``TwinGroup``: on each SYNC ``before_step(plants)`` once, every
+    plant stepped, the TPDOs sent in ascending COB-ID order. ``ready(twin, where)`` is
+    called for each node; ``monitor`` watches the first.
+
+    If the bus fails, every node's stats carry the one ``bus_lost`` line."""
+    first = sessions[0]
+    if first.bus.interface == "virtual":
         raise ConfigError("bus.interface: virtual reaches only this process; to serve a controller in "
                           "another process use socketcan (vcan0, tools/setup-vcan) or remote")
-    if session.motor.model != "rigid":
-        raise ConfigError(f"motor.model: {session.motor.model} runs in-process only; the twin's CiA 402 "
-                          f"profile carries a force command (0x6071), not a voltage")
-    check_bus_use(session)
+    for session in sessions:
+        if session.motor.model != "rigid":
+            raise ConfigError(f"motor.model: {session.motor.model} runs in-process only; the twin's CiA 402 "
+                              f"profile carries a force command (0x6071), not a voltage")
+    if len(sessions) > 1:
+        check_shared_bus(sessions)
+    check_bus_use(first)
     with ExitStack() as stack:
-        bus = open_bus(session.bus)
+        bus = open_bus(first.bus)
         stack.callback(bus.shutdown)
         if frames:
-            log = FrameLog(frames, session.bus, False, incomplete=incomplete)
+            log = FrameLog(frames, first.bus, False, incomplete=incomplete)
             stack.callback(log.close)
-        twin = TwinNode(bus, session, clock=session.clock, eds_path=session.drive.eds or None)
-        twin.on_notice = say
-        if ready is not None:
-            ready(twin, describe(session.bus))
+        twins = [TwinNode(bus, s, clock=s.clock, eds_path=s.drive.eds or None) for s in sessions]
+        for twin in twins:
+            twin.on_notice = say
+            if ready is not None:
+                ready(twin, describe(first.bus))
         if monitor is not None:
-            stack.enter_context(monitor(twin))
+            stack.enter_context(monitor(twins[0]))
+        server = twins[0] if len(twins) == 1 and before_step is None else TwinGroup(twins, before_step=before_step)
         try:
-            twin.serve(stop, wall_clock_consumer=True)       # a process of its own: see TwinNode.serve
+            server.serve(stop, wall_clock_consumer=True)       # a process of its own: see TwinNode.serve
         except can.CanError as exc:
-            stats = twin.stats()
-            stats["bus_lost"] = bus_lost_text(session.bus, exc, f"after {stats['frames']['sync']} SYNC")
-            return stats
-        return twin.stats()
+            out = []
+            for twin in twins:
+                stats = twin.stats()
+                stats["bus_lost"] = bus_lost_text(first.bus, exc, f"after {stats['frames']['sync']} SYNC")
+                out.append(stats)
+            return out
+        return [twin.stats() for twin in twins]
 
 
-__all__ = ["run_over_bus", "serve_drive", "BusError", "BusLost"]
+__all__ = ["run_over_bus", "serve_drive", "serve_drives", "BusError", "BusLost"]
