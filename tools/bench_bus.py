@@ -10,13 +10,18 @@
    per-cycle cost split into the control step, the transport's round trip and the rest.
 2. The cyclic PDO path: canopen's PDO classes (RemoteNode.rpdo[1] variables + transmit)
    against the hand-encoded struct path the master uses, per frame.
-3. Realtime closed loop over the bus at 1 kHz and 2 kHz: hybrid sleep-then-spin clock next
+3. Several nodes on one bus, lockstep (800 Hz, so three default axes fit classic CAN): one,
+   two and three axes over the in-process bus (one master, one SYNC per cycle, the twin nodes
+   served together), cycles per second and axis-cycles per second, each beside the one-axis
+   figures (over the bus and in process).
+4. Realtime closed loop over the bus at 1 kHz and 2 kHz: hybrid sleep-then-spin clock next
    to a plain time.sleep loop, same session, same command: p50 / p99 / max lateness,
    cycles more than 100 us late, missed cycles, and the spin margin the hybrid clock
    settled on (it follows the OS's oversleep).
 
     .venv/bin/python tools/bench_bus.py               # 60 s per realtime run (4 runs)
     .venv/bin/python tools/bench_bus.py --seconds 10  # shorter
+    .venv/bin/python tools/bench_bus.py --axes-only   # section 3 alone
 """
 
 from __future__ import annotations
@@ -240,13 +245,68 @@ def realtime(seconds: float) -> None:
               f"cycles > 100 us late: {fewer:.1f} x fewer with hybrid (targets: hybrid p50 <= 10 us, >= 5 x fewer)")
 
 
+def _axes_cycles_per_s(sessions) -> float:
+    """The multi-axis lockstep loop over the in-process bus (read every axis, compute every
+    command, write every axis), timed; cycles per second of wall time."""
+    from contextlib import ExitStack
+
+    from motor_twin.control.registry import build_controller
+    from motor_twin.control.trajectory import default_trajectory, session_cycles
+    from motor_twin.runtime.drives import open_drives
+
+    ctrls = [build_controller(s, default_trajectory(s), None) for s in sessions]
+    n = session_cycles(sessions[0], default_trajectory(sessions[0]))
+    ts = sessions[0].period_s
+    with ExitStack() as stack:
+        drives = [stack.enter_context(setup.drive) for setup in open_drives(sessions, stack)]
+        pairs = list(zip(drives, ctrls))
+        t0 = time.perf_counter()
+        for k in range(n):
+            t = k * ts
+            states = [d.read(t) for d in drives]
+            commands = [c.step(t, x, f) for c, (x, f) in zip(ctrls, states)]
+            for (d, c), u in zip(pairs, commands):
+                d.write(u, c.track.xd)
+        wall_s = time.perf_counter() - t0
+    return n / wall_s
+
+
+def several_axes(repeats: int) -> None:
+    import dataclasses
+
+    rate = ["rate_hz=800", "duration_s=2.0", *GAINS_1KHZ]
+    base = load_session(None, rate)
+    reports = [run_session(base).report for _ in range(repeats)]
+    direct = statistics.median(r["loop"]["cycles"] / r["wall_s"] for r in reports)
+    rates = {}
+    for axes in (1, 2, 3):
+        runs = []
+        for r in range(repeats):          # each on a channel of its own
+            s = dataclasses.replace(base, bus=dataclasses.replace(base.bus, channel=f"bench_axes_{axes}_{r}"))
+            sessions = [dataclasses.replace(s, drive=dataclasses.replace(s.drive, node_id=i + 1)) for i in range(axes)]
+            runs.append(_axes_cycles_per_s(sessions))
+        rates[axes] = statistics.median(runs)
+    one = rates[1]
+    print(f"several axes, lockstep over the in-process bus, {base.rate_hz:g} Hz (median of {repeats}); "
+          f"one axis in process: {direct:.0f} cycles/s")
+    for axes, c in rates.items():
+        print(f"  {axes} {'axes' if axes > 1 else 'axis'}: {c:8.0f} cycles/s = {c / base.rate_hz:5.1f} x real time, "
+              f"{axes * c:8.0f} axis-cycles/s; cycles / one axis's = {c / one:.2f}, "
+              f"axis-cycles / one axis's = {axes * c / one:.2f}, cycles / in process = {c / direct:.3f}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="duration of each realtime run (default 60)")
     ap.add_argument("--repeats", type=int, default=3, help="lockstep repetitions (median)")
     ap.add_argument("--skip-realtime", action="store_true")
+    ap.add_argument("--axes-only", action="store_true", help="only the several-axes lockstep figures")
     args = ap.parse_args()
+    if args.axes_only:
+        several_axes(args.repeats)
+        return 0
     lockstep(args.repeats)
+    several_axes(args.repeats)
     pdo_path()
     if not args.skip_realtime:
         realtime(args.seconds)
