@@ -41,11 +41,14 @@ def cmd_drive(args) -> int:
         def monitor(twin):
             return DriveMonitor(telemetry, twin)
 
+    timed = []
+
     def ready(twin, where):
         fd = f" (CAN FD, data phase {session.bus.data_bitrate} bit/s)" if session.bus.fd else ""
         print(f"twin drive node {twin.node_id} on {where} at {session.bus.bitrate} bit/s{fd}, {session.clock} "
               f"({'Ctrl-C to stop' if args.duration is None else f'for {args.duration:g} s'})", flush=True)
-        if args.duration is not None:
+        if args.duration is not None and not timed:       # (called once per node: one timer)
+            timed.append(True)
             timer = threading.Timer(args.duration, stop.set)
             timer.daemon = True               # Ctrl-C before the time is up must not wait for it
             timer.start()
