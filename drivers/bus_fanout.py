@@ -54,10 +54,9 @@ class BusView(can.BusABC):
         self._fanout = fanout
         self._inbox: deque = deque()
         self.capabilities = capabilities_of(bus)
-        self.fd = getattr(bus, "fd", False)
-        self._can_protocol = getattr(bus, "_can_protocol", can.CanProtocol.CAN_20)
-        self.channel_info = f"{getattr(bus, 'channel_info', 'bus')} (shared)"
-        super().__init__(channel=getattr(bus, "channel_id", None) or getattr(bus, "channel", None))
+        self._can_protocol = bus.protocol          # what the shared bus carries (CAN FD or not)
+        self.channel_info = f"{bus.channel_info} (shared)"
+        super().__init__(channel=bus.channel_info)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._fanout.bus.send(msg, timeout)

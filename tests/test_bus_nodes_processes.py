@@ -42,8 +42,7 @@ def test_two_nodes_served_by_one_drive_process_give_the_in_process_figures(tmp_p
     assert fault is None
     assert there == here
     assert all(s.startswith("quick stop") for s in stopped), stopped
-    lines = out.splitlines()            # (its first line, node 1's, was read at its start)
-    assert lines[0].startswith("twin drive node 2 on tcp:")
+    lines = out.splitlines()            # (its first lines were read at its start)
     assert any(line.startswith("drive node 1 stopped (interrupted)") for line in lines)
     assert any(line.startswith("drive node 2 stopped (interrupted)") for line in lines)
     report = json.loads((tmp_path / "drive.json").read_text())

@@ -19,7 +19,7 @@ FLOORS = {
     "motor_twin.sweep": 4, "motor_twin.runtime": 4, "motor_twin.health": 4,
     "motor_twin.batch": 3, "motor_twin.control": 3, "motor_twin.telemetry": 3,
     "drivers.cia402": 3, "drivers.twin": 3, "drivers.transport": 3, "drivers.tcp_bus": 3,
-    "drivers.direct": 3, "drivers.base": 3, "drivers.bus_capabilities": 3,
+    "drivers.direct": 3, "drivers.base": 3, "drivers.bus_capabilities": 3, "drivers.bus_fanout": 3,
     "motor_twin.plant": 2,
     "motor_twin.config": 1,
     "drivers.protocol": 0,
