@@ -93,19 +93,24 @@ def test_a_fault_on_node_2_quick_stops_every_axis_by_default():
     assert one.drive.fault is None                     # node 1 itself did nothing wrong
 
 
-def test_with_axes_stop_own_a_fault_on_node_2_stops_only_its_own_axis():
-    sessions = _axes((1, 2), node2={"following_error_limit": 1e-6})
+@pytest.mark.parametrize("faulty", [2, 1])
+def test_with_axes_stop_own_a_fault_on_one_node_stops_only_its_own_axis(faulty):
+    """Node 2's fault leaves node 1 running; node 1's too, though its drive sends the SYNC."""
+    sessions = _axes((1, 2), **{f"node{faulty}": {"following_error_limit": 1e-6}})
     traces, fault, setups = _run(sessions, axes_stop="own")
     assert fault is None
-    assert len(traces[0]) == CYCLES                    # node 1 ran its whole course
-    alone, _, _ = _run([dataclasses.replace(sessions[0], bus=dataclasses.replace(sessions[0].bus,
-                                                                                 channel=channel()))])
-    assert traces[0] == alone[0]
-    two = setups[1]
-    assert "node 2" in two.drive.fault and "following error" in two.drive.fault
-    assert two.probe.state != "operation enabled"     # (its own following-error window faulted it too)
+    healthy = 2 - faulty                               # the index of the other axis
+    assert len(traces[healthy]) == CYCLES              # it ran its whole course
+    other = sessions[healthy]
+    alone, _, _ = _run([dataclasses.replace(other, bus=dataclasses.replace(other.bus, channel=channel()))])
+    assert traces[healthy] == alone[0]
+    out = setups[faulty - 1]
+    assert f"node {faulty}" in out.drive.fault and "following error" in out.drive.fault
+    assert setups[healthy].drive.fault is None
+    assert out.probe.state != "operation enabled"     # (its own following-error window faulted it too)
     # at rest by the end: under the drive's rest speed (2 mm/s) over the last 5 ms
-    assert abs(traces[1][-1][0] - traces[1][-6][0]) < 2e-3 * 5e-3
+    trace = traces[faulty - 1]
+    assert abs(trace[-1][0] - trace[-6][0]) < 2e-3 * 5e-3
 
 
 def test_two_axes_at_2_khz_are_refused_in_one_line_naming_the_load_and_the_ways_out():

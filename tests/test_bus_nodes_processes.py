@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import signal
+import subprocess
+import sys
 import threading
 from contextlib import ExitStack
 
@@ -48,6 +50,26 @@ def test_two_nodes_served_by_one_drive_process_give_the_in_process_figures(tmp_p
     report = json.loads((tmp_path / "drive.json").read_text())
     assert [n["node_id"] for n in report["nodes"]] == [1, 2]
     assert all(n["frames"]["sync"] == report["nodes"][0]["frames"]["sync"] for n in report["nodes"])
+
+
+def test_one_drive_process_per_node_gives_the_same_figures():
+    """``motor-twin drive`` once per node (the first is the hub): each process answers the SYNC
+    when it has read it, and the master, taking each node's TPDOs by COB-ID, computes the same."""
+    ch = tcp_channel()
+    first = start_tcp_drive(ch, "--set", "rate_hz=1000")
+    second = subprocess.Popen([sys.executable, "-m", "motor_twin.cli", "drive", "--clock", "lockstep",
+                               "--set", "rate_hz=1000", "--set", "drive.node_id=2", "--set", "bus.interface=tcp",
+                               "--set", f"bus.channel={ch}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert second.stdout.readline().startswith("twin drive node 2 on tcp:")
+        there, fault, _ = _run(_axes("drive.kind=cia402", "bus.interface=tcp", f"bus.channel={ch}"))
+    finally:
+        for proc in (second, first):            # the hub last
+            proc.send_signal(signal.SIGTERM)
+            proc.communicate(timeout=60)
+    assert fault is None
+    here, fault, _ = _run(_axes())
+    assert there == here
 
 
 def test_killing_the_drive_process_stops_every_axis_and_names_the_node():
