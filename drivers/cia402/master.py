@@ -28,6 +28,11 @@ What differs is the ``clock``:
   frames (on the in-process bus, the wire time of those frames).
 - ``realtime``: it waits for the TPDOs until 90 % of the period has passed; a cycle
   without them is counted, and ``drive.watchdog_cycles`` such cycles in a row fault.
+
+Several nodes on one bus: one master drive per node, joined by a ``SharedCycle``
+(``drivers.cia402.shared_cycle``): one SYNC and one heartbeat per cycle for all, the first
+read of a cycle sends them; each drive takes its own node's TPDOs and counts the other
+nodes' frames as ``sibling``; leaving the drives safe stops every axis together.
 """
 
 from __future__ import annotations
