@@ -730,6 +730,7 @@ class Cia402Drive(Drive):
         in-process bus the TPDOs are already there and no clock is read at all."""
         need = self._n_tpdo
         slots, values, recv = self._tpdo_slots, self._values, self.bus.recv
+        heart = self._cycle.producer         # whose heartbeat every node's consumer watches
         deadline = None if lazy else time.monotonic() + wait_s
         while need:
             msg = recv(0)
@@ -737,12 +738,12 @@ class Cia402Drive(Drive):
                 if deadline is None:
                     deadline = lazy() + wait_s
                 now_s = time.monotonic()
-                if now_s >= self._wall_due_s:        # a long wait: the drive still hears the master
-                    self._send_wall_heartbeat(t_s, now_s)
+                if now_s >= heart._wall_due_s:       # a long wait: the drives still hear the master
+                    heart._send_wall_heartbeat(t_s, now_s)
                 remaining = deadline - now_s
                 if remaining <= 0:
                     break
-                msg = recv(min(remaining, self._wall_due_s - now_s))
+                msg = recv(min(remaining, heart._wall_due_s - now_s))
                 if msg is None:
                     continue
             slot = slots.get(msg.arbitration_id)
