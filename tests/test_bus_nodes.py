@@ -80,6 +80,11 @@ def test_one_sync_per_cycle_the_tpdos_in_cob_id_order_the_rpdos_in_axis_order():
     assert len(heartbeats) == setups[0].drive.counts["heartbeat_out"]       # one master heartbeat
     for s in setups:                        # the shared frames are no master's "unknown" ones
         assert s.drive.bus_warning() is None, s.drive.bus_warning()
+    shares = [s.drive.stats() for s in setups]
+    assert [s["shared_bus"]["sync_producer"] for s in shares] == [True, False, False]
+    assert all(s["shared_bus"]["nodes"] == [1, 2, 3] for s in shares)
+    # each node's share of the load; the first one's carries the SYNC and the master's heartbeat
+    assert shares[0]["bus_load_pct"] > shares[1]["bus_load_pct"] > 0
 
 
 def test_a_fault_on_node_2_quick_stops_every_axis_by_default():

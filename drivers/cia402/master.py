@@ -908,7 +908,8 @@ class Cia402Drive(Drive):
         if self._network is not None and self._network.malformed:     # acyclic frames of the wrong length
             self.counts["malformed"] += self._network.malformed
             self._network.malformed = 0
-        elapsed_s = self.counts["sync"] * self.period_s          # the shutdown cycle included
+        # the shutdown cycle included; the SYNCs counted where they were sent (the first node's drive)
+        elapsed_s = self._cycle.producer.counts["sync"] * self.period_s
         load = 100.0 * self._bits / (self.timing.bitrate * elapsed_s) if elapsed_s else 0.0
         out = {"kind": "cia402", "clock": self.clock, "bus": self.where, "bitrate": self.timing.bitrate,
                "worst_case_stuffing": self.timing.worst_case, "node_id": self.node_id,
@@ -917,6 +918,11 @@ class Cia402Drive(Drive):
                "pdo_path": "hand-encoded (struct)", "frames": dict(self.counts),
                "emcy": [{"t_s": t, "code": f"0x{c:04X}", "text": p.emcy_text(c)} for t, c, _ in self.emcy_log],
                "drive": self.facts.as_dict(), "stopped": self.stopped_by}
+        if self._siblings:
+            # several nodes: bus_load_pct is this node's share (its PDOs, its drive's heartbeat
+            # and EMCY; the SYNC and the master's heartbeat in the share of the node that sends them)
+            out["shared_bus"] = {"nodes": sorted(self._cycle.node_ids), "sync_producer": self._producer,
+                                 "sibling_frames": self.counts["sibling"]}
         if self.plan is not None:
             out["pdo"] = {"mode": self.plan.mode, "note": self.plan.note,
                           "rpdo": {m.name: [f"0x{e.index:04X}" for e in m.entries] for m in self.plan.rpdos},
