@@ -173,3 +173,51 @@ def test_axes_of_one_bus_need_distinct_node_ids_and_one_rate():
     with pytest.raises(ConfigError, match="rate_hz: axis 2 differs"):
         with ExitStack() as stack:
             open_drives([a, dataclasses.replace(b, rate_hz=500.0)], stack)
+
+
+def _frames_of(sniffer):
+    out = []
+    msg = sniffer.recv(0)
+    while msg is not None:
+        out.append(msg)
+        msg = sniffer.recv(0)
+    return out
+
+
+@pytest.mark.parametrize("node_ids,bus", [((1, 2), ["rate_hz=1000"]),
+                                          ((1, 2, 3), ["bus.fd=true"])])
+def test_several_axes_targets_in_one_rpdo_on_a_shared_cob_id_change_no_axis(node_ids, bus):
+    """bus.shared_rpdo: one RPDO per cycle on the first node's COB-ID, 4 bytes per axis (a
+    classical frame for two, a 12-byte CAN FD frame for three); each axis runs as it does with
+    an RPDO of its own."""
+    own, fault, _ = _run(_axes(node_ids, *bus), cycles=60)
+    assert fault is None
+    sessions = _axes(node_ids, *bus, "bus.shared_rpdo=true")
+    sniffer = InProcessBus(sessions[0].bus.channel, fd=True)
+    try:
+        shared, fault, setups = _run(sessions, cycles=60)
+        frames = _frames_of(sniffer)
+    finally:
+        sniffer.shutdown()
+    assert fault is None
+    assert shared == own
+    syncs = [i for i, f in enumerate(frames) if f.arbitration_id == p.SYNC_COB]
+    length = 8 if len(node_ids) == 2 else 12
+    for a, b in list(zip(syncs, syncs[1:]))[:59]:
+        rpdos = [f for f in frames[a:b] if 0x200 < f.arbitration_id < 0x280]
+        assert [f.arbitration_id for f in rpdos] == [0x201] and rpdos[0].dlc == length
+    assert all(s.drive.plan.rpdos[0].cob_id == 0x201 for s in setups)
+    # the budget counts the one frame: two axes at 1 kHz classic 60.3 % -> 46.8 %
+    if len(node_ids) == 2:
+        assert check_bus_budget(sessions).worst_pct == pytest.approx(46.8, abs=0.05)
+
+
+def test_a_shared_rpdo_that_no_frame_carries_is_refused_and_offered_where_it_fits():
+    with pytest.raises(ConfigError) as refused:
+        with ExitStack() as stack:
+            open_drives(node_sessions((1, 2, 3), "rate_hz=800", "bus.shared_rpdo=true"), stack)
+    assert str(refused.value) == ("bus.shared_rpdo: 3 axes need 12 bytes in one RPDO, more than a classical CAN "
+                                  "frame carries (8); at most 2 axes, or bus.fd: true (up to 6)")
+    with pytest.raises(ConfigError) as refused:              # 92.8 % fits the 95 % margin_pct 5 leaves
+        check_bus_budget(node_sessions((1, 2), "bus.margin_pct=5"))
+    assert "several axes' targets in one RPDO (bus.shared_rpdo: true: 92.8 %)" in str(refused.value)

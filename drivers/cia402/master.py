@@ -325,13 +325,25 @@ class Cia402Drive(Drive):
         od, cfg = self._od, self.drive_cfg
         read_only = pdo_plan.mapping_is_read_only(od, "TPDO") or pdo_plan.mapping_is_read_only(od, "RPDO")
         try:
+            if self._cycle.shared_rpdo_cob is not None and (cfg.pdo == "keep" or read_only):
+                raise pdo_plan.PlanError("several axes' targets in one RPDO (bus.shared_rpdo) need the drive's "
+                                         "mapping written, and it is kept (drive.pdo: keep, or read-only in its EDS)")
             if cfg.pdo == "keep" or read_only:
                 note = "the EDS marks the PDO mapping read-only: kept as it is" if read_only and cfg.pdo != "keep" else ""
                 return pdo_plan.check(pdo_plan.read_from_drive(self._pdo_read, od, "RPDO"),
                                       pdo_plan.read_from_drive(self._pdo_read, od, "TPDO"), "keep", note)
-            return pdo_plan.check(pdo_plan.packed(od, "RPDO"), pdo_plan.packed(od, "TPDO"), "write")
+            return pdo_plan.check(self._rpdo_write_maps(), pdo_plan.packed(od, "TPDO"), "write")
         except pdo_plan.PlanError as exc:
             raise DriveFault(f"{self.node}: {exc}") from None
+
+    def _rpdo_write_maps(self):
+        """The RPDO mapping written to the drive: the master's objects packed into its own
+        RPDOs, or, with bus.shared_rpdo, its part of the RPDO every axis of the cycle shares."""
+        cob_id = self._cycle.shared_rpdo_cob
+        if cob_id is None:
+            return pdo_plan.packed(self._od, "RPDO")
+        drives = self._cycle.drives
+        return pdo_plan.shared(self._od, drives.index(self), len(drives), cob_id)
 
     def _pdo_read(self, index: int, sub: int) -> int:
         return self.sdo_read(index, sub)
@@ -354,7 +366,7 @@ class Cia402Drive(Drive):
         self._protect()
         if self.plan.mode == "write":
             try:
-                for m in pdo_plan.packed(self._od, "RPDO") + pdo_plan.packed(self._od, "TPDO"):
+                for m in self._rpdo_write_maps() + pdo_plan.packed(self._od, "TPDO"):
                     self._write_mapping(m)
             except _MappingRefused as refused:
                 self.plan = self._plan_fixed(refused)
@@ -368,6 +380,11 @@ class Cia402Drive(Drive):
         zero force, should one take it), so a bus that cannot carry FD frames refuses here,
         in one line, before anything is enabled -- not with the axis enabled mid-run."""
         cob_id, st, pick = self._rpdos[0]
+        if cob_id == self._cycle.shared_rpdo_cob:
+            # the shared RPDO's nodes before this one may be enabled already: the frame goes on this
+            # node's own RPDO1 COB-ID instead, which no node takes (the first node's is the shared one,
+            # sent while every other node is still pre-operational)
+            cob_id = p.RPDO1_BASE + self.node_id
         try:
             self.bus.send(Frame(cob_id, st.pack(*pick((0, 0, 0, 0))), 0.0, True))
         except can.CanError as exc:
@@ -450,7 +467,7 @@ class Cia402Drive(Drive):
         self._values = {k: 0 for m in tpdos for k in m.keys}
         t = self.timing
         self._bits_sync = t.frame_bits(0)
-        self._bits_rpdo = sum(t.frame_bits(m.dlc, fd) for m in rpdos)
+        self._bits_rpdo = sum(t.frame_bits(m.dlc, fd) for m in rpdos if m.cob_id != self._cycle.shared_rpdo_cob)
         self._bits_heartbeat = t.frame_bits(1)
         self.cycle_bus_time_s = t.frame_time_s(0) + sum(t.frame_time_s(m.dlc, fd) for m in rpdos + tpdos)
         rated_N = self.facts.rated_force_N
@@ -796,9 +813,12 @@ class Cia402Drive(Drive):
     def send_rpdo(self, controlword: int, target_permille: int, demand_inc: int) -> None:
         """The command RPDOs as mapped, stamped right after the last TPDO."""
         values = (controlword, target_permille, demand_inc, 0)
-        send, stamp, fd = self.bus.send, self._arrival_s, self._pdo_fd
+        send, stamp, fd, shared = self.bus.send, self._arrival_s, self._pdo_fd, self._cycle.shared_rpdo_cob
         for cob_id, st, pick in self._rpdos:
-            send(Frame(cob_id, st.pack(*pick(values)), stamp, fd))
+            if cob_id == shared:          # this axis's part; the frame leaves with the last axis's
+                self._cycle.share_rpdo(self, st.pack(*pick(values)), stamp, fd)
+            else:
+                send(Frame(cob_id, st.pack(*pick(values)), stamp, fd))
         self._bits += self._bits_rpdo
         self.counts["rpdo"] += 1
 

@@ -24,13 +24,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from drivers.protocol import profile as p
-from drivers.protocol.pdo import PdoEntry, PdoMap, count_maps, entry_from_word, od_default, read_map
+from drivers.protocol.pdo import DUMMY_BITS, FD_LENGTHS, PdoEntry, PdoMap, count_maps, entry_from_word, od_default, read_map
 
 NEEDED_TPDO = ((p.STATUSWORD, "statusword"), (p.POSITION_ACTUAL, "position actual"),
                (p.TORQUE_ACTUAL, "force actual"))
 NEEDED_RPDO = ((p.CONTROLWORD, "controlword"), (p.TARGET_TORQUE, "target force"))
 OPTIONAL_RPDO = ((p.TARGET_POSITION, "target position"),)
 RPDO_SLOTS = {p.CONTROLWORD: 0, p.TARGET_TORQUE: 1, p.TARGET_POSITION: 2, p.TORQUE_OFFSET: 3}
+RPDO_SLOTS.update({index: 3 for index in DUMMY_BITS})      # a dummy entry: zero (another axis's bytes)
+# what each axis puts in an RPDO it shares with other axes: controlword and target force
+SHARED_RPDO_BYTES = 4
 READ_ONLY = 0x06010002          # SDO abort: attempt to write a read-only object
 
 
@@ -82,6 +85,33 @@ def packed(od, kind: str) -> list[PdoMap]:
                             f"{', '.join(f'0x{i:04X}' for i in wanted)} (8 bytes each)")
     return [PdoMap(m.name, m.comm_index, m.map_index, m.cob_id, bool(b), 1, tuple(b))
             for m, b in zip(defaults, bins)]
+
+
+def shared_rpdo_length(axes: int) -> int:
+    """Bytes of the RPDO ``axes`` axes share: 4 each, up to the next length a CAN FD frame has."""
+    need = SHARED_RPDO_BYTES * axes
+    return next(n for n in FD_LENGTHS if n >= need) if need <= FD_LENGTHS[-1] else need
+
+
+def shared(od, position: int, axes: int, cob_id: int) -> list[PdoMap]:
+    """``write`` with several axes' targets in one RPDO on the shared COB-ID ``cob_id`` (as
+    some drives take two axes' setpoints in one frame): this drive's first RPDO maps the whole
+    frame -- a dummy entry over each other axis's 4 bytes, its own controlword and target force
+    at ``position`` (0-based) -- and its other RPDOs are disabled. The drive's following-error
+    monitor then has no target position; the master keeps its own check."""
+    if p.CONTROLWORD not in od or p.TARGET_TORQUE not in od:
+        return packed(od, "RPDO")                     # check() names what the drive lacks
+    if 0x0007 not in od:
+        raise PlanError("several axes' targets in one RPDO need a drive that allows dummy mapping "
+                        "(UNSIGNED32, [DummyUsage] Dummy0007=1 in its EDS)")
+    gap = PdoEntry(0x0007, 0, 32, False)
+    length = shared_rpdo_length(axes)                 # beyond 8 bytes: the next CAN FD length
+    entries = (gap,) * position + (_entry(od, p.CONTROLWORD), _entry(od, p.TARGET_TORQUE)) \
+        + (gap,) * (length // SHARED_RPDO_BYTES - position - 1)
+    defaults = _maps(od_default(od), od, "RPDO")
+    first = defaults[0]
+    return [PdoMap(first.name, first.comm_index, first.map_index, cob_id, True, 1, entries)] + [
+        PdoMap(m.name, m.comm_index, m.map_index, m.cob_id, False, 1, ()) for m in defaults[1:]]
 
 
 def _maps(get, od, kind: str) -> list[PdoMap]:

@@ -27,15 +27,21 @@ from __future__ import annotations
 import time
 
 from drivers.protocol import profile as p
+from drivers.protocol.frame import Frame
 
 AXES_STOP = ("all", "own")
 
 
 class SharedCycle:
-    def __init__(self, axes_stop: str = "all"):
+    def __init__(self, axes_stop: str = "all", shared_rpdo: bool = False):
+        """``shared_rpdo``: every axis's controlword and target force in one RPDO, on the COB-ID
+        of the first node's RPDO1 (``pdo_plan.shared``), sent once all of them wrote their part."""
         if axes_stop not in AXES_STOP:
             raise ValueError(f"axes_stop: {axes_stop!r}; choose from {', '.join(AXES_STOP)}")
         self.axes_stop = axes_stop
+        self.shared_rpdo = shared_rpdo
+        self.shared_rpdo_cob: int | None = None
+        self._parts: dict = {}           # drive -> its part of the shared RPDO this cycle
         self.drives: list = []
         self.sync_wall_s = 0.0           # monotonic time of the latest SYNC (realtime deadlines)
         self.stopping = False
@@ -46,6 +52,8 @@ class SharedCycle:
         ids = self.node_ids
         for d in self.drives:
             d._siblings = ids - {d.node_id}
+        if self.shared_rpdo and len(self.drives) > 1:
+            self.shared_rpdo_cob = p.RPDO1_BASE + self.drives[0].node_id
 
     @property
     def producer(self):
@@ -86,6 +94,22 @@ class SharedCycle:
         self.sync_wall_s = time.monotonic()
         for d in self.drives:
             d._last_t_s = t_s
+
+    def share_rpdo(self, drive, data: bytes, stamp_s: float, fd: bool) -> None:
+        """One axis's part of the shared RPDO (the whole frame, zeros in the other axes'
+        bytes); once every cycling axis gave its part, the frame goes out on ``drive``'s bus."""
+        parts = self._parts
+        parts[drive] = data
+        cycling = [d for d in self.drives if d._cyclic]
+        if any(d not in parts for d in cycling):
+            return
+        frame = bytearray(len(data))
+        for part in parts.values():
+            for i, byte in enumerate(part):
+                frame[i] |= byte
+        parts.clear()
+        drive.bus.send(Frame(self.shared_rpdo_cob, bytes(frame), stamp_s, fd))
+        drive._bits += drive.timing.frame_bits(len(frame), fd)
 
     def own_stop(self) -> bool:
         """Whether a fault stops only the axis of the node that has it."""

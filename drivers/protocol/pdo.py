@@ -18,6 +18,14 @@ COB_DISABLED = 0x80000000
 _FORMATS = {(8, True): "b", (8, False): "B", (16, True): "h", (16, False): "H",
             (32, True): "i", (32, False): "I"}
 _SIGNED_TYPES = {0x02, 0x03, 0x04}     # INTEGER8/16/32 (CiA 301 data types)
+# CiA 301 dummy mapping: an entry naming a data type (UNSIGNED8/16/32) fills that many bits of
+# the frame that this node ignores, where a device's dictionary allows it ([DummyUsage] in its EDS)
+DUMMY_BITS = {0x0005: 8, 0x0006: 16, 0x0007: 32}
+# the longest mapping any frame carries (a CAN FD frame); a classical frame carries 8 bytes,
+# which the node that sends or takes the PDO holds it to
+MAX_PDO_BITS = 512
+# the data lengths a CAN FD frame can have (ISO 11898-1): beyond 8 bytes, these only
+FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)
 
 
 class MappingError(ValueError):
@@ -38,6 +46,10 @@ class PdoEntry:
     @property
     def key(self) -> tuple[int, int]:
         return (self.index, self.subindex)
+
+    @property
+    def dummy(self) -> bool:
+        return self.index in DUMMY_BITS
 
     @property
     def word(self) -> int:
@@ -82,6 +94,10 @@ def picker(keys):
 def entry_from_word(word: int, od) -> PdoEntry:
     """Decode and check one mapping word against the object dictionary ``od``."""
     index, subindex, bits = word >> 16, (word >> 8) & 0xFF, word & 0xFF
+    if index in DUMMY_BITS and subindex == 0 and index in od:
+        if bits != DUMMY_BITS[index]:
+            raise MappingError(f"dummy 0x{index:04X} is {DUMMY_BITS[index]} bits, mapping says {bits}", 0x06040041)
+        return PdoEntry(index, 0, bits, False)
     try:
         obj = od[index]
         var = obj if subindex == 0 and not hasattr(obj, "subindices") else obj[subindex]
@@ -101,8 +117,8 @@ def read_map(get, od, kind: str, number: int) -> PdoMap:
     cob = get(comm, 1)
     count = get(mapping, 0)
     entries = tuple(entry_from_word(get(mapping, i), od) for i in range(1, count + 1))
-    if sum(e.bits for e in entries) > 64:
-        raise MappingError(f"{kind}{number}: mapping longer than 8 bytes", 0x06040042)
+    if sum(e.bits for e in entries) > MAX_PDO_BITS:
+        raise MappingError(f"{kind}{number}: mapping longer than 64 bytes", 0x06040042)
     return PdoMap(f"{kind}{number}", comm, mapping, cob & 0x7FF, not cob & COB_DISABLED,
                   get(comm, 2), entries)
 

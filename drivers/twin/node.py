@@ -48,7 +48,7 @@ from drivers.protocol import profile as p
 from drivers.protocol.drive_objects import drive_objects
 from drivers.protocol.eds import import_eds
 from drivers.protocol.frame import Frame
-from drivers.protocol.pdo import MappingError, entry_from_word
+from drivers.protocol.pdo import MAX_PDO_BITS, MappingError, entry_from_word
 from drivers.twin.logic import DriveLogic, Settings
 from drivers.twin.pdo_engine import PdoEngine
 from drivers.twin.sdo_block import SdoBlockServer, writable_in
@@ -416,8 +416,8 @@ class TwinNode:
         try:
             if subindex == 0:
                 bits = sum(entry_from_word(self._param(index, i), self.od).bits for i in range(1, value + 1))
-                if bits > 64:
-                    raise MappingError("mapping longer than 8 bytes", 0x06040042)
+                if bits > (MAX_PDO_BITS if self._pdo_fd else 64):       # a CAN FD frame, or a classical one
+                    raise MappingError("mapping longer than the frame", 0x06040042)
             elif value:
                 entry_from_word(value, self.od)
         except MappingError as exc:

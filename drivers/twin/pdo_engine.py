@@ -12,7 +12,7 @@ from __future__ import annotations
 import struct
 
 from drivers.protocol import profile as p
-from drivers.protocol.pdo import MappingError, count_maps, picker, read_map
+from drivers.protocol.pdo import DUMMY_BITS, MappingError, count_maps, picker, read_map
 
 # what an RPDO carries each cycle; anything else it maps is a setting
 RPDO_COMMANDS = ((p.CONTROLWORD, 0), (p.TARGET_TORQUE, 0), (p.TORQUE_OFFSET, 0), (p.TARGET_POSITION, 0))
@@ -65,7 +65,8 @@ class PdoEngine:
                 self.rpdos[m.cob_id] = _Rpdo(m)
         keys = [k for r in self.rpdos.values() for k in r.keys]
         self.follows_position = (p.TARGET_POSITION, 0) in keys
-        self.rpdo_sets_config = any(k not in RPDO_COMMANDS for k in keys)
+        # (a dummy entry covers another axis's part of a shared RPDO: nothing of this drive)
+        self.rpdo_sets_config = any(k not in RPDO_COMMANDS and k[0] not in DUMMY_BITS for k in keys)
         self.tpdos = []
         for n in range(count_maps(od, "TPDO")):
             try:

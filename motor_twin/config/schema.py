@@ -277,6 +277,9 @@ class Bus:
                                 "in FD frames, not CANopen FD); SYNC, heartbeat, SDO, EMCY stay classical")
     data_bitrate: int = _spec(5_000_000, lo=10_000, hi=8_000_000, unit="bit/s",
                               doc="CAN FD data phase (bus.fd); the arbitration phase runs at bus.bitrate")
+    shared_rpdo: bool = _spec(False, doc="several axes on this bus: every axis's controlword and target force in "
+                                         "one RPDO on the first node's COB-ID (4 bytes each; the drives need "
+                                         "dummy mapping); one axis: no effect")
     margin_pct: float = _spec(20.0, lo=0.0, hi=90.0, unit="%",
                               doc="bus time kept free of cyclic frames for SDO and EMCY: the cyclic load at "
                                   "worst-case bit stuffing must stay within 100 % minus this (20 %: at 2 kHz "

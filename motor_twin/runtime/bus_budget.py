@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 from drivers.protocol import profile as p
 from drivers.protocol.eds import import_eds
+from drivers.cia402.pdo_plan import shared_rpdo_length
 from drivers.protocol.pdo import default_maps
 from motor_twin.config import ConfigError
 from motor_twin.runtime.timing import BusTiming
@@ -41,14 +42,36 @@ def cyclic_frames(session) -> list[CyclicFrame]:
     return cyclic_frames_of([session])
 
 
-def cyclic_frames_of(sessions) -> list[CyclicFrame]:
-    """Every node of one bus together: one SYNC, each drive's enabled RPDOs and TPDOs (from
-    its EDS), the master's one heartbeat and each drive's own."""
+def check_shared_rpdo(sessions) -> None:
+    """bus.shared_rpdo with several axes: their RPDO must fit one frame (8 bytes classical)
+    and one mapping (8 entries: the drive's own two and a 4-byte dummy over each other part,
+    24 bytes in a CAN FD frame); a ConfigError in one line otherwise."""
     first = sessions[0]
+    if not (first.bus.shared_rpdo and len(sessions) > 1):
+        return
+    length, fits = shared_rpdo_length(len(sessions)), (24 if first.bus.fd else 8)
+    if length > fits:
+        raise ConfigError(f"bus.shared_rpdo: {len(sessions)} axes need {length} bytes in one RPDO, more than "
+                          f"{'a mapping of 8 entries carries (24)' if first.bus.fd else 'a classical CAN frame carries (8)'}; "
+                          + ("at most 6 axes" if first.bus.fd else "at most 2 axes, or bus.fd: true (up to 6)"))
+
+
+def cyclic_frames_of(sessions, shared_rpdo: bool | None = None) -> list[CyclicFrame]:
+    """Every node of one bus together: one SYNC, each drive's enabled RPDOs and TPDOs (from
+    its EDS), the master's one heartbeat and each drive's own. With several axes and
+    ``shared_rpdo`` (default: ``bus.shared_rpdo``) the RPDOs are one frame for all of them,
+    4 bytes each (``pdo_plan.shared_rpdo_length``)."""
+    first = sessions[0]
+    shared = (first.bus.shared_rpdo if shared_rpdo is None else shared_rpdo) and len(sessions) > 1
+    if shared_rpdo is None:
+        check_shared_rpdo(sessions)
     frames = [CyclicFrame(f"SYNC 0x{p.SYNC_COB:03X}", 0, False, 1.0)]
+    if shared:
+        frames.append(CyclicFrame(f"RPDO1 0x{p.RPDO1_BASE + first.drive.node_id:03X} shared",
+                                  shared_rpdo_length(len(sessions)), True, 1.0))
     for session in sessions:
         od = import_eds(session.drive.eds, session.drive.node_id)
-        for kind in ("RPDO", "TPDO"):
+        for kind in ("TPDO",) if shared else ("RPDO", "TPDO"):
             frames += [CyclicFrame(f"{m.name} 0x{m.cob_id:03X}", m.dlc, True, 1.0)
                        for m in default_maps(od, kind) if m.enabled]
     period_ms = first.period_s * 1e3
@@ -135,23 +158,24 @@ def check_bus_budget(session_or_sessions) -> Budget:
     sessions = _as_list(session_or_sessions)
     budget = session_budget(sessions)
     if not budget.fits:
-        raise ConfigError(refusal(sessions[0], budget, len(sessions)))
+        raise ConfigError(refusal(sessions[0], budget, len(sessions), sessions))
     return budget
 
 
-def refusal(session, budget: Budget, axes: int = 1) -> str:
+def refusal(session, budget: Budget, axes: int = 1, sessions=None) -> str:
     bus = session.bus
     worst = "" if bus.worst_case_stuffing else f" ({budget.worst_pct:.1f} % at worst-case bit stuffing)"
     whose = "one cycle's frames" if axes == 1 else f"one cycle's frames of {axes} nodes"
     text = (f"bus budget: at rate_hz {session.rate_hz:g} {whose} load the {budget.timing.describe()} "
             f"bus to {budget.load_pct:.1f} %{worst}, over the {budget.limit_pct:g} % that bus.margin_pct "
             f"{budget.margin_pct:g} leaves for them")
-    return f"{text}; ways out: {', '.join(ways_out(session, budget))}"
+    return f"{text}; ways out: {', '.join(ways_out(session, budget, sessions))}"
 
 
-def ways_out(session, budget: Budget) -> list[str]:
+def ways_out(session, budget: Budget, sessions=None) -> list[str]:
     """What would make the frames fit, each with the load it gives: a lower rate, a higher
-    bitrate (below 1 Mbit/s), CAN FD or a faster data phase."""
+    bitrate (below 1 Mbit/s), several axes' targets in one RPDO (``sessions``: the axes of
+    the bus), CAN FD or a faster data phase."""
     bus, frames = session.bus, budget.frames
     out = []
     limit = budget.limit_pct / 100.0
@@ -170,6 +194,11 @@ def ways_out(session, budget: Budget) -> list[str]:
             if b.fits:
                 out.append(f"bus.bitrate {bitrate} ({b.worst_pct:.1f} %)")
                 break
+    if sessions is not None and len(sessions) > 1 and not bus.shared_rpdo \
+            and shared_rpdo_length(len(sessions)) <= (24 if bus.fd else 8):
+        b = budget_of(cyclic_frames_of(sessions, shared_rpdo=True), budget.period_s, bus)
+        if b.fits:
+            out.append(f"several axes' targets in one RPDO (bus.shared_rpdo: true: {b.worst_pct:.1f} %)")
     for data_bitrate in FD_DATA_BITRATES:
         if bus.fd and data_bitrate <= bus.data_bitrate:
             continue

@@ -35,7 +35,7 @@ from motor_twin.config import ConfigError
 from motor_twin.plant.electrical import ElectricalMotor
 from motor_twin.plant.motor import LinearMotor
 from motor_twin.runtime.bus import check_bus_use, open_bus
-from motor_twin.runtime.bus_budget import check_bus_budget
+from motor_twin.runtime.bus_budget import check_bus_budget, check_shared_rpdo
 from motor_twin.runtime.frames import FrameLog
 from motor_twin.runtime.timing import bus_timing
 
@@ -148,14 +148,16 @@ def open_drives(sessions, stack, *, in_process: bool = False, frames: str | None
             attach_twin(next(iter(twins.values())), twin_bus, stack)
         else:
             attach_twin(TwinGroup(list(twins.values()), before_step=before_step), twin_bus, stack)
-    cycle = SharedCycle(axes_stop)
+    cycle = SharedCycle(axes_stop, shared_rpdo=first.bus.shared_rpdo)
     return [DriveSetup(Cia402Drive(bus, session, timing, cycle=cycle), twins.get(session.drive.node_id))
             for bus, session in zip(masters, sessions)]
 
 
 def check_shared_bus(sessions) -> None:
-    """Several axes on one bus: one bus section, clock and rate, a node id each."""
+    """Several axes on one bus: one bus section, clock and rate, a node id each; a shared
+    RPDO (bus.shared_rpdo) that fits the frame."""
     first = sessions[0]
+    check_shared_rpdo(sessions)
     seen = {}
     for i, session in enumerate(sessions):
         node = session.drive.node_id
@@ -165,7 +167,7 @@ def check_shared_bus(sessions) -> None:
         seen[node] = i
         if node == first.master.node_id:
             raise ConfigError(f"drive.node_id: {node} of axis {i + 1} is the master's own (master.node_id)")
-        for key in ("bus", "clock", "rate_hz"):
+        for key in ("bus", "clock", "rate_hz"):  # (the bus section holds shared_rpdo and fd)
             if getattr(session, key) != getattr(first, key):
                 raise ConfigError(f"{key}: axis {i + 1} differs from axis 1; the axes of one bus share "
                                   f"the bus section, the clock and the rate")
