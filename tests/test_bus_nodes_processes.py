@@ -11,6 +11,7 @@ import threading
 from contextlib import ExitStack
 
 import can
+import pytest
 
 from bus_helpers import node_sessions, run_axes, start_tcp_drive, tcp_channel
 from motor_twin.runtime.drives import open_drives
@@ -29,11 +30,13 @@ def _run(sessions, **kwargs):
         return traces, fault, setups
 
 
-def test_two_nodes_served_by_one_drive_process_give_the_in_process_figures(tmp_path):
+@pytest.mark.parametrize("shared", ["bus.shared_rpdo=false", "bus.shared_rpdo=true"])
+def test_two_nodes_served_by_one_drive_process_give_the_in_process_figures(tmp_path, shared):
+    """(With bus.shared_rpdo the master maps one RPDO for both nodes: the drive process is the same.)"""
     ch = tcp_channel()
     drive = start_tcp_drive(ch, "--nodes", "1,2", "--set", "rate_hz=1000", "--report", str(tmp_path / "drive.json"))
     try:
-        there, fault, setups = _run(_axes("drive.kind=cia402", "bus.interface=tcp", f"bus.channel={ch}"))
+        there, fault, setups = _run(_axes("drive.kind=cia402", "bus.interface=tcp", f"bus.channel={ch}", shared))
         stopped = [s.drive.stopped_by for s in setups]
     finally:
         drive.send_signal(signal.SIGTERM)
@@ -49,6 +52,8 @@ def test_two_nodes_served_by_one_drive_process_give_the_in_process_figures(tmp_p
     assert any(line.startswith("drive node 2 stopped (interrupted)") for line in lines)
     report = json.loads((tmp_path / "drive.json").read_text())
     assert [n["node_id"] for n in report["nodes"]] == [1, 2]
+    rpdos = [n["frames"]["rpdo"] for n in report["nodes"]]
+    assert rpdos[0] == rpdos[1] >= CYCLES      # each node took its command every cycle
     assert all(n["frames"]["sync"] == report["nodes"][0]["frames"]["sync"] for n in report["nodes"])
 
 
