@@ -31,6 +31,10 @@ def cmd_compare(args) -> int:
         kinds = _parse_controllers(args.controllers)
         for kind in kinds:
             check_controller_for_model(kind, session.motor.model, "--controllers")
+    if session.axes:
+        from motor_twin.cli.axes_run import cmd_compare_axes
+
+        return cmd_compare_axes(session, args, kinds)
     _check_where_it_runs(session, args)
     _check_inputs(session, args, kinds)
     _warn_about_gains(session)

@@ -12,11 +12,8 @@ import math
 import numpy as np
 
 from motor_twin.config.safe_text import InputError, clip, quoted, read_utf8
+from motor_twin.control.trajectory_error import TrajectoryError
 from motor_twin.control.trajectory_eval import piecewise_at, sinusoid_at
-
-
-class TrajectoryError(ValueError):
-    """A trajectory that cannot be built (names the key or file line)."""
 
 
 class PiecewiseCubic:
@@ -210,4 +207,11 @@ def build_trajectory(cfg, default_duration_s: float = DEFAULT_SPAN_S):
         return Sinusoid(cfg.amplitudes, cfg.frequencies_hz, default_duration_s)
     if cfg.kind == "csv":
         return from_csv(cfg.file)
+    if cfg.kind == "path":
+        from motor_twin.control.path import PathCoordinate, XYPathCurve
+
+        if cfg.path is None:
+            raise TrajectoryError("trajectory.path: required when trajectory.kind is path (an XY path: "
+                                  "kind, and that kind's keys)")
+        return PathCoordinate(XYPathCurve(cfg.path), cfg.path_coordinate)
     raise TrajectoryError(f"trajectory.kind: unknown {quoted(cfg.kind)}")
