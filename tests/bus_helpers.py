@@ -119,12 +119,14 @@ def node_sessions(node_ids, *overrides, channel_name=None, **replace_drive):
     return out
 
 
-def run_axes(setups, sessions, cycles=None, before_cycle=None):
+def run_axes(setups, sessions, cycles=None, before_cycle=None, axes_stop="all"):
     """The multi-axis loop of one bus, as the session loop runs it: per cycle ``read`` on every
     drive in axis order, every command computed, then ``write`` on every drive in axis order.
     Per axis the (position, applied force, command) of each cycle; the DriveFault that ended
     the run, or None. Every drive is left safe (``with``) whatever happened. ``before_cycle(k)``,
-    if given, is called before each cycle's reads (a test's event at a known cycle)."""
+    if given, is called before each cycle's reads (a test's event at a known cycle). With
+    ``axes_stop`` own, as motor_twin.runtime.axes does: an axis whose read raises is left
+    (``disable``) and the others run on; the DriveFault is kept, not raised."""
     from contextlib import ExitStack
 
     from drivers.base import DriveFault
@@ -136,6 +138,7 @@ def run_axes(setups, sessions, cycles=None, before_cycle=None):
     ts = sessions[0].period_s
     traces = [[] for _ in sessions]
     fault = None
+    live, left, states = [True] * len(sessions), [None] * len(sessions), [(0.0, 0.0)] * len(sessions)
     try:
         with ExitStack() as stack:
             drives = [stack.enter_context(s.drive) for s in setups]
@@ -143,12 +146,24 @@ def run_axes(setups, sessions, cycles=None, before_cycle=None):
                 if before_cycle is not None:
                     before_cycle(k)
                 t = k * ts
-                states = [d.read(t) for d in drives]
+                for j, d in enumerate(drives):
+                    if live[j]:
+                        try:
+                            states[j] = d.read(t)
+                        except DriveFault as exc:
+                            if axes_stop != "own":
+                                raise
+                            live[j], left[j] = False, exc
+                            d.disable()
                 commands = [c.step(t, x, f) for c, (x, f) in zip(ctrls, states)]
-                for d, u, c in zip(drives, commands, ctrls):
-                    d.write(u, c.track.xd)
-                for trace, (x, f), u in zip(traces, states, commands):
-                    trace.append((x, f, u))
+                for j, (d, u, c) in enumerate(zip(drives, commands, ctrls)):
+                    if live[j]:
+                        d.write(u, c.track.xd)
+                for j, (trace, (x, f), u) in enumerate(zip(traces, states, commands)):
+                    if live[j]:
+                        trace.append((x, f, u))
     except DriveFault as exc:
         fault = exc
+    if axes_stop == "own":
+        return traces, fault, left
     return traces, fault

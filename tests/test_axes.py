@@ -204,10 +204,10 @@ def test_compare_runs_the_whole_stage_under_each_controller(tmp_path, capsys):
     assert runs[0]["contour"]["rms_m"] < runs[1]["contour"]["rms_m"]      # DIARC holds the circle closer
 
 
-def test_a_multi_axis_session_over_the_bus_is_refused_in_one_line_for_now(capsys):
-    assert main(["run", str(CONFIGS / "xy.yaml")]) == 2
+def test_compare_of_a_multi_axis_session_over_the_bus_is_refused_in_one_line_for_now(capsys):
+    assert main(["compare", str(CONFIGS / "xy.yaml")]) == 2
     err = capsys.readouterr().err
-    assert "runs in-process only for now; add --in-process" in err and len(err.strip().splitlines()) == 1
+    assert "in-process only for now; add --in-process" in err and len(err.strip().splitlines()) == 1
 
 
 def test_a_sweep_over_a_multi_axis_session_is_refused_in_one_line(tmp_path):

@@ -100,22 +100,27 @@ def test_a_fault_on_node_2_quick_stops_every_axis_by_default():
 
 @pytest.mark.parametrize("faulty", [2, 1])
 def test_with_axes_stop_own_a_fault_on_one_node_stops_only_its_own_axis(faulty):
-    """Node 2's fault leaves node 1 running; node 1's too, though its drive sends the SYNC."""
+    """As the multi-axis loop does it: the faulted node's read raises, the loop leaves that
+    axis (disable) and runs the others on; the cycle quick-stops the one it left. Node 1's
+    fault too, though its drive sends the SYNC."""
     sessions = _axes((1, 2), **{f"node{faulty}": {"following_error_limit": 1e-6}})
-    traces, fault, setups = _run(sessions, axes_stop="own")
+    with ExitStack() as stack:
+        setups = open_drives(sessions, stack, axes_stop="own")
+        traces, fault, left = run_axes(setups, sessions, CYCLES, axes_stop="own")
+        healthy = 2 - faulty                           # the index of the other axis
+        out = setups[faulty - 1]
+        # the left axis, cycles after its fault: quick-stopped by the cycle, at rest by the end
+        assert out.probe.state != "operation enabled"
+        assert abs(out.probe.plant.velocity_m_s) < 2e-3
     assert fault is None
-    healthy = 2 - faulty                               # the index of the other axis
-    assert len(traces[healthy]) == CYCLES              # it ran its whole course
+    assert len(traces[healthy]) == CYCLES              # the other ran its whole course
+    assert len(traces[faulty - 1]) < CYCLES
     other = sessions[healthy]
     alone, _, _ = _run([dataclasses.replace(other, bus=dataclasses.replace(other.bus, channel=channel()))])
     assert traces[healthy] == alone[0]
-    out = setups[faulty - 1]
-    assert f"node {faulty}" in out.drive.fault and "following error" in out.drive.fault
-    assert setups[healthy].drive.fault is None
-    assert out.probe.state != "operation enabled"     # (its own following-error window faulted it too)
-    # at rest by the end: under the drive's rest speed (2 mm/s) over the last 5 ms
-    trace = traces[faulty - 1]
-    assert abs(trace[-1][0] - trace[-6][0]) < 2e-3 * 5e-3
+    assert f"node {faulty}" in str(left[faulty - 1]) and "following error" in str(left[faulty - 1])
+    assert out.drive.fault == str(left[faulty - 1]) and setups[healthy].drive.fault is None
+    assert setups[healthy].drive.stopped_by and out.drive.stopped_by      # both left safe at the end
 
 
 def test_two_axes_at_2_khz_are_refused_in_one_line_naming_the_load_and_the_ways_out():

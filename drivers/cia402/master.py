@@ -201,6 +201,7 @@ class Cia402Drive(Drive):
             self._wall_heartbeat = False
         self._out = False              # axes_stop own: faulted, its axis quick-stopped, the others run on
         self._gone = False             # ... and its TPDOs stopped coming: not waited for again
+        self._fault_untold = False     # ... found in write, raised by the next read
         self._wall_due_s = math.inf    # monotonic time the next heartbeat is due by the wall clock
         self._heartbeat_thread = None  # the acyclic phase's (``drivers.cia402.heartbeat``)
         self._drive_heartbeat = None   # (monotonic time, NMT state) of the drive's last heartbeat
@@ -573,6 +574,15 @@ class Cia402Drive(Drive):
         elif cid == self._cob_heartbeat:
             self.counts["heartbeat"] += 1
             self._drive_heartbeat = (time.monotonic(), msg.data[0] if msg.dlc else None)
+        elif cid in self._tpdo_slots and self._out:
+            # axes_stop own, this axis stopping: its TPDOs come whenever, read as they come
+            slot = self._tpdo_slots[cid]
+            if msg.dlc == slot[3]:
+                self._values.update(zip(slot[1], slot[0].unpack_from(msg.data)))
+                self._previous_inc, self._position_inc = self._position_inc, self._values[_K_POS]
+                self.counts["tpdo"] += 1
+            else:
+                self.counts["malformed"] += 1
         elif cid in self._tpdo_slots:
             # lockstep: the drive answered a SYNC that was not ours (a second producer); realtime:
             # it may also be our last cycle's, come too late. Either way not this cycle's.
@@ -602,17 +612,20 @@ class Cia402Drive(Drive):
 
     def read(self, t_s: float) -> tuple[float, float]:
         if self._out:
+            if self._fault_untold:           # a fault found in write: the loop hears of it here
+                self._fault_untold = False
+                raise DriveFault(self._fault)
             return self._read_stopped(t_s)
         try:
             return self._read(t_s)
         except DriveFault:
-            if not self._cycle.own_stop():
-                raise
-            self._leave_cycle_alone()
-            return self._position_now()
+            if self._cycle.own_stop():
+                self._leave_cycle_alone()
+            raise
 
     def _leave_cycle_alone(self) -> None:
-        """axes_stop own: this node faulted; from now on its axis is quick-stopped (``write``)
+        """axes_stop own: this node faulted; from now on its axis is quick-stopped (by
+        ``write`` while the loop still calls it, else by the cycle once ``disable`` let it go)
         and its drive waits for no TPDO that does not come, while the other axes run on."""
         self._out = True
         self._gone = self._missing > 0 or self._lockstep and self.counts["tpdo"] == 0
@@ -794,6 +807,7 @@ class Cia402Drive(Drive):
             if not self._cycle.own_stop():
                 raise
             self._leave_cycle_alone()
+            self._fault_untold = True
             self.send_rpdo(p.CW_QUICK_STOP, 0, self._position_inc)
 
     def _write(self, command: float, demand_m: float | None) -> None:
@@ -876,10 +890,28 @@ class Cia402Drive(Drive):
 
     def disable(self) -> None:
         """Leave the drive safe, whatever happened: quick stop if the axis moves, then zero
-        force, shutdown, NMT pre-operational. Never raises (the drive may be gone)."""
+        force, shutdown, NMT pre-operational. Never raises (the drive may be gone).
+
+        Several nodes: every axis still cycling is stopped with this one, under one SYNC --
+        except with axes_stop own while other axes run on: then the cycle quick-stops this axis
+        in the cycles that follow (``SharedCycle.let_go``), and the last axis's ``disable``
+        leaves them all safe."""
+        cycle = self._cycle
+        if self._cyclic and cycle.let_go(self):
+            return
         try:
             if self._cyclic:          # every axis of the cycle, together (SharedCycle.stop_all)
-                self._cycle.stop_all()
+                cycle.stop_all()
+        except Exception:       # noqa: BLE001
+            pass
+        self._finish()
+        for d in cycle.let_go_drives():
+            if d is not self:
+                d._finish()
+
+    def _finish(self) -> None:
+        """After the stop: the objects read at the end, NMT pre-operational, stop listening."""
+        try:
             if self._network is not None:
                 self._read_objects_at_end()
                 self.nmt(p.NMT_PREOP)

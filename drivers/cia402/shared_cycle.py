@@ -42,6 +42,7 @@ class SharedCycle:
         self.shared_rpdo = shared_rpdo
         self.shared_rpdo_cob: int | None = None
         self._parts: dict = {}           # drive -> its part of the shared RPDO this cycle
+        self._let_go: list = []          # axes_stop own: drives the loop let go of, stopped here
         self.drives: list = []
         self.sync_wall_s = 0.0           # monotonic time of the latest SYNC (realtime deadlines)
         self.stopping = False
@@ -68,6 +69,7 @@ class SharedCycle:
         """A drive was enabled: cycle 0 of every drive starts at the first whole period after
         the configuration frames of all of them (each drive heard its own)."""
         self.stopping, self._opened_t_s = False, None      # a new run: its cycles count from 0
+        self._let_go = []
         enabled = [d for d in self.drives if d._cyclic]
         t0_s = max(d.t0_s for d in enabled)
         for d in enabled:
@@ -86,6 +88,9 @@ class SharedCycle:
             return
         self._opened_t_s = t_s
         drives = self.drives
+        for d in self._let_go:               # their quick stop goes on: the loop no longer writes them
+            if d._cyclic and not self.stopping:
+                d.send_rpdo(p.CW_QUICK_STOP, 0, d._position_inc)
         if len(drives) > 1:
             for d in drives:
                 if d._cyclic:
@@ -110,6 +115,24 @@ class SharedCycle:
         parts.clear()
         drive.bus.send(Frame(self.shared_rpdo_cob, bytes(frame), stamp_s, fd))
         drive._bits += drive.timing.frame_bits(len(frame), fd)
+
+    def let_go(self, drive) -> bool:
+        """``drive.disable()`` with axes_stop own while other axes still run: from now on the
+        cycle sends its quick stop each cycle and takes its TPDOs as they come; True then. False
+        when it is the last running axis, or the axes stop together (its disable stops them all)."""
+        if not self.own_stop() or self.stopping:
+            return False
+        running = [d for d in self.drives if d._cyclic and d is not drive and d not in self._let_go]
+        if not running:
+            return False
+        if drive not in self._let_go:
+            drive._out = True
+            self._let_go.append(drive)
+            drive._event("WARNING", f"{drive.node}: its axis stopped alone (axes_stop own), the others run on")
+        return True
+
+    def let_go_drives(self) -> list:
+        return list(self._let_go)
 
     def own_stop(self) -> bool:
         """Whether a fault stops only the axis of the node that has it."""

@@ -13,15 +13,18 @@ from motor_twin.config import axis_sessions
 from motor_twin.telemetry.incomplete import IncompleteOutputs
 from motor_twin.telemetry.tables import within_columns
 
-BUS_NOT_YET = ("axes: a session with several axes runs in-process only for now; add --in-process "
-               "(one master driving several nodes over the bus is not connected yet)")
+COMPARE_BUS_NOT_YET = ("axes: compare runs a session with several axes in-process only for now; add "
+                       "--in-process (motor-twin run drives them over the bus)")
 
 
-def check_axes_run(session, args) -> None:
-    """Before anything runs: where a multi-axis session can run today, and which of the
-    one-axis outputs it does not give yet."""
-    if not args.in_process:
-        raise UsageError(BUS_NOT_YET)
+def check_axes_run(session, args, bus: bool = False) -> None:
+    """Before anything runs: where a multi-axis session can run today (``bus``: over the bus
+    too, one master driving every axis's node), and which of the one-axis outputs it does not
+    give yet."""
+    if not args.in_process and not bus:
+        raise UsageError(COMPARE_BUS_NOT_YET)
+    if args.in_process and getattr(args, "frames", None):
+        raise UsageError("--frames needs the bus; drop --in-process")
     if getattr(args, "rerun", None) and any(m != "off" for m in args.rerun):
         raise UsageError("--rerun: a session with several axes is not streamed to Rerun yet; drop --rerun")
     if getattr(args, "health", None) or session.health.store:
@@ -35,14 +38,20 @@ def cmd_run_axes(session, args) -> int:
     from motor_twin.runtime.axes import run_axes
     from motor_twin.runtime.clock import make_clock
 
-    check_axes_run(session, args)
+    check_axes_run(session, args, bus=True)
     for name, one in zip((a.name for a in session.axes), axis_sessions(session)):
         message = gain_warning(one)
         if message:
             print(f"motor-twin: axis {name}: {message}", file=sys.stderr)
     incomplete = IncompleteOutputs()
     try:
-        result = run_axes(session, clock=make_clock(session.clock))
+        if args.in_process:
+            result = run_axes(session, clock=make_clock(session.clock))
+        else:
+            from motor_twin.runtime.hil import run_axes_over_bus
+
+            result = run_axes_over_bus(session, frames=args.frames, frames_time=getattr(args, "frames_time", "virtual"),
+                                       incomplete=incomplete)
     except (DriveFault, KeyboardInterrupt) as exc:
         partial = getattr(exc, "result", None)
         if partial is not None and partial.report["duration_s"] > 0:

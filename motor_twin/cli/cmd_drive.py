@@ -21,8 +21,21 @@ def cmd_drive(args) -> int:
     from motor_twin.runtime.hil import serve_drives
 
     session = _session_from(args)
-    sessions = [dataclasses.replace(session, drive=dataclasses.replace(session.drive, node_id=node))
-                for node in node_ids(args.nodes, session.drive.node_id)]
+    before_step = None
+    if session.axes:                     # every axis's node, with its own motor; the gantry's beam
+        from motor_twin.config import axis_names, axis_sessions
+        from motor_twin.plant.coupling import BeamCoupling
+
+        if args.nodes:
+            raise ConfigError("--nodes: the session's axes name their nodes (axes[].drive.node_id); drop --nodes")
+        sessions = axis_sessions(session)
+        if session.gantry is not None:
+            index = {name: j for j, name in enumerate(axis_names(session))}
+            before_step = BeamCoupling(session.gantry, index[session.gantry.axes[0]],
+                                       index[session.gantry.axes[1]]).before_step
+    else:
+        sessions = [dataclasses.replace(session, drive=dataclasses.replace(session.drive, node_id=node))
+                    for node in node_ids(args.nodes, session.drive.node_id)]
     if session.drive.eds:                # read before the frame log or recording is opened
         from drivers.protocol.eds import import_eds
 
@@ -64,7 +77,7 @@ def cmd_drive(args) -> int:
     previous = {sig: signal.signal(sig, interrupted) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         every = serve_drives(sessions, stop, frames=args.frames, ready=ready, monitor=monitor, say=say,
-                             incomplete=incomplete)
+                             incomplete=incomplete, before_step=before_step)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -17,7 +17,7 @@ from drivers.twin.node_group import TwinGroup
 from motor_twin.config import ConfigError
 from motor_twin.runtime.bus import BusError, BusLost, bus_lost_text, check_bus_use, describe, open_bus
 from motor_twin.runtime.clock import make_clock
-from motor_twin.runtime.drives import check_shared_bus, open_drive
+from motor_twin.runtime.drives import check_shared_bus, open_drive, open_drives
 from motor_twin.runtime.frames import FrameLog
 from motor_twin.runtime.session import run_session
 
@@ -36,6 +36,34 @@ def run_over_bus(session, kind=None, frames: str | None = None, label=None, obse
             # ENETDOWN from send or recv), not bad input. Raised inside the stack: the frame log
             # is complete on disk before the one line is printed.
             sync = setup.drive.stats()["frames"]["sync"] if hasattr(setup.drive, "stats") else 0
+            raise BusLost(bus_lost_text(session.bus, exc, f"after {sync} SYNC")) from None
+
+
+def run_axes_over_bus(session, kind=None, frames: str | None = None, frames_time="virtual",
+                      clock_method: str = "hybrid", incomplete=None):
+    """A session with several axes on the configured bus: one master drives every axis's node
+    (``open_drives``: one SYNC per cycle, ``axes_stop`` as the session says) in the multi-axis
+    loop (``motor_twin.runtime.axes.run_axes``); the twin nodes, where ``drive.kind`` is twin,
+    in this process, the gantry's beam coupling their plants on each SYNC."""
+    from motor_twin.config import axis_names, axis_sessions
+    from motor_twin.plant.coupling import BeamCoupling
+    from motor_twin.runtime.axes import run_axes
+
+    sessions = axis_sessions(session)
+    before_step = None
+    if session.gantry is not None:
+        index = {name: j for j, name in enumerate(axis_names(session))}
+        before_step = BeamCoupling(session.gantry, index[session.gantry.axes[0]],
+                                   index[session.gantry.axes[1]]).before_step
+    with ExitStack() as stack:
+        setups = open_drives(sessions, stack, frames=frames, frames_time=frames_time, incomplete=incomplete,
+                             axes_stop=session.axes_stop, before_step=before_step)
+        drives = [s.drive for s in setups]
+        try:
+            return run_axes(session, kind, drives=drives, probes=[s.probe for s in setups],
+                            clock=make_clock(session.clock, clock_method))
+        except can.CanError as exc:
+            sync = drives[0].stats()["frames"]["sync"]
             raise BusLost(bus_lost_text(session.bus, exc, f"after {sync} SYNC")) from None
 
 
@@ -101,4 +129,4 @@ def serve_drives(sessions, stop: threading.Event, frames: str | None = None, rea
         return [twin.stats() for twin in twins]
 
 
-__all__ = ["run_over_bus", "serve_drive", "serve_drives", "BusError", "BusLost"]
+__all__ = ["run_over_bus", "run_axes_over_bus", "serve_drive", "serve_drives", "BusError", "BusLost"]
