@@ -118,3 +118,34 @@ def test_killing_the_drive_process_stops_every_axis_and_names_the_node():
         assert s.drive.stopped_by, s.drive.stopped_by
         assert not s.drive._cyclic
     assert "node 2" in setups[1].drive.stopped_by or "no TPDO" in setups[1].drive.stopped_by
+
+
+def test_the_xy_stage_over_the_bus_and_across_processes_gives_one_contour_error():
+    """configs/xy.yaml (two axes, 1 kHz, classic CAN): one master over the bus, the twin nodes
+    here or in a ``motor-twin drive`` process, the same figures; without the bus, within the
+    per-mille force quantisation of the bus."""
+    from pathlib import Path
+
+    from motor_twin.config import load_session
+    from motor_twin.runtime.axes import run_axes
+    from motor_twin.runtime.hil import run_axes_over_bus
+
+    xy = Path(__file__).resolve().parent.parent / "configs" / "xy.yaml"
+    short = ["duration_s=0.4"]
+    here = run_axes_over_bus(load_session(xy, [*short, f"bus.channel=xy_{tcp_channel()}"])).report
+    ch = tcp_channel()
+    drive = subprocess.Popen([sys.executable, "-m", "motor_twin.cli", "drive", str(xy), "--clock", "lockstep",
+                              "--set", "bus.interface=tcp", "--set", f"bus.channel={ch}", "--set", "duration_s=0.4"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert drive.stdout.readline().startswith("twin drive node 1 on tcp:")
+        there = run_axes_over_bus(load_session(xy, [*short, "bus.interface=tcp", f"bus.channel={ch}",
+                                                    "drive.kind=cia402"])).report
+    finally:
+        drive.send_signal(signal.SIGTERM)
+        drive.communicate(timeout=60)
+    assert here["ended"] == there["ended"] == "completed"
+    assert there["contour"] == here["contour"]
+    assert all(there["axes"][a]["metrics"] == here["axes"][a]["metrics"] for a in ("x", "y"))
+    direct = run_axes(load_session(xy, short)).report
+    assert here["contour"]["rms_m"] == pytest.approx(direct["contour"]["rms_m"], rel=0.10)
