@@ -104,3 +104,66 @@ def start_tcp_drive(ch: str, *args: str) -> subprocess.Popen:
         drive.kill()
         raise AssertionError(f"the drive did not start: {line}, exit {drive.poll()}")
     return drive
+
+
+def node_sessions(node_ids, *overrides, channel_name=None, **replace_drive):
+    """Copies of the default session, one per node id, on one private channel (the axes of
+    one bus); ``replace_drive`` maps a node id to its own drive settings (a dict)."""
+    import dataclasses
+
+    base = load_session(None, [f"bus.channel={channel_name or channel()}", *overrides])
+    out = []
+    for node in node_ids:
+        extra = replace_drive.get(f"node{node}", {})
+        out.append(dataclasses.replace(base, drive=dataclasses.replace(base.drive, node_id=node, **extra)))
+    return out
+
+
+def run_axes(setups, sessions, cycles=None, before_cycle=None, axes_stop="all"):
+    """The multi-axis loop of one bus, as the session loop runs it: per cycle ``read`` on every
+    drive in axis order, every command computed, then ``write`` on every drive in axis order.
+    Per axis the (position, applied force, command) of each cycle; the DriveFault that ended
+    the run, or None. Every drive is left safe (``with``) whatever happened. ``before_cycle(k)``,
+    if given, is called before each cycle's reads (a test's event at a known cycle). With
+    ``axes_stop`` own, as motor_twin.runtime.axes does: an axis whose read raises is left
+    (``disable``) and the others run on; the DriveFault is kept, not raised."""
+    from contextlib import ExitStack
+
+    from drivers.base import DriveFault
+    from motor_twin.control.registry import build_controller
+    from motor_twin.control.trajectory import default_trajectory, session_cycles
+
+    ctrls = [build_controller(s, default_trajectory(s), None) for s in sessions]
+    n = cycles or session_cycles(sessions[0], default_trajectory(sessions[0]))
+    ts = sessions[0].period_s
+    traces = [[] for _ in sessions]
+    fault = None
+    live, left, states = [True] * len(sessions), [None] * len(sessions), [(0.0, 0.0)] * len(sessions)
+    try:
+        with ExitStack() as stack:
+            drives = [stack.enter_context(s.drive) for s in setups]
+            for k in range(n):
+                if before_cycle is not None:
+                    before_cycle(k)
+                t = k * ts
+                for j, d in enumerate(drives):
+                    if live[j]:
+                        try:
+                            states[j] = d.read(t)
+                        except DriveFault as exc:
+                            if axes_stop != "own":
+                                raise
+                            live[j], left[j] = False, exc
+                            d.disable()
+                commands = [c.step(t, x, f) for c, (x, f) in zip(ctrls, states)]
+                for j, (d, u, c) in enumerate(zip(drives, commands, ctrls)):
+                    if live[j]:
+                        d.write(u, c.track.xd)
+                for j, (trace, (x, f), u) in enumerate(zip(traces, states, commands)):
+                    if live[j]:
+                        trace.append((x, f, u))
+    except DriveFault as exc:
+        fault = exc
+    if axes_stop == "own":
+        return traces, fault, left
+    return traces, fault
