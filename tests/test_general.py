@@ -130,7 +130,7 @@ def test_generated_ls_step_is_the_ls_update(entries, blocks):
         else:
             F[r, c] = val
     dt, grow = 5e-4, 1.0005
-    gain, covariance, trace = compile_rls(p, entries, blocks)
+    gain, covariance, trace, _ = compile_rls(p, entries, blocks)
     g = G.tolist()
     eps, fro2, norm, zeta, q = gain(g, v, th, dt)
     eps_ref = F @ np.array(th) - y

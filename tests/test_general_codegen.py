@@ -4,7 +4,8 @@ The scalar derived controller runs the functions exec'd from the design's genera
 (control/general/codegen.py); the batch side compiles that module with numba
 (batch/derived.py). Agreement by construction needs the two to evaluate the same IEEE
 operations: checked here bit for bit over many argument vectors, for every function the
-electrical motor's design generates (laws, desired chain, regressors, the sampled rows).
+electrical motor's design generates (laws, desired chain, regressors, the sampled rows, the
+least-squares and gradient steps of its estimator).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import inspect
 import random
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from motor_twin.batch.derived import compiled_functions
@@ -56,6 +58,64 @@ def test_every_generated_function_gives_the_same_floats_compiled_and_plain(sessi
                 checked += 1
     assert checked >= 8 * 1500
     assert list(tmp_path.glob("motor_twin_derived_*.py")), "the generated module is kept as a file for numba's cache"
+
+
+def _estimator_step_source(kind):
+    """The generated module of the scalar estimator's step, as the controller builds it (the
+    step is generated for the regressor's layout at the first update)."""
+    s = load_session(CONFIG, [f"controller.estimator.kind={kind}"])
+    ctrl = build_general(s, default_trajectory(s), "diarc")
+    est = ctrl.estimator
+    est.update(ctrl.regressor)
+    source = est.rls_source if kind == "least_squares" else est.gradient_source
+    return est, ctrl.regressor, source
+
+
+def _covariance_like(rng, p, blocks):
+    """A symmetric positive definite Gamma with the block structure the motor's rows keep."""
+    g = np.zeros((p, p))
+    for idx in blocks:
+        a = np.array([_arguments(rng, len(idx)) for _ in idx])
+        g[np.ix_(idx, idx)] = a @ a.T + np.eye(len(idx)) * 10.0 ** rng.uniform(-3.0, 3.0)
+    return g
+
+
+@pytest.mark.parametrize("kind", ["least_squares", "gradient"])
+def test_the_estimator_step_gives_the_same_floats_compiled_and_plain(tmp_path, monkeypatch, kind):
+    """The scalar estimator's step (nested lists) and the same module compiled by numba (arrays,
+    as a kernel holds Gamma) give the same eps, ||F||^2, Gamma tau and, for least squares, the
+    same updated Gamma, bit for bit, at the electrical motor's p = 7."""
+    monkeypatch.setenv("MOTOR_TWIN_DERIVED_DIR", str(tmp_path))
+    est, reg, source = _estimator_step_source(kind)
+    assert est._gain.__code__.co_filename == f"<derived design {source.digest()}>"
+    assert "**" not in source.text()
+    p = est.p
+    assert p == 7
+    # the motor's rows (mechanical, electrical) touch disjoint parameters: Gamma is block diagonal
+    blocks = [list(sup) for sup in reg.supports]
+    assert sorted(j for sup in blocks for j in sup) == list(range(p))
+    plain, fast = source.load(), compiled_functions(source)
+    assert set(fast) == set(source.functions)
+    rng = random.Random(7)
+    for _ in range(400):
+        g = _covariance_like(rng, p, blocks)
+        v = _arguments(rng, len(reg.entries) + 1)
+        th = _arguments(rng, p)
+        dt = 10.0 ** rng.uniform(-5.0, -2.0)
+        if kind == "gradient":
+            a = plain["gen_gradient_gain"](g.tolist(), v, th, dt)
+            b = fast["gen_gradient_gain"](g, np.array(v), np.array(th), dt)
+            assert [list(a[0]), a[1], list(a[2])] == [list(b[0]), b[1], list(b[2])]
+            continue
+        gl = g.tolist()
+        a = plain["gen_rls_gain"](gl, v, th, dt)
+        b = fast["gen_rls_gain"](g, np.array(v), np.array(th), dt)
+        assert [list(a[0]), a[1], a[2], list(a[3]), list(a[4])] == [list(b[0]), b[1], b[2], list(b[3]), list(b[4])]
+        grow = 1.0 + 10.0 ** rng.uniform(-6.0, -2.0)
+        plain["gen_rls_covariance"](gl, a[4], dt / a[2], grow)
+        fast["gen_rls_covariance"](g, b[4], dt / b[2], grow)
+        assert gl == g.tolist()
+        assert plain["gen_rls_trace"](gl) == fast["gen_rls_trace"](g)
 
 
 def test_the_scalar_derived_controller_runs_the_generated_module(session):

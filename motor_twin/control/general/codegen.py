@@ -84,6 +84,13 @@ class DesignSource:
         self.functions[name] = function_source(name, args, exprs, namespace)
         return self.load()[name]
 
+    def add_text(self, name: str, source: str) -> None:
+        """Add ``def name(...)`` already written as source (straight-line arithmetic the caller
+        generated, e.g. rls.py's written-out least-squares step)."""
+        if not source.startswith(f"def {name}("):
+            raise ValueError(f"source for {name} does not define {name}")
+        self.functions[name] = source
+
     def text(self) -> str:
         """The whole module: the math names, the constants, every function."""
         return PREAMBLE + constants_source(self.constants) + "\n\n" + "\n\n".join(

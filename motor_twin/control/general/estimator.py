@@ -49,6 +49,7 @@ from __future__ import annotations
 import math
 
 from motor_twin.control.estimator import EstimatorBase
+from motor_twin.control.general.gradient import NAME as GRADIENT_NAME, gradient_source
 from motor_twin.control.general.rls import compile_rls
 from motor_twin.control.general.sampled import sampled_rows
 from motor_twin.control.projection import adapt_step
@@ -131,18 +132,6 @@ class _Estimator(EstimatorBase):
         self.p = len(self.theta)
         self.eps_rows: list[float] = []   # prediction error (39) of every row; eps is row 0's
 
-    def _errors(self, F, y, supports):
-        th = self.theta
-        e = []
-        for row, yr, sup in zip(F, y, supports):
-            acc = 0.0
-            for j in sup:
-                acc += row[j] * th[j]
-            e.append(acc - yr)
-        self.eps_rows = e
-        self.eps = e[0] if e else 0.0
-        return e
-
     def _monitor(self, reg, fro2) -> bool:
         self.excitation += self._exc_c * (fro2 - self.excitation)
         self.adapting = reg.ready and reg.speed >= self.min_speed
@@ -153,14 +142,6 @@ class _Estimator(EstimatorBase):
             if online.tick():
                 self.weak_directions = online.weak
         return self.adapting
-
-
-def _fro2(F):
-    acc = 0.0
-    for row in F:
-        for v in row:
-            acc += v * v
-    return acc
 
 
 class GeneralLeastSquares(_Estimator):
@@ -188,6 +169,7 @@ class GeneralLeastSquares(_Estimator):
         return self._trace(self.gamma) if self._trace else sum(self.gamma[i][i] for i in range(self.p))
 
     _gain = _covariance = _trace = None
+    rls_source = None        # the generated module of the step (rls.py), once the layout is known
 
     def set_supports(self, supports) -> None:
         """Columns where each row of F can be non-zero (from the derivation); the step is
@@ -207,7 +189,8 @@ class GeneralLeastSquares(_Estimator):
         if self._gain is None:                 # generated once, for the regressor's layout
             if self._blocks is None:
                 self.set_supports(reg.supports)
-            self._gain, self._covariance, self._trace = compile_rls(self.p, reg.entries, self._blocks)
+            self._gain, self._covariance, self._trace, self.rls_source = compile_rls(self.p, reg.entries,
+                                                                                     self._blocks)
         dt, g = self.dt, self.gamma
         eps, fro2, norm, zeta, q = self._gain(g, reg.values, self.theta, dt)      # (39), (43)
         self.eps_rows = eps
@@ -238,17 +221,17 @@ class GeneralGradient(_Estimator):
     def trace(self) -> float:
         return sum(self.gamma[i][i] for i in range(self.p))
 
+    _gain = None
+    gradient_source = None   # the generated module of the step (gradient.py), once the layout is known
+
     def update(self, reg) -> None:
-        F = reg.F                               # built on demand: read once
-        eps = self._errors(F, reg.y, reg.supports)
-        fro2 = _fro2(F)
+        if self._gain is None:                 # generated once, for the regressor's layout
+            self.gradient_source = gradient_source(self.p, reg.entries)
+            self._gain = self.gradient_source.load()[GRADIENT_NAME]
+        eps, fro2, zeta = self._gain(self.gamma, reg.values, self.theta, self.nu)             # (39), (41)
+        self.eps_rows = eps
+        self.eps = eps[0] if eps else 0.0
         if not self._monitor(reg, fro2):
             return
-        p, g = self.p, self.gamma
-        scale = 1.0 / (1.0 + self.nu * fro2)
-        tau = [0.0] * p
-        for phi, e in zip(F, eps):
-            for i in range(p):
-                tau[i] -= phi[i] * e * scale                                                  # (41)
-        zeta = [sum(g[i][j] * tau[j] for j in range(p)) for i in range(p)]
-        self.rate_limited, _ = adapt_step(self.theta, zeta, g, self.lo, self.hi, self.rate_limit, self.dt)
+        self.rate_limited, _ = adapt_step(self.theta, zeta, self.gamma, self.lo, self.hi, self.rate_limit,
+                                          self.dt)                                              # (5)

@@ -4,16 +4,20 @@ GeneralLeastSquares (estimator.py) runs the same arithmetic for any p; as loops 
 nested lists it cost 10-16 us per sample in CPython, most of the derived step. The
 supports of the rows (which columns of F can be non-zero) are known from the derivation,
 so the products can be written out once, like the hand-written p = 4 step in
-control/estimator.py, and compiled with ``exec``. Generated functions:
+control/estimator.py. The text goes into a ``DesignSource`` (codegen.py): the scalar
+estimator runs it exec'd, and numba compiles the same module for the batch side
+(batch/derived.py), so both evaluate the same operations. ``g`` is Gamma as nested lists
+or a 2-D array, ``v`` and ``theta`` lists or 1-D arrays: the text only indexes them.
+Generated functions:
 
-    gain(g, v, theta, dt) -> (eps rows, ||F||_F^2, norm, Gamma tau, q)
+    gen_rls_gain(g, v, theta, dt) -> (eps rows, ||F||_F^2, norm, Gamma tau, q)
         v: the regressor's filtered entries (GeneralRegressor.values, laid out as
         ``entries``: (row, column) of F, or (row, None) for y)
         eps_r = F_r' theta - y_r (39); q_r = Gamma F_r; norm = 1 + dt sum_r F_r' q_r;
         Gamma tau = -sum_r q_r eps_r / norm (43)
-    covariance(g, q, k, grow) -> None, in place:
+    gen_rls_covariance(g, q, k, grow) -> None, in place:
         Gamma <- grow (Gamma - k sum_r q_r q_r'),   k = dt / norm            (42)
-    trace(g) -> tr(Gamma)
+    gen_rls_trace(g) -> tr(Gamma)
 
 ``blocks``: the rows touch disjoint columns, so a diagonal Gamma stays block diagonal under
 (42) and only the blocks are written (off-block entries stay exactly zero).
@@ -21,15 +25,27 @@ control/estimator.py, and compiled with ``exec``. Generated functions:
 
 from __future__ import annotations
 
+from motor_twin.control.general.codegen import DesignSource
+
+NAMES = ("gen_rls_gain", "gen_rls_covariance", "gen_rls_trace")
+
 
 def compile_rls(p: int, entries, blocks: bool):
+    """(gain, covariance, trace, source): the three functions exec'd from ``rls_source``."""
+    source = rls_source(p, entries, blocks)
+    namespace = source.load()
+    return (*(namespace[name] for name in NAMES), source)
+
+
+def rls_source(p: int, entries, blocks: bool) -> DesignSource:
+    """The least-squares step for ``p`` parameters and the regressor layout ``entries``."""
     nrows = 1 + max((r for r, _ in entries), default=-1)
     rows = range(nrows)
     supports = [[c for r2, c in entries if r2 == r and c is not None] for r in rows]
     where = {e: k for k, e in enumerate(entries)}
     outer = [list(sup) if blocks else list(range(p)) for sup in supports]   # where q_r lives
     need = sorted({i for o in outer for i in o} | {j for s in supports for j in s})
-    lines = ["def gain(g, v, th, dt):"]
+    lines = ["def gen_rls_gain(g, v, th, dt):"]
     lines += [f"    g{i} = g[{i}]" for i in need]
     for r in rows:
         lines += [f"    f{r}_{j} = v[{where[(r, j)]}]" for j in supports[r]]
@@ -53,7 +69,9 @@ def compile_rls(p: int, entries, blocks: bool):
     lines.append(f"    return [{', '.join(f'e{r}' for r in rows)}], fro2, norm, "
                  f"[{', '.join(zeta)}], ({', '.join(q_all)}{',' if len(q_all) == 1 else ''})")
 
-    lines.append("def covariance(g, q, k, grow):")
+    source = DesignSource()
+    source.add_text(NAMES[0], "\n".join(lines) + "\n")
+    lines = ["def gen_rls_covariance(g, q, k, grow):"]
     if q_all:
         lines.append(f"    {', '.join(q_all)}{',' if len(q_all) == 1 else ''} = q")
     pairs = sorted({(i, j) for o in outer for i in o for j in o if i <= j}) if blocks else \
@@ -69,8 +87,8 @@ def compile_rls(p: int, entries, blocks: bool):
             new = f"grow * g{i}[{j}]"
         lines.append(f"    g{i}[{j}] = {new}" if i == j else f"    g{i}[{j}] = g{j}[{i}] = {new}")
     lines.append("    return None")
-    lines.append("def trace(g):")
+    source.add_text(NAMES[1], "\n".join(lines) + "\n")
+    lines = ["def gen_rls_trace(g):"]
     lines.append(f"    return {' + '.join(f'g[{i}][{i}]' for i in range(p)) or '0.0'}")
-    namespace: dict = {}
-    exec(compile("\n".join(lines), f"<rls p={p}>", "exec"), namespace)   # noqa: S102 (own source)
-    return namespace["gain"], namespace["covariance"], namespace["trace"]
+    source.add_text(NAMES[2], "\n".join(lines) + "\n")
+    return source
