@@ -22,9 +22,9 @@ Units: the rigid motor's command is a force in N; the electrical motor's is a vo
 
 from __future__ import annotations
 
-from motor_twin.plant.saturation import clamp
 from motor_twin.control.base import Controller
 from motor_twin.control.general.estimator import GeneralRegressor
+from motor_twin.control.general.step import direct_gain, fast_terms_step
 from motor_twin.control.projection import adapt_step
 
 _TRAJECTORY_ORDER = 3    # control.trajectory gives x, v, a, j
@@ -95,13 +95,7 @@ class GeneralDIARC(Controller):
         return u
 
     def _fast(self, out):
-        dt, dc = self.dt, self.dc
-        for i in range(self.n):
-            g = self.gamma_d[i]
-            if g:
-                v = dc[i] + dt * g * out[1 + i]                                              # (21)
-                m = self.dc_max[i]
-                dc[i] = clamp(v, m)
+        fast_terms_step(self.dc, out, self.gamma_d, self.dc_max, self.dt, self.n)               # (21)
 
     def _applied_input(self, force_actual_N):
         """Input applied over [t_{k-1}, t_k): the drive reports it for a force drive; for a
@@ -160,21 +154,15 @@ class GeneralDARC(GeneralDIARC):
         self._law_w = compiled.step_law_w
         self.gamma_trace = sum(gamma[i][i] for i in range(len(gamma)))
         self.adapting = True
+        self._tau = [0.0] * len(self.theta)        # scratch of direct_gain
+        self._zeta = [0.0] * len(self.theta)
 
     def step(self, t, position_m, force_actual_N):
         args, _ = self._inputs(t, position_m, force_actual_N)
         out = self._law_w(*args)
         u = self.limit(out[0])
-        n, p, g = self.n, len(self.theta), self.gamma
-        base = 1 + n
-        tau = [0.0] * p
-        for i in range(n):
-            zi = out[1 + i]
-            if zi:
-                row = base + i * p
-                for j in range(p):
-                    tau[j] -= out[row + j] * zi
-        zeta = [sum(g[i][j] * tau[j] for j in range(p)) for i in range(p)]
-        adapt_step(self.theta, zeta, g, self.lo, self.hi, self.rate_limit, self.dt)
+        g, tau, zeta = self.gamma, self._tau, self._zeta
+        direct_gain(out, self.n, len(self.theta), g, tau, zeta)
+        adapt_step(self.theta, zeta, g, self.lo, self.hi, self.rate_limit, self.dt)              # (5)
         self._finish(out, u)
         return u

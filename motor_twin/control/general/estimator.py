@@ -52,6 +52,7 @@ from motor_twin.control.estimator import EstimatorBase
 from motor_twin.control.general.gradient import NAME as GRADIENT_NAME, gradient_source
 from motor_twin.control.general.rls import compile_rls
 from motor_twin.control.general.sampled import sampled_rows
+from motor_twin.control.general.step import row_filter_step
 from motor_twin.control.projection import adapt_step
 
 
@@ -110,14 +111,8 @@ class GeneralRegressor:
             for j, h in zip(self._sampled, hist):
                 args += (samples[j], h[0], h[1])
             raw = self._fn(*args, *theta, self._u1, u_prev, t_prev)
-            if self._count == 3:              # start the filters at rest on the first value
-                s1, s2 = raw, list(raw)
-            else:
-                c = self._c
-                s1 = [a + c * (r - a) for a, r in zip(self._s1, raw)]
-                s2 = [b + c * (a - b) for b, a in zip(self.values, s1)]
-            self._s1, self.values = s1, s2
-            self.speed = abs(s2[-1])
+            # the filters start at rest on the first value
+            self.speed = row_filter_step(raw, self._s1, self.values, self._count == 3, self._c)  # (34)
         for j, h in zip(self._sampled, hist):
             h[1] = h[0]
             h[0] = samples[j]
