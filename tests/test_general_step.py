@@ -12,7 +12,8 @@ from numba import njit
 
 from motor_twin.config import load_session
 from motor_twin.control.general.build import build_general
-from motor_twin.control.general.step import direct_gain, fast_terms_step, row_filter_step
+from motor_twin.control.general.step import (
+    direct_gain, fast_terms_step, least_squares_frozen, least_squares_resetting, row_filter_step)
 from motor_twin.control.trajectory import default_trajectory
 
 CONFIG = str(Path(__file__).resolve().parents[1] / "configs" / "electrical.yaml")
@@ -52,11 +53,23 @@ def test_the_row_filters_start_at_rest_then_follow_two_first_order_sections():
     assert s1 == [3.0, -3.0] and s2 == [2.25, -3.75] and speed == 3.75
 
 
-@pytest.mark.parametrize("name", ["fast_terms_step", "row_filter_step", "direct_gain"])
+def test_least_squares_holds_gamma_at_its_bound_or_rate_limit_and_resets_it_to_rho0():
+    assert least_squares_frozen(10.0, 1.01, 10.0, False)          # 10.1 > rho_max
+    assert not least_squares_frozen(9.0, 1.01, 10.0, False)
+    assert least_squares_frozen(1.0, 1.0, 10.0, True)             # the rate limit holds it too
+    g = [[0.5, 0.1], [0.1, 0.5]]
+    trace_inv, reset = least_squares_resetting(g, 3.0, 2.0, 0.5, 1.0, 4.0, 0.1)
+    assert (trace_inv, reset) == (4.0, False) and g == [[0.5, 0.1], [0.1, 0.5]]
+    trace_inv, reset = least_squares_resetting(g, 9.0, 2.0, 0.5, 1.0, 4.0, 0.1)   # 1 / 10 reaches rho1
+    assert (trace_inv, reset) == (2.0 / 4.0, True) and g == [[4.0, 0.0], [0.0, 4.0]]
+
+
+@pytest.mark.parametrize("name", ["fast_terms_step", "row_filter_step", "direct_gain", "least_squares_resetting"])
 def test_each_step_gives_the_same_floats_compiled_on_arrays_and_plain_on_lists(name):
     rng = random.Random(11)
     n, p = 3, 7
-    fn = {"fast_terms_step": fast_terms_step, "row_filter_step": row_filter_step, "direct_gain": direct_gain}[name]
+    fn = {"fast_terms_step": fast_terms_step, "row_filter_step": row_filter_step, "direct_gain": direct_gain,
+          "least_squares_resetting": least_squares_resetting}[name]
     fast = njit(fn)
     for _ in range(300):
         if name == "fast_terms_step":
@@ -74,6 +87,13 @@ def test_each_step_gives_the_same_floats_compiled_on_arrays_and_plain_on_lists(n
             a1, a2 = np.array(s1), np.array(s2)
             assert fn(raw, s1, s2, first, c) == fast(np.array(raw), a1, a2, first, c)
             assert (s1, s2) == (a1.tolist(), a2.tolist())
+        elif name == "least_squares_resetting":
+            g = [_values(rng, p) for _ in range(p)]
+            args = (abs(_values(rng, 1)[0]), abs(_values(rng, 1)[0]), 10.0 ** rng.uniform(-5.0, -2.0),
+                    1.0 + 10.0 ** rng.uniform(-6.0, -2.0), 1e3, rng.choice([1e-3, 1e2]))
+            ag = np.array(g)
+            assert fn(g, *args) == fast(ag, *args)
+            assert g == ag.tolist()
         else:
             out = _values(rng, 1 + n + n * p)
             g = [_values(rng, p) for _ in range(p)]

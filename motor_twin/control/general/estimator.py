@@ -52,7 +52,7 @@ from motor_twin.control.estimator import EstimatorBase
 from motor_twin.control.general.gradient import NAME as GRADIENT_NAME, gradient_source
 from motor_twin.control.general.rls import compile_rls
 from motor_twin.control.general.sampled import sampled_rows
-from motor_twin.control.general.step import row_filter_step
+from motor_twin.control.general.step import least_squares_frozen, least_squares_resetting, row_filter_step
 from motor_twin.control.projection import adapt_step
 
 
@@ -194,13 +194,14 @@ class GeneralLeastSquares(_Estimator):
             return
         self.rate_limited, _ = adapt_step(self.theta, zeta, g, self.lo, self.hi, self.rate_limit, dt)  # (5)
         grow = 1.0 + self.alpha * dt
-        self.frozen = self._trace(g) * grow > self.rho_max or self.rate_limited                  # (44)
+        self.frozen = least_squares_frozen(self._trace(g), grow, self.rho_max, self.rate_limited)  # (44)
         if self.frozen:
             return
         self._covariance(g, q, dt / norm, grow)                                                # (42)
-        self._trace_inv = (self._trace_inv + dt * fro2) / grow
-        if 1.0 / self._trace_inv <= self.rho1:                 # covariance resetting at t_r
-            self.reset_covariance()
+        self._trace_inv, reset = least_squares_resetting(g, self._trace_inv, fro2, dt, grow, self.rho0,
+                                                         self.rho1)     # covariance resetting at t_r
+        if reset:
+            self.resets += 1
 
 
 class GeneralGradient(_Estimator):

@@ -1,8 +1,9 @@
 """The derived design's per-sample arithmetic besides its generated functions, as step functions.
 
 What the generated module (codegen.py) does not hold because it does not depend on the
-declaration: the fast terms (21), the two low-pass sections of the estimator's rows (34) and
-DARC's adaptation gain. Like ``control/estimator_step.py`` these are in the subset of Python
+declaration: the fast terms (21), the two low-pass sections of the estimator's rows (34),
+DARC's adaptation gain and the least-squares freeze and reset around the generated
+covariance step (42), (44). Like ``control/estimator_step.py`` these are in the subset of Python
 numba compiles and index their arguments only by ``[i]`` and ``[i][j]``: the scalar derived
 controller runs them on plain lists, a compiled caller on arrays, the same operations in the
 same order. The output ``out`` of a step law is laid out as derive.py's ``step_law`` returns
@@ -57,3 +58,24 @@ def direct_gain(out, n, p, g, tau, zeta):
         for j in range(p):
             acc += gi[j] * tau[j]
         zeta[i] = acc
+
+
+def least_squares_frozen(trace_g, grow, rho_max, rate_limited):
+    """Whether (44) holds Gamma this sample: at its upper bound (lambda_max <= tr(Gamma), grown
+    by the forgetting factor) or while the rate limit is active."""
+    return trace_g * grow > rho_max or rate_limited
+
+
+def least_squares_resetting(g, trace_inv, fro2, dt, grow, rho0, rho1):
+    """After the covariance step (42): tr(Gamma^-1) propagated with + Ts ||F||_F^2 (an
+    over-estimate for several rows, so the test stays conservative) and, when 1 / tr(Gamma^-1)
+    reaches rho1, Gamma reset to rho0 I in place. Returns (tr(Gamma^-1), whether it reset)."""
+    trace_inv = (trace_inv + dt * fro2) / grow
+    if 1.0 / trace_inv <= rho1:
+        p = len(g)
+        for i in range(p):
+            row = g[i]
+            for j in range(p):
+                row[j] = rho0 if i == j else 0.0
+        return p / rho0, True
+    return trace_inv, False
