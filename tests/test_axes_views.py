@@ -150,3 +150,14 @@ def test_compare_of_a_multi_axis_session_refuses_rerun_in_one_line(tmp_path):
     assert code == 2 and len(err.strip().splitlines()) == 1
     assert "--rerun: compare does not record a session with several axes yet" in err
     assert not (tmp_path / "c.rrd").exists()
+
+
+def test_a_multi_axis_run_over_the_bus_records_each_node_and_reads_back_the_same(tmp_path):
+    rrd = tmp_path / "bus.rrd"
+    code, out, err = _run(["run", str(CONFIGS / "xy.yaml"), "--set", "duration_s=0.2", "--rerun", f"save={rrd}"])
+    assert code == 0, err
+    entities = _entities(rrd)
+    assert {"/axes/x/loop/bus_load_pct", "/axes/y/loop/bus_load_pct", "/axes/xy/contour_error_um"} <= entities
+    code, back, err = _run(["inspect", str(rrd)])
+    assert code == 0, err
+    assert _figure_lines(back) == _figure_lines(out) and any(line.startswith("contour error") for line in back.splitlines())

@@ -28,6 +28,11 @@ What differs is the ``clock``:
   frames (on the in-process bus, the wire time of those frames).
 - ``realtime``: it waits for the TPDOs until 90 % of the period has passed; a cycle
   without them is counted, and ``drive.watchdog_cycles`` such cycles in a row fault.
+
+Several nodes on one bus: one master drive per node, joined by a ``SharedCycle``
+(``drivers.cia402.shared_cycle``): one SYNC and one heartbeat per cycle for all, the first
+read of a cycle sends them; each drive takes its own node's TPDOs and counts the other
+nodes' frames as ``sibling``; leaving the drives safe stops every axis together.
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ from drivers.bus_capabilities import capabilities_of
 from drivers.cia402 import commissioning as cm
 from drivers.cia402 import pdo_plan
 from drivers.cia402.heartbeat import HeartbeatThread
+from drivers.cia402.shared_cycle import SharedCycle
 from drivers.protocol import profile as p
 from drivers.protocol.drive_objects import drive_objects
 from drivers.protocol.eds import import_eds, twin_eds_path
@@ -126,7 +132,11 @@ class Cia402Drive(Drive):
     name = "cia402"
 
     def __init__(self, bus, session, timing, *, clock: str | None = None, eds_path: str | None = None,
-                 state_timeout_s: float = 1.0, wall_heartbeat: bool | None = None):
+                 state_timeout_s: float = 1.0, wall_heartbeat: bool | None = None,
+                 cycle: SharedCycle | None = None):
+        """``cycle``: what this drive shares with the other nodes' drives on the same bus (one
+        SYNC, one heartbeat, how a fault stops the axes: ``drivers.cia402.shared_cycle``);
+        by default a cycle of its own."""
         d = session.drive
         clock = clock or session.clock
         if clock not in CLOCKS:
@@ -168,7 +178,7 @@ class Cia402Drive(Drive):
         self.emcy_log: list[tuple[float, int, int]] = []
         self.counts = {"sync": 0, "tpdo": 0, "rpdo": 0, "emcy": 0, "heartbeat": 0, "heartbeat_out": 0,
                        "heartbeat_wall": 0, "unknown": 0, "late_tpdo": 0, "tpdo_missing": 0, "malformed": 0,
-                       "foreign_sync": 0, "duplicate_tpdo": 0}
+                       "foreign_sync": 0, "duplicate_tpdo": 0, "sibling": 0}
         self._malformed = None         # (COB-ID, length, mapped length) of the last bad-length TPDO
         self._bits = 0
         self._arrival_s = 0.0
@@ -181,6 +191,17 @@ class Cia402Drive(Drive):
         # clock would change the time line of a run that is frame-for-frame reproducible.
         self._wall_heartbeat = (not capabilities_of(bus).virtual_time if wall_heartbeat is None
                                 else wall_heartbeat)
+        self._siblings = frozenset()   # the other nodes of the cycle (SharedCycle.join)
+        self._own_heartbeat = p.HEARTBEAT_BASE + self.master_id
+        self._cycle = cycle if cycle is not None else SharedCycle()
+        self._cycle.join(self)
+        # the first node's drive sends the SYNC and the master's heartbeat for all of them
+        self._producer = self._cycle.producer is self
+        if not self._producer:
+            self._wall_heartbeat = False
+        self._out = False              # axes_stop own: faulted, its axis quick-stopped, the others run on
+        self._gone = False             # ... and its TPDOs stopped coming: not waited for again
+        self._fault_untold = False     # ... found in write, raised by the next read
         self._wall_due_s = math.inf    # monotonic time the next heartbeat is due by the wall clock
         self._heartbeat_thread = None  # the acyclic phase's (``drivers.cia402.heartbeat``)
         self._drive_heartbeat = None   # (monotonic time, NMT state) of the drive's last heartbeat
@@ -305,13 +326,25 @@ class Cia402Drive(Drive):
         od, cfg = self._od, self.drive_cfg
         read_only = pdo_plan.mapping_is_read_only(od, "TPDO") or pdo_plan.mapping_is_read_only(od, "RPDO")
         try:
+            if self._cycle.shared_rpdo_cob is not None and (cfg.pdo == "keep" or read_only):
+                raise pdo_plan.PlanError("several axes' targets in one RPDO (bus.shared_rpdo) need the drive's "
+                                         "mapping written, and it is kept (drive.pdo: keep, or read-only in its EDS)")
             if cfg.pdo == "keep" or read_only:
                 note = "the EDS marks the PDO mapping read-only: kept as it is" if read_only and cfg.pdo != "keep" else ""
                 return pdo_plan.check(pdo_plan.read_from_drive(self._pdo_read, od, "RPDO"),
                                       pdo_plan.read_from_drive(self._pdo_read, od, "TPDO"), "keep", note)
-            return pdo_plan.check(pdo_plan.packed(od, "RPDO"), pdo_plan.packed(od, "TPDO"), "write")
+            return pdo_plan.check(self._rpdo_write_maps(), pdo_plan.packed(od, "TPDO"), "write")
         except pdo_plan.PlanError as exc:
             raise DriveFault(f"{self.node}: {exc}") from None
+
+    def _rpdo_write_maps(self):
+        """The RPDO mapping written to the drive: the master's objects packed into its own
+        RPDOs, or, with bus.shared_rpdo, its part of the RPDO every axis of the cycle shares."""
+        cob_id = self._cycle.shared_rpdo_cob
+        if cob_id is None:
+            return pdo_plan.packed(self._od, "RPDO")
+        drives = self._cycle.drives
+        return pdo_plan.shared(self._od, drives.index(self), len(drives), cob_id)
 
     def _pdo_read(self, index: int, sub: int) -> int:
         return self.sdo_read(index, sub)
@@ -334,7 +367,7 @@ class Cia402Drive(Drive):
         self._protect()
         if self.plan.mode == "write":
             try:
-                for m in pdo_plan.packed(self._od, "RPDO") + pdo_plan.packed(self._od, "TPDO"):
+                for m in self._rpdo_write_maps() + pdo_plan.packed(self._od, "TPDO"):
                     self._write_mapping(m)
             except _MappingRefused as refused:
                 self.plan = self._plan_fixed(refused)
@@ -348,6 +381,11 @@ class Cia402Drive(Drive):
         zero force, should one take it), so a bus that cannot carry FD frames refuses here,
         in one line, before anything is enabled -- not with the axis enabled mid-run."""
         cob_id, st, pick = self._rpdos[0]
+        if cob_id == self._cycle.shared_rpdo_cob:
+            # the shared RPDO's nodes before this one may be enabled already: the frame goes on this
+            # node's own RPDO1 COB-ID instead, which no node takes (the first node's is the shared one,
+            # sent while every other node is still pre-operational)
+            cob_id = p.RPDO1_BASE + self.node_id
         try:
             self.bus.send(Frame(cob_id, st.pack(*pick((0, 0, 0, 0))), 0.0, True))
         except can.CanError as exc:
@@ -430,7 +468,7 @@ class Cia402Drive(Drive):
         self._values = {k: 0 for m in tpdos for k in m.keys}
         t = self.timing
         self._bits_sync = t.frame_bits(0)
-        self._bits_rpdo = sum(t.frame_bits(m.dlc, fd) for m in rpdos)
+        self._bits_rpdo = sum(t.frame_bits(m.dlc, fd) for m in rpdos if m.cob_id != self._cycle.shared_rpdo_cob)
         self._bits_heartbeat = t.frame_bits(1)
         self.cycle_bus_time_s = t.frame_time_s(0) + sum(t.frame_time_s(m.dlc, fd) for m in rpdos + tpdos)
         rated_N = self.facts.rated_force_N
@@ -472,6 +510,7 @@ class Cia402Drive(Drive):
         # cycle 0 starts at the first whole period after the configuration frames
         self.t0_s = math.ceil(self._heard.latest_s / self.period_s + 1e-9) * self.period_s
         self._cyclic = True
+        self._cycle.enabled()
         self._bits_at_sync = 0
         self._next_heartbeat_t_s = 0.0
         self._event("INFO", f"{self.node} on {self.where}: operation enabled, "
@@ -516,6 +555,10 @@ class Cia402Drive(Drive):
     def _other(self, msg, t_s: float) -> None:
         """A frame that is not an expected TPDO: EMCY, heartbeat, a late TPDO, or unknown."""
         cid = msg.arbitration_id
+        if self._siblings and not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id) \
+                and self._of_sibling(cid, msg):
+            self.counts["sibling"] += 1      # another node's traffic, or the shared SYNC and heartbeat
+            return
         self._bits += self.timing.frame_bits(msg.dlc, msg.is_fd)
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self.counts["unknown"] += 1
@@ -531,6 +574,15 @@ class Cia402Drive(Drive):
         elif cid == self._cob_heartbeat:
             self.counts["heartbeat"] += 1
             self._drive_heartbeat = (time.monotonic(), msg.data[0] if msg.dlc else None)
+        elif cid in self._tpdo_slots and self._out:
+            # axes_stop own, this axis stopping: its TPDOs come whenever, read as they come
+            slot = self._tpdo_slots[cid]
+            if msg.dlc == slot[3]:
+                self._values.update(zip(slot[1], slot[0].unpack_from(msg.data)))
+                self._previous_inc, self._position_inc = self._position_inc, self._values[_K_POS]
+                self.counts["tpdo"] += 1
+            else:
+                self.counts["malformed"] += 1
         elif cid in self._tpdo_slots:
             # lockstep: the drive answered a SYNC that was not ours (a second producer); realtime:
             # it may also be our last cycle's, come too late. Either way not this cycle's.
@@ -541,14 +593,71 @@ class Cia402Drive(Drive):
         else:
             self.counts["unknown"] += 1
 
+    def _of_sibling(self, cid: int, msg) -> bool:
+        """A frame this drive's handle on the bus sees because several nodes share it: to or
+        from another node of the cycle (its PDOs, SDO, EMCY, heartbeat, an NMT command for it),
+        or the SYNC and heartbeat another drive of the cycle sent for all."""
+        if cid == p.SYNC_COB or cid == self._own_heartbeat:
+            return not self._producer
+        if cid == p.NMT_COB:
+            return msg.dlc == 2 and msg.data[1] in self._siblings
+        return cid > p.SYNC_COB and (cid & 0x7F) in self._siblings
+
+    def _tpdo_wait_s(self) -> float:
+        """How long this cycle's TPDOs are waited for: lockstep, drive.response_timeout_s; in
+        realtime until 90 % of the period after the SYNC (the same deadline for every node)."""
+        if self._lockstep:
+            return self.response_timeout_s
+        return max(0.0, self._cycle.sync_wall_s + 0.9 * self.period_s - time.monotonic())
+
     def read(self, t_s: float) -> tuple[float, float]:
+        if self._out:
+            if self._fault_untold:           # a fault found in write: the loop hears of it here
+                self._fault_untold = False
+                raise DriveFault(self._fault)
+            return self._read_stopped(t_s)
+        try:
+            return self._read(t_s)
+        except DriveFault:
+            if self._cycle.own_stop():
+                self._leave_cycle_alone()
+            raise
+
+    def _leave_cycle_alone(self) -> None:
+        """axes_stop own: this node faulted; from now on its axis is quick-stopped (by
+        ``write`` while the loop still calls it, else by the cycle once ``disable`` let it go)
+        and its drive waits for no TPDO that does not come, while the other axes run on."""
+        self._out = True
+        self._gone = self._missing > 0 or self._lockstep and self.counts["tpdo"] == 0
+        self._event("WARNING", f"{self.node}: quick stop of its own axis (axes_stop own): {self._fault}")
+
+    def _position_now(self) -> tuple[float, float]:
+        return ((self._position_inc - self.origin_inc) * self.resolution_m,
+                self._values.get(_K_TQ, 0) * self._N_per_permille)
+
+    def _read_stopped(self, t_s: float) -> tuple[float, float]:
+        """A node out of the run (axes_stop own): the cycle goes on for the others; its TPDOs
+        are taken while they come, never raised on."""
+        if not self._cycle.is_open(t_s):
+            self._drain(t_s)
+        self._cycle.open_cycle(t_s, time.monotonic() if self._wall_heartbeat else 0.0)
+        if not self._gone:
+            if self._take_tpdos(t_s, self._tpdo_wait_s(), time.monotonic if self._lockstep else None):
+                self._gone = True
+            else:
+                self._previous_inc, self._position_inc = self._position_inc, self._values[_K_POS]
+        return self._position_now()
+
+    def _read(self, t_s: float) -> tuple[float, float]:
         lockstep = self._lockstep
         if self._heartbeat_thread is not None:
             self._take_over_heartbeat()
         # What waits before our SYNC is not this cycle's: a TPDO that came too late for its
         # cycle, or, in lockstep, the drive's answer to a foreign SYNC (taken as ours, it
-        # would leave every later cycle one behind).
-        self._drain(t_s)
+        # would leave every later cycle one behind). Once another axis's read sent the SYNC,
+        # this drive's queue was drained then (SharedCycle.open_cycle), and its TPDOs wait there.
+        if not self._cycle.is_open(t_s):
+            self._drain(t_s)
         if self._load_buf is not None:    # row k shows the bus time of cycle k-1's frames
             self._load_buf[self._recorder.slot] = (self._bits - self._bits_at_sync) * self._load_per_bit
             self._bits_at_sync = self._bits
@@ -556,7 +665,7 @@ class Cia402Drive(Drive):
         if lockstep:                           # the drive's time stands still until it answers
             missing = self._take_tpdos(t_s, self.response_timeout_s, time.monotonic)
         else:                                  # a drive on a real clock: until 90 % of the period
-            missing = self._take_tpdos(t_s, 0.9 * self.period_s, None)
+            missing = self._take_tpdos(t_s, self._tpdo_wait_s(), None)
         values = self._values
         if missing:
             if lockstep:
@@ -578,6 +687,11 @@ class Cia402Drive(Drive):
                 values[_K_TQ] * self._N_per_permille)
 
     def _open_cycle(self, t_s: float, now_s: float) -> None:
+        """The SYNC of cycle ``t_s`` and the heartbeat before it, once for every node of the
+        cycle (``SharedCycle.open_cycle``)."""
+        self._cycle.open_cycle(t_s, now_s)
+
+    def _send_cycle_opening(self, t_s: float, now_s: float) -> None:
         """The heartbeat that is due (by session time, else by the wall clock ``now_s``), then
         the SYNC that opens cycle ``t_s``: the same order in the loop and in the quick stop."""
         if t_s >= self._next_heartbeat_t_s - 1e-9:
@@ -585,7 +699,6 @@ class Cia402Drive(Drive):
         elif now_s >= self._wall_due_s:
             self._send_wall_heartbeat(t_s, now_s)
         self.send_sync(self.t0_s + t_s)
-        self._last_t_s = t_s
 
     def _send_heartbeat(self, t_s: float, now_s: float) -> None:
         """The master's heartbeat (CiA 301: its NMT state, operational), every master.heartbeat_ms
@@ -647,6 +760,7 @@ class Cia402Drive(Drive):
         in-process bus the TPDOs are already there and no clock is read at all."""
         need = self._n_tpdo
         slots, values, recv = self._tpdo_slots, self._values, self.bus.recv
+        heart = self._cycle.producer         # whose heartbeat every node's consumer watches
         deadline = None if lazy else time.monotonic() + wait_s
         while need:
             msg = recv(0)
@@ -654,12 +768,12 @@ class Cia402Drive(Drive):
                 if deadline is None:
                     deadline = lazy() + wait_s
                 now_s = time.monotonic()
-                if now_s >= self._wall_due_s:        # a long wait: the drive still hears the master
-                    self._send_wall_heartbeat(t_s, now_s)
+                if now_s >= heart._wall_due_s:       # a long wait: the drives still hear the master
+                    heart._send_wall_heartbeat(t_s, now_s)
                 remaining = deadline - now_s
                 if remaining <= 0:
                     break
-                msg = recv(min(remaining, self._wall_due_s - now_s))
+                msg = recv(min(remaining, heart._wall_due_s - now_s))
                 if msg is None:
                     continue
             slot = slots.get(msg.arbitration_id)
@@ -684,6 +798,19 @@ class Cia402Drive(Drive):
         return need
 
     def write(self, command: float, demand_m: float | None = None) -> None:
+        if self._out:                             # axes_stop own: this axis is being stopped
+            self.send_rpdo(p.CW_QUICK_STOP, 0, self._position_inc)
+            return
+        try:
+            self._write(command, demand_m)
+        except DriveFault:
+            if not self._cycle.own_stop():
+                raise
+            self._leave_cycle_alone()
+            self._fault_untold = True
+            self.send_rpdo(p.CW_QUICK_STOP, 0, self._position_inc)
+
+    def _write(self, command: float, demand_m: float | None) -> None:
         q = clamp(round(command * self._permille_per_N), self._max_permille)
         if demand_m is None:
             pos = self._position_inc
@@ -700,9 +827,12 @@ class Cia402Drive(Drive):
     def send_rpdo(self, controlword: int, target_permille: int, demand_inc: int) -> None:
         """The command RPDOs as mapped, stamped right after the last TPDO."""
         values = (controlword, target_permille, demand_inc, 0)
-        send, stamp, fd = self.bus.send, self._arrival_s, self._pdo_fd
+        send, stamp, fd, shared = self.bus.send, self._arrival_s, self._pdo_fd, self._cycle.shared_rpdo_cob
         for cob_id, st, pick in self._rpdos:
-            send(Frame(cob_id, st.pack(*pick(values)), stamp, fd))
+            if cob_id == shared:          # this axis's part; the frame leaves with the last axis's
+                self._cycle.share_rpdo(self, st.pack(*pick(values)), stamp, fd)
+            else:
+                send(Frame(cob_id, st.pack(*pick(values)), stamp, fd))
         self._bits += self._bits_rpdo
         self.counts["rpdo"] += 1
 
@@ -728,55 +858,60 @@ class Cia402Drive(Drive):
 
     # ------------------------------------------------------------------ leaving the drive safe
 
-    def _stop_axis(self) -> str:
-        """Quick stop while the axis moves: controlword 0x02 and the cycle runs on (SYNC,
-        TPDOs, heartbeat) until the drive reports the axis at rest -- switch on disabled
-        after its stop (0x605A 1-3), or quick stop active with the position still -- at
-        most drive.stop_timeout_s. How it ended, in words."""
+    def _at_rest_or_stopped(self) -> str | None:
+        """Why this axis needs no quick stop (its drive not enabled, or the axis at rest), or
+        None when it moves."""
         state = p.state_of(self._values.get(_K_SW, 0))
         if state != p.OPERATION_ENABLED:
             return f"drive already {state}"
         if abs(self._position_inc - self._previous_inc) <= 1:
             return "at rest"
-        self._event("WARNING", f"{self.node}: quick stop at t = {self._last_t_s:.4f} s, the axis moving")
-        t_s, still = self._last_t_s, 0
-        for _ in range(max(1, round(self.drive_cfg.stop_timeout_s / self.period_s))):
-            self.send_rpdo(p.CW_QUICK_STOP, 0, self._position_inc)
-            t_s += self.period_s
-            if not self._lockstep:
-                time.sleep(self.period_s)              # pace the stop by the wall clock, roughly
-            self._drain(t_s)                           # not this cycle's (see read)
-            self._open_cycle(t_s, time.monotonic())
-            wait = self.response_timeout_s if self._lockstep else 0.9 * self.period_s
-            if self._take_tpdos(t_s, wait, time.monotonic if self._lockstep else None):
-                if self._lockstep:      # a lockstep drive that does not answer is gone or stopped by itself
-                    return (f"quick stop, then no TPDO within drive.response_timeout_s "
-                            f"{self.response_timeout_s:g} s at t = {t_s:.4f} s: {self._silence()}")
-                continue
-            self._previous_inc, self._position_inc = self._position_inc, self._values[_K_POS]
-            state = p.state_of(self._values[_K_SW])
-            if state not in (p.OPERATION_ENABLED, p.QUICK_STOP_ACTIVE):
-                return f"quick stop, then {state} at t = {t_s:.4f} s"
-            still = still + 1 if abs(self._position_inc - self._previous_inc) <= 1 else 0
-            if state == p.QUICK_STOP_ACTIVE and still >= 5:
-                return f"quick stop, at rest at t = {t_s:.4f} s"
-        return f"quick stop did not bring the axis to rest within drive.stop_timeout_s {self.drive_cfg.stop_timeout_s:g} s"
+        return None
+
+    def _quick_stop_cycle(self, t_s: float, still: dict) -> str | None:
+        """One cycle of the quick stop (controlword 0x02 sent, the SYNC out): this node's TPDOs
+        taken; how the stop ended, in words, once the drive reports the axis at rest -- switch
+        on disabled after its stop (0x605A 1-3), or quick stop active with the position still
+        for 5 cycles (``still`` counts them per node) -- or None while it goes on."""
+        if self._take_tpdos(t_s, self._tpdo_wait_s(), time.monotonic if self._lockstep else None):
+            if self._lockstep:      # a lockstep drive that does not answer is gone or stopped by itself
+                return (f"quick stop, then no TPDO within drive.response_timeout_s "
+                        f"{self.response_timeout_s:g} s at t = {t_s:.4f} s: {self._silence()}")
+            return None
+        self._previous_inc, self._position_inc = self._position_inc, self._values[_K_POS]
+        state = p.state_of(self._values[_K_SW])
+        if state not in (p.OPERATION_ENABLED, p.QUICK_STOP_ACTIVE):
+            return f"quick stop, then {state} at t = {t_s:.4f} s"
+        n = self.node_id
+        still[n] = still[n] + 1 if abs(self._position_inc - self._previous_inc) <= 1 else 0
+        if state == p.QUICK_STOP_ACTIVE and still[n] >= 5:
+            return f"quick stop, at rest at t = {t_s:.4f} s"
+        return None
 
     def disable(self) -> None:
         """Leave the drive safe, whatever happened: quick stop if the axis moves, then zero
-        force, shutdown, NMT pre-operational. Never raises (the drive may be gone)."""
+        force, shutdown, NMT pre-operational. Never raises (the drive may be gone).
+
+        Several nodes: every axis still cycling is stopped with this one, under one SYNC --
+        except with axes_stop own while other axes run on: then the cycle quick-stops this axis
+        in the cycles that follow (``SharedCycle.let_go``), and the last axis's ``disable``
+        leaves them all safe."""
+        cycle = self._cycle
+        if self._cyclic and cycle.let_go(self):
+            return
         try:
-            if self._cyclic:
-                try:
-                    self.stopped_by = self._stop_axis()
-                except BaseException as exc:          # noqa: BLE001 - a second Ctrl-C: shut down at once
-                    self.stopped_by = f"quick stop cut short ({type(exc).__name__})"
-                self._event("INFO", f"{self.node}: {self.stopped_by}; shutdown, zero force, NMT pre-operational")
-                self.send_rpdo(p.CW_SHUTDOWN, 0, self._position_inc)
-                t_s = self._last_t_s + self.period_s          # the next cycle's SYNC carries it out
-                self.send_sync(self.t0_s + t_s)
-                if self._lockstep:                            # its answer, so it is on the log too
-                    self._take_tpdos(t_s, min(self.response_timeout_s, 1.0), time.monotonic)
+            if self._cyclic:          # every axis of the cycle, together (SharedCycle.stop_all)
+                cycle.stop_all()
+        except Exception:       # noqa: BLE001
+            pass
+        self._finish()
+        for d in cycle.let_go_drives():
+            if d is not self:
+                d._finish()
+
+    def _finish(self) -> None:
+        """After the stop: the objects read at the end, NMT pre-operational, stop listening."""
+        try:
             if self._network is not None:
                 self._read_objects_at_end()
                 self.nmt(p.NMT_PREOP)
@@ -825,7 +960,8 @@ class Cia402Drive(Drive):
         if self._network is not None and self._network.malformed:     # acyclic frames of the wrong length
             self.counts["malformed"] += self._network.malformed
             self._network.malformed = 0
-        elapsed_s = self.counts["sync"] * self.period_s          # the shutdown cycle included
+        # the shutdown cycle included; the SYNCs counted where they were sent (the first node's drive)
+        elapsed_s = self._cycle.producer.counts["sync"] * self.period_s
         load = 100.0 * self._bits / (self.timing.bitrate * elapsed_s) if elapsed_s else 0.0
         out = {"kind": "cia402", "clock": self.clock, "bus": self.where, "bitrate": self.timing.bitrate,
                "worst_case_stuffing": self.timing.worst_case, "node_id": self.node_id,
@@ -834,6 +970,11 @@ class Cia402Drive(Drive):
                "pdo_path": "hand-encoded (struct)", "frames": dict(self.counts),
                "emcy": [{"t_s": t, "code": f"0x{c:04X}", "text": p.emcy_text(c)} for t, c, _ in self.emcy_log],
                "drive": self.facts.as_dict(), "stopped": self.stopped_by}
+        if self._siblings:
+            # several nodes: bus_load_pct is this node's share (its PDOs, its drive's heartbeat
+            # and EMCY; the SYNC and the master's heartbeat in the share of the node that sends them)
+            out["shared_bus"] = {"nodes": sorted(self._cycle.node_ids), "sync_producer": self._producer,
+                                 "sibling_frames": self.counts["sibling"]}
         if self.plan is not None:
             out["pdo"] = {"mode": self.plan.mode, "note": self.plan.note,
                           "rpdo": {m.name: [f"0x{e.index:04X}" for e in m.entries] for m in self.plan.rpdos},

@@ -48,7 +48,7 @@ from drivers.protocol import profile as p
 from drivers.protocol.drive_objects import drive_objects
 from drivers.protocol.eds import import_eds
 from drivers.protocol.frame import Frame
-from drivers.protocol.pdo import MappingError, entry_from_word
+from drivers.protocol.pdo import MAX_PDO_BITS, MappingError, entry_from_word
 from drivers.twin.logic import DriveLogic, Settings
 from drivers.twin.pdo_engine import PdoEngine
 from drivers.twin.sdo_block import SdoBlockServer, writable_in
@@ -167,6 +167,9 @@ class TwinNode:
         self.on_notice = None                # called with each of them as it happens (a terminal)
         # serving a bus in lockstep from a process of its own, the consumer also runs on the wall clock
         self._wall_watch = False
+        # Serving with other nodes (drivers.twin.node_group): the TPDOs of a SYNC go into this
+        # list, and the group sends every node's in the order the bus's arbitration gives them.
+        self.tpdo_outbox: list | None = None
         self.logic = DriveLogic(self._emcy)
         self.pdo = PdoEngine()
         self._now = 0.0
@@ -413,8 +416,8 @@ class TwinNode:
         try:
             if subindex == 0:
                 bits = sum(entry_from_word(self._param(index, i), self.od).bits for i in range(1, value + 1))
-                if bits > 64:
-                    raise MappingError("mapping longer than 8 bytes", 0x06040042)
+                if bits > (MAX_PDO_BITS if self._pdo_fd else 64):       # a CAN FD frame, or a classical one
+                    raise MappingError("mapping longer than the frame", 0x06040042)
             elif value:
                 entry_from_word(value, self.od)
         except MappingError as exc:
@@ -710,8 +713,13 @@ class TwinNode:
         logic.apply(counts, obj[K_TARGET] + obj[K_OFFSET], obj[K_TPOS], now, plant.velocity_m_s)
         obj[K_SW] = logic.end_of_sync()
         obj[K_ERR], obj[K_ERRREG] = logic.error_code, logic.error_register
+        outbox = self.tpdo_outbox
         for tpdo in self.pdo.tpdos:
-            self._send_msg(Frame(tpdo.cob_id, tpdo.pack(obj), now, self._pdo_fd))
+            frame = Frame(tpdo.cob_id, tpdo.pack(obj), now, self._pdo_fd)
+            if outbox is None:
+                self._send_msg(frame)
+            else:
+                outbox.append((tpdo.cob_id, frame, self))
         self.counts["tpdo"] += len(self.pdo.tpdos)
 
     def _sample_encoder(self) -> int:

@@ -1,10 +1,10 @@
 """The compiled forms of the control functions the batch kernel shares with the scalar loop.
 
 ``control/projection.adapt_into``, ``control/estimator_step.py``, ``control/law_step.py``,
-``control/compensation.py``'s rows, ``control/theorem1_step.py`` and ``control/trajectory_eval.py``
-are written in the subset of Python numba compiles; the scalar controllers and the report run
-them as they are, the kernel through the dispatchers made here (so ``control`` itself never
-imports numba).
+``control/compensation.py``'s rows, ``control/theorem1_step.py``,
+``control/online_excitation_step.py`` and ``control/trajectory_eval.py`` are written in the
+subset of Python numba compiles; the scalar controllers and the report run them as they are,
+the kernel through the dispatchers made here (so ``control`` itself never imports numba).
 """
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ from motor_twin.control.compensation import inertia_row_and_velocity, linear_dif
 from motor_twin.control.estimator_step import (
     filter_gain, gradient_gain, least_squares_covariance, least_squares_gain, prediction_error,
     regressor_differences, regressor_filter, regressor_reset)
+from motor_twin.control.online_excitation_step import (
+    negative_pivots, online_add4, online_fold_gram, online_since, schur_diagonal)
 from motor_twin.control.law_step import (
     arc_step, darc_gain, pid_step, tracking_step)
 from motor_twin.control.projection import adapt_into
@@ -43,6 +45,11 @@ lumped_uncertainty_compiled = njit(cache=True, inline="always")(lumped_uncertain
 run_time_constants_compiled = njit(cache=True)(run_time_constants)
 run_time_start_compiled = njit(cache=True)(run_time_start)
 run_time_check_compiled = njit(cache=True)(run_time_check)
+online_add4_compiled = njit(cache=True)(online_add4)
+online_fold_gram_compiled = njit(cache=True)(online_fold_gram)
+negative_pivots_compiled = njit(cache=True)(negative_pivots)
+schur_diagonal_compiled = njit(cache=True)(schur_diagonal)
+online_since_compiled = njit(cache=True)(online_since)
 
 
 @njit(cache=True, inline="always")

@@ -1,7 +1,8 @@
 """``--health STORE`` of a multi-axis run: one record per axis, each keyed by its own
 identity, so every axis of the stage keeps its own history (baseline, detectors) in the
-store. In-process there is no drive identity (0x1018) to key it by: the axis's name is,
-after ``health.axis`` when it is set (``stage7/x``), and the record names the axis's node.
+store. The key is the axis's name, after ``health.axis`` when it is set (``stage7/x``),
+in-process (no drive identity, 0x1018, to key it by) and over the bus alike (a stage's axis
+keeps its history whichever of its drives answers); the record names the axis's node.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ def check_axes_health(session, args) -> None:
     if not path:
         return
     h = session.health
-    if h.temperature_object and h.temperature_C is None:
+    if args.in_process and h.temperature_object and h.temperature_C is None:
         raise UsageError(f"health.temperature_object {h.temperature_object}: an in-process run has no drive to "
                          f"read it from; give health.temperature_C")
     from motor_twin.health.store import HealthStore

@@ -1,6 +1,8 @@
 """``motor-twin run`` and ``compare`` on a session with several axes: every axis in one
-lockstep loop, in-process, one row per axis, the contour error of an XY path and the skew of
-a gantry (``compare``: the whole session once per controller, every axis under it)."""
+lockstep loop (in-process, or one master on the bus), one row per axis, the contour error of
+an XY path and the skew of a gantry; the recording, the health records and the report as a
+one-axis run leaves them (``compare``: the whole session once per controller, in-process,
+every axis under it, a table and a report only)."""
 
 from __future__ import annotations
 
@@ -16,15 +18,17 @@ from motor_twin.telemetry.schema import axis_label
 from motor_twin.telemetry.incomplete import IncompleteOutputs
 from motor_twin.telemetry.tables import within_columns
 
-BUS_NOT_YET = ("axes: a session with several axes runs in-process only for now; add --in-process "
-               "(one master driving several nodes over the bus is not connected yet)")
+COMPARE_BUS_NOT_YET = ("axes: compare runs a session with several axes in-process only for now; add "
+                       "--in-process (motor-twin run drives them over the bus)")
 
 
-def check_axes_run(session, args) -> None:
-    """Before anything runs: where a multi-axis session can run today, and that its health
-    store opens."""
-    if not args.in_process:
-        raise UsageError(BUS_NOT_YET)
+def check_axes_run(session, args, bus: bool = False) -> None:
+    """Before anything runs: where a multi-axis session can run today (``bus``: over the bus
+    too, one master driving every axis's node), and that its health store opens."""
+    if not args.in_process and not bus:
+        raise UsageError(COMPARE_BUS_NOT_YET)
+    if args.in_process and getattr(args, "frames", None):
+        raise UsageError("--frames needs the bus; drop --in-process")
     check_axes_health(session, args)
 
 
@@ -33,7 +37,7 @@ def cmd_run_axes(session, args) -> int:
     from motor_twin.runtime.axes import run_axes
     from motor_twin.runtime.clock import make_clock
 
-    check_axes_run(session, args)
+    check_axes_run(session, args, bus=True)
     for name, one in zip((a.name for a in session.axes), axis_sessions(session)):
         message = gain_warning(one)
         if message:
@@ -43,7 +47,13 @@ def cmd_run_axes(session, args) -> int:
     telemetry = open_axes_rerun(args, session, names)
     observers = [[telemetry.streamer(label=axis_label(n))] for n in names] if telemetry else None
     try:
-        result = run_axes(session, clock=make_clock(session.clock), observers=observers)
+        if args.in_process:
+            result = run_axes(session, clock=make_clock(session.clock), observers=observers)
+        else:
+            from motor_twin.runtime.hil import run_axes_over_bus
+
+            result = run_axes_over_bus(session, frames=args.frames, frames_time=getattr(args, "frames_time", "virtual"),
+                                       incomplete=incomplete, observers=observers)
     except (DriveFault, KeyboardInterrupt) as exc:
         partial = getattr(exc, "result", None)
         try:
@@ -68,7 +78,7 @@ def open_axes_rerun(args, session, names):
     """The run's Rerun telemetry (None when off), as a one-axis run's (``--rerun`` replaces
     telemetry.rerun), with one entity tree per axis and the multi-axis layout. The streams
     run in this process's threads, also under a realtime clock (the one-axis run's child
-    process carries one run)."""
+    process carries one run: its batches then hold the GIL for ms inside the loop's process)."""
     modes = parse_rerun_modes(args.rerun, "--rerun") if args.rerun else parse_rerun_modes(
         session.telemetry.rerun, "telemetry.rerun")
     if not modes:
@@ -79,7 +89,7 @@ def open_axes_rerun(args, session, names):
     kinds = [s.controller.kind for s in axis_sessions(session)]
     params = PARAMETER_NAMES if any(k != "pid" for k in kinds) else ()
     return RerunTelemetry(modes, [axis_label(n) for n in names], params,
-                          layout=axes_layout(session, names, params))
+                          layout=axes_layout(session, names, params, bus=not args.in_process))
 
 
 def _axes_outputs(args, session, result, telemetry, incomplete: IncompleteOutputs) -> None:

@@ -111,9 +111,10 @@ def _axis_tab(name: str, label: str, parameter_names, z1_range=None):
 
 
 def axes_blueprint(names: list[str], parameter_names, path_axes=None, gantry_axes=None, active_tab: int = 0,
-                   z1_ranges: dict | None = None) -> rrb.Blueprint:
+                   z1_ranges: dict | None = None, bus: bool = False) -> rrb.Blueprint:
     """The layout of a multi-axis recording. ``path_axes``: the XY pair, if any;
-    ``gantry_axes``: Y1 and Y2, if any; ``z1_ranges``: {axis label: (lo, hi) um}."""
+    ``gantry_axes``: Y1 and Y2, if any; ``z1_ranges``: {axis label: (lo, hi) um}; ``bus``:
+    the run went over the bus (each node's bus load beside its control step)."""
     labels = [schema.axis_label(n) for n in names]
     tabs = []
     if path_axes:
@@ -144,6 +145,8 @@ def axes_blueprint(names: list[str], parameter_names, path_axes=None, gantry_axe
         grid_columns=len(names), name="controller internals")
     health = rrb.Vertical(
         rrb.Grid(*[_plot(f"{n}: control step [us]", [label], ["loop/compute_us"]) for n, label in zip(names, labels)],
+                 *([_plot(f"{n}: bus load [%]", [label], ["loop/bus_load_pct"]) for n, label in zip(names, labels)]
+                   if bus else []),
                  grid_columns=len(names)),
         rrb.TextLogView(name="events: drive state, faults, EMCY", origin="/",
                         contents=[f"/{label}/{schema.EVENTS}" for label in labels]),
@@ -162,12 +165,12 @@ def axes_blueprint(names: list[str], parameter_names, path_axes=None, gantry_axe
     )
 
 
-def axes_layout(session, names: list[str], parameter_names):
+def axes_layout(session, names: list[str], parameter_names, bus: bool = False):
     """The blueprint as RerunTelemetry asks for it: given the z1 ranges known at the end."""
     path_axes = list(session.path.axes) if session.path is not None else None
     gantry_axes = list(session.gantry.axes) if session.gantry is not None else None
 
     def layout(z1_ranges=None):
-        return axes_blueprint(names, parameter_names, path_axes, gantry_axes, z1_ranges=z1_ranges)
+        return axes_blueprint(names, parameter_names, path_axes, gantry_axes, z1_ranges=z1_ranges, bus=bus)
     return layout
 

@@ -49,8 +49,10 @@ from __future__ import annotations
 import math
 
 from motor_twin.control.estimator import EstimatorBase
+from motor_twin.control.general.gradient import NAME as GRADIENT_NAME, gradient_source
 from motor_twin.control.general.rls import compile_rls
 from motor_twin.control.general.sampled import sampled_rows
+from motor_twin.control.general.step import least_squares_frozen, least_squares_resetting, row_filter_step
 from motor_twin.control.projection import adapt_step
 
 
@@ -109,14 +111,8 @@ class GeneralRegressor:
             for j, h in zip(self._sampled, hist):
                 args += (samples[j], h[0], h[1])
             raw = self._fn(*args, *theta, self._u1, u_prev, t_prev)
-            if self._count == 3:              # start the filters at rest on the first value
-                s1, s2 = raw, list(raw)
-            else:
-                c = self._c
-                s1 = [a + c * (r - a) for a, r in zip(self._s1, raw)]
-                s2 = [b + c * (a - b) for b, a in zip(self.values, s1)]
-            self._s1, self.values = s1, s2
-            self.speed = abs(s2[-1])
+            # the filters start at rest on the first value
+            self.speed = row_filter_step(raw, self._s1, self.values, self._count == 3, self._c)  # (34)
         for j, h in zip(self._sampled, hist):
             h[1] = h[0]
             h[0] = samples[j]
@@ -131,18 +127,6 @@ class _Estimator(EstimatorBase):
         self.p = len(self.theta)
         self.eps_rows: list[float] = []   # prediction error (39) of every row; eps is row 0's
 
-    def _errors(self, F, y, supports):
-        th = self.theta
-        e = []
-        for row, yr, sup in zip(F, y, supports):
-            acc = 0.0
-            for j in sup:
-                acc += row[j] * th[j]
-            e.append(acc - yr)
-        self.eps_rows = e
-        self.eps = e[0] if e else 0.0
-        return e
-
     def _monitor(self, reg, fro2) -> bool:
         self.excitation += self._exc_c * (fro2 - self.excitation)
         self.adapting = reg.ready and reg.speed >= self.min_speed
@@ -153,14 +137,6 @@ class _Estimator(EstimatorBase):
             if online.tick():
                 self.weak_directions = online.weak
         return self.adapting
-
-
-def _fro2(F):
-    acc = 0.0
-    for row in F:
-        for v in row:
-            acc += v * v
-    return acc
 
 
 class GeneralLeastSquares(_Estimator):
@@ -188,6 +164,7 @@ class GeneralLeastSquares(_Estimator):
         return self._trace(self.gamma) if self._trace else sum(self.gamma[i][i] for i in range(self.p))
 
     _gain = _covariance = _trace = None
+    rls_source = None        # the generated module of the step (rls.py), once the layout is known
 
     def set_supports(self, supports) -> None:
         """Columns where each row of F can be non-zero (from the derivation); the step is
@@ -207,7 +184,8 @@ class GeneralLeastSquares(_Estimator):
         if self._gain is None:                 # generated once, for the regressor's layout
             if self._blocks is None:
                 self.set_supports(reg.supports)
-            self._gain, self._covariance, self._trace = compile_rls(self.p, reg.entries, self._blocks)
+            self._gain, self._covariance, self._trace, self.rls_source = compile_rls(self.p, reg.entries,
+                                                                                     self._blocks)
         dt, g = self.dt, self.gamma
         eps, fro2, norm, zeta, q = self._gain(g, reg.values, self.theta, dt)      # (39), (43)
         self.eps_rows = eps
@@ -216,13 +194,14 @@ class GeneralLeastSquares(_Estimator):
             return
         self.rate_limited, _ = adapt_step(self.theta, zeta, g, self.lo, self.hi, self.rate_limit, dt)  # (5)
         grow = 1.0 + self.alpha * dt
-        self.frozen = self._trace(g) * grow > self.rho_max or self.rate_limited                  # (44)
+        self.frozen = least_squares_frozen(self._trace(g), grow, self.rho_max, self.rate_limited)  # (44)
         if self.frozen:
             return
         self._covariance(g, q, dt / norm, grow)                                                # (42)
-        self._trace_inv = (self._trace_inv + dt * fro2) / grow
-        if 1.0 / self._trace_inv <= self.rho1:                 # covariance resetting at t_r
-            self.reset_covariance()
+        self._trace_inv, reset = least_squares_resetting(g, self._trace_inv, fro2, dt, grow, self.rho0,
+                                                         self.rho1)     # covariance resetting at t_r
+        if reset:
+            self.resets += 1
 
 
 class GeneralGradient(_Estimator):
@@ -238,17 +217,17 @@ class GeneralGradient(_Estimator):
     def trace(self) -> float:
         return sum(self.gamma[i][i] for i in range(self.p))
 
+    _gain = None
+    gradient_source = None   # the generated module of the step (gradient.py), once the layout is known
+
     def update(self, reg) -> None:
-        F = reg.F                               # built on demand: read once
-        eps = self._errors(F, reg.y, reg.supports)
-        fro2 = _fro2(F)
+        if self._gain is None:                 # generated once, for the regressor's layout
+            self.gradient_source = gradient_source(self.p, reg.entries)
+            self._gain = self.gradient_source.load()[GRADIENT_NAME]
+        eps, fro2, zeta = self._gain(self.gamma, reg.values, self.theta, self.nu)             # (39), (41)
+        self.eps_rows = eps
+        self.eps = eps[0] if eps else 0.0
         if not self._monitor(reg, fro2):
             return
-        p, g = self.p, self.gamma
-        scale = 1.0 / (1.0 + self.nu * fro2)
-        tau = [0.0] * p
-        for phi, e in zip(F, eps):
-            for i in range(p):
-                tau[i] -= phi[i] * e * scale                                                  # (41)
-        zeta = [sum(g[i][j] * tau[j] for j in range(p)) for i in range(p)]
-        self.rate_limited, _ = adapt_step(self.theta, zeta, g, self.lo, self.hi, self.rate_limit, self.dt)
+        self.rate_limited, _ = adapt_step(self.theta, zeta, self.gamma, self.lo, self.hi, self.rate_limit,
+                                          self.dt)                                              # (5)
