@@ -1,15 +1,20 @@
 """``motor-twin run`` and ``compare`` on a session with several axes: every axis in one
-lockstep loop, in-process, one row per axis, the contour error of an XY path and the skew of
-a gantry (``compare``: the whole session once per controller, every axis under it)."""
+lockstep loop (in-process, or one master on the bus), one row per axis, the contour error of
+an XY path and the skew of a gantry; the recording, the health records and the report as a
+one-axis run leaves them (``compare``: the whole session once per controller, in-process,
+every axis under it, a table and a report only)."""
 
 from __future__ import annotations
 
 import sys
 
 from drivers.base import DriveFault
-from motor_twin.cli.errors import UsageError
-from motor_twin.cli.shared import _clock_line, _loop_line, _write_report, estimates_lines, format_table
-from motor_twin.config import axis_sessions
+from motor_twin.cli.axes_health import append_axes_health, check_axes_health
+from motor_twin.cli.errors import OutputError, UsageError
+from motor_twin.cli.shared import _clock_line, _loop_line, _write_report, close_rerun, estimates_lines, format_table
+from motor_twin.config import PARAMETER_NAMES, axis_sessions, parse_rerun_modes
+from motor_twin.telemetry.axes_recording import summary_lines
+from motor_twin.telemetry.schema import axis_label
 from motor_twin.telemetry.incomplete import IncompleteOutputs
 from motor_twin.telemetry.tables import within_columns
 
@@ -19,18 +24,12 @@ COMPARE_BUS_NOT_YET = ("axes: compare runs a session with several axes in-proces
 
 def check_axes_run(session, args, bus: bool = False) -> None:
     """Before anything runs: where a multi-axis session can run today (``bus``: over the bus
-    too, one master driving every axis's node), and which of the one-axis outputs it does not
-    give yet."""
+    too, one master driving every axis's node), and that its health store opens."""
     if not args.in_process and not bus:
         raise UsageError(COMPARE_BUS_NOT_YET)
     if args.in_process and getattr(args, "frames", None):
         raise UsageError("--frames needs the bus; drop --in-process")
-    if getattr(args, "rerun", None) and any(m != "off" for m in args.rerun):
-        raise UsageError("--rerun: a session with several axes is not streamed to Rerun yet; drop --rerun")
-    if getattr(args, "health", None) or session.health.store:
-        raise UsageError("health.store: a session with several axes keeps no health record yet; drop --health")
-    if session.telemetry.rerun and any(m != "off" for m in session.telemetry.rerun):
-        print("motor-twin: note: telemetry.rerun is not used by a session with several axes yet", file=sys.stderr)
+    check_axes_health(session, args)
 
 
 def cmd_run_axes(session, args) -> int:
@@ -44,30 +43,101 @@ def cmd_run_axes(session, args) -> int:
         if message:
             print(f"motor-twin: axis {name}: {message}", file=sys.stderr)
     incomplete = IncompleteOutputs()
+    names = [a.name for a in session.axes]
+    telemetry = open_axes_rerun(args, session, names)
+    observers = [[telemetry.streamer(label=axis_label(n))] for n in names] if telemetry else None
     try:
         if args.in_process:
-            result = run_axes(session, clock=make_clock(session.clock))
+            result = run_axes(session, clock=make_clock(session.clock), observers=observers)
         else:
             from motor_twin.runtime.hil import run_axes_over_bus
 
             result = run_axes_over_bus(session, frames=args.frames, frames_time=getattr(args, "frames_time", "virtual"),
-                                       incomplete=incomplete)
+                                       incomplete=incomplete, observers=observers)
     except (DriveFault, KeyboardInterrupt) as exc:
         partial = getattr(exc, "result", None)
-        if partial is not None and partial.report["duration_s"] > 0:
-            print_axes(partial.report)
-            print("\n".join(within_columns(_ended_text(partial.report["ended"]))))
-            _write_report(args.report, partial.report, incomplete)
+        try:
+            if partial is not None and partial.report["duration_s"] > 0:
+                print_axes(partial.report)
+                print("\n".join(within_columns(_ended_text(partial.report["ended"]))))
+                _axes_outputs(args, session, partial, telemetry, incomplete)
+            else:
+                close_rerun(telemetry, incomplete)
+        except OutputError as out:          # the fault stays what the command ends with
+            print(f"motor-twin: error: {out}", file=sys.stderr)
+        raise
+    except BaseException:
+        close_rerun(telemetry, incomplete)
         raise
     print_axes(result.report)
-    _write_report(args.report, result.report, incomplete)
+    _axes_outputs(args, session, result, telemetry, incomplete)
     return 0
+
+
+def open_axes_rerun(args, session, names):
+    """The run's Rerun telemetry (None when off), as a one-axis run's (``--rerun`` replaces
+    telemetry.rerun), with one entity tree per axis and the multi-axis layout. The streams
+    run in this process's threads, also under a realtime clock (the one-axis run's child
+    process carries one run: its batches then hold the GIL for ms inside the loop's process)."""
+    modes = parse_rerun_modes(args.rerun, "--rerun") if args.rerun else parse_rerun_modes(
+        session.telemetry.rerun, "telemetry.rerun")
+    if not modes:
+        return None
+    from motor_twin.telemetry.axes_view import axes_layout
+    from motor_twin.telemetry.rerun_sink import RerunTelemetry
+
+    kinds = [s.controller.kind for s in axis_sessions(session)]
+    params = PARAMETER_NAMES if any(k != "pid" for k in kinds) else ()
+    return RerunTelemetry(modes, [axis_label(n) for n in names], params,
+                          layout=axes_layout(session, names, params, bus=not args.in_process))
+
+
+def _axes_outputs(args, session, result, telemetry, incomplete: IncompleteOutputs) -> None:
+    """What a multi-axis run leaves behind (also one a fault or an interrupt ended): the
+    recording with what the axes did together, the health records, the report."""
+    try:
+        if telemetry is not None and telemetry.enabled:
+            from motor_twin.telemetry.axes_view import log_axes_together
+
+            node_ids = {n: r["node_id"] for n, r in result.report["axes"].items()}
+            try:
+                log_axes_together(telemetry.rec, session, result, node_ids)
+            except Exception as exc:         # the runs are fine and their trees are written
+                telemetry.warn(f"could not log the XY path / skew to the recording: {exc}")
+    finally:
+        close_rerun(telemetry, incomplete)
+    health_error = None
+    try:
+        line = append_axes_health(session, args, result)
+        if line:
+            print(line)
+    except OutputError as exc:
+        health_error = str(exc)
+    try:
+        _write_report(args.report, result.report, incomplete)
+    except OutputError:
+        pass                                 # noted: named below with the others
+    if incomplete:
+        if health_error:
+            print(f"motor-twin: error: {health_error}", file=sys.stderr)
+        raise OutputError(incomplete.line())
+    if health_error:
+        raise OutputError(health_error)
 
 
 def cmd_compare_axes(session, args, kinds: list[str]) -> int:
     from motor_twin.runtime.axes import run_axes
     from motor_twin.runtime.clock import make_clock
 
+    # one recording and one health history per axis and controller is not laid out yet:
+    # refused before anything runs rather than silently left out
+    if (args.rerun and parse_rerun_modes(args.rerun, "--rerun")) or (
+            not args.rerun and parse_rerun_modes(session.telemetry.rerun, "telemetry.rerun")):
+        raise UsageError("--rerun: compare does not record a session with several axes yet; record each "
+                         "controller with motor-twin run FILE --in-process --controller KIND --rerun save=PATH")
+    if getattr(args, "health", None) or session.health.store:
+        raise UsageError("health.store: compare keeps no health record of a session with several axes yet; "
+                         "use motor-twin run FILE --in-process --health STORE")
     check_axes_run(session, args)
     incomplete = IncompleteOutputs()
     reports = []
@@ -108,17 +178,3 @@ def print_axes(report: dict) -> None:
     line = _clock_line(report)
     if line:
         print(line)
-
-
-def summary_lines(report: dict) -> list[str]:
-    """The lines of what the axes do together: the XY path's contour error, the gantry's skew."""
-    out = []
-    c = report.get("contour")
-    if c:
-        out.append(f"contour error ({c['axes'][0]}, {c['axes'][1]} on the {c['kind'].replace('_', ' ')}, "
-                   f"{c['method']}): rms {c['rms_m'] * 1e6:.2f} um, max {c['max_m'] * 1e6:.2f} um")
-    g = report.get("gantry")
-    if g:
-        out.append(f"gantry skew {g['axes'][0]} - {g['axes'][1]} (sync {g['sync']}): rms {g['rms_m'] * 1e6:.2f} um, "
-                   f"max {g['max_m'] * 1e6:.2f} um")
-    return out

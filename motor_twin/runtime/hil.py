@@ -40,11 +40,12 @@ def run_over_bus(session, kind=None, frames: str | None = None, label=None, obse
 
 
 def run_axes_over_bus(session, kind=None, frames: str | None = None, frames_time="virtual",
-                      clock_method: str = "hybrid", incomplete=None):
+                      clock_method: str = "hybrid", incomplete=None, observers=None):
     """A session with several axes on the configured bus: one master drives every axis's node
     (``open_drives``: one SYNC per cycle, ``axes_stop`` as the session says) in the multi-axis
     loop (``motor_twin.runtime.axes.run_axes``); the twin nodes, where ``drive.kind`` is twin,
-    in this process, the gantry's beam coupling their plants on each SYNC."""
+    in this process, the gantry's beam coupling their plants on each SYNC. ``observers``: one
+    list per axis, as ``run_axes`` takes them."""
     from motor_twin.config import axis_names, axis_sessions
     from motor_twin.plant.coupling import BeamCoupling
     from motor_twin.runtime.axes import run_axes
@@ -61,7 +62,7 @@ def run_axes_over_bus(session, kind=None, frames: str | None = None, frames_time
         drives = [s.drive for s in setups]
         try:
             return run_axes(session, kind, drives=drives, probes=[s.probe for s in setups],
-                            clock=make_clock(session.clock, clock_method))
+                            clock=make_clock(session.clock, clock_method), observers=observers)
         except can.CanError as exc:
             sync = drives[0].stats()["frames"]["sync"]
             raise BusLost(bus_lost_text(session.bus, exc, f"after {sync} SYNC")) from None
