@@ -128,6 +128,7 @@ def split(path: Path, out: Path) -> tuple[dict, float]:
 PHASES = (("start", "process start (interpreter)"), ("imports", "imports"),
           ("load", "kernel compile or cache load"), ("config", "session building: config load, checks"),
           ("pack", "session building: packing"), ("kernel", "kernel"),
+          ("workers", "worker processes: packing, kernel, rows"),
           ("rows", "rows (metrics, excitation)"), ("table", "table and Parquet"),
           ("summary", "summary"), ("other", "other"), ("exit", "exit"))
 
@@ -143,7 +144,7 @@ def split_child(path: str, out: str, launch: float) -> int:
     """Run the sweep command as `motor-twin` does, with its phases timed (stdout: one JSON line)."""
     t_start = time.time()
     import motor_twin.cli as cli
-    from motor_twin.batch import engine, kernel, pack
+    from motor_twin.batch import engine, pack
     from motor_twin.runtime import session as _session  # noqa: F401  (imported by every batch)
     from motor_twin.sweep import runner, spec, summary
 
@@ -165,20 +166,17 @@ def split_child(path: str, out: str, launch: float) -> int:
 
     loaded = []
 
-    def run_kernel(self):
+    def run_kernel(self, serial=False):
         if not loaded:                      # the dispatcher's cache lookup (or compile) alone
             import numba
 
             t = time.perf_counter()
-            args = (self.fp, self.ip, self.par, self.ripple, self.steps, self.sines, self.randoms, self.breaks,
-                    self.coeffs, self.terms, self.checks, self.gram, self.pe_grid, self.out, pack.COMBOS,
-                    pack.NCOMBO)
-            kernel.run_batch_kernel.compile(tuple(numba.typeof(a) for a in args))
+            self.kernel(serial).compile(tuple(numba.typeof(a) for a in self.arguments()))
             spent["load"] += time.perf_counter() - t
             loaded.append(True)
         t = time.perf_counter()
         try:
-            return kernel_run(self)
+            return kernel_run(self, serial)
         finally:
             spent["kernel"] += time.perf_counter() - t
 
@@ -196,6 +194,22 @@ def split_child(path: str, out: str, launch: float) -> int:
         finally:
             spent["rows"] += time.perf_counter() - t - (spent["pack"] + spent["kernel"] + spent["load"] - before)
     engine._batch_rows = rows
+    # in worker processes the phases above are timed in the worker, out of reach: the parent
+    # sees the wall time it waits for the workers' rows
+    pooled = runner.run_batches
+
+    def workers(*a, **kw):
+        it = pooled(*a, **kw)
+        while True:
+            t = time.perf_counter()
+            try:
+                rows = next(it)
+            except StopIteration:
+                return
+            finally:
+                spent["workers"] += time.perf_counter() - t
+            yield rows
+    runner.run_batches = workers
     timed(runner, "_to_table", "table")
     timed(runner.pq.ParquetWriter, "write_table", "table")
     timed(runner.pq.ParquetWriter, "close", "table")
@@ -210,7 +224,8 @@ def split_child(path: str, out: str, launch: float) -> int:
         finally:
             sys.stdout = stdout
     total = time.perf_counter() - t
-    spent["other"] = total - sum(spent[k] for k in ("load", "config", "pack", "kernel", "rows", "table", "summary"))
+    spent["other"] = total - sum(spent[k] for k in ("load", "config", "pack", "kernel", "workers", "rows", "table",
+                                                     "summary"))
     spent["_end"] = time.time()
     print(json.dumps(spent))
     return rc

@@ -2,7 +2,8 @@
 
 ``run_many(items)`` takes ``[(session, kind), ...]`` and returns one row each (a dict of
 plain values, the columns of a sweep's Parquet table). Sessions the kernel supports
-(``pack.supported``) run together in one compiled call, spread over ``threads`` cores;
+(``pack.supported``) run together in one compiled call, spread over ``threads`` cores
+(``threads=1``: on the calling thread alone, numba's thread pool never started);
 the rest run one by one in the scalar reference loop, which also gives the row of any single
 session (``scalar_row``) for comparison. That loop (``runtime.session.run_session``) lives a
 floor above this one, so the caller hands it in (``scalar``): the engine never imports it.
@@ -109,11 +110,11 @@ def _batch_rows(items, threads: int | None, outputs: list | None = None) -> list
     from motor_twin.telemetry.metrics import parameter_errors
 
     packed = Packed(items)
-    if threads:
+    if threads and threads > 1:
         import numba
 
         numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
-    packed.run()
+    packed.run(serial=threads == 1)
     if (packed.out[:, K.O_NO_KKT] > 0).any():      # the scalar loop raises the same at that sample
         raise ArithmeticError(NO_KKT_MESSAGE)
     if outputs is not None:

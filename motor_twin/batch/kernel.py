@@ -419,6 +419,17 @@ def run_batch_kernel(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs,
                  breaks[b], coeffs[b], terms[b], checks[b], gram[b], pe_grid[b], out[b], combos, ncombo)
 
 
+@njit(cache=True)
+def run_batch_serial(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs,
+                     terms, checks, gram, pe_grid, out, combos, ncombo):
+    """``run_batch_kernel`` on the calling thread alone: for a worker process that owns one
+    core, where numba's thread pool would only add its start and its idle spinning (and a
+    pool started before a fork is not safe to use in the child)."""
+    for b in range(fp.shape[0]):
+        _run_one(fp[b], ip[b], par[b], ripple[b], steps[b], sines[b], randoms[b],
+                 breaks[b], coeffs[b], terms[b], checks[b], gram[b], pe_grid[b], out[b], combos, ncombo)
+
+
 def _refresh_caches() -> None:
     from motor_twin.batch import compiled_control
     from motor_twin.control import compensation, estimator_step, law_step, projection, trajectory_eval

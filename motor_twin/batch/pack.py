@@ -162,7 +162,13 @@ class Packed:
         ip[K.I_PE_HOP] = self.pe_hops[b]
         self.checks[b, :len(checks)] = checks
 
-    def run(self) -> None:
-        K.run_batch_kernel(self.fp, self.ip, self.par, self.ripple, self.steps, self.sines, self.randoms,
-                           self.breaks, self.coeffs, self.terms,
-                           self.checks, self.gram, self.pe_grid, self.out, COMBOS, NCOMBO)
+    def kernel(self, serial: bool = False):
+        """The compiled batch loop: over numba's threads, or (``serial``) on this thread alone."""
+        return K.run_batch_serial if serial else K.run_batch_kernel
+
+    def arguments(self) -> tuple:
+        return (self.fp, self.ip, self.par, self.ripple, self.steps, self.sines, self.randoms, self.breaks,
+                self.coeffs, self.terms, self.checks, self.gram, self.pe_grid, self.out, COMBOS, NCOMBO)
+
+    def run(self, serial: bool = False) -> None:
+        self.kernel(serial)(*self.arguments())

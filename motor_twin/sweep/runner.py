@@ -1,7 +1,8 @@
 """Run a sweep: batches of sessions, locally or on a Dask cluster, into one Parquet table.
 
-One row per run (``table_schema``). Batches are the unit of work: in this process the
-batch kernel spreads a batch over every core numba may use (the local pool); with
+One row per run (``table_schema``). Batches are the unit of work: on this machine each batch
+is shared among worker processes, one per core (``local_pool``; with one core, or
+``workers=1``, the batch kernel runs it in this process); with
 ``cluster`` each batch is one Dask task on the scheduler at that address. A batch's rows
 are written when it has finished, never before, so Ctrl-C keeps every finished batch, a
 worker that dies takes nothing with it (the scheduler recomputes its unfinished tasks on
@@ -22,6 +23,7 @@ import pyarrow.parquet as pq
 
 from motor_twin.batch.engine import row_columns
 from motor_twin.config import ConfigError
+from motor_twin.sweep.local_pool import available_cores, run_batches
 from motor_twin.sweep.spec import Sweep, SweepError, cell
 
 DIGEST_KEY = b"motor_twin.sweep.digest"
@@ -143,10 +145,11 @@ class Progress:
 
 
 def execute(sweep: Sweep, out_path: str, cluster: str | None = None, progress=True,
-            on_batch=None, record=None, on_rows=None) -> dict:
+            on_batch=None, record=None, on_rows=None, workers: int | None = None) -> dict:
     """Run what is not yet in ``out_path``; returns {"table", "new", "total", "interrupted"}.
     ``record``: see ``run_batch_task``; ``on_rows(rows)``: each batch's rows once its table
-    part is written (a health store takes their records there)."""
+    part is written (a health store takes their records there); ``workers``: processes on
+    this machine (default: the cores this process may use; 1: all in this process)."""
     schema = table_schema(sweep)
     old = existing(out_path, sweep)
     done = set(old.column("run").to_pylist()) if old is not None else set()
@@ -160,10 +163,11 @@ def execute(sweep: Sweep, out_path: str, cluster: str | None = None, progress=Tr
     new = 0
     interrupted = False
     bar = Progress(len(runs), len(done)) if progress else None
+    results = _results(batches, cluster, record, available_cores() if workers is None else workers)
     try:
         if old is not None and old.num_rows:
             writer.write_table(old.cast(schema))
-        for rows in _results(batches, cluster, record):
+        for rows in results:
             writer.write_table(_to_table(rows, by_id, sweep, schema))
             if on_rows:
                 on_rows(rows)
@@ -175,6 +179,7 @@ def execute(sweep: Sweep, out_path: str, cluster: str | None = None, progress=Tr
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        results.close()                 # ends any worker processes still running
         if bar:
             bar.close()
         writer.close()
@@ -201,8 +206,11 @@ def _batches(sweep: Sweep, todo) -> list[list]:
     return out
 
 
-def _results(batches, cluster, record=None):
+def _results(batches, cluster, record=None, workers=1):
     if not batches:
+        return
+    if cluster is None and workers > 1 and sum(len(items) for items in batches) > 1:
+        yield from run_batches(batches, workers, record)
         return
     if cluster is None:
         for items in batches:

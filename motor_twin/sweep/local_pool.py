@@ -1,0 +1,99 @@
+"""A sweep's batches on worker processes of this machine, one per core, rows in order.
+
+The Python work of a session (packing it into the kernel's arrays, its result row: metrics,
+excitation) runs under one interpreter lock, so threads inside the kernel leave a core idle
+for that part of every batch. Forked workers run whole shares of a batch instead, each with
+the serial kernel on its own core: packing, kernel and rows all in parallel. They are forked
+after the sessions are built and the modules imported, so a worker starts in milliseconds
+with the batches already in its memory (nothing but row dicts crosses a pipe), and loads
+the compiled kernel from numba's cache once.
+
+Each batch is cut into one contiguous share per worker, so a small last batch still keeps
+every core busy; its rows come back in the batch's own order, and a batch is handed on only
+when all of its shares are done: the table, the progress and an interruption see the same
+batches as the in-process path, with the same rows cell for cell.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+
+_SHARES: list = []          # (items, record) of every share; set before the fork, read by the workers
+
+
+class WorkerLost(RuntimeError):
+    """A worker process ended without finishing its share (killed, out of memory)."""
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its affinity mask, as a CPU set or taskset leaves it)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:                  # no affinity call on this platform
+        return max(1, os.cpu_count() or 1)
+
+
+def shares(items: list, workers: int) -> list[list]:
+    """``items`` cut into at most ``workers`` contiguous, near-equal, non-empty shares."""
+    n = len(items)
+    k = max(1, min(workers, n))
+    base, extra = divmod(n, k)
+    out, start = [], 0
+    for i in range(k):
+        size = base + (1 if i < extra else 0)
+        out.append(items[start:start + size])
+        start += size
+    return out
+
+
+def _worker_start() -> None:
+    # Ctrl-C reaches the whole process group: the parent alone handles it (it keeps the
+    # finished batches and ends the workers); a worker's SIGTERM ends it at once
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _run_share(index: int) -> list[dict]:
+    from motor_twin.sweep.runner import run_batch_task
+
+    items, record = _SHARES[index]
+    return run_batch_task(items, 1) if record is None else run_batch_task(items, 1, record)
+
+
+def run_batches(batches: list[list], workers: int, record=None):
+    """Yield each batch's rows (as ``runner.run_batch_task`` gives them), batch by batch in
+    order, computed on ``workers`` forked processes."""
+    global _SHARES
+    plan = [shares(items, workers) for items in batches]
+    _SHARES = [(part, record) for parts in plan for part in parts]
+    ctx = multiprocessing.get_context("fork")
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(_SHARES)), mp_context=ctx,
+                               initializer=_worker_start)
+    finished = False
+    try:
+        futures = [pool.submit(_run_share, i) for i in range(len(_SHARES))]
+        at = 0
+        for parts in plan:
+            rows: list[dict] = []
+            for fut in futures[at:at + len(parts)]:
+                rows.extend(fut.result())
+            at += len(parts)
+            yield rows
+        finished = True
+    except BrokenProcessPool:
+        raise WorkerLost("a sweep worker process ended before finishing its runs (killed, or out "
+                         "of memory)") from None
+    finally:
+        _SHARES = []
+        if finished:
+            pool.shutdown(wait=True)
+        else:                               # interrupted or failed: the unfinished work is dropped
+            pool.shutdown(wait=False, cancel_futures=True)
+            # the executor has no terminate(); its processes are the only handle on a running share
+            for proc in list(getattr(pool, "_processes", {}).values()):
+                if proc.is_alive():
+                    proc.terminate()
