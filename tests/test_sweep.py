@@ -218,7 +218,8 @@ def test_ctrl_c_in_the_command_keeps_the_table_and_says_how_to_finish(sweep_file
 
     monkeypatch.setattr(runner, "run_batch_task", interrupt_on_third)
     out = tmp_path / "r.parquet"
-    assert main(["sweep", str(sweep_file), "-o", str(out), "--no-progress"]) == 130
+    # in this process, where the third batch raises it (worker processes: test_sweep_workers.py)
+    assert main(["sweep", str(sweep_file), "-o", str(out), "--no-progress", "--workers", "1"]) == 130
     err = capsys.readouterr().err
     assert "interrupted: 4 of 12 runs kept" in err and "run the same command again" in err
     assert pq.read_table(out).num_rows == 4

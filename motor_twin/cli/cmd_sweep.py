@@ -1,4 +1,5 @@
-"""``motor-twin sweep SWEEP.yaml [--set ...] [-o results.parquet] [--report sweep.html] [--cluster ADDR]``."""
+"""``motor-twin sweep SWEEP.yaml [--set ...] [-o results.parquet] [--report sweep.html] [--cluster ADDR]
+[--workers N]``."""
 
 from __future__ import annotations
 
@@ -19,11 +20,26 @@ def add_sweep_parser(sub) -> None:
     p.add_argument("--report", metavar="OUT.html", help="self-contained HTML: summary, heat map, worst cases")
     p.add_argument("--cluster", metavar="tcp://HOST:8786",
                    help="send the batches to this Dask scheduler (default: run them here, on every core)")
+    p.add_argument("--workers", type=_workers, metavar="N",
+                   help="worker processes on this machine, without --cluster (default: the cores this "
+                        "process may use; 1: every batch in this process)")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
     p.add_argument("--health", metavar="STORE",
                    help="append every run as a session record of the axis health.axis to this health store, "
                         "an SQLite file or a postgresql:// URL (default: health.store of the base session; "
                         "motor-twin health STORE reads it)")
+
+
+def _workers(text: str) -> int:
+    import argparse
+
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of processes >= 1, got {text!r}")
+    return n
 
 
 def cmd_sweep(args) -> int:
@@ -42,11 +58,14 @@ def cmd_sweep(args) -> int:
             probe_output(path, f"{flag} {path}")
     if args.cluster is not None and not args.cluster.startswith(("tcp://", "tls://", "inproc://")):
         raise UsageError(f"--cluster {args.cluster}: expected a scheduler address such as tcp://HOST:8786")
+    if args.cluster is not None and args.workers is not None:
+        raise UsageError("--workers: the processes of a cluster are its workers'; give --workers without --cluster")
     sweep = load_sweep(args.sweep, args.overrides)
     health = _health_target(sweep, args)
     try:
         res = execute(sweep, args.output, cluster=args.cluster, progress=not args.no_progress,
-                      record=health.record if health else None, on_rows=health.append if health else None)
+                      record=health.record if health else None, on_rows=health.append if health else None,
+                      workers=args.workers)
     finally:
         if health:
             health.close()

@@ -25,6 +25,7 @@ from motor_twin.control.trajectory import TrajectoryError
 from motor_twin.telemetry.output_paths import OutputUnwritable, output_path_problem, probe_output
 from motor_twin.runtime.bus import BusError, BusLost
 from motor_twin.cli.cmd_sweep import cmd_sweep
+from motor_twin.sweep.local_pool import WorkerLost
 from motor_twin.telemetry.recorder import RecorderError
 
 EXIT_RUN_FAILED = 1
@@ -111,6 +112,9 @@ def _main(argv: list[str] | None) -> int:
         return EXIT_RUN_FAILED
     except BusLost as exc:               # the bus failed mid-run: the run failed, the input was fine
         print(f"motor-twin: {exc}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    except WorkerLost as exc:            # a sweep's worker was killed: its finished batches are kept
+        print(f"motor-twin: error: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
     except OutputError as exc:           # a full disk: the input was fine, the outputs are not whole
         print(f"motor-twin: error: {exc}", file=sys.stderr)

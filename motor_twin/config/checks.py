@@ -5,6 +5,8 @@ the drive's objects must hold (drive_ranges.py)."""
 
 from __future__ import annotations
 
+import functools
+
 from motor_twin.config.drive_ranges import check_drive_objects
 from motor_twin.config.errors import ConfigError
 from motor_twin.config.rerun_modes import parse_rerun_modes
@@ -127,9 +129,16 @@ def gamma_matrix(values: tuple[float, ...], path: str) -> list[list[float]]:
         g = [list(values[i * p:(i + 1) * p]) for i in range(p)]
     else:
         raise ConfigError(f"{path}: give {p} diagonal entries or {p * p} matrix entries, got {len(values)}")
-    import numpy as np
-
-    arr = np.array(g)
-    if not np.allclose(arr, arr.T) or np.linalg.eigvalsh(arr).min() <= 0:
+    if not _symmetric_positive_definite(tuple(map(tuple, g))):
         raise ConfigError(f"{path}: must be symmetric positive definite, got {quoted(list(values))}")
     return g
+
+
+@functools.lru_cache(maxsize=256)
+def _symmetric_positive_definite(rows: tuple[tuple[float, ...], ...]) -> bool:
+    # cached: every session of a sweep checks the same few matrices, several times each, and
+    # numpy's checks cost more than the rest of building a session
+    import numpy as np
+
+    arr = np.array(rows)
+    return bool(np.allclose(arr, arr.T) and np.linalg.eigvalsh(arr).min() > 0)

@@ -54,8 +54,10 @@ INTEGER_TYPES = {
 
 
 
+@functools.lru_cache(maxsize=1)
 def shipped_eds_path() -> str:
-    """The twin's EDS, as drivers.protocol.eds.twin_eds_path() finds it."""
+    """The twin's EDS, as drivers.protocol.eds.twin_eds_path() finds it (the installed package
+    does not move while the process runs; the lookup is a cost on every session of a sweep)."""
     return str(resources.files("drivers.twin").joinpath("motor_twin.eds"))
 
 

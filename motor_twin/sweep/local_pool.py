@@ -22,7 +22,7 @@ import signal
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
-_SHARES: list = []          # (items, record) of every share; set before the fork, read by the workers
+_SHARES: list = []          # (task, items, record) of every share; set before the fork, read by the workers
 
 
 class WorkerLost(RuntimeError):
@@ -58,18 +58,32 @@ def _worker_start() -> None:
 
 
 def _run_share(index: int) -> list[dict]:
-    from motor_twin.sweep.runner import run_batch_task
-
-    items, record = _SHARES[index]
-    return run_batch_task(items, 1) if record is None else run_batch_task(items, 1, record)
+    task, items, record = _SHARES[index]
+    return task(items, 1) if record is None else task(items, 1, record)
 
 
-def run_batches(batches: list[list], workers: int, record=None):
-    """Yield each batch's rows (as ``runner.run_batch_task`` gives them), batch by batch in
-    order, computed on ``workers`` forked processes."""
+def _load_kernel(batches) -> None:
+    """The serial kernel compiled or loaded from the cache here, before the fork, so that the
+    workers share its machine code instead of each loading it again."""
+    from motor_twin.batch.pack import Packed, supported
+
+    for items in batches:
+        for _, s in items:
+            if not isinstance(s, str) and supported(s, s.controller.kind) is None:
+                import numba
+
+                packed = Packed([(s, s.controller.kind)])
+                packed.kernel(serial=True).compile(tuple(numba.typeof(a) for a in packed.arguments()))
+                return
+
+
+def run_batches(task, batches: list[list], workers: int, record=None):
+    """Yield each batch's rows, ``task(items, threads, record)`` (``runner.run_batch_task``),
+    batch by batch in order, computed on ``workers`` forked processes."""
     global _SHARES
+    _load_kernel(batches)
     plan = [shares(items, workers) for items in batches]
-    _SHARES = [(part, record) for parts in plan for part in parts]
+    _SHARES = [(task, part, record) for parts in plan for part in parts]
     ctx = multiprocessing.get_context("fork")
     pool = ProcessPoolExecutor(max_workers=min(workers, len(_SHARES)), mp_context=ctx,
                                initializer=_worker_start)
@@ -92,8 +106,11 @@ def run_batches(batches: list[list], workers: int, record=None):
         if finished:
             pool.shutdown(wait=True)
         else:                               # interrupted or failed: the unfinished work is dropped
-            pool.shutdown(wait=False, cancel_futures=True)
             # the executor has no terminate(); its processes are the only handle on a running share
-            for proc in list(getattr(pool, "_processes", {}).values()):
+            procs = list((getattr(pool, "_processes", None) or {}).values())
+            pool.shutdown(wait=False, cancel_futures=True)
+            for proc in procs:
                 if proc.is_alive():
                     proc.terminate()
+            for proc in procs:
+                proc.join()

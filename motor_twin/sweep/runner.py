@@ -23,7 +23,7 @@ import pyarrow.parquet as pq
 
 from motor_twin.batch.engine import row_columns
 from motor_twin.config import ConfigError
-from motor_twin.sweep.local_pool import available_cores, run_batches
+from motor_twin.sweep.local_pool import WorkerLost, available_cores, run_batches
 from motor_twin.sweep.spec import Sweep, SweepError, cell
 
 DIGEST_KEY = b"motor_twin.sweep.digest"
@@ -178,6 +178,9 @@ def execute(sweep: Sweep, out_path: str, cluster: str | None = None, progress=Tr
                 on_batch(new)
     except KeyboardInterrupt:
         interrupted = True
+    except WorkerLost as exc:
+        raise WorkerLost(f"{exc}; {len(done) + new} of {len(runs)} runs kept in {out_path}: run the same "
+                         f"command again to finish") from None
     finally:
         results.close()                 # ends any worker processes still running
         if bar:
@@ -210,7 +213,7 @@ def _results(batches, cluster, record=None, workers=1):
     if not batches:
         return
     if cluster is None and workers > 1 and sum(len(items) for items in batches) > 1:
-        yield from run_batches(batches, workers, record)
+        yield from run_batches(run_batch_task, batches, workers, record)
         return
     if cluster is None:
         for items in batches:
