@@ -86,6 +86,20 @@ def _rk4_fast(par, ripple, mass, x, v, c, h, substeps):
     else:
         amp, k, ph = 0.0, 0.0, 0.0
     hh = 0.5 * h
+    if amp == 0.0:
+        # no ripple: its zero term (a sin call per stage, a tenth of a sample's cost) left out;
+        # adding that +/-0.0 changes no non-zero sum, so the floats are the same
+        for _ in range(substeps):
+            a1 = (c - b * v - af * math.tanh(v * inv_vs)) * minv
+            v2 = v + hh * a1
+            a2 = (c - b * v2 - af * math.tanh(v2 * inv_vs)) * minv
+            v3 = v + hh * a2
+            a3 = (c - b * v3 - af * math.tanh(v3 * inv_vs)) * minv
+            v4 = v + h * a3
+            a4 = (c - b * v4 - af * math.tanh(v4 * inv_vs)) * minv
+            x += h * (v + 2.0 * v2 + 2.0 * v3 + v4) / 6.0
+            v += h * (a1 + 2.0 * a2 + 2.0 * a3 + a4) / 6.0
+        return x, v
     for _ in range(substeps):
         a1 = (c - b * v - af * math.tanh(v * inv_vs) + amp * math.sin(k * x + ph)) * minv
         x2, v2 = x + hh * v, v + hh * a1
