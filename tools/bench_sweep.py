@@ -146,7 +146,7 @@ def split_child(path: str, out: str, launch: float) -> int:
     import motor_twin.cli as cli
     from motor_twin.batch import engine, pack
     from motor_twin.runtime import session as _session  # noqa: F401  (imported by every batch)
-    from motor_twin.sweep import runner, spec, summary
+    from motor_twin.sweep import local_pool, runner, spec, summary
 
     t_imported = time.time()
     spent = {k: 0.0 for k, _ in PHASES}
@@ -197,17 +197,18 @@ def split_child(path: str, out: str, launch: float) -> int:
     # in worker processes the phases above are timed in the worker, out of reach: the parent
     # sees the wall time it waits for the workers' rows
     pooled = runner.run_batches
+    timed(local_pool, "_load_kernel", "load")        # before the fork, in this process
 
     def workers(*a, **kw):
         it = pooled(*a, **kw)
         while True:
-            t = time.perf_counter()
+            t, load = time.perf_counter(), spent["load"]
             try:
                 rows = next(it)
             except StopIteration:
                 return
             finally:
-                spent["workers"] += time.perf_counter() - t
+                spent["workers"] += time.perf_counter() - t - (spent["load"] - load)
             yield rows
     runner.run_batches = workers
     timed(runner, "_to_table", "table")
