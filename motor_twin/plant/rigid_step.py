@@ -87,8 +87,8 @@ def _rk4_fast(par, ripple, mass, x, v, c, h, substeps):
         amp, k, ph = 0.0, 0.0, 0.0
     hh = 0.5 * h
     if amp == 0.0:
-        # no ripple: its zero term (a sin call per stage, a tenth of a sample's cost) left out;
-        # adding that +/-0.0 changes no non-zero sum, so the floats are the same
+        # no ripple: its zero term left out (a sin call per stage, about 21 ns of a substep's
+        # 143); adding that +/-0.0 changes no non-zero sum, so the floats are the same
         for _ in range(substeps):
             a1 = (c - b * v - af * math.tanh(v * inv_vs)) * minv
             v2 = v + hh * a1

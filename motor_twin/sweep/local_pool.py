@@ -4,9 +4,9 @@ The Python work of a session (packing it into the kernel's arrays, its result ro
 excitation) runs under one interpreter lock, so threads inside the kernel leave a core idle
 for that part of every batch. Forked workers run whole shares of a batch instead, each with
 the serial kernel on its own core: packing, kernel and rows all in parallel. They are forked
-after the sessions are built and the modules imported, so a worker starts in milliseconds
-with the batches already in its memory (nothing but row dicts crosses a pipe), and loads
-the compiled kernel from numba's cache once.
+after the sessions are built, the modules imported and the serial kernel loaded, so a worker
+starts in milliseconds with the batches and the kernel's machine code already in its memory
+(nothing but row dicts crosses a pipe).
 
 Each batch is cut into one contiguous share per worker, so a small last batch still keeps
 every core busy; its rows come back in the batch's own order, and a batch is handed on only
