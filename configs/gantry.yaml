@@ -5,6 +5,10 @@
 rate_hz: 1000
 seed: 1
 
+bus:                     # three nodes at 1 kHz load classical CAN to 87 % at worst-case bit
+  fd: true               # stuffing, over the 80 % left for them: the PDOs go in CAN FD frames
+  data_bitrate: 2000000  # (docs/axes.md; a vcan needs mtu 72)
+
 controller:              # the 1 kHz gains of configs/1khz.yaml (the 2 kHz defaults ring at 1 kHz)
   kind: diarc
   k1: 150.0

@@ -190,6 +190,21 @@ def test_the_xy_stage_tracks_a_circle_with_a_small_contour_error_and_reports_it(
     assert c["rms_m"] <= max(report["axes"][a]["metrics"]["e_rms_m"] for a in "xy") * 2
 
 
+def test_over_the_bus_the_run_prints_the_shared_bus_and_each_nodes_share(capsys):
+    """The gantry preset as shipped runs over the bus (its three nodes need CAN FD at 1 kHz),
+    and the terminal shows the one bus's load and what each node put on it."""
+    assert main(["run", str(CONFIGS / "gantry.yaml"), "--set", "duration_s=0.1"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    bus = [i for i, line in enumerate(lines) if line.startswith("bus ")]
+    assert len(bus) == 1 and "3 nodes: load" in lines[bus[0]] and "CAN FD" in lines[bus[0]]
+    total = float(lines[bus[0]].split("load ")[1].split(" %")[0])
+    nodes = lines[bus[0] + 1:bus[0] + 4]
+    assert [line.split()[0:3] for line in nodes] == [["node", "1", "(x):"], ["node", "2", "(y1):"],
+                                                     ["node", "3", "(y2):"]]
+    shares = [float(line.split(":")[1].split(" %")[0]) for line in nodes]
+    assert all(share > 0 for share in shares) and abs(sum(shares) - total) < 0.2
+
+
 def test_compare_runs_the_whole_stage_under_each_controller(tmp_path, capsys):
     out = tmp_path / "c.json"
     assert main(["compare", str(CONFIGS / "xy.yaml"), "--in-process", "--controllers", "diarc,pid",

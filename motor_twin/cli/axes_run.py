@@ -178,3 +178,24 @@ def print_axes(report: dict) -> None:
     line = _clock_line(report)
     if line:
         print(line)
+    line = _shared_bus_line(names, reports)
+    if line:
+        print(line)
+
+
+def _shared_bus_line(names, reports) -> str | None:
+    """One bus, several nodes: the load of all of them and each node's share (a node's PDOs,
+    its heartbeat and EMCY; the SYNC and the master's heartbeat in the first node's share)."""
+    drives = [r.get("drive") for r in reports]
+    if not all(drives):
+        return None                              # in-process: no bus
+    d0 = drives[0]
+    rates = (f"CAN FD {d0['bitrate'] / 1e6:g} / {d0['data_bitrate'] / 1e6:g} Mbit/s (PDOs in FD frames)"
+             if d0.get("fd") else f"{d0['bitrate'] / 1e6:g} Mbit/s")
+    total = sum(d["bus_load_pct"] for d in drives)
+    lines = [f"bus {d0['bus']} at {rates}, {len(drives)} nodes: load {total:.1f} %, "
+             f"{d0['frames']['sync']} SYNC"]
+    lines += [f"  node {d['node_id']} ({n}): {d['bus_load_pct']:.1f} %, {d['frames']['tpdo']} TPDO / "
+              f"{d['frames']['rpdo']} RPDO, {d['frames']['emcy']} EMCY, {d['frames']['unknown']} unknown"
+              for n, d in zip(names, drives)]
+    return "\n".join(lines)
