@@ -219,10 +219,23 @@ def test_compare_runs_the_whole_stage_under_each_controller(tmp_path, capsys):
     assert runs[0]["contour"]["rms_m"] < runs[1]["contour"]["rms_m"]      # DIARC holds the circle closer
 
 
-def test_compare_of_a_multi_axis_session_over_the_bus_is_refused_in_one_line_for_now(capsys):
-    assert main(["compare", str(CONFIGS / "xy.yaml")]) == 2
-    err = capsys.readouterr().err
-    assert "in-process only for now; add --in-process" in err and len(err.strip().splitlines()) == 1
+def test_compare_of_a_multi_axis_session_runs_every_controller_over_the_bus(tmp_path, capsys):
+    out = tmp_path / "bus.json"
+    assert main(["compare", str(CONFIGS / "xy.yaml"), "--controllers", "diarc,pid",
+                 "--set", "duration_s=0.3", "--report", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert [line.split()[0:2] for line in text.splitlines()[2:6]] == [["x", "(diarc)"], ["y", "(diarc)"],
+                                                                      ["x", "(pid)"], ["y", "(pid)"]]
+    assert "diarc: bus virtual" in text and "pid: bus virtual" in text      # each controller's bus line
+    runs = json.loads(out.read_text())["runs"]
+    assert [r["controller"] for r in runs] == ["diarc", "pid"]
+    for run in runs:                          # every axis went through its own node on the bus
+        assert [run["axes"][n]["drive"]["node_id"] for n in ("x", "y")] == [1, 2]
+        assert run["axes"]["x"]["drive"]["frames"]["sync"] > 0
+    # lockstep over the bus: each controller's circle as that controller's run alone gives it
+    alone = run_axes(load_session(CONFIGS / "xy.yaml", ["duration_s=0.3"]), "pid").report["contour"]
+    assert abs(runs[1]["contour"]["rms_m"] - alone["rms_m"]) < 0.05 * alone["rms_m"]
+    assert runs[0]["contour"]["rms_m"] < runs[1]["contour"]["rms_m"]
 
 
 def test_a_sweep_over_a_multi_axis_session_is_refused_in_one_line(tmp_path):

@@ -1,8 +1,8 @@
 """``motor-twin run`` and ``compare`` on a session with several axes: every axis in one
 lockstep loop (in-process, or one master on the bus), one row per axis, the contour error of
 an XY path and the skew of a gantry; the recording, the health records and the report as a
-one-axis run leaves them (``compare``: the whole session once per controller, in-process,
-every axis under it, a table and a report only)."""
+one-axis run leaves them (``compare``: the whole session once per controller, in-process or
+over the bus, every axis under it, a table and a report only)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import sys
 from drivers.base import DriveFault
 from motor_twin.cli.axes_health import append_axes_health, check_axes_health
 from motor_twin.cli.errors import OutputError, UsageError
+from motor_twin.cli.session_runs import _missed_warning
 from motor_twin.cli.shared import _clock_line, _loop_line, _write_report, close_rerun, estimates_lines, format_table
 from motor_twin.config import PARAMETER_NAMES, axis_sessions, parse_rerun_modes
 from motor_twin.telemetry.axes_recording import summary_lines
@@ -18,15 +19,8 @@ from motor_twin.telemetry.schema import axis_label
 from motor_twin.telemetry.incomplete import IncompleteOutputs
 from motor_twin.telemetry.tables import within_columns
 
-COMPARE_BUS_NOT_YET = ("axes: compare runs a session with several axes in-process only for now; add "
-                       "--in-process (motor-twin run drives them over the bus)")
-
-
-def check_axes_run(session, args, bus: bool = False) -> None:
-    """Before anything runs: where a multi-axis session can run today (``bus``: over the bus
-    too, one master driving every axis's node), and that its health store opens."""
-    if not args.in_process and not bus:
-        raise UsageError(COMPARE_BUS_NOT_YET)
+def check_axes_run(session, args) -> None:
+    """Before anything runs: the flags that need the bus, and that the health store opens."""
     if args.in_process and getattr(args, "frames", None):
         raise UsageError("--frames needs the bus; drop --in-process")
     check_axes_health(session, args)
@@ -37,7 +31,7 @@ def cmd_run_axes(session, args) -> int:
     from motor_twin.runtime.axes import run_axes
     from motor_twin.runtime.clock import make_clock
 
-    check_axes_run(session, args, bus=True)
+    check_axes_run(session, args)
     for name, one in zip((a.name for a in session.axes), axis_sessions(session)):
         message = gain_warning(one)
         if message:
@@ -45,7 +39,13 @@ def cmd_run_axes(session, args) -> int:
     incomplete = IncompleteOutputs()
     names = [a.name for a in session.axes]
     telemetry = open_axes_rerun(args, session, names)
-    observers = [[telemetry.streamer(label=axis_label(n))] for n in names] if telemetry else None
+    observers = None
+    if telemetry is not None and telemetry.enabled:
+        from motor_twin.telemetry.axes_view import TogetherSender, log_axes_start
+
+        log_axes_start(telemetry.rec, session, names, [s.controller.kind for s in axis_sessions(session)])
+        together = TogetherSender()
+        observers = [[telemetry.streamer(label=axis_label(n), together=together)] for n in names]
     try:
         if args.in_process:
             result = run_axes(session, clock=make_clock(session.clock), observers=observers)
@@ -97,13 +97,13 @@ def _axes_outputs(args, session, result, telemetry, incomplete: IncompleteOutput
     recording with what the axes did together, the health records, the report."""
     try:
         if telemetry is not None and telemetry.enabled:
-            from motor_twin.telemetry.axes_view import log_axes_together
+            from motor_twin.telemetry.axes_view import log_axes_end
 
             node_ids = {n: r["node_id"] for n, r in result.report["axes"].items()}
             try:
-                log_axes_together(telemetry.rec, session, result, node_ids)
+                log_axes_end(telemetry.rec, session, result, node_ids)
             except Exception as exc:         # the runs are fine and their trees are written
-                telemetry.warn(f"could not log the XY path / skew to the recording: {exc}")
+                telemetry.warn(f"could not log the axes' description to the recording: {exc}")
     finally:
         close_rerun(telemetry, incomplete)
     health_error = None
@@ -126,6 +126,9 @@ def _axes_outputs(args, session, result, telemetry, incomplete: IncompleteOutput
 
 
 def cmd_compare_axes(session, args, kinds: list[str]) -> int:
+    """The whole session once per controller, every axis under it: in-process, or over the
+    bus as ``run`` drives it (one master, every axis's node, the in-process virtual bus by
+    default), one controller after the other."""
     from motor_twin.runtime.axes import run_axes
     from motor_twin.runtime.clock import make_clock
 
@@ -134,15 +137,42 @@ def cmd_compare_axes(session, args, kinds: list[str]) -> int:
     if (args.rerun and parse_rerun_modes(args.rerun, "--rerun")) or (
             not args.rerun and parse_rerun_modes(session.telemetry.rerun, "telemetry.rerun")):
         raise UsageError("--rerun: compare does not record a session with several axes yet; record each "
-                         "controller with motor-twin run FILE --in-process --controller KIND --rerun save=PATH")
+                         "controller with motor-twin run FILE --controller KIND --rerun save=PATH")
     if getattr(args, "health", None) or session.health.store:
         raise UsageError("health.store: compare keeps no health record of a session with several axes yet; "
-                         "use motor-twin run FILE --in-process --health STORE")
+                         "use motor-twin run FILE --health STORE")
     check_axes_run(session, args)
     incomplete = IncompleteOutputs()
     reports = []
-    for kind in kinds:
-        reports.append(run_axes(session, kind, clock=make_clock(session.clock)).report)
+    try:
+        for kind in kinds:
+            if args.in_process:
+                result = run_axes(session, kind, clock=make_clock(session.clock))
+            else:
+                from motor_twin.runtime.hil import run_axes_over_bus
+
+                result = run_axes_over_bus(session, kind, frames_time=getattr(args, "frames_time", "virtual"),
+                                           incomplete=incomplete)
+            reports.append(result.report)
+    except (DriveFault, KeyboardInterrupt) as exc:      # what ran is kept; the rest does not run
+        partial = getattr(exc, "result", None)
+        ran = kinds[:len(reports)]
+        if partial is not None and partial.report["duration_s"] > 0:
+            reports.append(partial.report)
+            ran = kinds[:len(reports)]
+        if reports:
+            _print_compare(ran, reports)
+            print("\n".join(within_columns(_ended_text(reports[-1]["ended"]) if reports[-1]["ended"] != "completed"
+                                            else "compare interrupted between controllers")))
+        raise
+    _print_compare(kinds, reports)
+    _write_report(args.report, {"runs": [{"controller": k, **rep} for k, rep in zip(kinds, reports)]}, incomplete)
+    return 0
+
+
+def _print_compare(kinds: list[str], reports: list[dict]) -> None:
+    """The compare table of a multi-axis session: a row per axis and controller, then each
+    controller's contour or skew line and, over the bus, its bus line."""
     rows = [(f"{name} ({kind})", r) for kind, rep in zip(kinds, reports) for name, r in rep["axes"].items()]
     print(format_table([r for _, r in rows], [label for label, _ in rows]))
     for line in estimates_lines([r for _, r in rows], [label for label, _ in rows]):
@@ -150,8 +180,11 @@ def cmd_compare_axes(session, args, kinds: list[str]) -> int:
     for kind, rep in zip(kinds, reports):
         for line in summary_lines(rep):
             print(f"{kind}: {line}")
-    _write_report(args.report, {"runs": [{"controller": k, **rep} for k, rep in zip(kinds, reports)]}, incomplete)
-    return 0
+    for kind, rep in zip(kinds, reports):
+        names = list(rep["axes"])
+        line = _shared_bus_line(names, [rep["axes"][n] for n in names])
+        if line:
+            print(f"{kind}: {line}")
 
 
 def _ended_text(ended: str) -> str:
@@ -178,6 +211,12 @@ def print_axes(report: dict) -> None:
     line = _clock_line(report)
     if line:
         print(line)
+    # one clock paces every axis: a missed cycle holds every axis's last force, so the
+    # warning names them all (a following-error fault of a loaded machine starts here)
+    warning = _missed_warning({"clock": report.get("clock"), "rate_hz": report["rate_hz"],
+                               "controller": ", ".join(labels)})
+    if warning:
+        print(f"motor-twin: warning: {warning}", file=sys.stderr)
     line = _shared_bus_line(names, reports)
     if line:
         print(line)
