@@ -161,3 +161,85 @@ def test_a_multi_axis_run_over_the_bus_records_each_node_and_reads_back_the_same
     code, back, err = _run(["inspect", str(rrd)])
     assert code == 0, err
     assert _figure_lines(back) == _figure_lines(out) and any(line.startswith("contour error") for line in back.splitlines())
+
+
+class _Grab:
+    """An observer that keeps each axis's recorder, as the Rerun streamer reads it."""
+
+    def __init__(self, seen):
+        self.seen = seen
+
+    def start(self, recorder, info):
+        self.seen[info["label"]] = recorder
+
+    def stop(self):
+        pass
+
+
+def test_the_loop_holds_the_xy_point_and_contour_error_of_every_cycle_while_it_runs():
+    """What a live viewer is sent mid-run: the cycles so far, the figures the run ends with."""
+    import numpy as np
+
+    from motor_twin.config import load_session
+    from motor_twin.runtime.axes import run_axes
+
+    seen, mid = {}, {}
+
+    def at_cycle_300():
+        rec = seen["x"]
+        if rec.count == 300:
+            mid["err"] = np.array(rec.view("xy_contour_error_m", 0, 300))
+            mid["xy"] = np.array([rec.view("xy_x_m", 0, 300), rec.view("xy_y_m", 0, 300)]).T
+
+    result = run_axes(load_session(CONFIGS / "xy.yaml", ["duration_s=0.5"]), observers=[[_Grab(seen)], [_Grab(seen)]],
+                      before_cycle=at_cycle_300)
+    assert mid, "the hook did not see cycle 300"
+    assert np.array_equal(mid["err"], result.contour_error_m[:300]) and mid["err"].max() > 0
+    assert np.array_equal(mid["xy"], result.measured_m[:300])
+    e = result.contour_error_m
+    assert result.report["contour"]["rms_m"] == pytest.approx(float(np.sqrt(np.mean(e * e))), rel=1e-12)
+
+
+def test_the_loop_holds_the_gantry_skew_of_every_cycle_beside_y1s_signals():
+    """The skew the streamer sends with Y1's batches: y1 - y2 measured, every cycle."""
+    import numpy as np
+
+    from motor_twin.config import load_session
+    from motor_twin.runtime.axes import run_axes
+
+    seen = {}
+    result = run_axes(load_session(CONFIGS / "gantry.yaml", ["duration_s=0.3"]),
+                      observers=[[_Grab(seen)] for _ in range(3)])
+    rec = seen["y1"]
+    skew = np.array(rec.view("gantry_skew_m", 0, rec.count))
+    j1, j2 = result.names.index("y1"), result.names.index("y2")
+    assert len(skew) == len(result.times_s)
+    assert np.array_equal(skew, result.measured_m[:, j1] - result.measured_m[:, j2]) and np.abs(skew).max() > 0
+
+
+def test_the_xy_path_and_contour_error_reach_the_recording_through_the_streamer_not_at_the_end(tmp_path):
+    """The run's streamers send the trail and the contour error with their batches: a
+    recording that only had the start (description, desired path) and the streams holds them."""
+    import numpy as np
+
+    from motor_twin.config import load_session, parse_rerun_modes
+    from motor_twin.runtime.axes import run_axes
+    from motor_twin.telemetry.axes_recording import read_axes
+    from motor_twin.telemetry.axes_view import TogetherSender, log_axes_start
+    from motor_twin.telemetry.rerun_sink import RerunTelemetry
+
+    session = load_session(CONFIGS / "xy.yaml", ["duration_s=0.3"])
+    rrd = tmp_path / "live.rrd"
+    tel = RerunTelemetry(parse_rerun_modes(f"save={rrd}", "--rerun"), ["axes/x", "axes/y"])
+    log_axes_start(tel.rec, session, ["x", "y"], ["diarc", "diarc"])
+    together = TogetherSender()
+    try:
+        result = run_axes(session, observers=[[tel.streamer(label="axes/x", together=together)],
+                                              [tel.streamer(label="axes/y", together=together)]])
+    finally:
+        tel.close()
+    axes = read_axes(rrd)
+    assert axes is not None and axes.desired_mm is not None and len(axes.desired_mm) > 100
+    assert np.allclose(axes.contour_error_m, result.contour_error_m, rtol=1e-12, atol=1e-15)
+    assert np.allclose(axes.actual_mm, result.measured_m * 1e3, rtol=1e-6, atol=1e-6)   # 2-D points: float32
+    assert axes.summary()["contour"]["rms_m"] == pytest.approx(result.report["contour"]["rms_m"], rel=1e-9)

@@ -226,3 +226,41 @@ def test_a_shared_rpdo_that_no_frame_carries_is_refused_and_offered_where_it_fit
     with pytest.raises(ConfigError) as refused:              # 92.8 % fits the 95 % margin_pct 5 leaves
         check_bus_budget(node_sessions((1, 2), "bus.margin_pct=5"))
     assert "several axes' targets in one RPDO (bus.shared_rpdo: true: 92.8 %)" in str(refused.value)
+
+
+def test_a_two_axis_realtime_run_over_the_virtual_bus_ends_in_figures_or_one_named_line(tmp_path, capsys):
+    """Under a realtime clock on a busy machine cycles are missed (each holds every axis's
+    last force) and the run may end in a drive fault: either way it leaves its figures, the
+    clock's lateness of every cycle run, and at most one line naming the fault; never a
+    traceback. Nothing here depends on how fast the machine is."""
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from motor_twin.cli import main
+    from motor_twin.telemetry.recording import read_recording
+
+    configs = Path(__file__).resolve().parent.parent / "configs"
+    out, rrd = tmp_path / "rt.json", tmp_path / "rt.rrd"
+    code = main(["run", str(configs / "xy.yaml"), "--clock", "realtime", "--set", "duration_s=0.2",
+                 "--report", str(out), "--rerun", f"save={rrd}"])
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err
+    assert code in (0, 1), captured.err
+    report = json.loads(out.read_text())
+    clock = report["clock"]
+    ran = clock["cycles"]
+    assert ran > 0 and clock["late_max_us"] >= clock["late_p50_us"] >= 0.0
+    if code == 1:                       # one line naming the axis and its node, after the figures
+        last = captured.err.strip().splitlines()[-1]
+        assert last.startswith("motor-twin: drive: axis ") and "node " in last, captured.err
+        assert report["ended"].startswith("fault: axis ")
+    if clock["missed"] > 0.01 * (ran + clock["missed"]):       # the machine is named, not the controller
+        assert f"{clock['missed']} of {ran + clock['missed']} cycles missed" in captured.err
+    runs = {r.label: r for r in read_recording(rrd)}
+    lateness = runs["axes/x"].channels["lateness_us"]
+    # every cycle's lateness beside the first axis's signals (the clock also counts the wait
+    # that found the run over, or the cycle a fault ended before it was recorded)
+    assert len(lateness) == len(runs["axes/x"].cycle) > 0 and ran - len(lateness) in (0, 1)
+    assert np.isfinite(lateness).all()

@@ -164,18 +164,36 @@ class XYPathCurve:
         if self.kind == "circle":
             c = self.curve
             return np.abs(np.hypot(x - c.cx, y - c.cy) - c.r)
+        poly, span = self._sampled()
         if self.phase is None:
-            grid = np.linspace(0.0, self.duration_s, SAMPLES_PER_PATH + 1)
-            poly = np.stack([self._splines[0](grid), self._splines[1](grid)], axis=-1)
             now = np.clip(np.asarray(t, dtype=float), 0.0, self.duration_s)
-            span = self.duration_s
         else:
-            grid = np.linspace(0.0, self.phase.span, SAMPLES_PER_PATH + 1)
-            poly = self.curve.points(grid)
             now = self.phase.phases(t)
-            span = self.phase.span
         return nearest_distance(np.stack([x, y], axis=-1), poly, now / span * SAMPLES_PER_PATH,
                                 max(20, int(WINDOW_FRACTION * SAMPLES_PER_PATH)))
+
+    def contour_error_at(self, t: float, x: float, y: float) -> float:
+        """The contour error of one point, as ``contour_error`` computes it: what a loop
+        that has the cycle's positions computes once a cycle (the circle's radial error is a
+        few float operations; the other kinds search the window of the sampled path)."""
+        if self.kind == "circle":
+            c = self.curve
+            return abs(math.hypot(x - c.cx, y - c.cy) - c.r)
+        return float(self.contour_error(np.array([t]), np.array([x]), np.array([y]))[0])
+
+    def _sampled(self):
+        """The path sampled at SAMPLES_PER_PATH + 1 points and the parameter's span, made
+        once (a loop asks every cycle)."""
+        if getattr(self, "_poly", None) is None:
+            if self.phase is None:
+                grid = np.linspace(0.0, self.duration_s, SAMPLES_PER_PATH + 1)
+                self._poly = np.stack([self._splines[0](grid), self._splines[1](grid)], axis=-1)
+                self._span = self.duration_s
+            else:
+                grid = np.linspace(0.0, self.phase.span, SAMPLES_PER_PATH + 1)
+                self._poly = self.curve.points(grid)
+                self._span = self.phase.span
+        return self._poly, self._span
 
 
 def nearest_distance(points: np.ndarray, poly: np.ndarray, index: np.ndarray, window: int) -> np.ndarray:

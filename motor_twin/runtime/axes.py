@@ -31,6 +31,7 @@ from motor_twin.runtime import interrupts
 from motor_twin.runtime.clock import LockstepClock
 from motor_twin.runtime.drives import open_drive
 from motor_twin.runtime.session import RunResult, _covariance_of, build_report
+from motor_twin.telemetry import schema
 from motor_twin.telemetry.recorder import Recorder
 
 
@@ -79,6 +80,7 @@ def run_axes(session, kind: str | None = None, drives: list[Drive] | None = None
     if session.gantry is not None:
         sync = GantrySync(session.gantry, index[session.gantry.axes[0]], index[session.gantry.axes[1]], ts)
     recs = [Recorder(n, c.parameter_names, covariance=_covariance_of(c)) for c in ctrls]
+    together = _Together(session, index, recs)
     truths = [_truth_of(p, c) for p, c in zip(probes, ctrls)]
     measured = np.zeros((n, len(drives)))        # each drive's own position: the contour and skew read it
     times = np.zeros(n)
@@ -146,6 +148,7 @@ def run_axes(session, kind: str | None = None, drives: list[Drive] | None = None
                 for j in range(m):
                     if live[j]:
                         drives[j].write(us[j], ctrls[j].track.xd)
+                together.store(i, t, xs)
                 for j in range(m):
                     recs[j].store(i, t, ctrls[j], fs[j], compute_us, truths[j]())
                     measured[i, j] = xs[j]
@@ -155,16 +158,17 @@ def run_axes(session, kind: str | None = None, drives: list[Drive] | None = None
     except (DriveFault, KeyboardInterrupt) as exc:
         ended = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"fault: {exc}"
         report = _session_report(session, sessions, names, ctrls, recs, trajectories, drives, probes,
-                                 times[:i], measured[:i], time.perf_counter() - wall0, ended, stopped, pace.stats())
+                                 times[:i], measured[:i], time.perf_counter() - wall0, ended, stopped, pace.stats(),
+                                 together.contour_errors(i))
         result = exc.result = AxesResult(report, _results(report, recs, trajectories, names), names,
-                                         times[:i], measured[:i], _contour_errors(session, names, times[:i],
-                                                                                  measured[:i]))
+                                         times[:i], measured[:i], together.contour_errors(i))
         raise
     else:
         report = _session_report(session, sessions, names, ctrls, recs, trajectories, drives, probes,
-                                 times[:i], measured[:i], time.perf_counter() - wall0, ended, stopped, pace.stats())
+                                 times[:i], measured[:i], time.perf_counter() - wall0, ended, stopped, pace.stats(),
+                                 together.contour_errors(i))
         result = AxesResult(report, _results(report, recs, trajectories, names), names, times[:i], measured[:i],
-                            _contour_errors(session, names, times[:i], measured[:i]))
+                            together.contour_errors(i))
     finally:
         try:
             for j, obs in reversed(started):
@@ -191,7 +195,7 @@ def _results(report, recs, trajectories, names) -> list[RunResult]:
 
 
 def _session_report(session, sessions, names, ctrls, recs, trajectories, drives, probes, t, measured,
-                    wall_s, ended, stopped, clock_stats=None) -> dict:
+                    wall_s, ended, stopped, clock_stats=None, contour_errors=None) -> dict:
     axes = {}
     for name, s, ctrl, rec, tr, drive, probe in zip(names, sessions, ctrls, recs, trajectories, drives, probes):
         rep = build_report(s, ctrl, rec, tr, wall_s, drive)
@@ -208,23 +212,57 @@ def _session_report(session, sessions, names, ctrls, recs, trajectories, drives,
     index = {name: j for j, name in enumerate(names)}
     if session.path is not None and len(t):
         jx, jy = index[session.path.axes[0]], index[session.path.axes[1]]
-        out["contour"] = contour_report(session.path, t, measured[:, jx], measured[:, jy])
+        out["contour"] = contour_summary(session.path, contour_errors)
     if session.gantry is not None and len(t):
         j1, j2 = index[session.gantry.axes[0]], index[session.gantry.axes[1]]
         out["gantry"] = skew_report(session.gantry, measured[:, j1] - measured[:, j2])
     return out
 
 
-def _contour_errors(session, names, t, measured):
-    if session.path is None or not len(t):
-        return None
-    jx, jy = names.index(session.path.axes[0]), names.index(session.path.axes[1])
-    return XYPathCurve(session.path).contour_error(t, measured[:, jx], measured[:, jy])
+class _Together:
+    """What the axes do together, computed each cycle from the positions the loop has just
+    read (the measured ones, not what a mean/difference sync gives the controllers): the XY
+    point and its contour error on the path's first axis's recorder, the gantry's skew on
+    its first axis's, as recorder channels (schema.XY_*_CHANNEL, GANTRY_SKEW_CHANNEL) that
+    a background streamer sends while the run goes; the contour errors also kept whole for
+    the report."""
+
+    def __init__(self, session, index: dict[str, int], recs):
+        self.path = self.gantry = None
+        if session.path is not None:
+            self.jx, self.jy = index[session.path.axes[0]], index[session.path.axes[1]]
+            self.curve = XYPathCurve(session.path)
+            rec = self.path_rec = recs[self.jx]
+            self.bx, self.by, self.be = (rec.add_channel(schema.XY_X_CHANNEL), rec.add_channel(schema.XY_Y_CHANNEL),
+                                         rec.add_channel(schema.XY_CONTOUR_CHANNEL))
+            self.errors = np.zeros(recs[0].cycles)
+            self.path = session.path
+        if session.gantry is not None:
+            self.j1, self.j2 = index[session.gantry.axes[0]], index[session.gantry.axes[1]]
+            self.skew_rec = recs[self.j1]
+            self.bs = self.skew_rec.add_channel(schema.GANTRY_SKEW_CHANNEL)
+            self.gantry = session.gantry
+
+    def store(self, i: int, t: float, xs) -> None:
+        """Cycle i's figures, before the recorders store the cycle (their slot is row i)."""
+        if self.path is not None:
+            x, y = xs[self.jx], xs[self.jy]
+            e = self.curve.contour_error_at(t, x, y)
+            j = self.path_rec.slot
+            self.bx[j], self.by[j], self.be[j] = x, y, e
+            self.errors[i] = e
+        if self.gantry is not None:
+            self.bs[self.skew_rec.slot] = xs[self.j1] - xs[self.j2]
+
+    def contour_errors(self, count: int):
+        """The contour error of the first ``count`` cycles (None without a path, or none run)."""
+        if self.path is None or not count:
+            return None
+        return self.errors[:count]
 
 
-def contour_report(path_cfg, t, x, y) -> dict:
-    """The contour error of the points (x, y) at t along the XY path: the distance to the path."""
-    err = XYPathCurve(path_cfg).contour_error(t, x, y)
+def contour_summary(path_cfg, err) -> dict:
+    """The report's contour entry from the per-cycle contour errors."""
     return {"axes": list(path_cfg.axes), "kind": path_cfg.kind,
             "method": "radial (exact)" if path_cfg.kind == "circle" else "nearest point of the sampled path",
             "rms_m": float(np.sqrt(np.mean(err * err))), "max_m": float(err.max())}

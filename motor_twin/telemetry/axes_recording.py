@@ -1,7 +1,7 @@
 """Reading back what a multi-axis recording holds beside its axes (``telemetry/axes_view``):
 the axes' description, the XY path's contour error and the gantry's skew per cycle, and
 their figures, computed from the recorded series as the run computed them from its own
-(rms and largest magnitude: ``runtime/axes.contour_report`` and ``skew_report``)."""
+(rms and largest magnitude: ``runtime/axes.contour_summary`` and ``skew_report``)."""
 
 from __future__ import annotations
 

@@ -2,12 +2,14 @@
 
 Each axis streams its recorder under ``axes/<name>/...`` exactly as a one-axis run streams
 under ``/<label>/...`` (rerun_sink, unchanged), so the reader finds every axis as a run of
-its own. What the axes do together is logged once the run has ended, from the positions the
-loop measured (the contour error and the skew read those, not what the controllers were
-given: under the gantry's mean/difference sync the controllers see the mean):
+its own. What the axes do together is computed by the loop each cycle from the positions it
+measured (not what the controllers were given: under the gantry's mean/difference sync the
+controllers see the mean), held in recorder channels, and streamed with the axes' batches
+(``TogetherSender``), so a live viewer draws the trail and the contour error as the run goes:
 
 - ``axes/info``: static JSON, the axes (name, node id, controller, entity path), the path
-  and the gantry, read back by ``motor-twin inspect`` and ``report``;
+  and the gantry, read back by ``motor-twin inspect`` and ``report`` (logged before the
+  first cycle, again at the end with the node ids and how the run ended);
 - ``axes/xy/...``: the desired path (a 2-D line strip, mm), the measured point per cycle
   (a 2-D point, mm) and the contour error per cycle (um);
 - ``axes/gantry/skew_um``: y1 - y2 per cycle (um).
@@ -26,6 +28,7 @@ import numpy as np
 import rerun as rr  # after motor_twin.telemetry has set RUST_LOG (see its __init__)
 import rerun.blueprint as rrb
 
+from motor_twin.control.path import XYPathCurve
 from motor_twin.telemetry import schema
 from motor_twin.telemetry.blueprint import _plot
 
@@ -52,9 +55,29 @@ def axes_info(session, names: list[str], controllers: list[str]) -> dict:
     return info
 
 
-def log_axes_together(rec, session, result, node_ids: dict[str, int]) -> None:
-    """After the run: the axes' description, the XY path with its contour error, the skew.
-    ``rec``: the recording stream (every sink); ``result``: the run's ``AxesResult``."""
+def log_axes_start(rec, session, names: list[str], controllers: list[str]) -> None:
+    """Before the first cycle: the axes' description, the desired XY path (so a live viewer
+    draws it at once) and the styles of the per-cycle entities that ``TogetherSender``
+    fills as the run goes."""
+    rec.log(f"/{schema.AXES_INFO}", rr.TextDocument(json.dumps(axes_info(session, names, controllers), indent=1)),
+            static=True)
+    if session.path is not None:
+        curve = XYPathCurve(session.path)
+        t = np.linspace(0.0, curve.duration_s, DESIRED_POINTS)
+        desired = np.array([[curve.coordinate_at(tk, 0)[0], curve.coordinate_at(tk, 1)[0]] for tk in t])
+        rec.log(f"/{schema.XY_DESIRED}", rr.LineStrips2D([desired * 1e3], colors=[schema.REFERENCE],
+                                                          radii=[rr.Radius.ui_points(5.0)]), static=True)
+        rec.log(f"/{schema.XY_ACTUAL}", rr.Points2D.from_fields(colors=[schema.RUN_COLORS["diarc"]]), static=True)
+        rec.log(f"/{schema.XY_CONTOUR}", rr.SeriesLines(names="contour error [um]", colors=[schema.MARK],
+                                                         aggregation_policy="MinMax"), static=True)
+    if session.gantry is not None:
+        rec.log(f"/{schema.GANTRY_SKEW}", rr.SeriesLines(names="skew y1 - y2 [um]", colors=[schema.MARK],
+                                                          aggregation_policy="MinMax"), static=True)
+
+
+def log_axes_end(rec, session, result, node_ids: dict[str, int]) -> None:
+    """After the run: the axes' description again, now with each node id and how the run
+    ended (the per-cycle path, contour error and skew went out while it ran)."""
     names = result.names
     controllers = [result.report["axes"][n]["controller"] for n in names]
     info = axes_info(session, names, controllers)
@@ -62,34 +85,32 @@ def log_axes_together(rec, session, result, node_ids: dict[str, int]) -> None:
         entry["node_id"] = node_ids.get(entry["name"])
     info["ended"] = result.report.get("ended", "completed")
     rec.log(f"/{schema.AXES_INFO}", rr.TextDocument(json.dumps(info, indent=1)), static=True)
-    t, measured = result.times_s, result.measured_m
-    if t is None or not len(t):
-        return
-    index = {n: j for j, n in enumerate(names)}
-    cycles = np.arange(len(t), dtype=np.int64)
-    timeline = [rr.TimeColumn(schema.TIMELINE, duration=t), rr.TimeColumn(schema.CYCLE, sequence=cycles)]
-    if session.path is not None:
-        jx, jy = index[session.path.axes[0]], index[session.path.axes[1]]
-        x, y = measured[:, jx], measured[:, jy]
-        desired = np.stack([result.results[jx].recorder.view("desired_m", 0, len(t)),
-                            result.results[jy].recorder.view("desired_m", 0, len(t))], axis=1)
-        pick = np.unique(np.linspace(0, len(t) - 1, min(len(t), DESIRED_POINTS)).astype(int))
-        rec.log(f"/{schema.XY_DESIRED}", rr.LineStrips2D([desired[pick] * 1e3], colors=[schema.REFERENCE],
-                                                          radii=[rr.Radius.ui_points(5.0)]), static=True)
-        rec.send_columns(f"/{schema.XY_ACTUAL}", timeline,
-                         rr.Points2D.columns(positions=np.stack([x, y], axis=1) * 1e3,
-                                             radii=np.full(len(t), TRAIL_RADIUS_MM)))
-        rec.log(f"/{schema.XY_ACTUAL}", rr.Points2D.from_fields(colors=[schema.RUN_COLORS["diarc"]]), static=True)
-        err_um = result.contour_error_m * 1e6
-        rec.log(f"/{schema.XY_CONTOUR}", rr.SeriesLines(names="contour error [um]", colors=[schema.MARK],
-                                                         aggregation_policy="MinMax"), static=True)
-        rec.send_columns(f"/{schema.XY_CONTOUR}", timeline, rr.Scalars.columns(scalars=err_um))
-    if session.gantry is not None:
-        j1, j2 = index[session.gantry.axes[0]], index[session.gantry.axes[1]]
-        rec.log(f"/{schema.GANTRY_SKEW}", rr.SeriesLines(names="skew y1 - y2 [um]", colors=[schema.MARK],
-                                                          aggregation_policy="MinMax"), static=True)
-        rec.send_columns(f"/{schema.GANTRY_SKEW}", timeline,
-                         rr.Scalars.columns(scalars=(measured[:, j1] - measured[:, j2]) * 1e6))
+
+
+class TogetherSender:
+    """The part of a ``RerunStreamer``'s batches that is what the axes do together: the
+    recorder channels the multi-axis loop fills per cycle (``schema.XY_*_CHANNEL``,
+    ``GANTRY_SKEW_CHANNEL``) sent, from whichever axis's recorder holds them, to the XY
+    point (mm), the contour error (um) and the skew (um). A live viewer gets the rows the
+    streamer picks for it (the contour error and skew keep each block's peak)."""
+
+    channels = frozenset({schema.XY_X_CHANNEL, schema.XY_Y_CHANNEL, schema.XY_CONTOUR_CHANNEL,
+                          schema.GANTRY_SKEW_CHANNEL})
+
+    def send(self, rec, recorder, start: int, stop: int, index_of, rows_of) -> None:
+        held = recorder.channels
+        if schema.XY_CONTOUR_CHANNEL in held:
+            x, y = recorder.view(schema.XY_X_CHANNEL, start, stop), recorder.view(schema.XY_Y_CHANNEL, start, stop)
+            err = recorder.view(schema.XY_CONTOUR_CHANNEL, start, stop)
+            rows = rows_of(err)
+            rec.send_columns(f"/{schema.XY_ACTUAL}", index_of(rows),
+                             rr.Points2D.columns(positions=np.stack([x[rows], y[rows]], axis=1) * 1e3,
+                                                 radii=np.full(len(err[rows]), TRAIL_RADIUS_MM)))
+            rec.send_columns(f"/{schema.XY_CONTOUR}", index_of(rows), rr.Scalars.columns(scalars=err[rows] * 1e6))
+        if schema.GANTRY_SKEW_CHANNEL in held:
+            skew = recorder.view(schema.GANTRY_SKEW_CHANNEL, start, stop)
+            rows = rows_of(skew)
+            rec.send_columns(f"/{schema.GANTRY_SKEW}", index_of(rows), rr.Scalars.columns(scalars=skew[rows] * 1e6))
 
 
 def _axis_tab(name: str, label: str, parameter_names, z1_range=None):

@@ -337,8 +337,11 @@ class RerunStreamer:
     """
 
     def __init__(self, telemetry: RerunTelemetry, *, batch_s: float = BATCH_S,
-                 min_batch_cycles: int | None = None, label: str | None = None):
+                 min_batch_cycles: int | None = None, label: str | None = None, together=None):
         self.tel = telemetry
+        # what several axes do together (telemetry/axes_view.TogetherSender): the recorder
+        # channels it claims go to its entities, not to this run's loop/ tree
+        self.together = together
         self.rec = telemetry.rec
         self.batch_s = batch_s
         self.min_batch = min_batch_cycles          # None: batch_s of session time, set at start
@@ -381,7 +384,7 @@ class RerunStreamer:
             "cycles_planned": recorder.cycles,
             "parameters": [{"name": n, "unit": _unit_of(n), "lo": b[0], "hi": b[1]}
                            for n, b in zip(names, self._bounds)],
-            "extra_channels": list(recorder.channels),
+            "extra_channels": list(self._channels),
             "config": session_to_data(session),
         }
         rec, p = self.rec, self.prefix
@@ -402,6 +405,13 @@ class RerunStreamer:
         self._thread = threading.Thread(target=self._run, name=f"rerun-{p[1:]}", daemon=True)
         self._thread.start()
 
+    @property
+    def _channels(self) -> list[str]:
+        """The recorder's extra channels this run's tree shows (a drive may add its own
+        after ``start``): all but those ``together`` sends."""
+        claimed = self.together.channels if self.together is not None else ()
+        return [name for name in self._recorder.channels if name not in claimed]
+
     def _log_styles(self, names, color, width: float) -> None:
         """Static series styles: names with units, the run's colour, references in colours
         no run uses (desired and truth near white, applied force yellow, bounds grey)."""
@@ -417,7 +427,7 @@ class RerunStreamer:
             # them away: a 8 um start-up peak was drawn as 2.5 um)
             rec.log(f"{p}/{d.path}", rr.SeriesLines(names=[f"{label} {n}" for n in d.names], colors=colors,
                                                    widths=widths, aggregation_policy="MinMax"), static=True)
-        for name in self._recorder.channels:
+        for name in self._channels:
             rec.log(f"{p}/{schema.EXTRA_PREFIX}{name}", rr.SeriesLines(names=f"{label} {schema.channel_title(name)}", colors=[color],
                                                                        widths=[width], aggregation_policy="MinMax"),
                     static=True)
@@ -632,11 +642,13 @@ class RerunStreamer:
         band = self._band_um
         rec.send_columns(f"{p}/{schema.Z1_BAND}", self._sparse_index(t_all, start, np.array([0, stop - start - 1])),
                          rr.Scalars.columns(scalars=np.array([[-band, band], [-band, band]])), strict=True)
-        for name in r.channels:
+        for name in self._channels:
             values = r.view(name, start, stop)
             rows = rows_of(values)
             rec.send_columns(f"{p}/{schema.EXTRA_PREFIX}{name}", index_of(rows),
                              rr.Scalars.columns(scalars=values[rows]), strict=True)
+        if self.together is not None:
+            self.together.send(rec, r, start, stop, index_of, rows_of)
         index = index_of(pick)
         if r.parameter_names:
             self._send_estimates(rec, start, stop, index, pick)

@@ -155,6 +155,12 @@ XY_DESIRED = "axes/xy/desired_mm"            # LineStrips2D: the desired path, m
 XY_ACTUAL = "axes/xy/actual_mm"              # Points2D per cycle: the measured point, mm
 XY_CONTOUR = "axes/xy/contour_error_um"      # Scalars per cycle: distance to the path, um
 GANTRY_SKEW = "axes/gantry/skew_um"          # Scalars per cycle: y1 - y2 measured, um
+# the recorder channels the multi-axis loop fills per cycle for the entities above (on the
+# path's first axis and the gantry's first axis), streamed as the axes' own signals are
+XY_X_CHANNEL = "xy_x_m"
+XY_Y_CHANNEL = "xy_y_m"
+XY_CONTOUR_CHANNEL = "xy_contour_error_m"
+GANTRY_SKEW_CHANNEL = "gantry_skew_m"
 
 
 def axis_label(name: str) -> str:
