@@ -144,12 +144,31 @@ def test_health_axis_names_the_stage_before_each_axis(tmp_path):
     assert "axis stage7/x diarc #1, axis stage7/y diarc #1" in out
 
 
-def test_compare_of_a_multi_axis_session_refuses_rerun_in_one_line(tmp_path):
-    code, out, err = _run(["compare", str(CONFIGS / "xy.yaml"), "--in-process", "--controllers", "diarc,pid",
-                           "--rerun", f"save={tmp_path / 'c.rrd'}"])
-    assert code == 2 and len(err.strip().splitlines()) == 1
-    assert "--rerun: compare does not record a session with several axes yet" in err
-    assert not (tmp_path / "c.rrd").exists()
+def test_compare_of_a_multi_axis_session_over_the_bus_records_each_controllers_axes_and_health(tmp_path):
+    """One recording, each controller's axes under their own tree (``diarc/axes/x``) with its
+    path and contour error beside them; ``inspect`` prints the figures compare printed; one
+    health record per axis and controller."""
+    rrd, store = tmp_path / "c.rrd", tmp_path / "h.db"
+    code, out, err = _run(["compare", str(CONFIGS / "xy.yaml"), "--controllers", "diarc,iarc",
+                           "--set", "duration_s=0.3", "--rerun", f"save={rrd}", "--health", str(store)])
+    assert code == 0, err
+    entities = _entities(rrd)
+    for kind in ("diarc", "iarc"):
+        assert {f"/{kind}/axes/x/tracking/z1_um", f"/{kind}/axes/y/tracking/z1_um", f"/{kind}/axes/info",
+                f"/{kind}/axes/xy/actual_mm", f"/{kind}/axes/xy/contour_error_um"} <= entities
+    printed = [line for line in out.splitlines()
+               if line.startswith(("x (", "y (", "diarc: contour", "iarc: contour"))]
+    assert len(printed) == 4 + 4 + 2       # a row and an estimates line per axis and controller, 2 contour lines
+    code, again, err = _run(["inspect", str(rrd)])
+    assert code == 0, err
+    assert [line for line in again.splitlines()
+            if line.startswith(("x (", "y (", "diarc: contour", "iarc: contour")) and "cycles at" not in line] == printed
+    assert "axis x diarc #1, axis y diarc #1" in out and "axis x iarc #1, axis y iarc #1" in out
+    from motor_twin.health.store import HealthStore
+
+    with HealthStore.create_or_open(str(store)) as db:
+        rows = sorted(tuple(r) for r in db._db.execute("SELECT axis, controller FROM records").fetchall())
+    assert rows == [("x", "diarc"), ("x", "iarc"), ("y", "diarc"), ("y", "iarc")]
 
 
 def test_a_multi_axis_run_over_the_bus_records_each_node_and_reads_back_the_same(tmp_path):

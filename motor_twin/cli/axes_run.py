@@ -2,7 +2,7 @@
 lockstep loop (in-process, or one master on the bus), one row per axis, the contour error of
 an XY path and the skew of a gantry; the recording, the health records and the report as a
 one-axis run leaves them (``compare``: the whole session once per controller, in-process or
-over the bus, every axis under it, a table and a report only)."""
+over the bus, every axis under it, in one recording and one health store)."""
 
 from __future__ import annotations
 
@@ -128,46 +128,105 @@ def _axes_outputs(args, session, result, telemetry, incomplete: IncompleteOutput
 def cmd_compare_axes(session, args, kinds: list[str]) -> int:
     """The whole session once per controller, every axis under it: in-process, or over the
     bus as ``run`` drives it (one master, every axis's node, the in-process virtual bus by
-    default), one controller after the other."""
+    default), one controller after the other. One recording (each controller's axes under
+    ``<controller>/axes/...``, its path and skew beside them) and one health record per
+    axis and controller."""
     from motor_twin.runtime.axes import run_axes
     from motor_twin.runtime.clock import make_clock
 
-    # one recording and one health history per axis and controller is not laid out yet:
-    # refused before anything runs rather than silently left out
-    if (args.rerun and parse_rerun_modes(args.rerun, "--rerun")) or (
-            not args.rerun and parse_rerun_modes(session.telemetry.rerun, "telemetry.rerun")):
-        raise UsageError("--rerun: compare does not record a session with several axes yet; record each "
-                         "controller with motor-twin run FILE --controller KIND --rerun save=PATH")
-    if getattr(args, "health", None) or session.health.store:
-        raise UsageError("health.store: compare keeps no health record of a session with several axes yet; "
-                         "use motor-twin run FILE --health STORE")
     check_axes_run(session, args)
+    names = [a.name for a in session.axes]
     incomplete = IncompleteOutputs()
-    reports = []
+    telemetry = open_compare_rerun(args, session, names, kinds)
+    reports, results = [], []
     try:
         for kind in kinds:
+            observers = None
+            if telemetry is not None and telemetry.enabled:
+                from motor_twin.telemetry.axes_view import TogetherSender, log_axes_start
+
+                log_axes_start(telemetry.rec, session, names, [kind] * len(names), prefix=f"{kind}/")
+                together = TogetherSender(prefix=f"{kind}/")
+                observers = [[telemetry.streamer(label=f"{kind}/{axis_label(n)}", together=together)] for n in names]
             if args.in_process:
-                result = run_axes(session, kind, clock=make_clock(session.clock))
+                result = run_axes(session, kind, clock=make_clock(session.clock), observers=observers)
             else:
                 from motor_twin.runtime.hil import run_axes_over_bus
 
                 result = run_axes_over_bus(session, kind, frames_time=getattr(args, "frames_time", "virtual"),
-                                           incomplete=incomplete)
+                                           incomplete=incomplete, observers=observers)
+            results.append((kind, result))
             reports.append(result.report)
     except (DriveFault, KeyboardInterrupt) as exc:      # what ran is kept; the rest does not run
         partial = getattr(exc, "result", None)
-        ran = kinds[:len(reports)]
         if partial is not None and partial.report["duration_s"] > 0:
+            results.append((kinds[len(results)], partial))
             reports.append(partial.report)
-            ran = kinds[:len(reports)]
-        if reports:
-            _print_compare(ran, reports)
-            print("\n".join(within_columns(_ended_text(reports[-1]["ended"]) if reports[-1]["ended"] != "completed"
-                                            else "compare interrupted between controllers")))
+        try:
+            if reports:
+                _print_compare(kinds[:len(reports)], reports)
+                print("\n".join(within_columns(_ended_text(reports[-1]["ended"]) if reports[-1]["ended"] != "completed"
+                                                else "compare interrupted between controllers")))
+            _compare_outputs(args, session, results, telemetry, incomplete)
+        except OutputError as out:          # the fault stays what the command ends with
+            print(f"motor-twin: error: {out}", file=sys.stderr)
+        raise
+    except BaseException:
+        close_rerun(telemetry, incomplete)
         raise
     _print_compare(kinds, reports)
-    _write_report(args.report, {"runs": [{"controller": k, **rep} for k, rep in zip(kinds, reports)]}, incomplete)
+    _compare_outputs(args, session, results, telemetry, incomplete)
     return 0
+
+
+def open_compare_rerun(args, session, names, kinds):
+    """The compare's one recording (None when off): a tree per controller and axis
+    (``diarc/axes/x``), overlaid in the one-axis compare's layout."""
+    modes = parse_rerun_modes(args.rerun, "--rerun") if args.rerun else parse_rerun_modes(
+        session.telemetry.rerun, "telemetry.rerun")
+    if not modes:
+        return None
+    from motor_twin.telemetry.rerun_sink import RerunTelemetry
+
+    params = PARAMETER_NAMES if any(k != "pid" for k in kinds) else ()
+    return RerunTelemetry(modes, [f"{k}/{axis_label(n)}" for k in kinds for n in names], params)
+
+
+def _compare_outputs(args, session, results, telemetry, incomplete: IncompleteOutputs) -> None:
+    """What a compare of a multi-axis session leaves: the recording (each controller's axes'
+    description with their nodes), one health record per axis and controller, the report."""
+    try:
+        if telemetry is not None and telemetry.enabled:
+            from motor_twin.telemetry.axes_view import log_axes_end
+
+            for kind, result in results:
+                node_ids = {n: r["node_id"] for n, r in result.report["axes"].items()}
+                try:
+                    log_axes_end(telemetry.rec, session, result, node_ids, prefix=f"{kind}/")
+                except Exception as exc:     # the runs are fine and their trees are written
+                    telemetry.warn(f"could not log the axes' description of {kind} to the recording: {exc}")
+    finally:
+        close_rerun(telemetry, incomplete)
+    health_error, lines = None, []
+    for _, result in results:
+        try:
+            lines.append(append_axes_health(session, args, result))
+        except OutputError as exc:
+            health_error = str(exc)
+            break
+    appended = [line for line in lines if line and line.startswith("health records appended")]
+    for line in appended or [line for line in lines if line][-1:]:     # PID's "nothing to record" only if all are
+        print(line)
+    try:
+        _write_report(args.report, {"runs": [{"controller": k, **r.report} for k, r in results]}, incomplete)
+    except OutputError:
+        pass                                 # noted: named below with the others
+    if incomplete:
+        if health_error:
+            print(f"motor-twin: error: {health_error}", file=sys.stderr)
+        raise OutputError(incomplete.line())
+    if health_error:
+        raise OutputError(health_error)
 
 
 def _print_compare(kinds: list[str], reports: list[dict]) -> None:

@@ -13,10 +13,11 @@ def cmd_inspect(args) -> int:
     from motor_twin.telemetry.recording import read_recording
     from motor_twin.telemetry.export import write_csv, write_parquet
 
-    from motor_twin.telemetry.axes_recording import read_axes
+    from motor_twin.telemetry.axes_recording import read_axes_all
 
     runs = [run for path in args.recordings for run in read_recording(path)]
-    together = {str(Path(path)): read_axes(path) for path in args.recordings}     # None: a one-axis recording
+    # per file, what its axes did together: none for a one-axis recording, one per controller of a compare
+    together = {str(Path(path)): read_axes_all(path) for path in args.recordings}
     for run in runs:
         m = run.meta
         state = ("complete" if run.summary.get("completed")
@@ -32,9 +33,10 @@ def cmd_inspect(args) -> int:
     print(format_table(reports, labels))
     for line in estimates_lines(reports, labels):
         print(line)
-    for path, axes in together.items():
-        if axes is not None:
+    for path, found in together.items():
+        for axes in found:
             for line in summary_lines(axes.summary()):
+                line = f"{axes.prefix.rstrip('/')}: {line}" if axes.prefix else line      # as compare printed it
                 print(f"{Path(path).stem}: {line}" if several_files else line)
     for r, label in zip(reports, labels):
         print(_loop_line(r, label))

@@ -23,6 +23,7 @@ class RecordedAxes:
     skew_m: np.ndarray | None
     desired_mm: np.ndarray | None = None     # (points, 2) of the desired XY path
     actual_mm: np.ndarray | None = None      # (cycles, 2): the measured point
+    prefix: str = ""                          # "" for a run; "diarc/" for a controller of a compare
 
     def axis_name(self, label: str) -> str | None:
         """The axis whose entity tree is ``label`` (``axes/x`` -> ``x``)."""
@@ -45,30 +46,45 @@ class RecordedAxes:
 
 
 def read_axes(path: str | Path) -> RecordedAxes | None:
-    """The together-part of the recording at ``path``; None when it holds none (a one-axis
-    run, or a multi-axis run cut short before its end). Reads only those entities."""
+    """The together-part of the recording at ``path`` (of a compare recording, the first
+    controller's); None when it holds none (a one-axis run)."""
+    found = read_axes_all(path)
+    return found[0] if found else None
+
+
+def read_axes_all(path: str | Path) -> list[RecordedAxes]:
+    """Every together-part of the recording at ``path``, in the order they were logged: one
+    for a run, one per controller for a compare (under ``<controller>/axes/...``). Reads
+    only those entities."""
     from rerun.chunk import RrdReader
 
-    wanted = {f"/{schema.AXES_INFO}", f"/{schema.XY_CONTOUR}", f"/{schema.GANTRY_SKEW}",
-              f"/{schema.XY_DESIRED}", f"/{schema.XY_ACTUAL}"}
+    suffixes = (schema.AXES_INFO, schema.XY_CONTOUR, schema.GANTRY_SKEW, schema.XY_DESIRED, schema.XY_ACTUAL)
     reader = RrdReader(Path(path))
     ours = [s for s in reader.recordings() if s.application_id == schema.APPLICATION_ID]
     if not ours:
-        return None
-    batches: dict[str, list] = {}
+        return []
+    batches: dict[str, dict[str, list]] = {}           # prefix -> suffix -> batches
     for chunk in reader.stream(store=ours[0]):
-        if chunk.entity_path in wanted:
-            batches.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
-    info_batches = batches.get(f"/{schema.AXES_INFO}")
-    if not info_batches:
-        return None
-    try:
-        info = json.loads(_text(info_batches[-1], "TextDocument:text"))
-    except (KeyError, IndexError, ValueError):
-        raise RecordingError(f"{path}: /{schema.AXES_INFO}: the axes' description is not readable") from None
-    return RecordedAxes(info, _series(batches.get(f"/{schema.XY_CONTOUR}"), 1e-6),
-                        _series(batches.get(f"/{schema.GANTRY_SKEW}"), 1e-6),
-                        _strip(batches.get(f"/{schema.XY_DESIRED}")), _points(batches.get(f"/{schema.XY_ACTUAL}")))
+        entity = chunk.entity_path
+        for suffix in suffixes:
+            if entity.endswith("/" + suffix):
+                prefix = entity[1:len(entity) - len(suffix)]
+                batches.setdefault(prefix, {}).setdefault(suffix, []).append(chunk.to_record_batch())
+                break
+    out = []
+    for prefix, got in batches.items():
+        info_batches = got.get(schema.AXES_INFO)
+        if not info_batches:
+            continue
+        try:
+            info = json.loads(_text(info_batches[-1], "TextDocument:text"))
+        except (KeyError, IndexError, ValueError):
+            raise RecordingError(f"{path}: /{prefix}{schema.AXES_INFO}: the axes' description is not "
+                                 f"readable") from None
+        out.append(RecordedAxes(info, _series(got.get(schema.XY_CONTOUR), 1e-6),
+                                _series(got.get(schema.GANTRY_SKEW), 1e-6), _strip(got.get(schema.XY_DESIRED)),
+                                _points(got.get(schema.XY_ACTUAL)), prefix))
+    return out
 
 
 def _series(batches, scale: float) -> np.ndarray | None:
@@ -107,10 +123,15 @@ def _points(batches) -> np.ndarray | None:
     return points[np.argsort(cycle, kind="stable")]
 
 
-def axis_run_label(run, axes: RecordedAxes | None) -> str:
-    """A multi-axis run's row as the run printed it (``x (diarc)``); else the run's label."""
-    name = axes.axis_name(run.label) if axes is not None else None
-    return f"{name} ({run.meta['controller']})" if name else run.label
+def axis_run_label(run, axes) -> str:
+    """A multi-axis run's row as the run printed it (``x (diarc)``); else the run's label.
+    ``axes``: the recording's ``RecordedAxes`` (one, a list of them, or None)."""
+    found = axes if isinstance(axes, list) else [axes] if axes is not None else []
+    for one in found:
+        name = one.axis_name(run.label)
+        if name:
+            return f"{name} ({run.meta['controller']})"
+    return run.label
 
 
 def summary_lines(report: dict) -> list[str]:

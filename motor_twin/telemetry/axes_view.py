@@ -38,14 +38,15 @@ DESIRED_POINTS = 4000          # the desired path as a line strip: enough for a 
 TRAIL_RADIUS_MM = 0.15         # the measured point: seen on a 100 mm path, the desired line still beside it
 
 
-def axes_info(session, names: list[str], controllers: list[str]) -> dict:
-    """The static description of a multi-axis run: which entity tree is which axis."""
+def axes_info(session, names: list[str], controllers: list[str], prefix: str = "") -> dict:
+    """The static description of a multi-axis run: which entity tree is which axis.
+    ``prefix``: the run's trees sit under it (``diarc/`` in a compare recording)."""
     node_ids = {a.name: a.drive.node_id for a in session.axes} if session.axes and all(
         getattr(a, "drive", None) is not None for a in session.axes) else {}
     info = {"format": INFO_FORMAT, "version": INFO_VERSION, "rate_hz": session.rate_hz,
-            "axes": [{"name": n, "label": schema.axis_label(n), "controller": c, "node_id": node_ids.get(n)}
+            "axes": [{"name": n, "label": prefix + schema.axis_label(n), "controller": c, "node_id": node_ids.get(n)}
                      for n, c in zip(names, controllers)],
-            "path": None, "gantry": None}
+            "path": None, "gantry": None, "prefix": prefix}
     if session.path is not None:
         info["path"] = {"axes": list(session.path.axes), "kind": session.path.kind,
                         "method": "radial (exact)" if session.path.kind == "circle"
@@ -55,36 +56,37 @@ def axes_info(session, names: list[str], controllers: list[str]) -> dict:
     return info
 
 
-def log_axes_start(rec, session, names: list[str], controllers: list[str]) -> None:
+def log_axes_start(rec, session, names: list[str], controllers: list[str], prefix: str = "") -> None:
     """Before the first cycle: the axes' description, the desired XY path (so a live viewer
     draws it at once) and the styles of the per-cycle entities that ``TogetherSender``
-    fills as the run goes."""
-    rec.log(f"/{schema.AXES_INFO}", rr.TextDocument(json.dumps(axes_info(session, names, controllers), indent=1)),
-            static=True)
+    fills as the run goes. ``prefix``: as ``axes_info``'s."""
+    p = "/" + prefix
+    rec.log(f"{p}{schema.AXES_INFO}",
+            rr.TextDocument(json.dumps(axes_info(session, names, controllers, prefix), indent=1)), static=True)
     if session.path is not None:
         curve = XYPathCurve(session.path)
         t = np.linspace(0.0, curve.duration_s, DESIRED_POINTS)
         desired = np.array([[curve.coordinate_at(tk, 0)[0], curve.coordinate_at(tk, 1)[0]] for tk in t])
-        rec.log(f"/{schema.XY_DESIRED}", rr.LineStrips2D([desired * 1e3], colors=[schema.REFERENCE],
+        rec.log(f"{p}{schema.XY_DESIRED}", rr.LineStrips2D([desired * 1e3], colors=[schema.REFERENCE],
                                                           radii=[rr.Radius.ui_points(5.0)]), static=True)
-        rec.log(f"/{schema.XY_ACTUAL}", rr.Points2D.from_fields(colors=[schema.RUN_COLORS["diarc"]]), static=True)
-        rec.log(f"/{schema.XY_CONTOUR}", rr.SeriesLines(names="contour error [um]", colors=[schema.MARK],
+        rec.log(f"{p}{schema.XY_ACTUAL}", rr.Points2D.from_fields(colors=[schema.RUN_COLORS["diarc"]]), static=True)
+        rec.log(f"{p}{schema.XY_CONTOUR}", rr.SeriesLines(names="contour error [um]", colors=[schema.MARK],
                                                          aggregation_policy="MinMax"), static=True)
     if session.gantry is not None:
-        rec.log(f"/{schema.GANTRY_SKEW}", rr.SeriesLines(names="skew y1 - y2 [um]", colors=[schema.MARK],
+        rec.log(f"{p}{schema.GANTRY_SKEW}", rr.SeriesLines(names="skew y1 - y2 [um]", colors=[schema.MARK],
                                                           aggregation_policy="MinMax"), static=True)
 
 
-def log_axes_end(rec, session, result, node_ids: dict[str, int]) -> None:
+def log_axes_end(rec, session, result, node_ids: dict[str, int], prefix: str = "") -> None:
     """After the run: the axes' description again, now with each node id and how the run
     ended (the per-cycle path, contour error and skew went out while it ran)."""
     names = result.names
     controllers = [result.report["axes"][n]["controller"] for n in names]
-    info = axes_info(session, names, controllers)
+    info = axes_info(session, names, controllers, prefix)
     for entry in info["axes"]:
         entry["node_id"] = node_ids.get(entry["name"])
     info["ended"] = result.report.get("ended", "completed")
-    rec.log(f"/{schema.AXES_INFO}", rr.TextDocument(json.dumps(info, indent=1)), static=True)
+    rec.log(f"/{prefix}{schema.AXES_INFO}", rr.TextDocument(json.dumps(info, indent=1)), static=True)
 
 
 class TogetherSender:
@@ -97,20 +99,23 @@ class TogetherSender:
     channels = frozenset({schema.XY_X_CHANNEL, schema.XY_Y_CHANNEL, schema.XY_CONTOUR_CHANNEL,
                           schema.GANTRY_SKEW_CHANNEL})
 
+    def __init__(self, prefix: str = ""):
+        self.p = "/" + prefix          # as axes_info's: a compare recording's controller
+
     def send(self, rec, recorder, start: int, stop: int, index_of, rows_of) -> None:
-        held = recorder.channels
+        held, p = recorder.channels, self.p
         if schema.XY_CONTOUR_CHANNEL in held:
             x, y = recorder.view(schema.XY_X_CHANNEL, start, stop), recorder.view(schema.XY_Y_CHANNEL, start, stop)
             err = recorder.view(schema.XY_CONTOUR_CHANNEL, start, stop)
             rows = rows_of(err)
-            rec.send_columns(f"/{schema.XY_ACTUAL}", index_of(rows),
+            rec.send_columns(f"{p}{schema.XY_ACTUAL}", index_of(rows),
                              rr.Points2D.columns(positions=np.stack([x[rows], y[rows]], axis=1) * 1e3,
                                                  radii=np.full(len(err[rows]), TRAIL_RADIUS_MM)))
-            rec.send_columns(f"/{schema.XY_CONTOUR}", index_of(rows), rr.Scalars.columns(scalars=err[rows] * 1e6))
+            rec.send_columns(f"{p}{schema.XY_CONTOUR}", index_of(rows), rr.Scalars.columns(scalars=err[rows] * 1e6))
         if schema.GANTRY_SKEW_CHANNEL in held:
             skew = recorder.view(schema.GANTRY_SKEW_CHANNEL, start, stop)
             rows = rows_of(skew)
-            rec.send_columns(f"/{schema.GANTRY_SKEW}", index_of(rows), rr.Scalars.columns(scalars=skew[rows] * 1e6))
+            rec.send_columns(f"{p}{schema.GANTRY_SKEW}", index_of(rows), rr.Scalars.columns(scalars=skew[rows] * 1e6))
 
 
 def _axis_tab(name: str, label: str, parameter_names, z1_range=None):
