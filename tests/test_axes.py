@@ -356,3 +356,19 @@ def test_the_path_start_is_smooth_its_accelerations_bounded():
         assert samples[0] == pytest.approx((0.0, 0.0, 0.0, 0.0), abs=1e-15)
         assert max(abs(s[2]) for s in samples) < 2.0                 # m/s^2: 0.8 centripetal + the ramp
         assert all(math.isfinite(s[3]) for s in samples)
+
+
+def test_a_multi_axis_run_that_missed_cycles_warns_naming_every_axis(capsys):
+    """One clock paces every axis: a realtime run that missed more than 1 % of its cycles says
+    so once, naming all of them (the report's clock figures, whatever machine made them)."""
+    from motor_twin.cli.axes_run import print_axes
+
+    report = run_axes(load_session(CONFIGS / "xy.yaml", ["duration_s=0.05"])).report
+    report["clock"] = {"method": "hybrid", "cycles": 50, "missed": 10, "late_p50_us": 1.0, "late_p99_us": 300.0,
+                       "late_max_us": 900.0, "late_over_100us": 4, "spin_us": 150.0}
+    print_axes(report)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("motor-twin: warning: x (diarc), y (diarc): 10 of 60 cycles missed")
+    report["clock"]["missed"] = 0
+    print_axes(report)
+    assert capsys.readouterr().err == ""
