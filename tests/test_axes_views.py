@@ -164,6 +164,11 @@ def test_compare_of_a_multi_axis_session_over_the_bus_records_each_controllers_a
     assert [line for line in again.splitlines()
             if line.startswith(("x (", "y (", "diarc: contour", "iarc: contour")) and "cycles at" not in line] == printed
     assert "axis x diarc #1, axis y diarc #1" in out and "axis x iarc #1, axis y iarc #1" in out
+    from motor_twin.telemetry.blueprint import views_in_file
+
+    paths = [kind for kind, name in views_in_file(rrd) if name.startswith("XY path [mm]")]
+    # each controller's tab has its XY path: two in every layout sent (at the start, at the end)
+    assert paths and set(paths) == {"2D"} and len(paths) % 2 == 0
     from motor_twin.health.store import HealthStore
 
     with HealthStore.create_or_open(str(store)) as db:

@@ -181,15 +181,17 @@ def cmd_compare_axes(session, args, kinds: list[str]) -> int:
 
 def open_compare_rerun(args, session, names, kinds):
     """The compare's one recording (None when off): a tree per controller and axis
-    (``diarc/axes/x``), overlaid in the one-axis compare's layout."""
+    (``diarc/axes/x``), a tab per controller holding its run's tabs."""
     modes = parse_rerun_modes(args.rerun, "--rerun") if args.rerun else parse_rerun_modes(
         session.telemetry.rerun, "telemetry.rerun")
     if not modes:
         return None
+    from motor_twin.telemetry.axes_view import compare_layout
     from motor_twin.telemetry.rerun_sink import RerunTelemetry
 
     params = PARAMETER_NAMES if any(k != "pid" for k in kinds) else ()
-    return RerunTelemetry(modes, [f"{k}/{axis_label(n)}" for k in kinds for n in names], params)
+    return RerunTelemetry(modes, [f"{k}/{axis_label(n)}" for k in kinds for n in names], params,
+                          layout=compare_layout(session, kinds, names, params, bus=not args.in_process))
 
 
 def _compare_outputs(args, session, results, telemetry, incomplete: IncompleteOutputs) -> None:

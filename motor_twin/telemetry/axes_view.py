@@ -141,27 +141,52 @@ def axes_blueprint(names: list[str], parameter_names, path_axes=None, gantry_axe
     """The layout of a multi-axis recording. ``path_axes``: the XY pair, if any;
     ``gantry_axes``: Y1 and Y2, if any; ``z1_ranges``: {axis label: (lo, hi) um}; ``bus``:
     the run went over the bus (each node's bus load beside its control step)."""
-    labels = [schema.axis_label(n) for n in names]
+    return _blueprint(axes_tabs(names, parameter_names, path_axes, gantry_axes, z1_ranges, bus), active_tab)
+
+
+def compare_blueprint(kinds: list[str], names: list[str], parameter_names, path_axes=None, gantry_axes=None,
+                      z1_ranges: dict | None = None, bus: bool = False) -> rrb.Blueprint:
+    """The layout of a compare of a multi-axis session: a tab per controller, holding the
+    tabs of its run (its trees under ``<controller>/axes/...``)."""
+    return _blueprint([rrb.Tabs(*axes_tabs(names, parameter_names, path_axes, gantry_axes, z1_ranges, bus,
+                                           prefix=f"{kind}/"), name=kind) for kind in kinds])
+
+
+def _blueprint(tabs, active_tab: int = 0) -> rrb.Blueprint:
+    return rrb.Blueprint(
+        rrb.Tabs(*tabs, active_tab=active_tab, name="motor_twin axes"),
+        rrb.TimePanel(timeline=schema.TIMELINE, play_state="following", state="collapsed"),
+        collapse_panels=True,
+    )
+
+
+def axes_tabs(names: list[str], parameter_names, path_axes=None, gantry_axes=None, z1_ranges: dict | None = None,
+              bus: bool = False, prefix: str = "") -> list:
+    """The tabs of one multi-axis run (``axes_blueprint``'s arguments); ``prefix``: where its
+    trees sit (a compare's ``diarc/``)."""
+    labels = [prefix + schema.axis_label(n) for n in names]
+    p = "/" + prefix
     tabs = []
     if path_axes:
         # a spatial view: equal scales on both axes, so a circle is drawn as a circle
         path = rrb.Spatial2DView(
             name=f"XY path [mm]: desired (white), measured {path_axes[0]}, {path_axes[1]} (blue); y drawn downward",
-            origin="/", contents=[f"/{schema.XY_DESIRED}", f"/{schema.XY_ACTUAL}"],
+            origin="/", contents=[f"{p}{schema.XY_DESIRED}", f"{p}{schema.XY_ACTUAL}"],
             time_ranges=[rrb.VisibleTimeRange(schema.TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
                                               end=rrb.TimeRangeBoundary.cursor_relative())])
         contour = rrb.TimeSeriesView(name="contour error [um]: distance of the measured point to the path",
-                                     origin="/", contents=[f"/{schema.XY_CONTOUR}"],
+                                     origin="/", contents=[f"{p}{schema.XY_CONTOUR}"],
                                      plot_legend=rrb.PlotLegend(visible=False))
-        z1s = rrb.Vertical(*[_plot(f"{n}: z1 [um] (per-axis error)", [schema.axis_label(n)], ["tracking/z1_um"])
+        z1s = rrb.Vertical(*[_plot(f"{n}: z1 [um] (per-axis error)", [prefix + schema.axis_label(n)],
+                                   ["tracking/z1_um"])
                              for n in path_axes])
         tabs.append(rrb.Horizontal(path, rrb.Vertical(contour, z1s, row_shares=[1, 2]), column_shares=[1, 1],
                                    name="XY path"))
     if gantry_axes:
         skew = rrb.TimeSeriesView(name=f"gantry skew {gantry_axes[0]} - {gantry_axes[1]} [um] (measured)",
-                                  origin="/", contents=[f"/{schema.GANTRY_SKEW}"],
+                                  origin="/", contents=[f"{p}{schema.GANTRY_SKEW}"],
                                   plot_legend=rrb.PlotLegend(visible=False))
-        positions = rrb.Vertical(*[_plot(f"{n}: position [m], desired (white)", [schema.axis_label(n)],
+        positions = rrb.Vertical(*[_plot(f"{n}: position [m], desired (white)", [prefix + schema.axis_label(n)],
                                          ["tracking/position_m"]) for n in gantry_axes])
         tabs.append(rrb.Vertical(skew, positions, row_shares=[1, 1], name="gantry skew"))
     tabs += [_axis_tab(n, label, parameter_names, (z1_ranges or {}).get(label)) for n, label in zip(names, labels)]
@@ -184,11 +209,7 @@ def axes_blueprint(names: list[str], parameter_names, path_axes=None, gantry_axe
                          for n, label in zip(names, labels)]),
         row_shares=[1, 3], name="session")
     tabs += [internals, health, session]
-    return rrb.Blueprint(
-        rrb.Tabs(*tabs, active_tab=active_tab, name="motor_twin axes"),
-        rrb.TimePanel(timeline=schema.TIMELINE, play_state="following", state="collapsed"),
-        collapse_panels=True,
-    )
+    return tabs
 
 
 def axes_layout(session, names: list[str], parameter_names, bus: bool = False):
@@ -198,5 +219,15 @@ def axes_layout(session, names: list[str], parameter_names, bus: bool = False):
 
     def layout(z1_ranges=None):
         return axes_blueprint(names, parameter_names, path_axes, gantry_axes, z1_ranges=z1_ranges, bus=bus)
+    return layout
+
+
+def compare_layout(session, kinds: list[str], names: list[str], parameter_names, bus: bool = False):
+    """``axes_layout`` for a compare: a tab per controller."""
+    path_axes = list(session.path.axes) if session.path is not None else None
+    gantry_axes = list(session.gantry.axes) if session.gantry is not None else None
+
+    def layout(z1_ranges=None):
+        return compare_blueprint(kinds, names, parameter_names, path_axes, gantry_axes, z1_ranges=z1_ranges, bus=bus)
     return layout
 
