@@ -169,6 +169,13 @@ def test_compare_of_a_multi_axis_session_over_the_bus_records_each_controllers_a
     paths = [kind for kind, name in views_in_file(rrd) if name.startswith("XY path [mm]")]
     # each controller's tab has its XY path: two in every layout sent (at the start, at the end)
     assert paths and set(paths) == {"2D"} and len(paths) % 2 == 0
+    html = tmp_path / "c.html"
+    code, _, err = _run(["report", str(rrd), "-o", str(html)])
+    assert code == 0, err
+    page = html.read_text()
+    for kind in ("diarc", "iarc"):                    # each controller's path, contour line and axes
+        assert f"{kind}: What the axes do together" in page and f"{kind}: contour error" in page
+        assert f"Axis x ({kind}), node 1" in page and f"Axis y ({kind}), node 2" in page
     from motor_twin.health.store import HealthStore
 
     with HealthStore.create_or_open(str(store)) as db:

@@ -32,8 +32,9 @@ class Report:
     def __init__(self, runs, labels: list[str], standing=None, axes: dict | None = None):
         self.runs = runs
         self.labels = labels
-        # {recording path: RecordedAxes} of the multi-axis recordings (telemetry/axes_recording)
-        self.axes = {path: a for path, a in (axes or {}).items() if a is not None}
+        # {recording path: [RecordedAxes]} of the multi-axis recordings (telemetry/axes_recording):
+        # one for a run, one per controller for a compare
+        self.axes = {path: found for path, found in (axes or {}).items() if found}
         self.colors = []
         for i, r in enumerate(runs):      # the controller's colour, unless a run before took it
             color = schema.run_color(r.label, r.meta.get("controller"), i)
@@ -69,15 +70,17 @@ class Report:
     def _build_axes(self) -> None:
         """A multi-axis recording: what the axes do together first (the XY path and its
         contour error, the gantry's skew), then a section per axis, then loop health."""
-        for path, axes in self.axes.items():
-            stem = f"{Path(path).stem}: " if len(self.axes) > 1 else ""
-            figs = self._xy(axes, stem) + self._skew(axes, stem)
-            if figs:
-                self.sections.append((f"{stem}What the axes do together", figs))
+        for path, found in self.axes.items():
+            for axes in found:
+                stem = f"{Path(path).stem}: " if len(self.axes) > 1 else ""
+                stem += f"{axes.prefix.rstrip('/')}: " if axes.prefix else ""
+                figs = self._xy(axes, stem) + self._skew(axes, stem)
+                if figs:
+                    self.sections.append((f"{stem}What the axes do together", figs))
         names = _parameter_names(self.runs)
         for i, run in enumerate(self.runs):
-            axes = self.axes.get(run.source)
-            entry = next((a for a in axes.info["axes"] if a["label"] == run.label), None) if axes else None
+            entry = next((a for axes in self.axes.get(run.source, []) for a in axes.info["axes"]
+                          if a["label"] == run.label), None)
             node = f", node {entry['node_id']}" if entry and entry.get("node_id") is not None else ""
             figs = [self._z1(i), self._force(i)]
             for n in names:
@@ -222,11 +225,13 @@ class Report:
                  "<p class=\"note\">e_M = max |z1|, e_F = max |z1| over the last motion cycle, e_rms = rms z1, "
                  "c_u = rms(u<sub>k</sub> &minus; u<sub>k&minus;1</sub>) / rms(u); parameter errors in % of the "
                  "truth at the end of the run (&ndash; where unknown).</p>"]
-        for path, axes in self.axes.items():
+        for path, found in self.axes.items():
             from motor_twin.telemetry.axes_recording import summary_lines
 
-            stem = f"{Path(path).stem}: " if len(self.axes) > 1 else ""
-            parts += [f"<p class=\"together\">{h(stem + line)}</p>" for line in summary_lines(axes.summary())]
+            for axes in found:
+                stem = f"{Path(path).stem}: " if len(self.axes) > 1 else ""
+                stem += f"{axes.prefix.rstrip('/')}: " if axes.prefix else ""
+                parts += [f"<p class=\"together\">{h(stem + line)}</p>" for line in summary_lines(axes.summary())]
         if any(self.standings):
             parts.append("<h2>Against its axis</h2><div class=\"cols\">")
             for label, st in zip(self.labels, self.standings):
@@ -303,11 +308,11 @@ def write_report(paths, out: str | Path, png_dir: str | Path | None = None, comm
                  standing=None) -> Report:
     """Read the recordings, write the page (and the PNGs); returns the report. ``standing(run,
     report)``: the run's standing against its axis as (title, header, rows, note), or None."""
-    from motor_twin.telemetry.axes_recording import axis_run_label, read_axes
+    from motor_twin.telemetry.axes_recording import axis_run_label, read_axes_all
     from motor_twin.telemetry.recording import read_recording
 
     runs = [run for path in paths for run in read_recording(path)]
-    axes = {str(Path(path)): read_axes(path) for path in paths}
+    axes = {str(Path(path)): read_axes_all(path) for path in paths}
     labels = [axis_run_label(r, axes.get(r.source)) for r in runs]
     labels = [f"{Path(r.source).stem}:{label}" if len(paths) > 1 else label for r, label in zip(runs, labels)]
     report = Report(runs, labels, standing, axes)
