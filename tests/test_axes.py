@@ -219,10 +219,23 @@ def test_compare_runs_the_whole_stage_under_each_controller(tmp_path, capsys):
     assert runs[0]["contour"]["rms_m"] < runs[1]["contour"]["rms_m"]      # DIARC holds the circle closer
 
 
-def test_compare_of_a_multi_axis_session_over_the_bus_is_refused_in_one_line_for_now(capsys):
-    assert main(["compare", str(CONFIGS / "xy.yaml")]) == 2
-    err = capsys.readouterr().err
-    assert "in-process only for now; add --in-process" in err and len(err.strip().splitlines()) == 1
+def test_compare_of_a_multi_axis_session_runs_every_controller_over_the_bus(tmp_path, capsys):
+    out = tmp_path / "bus.json"
+    assert main(["compare", str(CONFIGS / "xy.yaml"), "--controllers", "diarc,pid",
+                 "--set", "duration_s=0.3", "--report", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert [line.split()[0:2] for line in text.splitlines()[2:6]] == [["x", "(diarc)"], ["y", "(diarc)"],
+                                                                      ["x", "(pid)"], ["y", "(pid)"]]
+    assert "diarc: bus virtual" in text and "pid: bus virtual" in text      # each controller's bus line
+    runs = json.loads(out.read_text())["runs"]
+    assert [r["controller"] for r in runs] == ["diarc", "pid"]
+    for run in runs:                          # every axis went through its own node on the bus
+        assert [run["axes"][n]["drive"]["node_id"] for n in ("x", "y")] == [1, 2]
+        assert run["axes"]["x"]["drive"]["frames"]["sync"] > 0
+    # lockstep over the bus: each controller's circle as that controller's run alone gives it
+    alone = run_axes(load_session(CONFIGS / "xy.yaml", ["duration_s=0.3"]), "pid").report["contour"]
+    assert abs(runs[1]["contour"]["rms_m"] - alone["rms_m"]) < 0.05 * alone["rms_m"]
+    assert runs[0]["contour"]["rms_m"] < runs[1]["contour"]["rms_m"]
 
 
 def test_a_sweep_over_a_multi_axis_session_is_refused_in_one_line(tmp_path):
@@ -343,3 +356,19 @@ def test_the_path_start_is_smooth_its_accelerations_bounded():
         assert samples[0] == pytest.approx((0.0, 0.0, 0.0, 0.0), abs=1e-15)
         assert max(abs(s[2]) for s in samples) < 2.0                 # m/s^2: 0.8 centripetal + the ramp
         assert all(math.isfinite(s[3]) for s in samples)
+
+
+def test_a_multi_axis_run_that_missed_cycles_warns_naming_every_axis(capsys):
+    """One clock paces every axis: a realtime run that missed more than 1 % of its cycles says
+    so once, naming all of them (the report's clock figures, whatever machine made them)."""
+    from motor_twin.cli.axes_run import print_axes
+
+    report = run_axes(load_session(CONFIGS / "xy.yaml", ["duration_s=0.05"])).report
+    report["clock"] = {"method": "hybrid", "cycles": 50, "missed": 10, "late_p50_us": 1.0, "late_p99_us": 300.0,
+                       "late_max_us": 900.0, "late_over_100us": 4, "spin_us": 150.0}
+    print_axes(report)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("motor-twin: warning: x (diarc), y (diarc): 10 of 60 cycles missed")
+    report["clock"]["missed"] = 0
+    print_axes(report)
+    assert capsys.readouterr().err == ""

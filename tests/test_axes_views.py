@@ -144,12 +144,43 @@ def test_health_axis_names_the_stage_before_each_axis(tmp_path):
     assert "axis stage7/x diarc #1, axis stage7/y diarc #1" in out
 
 
-def test_compare_of_a_multi_axis_session_refuses_rerun_in_one_line(tmp_path):
-    code, out, err = _run(["compare", str(CONFIGS / "xy.yaml"), "--in-process", "--controllers", "diarc,pid",
-                           "--rerun", f"save={tmp_path / 'c.rrd'}"])
-    assert code == 2 and len(err.strip().splitlines()) == 1
-    assert "--rerun: compare does not record a session with several axes yet" in err
-    assert not (tmp_path / "c.rrd").exists()
+def test_compare_of_a_multi_axis_session_over_the_bus_records_each_controllers_axes_and_health(tmp_path):
+    """One recording, each controller's axes under their own tree (``diarc/axes/x``) with its
+    path and contour error beside them; ``inspect`` prints the figures compare printed; one
+    health record per axis and controller."""
+    rrd, store = tmp_path / "c.rrd", tmp_path / "h.db"
+    code, out, err = _run(["compare", str(CONFIGS / "xy.yaml"), "--controllers", "diarc,iarc",
+                           "--set", "duration_s=0.3", "--rerun", f"save={rrd}", "--health", str(store)])
+    assert code == 0, err
+    entities = _entities(rrd)
+    for kind in ("diarc", "iarc"):
+        assert {f"/{kind}/axes/x/tracking/z1_um", f"/{kind}/axes/y/tracking/z1_um", f"/{kind}/axes/info",
+                f"/{kind}/axes/xy/actual_mm", f"/{kind}/axes/xy/contour_error_um"} <= entities
+    printed = [line for line in out.splitlines()
+               if line.startswith(("x (", "y (", "diarc: contour", "iarc: contour"))]
+    assert len(printed) == 4 + 4 + 2       # a row and an estimates line per axis and controller, 2 contour lines
+    code, again, err = _run(["inspect", str(rrd)])
+    assert code == 0, err
+    assert [line for line in again.splitlines()
+            if line.startswith(("x (", "y (", "diarc: contour", "iarc: contour")) and "cycles at" not in line] == printed
+    assert "axis x diarc #1, axis y diarc #1" in out and "axis x iarc #1, axis y iarc #1" in out
+    from motor_twin.telemetry.blueprint import views_in_file
+
+    paths = [kind for kind, name in views_in_file(rrd) if name.startswith("XY path [mm]")]
+    # each controller's tab has its XY path: two in every layout sent (at the start, at the end)
+    assert paths and set(paths) == {"2D"} and len(paths) % 2 == 0
+    html = tmp_path / "c.html"
+    code, _, err = _run(["report", str(rrd), "-o", str(html)])
+    assert code == 0, err
+    page = html.read_text()
+    for kind in ("diarc", "iarc"):                    # each controller's path, contour line and axes
+        assert f"{kind}: What the axes do together" in page and f"{kind}: contour error" in page
+        assert f"Axis x ({kind}), node 1" in page and f"Axis y ({kind}), node 2" in page
+    from motor_twin.health.store import HealthStore
+
+    with HealthStore.create_or_open(str(store)) as db:
+        rows = sorted(tuple(r) for r in db._db.execute("SELECT axis, controller FROM records").fetchall())
+    assert rows == [("x", "diarc"), ("x", "iarc"), ("y", "diarc"), ("y", "iarc")]
 
 
 def test_a_multi_axis_run_over_the_bus_records_each_node_and_reads_back_the_same(tmp_path):
@@ -161,3 +192,85 @@ def test_a_multi_axis_run_over_the_bus_records_each_node_and_reads_back_the_same
     code, back, err = _run(["inspect", str(rrd)])
     assert code == 0, err
     assert _figure_lines(back) == _figure_lines(out) and any(line.startswith("contour error") for line in back.splitlines())
+
+
+class _Grab:
+    """An observer that keeps each axis's recorder, as the Rerun streamer reads it."""
+
+    def __init__(self, seen):
+        self.seen = seen
+
+    def start(self, recorder, info):
+        self.seen[info["label"]] = recorder
+
+    def stop(self):
+        pass
+
+
+def test_the_loop_holds_the_xy_point_and_contour_error_of_every_cycle_while_it_runs():
+    """What a live viewer is sent mid-run: the cycles so far, the figures the run ends with."""
+    import numpy as np
+
+    from motor_twin.config import load_session
+    from motor_twin.runtime.axes import run_axes
+
+    seen, mid = {}, {}
+
+    def at_cycle_300():
+        rec = seen["x"]
+        if rec.count == 300:
+            mid["err"] = np.array(rec.view("xy_contour_error_m", 0, 300))
+            mid["xy"] = np.array([rec.view("xy_x_m", 0, 300), rec.view("xy_y_m", 0, 300)]).T
+
+    result = run_axes(load_session(CONFIGS / "xy.yaml", ["duration_s=0.5"]), observers=[[_Grab(seen)], [_Grab(seen)]],
+                      before_cycle=at_cycle_300)
+    assert mid, "the hook did not see cycle 300"
+    assert np.array_equal(mid["err"], result.contour_error_m[:300]) and mid["err"].max() > 0
+    assert np.array_equal(mid["xy"], result.measured_m[:300])
+    e = result.contour_error_m
+    assert result.report["contour"]["rms_m"] == pytest.approx(float(np.sqrt(np.mean(e * e))), rel=1e-12)
+
+
+def test_the_loop_holds_the_gantry_skew_of_every_cycle_beside_y1s_signals():
+    """The skew the streamer sends with Y1's batches: y1 - y2 measured, every cycle."""
+    import numpy as np
+
+    from motor_twin.config import load_session
+    from motor_twin.runtime.axes import run_axes
+
+    seen = {}
+    result = run_axes(load_session(CONFIGS / "gantry.yaml", ["duration_s=0.3"]),
+                      observers=[[_Grab(seen)] for _ in range(3)])
+    rec = seen["y1"]
+    skew = np.array(rec.view("gantry_skew_m", 0, rec.count))
+    j1, j2 = result.names.index("y1"), result.names.index("y2")
+    assert len(skew) == len(result.times_s)
+    assert np.array_equal(skew, result.measured_m[:, j1] - result.measured_m[:, j2]) and np.abs(skew).max() > 0
+
+
+def test_the_xy_path_and_contour_error_reach_the_recording_through_the_streamer_not_at_the_end(tmp_path):
+    """The run's streamers send the trail and the contour error with their batches: a
+    recording that only had the start (description, desired path) and the streams holds them."""
+    import numpy as np
+
+    from motor_twin.config import load_session, parse_rerun_modes
+    from motor_twin.runtime.axes import run_axes
+    from motor_twin.telemetry.axes_recording import read_axes
+    from motor_twin.telemetry.axes_view import TogetherSender, log_axes_start
+    from motor_twin.telemetry.rerun_sink import RerunTelemetry
+
+    session = load_session(CONFIGS / "xy.yaml", ["duration_s=0.3"])
+    rrd = tmp_path / "live.rrd"
+    tel = RerunTelemetry(parse_rerun_modes(f"save={rrd}", "--rerun"), ["axes/x", "axes/y"])
+    log_axes_start(tel.rec, session, ["x", "y"], ["diarc", "diarc"])
+    together = TogetherSender()
+    try:
+        result = run_axes(session, observers=[[tel.streamer(label="axes/x", together=together)],
+                                              [tel.streamer(label="axes/y", together=together)]])
+    finally:
+        tel.close()
+    axes = read_axes(rrd)
+    assert axes is not None and axes.desired_mm is not None and len(axes.desired_mm) > 100
+    assert np.allclose(axes.contour_error_m, result.contour_error_m, rtol=1e-12, atol=1e-15)
+    assert np.allclose(axes.actual_mm, result.measured_m * 1e3, rtol=1e-6, atol=1e-6)   # 2-D points: float32
+    assert axes.summary()["contour"]["rms_m"] == pytest.approx(result.report["contour"]["rms_m"], rel=1e-9)
