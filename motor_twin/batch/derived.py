@@ -13,6 +13,7 @@ without a disk cache (the same code, compiled again in each process).
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import os
 import sys
@@ -21,6 +22,7 @@ from pathlib import Path
 from numba import njit
 
 _LOADED: dict = {}
+_MODULES: dict = {}
 
 
 def cache_directory() -> Path:
@@ -46,6 +48,16 @@ def compiled_functions(source) -> dict:
         out = {name: njit(cache=True)(getattr(module, name)) for name in source.functions}
     _LOADED[digest] = out
     return out
+
+
+def module_from_file(text: str):
+    """A whole generated module (e.g. a design's functions and its session loop,
+    batch/kernel_derived.py) imported from the file named by its digest, once per process;
+    None where the cache directory cannot be written."""
+    digest = hashlib.sha256(text.encode()).hexdigest()[:20]
+    if digest not in _MODULES:
+        _MODULES[digest] = _module_from_file(digest, text)
+    return _MODULES[digest]
 
 
 def _module_from_file(digest: str, text: str):

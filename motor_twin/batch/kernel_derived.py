@@ -1,0 +1,323 @@
+"""The derived design's session loop, generated into the design's own module and compiled.
+
+A loop compiled with ``njit(cache=True)`` that takes generated functions as arguments misses
+numba's disk cache in every process (a function argument is typed by its identity), so the
+loop is written out as source beside the design's generated functions (batch/derived.py:
+a file named by the digest of its text, where the cache works): the calls to the step law
+and the sampled rows are spelled out with the design's arity, everything else is the same
+compiled step functions the scalar loop runs:
+
+    plant         plant/step.py's plant_advance on the arrays of plant/layout.py
+    tracking      control/law_step.py's tracking_step, control/trajectory_eval.py
+    law           the generated gen_step_law (DIARC / IARC, Yao's DIARC paper eq. (20), (27))
+                  or gen_step_law_w (DARC), then the drive's limit (plant/saturation.py)
+    fast terms    control/general/step.py's fast_terms_step, eq. (21)
+    regressor     the generated gen_sampled_rows and row_filter_step, eq. (32)-(34)
+    estimator     the generated least-squares step (42)-(43) with the freeze (44) and the
+                  reset, or the generated gradient step (41); the projection (5) is
+                  control/projection.py's adapt_into; DARC's gain is direct_gain
+
+Each sample follows ``runtime/session.run_session`` with the in-process drive
+(``drivers/direct.py``): the plant advances under the command written one sample before,
+then the controller reads the encoder and the reported force. The module also holds the
+digest of those callees' sources, so a change to any of them gives another file and no
+stale compilation is loaded.
+
+What the loop leaves out (the sweep row cells built from them are not produced here): the
+estimator's online excitation monitor, the Gram sums of eq. (47) and Theorem 1's checks.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+
+import numpy as np
+
+# fp[b, F_*]: float parameters of one session
+(F_TS, F_RES, F_LIMIT, F_C_TRACK, F_PREVIEW_S, F_C_REG, F_RATE_LIMIT, F_MIN_SPEED, F_ALPHA, F_RHO0, F_RHO1,
+ F_RHOMAX, F_LAST_CYCLE, F_TRAJ_END, F_TRAJ_RAMP) = range(15)
+NF = 15
+# ip[b, I_*]: integer parameters
+(I_N, I_EST, I_NRAND, I_TRAJ_KIND, I_NBREAK, I_NTERM) = range(6)
+NI = 6
+EST_LEAST_SQUARES, EST_GRADIENT = 0, 1
+# pv[b, V_*, :p] (theta_hat(0), bounds) and nv[b, W_*, :n] (per-channel fast-term settings)
+V_THETA0, V_LO, V_HI = range(3)
+W_GAMMA_D, W_DC_MAX = range(2)
+# out[b, O_*]: what the run leaves
+(O_EMAX, O_EFINAL, O_Z1SQ, O_USQ, O_DUSQ, O_RESETS, O_FROZEN, O_RATE_LIMITED, O_NO_KKT, O_ADAPT) = range(10)
+O_THETA = 10           # p final estimates follow
+
+
+def _callee_modules():
+    from motor_twin.batch import compiled_control
+    from motor_twin.control import law_step, projection, trajectory_eval
+    from motor_twin.control.general import step
+    from motor_twin.plant import disturbance, electrical_step, layout, rigid_step, saturation, stiction_step
+    from motor_twin.plant import step as plant_step
+    import sys
+
+    return [compiled_control, law_step, projection, trajectory_eval, step, disturbance, electrical_step, layout,
+            rigid_step, saturation, stiction_step, plant_step, sys.modules[__name__]]
+
+
+def callee_digest() -> str:
+    """The digest of every source file the generated loop calls into (and of this template)."""
+    h = hashlib.sha256()
+    for module in _callee_modules():
+        h.update(inspect.getsource(module).encode())
+    return h.hexdigest()[:20]
+
+
+_HEADER = """
+# the session loop of this design (motor_twin/batch/kernel_derived.py); callees' digest {digest}
+import numpy as _mt_np
+from numba import njit as _mt_njit, prange as _mt_prange
+from motor_twin.batch.compiled_control import (adapt_into_compiled as _mt_adapt, tracking_step_compiled as
+    _mt_tracking, trajectory_at as _mt_traj)
+from motor_twin.control.general.step import (direct_gain as _mt_py_direct_gain, fast_terms_step as
+    _mt_py_fast_terms, least_squares_frozen as _mt_py_frozen, least_squares_resetting as _mt_py_resetting,
+    row_filter_step as _mt_py_row_filter)
+from motor_twin.control.law_step import NTRACK as _MT_NTRACK
+from motor_twin.control.projection import NO_KKT_POINT as _MT_NO_KKT, RATE_LIMITED as _MT_RATE_LIMITED
+from motor_twin.plant.layout import S_APPLIED as _MT_S_APPLIED, S_X as _MT_S_X, initial_state_compiled as _mt_state0
+from motor_twin.plant.rigid_step import encoder_counts_compiled as _mt_counts, limit as _mt_limit, update_truth as _mt_truth
+from motor_twin.plant.step import plant_advance as _mt_advance
+
+_mt_direct_gain = _mt_njit(cache=True)(_mt_py_direct_gain)
+_mt_fast_terms = _mt_njit(cache=True)(_mt_py_fast_terms)
+_mt_frozen = _mt_njit(cache=True)(_mt_py_frozen)
+_mt_resetting = _mt_njit(cache=True)(_mt_py_resetting)
+_mt_row_filter = _mt_njit(cache=True)(_mt_py_row_filter)
+"""
+
+_SESSION = """
+@_mt_njit(cache=True)
+def mt_derived_session(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms, pv, nv, gam, out,
+                       state_out, combos, ncombo):
+    n = ip[{I_N}]
+    ts = fp[{F_TS}]
+    res = fp[{F_RES}]
+    ulimit = fp[{F_LIMIT}]
+    nrand = ip[{I_NRAND}]
+    pstate = _mt_state0(par)
+    _mt_truth(pstate, par, steps)
+    held = 0.0
+    active = 0.0
+    target = 0.0
+    c_track = fp[{F_C_TRACK}]
+    inv_ts = 1.0 / ts
+    preview_s = fp[{F_PREVIEW_S}]
+    track = _mt_np.zeros(_MT_NTRACK)
+    tkind, nb, nterm = ip[{I_TRAJ_KIND}], ip[{I_NBREAK}], ip[{I_NTERM}]
+    tend, ramp = fp[{F_TRAJ_END}], fp[{F_TRAJ_RAMP}]
+    cur = _mt_np.zeros(1, _mt_np.int64)
+    theta = pv[{V_THETA0}, :{P}].copy()
+    lo = pv[{V_LO}, :{P}].copy()
+    hi = pv[{V_HI}, :{P}].copy()
+    gamma_d = nv[{W_GAMMA_D}, :{N}].copy()
+    dc_max = nv[{W_DC_MAX}, :{N}].copy()
+    dc = _mt_np.zeros({N})
+    g = gam[:{P}, :{P}].copy()
+    est = ip[{I_EST}]
+    rate_limit, min_speed, alpha = fp[{F_RATE_LIMIT}], fp[{F_MIN_SPEED}], fp[{F_ALPHA}]
+    rho0, rho1, rho_max = fp[{F_RHO0}], fp[{F_RHO1}], fp[{F_RHOMAX}]
+    trace_inv = {P} / rho0
+    c_reg = fp[{F_C_REG}]
+    hist = _mt_np.zeros(({NSAMPLED_OR_1}, 2))     # s_(k-1), s_(k-2) of each sampled state
+    s1 = _mt_np.zeros({NVALUES})
+    values = _mt_np.zeros({NVALUES})
+    count = 0
+    u1 = 0.0
+    speed = 0.0
+    uh0 = 0.0                # the commands of steps k-1 and k-2
+    uh1 = 0.0
+    zeta = _mt_np.empty({P})
+    tau = _mt_np.empty({P})
+    dvec = _mt_np.empty({P})
+    work = _mt_np.empty(({P}, {P} + 1))
+    fidx = _mt_np.empty({P}, _mt_np.int64)
+    hidx = _mt_np.empty({P}, _mt_np.int64)
+    fsg = _mt_np.empty({P})
+    hsg = _mt_np.empty({P})
+    yv = _mt_np.empty({P})
+    resets = 0
+    frozen_count = 0
+    limited_count = 0
+    no_kkt = 0
+    adapt_count = 0
+    last_cycle = fp[{F_LAST_CYCLE}]
+    e_max = 0.0
+    e_final = 0.0
+    any_last = False
+    z1sq = 0.0
+    usq = 0.0
+    dusq = 0.0
+    u_prev = 0.0
+    for k in range(n):
+        t = k * ts
+        # drive.read(t): [t_(k-1), t_k) under the held command, then sample
+        if k > 0:
+            if nrand > 0:
+                held = randoms[k - 1]
+            _mt_advance(pstate, par, ripple, steps, sines, active, ts, held)
+        active = target
+        pos = _mt_counts(pstate[_MT_S_X], res) * res
+        f_meas = pstate[_MT_S_APPLIED]
+        # ctrl.step(t, pos, f_meas): tracking signals, then the law at the preview instant
+        now = _mt_traj(tkind, t, breaks, coeffs, nb, tend, terms, nterm, ramp, cur)
+        z1, dz1 = _mt_tracking(track, pos, now[0], c_track, inv_ts)
+        ff = _mt_traj(tkind, t + preview_s, breaks, coeffs, nb, tend, terms, nterm, ramp, cur)
+{HEAD}
+        lout = {LAW}({LAW_ARGS})
+        u = _mt_limit(lout[0], ulimit)
+{CONTROL}
+        uh1 = uh0
+        uh0 = u
+        target = u                     # drive.write(u)
+        ez = lout[1]
+        az1 = abs(ez)
+        if az1 > e_max:
+            e_max = az1
+        if t >= last_cycle:
+            any_last = True
+            if az1 > e_final:
+                e_final = az1
+        z1sq += ez * ez
+        usq += u * u
+        if k > 0:
+            du = u - u_prev
+            dusq += du * du
+        u_prev = u
+    out[{O_EMAX}] = e_max
+    out[{O_EFINAL}] = e_final if any_last else e_max
+    out[{O_Z1SQ}] = z1sq
+    out[{O_USQ}] = usq
+    out[{O_DUSQ}] = dusq
+    out[{O_RESETS}] = resets
+    out[{O_FROZEN}] = frozen_count
+    out[{O_RATE_LIMITED}] = limited_count
+    out[{O_NO_KKT}] = no_kkt
+    out[{O_ADAPT}] = adapt_count
+    for i in range({P}):
+        out[{O_THETA} + i] = theta[i]
+    for i in range(pstate.shape[0]):
+        state_out[i] = pstate[i]
+
+
+@_mt_njit(cache=True, parallel=True)
+def mt_derived_batch(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms, pv, nv, gam, out,
+                     state_out, combos, ncombo):
+    for b in _mt_prange(fp.shape[0]):
+        mt_derived_session(fp[b], ip[b], par[b], ripple[b], steps[b], sines[b], randoms[b], breaks[b], coeffs[b],
+                           terms[b], pv[b], nv[b], gam[b], out[b], state_out[b], combos, ncombo)
+"""
+
+# the projection's flags into the counters, after any adapt_into call
+_COUNT = """{pad}if fl & _MT_RATE_LIMITED:
+{pad}    limited_count += 1
+{pad}if fl & _MT_NO_KKT:
+{pad}    no_kkt += 1"""
+
+_INDIRECT = """        _mt_fast_terms(dc, lout, gamma_d, dc_max, ts, {N})
+        # the estimator's rows at t_(k-1) (the input applied over [t_(k-1), t_k): {APPLIED})
+        applied = {APPLIED}
+        count += 1
+        if count >= 3:
+            raw = gen_sampled_rows({ROW_ARGS})
+            speed = _mt_row_filter(raw, s1, values, count == 3, c_reg)
+{SHIFT}
+        u1 = applied
+        gate = count >= 3 and speed >= min_speed
+        if est == {EST_LEAST_SQUARES}:
+            eps_r, fro2, norm, zg, q = gen_rls_gain(g, values, theta, ts)
+            if gate:
+                adapt_count += 1
+                for i in range({P}):
+                    zeta[i] = zg[i]
+                fl = _mt_adapt(theta, zeta, g, lo, hi, rate_limit, ts, combos, ncombo, dvec, work, fidx, fsg,
+                               hidx, hsg, yv)
+{COUNT3}
+                grow = 1.0 + alpha * ts
+                if _mt_frozen(gen_rls_trace(g), grow, rho_max, (fl & _MT_RATE_LIMITED) != 0):
+                    frozen_count += 1
+                else:
+                    gen_rls_covariance(g, q, ts / norm, grow)
+                    trace_inv, was_reset = _mt_resetting(g, trace_inv, fro2, ts, grow, rho0, rho1)
+                    if was_reset:
+                        resets += 1
+        else:
+            eps_g, fro2_g, zgg = gen_gradient_gain(g, values, theta, 1.0)
+            if gate:
+                adapt_count += 1
+                for i in range({P}):
+                    zeta[i] = zgg[i]
+                fl = _mt_adapt(theta, zeta, g, lo, hi, rate_limit, ts, combos, ncombo, dvec, work, fidx, fsg,
+                               hidx, hsg, yv)
+{COUNT3}"""
+
+_DIRECT = """        _mt_direct_gain(lout, {N}, {P}, g, tau, zeta)
+        adapt_count += 1
+        fl = _mt_adapt(theta, zeta, g, lo, hi, rate_limit, ts, combos, ncombo, dvec, work, fidx, fsg, hidx, hsg,
+                       yv)
+{COUNT2}"""
+
+_INDICES = {k: v for k, v in globals().items() if k[:2] in ("F_", "I_", "V_", "W_", "O_") or k.startswith("EST_")}
+
+
+def loop_source(design, rows, n: int, p: int, direct: bool, functions) -> str:
+    """The loop's source for one design: ``design`` the generated law's layout (a
+    derive.CompiledDesign), ``rows`` its sampled rows (sampled.SampledRows), ``functions``
+    the names of the generated functions before it in the module (compiled here too)."""
+    sys_ = design.derivation.parsed.system
+    sensors = [c.sensor for c in sys_.channels]
+    gains = [c.reported_gain for c in sys_.channels]
+    head = []
+    for j, sensor in enumerate(sensors):
+        if sensor == "position":
+            head += [f"        h{j} = z1", f"        smp{j} = pos"]
+        elif sensor == "difference":
+            head.append(f"        h{j} = dz1")
+        else:
+            head += [f"        h{j} = f_meas / {float(gains[j])!r}", f"        smp{j} = h{j}"]
+    reported = "reported" in sensors
+    args = [f"h{j}" for j in range(n)] + [f"theta[{i}]" for i in range(p)] + [f"dc[{i}]" for i in range(n)]
+    args += [f"ff[{i}]" for i in range(n + 1)] + ["t + preview_s"]
+    if reported:
+        args += [f"now[{i}]" for i in range(n + 1)] + ["t"]
+    fields = dict(_INDICES, N=n, P=p, HEAD="\n".join(head),
+                  LAW="gen_step_law_w" if direct else "gen_step_law", LAW_ARGS=", ".join(args),
+                  NSAMPLED_OR_1=max(1, len(rows.sampled)), NVALUES=len(rows.entries) + 1)
+    if direct:
+        control = _DIRECT.format(N=n, P=p, COUNT2=_COUNT.format(pad="        "))
+    else:
+        row_args = []
+        for m, j in enumerate(rows.sampled):
+            row_args += [f"smp{j}", f"hist[{m}, 0]", f"hist[{m}, 1]"]
+        row_args += [f"theta[{i}]" for i in range(p)] + ["u1", "applied", "t - ts"]
+        shift = []
+        for m, j in enumerate(rows.sampled):
+            shift += [f"        hist[{m}, 1] = hist[{m}, 0]", f"        hist[{m}, 0] = smp{j}"]
+        control = _INDIRECT.format(N=n, P=p, APPLIED="uh1" if reported else "f_meas",
+                                   ROW_ARGS=", ".join(row_args), SHIFT="\n".join(shift) or "        pass",
+                                   EST_LEAST_SQUARES=EST_LEAST_SQUARES, COUNT3=_COUNT.format(pad="                "))
+    fields["CONTROL"] = control
+    wraps = "".join(f"{name} = _mt_njit(cache=True)({name})\n" for name in functions)
+    return _HEADER.format(digest=callee_digest()) + wraps + _SESSION.format(**fields)
+
+
+def module_text(sources, loop: str) -> str:
+    """One module: the generated sources (codegen.DesignSource) one after the other, then the
+    loop. A constant two sources define must be the same number in both."""
+    seen: dict = {}
+    for src in sources:
+        for key, value in src.constants.items():
+            if key in seen and seen[key] != value:
+                raise ValueError(f"constant {key}: two values in one design module ({seen[key]!r}, {value!r})")
+            seen[key] = value
+    return "\n\n".join(src.text() for src in sources) + "\n" + loop
+
+
+def empty_outputs(batch: int, p: int) -> np.ndarray:
+    return np.zeros((batch, O_THETA + p))

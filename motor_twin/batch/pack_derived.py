@@ -1,0 +1,171 @@
+"""Sessions of the derived design to the arrays of its generated loop, and the run's results.
+
+The numbers a session's loop starts from are read off the scalar controller the session
+builds (``control/general/build.py``: bounds, initial estimates, gains, filters, Gamma), so
+both paths start from one set of floats; the plant's are filled by ``plant/layout.py``. Each
+distinct design (its generated text, hence its digest) gets one module holding its functions
+and its loop (``kernel_derived.loop_source``), imported from the file named by that digest
+(``batch/derived.module_from_file``) so that numba's disk cache serves every later process.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from motor_twin.batch import kernel_derived as KD
+from motor_twin.batch.derived import module_from_file
+from motor_twin.control.general.build import build_general
+from motor_twin.control.general.gradient import gradient_source
+from motor_twin.control.general.rls import rls_source
+from motor_twin.control.general.sampled import sampled_rows
+from motor_twin.control.projection import face_subsets
+from motor_twin.control.trajectory import PiecewiseCubic, default_trajectory, session_cycles
+from motor_twin.control.trajectory_eval import KIND_PIECEWISE, KIND_SINUSOID
+from motor_twin.plant.disturbance import RandomStream, random_filters
+from motor_twin.plant.layout import (
+    NPAR, NSTATE, P_COUL, P_KE, P_L, P_R, P_VISC, S_MASS, S_TRUTH_OFFSET, disturbance_rows, fill_par, ripple_rows)
+
+_ROWS: dict = {}          # (design digest, period) -> SampledRows
+_LOOPS: dict = {}         # module digest -> the compiled batch loop
+COMPILE_S = [0.0]         # s spent importing (and compiling or loading) loop modules in this process
+
+
+def _rows(compiled, period_s):
+    key = (compiled.source.digest(), period_s)
+    if key not in _ROWS:
+        _ROWS[key] = sampled_rows(compiled, period_s)
+    return _ROWS[key]
+
+
+def _loop(ctrl, rows, direct: bool):
+    """The compiled batch loop of this controller's design (one module per design text)."""
+    d = ctrl.compiled.derivation
+    n, p = ctrl.n, len(ctrl.theta)
+    supports = [[j for j, f in enumerate(row) if f != 0] for row in d.residual_F]
+    flat = [j for sup in supports for j in sup]
+    sources = [ctrl.compiled.source, rows.source, rls_source(p, rows.entries, len(flat) == len(set(flat))),
+               gradient_source(p, rows.entries)]
+    names = [name for src in sources for name in sorted(src.functions)]
+    text = KD.module_text(sources, KD.loop_source(ctrl.compiled, rows, n, p, direct, names))
+    module = module_from_file(text)
+    if module is None:
+        raise OSError("the derived design's loop module cannot be written to its cache directory")
+    return module.mt_derived_batch
+
+
+def _fill_trajectory(trajectory, fp, ip, breaks, coeffs, terms):
+    if isinstance(trajectory, PiecewiseCubic):
+        ip[KD.I_TRAJ_KIND] = KIND_PIECEWISE
+        nb = len(trajectory.breaks)
+        ip[KD.I_NBREAK] = nb
+        breaks[:nb] = trajectory.break_array
+        coeffs[:nb - 1] = trajectory.coeff_array
+        fp[KD.F_TRAJ_END] = trajectory.end_position_m
+    else:
+        ip[KD.I_TRAJ_KIND] = KIND_SINUSOID
+        t = trajectory.term_array
+        ip[KD.I_NTERM] = len(t)
+        terms[:len(t)] = t
+        fp[KD.F_TRAJ_RAMP] = trajectory.ramp_s
+
+
+def run_derived(items) -> list[dict]:
+    """Run ``[(session, kind), ...]`` (derived design, kind diarc | iarc | darc) in the generated
+    loop; per session: the metrics' sums, final estimates, true parameters and counters."""
+    groups: dict = {}
+    built = []
+    for i, (s, kind) in enumerate(items):
+        trajectory = default_trajectory(s)
+        ctrl = build_general(s, trajectory, kind)
+        direct = kind == "darc"
+        rows = _rows(ctrl.compiled, s.period_s)
+        t0 = time.perf_counter()
+        loop = _loop(ctrl, rows, direct)
+        COMPILE_S[0] += time.perf_counter() - t0
+        built.append((s, kind, trajectory, ctrl))
+        groups.setdefault(id(loop), (loop, []))[1].append(i)
+    results: list = [None] * len(items)
+    for loop, members in groups.values():
+        for i, row in zip(members, _run_group(loop, [built[i] for i in members])):
+            results[i] = row
+    return results
+
+
+def _run_group(loop, members):
+    B = len(members)
+    n_of = [session_cycles(s, tr) for s, _, tr, _ in members]
+    p = max(len(c.theta) for *_, c in members)
+    nch = max(c.n for *_, c in members)
+    nb = max(len(tr.breaks) if isinstance(tr, PiecewiseCubic) else 1 for _, _, tr, _ in members)
+    nt = max(len(tr.term_array) if not isinstance(tr, PiecewiseCubic) else 1 for _, _, tr, _ in members)
+    nrip = max(1, max(len(ripple_rows(s.motor)) for s, *_ in members))
+    nstep = max(1, max(sum(d.kind == "step" for d in s.motor.disturbances) for s, *_ in members))
+    nsine = max(1, max(sum(d.kind == "sine" for d in s.motor.disturbances) for s, *_ in members))
+    fp, ip = np.zeros((B, KD.NF)), np.zeros((B, KD.NI), dtype=np.int64)
+    par = np.zeros((B, NPAR))
+    ripple, steps, sines = np.zeros((B, nrip, 3)), np.zeros((B, nstep, 2)), np.zeros((B, nsine, 3))
+    randoms = np.zeros((B, max(n_of)))
+    breaks, coeffs, terms = np.zeros((B, nb)), np.zeros((B, max(nb - 1, 1), 4)), np.zeros((B, nt, 2))
+    pv, nv, gam = np.zeros((B, 3, p)), np.zeros((B, 2, nch)), np.zeros((B, p, p))
+    for b, ((s, kind, trajectory, ctrl), n) in enumerate(zip(members, n_of)):
+        m = s.motor
+        fill_par(par[b], m, s.encoder)
+        rip = ripple_rows(m)
+        if rip:
+            ripple[b, :len(rip)] = rip
+        _, st, si = disturbance_rows(m)
+        if st:
+            steps[b, :len(st)] = st
+        if si:
+            sines[b, :len(si)] = si
+        rands = random_filters(m, s.period_s)
+        ip[b, KD.I_NRAND] = len(rands)
+        if rands:
+            randoms[b, :n - 1] = RandomStream(rands, s.seed).take(n - 1)
+        _fill_trajectory(trajectory, fp[b], ip[b], breaks[b], coeffs[b], terms[b])
+        ip[b, KD.I_N] = n
+        tr = ctrl.track
+        fp[b, KD.F_TS], fp[b, KD.F_RES], fp[b, KD.F_LIMIT] = s.period_s, s.encoder.resolution, ctrl.force_limit
+        fp[b, KD.F_C_TRACK], fp[b, KD.F_PREVIEW_S] = tr._c, tr.preview_s
+        fp[b, KD.F_LAST_CYCLE] = trajectory.last_cycle_start(n / s.rate_hz)
+        nv[b, KD.W_GAMMA_D, :ctrl.n] = ctrl.gamma_d
+        nv[b, KD.W_DC_MAX, :ctrl.n] = ctrl.dc_max
+        pv[b, KD.V_THETA0, :len(ctrl.theta)] = ctrl.theta
+        if kind == "darc":
+            pv[b, KD.V_LO], pv[b, KD.V_HI] = ctrl.lo, ctrl.hi
+            gam[b] = ctrl.gamma
+            fp[b, KD.F_RATE_LIMIT] = ctrl.rate_limit
+        else:
+            e = ctrl.estimator
+            pv[b, KD.V_LO], pv[b, KD.V_HI] = e.lo, e.hi
+            gam[b] = e.gamma
+            fp[b, KD.F_RATE_LIMIT], fp[b, KD.F_MIN_SPEED] = e.rate_limit, e.min_speed
+            fp[b, KD.F_C_REG] = ctrl.regressor._c
+            if e.kind == "least_squares":
+                ip[b, KD.I_EST] = KD.EST_LEAST_SQUARES
+                fp[b, KD.F_ALPHA], fp[b, KD.F_RHO0], fp[b, KD.F_RHO1], fp[b, KD.F_RHOMAX] = (
+                    e.alpha, e.rho0, e.rho1, e.rho_max)
+            else:
+                ip[b, KD.I_EST] = KD.EST_GRADIENT
+                fp[b, KD.F_RHO0] = 1.0          # unused by the gradient step; keeps trace_inv finite
+    out = KD.empty_outputs(B, p)
+    state = np.zeros((B, NSTATE))
+    combos, ncombo = face_subsets(p)
+    loop(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms, pv, nv, gam, out, state, combos,
+         ncombo)
+    rows = []
+    for b, ((s, kind, _, ctrl), n) in enumerate(zip(members, n_of)):
+        o, st, pr = out[b], state[b], par[b]
+        truth = [st[S_MASS], pr[P_VISC], pr[P_COUL], st[S_TRUTH_OFFSET]]
+        if s.motor.model == "electrical":
+            truth += [pr[P_L], pr[P_R], pr[P_KE]]
+        k = len(ctrl.theta)
+        rows.append({"n": n, "e_max": o[KD.O_EMAX], "e_final": o[KD.O_EFINAL], "z1sq": o[KD.O_Z1SQ],
+                     "usq": o[KD.O_USQ], "dusq": o[KD.O_DUSQ], "theta": list(o[KD.O_THETA:KD.O_THETA + k]),
+                     "truth": truth, "resets": int(o[KD.O_RESETS]), "frozen": int(o[KD.O_FROZEN]),
+                     "rate_limited": int(o[KD.O_RATE_LIMITED]), "no_kkt": int(o[KD.O_NO_KKT]),
+                     "adapted": int(o[KD.O_ADAPT])})
+    return rows
+
