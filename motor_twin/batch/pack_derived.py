@@ -10,6 +10,7 @@ and its loop (``kernel_derived.loop_source``), imported from the file named by t
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -93,6 +94,15 @@ def run_derived(items) -> list[dict]:
     return results
 
 
+def tracking_metrics(r: dict) -> dict:
+    """telemetry/metrics.py's tracking indexes from the loop's running sums."""
+    n = r["n"]
+    u_rms = math.sqrt(r["usq"] / n)
+    du_rms = math.sqrt(r["dusq"] / (n - 1)) if n > 1 else 0.0
+    return {"e_max_m": float(r["e_max"]), "e_final_max_m": float(r["e_final"]),
+            "e_rms_m": math.sqrt(r["z1sq"] / n), "u_rms": u_rms, "c_u": du_rms / u_rms if u_rms > 0 else 0.0}
+
+
 def _run_group(loop, members):
     B = len(members)
     n_of = [session_cycles(s, tr) for s, _, tr, _ in members]
@@ -133,6 +143,7 @@ def _run_group(loop, members):
         nv[b, KD.W_GAMMA_D, :ctrl.n] = ctrl.gamma_d
         nv[b, KD.W_DC_MAX, :ctrl.n] = ctrl.dc_max
         pv[b, KD.V_THETA0, :len(ctrl.theta)] = ctrl.theta
+        fp[b, KD.F_RHO0] = 1.0           # read by least squares only; keeps the loop's p / rho0 finite
         if kind == "darc":
             pv[b, KD.V_LO], pv[b, KD.V_HI] = ctrl.lo, ctrl.hi
             gam[b] = ctrl.gamma
@@ -149,7 +160,6 @@ def _run_group(loop, members):
                     e.alpha, e.rho0, e.rho1, e.rho_max)
             else:
                 ip[b, KD.I_EST] = KD.EST_GRADIENT
-                fp[b, KD.F_RHO0] = 1.0          # unused by the gradient step; keeps trace_inv finite
     out = KD.empty_outputs(B, p)
     state = np.zeros((B, NSTATE))
     combos, ncombo = face_subsets(p)
