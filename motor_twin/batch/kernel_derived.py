@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import hashlib
 import inspect
+from functools import lru_cache
 
 import numpy as np
 
@@ -62,6 +63,7 @@ def _callee_modules():
             rigid_step, saturation, stiction_step, plant_step, sys.modules[__name__]]
 
 
+@lru_cache(maxsize=1)
 def callee_digest() -> str:
     """The digest of every source file the generated loop calls into (and of this template)."""
     h = hashlib.sha256()

@@ -29,7 +29,7 @@ from motor_twin.plant.layout import (
     NPAR, NSTATE, P_COUL, P_KE, P_L, P_R, P_VISC, S_MASS, S_TRUTH_OFFSET, disturbance_rows, fill_par, ripple_rows)
 
 _ROWS: dict = {}          # (design digest, period) -> SampledRows
-_LOOPS: dict = {}         # module digest -> the compiled batch loop
+_LOOPS: dict = {}         # (design, rows, direct) -> the compiled batch loop
 COMPILE_S = [0.0]         # s spent importing (and compiling or loading) loop modules in this process
 
 
@@ -42,6 +42,13 @@ def _rows(compiled, period_s):
 
 def _loop(ctrl, rows, direct: bool):
     """The compiled batch loop of this controller's design (one module per design text)."""
+    key = (ctrl.compiled.source.digest(), rows.source.digest(), direct)
+    if key not in _LOOPS:
+        _LOOPS[key] = _new_loop(ctrl, rows, direct)
+    return _LOOPS[key]
+
+
+def _new_loop(ctrl, rows, direct: bool):
     d = ctrl.compiled.derivation
     n, p = ctrl.n, len(ctrl.theta)
     supports = [[j for j, f in enumerate(row) if f != 0] for row in d.residual_F]
