@@ -28,16 +28,8 @@ from motor_twin.plant.disturbance import RandomStream, random_filters
 from motor_twin.plant.layout import (
     NPAR, NSTATE, P_COUL, P_KE, P_L, P_R, P_VISC, S_MASS, S_TRUTH_OFFSET, disturbance_rows, fill_par, ripple_rows)
 
-_ROWS: dict = {}          # (design digest, period) -> SampledRows
 _LOOPS: dict = {}         # (design, rows, direct) -> the compiled batch loop
 COMPILE_S = [0.0]         # s spent importing (and compiling or loading) loop modules in this process
-
-
-def _rows(compiled, period_s):
-    key = (compiled.source.digest(), period_s)
-    if key not in _ROWS:
-        _ROWS[key] = sampled_rows(compiled, period_s)
-    return _ROWS[key]
 
 
 def _loop(ctrl, rows, direct: bool):
@@ -88,7 +80,7 @@ def run_derived(items) -> list[dict]:
         trajectory = default_trajectory(s)
         ctrl = build_general(s, trajectory, kind)
         direct = kind == "darc"
-        rows = _rows(ctrl.compiled, s.period_s)
+        rows = sampled_rows(ctrl.compiled, s.period_s)
         t0 = time.perf_counter()
         loop = _loop(ctrl, rows, direct)
         COMPILE_S[0] += time.perf_counter() - t0

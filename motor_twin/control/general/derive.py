@@ -49,7 +49,7 @@ assigned exact float literals, so they enter as the same floats, not rounded pri
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import sympy as sp
 
@@ -176,6 +176,9 @@ class CompiledDesign:
     step_law_w: object
     seconds: float       # compile time (the derivation time is derivation.seconds)
     source: DesignSource = None   # the generated module these functions are exec'd from (codegen.py)
+    # sampling period -> the estimator's rows on the sampled data (sampled.py): generating them
+    # takes sympy ~80 ms, and every controller of a sweep over one design at one rate asks again
+    sampled_rows: dict = field(default_factory=dict)
 
 
 def compile_design(d: Derivation, k_is1, k_is2, with_direct: bool = True) -> CompiledDesign:

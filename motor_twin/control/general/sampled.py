@@ -35,6 +35,15 @@ class SampledRows:
 
 
 def sampled_rows(compiled, period_s: float) -> SampledRows:
+    """The rows of ``compiled`` at ``period_s``, generated once per design and period (the
+    result is read-only: the controllers that share it keep their own filter state)."""
+    memo = compiled.sampled_rows
+    if period_s not in memo:
+        memo[period_s] = _generate(compiled, period_s)
+    return memo[period_s]
+
+
+def _generate(compiled, period_s: float) -> SampledRows:
     d = compiled.derivation
     ps = d.parsed
     n = ps.system.n
