@@ -11,7 +11,6 @@ and its loop (``kernel_derived.loop_source``), imported from the file named by t
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
@@ -29,7 +28,6 @@ from motor_twin.plant.layout import (
     NPAR, NSTATE, P_COUL, P_KE, P_L, P_R, P_VISC, S_MASS, S_TRUTH_OFFSET, disturbance_rows, fill_par, ripple_rows)
 
 _LOOPS: dict = {}         # (design, rows, direct) -> the compiled batch loop
-COMPILE_S = [0.0]         # s spent importing (and compiling or loading) loop modules in this process
 
 
 def _loop(ctrl, rows, direct: bool):
@@ -81,9 +79,7 @@ def run_derived(items) -> list[dict]:
         ctrl = build_general(s, trajectory, kind)
         direct = kind == "darc"
         rows = sampled_rows(ctrl.compiled, s.period_s)
-        t0 = time.perf_counter()
         loop = _loop(ctrl, rows, direct)
-        COMPILE_S[0] += time.perf_counter() - t0
         built.append((s, kind, trajectory, ctrl))
         groups.setdefault(id(loop), (loop, []))[1].append(i)
     results: list = [None] * len(items)
@@ -137,7 +133,9 @@ def _run_group(loop, members):
         ip[b, KD.I_N] = n
         tr = ctrl.track
         fp[b, KD.F_TS], fp[b, KD.F_RES], fp[b, KD.F_LIMIT] = s.period_s, s.encoder.resolution, ctrl.force_limit
-        fp[b, KD.F_C_TRACK], fp[b, KD.F_PREVIEW_S] = tr._c, tr.preview_s
+        # the filters' gains as control/tracking.py and GeneralRegressor compute them
+        fp[b, KD.F_C_TRACK] = 1.0 - math.exp(-2.0 * math.pi * s.controller.velocity_filter_hz * s.period_s)
+        fp[b, KD.F_PREVIEW_S] = tr.preview_s
         fp[b, KD.F_LAST_CYCLE] = trajectory.last_cycle_start(n / s.rate_hz)
         nv[b, KD.W_GAMMA_D, :ctrl.n] = ctrl.gamma_d
         nv[b, KD.W_DC_MAX, :ctrl.n] = ctrl.dc_max
@@ -152,7 +150,7 @@ def _run_group(loop, members):
             pv[b, KD.V_LO], pv[b, KD.V_HI] = e.lo, e.hi
             gam[b] = e.gamma
             fp[b, KD.F_RATE_LIMIT], fp[b, KD.F_MIN_SPEED] = e.rate_limit, e.min_speed
-            fp[b, KD.F_C_REG] = ctrl.regressor._c
+            fp[b, KD.F_C_REG] = 1.0 - math.exp(-2.0 * math.pi * s.controller.estimator.filter_hz * s.period_s)
             if e.kind == "least_squares":
                 ip[b, KD.I_EST] = KD.EST_LEAST_SQUARES
                 fp[b, KD.F_ALPHA], fp[b, KD.F_RHO0], fp[b, KD.F_RHO1], fp[b, KD.F_RHOMAX] = (
