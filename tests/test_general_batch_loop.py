@@ -2,7 +2,8 @@
 
 Electrical (n = 3) sessions under DIARC, IARC and DARC over the sweep axis kinds that apply to
 the electrical motor: the tracking metrics, the final estimates of the 7 parameters, the true
-parameters and the estimators' counters (covariance resets, freezes, rate-limited steps) must
+parameters, the estimators' counters (covariance resets, freezes, rate-limited steps) and the
+Theorem 1 cells of a sweep row (the a priori bound (29) over Omega, checked on z1, z2) must
 be those of the session's own scalar run, to a relative 1e-12 (both evaluate the same
 generated functions and step functions; what is left is the order of the metrics' sums).
 """
@@ -13,6 +14,7 @@ import math
 
 import pytest
 
+from motor_twin.batch.engine import scalar_row
 from motor_twin.batch.pack_derived import run_derived, tracking_metrics
 from motor_twin.config import load_session
 from motor_twin.runtime.session import run_session
@@ -82,8 +84,17 @@ def _close(a, b):
     return math.isclose(a, b, rel_tol=AGREE, abs_tol=0.0) or (math.isnan(a) and math.isnan(b))
 
 
-def _mismatches(loop, report):
+def _mismatches(loop, session, kind, result):
+    """What differs between the loop's results and the scalar run ``result`` of ``session``:
+    metrics, estimates, truth and the Theorem 1 cells of the sweep row."""
+    report = result.report
     bad = []
+    row = scalar_row(session, kind, result)
+    for key, value in loop["theorem1"].items():
+        ref = row[key]
+        same = _close(value, ref) if isinstance(value, float) and isinstance(ref, float) else value == ref
+        if not same:
+            bad.append(f"{key}: {value!r} vs {ref!r}")
     for key, value in tracking_metrics(loop).items():
         if not _close(value, report["metrics"][key]):
             bad.append(f"{key}: {value!r} vs {report['metrics'][key]!r}")
@@ -104,8 +115,7 @@ def test_the_generated_loop_gives_the_scalar_runs_results(case):
     session = load_session(ELECTRICAL, SHORT + ELECTRICAL_KINDS[case])
     loops = run_derived([(session, k) for k in KINDS])
     for kind, loop in zip(KINDS, loops):
-        report = run_session(session, kind).report
-        assert _mismatches(loop, report) == [], f"{case} / {kind}"
+        assert _mismatches(loop, session, kind, run_session(session, kind)) == [], f"{case} / {kind}"
         assert len(loop["theta"]) == 7 and loop["no_kkt"] == 0
         assert loop["z1sq"] > 0 and math.isfinite(loop["z1sq"])
 
@@ -117,10 +127,10 @@ def test_the_generated_loops_counters_match_the_scalar_estimators(case, monkeypa
     counts = _ScalarCounts(monkeypatch)
     seen = 0
     for kind, loop in zip(KINDS, loops):
-        report = run_session(session, kind).report
+        result = run_session(session, kind)
         mine = (loop["resets"], loop["frozen"], loop["rate_limited"])
         assert mine == counts.take(), f"{case} / {kind}: loop (resets, freezes, rate-limited) {mine}"
-        assert _mismatches(loop, report) == [], f"{case} / {kind}"
+        assert _mismatches(loop, session, kind, result) == [], f"{case} / {kind}"
         seen += sum(mine)
     assert seen > 0                    # the comparison saw counters that moved
 
@@ -130,5 +140,5 @@ def test_a_changed_session_changes_the_loops_results():
     a = load_session(ELECTRICAL, SHORT)
     b = load_session(ELECTRICAL, SHORT + ["motor.resistance=6"])
     (loop,) = run_derived([(b, "diarc")])
-    bad = _mismatches(loop, run_session(a, "diarc").report)
+    bad = _mismatches(loop, a, "diarc", run_session(a, "diarc"))
     assert any(d.startswith("resistance_true") for d in bad) and any(d.startswith("e_rms_m") for d in bad)

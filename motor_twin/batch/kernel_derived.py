@@ -23,8 +23,10 @@ then the controller reads the encoder and the reported force. The module also ho
 digest of those callees' sources, so a change to any of them gives another file and no
 stale compilation is loaded.
 
-What the loop leaves out (the sweep row cells built from them are not produced here): the
-estimator's online excitation monitor, the Gram sums of eq. (47) and Theorem 1's checks.
+Theorem 1's a priori check (29) on z1, z2 runs as the loop goes (``control/robust.py``'s
+``_apriori_check`` on the recorded signals). What the loop leaves out (the sweep row cells
+built from them are not produced here): the estimator's online excitation monitor and the
+Gram sums of eq. (47).
 """
 
 from __future__ import annotations
@@ -38,7 +40,10 @@ import numpy as np
 # fp[b, F_*]: float parameters of one session
 (F_TS, F_RES, F_LIMIT, F_C_TRACK, F_PREVIEW_S, F_C_REG, F_RATE_LIMIT, F_MIN_SPEED, F_ALPHA, F_RHO0, F_RHO1,
  F_RHOMAX, F_LAST_CYCLE, F_TRAJ_END, F_TRAJ_RAMP) = range(15)
-NF = 15
+# Theorem 1's a priori bound (29) over Omega (control/robust.order_n_theorem1): lambda_v,
+# eps_v, V(0) and the weights c_1 m_1, c_2 m_2 of the part of V that z1, z2 give
+F_AP_LAM, F_AP_EPS, F_AP_V0, F_AP_C1M1, F_AP_C2M2 = range(15, 20)
+NF = 20
 # ip[b, I_*]: integer parameters
 (I_N, I_EST, I_NRAND, I_TRAJ_KIND, I_NBREAK, I_NTERM) = range(6)
 NI = 6
@@ -48,7 +53,10 @@ V_THETA0, V_LO, V_HI = range(3)
 W_GAMMA_D, W_DC_MAX = range(2)
 # out[b, O_*]: what the run leaves
 (O_EMAX, O_EFINAL, O_Z1SQ, O_USQ, O_DUSQ, O_RESETS, O_FROZEN, O_RATE_LIMITED, O_NO_KKT, O_ADAPT) = range(10)
-O_THETA = 10           # p final estimates follow
+# max |z2|; the largest right-hand side of (29) over the run and whether every sample's part
+# of V stayed under it (1.0) or not (0.0); both only where lambda_v > 0
+O_Z2MAX, O_AP_TOP, O_AP_WITHIN = 10, 11, 12
+O_THETA = 13           # p final estimates follow
 
 
 def _callee_modules():
@@ -157,6 +165,11 @@ def mt_derived_session(fp, ip, par, ripple, steps, sines, randoms, breaks, coeff
     usq = 0.0
     dusq = 0.0
     u_prev = 0.0
+    z2max = 0.0
+    ap_lam, ap_eps, ap_v0 = fp[{F_AP_LAM}], fp[{F_AP_EPS}], fp[{F_AP_V0}]
+    ap_c1, ap_c2 = fp[{F_AP_C1M1}], fp[{F_AP_C2M2}]
+    ap_top = -_mt_np.inf
+    ap_within = True
     for k in range(n):
         t = k * ts
         # drive.read(t): [t_(k-1), t_k) under the held command, then sample
@@ -192,6 +205,22 @@ def mt_derived_session(fp, ip, par, ripple, steps, sines, randoms, breaks, coeff
             du = u - u_prev
             dusq += du * du
         u_prev = u
+        # Theorem 1 as control/robust._apriori_check runs it on the recorded z1, z2
+        ez2 = lout[2]
+        az2 = abs(ez2)
+        if az2 > z2max:
+            z2max = az2
+        if ap_lam > 0.0:
+            ex = _mt_np.exp(-ap_lam * t)
+            bound = ex * ap_v0 + ap_eps / ap_lam * (1.0 - ex)                   # (29)
+            part = 0.5 * (ap_c1 * (ez * ez) + ap_c2 * (ez2 * ez2))
+            if bound > ap_top:
+                ap_top = bound
+            if not part <= bound * (1 + 1e-9):
+                ap_within = False
+    out[{O_Z2MAX}] = z2max
+    out[{O_AP_TOP}] = ap_top
+    out[{O_AP_WITHIN}] = 1.0 if ap_within else 0.0
     out[{O_EMAX}] = e_max
     out[{O_EFINAL}] = e_final if any_last else e_max
     out[{O_Z1SQ}] = z1sq
@@ -272,6 +301,8 @@ def loop_source(design, rows, n: int, p: int, direct: bool, functions) -> str:
     """The loop's source for one design: ``design`` the generated law's layout (a
     derive.CompiledDesign), ``rows`` its sampled rows (sampled.SampledRows), ``functions``
     the names of the generated functions before it in the module (compiled here too)."""
+    if n < 2:
+        raise ValueError(f"the derived loop needs n >= 2 (z1 and z2 for Theorem 1's check), not n = {n}")
     sys_ = design.derivation.parsed.system
     sensors = [c.sensor for c in sys_.channels]
     gains = [c.reported_gain for c in sys_.channels]

@@ -20,7 +20,9 @@ from motor_twin.control.general.build import build_general
 from motor_twin.control.general.gradient import gradient_source
 from motor_twin.control.general.rls import rls_source
 from motor_twin.control.general.sampled import sampled_rows
+from motor_twin.control.assumptions import theorem1_coverage
 from motor_twin.control.projection import face_subsets
+from motor_twin.control.robust import order_n_theorem1
 from motor_twin.control.trajectory import PiecewiseCubic, default_trajectory, session_cycles
 from motor_twin.control.trajectory_eval import KIND_PIECEWISE, KIND_SINUSOID
 from motor_twin.plant.disturbance import RandomStream, random_filters
@@ -80,7 +82,7 @@ def run_derived(items) -> list[dict]:
         direct = kind == "darc"
         rows = sampled_rows(ctrl.compiled, s.period_s)
         loop = _loop(ctrl, rows, direct)
-        built.append((s, kind, trajectory, ctrl))
+        built.append((s, kind, trajectory, ctrl, order_n_theorem1(s, trajectory, kind == "diarc")))
         groups.setdefault(id(loop), (loop, []))[1].append(i)
     results: list = [None] * len(items)
     for loop, members in groups.values():
@@ -100,11 +102,11 @@ def tracking_metrics(r: dict) -> dict:
 
 def _run_group(loop, members):
     B = len(members)
-    n_of = [session_cycles(s, tr) for s, _, tr, _ in members]
-    p = max(len(c.theta) for *_, c in members)
-    nch = max(c.n for *_, c in members)
-    nb = max(len(tr.breaks) if isinstance(tr, PiecewiseCubic) else 1 for _, _, tr, _ in members)
-    nt = max(len(tr.term_array) if not isinstance(tr, PiecewiseCubic) else 1 for _, _, tr, _ in members)
+    n_of = [session_cycles(s, tr) for s, _, tr, *_ in members]
+    p = max(len(c.theta) for _, _, _, c, _ in members)
+    nch = max(c.n for _, _, _, c, _ in members)
+    nb = max(len(tr.breaks) if isinstance(tr, PiecewiseCubic) else 1 for _, _, tr, *_ in members)
+    nt = max(len(tr.term_array) if not isinstance(tr, PiecewiseCubic) else 1 for _, _, tr, *_ in members)
     nrip = max(1, max(len(ripple_rows(s.motor)) for s, *_ in members))
     nstep = max(1, max(sum(d.kind == "step" for d in s.motor.disturbances) for s, *_ in members))
     nsine = max(1, max(sum(d.kind == "sine" for d in s.motor.disturbances) for s, *_ in members))
@@ -114,7 +116,7 @@ def _run_group(loop, members):
     randoms = np.zeros((B, max(n_of)))
     breaks, coeffs, terms = np.zeros((B, nb)), np.zeros((B, max(nb - 1, 1), 4)), np.zeros((B, nt, 2))
     pv, nv, gam = np.zeros((B, 3, p)), np.zeros((B, 2, nch)), np.zeros((B, p, p))
-    for b, ((s, kind, trajectory, ctrl), n) in enumerate(zip(members, n_of)):
+    for b, ((s, kind, trajectory, ctrl, th1), n) in enumerate(zip(members, n_of)):
         m = s.motor
         fill_par(par[b], m, s.encoder)
         rip = ripple_rows(m)
@@ -131,6 +133,9 @@ def _run_group(loop, members):
             randoms[b, :n - 1] = RandomStream(rands, s.seed).take(n - 1)
         _fill_trajectory(trajectory, fp[b], ip[b], breaks[b], coeffs[b], terms[b])
         ip[b, KD.I_N] = n
+        fp[b, KD.F_AP_LAM], fp[b, KD.F_AP_EPS], fp[b, KD.F_AP_V0] = th1.lambda_v, th1.eps_v, th1.v0
+        fp[b, KD.F_AP_C1M1] = th1.weights[0] * th1.inertia[0]
+        fp[b, KD.F_AP_C2M2] = th1.weights[1] * th1.inertia[1]
         tr = ctrl.track
         fp[b, KD.F_TS], fp[b, KD.F_RES], fp[b, KD.F_LIMIT] = s.period_s, s.encoder.resolution, ctrl.force_limit
         # the filters' gains as control/tracking.py and GeneralRegressor compute them
@@ -163,7 +168,7 @@ def _run_group(loop, members):
     loop(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms, pv, nv, gam, out, state, combos,
          ncombo)
     rows = []
-    for b, ((s, kind, _, ctrl), n) in enumerate(zip(members, n_of)):
+    for b, ((s, kind, _, ctrl, th1), n) in enumerate(zip(members, n_of)):
         o, st, pr = out[b], state[b], par[b]
         truth = [st[S_MASS], pr[P_VISC], pr[P_COUL], st[S_TRUTH_OFFSET]]
         if s.motor.model == "electrical":
@@ -173,6 +178,25 @@ def _run_group(loop, members):
                      "usq": o[KD.O_USQ], "dusq": o[KD.O_DUSQ], "theta": list(o[KD.O_THETA:KD.O_THETA + k]),
                      "truth": truth, "resets": int(o[KD.O_RESETS]), "frozen": int(o[KD.O_FROZEN]),
                      "rate_limited": int(o[KD.O_RATE_LIMITED]), "no_kkt": int(o[KD.O_NO_KKT]),
-                     "adapted": int(o[KD.O_ADAPT])})
+                     "adapted": int(o[KD.O_ADAPT]), "theorem1": _theorem1_cells(s, th1, o)})
     return rows
+
+
+def _theorem1_cells(session, th1, o) -> dict:
+    """The t1_* cells of a sweep row at n = 3, as control/robust._order_n_report builds them
+    from the recorded z1, z2 (here the loop's maxima and its (29) check)."""
+    z1_max, z2_max = float(o[KD.O_EMAX]), float(o[KD.O_Z2MAX])
+    covered, why = theorem1_coverage(session, 3)
+    cells = {"t1_covered": bool(covered), "t1_not_covered_because": why, "t1_z1_max_m": z1_max,
+             "t1_z2_max_m_s": z2_max}
+    if th1.lambda_v <= 0 or not math.isfinite(th1.eps_v):             # (28) fails: no bound
+        return cells | {"t1_z1_bound_m": math.inf, "t1_z2_bound_m_s": math.inf, "t1_within_bound": False}
+    top = float(o[KD.O_AP_TOP])
+    c1m1, c2m2 = th1.weights[0] * th1.inertia[0], th1.weights[1] * th1.inertia[1]
+    within = bool(o[KD.O_AP_WITHIN])
+    region = list(th1.region)
+    if within and len(region) >= 2:
+        within = z1_max <= region[0] * (1 + 1e-9) and z2_max <= region[1] * (1 + 1e-9)
+    return cells | {"t1_z1_bound_m": float(np.sqrt(2.0 * top / c1m1)), "t1_z2_bound_m_s": float(np.sqrt(2.0 * top / c2m2)),
+                    "t1_within_bound": within}
 
