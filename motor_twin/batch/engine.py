@@ -19,9 +19,10 @@ import math
 
 import numpy as np
 
-from motor_twin.config import PARAMETER_NAMES
+from motor_twin.config import ELECTRICAL_NAMES, PARAMETER_NAMES
 from motor_twin.control.assumptions import theorem1_coverage
-from motor_twin.control.excitation import excitation_report
+from motor_twin.control.excitation import excitation_chunked, excitation_report
+from motor_twin.control.online_excitation import VERDICT_KEYS
 from motor_twin.control.persistent_excitation import SlidingExcitation
 from motor_twin.control.projection import NO_KKT_MESSAGE
 from motor_twin.control.theorem1_step import run_time_bounds
@@ -34,14 +35,17 @@ ROW_PE = ("cycle_lambda_min", "cycle_cond", "cycle_kappa_p", "move_lambda_min", 
           "persistently_exciting", "kappa_min", "kappa_p", "window_s", "weakest_direction", "weak_directions")
 
 
+ROW_PARAMETERS = PARAMETER_NAMES + ELECTRICAL_NAMES   # the electrical motor's three after the rigid four
+
+
 def row_columns() -> list[str]:
     cols = ["controller", "engine", *ROW_METRICS]
-    for name in PARAMETER_NAMES:
+    for name in ROW_PARAMETERS:
         cols += [f"{name}_final", f"{name}_true", f"{name}_err_pct"]
     cols += ["t1_covered", "t1_not_covered_because"] + [f"t1_{k}" for k in ROW_THEOREM1] + [f"t1ap_{k}" for k in ROW_APRIORI]
     cols += [f"pe_{k}" for k in ROW_PE]
     cols += ["pe_online_weak_directions", "pe_online_uninformed"]
-    for name in PARAMETER_NAMES:
+    for name in ROW_PARAMETERS:
         cols += [f"{name}_informed", f"{name}_uninformed_since_s"]
     return cols
 
@@ -176,6 +180,58 @@ def _batch_rows(items, threads: int | None, outputs: list | None = None) -> list
     return rows
 
 
+def _derived_rows(items, chunk: int = 64) -> list[dict]:
+    """Rows of electrical sessions from the derived design's generated loop
+    (batch/pack_derived.py), ``chunk`` sessions at a time (each leaves its position and
+    applied force per sample, from which the excitation of eq. (47) is replayed as the
+    scalar report replays it from its recording)."""
+    from motor_twin.batch.pack_derived import run_derived, tracking_metrics
+    from motor_twin.control.trajectory import default_trajectory
+    from motor_twin.telemetry.metrics import parameter_errors
+
+    rows = []
+    for start in range(0, len(items), chunk):
+        part = items[start:start + chunk]
+        results = run_derived(part)
+        if any(r["no_kkt"] > 0 for r in results):    # the scalar loop raises the same at that sample
+            raise ArithmeticError(NO_KKT_MESSAGE)
+        for (s, kind), r in zip(part, results):
+            row = _empty_row(kind, "batch")
+            row.update(tracking_metrics(r))
+            names = r["names"]
+            lo, hi = s.controller.bounds.as_lists(tuple(names))
+            p = parameter_errors(names, r["truth"], r["theta"], [h - l for l, h in zip(lo, hi)])
+            _parameter_cells(row, p["names"], p["true"], p["final"], p["error_pct"])
+            row.update(r["theorem1"])
+            exc = {}
+            n = r["n"]
+            if n > 2:
+                exc = excitation_chunked(s, default_trajectory(s), n, [
+                    (0, {"position_m": r["position"], "force_applied_N": r["force_applied"]})])
+            online = r["online"]
+            if online is not None:
+                exc |= _verdict_over_all_parameters(s, names, online)
+                row.update(_online_cells(names, online["weak"], online["informed"], online["since"],
+                                         online["kappa_p"]))
+            row.update(_pe_cells(exc))
+            rows.append(row)
+    return rows
+
+
+def _verdict_over_all_parameters(session, names, online) -> dict:
+    """The sliding verdict of (47) over the monitor's kept sums, every parameter the derived
+    design estimates (OnlineExcitation.sliding, fed the same grid)."""
+    from motor_twin.control.online_excitation import HOPS_PER_WINDOW
+    from motor_twin.control.persistent_excitation import SlidingExcitation
+
+    sliding = SlidingExcitation(session, names)
+    sliding.hop, sliding.hops = online["hop"], HOPS_PER_WINDOW
+    for cumulative in online["grid"]:
+        sliding.push(cumulative)
+    rep = sliding.report()
+    return {k: rep[k] for k in VERDICT_KEYS if k in rep}
+
+
 def _theorem1_cells(o, K, c, lo, hi, n, ts) -> dict:
     """control.robust._rigid_report from the kernel's running maxima and its per-sample check
     (the bounds' sup over the run sits at the run's h_max)."""
@@ -218,11 +274,17 @@ def run_many(items, threads: int | None = None, batch: bool = True, raw: list | 
     others through ``scalar(session, kind) -> RunResult`` (the scalar reference loop).
     ``raw``, a list: also each run's own output, ("batch", the kernel's output row) or
     ("scalar", its RunResult), in order (what a health record is built from)."""
-    from motor_twin.batch.pack import supported
+    from motor_twin.batch.pack import runs_derived, supported
 
     rows: list[dict | None] = [None] * len(items)
     outs: list = [None] * len(items)
-    fast = [i for i, (s, k) in enumerate(items) if batch and supported(s, k) is None]
+    compiled = [i for i, (s, k) in enumerate(items) if batch and supported(s, k) is None]
+    derived = [i for i in compiled if runs_derived(*items[i])]
+    fast = [i for i in compiled if not runs_derived(*items[i])]
+    if derived:
+        for i, row in zip(derived, _derived_rows([items[i] for i in derived])):
+            rows[i] = row
+            outs[i] = ("batch", None)
     if fast:
         kernel_out: list | None = [] if raw is not None else None
         for j, (i, row) in enumerate(zip(fast, _batch_rows([items[i] for i in fast], threads, kernel_out))):

@@ -24,9 +24,13 @@ digest of those callees' sources, so a change to any of them gives another file 
 stale compilation is loaded.
 
 Theorem 1's a priori check (29) on z1, z2 runs as the loop goes (``control/robust.py``'s
-``_apriori_check`` on the recorded signals). What the loop leaves out (the sweep row cells
-built from them are not produced here): the estimator's online excitation monitor and the
-Gram sums of eq. (47).
+``_apriori_check`` on the recorded signals). The estimator's online excitation monitor
+(control/online_excitation.py) runs in the loop on control/online_excitation_step.py's
+functions, its rank-one sums spelled out per row of F over the row's support, and its
+cumulative sums at every fold are kept (``grid``) for the sliding verdict over all
+parameters. The offline Gram sums of eq. (47) are replayed after the run from the position
+and applied force each sample leaves in ``signals`` (batch/pack_derived.py), through the
+same function the scalar report calls.
 """
 
 from __future__ import annotations
@@ -43,31 +47,35 @@ import numpy as np
 # Theorem 1's a priori bound (29) over Omega (control/robust.order_n_theorem1): lambda_v,
 # eps_v, V(0) and the weights c_1 m_1, c_2 m_2 of the part of V that z1, z2 give
 F_AP_LAM, F_AP_EPS, F_AP_V0, F_AP_C1M1, F_AP_C2M2 = range(15, 20)
-NF = 20
+# the estimator's online excitation monitor (control/online_excitation.py): the decay of its
+# Gram matrix per fold and kappa_p (N^2 s)
+F_ON_DECAY, F_KAPPA_P = 20, 21
+NF = 22
 # ip[b, I_*]: integer parameters
-(I_N, I_EST, I_NRAND, I_TRAJ_KIND, I_NBREAK, I_NTERM) = range(6)
-NI = 6
+(I_N, I_EST, I_NRAND, I_TRAJ_KIND, I_NBREAK, I_NTERM, I_ON_HOP) = range(7)
+NI = 7                 # I_ON_HOP: samples per fold of the online monitor
 EST_LEAST_SQUARES, EST_GRADIENT = 0, 1
-# pv[b, V_*, :p] (theta_hat(0), bounds) and nv[b, W_*, :n] (per-channel fast-term settings)
-V_THETA0, V_LO, V_HI = range(3)
+# pv[b, V_*, :p] (theta_hat(0), bounds, the bounds' widths that scale the monitor's Gram matrix) and nv[b, W_*, :n] (per-channel fast-term settings)
+V_THETA0, V_LO, V_HI, V_WIDTH = range(4)
 W_GAMMA_D, W_DC_MAX = range(2)
 # out[b, O_*]: what the run leaves
 (O_EMAX, O_EFINAL, O_Z1SQ, O_USQ, O_DUSQ, O_RESETS, O_FROZEN, O_RATE_LIMITED, O_NO_KKT, O_ADAPT) = range(10)
 # max |z2|; the largest right-hand side of (29) over the run and whether every sample's part
 # of V stayed under it (1.0) or not (0.0); both only where lambda_v > 0
 O_Z2MAX, O_AP_TOP, O_AP_WITHIN = 10, 11, 12
-O_THETA = 13           # p final estimates follow
+O_THETA = 13           # p final estimates follow, then the online monitor at the end of the run:
+                       # its weak-direction count, p ``informed`` (N^2 s), p ``since`` (s, NaN: informed)
 
 
 def _callee_modules():
     from motor_twin.batch import compiled_control
-    from motor_twin.control import law_step, projection, trajectory_eval
+    from motor_twin.control import law_step, online_excitation_step, projection, trajectory_eval
     from motor_twin.control.general import step
     from motor_twin.plant import disturbance, electrical_step, layout, rigid_step, saturation, stiction_step
     from motor_twin.plant import step as plant_step
     import sys
 
-    return [compiled_control, law_step, projection, trajectory_eval, step, disturbance, electrical_step, layout,
+    return [compiled_control, law_step, online_excitation_step, projection, trajectory_eval, step, disturbance, electrical_step, layout,
             rigid_step, saturation, stiction_step, plant_step, sys.modules[__name__]]
 
 
@@ -89,6 +97,8 @@ from motor_twin.batch.compiled_control import (adapt_into_compiled as _mt_adapt,
 from motor_twin.control.general.step import (direct_gain as _mt_py_direct_gain, fast_terms_step as
     _mt_py_fast_terms, least_squares_frozen as _mt_py_frozen, least_squares_resetting as _mt_py_resetting,
     row_filter_step as _mt_py_row_filter)
+from motor_twin.batch.compiled_control import (negative_pivots_compiled as _mt_on_pivots, online_fold_gram_compiled
+    as _mt_on_fold, online_since_compiled as _mt_on_since, schur_diagonal_compiled as _mt_on_schur)
 from motor_twin.control.law_step import NTRACK as _MT_NTRACK
 from motor_twin.control.projection import NO_KKT_POINT as _MT_NO_KKT, RATE_LIMITED as _MT_RATE_LIMITED
 from motor_twin.plant.layout import S_APPLIED as _MT_S_APPLIED, S_X as _MT_S_X, initial_state_compiled as _mt_state0
@@ -105,7 +115,7 @@ _mt_row_filter = _mt_njit(cache=True)(_mt_py_row_filter)
 _SESSION = """
 @_mt_njit(cache=True)
 def mt_derived_session(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms, pv, nv, gam, out,
-                       state_out, combos, ncombo):
+                       state_out, combos, ncombo, grid, signals):
     n = ip[{I_N}]
     ts = fp[{F_TS}]
     res = fp[{F_RES}]
@@ -170,6 +180,18 @@ def mt_derived_session(fp, ip, par, ripple, steps, sines, randoms, breaks, coeff
     ap_c1, ap_c2 = fp[{F_AP_C1M1}], fp[{F_AP_C2M2}]
     ap_top = -_mt_np.inf
     ap_within = True
+    # the online monitor: no data yet, nothing informed
+    on_hop, on_decay, kappa_p = ip[{I_ON_HOP}], fp[{F_ON_DECAY}], fp[{F_KAPPA_P}]
+    on_widths = pv[{V_WIDTH}, :{P}].copy()
+    on_sums = _mt_np.zeros({NPAIRS})
+    on_gram = _mt_np.zeros(({P}, {P}))
+    on_work = _mt_np.zeros(({P}, {P}))
+    on_inv = _mt_np.zeros(({P}, {P}))
+    on_informed = _mt_np.zeros({P})
+    on_since = _mt_np.zeros({P})
+    on_count = 0
+    on_folds = 0
+    on_weak = {P}
     for k in range(n):
         t = k * ts
         # drive.read(t): [t_(k-1), t_k) under the held command, then sample
@@ -180,6 +202,8 @@ def mt_derived_session(fp, ip, par, ripple, steps, sines, randoms, breaks, coeff
         active = target
         pos = _mt_counts(pstate[_MT_S_X], res) * res
         f_meas = pstate[_MT_S_APPLIED]
+        signals[k, 0] = pos
+        signals[k, 1] = f_meas
         # ctrl.step(t, pos, f_meas): tracking signals, then the law at the preview instant
         now = _mt_traj(tkind, t, breaks, coeffs, nb, tend, terms, nterm, ramp, cur)
         z1, dz1 = _mt_tracking(track, pos, now[0], c_track, inv_ts)
@@ -233,16 +257,21 @@ def mt_derived_session(fp, ip, par, ripple, steps, sines, randoms, breaks, coeff
     out[{O_ADAPT}] = adapt_count
     for i in range({P}):
         out[{O_THETA} + i] = theta[i]
+    out[{O_THETA} + {P}] = on_weak
+    for i in range({P}):
+        out[{O_THETA} + {P} + 1 + i] = on_informed[i]
+        out[{O_THETA} + 2 * {P} + 1 + i] = on_since[i]
     for i in range(pstate.shape[0]):
         state_out[i] = pstate[i]
 
 
 @_mt_njit(cache=True, parallel=True)
 def mt_derived_batch(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms, pv, nv, gam, out,
-                     state_out, combos, ncombo):
+                     state_out, combos, ncombo, grid, signals):
     for b in _mt_prange(fp.shape[0]):
         mt_derived_session(fp[b], ip[b], par[b], ripple[b], steps[b], sines[b], randoms[b], breaks[b], coeffs[b],
-                           terms[b], pv[b], nv[b], gam[b], out[b], state_out[b], combos, ncombo)
+                           terms[b], pv[b], nv[b], gam[b], out[b], state_out[b], combos, ncombo, grid[b],
+                           signals[b])
 """
 
 # the projection's flags into the counters, after any adapt_into call
@@ -261,6 +290,20 @@ _INDIRECT = """        _mt_fast_terms(dc, lout, gamma_d, dc_max, ts, {N})
 {SHIFT}
         u1 = applied
         gate = count >= 3 and speed >= min_speed
+        # the online monitor (EstimatorBase._monitor): the used sample's sum over rows of
+        # F_r F_r', then every on_hop samples a fold
+        if gate:
+{ONLINE_ADD}
+        on_count += 1
+        if on_count >= on_hop:
+            on_count = 0
+            on_folds += 1
+            for m in range({NPAIRS}):
+                grid[on_folds, m] = grid[on_folds - 1, m] + on_sums[m]
+            _mt_on_fold(on_gram, on_sums, on_widths, ts, on_decay)
+            on_weak = _mt_on_pivots(on_gram, kappa_p, on_work)
+            _mt_on_schur(on_gram, on_work, on_inv, on_informed)
+            _mt_on_since(on_informed, on_since, kappa_p, on_folds * on_hop * ts)
         if est == {EST_LEAST_SQUARES}:
             eps_r, fro2, norm, zg, q = gen_rls_gain(g, values, theta, ts)
             if gate:
@@ -319,7 +362,7 @@ def loop_source(design, rows, n: int, p: int, direct: bool, functions) -> str:
     args += [f"ff[{i}]" for i in range(n + 1)] + ["t + preview_s"]
     if reported:
         args += [f"now[{i}]" for i in range(n + 1)] + ["t"]
-    fields = dict(_INDICES, N=n, P=p, HEAD="\n".join(head),
+    fields = dict(_INDICES, N=n, P=p, NPAIRS=p * (p + 1) // 2, HEAD="\n".join(head),
                   LAW="gen_step_law_w" if direct else "gen_step_law", LAW_ARGS=", ".join(args),
                   NSAMPLED_OR_1=max(1, len(rows.sampled)), NVALUES=len(rows.entries) + 1)
     if direct:
@@ -332,12 +375,29 @@ def loop_source(design, rows, n: int, p: int, direct: bool, functions) -> str:
         shift = []
         for m, j in enumerate(rows.sampled):
             shift += [f"        hist[{m}, 1] = hist[{m}, 0]", f"        hist[{m}, 0] = smp{j}"]
-        control = _INDIRECT.format(N=n, P=p, APPLIED="uh1" if reported else "f_meas",
+        control = _INDIRECT.format(N=n, P=p, NPAIRS=p * (p + 1) // 2, ONLINE_ADD=_online_add(design, rows, p),
+                                   APPLIED="uh1" if reported else "f_meas",
                                    ROW_ARGS=", ".join(row_args), SHIFT="\n".join(shift) or "        pass",
                                    EST_LEAST_SQUARES=EST_LEAST_SQUARES, COUNT3=_COUNT.format(pad="                "))
     fields["CONTROL"] = control
     wraps = "".join(f"{name} = _mt_njit(cache=True)({name})\n" for name in functions)
     return _HEADER.format(digest=callee_digest()) + wraps + _SESSION.format(**fields)
+
+
+def _online_add(design, rows, p: int) -> str:
+    """OnlineExcitation.add_rows spelled out: per row r of the filtered F (``values`` at the
+    entries of ``rows``, 0.0 elsewhere) and each pair i <= j inside the row's support, in the
+    same order, on_sums[pair] += F_r,i F_r,j."""
+    where = {(r, col): m for m, (r, col) in enumerate(rows.entries) if col is not None}
+    pairs = [(i, j) for i in range(p) for j in range(i, p)]
+    lines = []
+    for r, row in enumerate(design.derivation.residual_F):
+        sup = [j for j, f in enumerate(row) if f != 0]
+        for m, (i, j) in enumerate(pairs):
+            if i in sup and j in sup:
+                a, b = (f"values[{where[(r, c)]}]" if (r, c) in where else "0.0" for c in (i, j))
+                lines.append(f"            on_sums[{m}] += {a} * {b}")
+    return "\n".join(lines) or "            pass"
 
 
 def module_text(sources, loop: str) -> str:
@@ -353,4 +413,9 @@ def module_text(sources, loop: str) -> str:
 
 
 def empty_outputs(batch: int, p: int) -> np.ndarray:
-    return np.zeros((batch, O_THETA + p))
+    return np.zeros((batch, O_THETA + 3 * p + 1))
+
+
+def empty_grid(batch: int, p: int, folds: int) -> np.ndarray:
+    """The monitor's cumulative sums (p (p + 1) / 2 pairs) at the start and at each fold."""
+    return np.zeros((batch, folds + 1, p * (p + 1) // 2))

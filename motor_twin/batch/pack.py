@@ -1,9 +1,10 @@
 """Sessions to the kernel's arrays and the kernel's outputs back to result rows.
 
-``supported(session, kind)`` says whether the batch kernel runs a session; anything it does
-not (the electrical motor and the derived general design, whose laws the kernel does not
-have, a realtime clock) runs through the scalar loop in the same sweep
-(``motor_twin.batch.engine``). The plant's parameters are filled by ``plant/layout.py``, the
+``supported(session, kind)`` says whether the batch engine runs a session in a compiled loop:
+the kernel here, or for the electrical motor (DIARC, IARC, DARC) the derived design's
+generated loop (``runs_derived``, batch/pack_derived.py); anything else (PID on the electrical
+motor, the derived design on the rigid motor, a realtime clock) runs through the scalar loop
+in the same sweep (``motor_twin.batch.engine``). The plant's parameters are filled by ``plant/layout.py``, the
 same arrays the scalar plant steps.
 """
 
@@ -32,18 +33,31 @@ from motor_twin.plant.layout import NPAR, disturbance_rows, fill_par, ripple_row
 KINDS = {"diarc": K.KIND_DIARC, "iarc": K.KIND_IARC, "darc": K.KIND_DARC, "pid": K.KIND_PID}
 
 
+DERIVED_KINDS = ("diarc", "iarc", "darc")     # the laws the derived design's generated loop has
+
+
 def supported(session, kind: str) -> str | None:
-    """None when the kernel runs this session, else why not (it then runs in the scalar loop)."""
+    """None when a compiled loop of the batch engine runs this session (the kernel, or the
+    derived design's generated loop: ``runs_derived``), else why not (it then runs in the
+    scalar loop)."""
     m, c = session.motor, session.controller
     if kind not in KINDS:
         return f"controller {kind}"
-    if m.model != "rigid":
-        return f"motor.model {m.model} (the derived design: no loop of its own in the kernel yet)"
-    if c.design != "hand":
-        return "controller.design general (the derived design: no loop of its own in the kernel yet)"
     if session.clock != "lockstep":
         return "clock realtime"
+    if m.model == "electrical":
+        if kind not in DERIVED_KINDS:
+            return f"motor.model electrical under {kind} (the derived design has no {kind} law)"
+        return None
+    if c.design != "hand":
+        return "controller.design general on the rigid motor (the derived loop runs the electrical motor only)"
     return None
+
+
+def runs_derived(session, kind: str) -> bool:
+    """Whether a session ``supported`` runs in the derived design's generated loop
+    (batch/pack_derived.py) rather than the kernel."""
+    return session.motor.model == "electrical"
 
 
 COMBOS, NCOMBO = face_subsets(4)    # the projection's subsets of faces, p = 4

@@ -115,7 +115,7 @@ def _run_group(loop, members):
     ripple, steps, sines = np.zeros((B, nrip, 3)), np.zeros((B, nstep, 2)), np.zeros((B, nsine, 3))
     randoms = np.zeros((B, max(n_of)))
     breaks, coeffs, terms = np.zeros((B, nb)), np.zeros((B, max(nb - 1, 1), 4)), np.zeros((B, nt, 2))
-    pv, nv, gam = np.zeros((B, 3, p)), np.zeros((B, 2, nch)), np.zeros((B, p, p))
+    pv, nv, gam = np.zeros((B, 4, p)), np.zeros((B, 2, nch)), np.zeros((B, p, p))
     for b, ((s, kind, trajectory, ctrl, th1), n) in enumerate(zip(members, n_of)):
         m = s.motor
         fill_par(par[b], m, s.encoder)
@@ -156,6 +156,9 @@ def _run_group(loop, members):
             gam[b] = e.gamma
             fp[b, KD.F_RATE_LIMIT], fp[b, KD.F_MIN_SPEED] = e.rate_limit, e.min_speed
             fp[b, KD.F_C_REG] = 1.0 - math.exp(-2.0 * math.pi * s.controller.estimator.filter_hz * s.period_s)
+            on = e.online                 # the monitor's settings, as the scalar estimator holds them
+            ip[b, KD.I_ON_HOP], fp[b, KD.F_ON_DECAY], fp[b, KD.F_KAPPA_P] = on.hop, on.decay, on.kappa_p
+            pv[b, KD.V_WIDTH, :len(on.widths)] = on.widths
             if e.kind == "least_squares":
                 ip[b, KD.I_EST] = KD.EST_LEAST_SQUARES
                 fp[b, KD.F_ALPHA], fp[b, KD.F_RHO0], fp[b, KD.F_RHO1], fp[b, KD.F_RHOMAX] = (
@@ -164,9 +167,11 @@ def _run_group(loop, members):
                 ip[b, KD.I_EST] = KD.EST_GRADIENT
     out = KD.empty_outputs(B, p)
     state = np.zeros((B, NSTATE))
+    grid = KD.empty_grid(B, p, max(n // max(1, h) for n, h in zip(n_of, ip[:, KD.I_ON_HOP])))
+    signals = np.zeros((B, max(n_of), 2))      # per sample: the position read, the applied force
     combos, ncombo = face_subsets(p)
     loop(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms, pv, nv, gam, out, state, combos,
-         ncombo)
+         ncombo, grid, signals)
     rows = []
     for b, ((s, kind, _, ctrl, th1), n) in enumerate(zip(members, n_of)):
         o, st, pr = out[b], state[b], par[b]
@@ -178,8 +183,23 @@ def _run_group(loop, members):
                      "usq": o[KD.O_USQ], "dusq": o[KD.O_DUSQ], "theta": list(o[KD.O_THETA:KD.O_THETA + k]),
                      "truth": truth, "resets": int(o[KD.O_RESETS]), "frozen": int(o[KD.O_FROZEN]),
                      "rate_limited": int(o[KD.O_RATE_LIMITED]), "no_kkt": int(o[KD.O_NO_KKT]),
-                     "adapted": int(o[KD.O_ADAPT]), "theorem1": _theorem1_cells(s, th1, o)})
+                     "adapted": int(o[KD.O_ADAPT]), "theorem1": _theorem1_cells(s, th1, o),
+                     "names": list(ctrl.parameter_names), "online": _online(ctrl, o, k, n, grid[b]),
+                     "position": signals[b, :n, 0],
+                     "force_applied": signals[b, :n, 1]})
     return rows
+
+
+def _online(ctrl, o, p: int, n: int, grid) -> dict | None:
+    """The online monitor at the end of the run (None without an estimator, as DARC): the
+    weak count, informed and since per parameter, and the kept sums at each fold."""
+    e = getattr(ctrl, "estimator", None)
+    if e is None or e.online is None or n == 0:
+        return None
+    base = KD.O_THETA + p
+    return {"weak": float(o[base]), "informed": list(o[base + 1:base + 1 + p]),
+            "since": list(o[base + 1 + p:base + 1 + 2 * p]), "kappa_p": e.online.kappa_p,
+            "hop": e.online.hop, "grid": grid[:n // e.online.hop + 1]}
 
 
 def _theorem1_cells(session, th1, o) -> dict:

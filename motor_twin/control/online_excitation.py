@@ -35,6 +35,11 @@ from motor_twin.control.online_excitation_step import (
     negative_pivots, online_add4, online_fold_gram, online_since, schur_diagonal)
 
 HOPS_PER_WINDOW = 5              # folds per window: rare enough to stay out of the loop's p99
+# the keys of the sliding verdict over every parameter (OnlineExcitation.sliding) that a run's
+# excitation section takes from it where no replay of the regressor exists (the general design)
+VERDICT_KEYS = ("window_s", "window_step_s", "kappa_p", "windows", "windows_exciting", "kappa_min",
+                "persistently_exciting", "weak_directions", "weakest_direction", "worst_window_start_s",
+                "directions")
 
 
 def hop_and_decay(period_s: float, window_s: float) -> tuple[int, float]:

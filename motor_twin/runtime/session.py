@@ -12,6 +12,7 @@ import time
 from dataclasses import dataclass
 
 from drivers.base import Drive, DriveFault
+from motor_twin.control.online_excitation import VERDICT_KEYS
 from motor_twin.control.registry import build_controller
 from motor_twin.control.trajectory import default_trajectory, session_cycles
 from motor_twin.runtime import interrupts
@@ -166,11 +167,6 @@ def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive:
                       last_cycle_start_s=trajectory.last_cycle_start(rec.count / session.rate_hz),
                       wall_s=wall_s, drive_stats=drive.stats() if drive is not None else None,
                       online=_online_excitation(session, ctrl, rec))
-
-
-VERDICT_KEYS = ("window_s", "window_step_s", "kappa_p", "windows", "windows_exciting", "kappa_min",
-                "persistently_exciting", "weak_directions", "weakest_direction", "worst_window_start_s",
-                "directions")
 
 
 def _online_excitation(session, ctrl, rec: Recorder) -> dict | None:
