@@ -110,9 +110,41 @@ def test_comparison_detects_a_different_session():
     assert any(d.startswith("mass_true") for d in diff) and any(d.startswith("e_rms_m") for d in diff)
 
 
+# the electrical motor (n = 3, the derived design's generated loop): long enough for windows of
+# pe_window_s (2 s) to slide, so the verdict of (47) over all seven parameters has windows
+ELECTRICAL = "configs/electrical.yaml"
+ELECTRICAL_SHORT = ["duration_s=3.0"]
+ELECTRICAL_KINDS = {
+    "default": [],
+    "estimator gradient": ["controller.estimator.kind=gradient"],
+    "random disturbance (seeded) and a step": ["seed=7", "motor.disturbances=[{kind: random, amplitude: 3, "
+                                               "bandwidth_hz: 20}, {kind: step, at_s: 1.1, value: 15}]"],
+    "sine trajectory, winding parameters inside the box": ["trajectory.kind=sine", "trajectory.frequency_hz=1.5",
+                                                           "motor.inductance=0.006", "motor.resistance=5.5"],
+}
+
+
+@pytest.mark.parametrize("case", list(ELECTRICAL_KINDS))
+def test_electrical_batch_rows_match_scalar_runs(case):
+    """Every cell of an electrical session's row from the batch engine (no scalar loop handed
+    in: none may be needed) is its scalar run's, the seven parameters, the online monitor and
+    the excitation verdict included."""
+    session = load_session(ELECTRICAL, ELECTRICAL_SHORT + ELECTRICAL_KINDS[case])
+    kinds = ("diarc", "iarc", "darc")
+    rows = run_many([(session, k) for k in kinds])
+    for kind, row in zip(kinds, rows):
+        assert row["engine"] == "batch"
+        ref = scalar_row(session, kind, scalar=run_session)
+        assert set(row) == set(ref)
+        assert compare_rows(row, ref, rel=AGREE) == [], f"{case} / {kind}"
+        assert math.isfinite(row["inductance_final"]) and math.isfinite(row["pe_move_cond"])
+        if kind != "darc":
+            assert math.isfinite(row["pe_kappa_min"]) and math.isfinite(row["back_emf_informed"])
+
+
 def test_unsupported_sessions_run_in_the_scalar_loop():
-    s = load_session("configs/electrical.yaml", SHORT)
-    assert supported(s, "diarc").startswith("motor.model electrical")
+    s = load_session(None, SHORT + ["controller.design=general"])
+    assert supported(s, "diarc").startswith("controller.design general")
     (row,) = run_many([(s, "diarc")], scalar=run_session)
     assert row["engine"] == "scalar"
     assert compare_rows(row, scalar_row(s, "diarc", scalar=run_session), rel=1e-12) == []

@@ -279,12 +279,13 @@ def run_many(items, threads: int | None = None, batch: bool = True, raw: list | 
     rows: list[dict | None] = [None] * len(items)
     outs: list = [None] * len(items)
     compiled = [i for i, (s, k) in enumerate(items) if batch and supported(s, k) is None]
-    derived = [i for i in compiled if runs_derived(*items[i])]
+    # a health record (``raw``) is read off the kernel's output row or a scalar RunResult; the
+    # derived loop leaves neither, so with ``raw`` its sessions run in the scalar loop
+    derived = [i for i in compiled if runs_derived(*items[i])] if raw is None else []
     fast = [i for i in compiled if not runs_derived(*items[i])]
     if derived:
         for i, row in zip(derived, _derived_rows([items[i] for i in derived])):
             rows[i] = row
-            outs[i] = ("batch", None)
     if fast:
         kernel_out: list | None = [] if raw is not None else None
         for j, (i, row) in enumerate(zip(fast, _batch_rows([items[i] for i in fast], threads, kernel_out))):

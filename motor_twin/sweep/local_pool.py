@@ -65,11 +65,12 @@ def _run_share(index: int) -> list[dict]:
 def _load_kernel(batches) -> None:
     """The serial kernel compiled or loaded from the cache here, before the fork, so that the
     workers share its machine code instead of each loading it again."""
-    from motor_twin.batch.pack import Packed, supported
+    from motor_twin.batch.pack import Packed, runs_derived, supported
 
     for items in batches:
         for _, s in items:
-            if not isinstance(s, str) and supported(s, s.controller.kind) is None:
+            if not isinstance(s, str) and supported(s, s.controller.kind) is None and not runs_derived(
+                    s, s.controller.kind):
                 import numba
 
                 packed = Packed([(s, s.controller.kind)])
