@@ -268,3 +268,36 @@ def test_sweep_health_needs_one_axis_name_before_it_runs(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "health.axis" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "h.db").exists() and not (tmp_path / "r.parquet").exists()
+
+
+def test_a_sweep_over_the_electrical_motor_runs_in_the_batch_engine_with_the_scalar_rows(tmp_path, capsys):
+    """The electrical motor's sessions take the batch engine's derived loop: the sweep names
+    no run in the scalar loop, and each table row holds its session's scalar row, every column."""
+    from motor_twin.batch.engine import row_columns, scalar_row
+    from motor_twin.config import load_session
+    from motor_twin.runtime.session import run_session
+
+    base = tmp_path / "electrical.yaml"
+    base.write_text(open("configs/electrical.yaml").read() + "duration_s: 1.0\n")
+    path = tmp_path / "sweep.yaml"
+    path.write_text("base: electrical.yaml\nseed: 2\naxes:\n  motor.resistance: [3.5, 5.0]\n"
+                    "  controller.kind: [diarc, iarc, darc]\n")
+    out = tmp_path / "r.parquet"
+    assert main(["sweep", str(path), "-o", str(out), "--no-progress", "--workers", "1"]) == 0
+    assert "scalar loop" not in capsys.readouterr().out
+    table = pq.read_table(out).to_pylist()
+    assert len(table) == 6 and {r["engine"] for r in table} == {"batch"}
+    for r in table:
+        kind = r["controller.kind"]
+        ref = scalar_row(load_session(str(base), [f"motor.resistance={r['motor.resistance']}"]), kind,
+                         scalar=run_session)
+        for c in row_columns():
+            a, b = r[c], ref[c]
+            if c == "engine":
+                continue
+            if isinstance(b, float) and math.isnan(b):
+                assert a is None or math.isnan(a), (kind, c, a)
+            elif isinstance(b, float):
+                assert a == b or a == pytest.approx(b, rel=1e-12, abs=0.0), (kind, c, a, b)
+            else:
+                assert a == b, (kind, c, a, b)
