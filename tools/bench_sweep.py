@@ -2,19 +2,22 @@
 """Whole-process `motor-twin sweep` against a one-core C port of the DIARC loop, in one run.
 
     .venv/bin/python tools/bench_sweep.py [--c-reference PATH/diarc.c] [--sessions 1000]
-                                          [--stiction-sessions 300] [--no-split] [--against-scalar]
+                                          [--stiction-sessions 300] [--electrical-sessions 100]
+                                          [--no-split] [--against-scalar]
 
 Prints
   * the C port's simulated s per wall s on one core (built with its header's gcc line into a
     temporary directory and run here, before and after each sweep, so that a change of load
     shows); without ``--c-reference`` the ratios are skipped and one line says how to get them;
   * the wall time of the real command, from its start to its exit, of a sweep of N default
-    sessions and of M sessions under stiction (``configs/stiction.yaml`` as base), each swept
+    sessions, of M sessions under stiction (``configs/stiction.yaml`` as base) and of K sessions
+    of the electrical motor (``configs/electrical.yaml``: the derived design's loop), each swept
     over ``seed`` (which changes no row's values: the default session draws no random
     disturbance), as simulated s per wall s and as a ratio to the C port (mean of the two
     C runs beside it);
   * the split of each sweep's wall time, from a second run of the same command in a child
-    process whose phases are timed: process start, imports, kernel compile or cache load,
+    process whose phases are timed: process start, imports, kernel compile or cache load (for
+    the electrical motor: its design module's loop, batch/pack_derived.py),
     session building (config load and checks; packing into the kernel's arrays), kernel,
     rows (metrics, excitation), table and Parquet, summary, exit.
 ``--against-scalar`` adds the batch engine against the in-process scalar loop (the figures of
@@ -182,6 +185,31 @@ def split_child(path: str, out: str, launch: float) -> int:
 
     kernel_run = pack.Packed.run
     pack.Packed.run = run_kernel
+    # the derived design's loop (the electrical motor): its first call per design module is
+    # the compile or cache load, every call's run is the kernel's time
+    from motor_twin.batch import pack_derived
+
+    new_loop = pack_derived._new_loop
+
+    def derived_loop(*a, **kw):
+        loop = new_loop(*a, **kw)
+        first = []
+
+        def run(*args):
+            if not first:
+                import numba
+
+                t = time.perf_counter()
+                loop.compile(tuple(numba.typeof(x) for x in args))
+                spent["load"] += time.perf_counter() - t
+                first.append(True)
+            t = time.perf_counter()
+            try:
+                return loop(*args)
+            finally:
+                spent["kernel"] += time.perf_counter() - t
+        return run
+    pack_derived._new_loop = derived_loop
     timed(spec.Sweep, "session", "config")
     timed(pack.Packed, "__init__", "pack")
     batch_rows = engine._batch_rows
@@ -194,6 +222,16 @@ def split_child(path: str, out: str, launch: float) -> int:
         finally:
             spent["rows"] += time.perf_counter() - t - (spent["pack"] + spent["kernel"] + spent["load"] - before)
     engine._batch_rows = rows
+    derived_rows = engine._derived_rows
+
+    def electrical_rows(*a, **kw):
+        before = spent["kernel"] + spent["load"]
+        t = time.perf_counter()
+        try:
+            return derived_rows(*a, **kw)
+        finally:
+            spent["rows"] += time.perf_counter() - t - (spent["kernel"] + spent["load"] - before)
+    engine._derived_rows = electrical_rows
     # in worker processes the phases above are timed in the worker, out of reach: the parent
     # sees the wall time it waits for the workers' rows
     pooled = runner.run_batches
@@ -297,6 +335,8 @@ def main() -> int:
                     help="the C port of the DIARC loop (diarc.c); built with gcc and timed here")
     ap.add_argument("--sessions", type=int, default=1000, help="default sessions (default %(default)s)")
     ap.add_argument("--stiction-sessions", type=int, default=300, help="stiction sessions (default %(default)s)")
+    ap.add_argument("--electrical-sessions", type=int, default=100,
+                    help="electrical motor sessions (default %(default)s; 0: none)")
     ap.add_argument("--no-split", action="store_true", help="only the whole-process timings")
     ap.add_argument("--against-scalar", action="store_true", help="also the batch engine against the scalar loop")
     args = ap.parse_args()
@@ -310,7 +350,9 @@ def main() -> int:
         tmp = Path(tmp)
         c = CPort(args.c_reference, tmp) if args.c_reference else None
         cases = [("default", ROOT / "configs" / "default.yaml", args.sessions),
-                 ("stiction", ROOT / "configs" / "stiction.yaml", args.stiction_sessions)]
+                 ("stiction", ROOT / "configs" / "stiction.yaml", args.stiction_sessions),
+                 ("electrical", ROOT / "configs" / "electrical.yaml", args.electrical_sessions)]
+        cases = [case for case in cases if case[2] > 0]
         files = [(name, sweep_file(tmp, name, base, n), n) for name, base, n in cases]
         whole_sweep(sweep_file(tmp, "warm", ROOT / "configs" / "default.yaml", 2), tmp / "warm.parquet")
         if c is None:
@@ -330,8 +372,8 @@ def main() -> int:
             if c:
                 rate_after, _, cpu_after = c.rate()
                 ref = 0.5 * (rate_c + rate_after)
-                target = 1.6 if name == "default" else 1.0
-                line += (f", {rate / ref:5.2f} x the C port (target >= {target} x; "
+                target = {"default": " (target >= 1.6 x;", "stiction": " (target >= 1.0 x;"}.get(name, " (")
+                line += (f", {rate / ref:5.2f} x the C port{target} "
                          f"C {rate_c:.0f} before, {rate_after:.0f} after)")
                 per_cpu = (sim / cpu) / (0.5 * (cpu_c + cpu_after))
                 line += (f"\n  per CPU s: {sim / cpu:.1f} simulated s, {per_cpu:.2f} x the C port's; "
