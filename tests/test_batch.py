@@ -273,3 +273,23 @@ def test_a_projection_without_a_kkt_point_fails_both_paths_alike(monkeypatch):
     with pytest.raises(ArithmeticError, match="no KKT point") as batch:
         run_many([(session, "darc")])
     assert str(scalar.value) == str(batch.value)
+
+
+def test_an_electrical_projection_without_a_kkt_point_fails_both_paths_alike(monkeypatch):
+    """The same for the electrical motor's derived loop: an indefinite Gamma of the gradient
+    estimator put in behind the configuration's back stops the scalar loop and the batch
+    engine with the same ArithmeticError."""
+    from motor_twin.control.general import build
+
+    def indefinite(names, *args):
+        return [[-1.0 if i == j else 0.0 for j in range(len(names))] for i in range(len(names))]
+
+    monkeypatch.setattr(build, "_gamma_for", indefinite)
+    session = load_session(ELECTRICAL, ["duration_s=1.0", "controller.estimator.kind=gradient",
+                                        "controller.initial={mass: 1.25, viscous: 17.5, coulomb: 2.5, offset: 50, "
+                                        "inductance: 0.002, resistance: 8.0, back_emf: 25.0}"])
+    with pytest.raises(ArithmeticError, match="no KKT point") as scalar:
+        scalar_row(session, "iarc", scalar=run_session)
+    with pytest.raises(ArithmeticError, match="no KKT point") as batch:
+        run_many([(session, "iarc")])
+    assert str(scalar.value) == str(batch.value)
