@@ -73,7 +73,9 @@ def _fill_trajectory(trajectory, fp, ip, breaks, coeffs, terms):
 
 def run_derived(items) -> list[dict]:
     """Run ``[(session, kind), ...]`` (derived design, kind diarc | iarc | darc) in the generated
-    loop; per session: the metrics' sums, final estimates, true parameters and counters."""
+    loop; per session: the metrics' sums, final estimates, true parameters, counters, the
+    online monitor at the end (None without an estimator) and each sample's position and
+    applied force (what the excitation of eq. (47) is replayed from)."""
     groups: dict = {}
     built = []
     for i, (s, kind) in enumerate(items):
