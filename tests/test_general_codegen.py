@@ -127,11 +127,11 @@ def test_the_scalar_derived_controller_runs_the_generated_module(session):
     assert "**" not in design.source.text()        # integer powers written as products
 
 
-def test_a_sweep_over_the_electrical_motor_names_why_it_ran_in_the_scalar_loop(tmp_path, capsys):
-    (tmp_path / "base.yaml").write_text(Path(CONFIG).read_text() + "duration_s: 0.2\n")
+def test_a_sweep_of_the_derived_design_on_the_rigid_motor_names_why_it_ran_in_the_scalar_loop(tmp_path, capsys):
+    (tmp_path / "base.yaml").write_text("duration_s: 0.2\ncontroller: {design: general}\n")
     sweep = tmp_path / "sweep.yaml"
     sweep.write_text("base: base.yaml\nsamples: 1\nseed: 1\naxes:\n  controller.kind: [diarc]\n")
     out = tmp_path / "r.parquet"
     assert main(["sweep", str(sweep), "-o", str(out), "--no-progress"]) == 0
     text = capsys.readouterr().out
-    assert "1 runs in the scalar loop, not the batch kernel: motor.model electrical" in text
+    assert "1 runs in the scalar loop, not the batch kernel: controller.design general on the rigid motor" in text
