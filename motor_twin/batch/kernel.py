@@ -38,6 +38,7 @@ from motor_twin.batch.compiled_control import (
     online_since_compiled, pid_step_compiled, prediction_error_compiled, regressor_differences_compiled,
     regressor_filter_compiled, regressor_reset_compiled, run_time_check_compiled, run_time_constants_compiled,
     run_time_start_compiled, schur_diagonal_compiled, tracking_step_compiled, trajectory_at)
+from motor_twin.control.compensation import STATE
 from motor_twin.control.estimator_step import (
     C_FORCE, C_VELOCITY, FROZEN, NCHANNEL, NHIST, RESET)
 from motor_twin.control.law_step import L_DC_HAT, NLAW, NTRACK
@@ -234,6 +235,8 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
     acc = np.zeros(10)
     pe_hop = ip[I_PE_HOP]
     pe_acc = np.zeros(10)          # the same sums over the samples the estimator's gate let through
+    pe_left = 0                    # samples before the next point of the sliding grid
+    pe_point = 0
     # the estimator's online monitor (DIARC, IARC): control/online_excitation.py's state
     on_state, on_gram, on_sums, on_widths, on_work, on_inv, on_informed, on_since = _online_excitation_new(lo, hi)
     on_decay, on_kappa, on_hop = fp[F_ON_DECAY], fp[F_KAPPA_P], ip[I_ON_HOP]
@@ -245,6 +248,7 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
     dusq = 0.0
     u_prev = 0.0
     z2max = 0.0
+    sf_vd = 0.0
     # Theorem 1's run-time check (control/theorem1_step.py), as control.robust._rigid_report runs it
     t1 = np.empty(NRUN)
     run_time_start_compiled(t1)
@@ -284,7 +288,10 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
             u = pid_step_compiled(law, pid_kd, pid_ki, z2, z1, ts, flimit)
         else:
             p0, p1 = inertia_row_and_velocity_compiled(comp, k1, ad, vd, dz1)
-            p2 = smooth_sign(shape, p1, inv_vs)
+            # the desired forms take Sf at x1d' itself: one Sf(x1d') serves the law and the
+            # run-time check below (the same argument, so the same float)
+            sf_vd = smooth_sign(shape, vd, inv_vs)
+            p2 = smooth_sign(shape, p1, inv_vs) if comp == STATE else sf_vd
             if kind == KIND_DARC:
                 u = limit(arc_step_compiled(law, p0, p1, p2, theta, kfb, z2, ts, 0.0, 0.0), flimit)
                 darc_gain_compiled(g, p0, p1, p2, -1.0, z2, zeta)
@@ -365,9 +372,13 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
             # sample against the run-time bound with h_max so far
             dzr = z2 - k1 * z1
             r0, r1 = inertia_row_and_velocity_compiled(comp, k1, ad, vd, dzr)
-            hk = lumped_uncertainty_compiled(comp, r0, r1, smooth_sign(shape, r1, inv_vs), dzr,
-                                             smooth_sign(shape, vd, inv_vs),
-                                             smooth_sign(shape, vd + dzr, inv_vs), lo, hi, diff_gain, t1_fast,
+            if comp == STATE:          # r1 = x1d' + dzr; Sf(x1d') and Sf(x1d' + dzr) are not used
+                sf_r = smooth_sign(shape, r1, inv_vs)
+                sf_x = sf_r
+            else:                      # r1 = x1d'
+                sf_r = sf_vd
+                sf_x = smooth_sign(shape, vd + dzr, inv_vs)
+            hk = lumped_uncertainty_compiled(comp, r0, r1, sf_r, dzr, sf_vd, sf_x, lo, hi, diff_gain, t1_fast,
                                              fp[F_DIST_BOUND])
             if ks2 > 0.0:
                 run_time_check_compiled(t1, t, az1, az2, hk, t1_lam, k1, t1_ratio, t1_four, float(k))
@@ -385,6 +396,10 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
                 else:
                     if e3 != 0.0:
                         e3 = math.exp(-ap_lam * t)
+                        # with V0 = 0, e3 enters only as 1 - e3, which is 1.0 exactly once
+                        # e3 < 2^-54: holding it at 0.0 from there gives the same floats
+                        if ap_v0 == 0.0 and e3 < 1e-17:
+                            e3 = 0.0
                     need = (part / tol - e3 * ap_v0) / (1.0 - e3)
                     if need > ap_req:
                         ap_req = need
@@ -393,9 +408,12 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
             for i in range(10):
                 gram[ci, i] = acc[i]
             ci += 1
-        if k % pe_hop == 0:
+        if pe_left == 0:               # k is a multiple of pe_hop (a countdown: no integer division per sample)
             for i in range(10):
-                pe_grid[k // pe_hop, i] = pe_acc[i]
+                pe_grid[pe_point, i] = pe_acc[i]
+            pe_point += 1
+            pe_left = pe_hop
+        pe_left -= 1
         gate_open = reg_ready and rspeed >= min_speed
         m_ = 0
         for i in range(4):

@@ -8,7 +8,8 @@ numba would refuse to cache its caller), so ``lumped_uncertainty`` takes Sf's va
 
 State of the check, ``acc[R_*]`` (``NRUN``), from ``run_time_start``: ``R_H_MAX`` h_max over
 the samples so far (N), ``R_Z1_0`` and ``R_Z2_0`` |z1(0)| and |z2(0)|, ``R_E1`` and ``R_E2``
-exp(-k1 t) and exp(-lambda t) at the last sample, ``R_MARGIN`` the least 1 - |z| / bound,
+exp(-k1 t) and exp(-lambda t) at the last sample (or where their value cannot matter: see
+``run_time_check``), ``R_MARGIN`` the least 1 - |z| / bound,
 ``R_TRIP`` the stamp of the first sample outside the bound (-1: none), ``R_STARTED`` 1.0
 once the first sample was seen.
 """
@@ -72,14 +73,20 @@ def run_time_check(acc, t, az1, az2, h, lam, k1, ratio, four_ks2_k2, stamp):
         acc[R_Z1_0] = az1
         acc[R_Z2_0] = az2
         return
-    # exp(-lam t) and exp(-k1 t) fall monotonically: once 0.0, they stay 0.0
+    # exp(-lam t) and exp(-k1 t) fall monotonically: once 0.0, they stay 0.0. Each is skipped
+    # where it cannot change a float below (two exp a sample are most of the check's cost):
+    # e1 only multiplies |z1(0)|, so with z1(0) = 0 it is not needed; with z2(0) = 0, e2 only
+    # enters as 1 - e2, which is 1.0 exactly once e2 < 2^-54, so e2 is held at 0.0 from the
+    # first e2 < 1e-17 (later samples' e2 are smaller still, by exp(-lam Ts) each).
+    z2_0 = acc[R_Z2_0]
     if acc[R_E2] != 0.0:
         acc[R_E2] = math.exp(-lam * t)
-    if acc[R_E1] != 0.0:
+        if z2_0 == 0.0 and acc[R_E2] < 1e-17:
+            acc[R_E2] = 0.0
+    if acc[R_E1] != 0.0 and acc[R_Z1_0] != 0.0:
         acc[R_E1] = math.exp(-k1 * t)
     e1 = acc[R_E1]
     e2 = acc[R_E2]
-    z2_0 = acc[R_Z2_0]
     h_max = acc[R_H_MAX]
     r = ratio * h_max * h_max / four_ks2_k2
     bz2 = math.sqrt(e2 * z2_0 * z2_0 + r * (1.0 - e2))
