@@ -71,6 +71,20 @@ def _check_output_paths(args) -> None:
         probe_output(path, f"--{flag} {path}")
 
 
+# Commands whose process ends at once when they succeed: every output is closed by then (the
+# sweep's Parquet table is written, closed and renamed into place, its report closed, its
+# health store closed, its worker processes ended), and the interpreter's teardown of numba,
+# pyarrow and the rest took 0.4-1 s, most of a short sweep's fixed cost. Only as the process's
+# own command (argv None): a caller of main() in-process keeps its interpreter.
+ENDS_WITHOUT_TEARDOWN = frozenset({"sweep"})
+
+
+def _end_process(rc: int) -> None:
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(rc)
+
+
 def _stdout_reader_gone() -> bool:
     try:
         import select
@@ -106,6 +120,8 @@ def _main(argv: list[str] | None) -> int:
         _check_output_paths(args)
         rc = COMMANDS[args.command](args)
         sys.stdout.flush()               # a closed pipe shows here, where it is handled
+        if argv is None and rc == 0 and args.command in ENDS_WITHOUT_TEARDOWN:
+            _end_process(rc)
         return rc
     except DriveFault as exc:
         print(f"motor-twin: drive: {exc}", file=sys.stderr)
