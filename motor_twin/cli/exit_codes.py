@@ -4,27 +4,17 @@ interrupted)."""
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 
 from drivers.base import DriveFault, FrameKindRefused
-from drivers.protocol.eds import EdsError
-from motor_twin.cli.cmd_check import cmd_check
-from motor_twin.cli.cmd_compare import cmd_compare
-from motor_twin.cli.cmd_drive import cmd_drive
-from motor_twin.cli.cmd_health import cmd_health
-from motor_twin.cli.cmd_inspect import cmd_inspect
-from motor_twin.cli.cmd_report import cmd_report
-from motor_twin.cli.cmd_run import cmd_run
-from motor_twin.cli.cmd_scan import cmd_scan
-from motor_twin.cli.cmd_twin_config import cmd_twin_config
+from motor_twin.cli.cmd_sweep import cmd_sweep
 from motor_twin.cli.errors import OutputError, UsageError
 from motor_twin.cli.parser import build_parser
 from motor_twin.config import ConfigError
 from motor_twin.control.trajectory import TrajectoryError
 from motor_twin.telemetry.output_paths import OutputUnwritable, output_path_problem, probe_output
-from motor_twin.runtime.bus import BusError, BusLost
-from motor_twin.cli.cmd_sweep import cmd_sweep
 from motor_twin.sweep.local_pool import WorkerLost
 from motor_twin.telemetry.recorder import RecorderError
 
@@ -33,14 +23,40 @@ EXIT_RUN_FAILED = 1
 EXIT_BAD_INPUT = 2
 
 
-COMMANDS = {"report": cmd_report, "run": cmd_run, "compare": cmd_compare, "check": cmd_check, "inspect": cmd_inspect,
-            "scan": cmd_scan, "twin-config": cmd_twin_config,
-            "drive": cmd_drive, "health": cmd_health}
+def _imported_when_run(module: str, name: str):
+    """A command whose module is imported when it runs: a sweep then does not import the bus
+    path, python-can and canopen (about half of ``motor_twin.cli``'s import time) for nothing."""
+    def run(args):
+        return getattr(importlib.import_module(module), name)(args)
+
+    run.__name__ = name
+    return run
+
+
+COMMANDS = {command: _imported_when_run(f"motor_twin.cli.cmd_{command.replace('-', '_')}",
+                                        f"cmd_{command.replace('-', '_')}")
+            for command in ("report", "run", "compare", "check", "inspect", "scan", "twin-config", "drive", "health")}
 COMMANDS["sweep"] = cmd_sweep
 
 
+def _class_if_imported(module: str, name: str):
+    """An error class of a module that is imported only by the commands that use it (None when
+    it is not imported: then nothing can have raised it)."""
+    mod = sys.modules.get(module)
+    return getattr(mod, name, None) if mod is not None else None
+
+
+def _is(exc: Exception, module: str, name: str) -> bool:
+    cls = _class_if_imported(module, name)
+    return cls is not None and isinstance(exc, cls)
+
+
 def _bad_input_errors() -> tuple[type[Exception], ...]:
-    errors: list[type[Exception]] = [ConfigError, TrajectoryError, UsageError, BusError, EdsError, FrameKindRefused]
+    errors: list[type[Exception]] = [ConfigError, TrajectoryError, UsageError, FrameKindRefused]
+    for module, name in (("motor_twin.runtime.bus", "BusError"), ("drivers.protocol.eds", "EdsError")):
+        cls = _class_if_imported(module, name)
+        if cls is not None:
+            errors.append(cls)
     # Only if already imported: `off` and `check` must not pay for importing Rerun.
     rs = sys.modules.get("motor_twin.telemetry.rerun_sink")
     rd = sys.modules.get("motor_twin.telemetry.recording")
@@ -126,9 +142,6 @@ def _main(argv: list[str] | None) -> int:
     except DriveFault as exc:
         print(f"motor-twin: drive: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
-    except BusLost as exc:               # the bus failed mid-run: the run failed, the input was fine
-        print(f"motor-twin: {exc}", file=sys.stderr)
-        return EXIT_RUN_FAILED
     except WorkerLost as exc:            # a sweep's worker was killed: its finished batches are kept
         print(f"motor-twin: error: {exc}", file=sys.stderr)
         return EXIT_RUN_FAILED
@@ -148,6 +161,9 @@ def _main(argv: list[str] | None) -> int:
         os.dup2(devnull, sys.stdout.fileno())   # no second error when Python flushes stdout
         return 1
     except Exception as exc:
+        if _is(exc, "motor_twin.runtime.bus", "BusLost"):   # the bus failed mid-run: the run failed,
+            print(f"motor-twin: {exc}", file=sys.stderr)     # the input was fine
+            return EXIT_RUN_FAILED
         if not isinstance(exc, _bad_input_errors()):
             raise
         print(f"motor-twin: error: {exc}", file=sys.stderr)
