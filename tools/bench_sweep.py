@@ -229,6 +229,10 @@ def split_child(path: str, out: str, launch: float) -> int:
                                                      "summary"))
     spent["_end"] = time.time()
     print(json.dumps(spent))
+    if rc == 0 and "sweep" in cli.exit_codes.ENDS_WITHOUT_TEARDOWN:
+        # the command, as its process's own, ends here without the interpreter's teardown
+        sys.stdout.flush()
+        os._exit(rc)
     return rc
 
 
