@@ -2,7 +2,8 @@
 
 Per cycle k, in axis order: ``read(t)`` on every drive (on a CiA 402 bus the first read of
 a cycle sends the SYNC), then every controller's command plus the gantry's synchronising
-term, then ``write()`` on every drive. The loop only sees a list of ``Drive`` objects: the
+term, then ``write()`` on every drive: the cycle of ``motor_twin.runtime.cycle``, which a
+one-axis session runs as its list of one. The loop only sees a list of ``Drive`` objects: the
 in-process plants (``DirectDrive``) or nodes on a bus. What couples the plants (the gantry's
 beam) is a hook called once a cycle before the plants step: in-process that is here, on a
 bus the twin that steps the plants calls it.
@@ -13,25 +14,21 @@ session's report adds the contour error of an XY path and the skew of a gantry.
 
 from __future__ import annotations
 
-import gc
-import time
-from contextlib import ExitStack
 from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.base import Drive, DriveFault
+from drivers.base import Drive
 from motor_twin.config import axis_names, axis_sessions
 from motor_twin.control.gantry_sync import GantrySync
 from motor_twin.control.path import XYPathCurve
 from motor_twin.control.registry import build_controller
 from motor_twin.control.trajectory import default_trajectory, session_cycles
 from motor_twin.plant.coupling import BeamCoupling
-from motor_twin.runtime import interrupts
 from motor_twin.runtime.clock import LockstepClock
+from motor_twin.runtime.cycle import LoopAxis, run_cycles
 from motor_twin.runtime.drives import open_drive
-from motor_twin.runtime.session import RunResult, _covariance_of, build_report
-from motor_twin.telemetry.recorder import Recorder
+from motor_twin.runtime.session import RunResult, build_report
 
 
 @dataclass
@@ -71,119 +68,25 @@ def run_axes(session, kind: str | None = None, drives: list[Drive] | None = None
             def before_cycle():
                 beam.before_step(plants)
     probes = probes or [None] * len(drives)
-    for name, ctrl, drive in zip(names, ctrls, drives):
-        if ctrl.command_interface != drive.command_interface:
-            raise DriveFault(f"axis {name}: the {ctrl.kind} controller computes {ctrl.command_interface}, but the "
-                             f"{drive.name} drive takes {drive.command_interface}")
     sync = None
     if session.gantry is not None:
         sync = GantrySync(session.gantry, index[session.gantry.axes[0]], index[session.gantry.axes[1]], ts)
-    recs = [Recorder(n, c.parameter_names, covariance=_covariance_of(c)) for c in ctrls]
-    truths = [_truth_of(p, c) for p, c in zip(probes, ctrls)]
-    measured = np.zeros((n, len(drives)))        # each drive's own position: the contour and skew read it
-    times = np.zeros(n)
-    live = [True] * len(drives)
-    stopped: dict[str, str] = {}
-    ended = "completed"
+    observers = observers or [()] * len(drives)
+    axes = [LoopAxis(name, s, ctrl, tr, drive, probe, tuple(obs), name)
+            for name, s, ctrl, tr, drive, probe, obs in zip(names, sessions, ctrls, trajectories, drives, probes,
+                                                            observers)]
     pace = clock or LockstepClock()
-    if hasattr(pace, "attach_recorder"):     # lateness and missed cycles, beside the first axis's signals
-        pace.attach_recorder(recs[0])
-    wall0 = time.perf_counter()
-    ns = time.perf_counter_ns
-    m = len(drives)
-    xs, fs, us = [0.0] * m, [0.0] * m, [0.0] * m
-    i = 0
-    observers = observers or [()] * m
-    started: list[tuple[int, object]] = []
-    result = None
-    try:
-        with ExitStack() as stack:
-            for drive in drives:
-                stack.enter_context(drive)       # each left safe on the way out, whatever happens
-            for j, axis_observers in enumerate(observers):
-                info = {"controller": ctrls[j].kind, "session": sessions[j], "trajectory": trajectories[j],
-                        "label": names[j]}
-                for obs in axis_observers:
-                    obs.start(recs[j], info)
-                    started.append((j, obs))
-            for rec, drive in zip(recs, drives):
-                if hasattr(drive, "attach_recorder"):
-                    drive.attach_recorder(rec)
-            # as in the one-axis loop (runtime/session.py): what lives for the whole run is frozen,
-            # so a full pass of the cyclic collector does not land inside a realtime cycle
-            if gc.get_freeze_count() == 0:
-                gc.freeze()
-                stack.callback(gc.unfreeze)
-            pace.start(ts, n)
-            deferred = interrupts.PENDING
-            k = 0
-            while True:
-                if deferred[0]:
-                    interrupts.check()
-                k = pace.wait(k)
-                if k >= n:
-                    break
-                t = k * ts
-                if before_cycle is not None:
-                    before_cycle()
-                for j in range(m):
-                    if live[j]:
-                        try:
-                            xs[j], fs[j] = drives[j].read(t)
-                        except DriveFault as exc:
-                            if session.axes_stop == "all":
-                                raise DriveFault(f"axis {names[j]}: {exc}") from exc
-                            live[j] = False                 # axes_stop own: this axis alone stops
-                            drives[j].disable()
-                            stopped[names[j]] = str(exc)
-                given = sync.measurements(xs) if sync is not None else xs
-                c0 = ns()
-                for j in range(m):
-                    us[j] = ctrls[j].step(t, given[j], fs[j]) if live[j] else 0.0
-                if sync is not None:
-                    sync.add_terms(us, xs)
-                compute_us = (ns() - c0) * 1e-3 / m
-                for j in range(m):
-                    if live[j]:
-                        drives[j].write(us[j], ctrls[j].track.xd)
-                for j in range(m):
-                    recs[j].store(i, t, ctrls[j], fs[j], compute_us, truths[j]())
-                    measured[i, j] = xs[j]
-                times[i] = t
-                i += 1
-                k += 1
-    except (DriveFault, KeyboardInterrupt) as exc:
-        ended = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"fault: {exc}"
-        report = _session_report(session, sessions, names, ctrls, recs, trajectories, drives, probes,
-                                 times[:i], measured[:i], time.perf_counter() - wall0, ended, stopped, pace.stats())
-        result = exc.result = AxesResult(report, _results(report, recs, trajectories, names), names,
-                                         times[:i], measured[:i], _contour_errors(session, names, times[:i],
-                                                                                  measured[:i]))
-        raise
-    else:
-        report = _session_report(session, sessions, names, ctrls, recs, trajectories, drives, probes,
-                                 times[:i], measured[:i], time.perf_counter() - wall0, ended, stopped, pace.stats())
-        result = AxesResult(report, _results(report, recs, trajectories, names), names, times[:i], measured[:i],
-                            _contour_errors(session, names, times[:i], measured[:i]))
-    finally:
-        try:
-            for j, obs in reversed(started):
-                try:
-                    if result is not None and hasattr(obs, "finish"):
-                        obs.finish(result.report["axes"][names[j]])
-                finally:
-                    obs.stop()
-        finally:
-            for rec in recs:
-                rec.close()
-    return result
 
+    def conclude(run, ended: str):
+        t, measured = run.times_s, run.measured_m
+        report = _session_report(session, sessions, names, ctrls, run.recorders, trajectories, drives, probes,
+                                 t, measured, run.wall_s, ended, run.stopped, pace.stats())
+        result = AxesResult(report, _results(report, run.recorders, trajectories, names), names, t, measured,
+                            _contour_errors(session, names, t, measured))
+        return result, [report["axes"][name] for name in names]
 
-def _truth_of(probe, ctrl):
-    if probe is not None:
-        return probe.true_parameters
-    nan_truth = [float("nan")] * len(ctrl.parameter_names)
-    return lambda: nan_truth
+    return run_cycles(axes, n, ts, conclude, clock=pace, before_cycle=before_cycle, sync=sync,
+                      axes_stop=session.axes_stop, keep_positions=True, progress_label=" + ".join(names))
 
 
 def _results(report, recs, trajectories, names) -> list[RunResult]:
@@ -194,9 +97,7 @@ def _session_report(session, sessions, names, ctrls, recs, trajectories, drives,
                     wall_s, ended, stopped, clock_stats=None) -> dict:
     axes = {}
     for name, s, ctrl, rec, tr, drive, probe in zip(names, sessions, ctrls, recs, trajectories, drives, probes):
-        rep = build_report(s, ctrl, rec, tr, wall_s, drive)
-        if rep.get("drive") and probe is not drive and hasattr(probe, "stats"):
-            rep["drive"]["twin"] = probe.stats()
+        rep = build_report(s, ctrl, rec, tr, wall_s, drive, probe)
         rep["axis"] = name
         rep["node_id"] = s.drive.node_id
         rep["ended"] = f"stopped: {stopped[name]}" if name in stopped else ended

@@ -17,7 +17,7 @@ from drivers.twin.node_group import TwinGroup
 from motor_twin.config import ConfigError
 from motor_twin.runtime.bus import BusError, BusLost, bus_lost_text, check_bus_use, describe, open_bus
 from motor_twin.runtime.clock import make_clock
-from motor_twin.runtime.drives import check_shared_bus, open_drive, open_drives
+from motor_twin.runtime.drives import check_shared_bus, open_drives
 from motor_twin.runtime.frames import FrameLog
 from motor_twin.runtime.session import run_session
 
@@ -26,17 +26,11 @@ def run_over_bus(session, kind=None, frames: str | None = None, label=None, obse
                  clock_method: str = "hybrid", incomplete=None):
     """``incomplete``: the command's ``telemetry.incomplete.IncompleteOutputs``, where the
     frame log names itself if its writes failed (see ``FrameLog``)."""
-    with ExitStack() as stack:
-        setup = open_drive(session, stack, frames=frames, frames_time=frames_time, incomplete=incomplete)
-        try:
-            return run_session(session, kind, drive=setup.drive, probe=setup.probe, label=label,
-                               observers=observers, clock=make_clock(session.clock, clock_method))
-        except can.CanError as exc:
-            # The bus opened, so this is the bus failing mid-run (e.g. `ip link set vcan0 down`:
-            # ENETDOWN from send or recv), not bad input. Raised inside the stack: the frame log
-            # is complete on disk before the one line is printed.
-            sync = setup.drive.stats()["frames"]["sync"] if hasattr(setup.drive, "stats") else 0
-            raise BusLost(bus_lost_text(session.bus, exc, f"after {sync} SYNC")) from None
+    def run(setups, clock):
+        return run_session(session, kind, drive=setups[0].drive, probe=setups[0].probe, label=label,
+                           observers=observers, clock=clock)
+
+    return _on_the_bus(session, [session], run, frames, frames_time, clock_method, incomplete)
 
 
 def run_axes_over_bus(session, kind=None, frames: str | None = None, frames_time="virtual",
@@ -50,21 +44,34 @@ def run_axes_over_bus(session, kind=None, frames: str | None = None, frames_time
     from motor_twin.plant.coupling import BeamCoupling
     from motor_twin.runtime.axes import run_axes
 
-    sessions = axis_sessions(session)
     before_step = None
     if session.gantry is not None:
         index = {name: j for j, name in enumerate(axis_names(session))}
         before_step = BeamCoupling(session.gantry, index[session.gantry.axes[0]],
                                    index[session.gantry.axes[1]]).before_step
+
+    def run(setups, clock):
+        return run_axes(session, kind, drives=[s.drive for s in setups], probes=[s.probe for s in setups],
+                        clock=clock, observers=observers)
+
+    return _on_the_bus(session, axis_sessions(session), run, frames, frames_time, clock_method, incomplete,
+                       axes_stop=session.axes_stop, before_step=before_step)
+
+
+def _on_the_bus(session, sessions, run, frames, frames_time, clock_method, incomplete, **drives_options):
+    """``run(setups, clock)`` with every axis's drive open on the configured bus (``open_drives``),
+    the bus and the frame log closed on the way out."""
     with ExitStack() as stack:
         setups = open_drives(sessions, stack, frames=frames, frames_time=frames_time, incomplete=incomplete,
-                             axes_stop=session.axes_stop, before_step=before_step)
-        drives = [s.drive for s in setups]
+                             **drives_options)
         try:
-            return run_axes(session, kind, drives=drives, probes=[s.probe for s in setups],
-                            clock=make_clock(session.clock, clock_method), observers=observers)
+            return run(setups, make_clock(session.clock, clock_method))
         except can.CanError as exc:
-            sync = drives[0].stats()["frames"]["sync"]
+            # The bus opened, so this is the bus failing mid-run (e.g. `ip link set vcan0 down`:
+            # ENETDOWN from send or recv), not bad input. Raised inside the stack: the frame log
+            # is complete on disk before the one line is printed.
+            drive = setups[0].drive
+            sync = drive.stats()["frames"]["sync"] if hasattr(drive, "stats") else 0
             raise BusLost(bus_lost_text(session.bus, exc, f"after {sync} SYNC")) from None
 
 
