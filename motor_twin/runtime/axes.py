@@ -29,6 +29,7 @@ from motor_twin.runtime.clock import LockstepClock
 from motor_twin.runtime.cycle import LoopAxis, run_cycles
 from motor_twin.runtime.drives import open_drive
 from motor_twin.runtime.session import RunResult, build_report
+from motor_twin.telemetry import schema
 
 
 @dataclass
@@ -76,17 +77,24 @@ def run_axes(session, kind: str | None = None, drives: list[Drive] | None = None
             for name, s, ctrl, tr, drive, probe, obs in zip(names, sessions, ctrls, trajectories, drives, probes,
                                                             observers)]
     pace = clock or LockstepClock()
+    together: list[_Together] = []
+
+    def together_on(recs):
+        together.append(_Together(session, index, recs))
+        return together[0].store
 
     def conclude(run, ended: str):
         t, measured = run.times_s, run.measured_m
+        errors = together[0].contour_errors(run.cycles)
         report = _session_report(session, sessions, names, ctrls, run.recorders, trajectories, drives, probes,
-                                 t, measured, run.wall_s, ended, run.stopped, pace.stats())
+                                 t, measured, run.wall_s, ended, run.stopped, pace.stats(), errors)
         result = AxesResult(report, _results(report, run.recorders, trajectories, names), names, t, measured,
-                            _contour_errors(session, names, t, measured))
+                            errors)
         return result, [report["axes"][name] for name in names]
 
     return run_cycles(axes, n, ts, conclude, clock=pace, before_cycle=before_cycle, sync=sync,
-                      axes_stop=session.axes_stop, keep_positions=True, progress_label=" + ".join(names))
+                      axes_stop=session.axes_stop, keep_positions=True, progress_label=" + ".join(names),
+                      after_write=together_on)
 
 
 def _results(report, recs, trajectories, names) -> list[RunResult]:
@@ -94,7 +102,7 @@ def _results(report, recs, trajectories, names) -> list[RunResult]:
 
 
 def _session_report(session, sessions, names, ctrls, recs, trajectories, drives, probes, t, measured,
-                    wall_s, ended, stopped, clock_stats=None) -> dict:
+                    wall_s, ended, stopped, clock_stats=None, contour_errors=None) -> dict:
     axes = {}
     for name, s, ctrl, rec, tr, drive, probe in zip(names, sessions, ctrls, recs, trajectories, drives, probes):
         rep = build_report(s, ctrl, rec, tr, wall_s, drive, probe)
@@ -109,23 +117,57 @@ def _session_report(session, sessions, names, ctrls, recs, trajectories, drives,
     index = {name: j for j, name in enumerate(names)}
     if session.path is not None and len(t):
         jx, jy = index[session.path.axes[0]], index[session.path.axes[1]]
-        out["contour"] = contour_report(session.path, t, measured[:, jx], measured[:, jy])
+        out["contour"] = contour_summary(session.path, contour_errors)
     if session.gantry is not None and len(t):
         j1, j2 = index[session.gantry.axes[0]], index[session.gantry.axes[1]]
         out["gantry"] = skew_report(session.gantry, measured[:, j1] - measured[:, j2])
     return out
 
 
-def _contour_errors(session, names, t, measured):
-    if session.path is None or not len(t):
-        return None
-    jx, jy = names.index(session.path.axes[0]), names.index(session.path.axes[1])
-    return XYPathCurve(session.path).contour_error(t, measured[:, jx], measured[:, jy])
+class _Together:
+    """What the axes do together, computed each cycle from the positions the loop has just
+    read (the measured ones, not what a mean/difference sync gives the controllers): the XY
+    point and its contour error on the path's first axis's recorder, the gantry's skew on
+    its first axis's, as recorder channels (schema.XY_*_CHANNEL, GANTRY_SKEW_CHANNEL) that
+    a background streamer sends while the run goes; the contour errors also kept whole for
+    the report."""
+
+    def __init__(self, session, index: dict[str, int], recs):
+        self.path = self.gantry = None
+        if session.path is not None:
+            self.jx, self.jy = index[session.path.axes[0]], index[session.path.axes[1]]
+            self.curve = XYPathCurve(session.path)
+            rec = self.path_rec = recs[self.jx]
+            self.bx, self.by, self.be = (rec.add_channel(schema.XY_X_CHANNEL), rec.add_channel(schema.XY_Y_CHANNEL),
+                                         rec.add_channel(schema.XY_CONTOUR_CHANNEL))
+            self.errors = np.zeros(recs[0].cycles)
+            self.path = session.path
+        if session.gantry is not None:
+            self.j1, self.j2 = index[session.gantry.axes[0]], index[session.gantry.axes[1]]
+            self.skew_rec = recs[self.j1]
+            self.bs = self.skew_rec.add_channel(schema.GANTRY_SKEW_CHANNEL)
+            self.gantry = session.gantry
+
+    def store(self, i: int, t: float, xs) -> None:
+        """Cycle i's figures, before the recorders store the cycle (their slot is row i)."""
+        if self.path is not None:
+            x, y = xs[self.jx], xs[self.jy]
+            e = self.curve.contour_error_at(t, x, y)
+            j = self.path_rec.slot
+            self.bx[j], self.by[j], self.be[j] = x, y, e
+            self.errors[i] = e
+        if self.gantry is not None:
+            self.bs[self.skew_rec.slot] = xs[self.j1] - xs[self.j2]
+
+    def contour_errors(self, count: int):
+        """The contour error of the first ``count`` cycles (None without a path, or none run)."""
+        if self.path is None or not count:
+            return None
+        return self.errors[:count]
 
 
-def contour_report(path_cfg, t, x, y) -> dict:
-    """The contour error of the points (x, y) at t along the XY path: the distance to the path."""
-    err = XYPathCurve(path_cfg).contour_error(t, x, y)
+def contour_summary(path_cfg, err) -> dict:
+    """The report's contour entry from the per-cycle contour errors."""
     return {"axes": list(path_cfg.axes), "kind": path_cfg.kind,
             "method": "radial (exact)" if path_cfg.kind == "circle" else "nearest point of the sampled path",
             "rms_m": float(np.sqrt(np.mean(err * err))), "max_m": float(err.max())}

@@ -57,7 +57,8 @@ class LoopRun:
 
 
 def run_cycles(axes: list[LoopAxis], cycles: int, period_s: float, conclude, clock=None, before_cycle=None,
-               sync=None, axes_stop: str = "all", keep_positions: bool = False, progress_label: str = ""):
+               sync=None, axes_stop: str = "all", keep_positions: bool = False, progress_label: str = "",
+               after_write=None):
     """Run ``cycles`` cycles of ``period_s`` over ``axes``; what ``conclude`` makes of them.
 
     ``conclude(run: LoopRun, ended)`` builds the caller's result and returns it with each
@@ -71,7 +72,10 @@ def run_cycles(axes: list[LoopAxis], cycles: int, period_s: float, conclude, clo
     synchronising term (``measurements(xs)`` the controllers see, ``add_terms(us, xs)``).
     ``axes_stop``: ``all`` (a fault on one axis stops every axis) or ``own`` (that axis alone
     is disabled, the others run on). ``keep_positions``: keep each cycle's t and each drive's
-    position (a contour error or a skew reads them)."""
+    position (a contour error or a skew reads them). ``after_write(recorders)``: called once
+    with the axes' recorders (to add channels of its own) it returns ``hook(i, t, xs)``,
+    called every cycle after the writes and before the recorders store row i, with the
+    positions the drives reported (what the axes do together: the XY point, the skew)."""
     m = len(axes)
     named = m > 1                     # a one-axis session's messages stay as they always read
     for a in axes:
@@ -81,6 +85,7 @@ def run_cycles(axes: list[LoopAxis], cycles: int, period_s: float, conclude, clo
                              f"{a.drive.name} drive takes {a.drive.command_interface}")
     recs = [Recorder(cycles, a.ctrl.parameter_names, covariance=covariance_of(a.ctrl)) for a in axes]
     truths = [_truth_of(a.probe, a.ctrl) for a in axes]
+    together = after_write(recs) if after_write is not None else None
     for a, rec in zip(axes, recs):
         if hasattr(a.drive, "attach_recorder"):   # its own channels (bus load) and events (state, EMCY)
             a.drive.attach_recorder(rec)
@@ -167,6 +172,8 @@ def run_cycles(axes: list[LoopAxis], cycles: int, period_s: float, conclude, clo
                         for j in js:
                             if live[j]:
                                 writes[j](us[j], tracks[j].xd)
+                        if together is not None:
+                            together(i, t, xs)
                         for j in js:
                             stores[j](i, t, ctrls[j], fs[j], cs[j], truths[j]())
                         if measured is not None:
