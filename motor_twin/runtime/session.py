@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from drivers.base import Drive
 from motor_twin.config import axis_names
+from motor_twin.control.online_excitation import VERDICT_KEYS
 from motor_twin.control.registry import build_controller
 from motor_twin.control.trajectory import default_trajectory, session_cycles
 from motor_twin.runtime.clock import LockstepClock
@@ -85,11 +86,6 @@ def build_report(session, ctrl, rec: Recorder, trajectory, wall_s: float, drive:
     if out.get("drive") and probe is not drive and hasattr(probe, "stats"):
         out["drive"]["twin"] = probe.stats()
     return out
-
-
-VERDICT_KEYS = ("window_s", "window_step_s", "kappa_p", "windows", "windows_exciting", "kappa_min",
-                "persistently_exciting", "weak_directions", "weakest_direction", "worst_window_start_s",
-                "directions")
 
 
 def _online_excitation(session, ctrl, rec: Recorder) -> dict | None:
