@@ -12,7 +12,7 @@ from drivers.base import DriveFault
 from motor_twin.cli.axes_health import append_axes_health, check_axes_health
 from motor_twin.cli.errors import OutputError, UsageError
 from motor_twin.cli.session_runs import _missed_warning
-from motor_twin.cli.shared import _clock_line, _loop_line, _write_report, close_rerun, estimates_lines, format_table
+from motor_twin.cli.shared import _clock_line, _end_outputs, _loop_line, close_rerun, estimates_lines, format_table
 from motor_twin.config import PARAMETER_NAMES, axis_sessions, parse_rerun_modes
 from motor_twin.telemetry.axes_recording import summary_lines
 from motor_twin.telemetry.schema import axis_label
@@ -113,16 +113,7 @@ def _axes_outputs(args, session, result, telemetry, incomplete: IncompleteOutput
             print(line)
     except OutputError as exc:
         health_error = str(exc)
-    try:
-        _write_report(args.report, result.report, incomplete)
-    except OutputError:
-        pass                                 # noted: named below with the others
-    if incomplete:
-        if health_error:
-            print(f"motor-twin: error: {health_error}", file=sys.stderr)
-        raise OutputError(incomplete.line())
-    if health_error:
-        raise OutputError(health_error)
+    _end_outputs(args.report, result.report, incomplete, health_error)
 
 
 def cmd_compare_axes(session, args, kinds: list[str]) -> int:
@@ -219,16 +210,8 @@ def _compare_outputs(args, session, results, telemetry, incomplete: IncompleteOu
     appended = [line for line in lines if line and line.startswith("health records appended")]
     for line in appended or [line for line in lines if line][-1:]:     # PID's "nothing to record" only if all are
         print(line)
-    try:
-        _write_report(args.report, {"runs": [{"controller": k, **r.report} for k, r in results]}, incomplete)
-    except OutputError:
-        pass                                 # noted: named below with the others
-    if incomplete:
-        if health_error:
-            print(f"motor-twin: error: {health_error}", file=sys.stderr)
-        raise OutputError(incomplete.line())
-    if health_error:
-        raise OutputError(health_error)
+    runs = {"runs": [{"controller": k, **r.report} for k, r in results]}
+    _end_outputs(args.report, runs, incomplete, health_error)
 
 
 def _print_compare(kinds: list[str], reports: list[dict]) -> None:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from motor_twin.cli.errors import OutputError, UsageError
 from motor_twin.cli.health_record import append_health, check_health_target
-from motor_twin.cli.shared import (_bus_line, _clock_line, _loop_line, _write_report, close_rerun, estimates_lines,
+from motor_twin.cli.shared import (_bus_line, _clock_line, _end_outputs, _loop_line, close_rerun, estimates_lines,
                                    format_table)
 from motor_twin.control.tuning import gain_warning
 from motor_twin.control.trajectory import default_trajectory, session_cycles
@@ -166,18 +166,9 @@ def _outputs(args, results, telemetry, session, incomplete: IncompleteOutputs) -
     frames = getattr(args, "frames", None)
     if frames and Path(frames).exists() and frames not in incomplete:
         print(f"frames written to {frames}")
-    if results:
-        reports = [r.report for r in results]
-        try:
-            _write_report(args.report, reports[0] if args.command == "run" else {"runs": reports}, incomplete)
-        except OutputError:
-            pass                         # noted: named below with the others
-    if incomplete:
-        if health_error:
-            print(f"motor-twin: error: {health_error}", file=sys.stderr)
-        raise OutputError(incomplete.line())
-    if health_error:
-        raise OutputError(health_error)
+    reports = [r.report for r in results]
+    payload = (reports[0] if args.command == "run" else {"runs": reports}) if reports else None
+    _end_outputs(args.report, payload, incomplete, health_error)
 
 
 def _outputs_after(exc, args, results, telemetry, session, incomplete: IncompleteOutputs) -> None:

@@ -168,3 +168,22 @@ def _write_report(path: str | None, payload: dict, incomplete: IncompleteOutputs
         text = json.dumps(_json_safe(payload), indent=2, allow_nan=False) + "\n"
         _writing("report", path, lambda: Path(path).write_text(text), incomplete)
         print(f"report written to {path}")
+
+
+def _end_outputs(path: str | None, payload: dict | None, incomplete: IncompleteOutputs,
+                 health_error: str | None) -> None:
+    """Write the report (``payload`` None: no run to report), then end the command with what
+    went wrong: the files left incomplete in one line, a health store's failure printed
+    before it; else the health store's failure alone. The runs' own lines are printed by
+    then, so a failed output never hides them."""
+    if payload is not None:
+        try:
+            _write_report(path, payload, incomplete)
+        except OutputError:
+            pass                             # noted: named below with the others
+    if incomplete:
+        if health_error:
+            print(f"motor-twin: error: {health_error}", file=sys.stderr)
+        raise OutputError(incomplete.line())
+    if health_error:
+        raise OutputError(health_error)
