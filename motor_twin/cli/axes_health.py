@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import time
 
-from motor_twin.cli.errors import OutputError, UsageError
-from motor_twin.cli.health_record import health_store_path, session_temperature
+from motor_twin.cli.errors import UsageError
+from motor_twin.cli.health_record import health_store_path, nothing_to_record, session_temperature, store_session
 from motor_twin.config import axis_sessions
 
 
@@ -46,7 +46,7 @@ def append_axes_health(session, args, result) -> str | None:
     if not path:
         return None
     from motor_twin.health.record import from_run
-    from motor_twin.health.store import HealthStore, StoreError, shown
+    from motor_twin.health.store import shown
 
     wall = time.time()
     records, notes = [], []
@@ -61,12 +61,8 @@ def append_axes_health(session, args, result) -> str | None:
         if rec is not None:
             records.append(rec)
     if not records:
-        return f"health store {shown(path)}: nothing to record (no controller with estimates ran)"
-    try:
-        with HealthStore.create_or_open(path) as store:
-            numbers = store.append_session(records)
-    except StoreError as exc:
-        raise OutputError(str(exc)) from None
+        return nothing_to_record(path)
+    numbers = store_session(path, records)
     what = ", ".join(f"axis {r.axis} {r.controller} #{n}" for r, n in zip(records, numbers))
     ended = records[0].ended
     return "\n".join([f"health records appended to {shown(path)}: {what}"

@@ -46,7 +46,7 @@ def append_health(session, args, results) -> str | None:
     if not path:
         return None
     from motor_twin.health.record import from_run, identity_of
-    from motor_twin.health.store import HealthStore, StoreError, shown
+    from motor_twin.health.store import shown
 
     wall = time.time()
     records, notes = [], []
@@ -64,12 +64,8 @@ def append_health(session, args, results) -> str | None:
         if rec is not None:
             records.append(rec)
     if not records:
-        return f"health store {shown(path)}: nothing to record (no controller with estimates ran)"
-    try:
-        with HealthStore.create_or_open(path) as store:
-            numbers = store.append_session(records)
-    except StoreError as exc:
-        raise OutputError(str(exc)) from None
+        return nothing_to_record(path)
+    numbers = store_session(path, records)
     ended = records[0].ended
     what = ", ".join(f"{r.controller} #{n}" for r, n in zip(records, numbers))
     temp = records[0].temperature_C
@@ -77,6 +73,25 @@ def append_health(session, args, results) -> str | None:
                       + ("" if temp is None or session.health.temperature_C is not None
                          else f", {temp:g} C from {session.health.temperature_object}")
                       + ("" if ended == "completed" else f" (ended: {ended.split(':')[0]})"), *notes])
+
+
+def nothing_to_record(path: str) -> str:
+    """The line of a session none of whose controllers has estimates (PID alone)."""
+    from motor_twin.health.store import shown
+
+    return f"health store {shown(path)}: nothing to record (no controller with estimates ran)"
+
+
+def store_session(path: str, records: list) -> list[int]:
+    """Append one session's records to the store at ``path`` (created if new); their
+    numbers. A store that cannot take them is an OutputError: the runs are fine."""
+    from motor_twin.health.store import HealthStore, StoreError
+
+    try:
+        with HealthStore.create_or_open(path) as store:
+            return store.append_session(records)
+    except StoreError as exc:
+        raise OutputError(str(exc)) from None
 
 
 def session_temperature(session, report: dict) -> tuple[float | None, str]:
