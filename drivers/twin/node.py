@@ -37,7 +37,6 @@ from __future__ import annotations
 import math
 import struct
 import threading
-import time
 
 import can
 import canopen
@@ -52,6 +51,7 @@ from drivers.protocol.pdo import MAX_PDO_BITS, MappingError, entry_from_word
 from drivers.twin.logic import DriveLogic, Settings
 from drivers.twin.pdo_engine import PdoEngine
 from drivers.twin.sdo_block import SdoBlockServer, writable_in
+from drivers.twin.serve_loop import serve_nodes
 from motor_twin.plant.motor import LinearMotor
 
 # object-dictionary keys (index, subindex) of the live objects
@@ -631,27 +631,7 @@ class TwinNode:
         time then stands still for ever. A twin served from a thread of the master's own
         process dies with it, and shares its interpreter lock: a long hold of it would look
         like a silent master there."""
-        clock = time.monotonic
-        recv = self.bus.recv
-        self._bus_down = None
-        self._wall_watch = wall_clock_consumer and self.clock == "lockstep"
-        while not stop.is_set():
-            msg = recv(tick_s)
-            now = clock()
-            if msg is not None:
-                self.handle(msg, now)
-            if self._wall_watch and self._consumed and self._wall_silence(now):
-                # before the master is judged silent, what queued up while this process was not
-                # running (a busy core) is read: a heartbeat waiting there is a live master
-                for _ in range(10000):
-                    msg = recv(0)
-                    if msg is None:
-                        break
-                    self.handle(msg, clock())
-                now = clock()
-            self.tick(now)
-            if self._bus_down is not None:
-                raise self._bus_down
+        serve_nodes([self], self.handle, stop, tick_s, wall_clock_consumer)
 
     # ------------------------------------------------------------------ the SYNC cycle
 

@@ -18,9 +18,9 @@ node's own frames do.
 from __future__ import annotations
 
 import threading
-import time
 
 from drivers.protocol import profile as p
+from drivers.twin.serve_loop import serve_nodes
 
 
 def _cob_id(entry) -> int:
@@ -64,31 +64,7 @@ class TwinGroup:
         """Serve the nodes' bus until ``stop`` is set (``motor-twin drive`` with several
         nodes): every frame handled at the local monotonic time it was read, and time passing
         without frames (``TwinNode.tick``) for every node; see ``TwinNode.serve``."""
-        nodes = self.nodes
-        bus = nodes[0].bus
-        recv, clock = bus.recv, time.monotonic
-        for node in nodes:
-            node._bus_down = None
-            node._wall_watch = wall_clock_consumer and node.clock == "lockstep"
-        while not stop.is_set():
-            msg = recv(tick_s)
-            now = clock()
-            if msg is not None:
-                self.handle(msg, now)
-            if any(n._wall_watch and n._consumed and n._wall_silence(now) for n in nodes):
-                # what queued up while this process was not running is read before a master
-                # is judged silent: a heartbeat waiting there is a live master
-                for _ in range(10000):
-                    msg = recv(0)
-                    if msg is None:
-                        break
-                    self.handle(msg, clock())
-                now = clock()
-            for node in nodes:
-                node.tick(now)
-            for node in nodes:
-                if node._bus_down is not None:
-                    raise node._bus_down
+        serve_nodes(self.nodes, self.handle, stop, tick_s, wall_clock_consumer)
 
     def stats(self) -> dict:
         return {"nodes": [n.stats() for n in self.nodes]}
