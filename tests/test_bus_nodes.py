@@ -36,6 +36,22 @@ def _run(sessions, cycles=CYCLES, **kwargs):
         return traces, fault, setups
 
 
+def _run_heard(sessions, cycles, fd=False):
+    """Run the axes with a listener on their bus from the start; every frame it heard, in
+    order, the run's fault and its drives."""
+    sniffer = InProcessBus(sessions[0].bus.channel, fd=fd)
+    try:
+        _, fault, setups = _run(sessions, cycles=cycles)
+        frames = []
+        msg = sniffer.recv(0)
+        while msg is not None:
+            frames.append(msg)
+            msg = sniffer.recv(0)
+    finally:
+        sniffer.shutdown()
+    return frames, fault, setups
+
+
 # three default axes load classic CAN to 87 % at 1 kHz (worst-case stuffing): 800 Hz fits
 @pytest.mark.parametrize("node_ids,rate", [((1, 2), "rate_hz=1000"), ((3, 1, 2), "rate_hz=800")])
 def test_each_axis_of_several_nodes_runs_as_it_runs_alone_on_the_bus(node_ids, rate):
@@ -54,16 +70,7 @@ def test_each_axis_of_several_nodes_runs_as_it_runs_alone_on_the_bus(node_ids, r
 
 def test_one_sync_per_cycle_the_tpdos_in_cob_id_order_the_rpdos_in_axis_order():
     sessions = _axes((3, 1, 2), "rate_hz=800")
-    sniffer = InProcessBus(sessions[0].bus.channel)
-    try:
-        _, fault, setups = _run(sessions, cycles=40)
-        frames = []
-        msg = sniffer.recv(0)
-        while msg is not None:
-            frames.append(msg)
-            msg = sniffer.recv(0)
-    finally:
-        sniffer.shutdown()
+    frames, fault, setups = _run_heard(sessions, cycles=40)
     assert fault is None
     syncs = [i for i, f in enumerate(frames) if f.arbitration_id == p.SYNC_COB]
     assert len(syncs) >= 41                 # 40 cycles, then the stop's and the shutdown's
@@ -140,17 +147,7 @@ def test_two_axes_at_2_khz_are_refused_in_one_line_naming_the_load_and_the_ways_
 
 
 def test_two_axes_at_2_khz_with_can_fd_run_and_their_pdos_are_fd_frames():
-    sessions = node_sessions((1, 2), "bus.fd=true")
-    sniffer = InProcessBus(sessions[0].bus.channel, fd=True)
-    try:
-        _, fault, _ = _run(sessions, cycles=20)
-        frames = []
-        msg = sniffer.recv(0)
-        while msg is not None:
-            frames.append(msg)
-            msg = sniffer.recv(0)
-    finally:
-        sniffer.shutdown()
+    frames, fault, _ = _run_heard(node_sessions((1, 2), "bus.fd=true"), cycles=20, fd=True)
     assert fault is None
     pdos = [f for f in frames if 0x180 < f.arbitration_id < 0x280]
     assert len(pdos) >= 4 * 20 and all(f.is_fd for f in pdos)
