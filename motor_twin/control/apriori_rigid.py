@@ -55,6 +55,7 @@ import numpy as np
 
 from motor_twin.control.assumptions import design_delta_N
 from motor_twin.control.compensation import DESIRED_VELOCITY, STATE, form_code, linear_difference_gain
+from motor_twin.control.lyapunov_bound import LyapunovBound
 from motor_twin.plant.smooth_sign import smooth_sign
 
 ITERATIONS = 400                  # fixed-point steps before the region is declared open
@@ -62,7 +63,7 @@ OPEN_AT_M_S = 1e3                 # a velocity error no motion of this axis reac
 
 
 @dataclass
-class RigidApriori:
+class RigidApriori(LyapunovBound):
     """What the a priori bound at n = 2 is made of (the ``Theorem1`` fields of control.robust
     and the state region)."""
     h: list                       # [0, h2]: channel 1 (x1' = x2) is exact
@@ -82,15 +83,6 @@ class RigidApriori:
     k1: float = 0.0               # z1' = z2 - k1 z1, for the region check on data
     m_min: float = 1.0
     notes: list = field(default_factory=list)
-
-    def V(self, z) -> float:
-        return 0.5 * sum(c * m * zi * zi for c, m, zi in zip(self.weights, self.inertia, z))
-
-    def bound_V(self, t_s: float, v0: float) -> float:
-        if self.lambda_v <= 0:
-            return math.inf
-        e = math.exp(-self.lambda_v * t_s)
-        return e * v0 + self.eps_v / self.lambda_v * (1.0 - e)
 
 
 _DESIRED: dict = {}

@@ -59,6 +59,7 @@ import numpy as np
 
 from motor_twin.control.assumptions import design_delta_N
 from motor_twin.control.compensation import form_code, inertia_row_and_velocity, linear_difference_gain
+from motor_twin.control.lyapunov_bound import LyapunovBound
 from motor_twin.control.theorem1_step import (
     NRUN, R_H_MAX, R_MARGIN, R_STARTED, R_TRIP, R_Z1_0, R_Z2_0, lumped_uncertainty, run_time_bounds,
     run_time_check, run_time_constants, run_time_start)
@@ -210,7 +211,7 @@ def _rigid_report(session, trajectory, chunks, fast_term: bool) -> dict:
 
 
 @dataclass
-class Theorem1:
+class Theorem1(LyapunovBound):
     h: list            # lumped-term bound per channel
     eps_c: list        # attenuation h^2 / (4 k_is2) per channel
     weights: list      # c_i
@@ -219,15 +220,6 @@ class Theorem1:
     eps_v: float
     rate_terms: list = None   # m_i theta_dot_M max|d alpha_(i-1) / d theta_hat| per channel (P3)
     stroke_m: float = math.nan   # the desired trajectory's range, to say when a bound says nothing
-
-    def bound_V(self, t_s: float, v0: float) -> float:
-        if self.lambda_v <= 0:
-            return math.inf
-        e = math.exp(-self.lambda_v * t_s)
-        return e * v0 + self.eps_v / self.lambda_v * (1.0 - e)
-
-    def V(self, z) -> float:
-        return 0.5 * sum(c * m * zi * zi for c, m, zi in zip(self.weights, self.inertia, z))
 
 
 _H_CACHE: dict = {}

@@ -52,6 +52,7 @@ import numpy as np
 import sympy as sp
 
 from motor_twin.control.general.interval import IntervalError, enclose, magnitude
+from motor_twin.control.lyapunov_bound import LyapunovBound
 
 ITERATIONS = 200                 # fixed-point steps before the region is declared open
 SEGMENT_SAMPLES = 5              # samples of the trajectory per time segment
@@ -59,7 +60,7 @@ WEIGHTS = np.linspace(-4, 4, 81)  # log10 of the last channel's weight c_n tried
 
 
 @dataclass
-class OrderNApriori:
+class OrderNApriori(LyapunovBound):
     """The a priori bound over Omega of one derived design (control.robust's Theorem1 fields
     and the state region)."""
     h: list
@@ -78,15 +79,6 @@ class OrderNApriori:
     over_omega: bool = True
     z1_bound_m: float = math.inf
     notes: list = field(default_factory=list)
-
-    def V(self, z) -> float:
-        return 0.5 * sum(c * m * zi * zi for c, m, zi in zip(self.weights, self.inertia, z))
-
-    def bound_V(self, t_s: float, v0: float) -> float:
-        if self.lambda_v <= 0:
-            return math.inf
-        e = math.exp(-self.lambda_v * t_s)
-        return e * v0 + self.eps_v / self.lambda_v * (1.0 - e)
 
 
 @dataclass
