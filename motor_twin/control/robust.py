@@ -426,9 +426,10 @@ def _apriori_check(th1, chunks, v0_of=None) -> dict:
     }
 
 
-def a_priori_theorem1(session, trajectory, fast_term: bool) -> Theorem1:
-    """(28)-(29) for the session's gains and bounds, from the derived design of its motor
-    (n = 2 rigid, n = 3 electrical), before any signal is seen."""
+def _design_inputs(session, fast_term: bool):
+    """What (28)-(29) are computed from, for the derived design of the session's motor: the
+    parameter names, the gains (k_is1, k_is2, gamma_d, dc_max), the bounds of Omega, the true
+    parameters, the compiled design, its order n and the disturbance bound per channel."""
     from motor_twin.control.general.build import compiled_design, gains, parameter_names
 
     m, c = session.motor, session.controller
@@ -438,9 +439,17 @@ def a_priori_theorem1(session, trajectory, fast_term: bool) -> Theorem1:
         gd, dm = [0.0] * len(gd), [0.0] * len(dm)
     lo, hi = c.bounds.as_lists(names)
     truth = list(m.true_parameters) + (list(m.true_electrical) if m.model == "electrical" else [])
-    compiled = compiled_design(session, session.controller.compensation)
+    compiled = compiled_design(session, c.compensation)
     n = compiled.derivation.parsed.system.n
     delta = [0.0, design_delta_N(session)] + [0.0] * (n - 2)          # no voltage disturbance
+    return names, k, ks, gd, dm, lo, hi, truth, compiled, n, delta
+
+
+def a_priori_theorem1(session, trajectory, fast_term: bool) -> Theorem1:
+    """(28)-(29) for the session's gains and bounds, from the derived design of its motor
+    (n = 2 rigid, n = 3 electrical), before any signal is seen."""
+    m, c = session.motor, session.controller
+    names, k, ks, gd, dm, lo, hi, truth, compiled, n, delta = _design_inputs(session, fast_term)
     # At n = 2 the desired states and the regressor of theta_tilde along them do not involve
     # the true parameters (x_2d = x_1d'), so h is cached without them; at n >= 3 they enter.
     key = (session.trajectory, session.duration_s, m.model, tuple(k), tuple(ks),
@@ -456,18 +465,9 @@ def order_n_theorem1(session, trajectory, fast_term: bool, region=None):
     <= one encoder increment, z2(0) = 0, and z3(0) what the law makes of that with the
     initial estimates and zero current. ``region``: the |z_i| assumed (default: the bound's own)."""
     from motor_twin.control.general.apriori import order_n_apriori
-    from motor_twin.control.general.build import compiled_design, gains, parameter_names
 
-    m, c = session.motor, session.controller
-    names = parameter_names(session)
-    k, ks, gd, dm = gains(session)
-    if not fast_term:                     # IARC, DARC: no dc_hat, so neither (21) nor its bound
-        gd, dm = [0.0] * len(gd), [0.0] * len(dm)
-    lo, hi = c.bounds.as_lists(names)
-    truth = list(m.true_parameters) + (list(m.true_electrical) if m.model == "electrical" else [])
-    compiled = compiled_design(session, c.compensation)
-    n = compiled.derivation.parsed.system.n
-    delta = [0.0, design_delta_N(session)] + [0.0] * (n - 2)          # no voltage disturbance
+    c = session.controller
+    names, k, ks, gd, dm, lo, hi, truth, compiled, n, delta = _design_inputs(session, fast_term)
     res = session.encoder.resolution
     starts = [_initial_errors(compiled, session, trajectory, c.initial.as_list(names), s * res, 0.0)
               for s in (-1.0, 1.0)]
