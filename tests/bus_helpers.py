@@ -8,6 +8,7 @@ import socket
 import subprocess
 import sys
 import threading
+from contextlib import contextmanager
 
 import can
 
@@ -18,6 +19,30 @@ from motor_twin.runtime.bus import open_bus
 from motor_twin.runtime.timing import bus_timing
 
 _ids = itertools.count()
+
+
+@contextmanager
+def frames_heard_on_vcan0():
+    """Every frame a listener on the kernel's vcan0 (CAN FD) hears while the block runs, in
+    the order heard (what candump would show); the listener stops when the block ends."""
+    sniffer = can.Bus(interface="socketcan", channel="vcan0", fd=True)
+    seen: list[can.Message] = []
+    stop = threading.Event()
+
+    def listen():
+        while not stop.is_set():
+            msg = sniffer.recv(0.05)
+            if msg is not None:
+                seen.append(msg)
+
+    thread = threading.Thread(target=listen, daemon=True)
+    thread.start()
+    try:
+        yield seen
+    finally:
+        stop.set()
+        thread.join(5)
+        sniffer.shutdown()
 
 
 def channel() -> str:

@@ -18,6 +18,7 @@ from pathlib import Path
 import can
 import pytest
 
+from bus_helpers import frames_heard_on_vcan0
 from motor_twin.config import load_session
 from motor_twin.runtime.hil import run_over_bus
 
@@ -37,36 +38,22 @@ def _sets(*settings: str) -> list[str]:
 
 def test_the_pdos_go_in_fd_frames_on_vcan0_across_processes_with_the_in_process_figures(tmp_path):
     vcan0 = ["bus.interface=socketcan", "bus.channel=vcan0"]
-    sniffer = can.Bus(interface="socketcan", channel="vcan0", fd=True)
-    seen: list[can.Message] = []
-    stop = threading.Event()
-
-    def sniff():
-        while not stop.is_set():
-            msg = sniffer.recv(0.05)
-            if msg is not None:
-                seen.append(msg)
-
-    thread = threading.Thread(target=sniff, daemon=True)
-    thread.start()
-    drive = subprocess.Popen([MOTOR_TWIN, "drive", "--clock", "lockstep", *_sets(*vcan0, *FD_4K, *PATIENT)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        line = []
-        reader = threading.Thread(target=lambda: line.append(drive.stdout.readline()), daemon=True)
-        reader.start()
-        reader.join(WAIT_S)
-        assert line and "(CAN FD, data phase 5000000 bit/s)" in line[0], (line, drive.poll())
-        run = subprocess.run([MOTOR_TWIN, "run", "--drive", "cia402", "--report", str(tmp_path / "run.json"),
-                              "--frames", str(tmp_path / "run.log"),
-                              *_sets(*vcan0, *FD_4K, *PATIENT, f"duration_s={DURATION_S}")],
-                             capture_output=True, text=True, timeout=WAIT_S)
-    finally:
-        drive.terminate()
-        drive.communicate(timeout=WAIT_S)
-        stop.set()
-        thread.join(5)
-        sniffer.shutdown()
+    with frames_heard_on_vcan0() as seen:
+        drive = subprocess.Popen([MOTOR_TWIN, "drive", "--clock", "lockstep", *_sets(*vcan0, *FD_4K, *PATIENT)],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            line = []
+            reader = threading.Thread(target=lambda: line.append(drive.stdout.readline()), daemon=True)
+            reader.start()
+            reader.join(WAIT_S)
+            assert line and "(CAN FD, data phase 5000000 bit/s)" in line[0], (line, drive.poll())
+            run = subprocess.run([MOTOR_TWIN, "run", "--drive", "cia402", "--report", str(tmp_path / "run.json"),
+                                  "--frames", str(tmp_path / "run.log"),
+                                  *_sets(*vcan0, *FD_4K, *PATIENT, f"duration_s={DURATION_S}")],
+                                 capture_output=True, text=True, timeout=WAIT_S)
+        finally:
+            drive.terminate()
+            drive.communicate(timeout=WAIT_S)
     assert run.returncode == 0, run.stderr
     assert "at CAN FD 1 / 5 Mbit/s (PDOs in FD frames)" in run.stdout
     import json

@@ -14,10 +14,9 @@ import threading
 from contextlib import ExitStack
 from pathlib import Path
 
-import can
 import pytest
 
-from bus_helpers import node_sessions, run_axes
+from bus_helpers import frames_heard_on_vcan0, node_sessions, run_axes
 from motor_twin.runtime.drives import open_drives
 
 pytestmark = pytest.mark.kernel_can
@@ -38,36 +37,22 @@ def _run(sessions):
 
 def test_two_nodes_of_one_drive_process_on_vcan0_in_fd_frames_give_the_in_process_figures():
     vcan0 = ["bus.interface=socketcan", "bus.channel=vcan0"]
-    sniffer = can.Bus(interface="socketcan", channel="vcan0", fd=True)
-    seen: list[can.Message] = []
-    stop = threading.Event()
-
-    def sniff():
-        while not stop.is_set():
-            msg = sniffer.recv(0.05)
-            if msg is not None:
-                seen.append(msg)
-
-    thread = threading.Thread(target=sniff, daemon=True)
-    thread.start()
-    sets = [a for s in (*vcan0, *FD, *PATIENT) for a in ("--set", s)]
-    drive = subprocess.Popen([MOTOR_TWIN, "drive", "--clock", "lockstep", "--nodes", "1,2", *sets],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        line = []
-        reader = threading.Thread(target=lambda: line.extend([drive.stdout.readline(), drive.stdout.readline()]),
-                                  daemon=True)
-        reader.start()
-        reader.join(WAIT_S)
-        assert len(line) == 2 and "node 2 on socketcan:vcan0" in line[1], (line, drive.poll())
-        there, fault = _run(node_sessions((1, 2), "drive.kind=cia402", *vcan0, *FD, *PATIENT,
-                                          channel_name="vcan0"))
-    finally:
-        drive.terminate()
-        drive.communicate(timeout=WAIT_S)
-        stop.set()
-        thread.join(5)
-        sniffer.shutdown()
+    with frames_heard_on_vcan0() as seen:
+        sets = [a for s in (*vcan0, *FD, *PATIENT) for a in ("--set", s)]
+        drive = subprocess.Popen([MOTOR_TWIN, "drive", "--clock", "lockstep", "--nodes", "1,2", *sets],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            line = []
+            reader = threading.Thread(target=lambda: line.extend([drive.stdout.readline(),
+                                                                  drive.stdout.readline()]), daemon=True)
+            reader.start()
+            reader.join(WAIT_S)
+            assert len(line) == 2 and "node 2 on socketcan:vcan0" in line[1], (line, drive.poll())
+            there, fault = _run(node_sessions((1, 2), "drive.kind=cia402", *vcan0, *FD, *PATIENT,
+                                              channel_name="vcan0"))
+        finally:
+            drive.terminate()
+            drive.communicate(timeout=WAIT_S)
     assert fault is None, fault
     here, fault = _run(node_sessions((1, 2), *FD, channel_name=f"kernel_can_nodes_{os.getpid()}"))
     assert fault is None
