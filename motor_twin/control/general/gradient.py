@@ -15,23 +15,16 @@ product F_ri eps_r scaled, then Gamma tau over every column), so the floats are 
 from __future__ import annotations
 
 from motor_twin.control.general.codegen import DesignSource
+from motor_twin.control.general.prediction_error import prediction_error_lines, row_supports
 
 NAME = "gen_gradient_gain"
 
 
 def gradient_source(p: int, entries) -> DesignSource:
-    nrows = 1 + max((r for r, _ in entries), default=-1)
-    rows = range(nrows)
-    supports = [[c for r2, c in entries if r2 == r and c is not None] for r in rows]
-    where = {e: k for k, e in enumerate(entries)}
+    supports = row_supports(entries)
+    rows = range(len(supports))
     lines = [f"def {NAME}(g, v, th, nu):"]
-    for r in rows:
-        lines += [f"    f{r}_{j} = v[{where[(r, j)]}]" for j in supports[r]]
-    for r in rows:
-        terms = " + ".join(f"f{r}_{j} * th[{j}]" for j in supports[r]) or "0.0"
-        lines.append(f"    e{r} = {terms} - v[{where[(r, None)]}]")
-    fro = " + ".join(f"f{r}_{j} * f{r}_{j}" for r in rows for j in supports[r]) or "0.0"
-    lines.append(f"    fro2 = {fro}")
+    lines += prediction_error_lines(entries)
     lines.append("    scale = 1.0 / (1.0 + nu * fro2)")
     for i in range(p):
         terms = [f"f{r}_{i} * e{r} * scale" for r in rows if i in supports[r]]

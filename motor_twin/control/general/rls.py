@@ -26,6 +26,7 @@ Generated functions:
 from __future__ import annotations
 
 from motor_twin.control.general.codegen import DesignSource
+from motor_twin.control.general.prediction_error import prediction_error_lines, row_supports
 
 NAMES = ("gen_rls_gain", "gen_rls_covariance", "gen_rls_trace")
 
@@ -39,21 +40,13 @@ def compile_rls(p: int, entries, blocks: bool):
 
 def rls_source(p: int, entries, blocks: bool) -> DesignSource:
     """The least-squares step for ``p`` parameters and the regressor layout ``entries``."""
-    nrows = 1 + max((r for r, _ in entries), default=-1)
-    rows = range(nrows)
-    supports = [[c for r2, c in entries if r2 == r and c is not None] for r in rows]
-    where = {e: k for k, e in enumerate(entries)}
+    supports = row_supports(entries)
+    rows = range(len(supports))
     outer = [list(sup) if blocks else list(range(p)) for sup in supports]   # where q_r lives
     need = sorted({i for o in outer for i in o} | {j for s in supports for j in s})
     lines = ["def gen_rls_gain(g, v, th, dt):"]
     lines += [f"    g{i} = g[{i}]" for i in need]
-    for r in rows:
-        lines += [f"    f{r}_{j} = v[{where[(r, j)]}]" for j in supports[r]]
-    for r in rows:
-        terms = " + ".join(f"f{r}_{j} * th[{j}]" for j in supports[r]) or "0.0"
-        lines.append(f"    e{r} = {terms} - v[{where[(r, None)]}]")
-    fro = " + ".join(f"f{r}_{j} * f{r}_{j}" for r in rows for j in supports[r]) or "0.0"
-    lines.append(f"    fro2 = {fro}")
+    lines += prediction_error_lines(entries)
     for r in rows:
         for i in outer[r]:
             terms = " + ".join(f"g{i}[{j}] * f{r}_{j}" for j in supports[r]) or "0.0"
