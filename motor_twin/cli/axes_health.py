@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 
 from motor_twin.cli.errors import UsageError
-from motor_twin.cli.health_record import health_store_path, nothing_to_record, session_temperature, store_session
+from motor_twin.cli.health_record import add_record, health_store_path, nothing_to_record, store_session
 from motor_twin.config import axis_sessions
 
 
@@ -45,7 +45,6 @@ def append_axes_health(session, args, result) -> str | None:
     path = health_store_path(session, args)
     if not path:
         return None
-    from motor_twin.health.record import from_run
     from motor_twin.health.store import shown
 
     wall = time.time()
@@ -53,13 +52,8 @@ def append_axes_health(session, args, result) -> str | None:
     for name, one, run in zip(result.names, axis_sessions(session), result.results):
         if run.report is None:
             continue
-        temperature, note = session_temperature(one, run.report)
-        if note and note not in notes:
-            notes.append(note)
-        rec = from_run(one, run, axis_identity(session, name), axis_name=f"{name} (node {one.drive.node_id})",
-                       temperature_C=temperature, wall_s=wall)
-        if rec is not None:
-            records.append(rec)
+        add_record(records, notes, one, run, axis_identity(session, name), wall,
+                   axis_name=f"{name} (node {one.drive.node_id})")
     if not records:
         return nothing_to_record(path)
     numbers = store_session(path, records)

@@ -45,7 +45,7 @@ def append_health(session, args, results) -> str | None:
     path = health_store_path(session, args)
     if not path:
         return None
-    from motor_twin.health.record import from_run, identity_of
+    from motor_twin.health.record import identity_of
     from motor_twin.health.store import shown
 
     wall = time.time()
@@ -56,13 +56,7 @@ def append_health(session, args, results) -> str | None:
             raise OutputError(f"health store {shown(path)}: the drive reported no 0x1018 identity and health.axis is "
                               f"not set: no record appended; set health.axis")
         axis, revision = ident if ident is not None else (session.health.axis, "")
-        temperature, note = session_temperature(session, r.report)
-        if note and note not in notes:
-            notes.append(note)
-        rec = from_run(session, r, axis, axis_name=session.health.axis, revision=revision,
-                       temperature_C=temperature, wall_s=wall)
-        if rec is not None:
-            records.append(rec)
+        add_record(records, notes, session, r, axis, wall, axis_name=session.health.axis, revision=revision)
     if not records:
         return nothing_to_record(path)
     numbers = store_session(path, records)
@@ -73,6 +67,19 @@ def append_health(session, args, results) -> str | None:
                       + ("" if temp is None or session.health.temperature_C is not None
                          else f", {temp:g} C from {session.health.temperature_object}")
                       + ("" if ended == "completed" else f" (ended: {ended.split(':')[0]})"), *notes])
+
+
+def add_record(records: list, notes: list, session, run, axis: str, wall_s: float, **named) -> None:
+    """Add the health record of one run to ``records`` (none for a controller without
+    estimates) and, once per session, the line saying why it has no temperature to ``notes``."""
+    from motor_twin.health.record import from_run
+
+    temperature, note = session_temperature(session, run.report)
+    if note and note not in notes:
+        notes.append(note)
+    rec = from_run(session, run, axis, temperature_C=temperature, wall_s=wall_s, **named)
+    if rec is not None:
+        records.append(rec)
 
 
 def nothing_to_record(path: str) -> str:
