@@ -45,8 +45,8 @@ def append_health(session, args, results) -> str | None:
     path = health_store_path(session, args)
     if not path:
         return None
-    from motor_twin.health.record import from_run, identity_of
-    from motor_twin.health.store import HealthStore, StoreError, shown
+    from motor_twin.health.record import identity_of
+    from motor_twin.health.store import shown
 
     wall = time.time()
     records, notes = [], []
@@ -56,20 +56,10 @@ def append_health(session, args, results) -> str | None:
             raise OutputError(f"health store {shown(path)}: the drive reported no 0x1018 identity and health.axis is "
                               f"not set: no record appended; set health.axis")
         axis, revision = ident if ident is not None else (session.health.axis, "")
-        temperature, note = session_temperature(session, r.report)
-        if note and note not in notes:
-            notes.append(note)
-        rec = from_run(session, r, axis, axis_name=session.health.axis, revision=revision,
-                       temperature_C=temperature, wall_s=wall)
-        if rec is not None:
-            records.append(rec)
+        add_record(records, notes, session, r, axis, wall, axis_name=session.health.axis, revision=revision)
     if not records:
-        return f"health store {shown(path)}: nothing to record (no controller with estimates ran)"
-    try:
-        with HealthStore.create_or_open(path) as store:
-            numbers = store.append_session(records)
-    except StoreError as exc:
-        raise OutputError(str(exc)) from None
+        return nothing_to_record(path)
+    numbers = store_session(path, records)
     ended = records[0].ended
     what = ", ".join(f"{r.controller} #{n}" for r, n in zip(records, numbers))
     temp = records[0].temperature_C
@@ -77,6 +67,38 @@ def append_health(session, args, results) -> str | None:
                       + ("" if temp is None or session.health.temperature_C is not None
                          else f", {temp:g} C from {session.health.temperature_object}")
                       + ("" if ended == "completed" else f" (ended: {ended.split(':')[0]})"), *notes])
+
+
+def add_record(records: list, notes: list, session, run, axis: str, wall_s: float, **named) -> None:
+    """Add the health record of one run to ``records`` (none for a controller without
+    estimates) and, once per session, the line saying why it has no temperature to ``notes``."""
+    from motor_twin.health.record import from_run
+
+    temperature, note = session_temperature(session, run.report)
+    if note and note not in notes:
+        notes.append(note)
+    rec = from_run(session, run, axis, temperature_C=temperature, wall_s=wall_s, **named)
+    if rec is not None:
+        records.append(rec)
+
+
+def nothing_to_record(path: str) -> str:
+    """The line of a session none of whose controllers has estimates (PID alone)."""
+    from motor_twin.health.store import shown
+
+    return f"health store {shown(path)}: nothing to record (no controller with estimates ran)"
+
+
+def store_session(path: str, records: list) -> list[int]:
+    """Append one session's records to the store at ``path`` (created if new); their
+    numbers. A store that cannot take them is an OutputError: the runs are fine."""
+    from motor_twin.health.store import HealthStore, StoreError
+
+    try:
+        with HealthStore.create_or_open(path) as store:
+            return store.append_session(records)
+    except StoreError as exc:
+        raise OutputError(str(exc)) from None
 
 
 def session_temperature(session, report: dict) -> tuple[float | None, str]:

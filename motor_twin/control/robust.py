@@ -59,6 +59,7 @@ import numpy as np
 
 from motor_twin.control.assumptions import design_delta_N
 from motor_twin.control.compensation import form_code, inertia_row_and_velocity, linear_difference_gain
+from motor_twin.control.lyapunov_bound import LyapunovBound
 from motor_twin.control.theorem1_step import (
     NRUN, R_H_MAX, R_MARGIN, R_STARTED, R_TRIP, R_Z1_0, R_Z2_0, lumped_uncertainty, run_time_bounds,
     run_time_check, run_time_constants, run_time_start)
@@ -210,7 +211,7 @@ def _rigid_report(session, trajectory, chunks, fast_term: bool) -> dict:
 
 
 @dataclass
-class Theorem1:
+class Theorem1(LyapunovBound):
     h: list            # lumped-term bound per channel
     eps_c: list        # attenuation h^2 / (4 k_is2) per channel
     weights: list      # c_i
@@ -219,15 +220,6 @@ class Theorem1:
     eps_v: float
     rate_terms: list = None   # m_i theta_dot_M max|d alpha_(i-1) / d theta_hat| per channel (P3)
     stroke_m: float = math.nan   # the desired trajectory's range, to say when a bound says nothing
-
-    def bound_V(self, t_s: float, v0: float) -> float:
-        if self.lambda_v <= 0:
-            return math.inf
-        e = math.exp(-self.lambda_v * t_s)
-        return e * v0 + self.eps_v / self.lambda_v * (1.0 - e)
-
-    def V(self, z) -> float:
-        return 0.5 * sum(c * m * zi * zi for c, m, zi in zip(self.weights, self.inertia, z))
 
 
 _H_CACHE: dict = {}
@@ -434,9 +426,10 @@ def _apriori_check(th1, chunks, v0_of=None) -> dict:
     }
 
 
-def a_priori_theorem1(session, trajectory, fast_term: bool) -> Theorem1:
-    """(28)-(29) for the session's gains and bounds, from the derived design of its motor
-    (n = 2 rigid, n = 3 electrical), before any signal is seen."""
+def _design_inputs(session, fast_term: bool):
+    """What (28)-(29) are computed from, for the derived design of the session's motor: the
+    parameter names, the gains (k_is1, k_is2, gamma_d, dc_max), the bounds of Omega, the true
+    parameters, the compiled design, its order n and the disturbance bound per channel."""
     from motor_twin.control.general.build import compiled_design, gains, parameter_names
 
     m, c = session.motor, session.controller
@@ -446,9 +439,17 @@ def a_priori_theorem1(session, trajectory, fast_term: bool) -> Theorem1:
         gd, dm = [0.0] * len(gd), [0.0] * len(dm)
     lo, hi = c.bounds.as_lists(names)
     truth = list(m.true_parameters) + (list(m.true_electrical) if m.model == "electrical" else [])
-    compiled = compiled_design(session, session.controller.compensation)
+    compiled = compiled_design(session, c.compensation)
     n = compiled.derivation.parsed.system.n
     delta = [0.0, design_delta_N(session)] + [0.0] * (n - 2)          # no voltage disturbance
+    return names, k, ks, gd, dm, lo, hi, truth, compiled, n, delta
+
+
+def a_priori_theorem1(session, trajectory, fast_term: bool) -> Theorem1:
+    """(28)-(29) for the session's gains and bounds, from the derived design of its motor
+    (n = 2 rigid, n = 3 electrical), before any signal is seen."""
+    m, c = session.motor, session.controller
+    names, k, ks, gd, dm, lo, hi, truth, compiled, n, delta = _design_inputs(session, fast_term)
     # At n = 2 the desired states and the regressor of theta_tilde along them do not involve
     # the true parameters (x_2d = x_1d'), so h is cached without them; at n >= 3 they enter.
     key = (session.trajectory, session.duration_s, m.model, tuple(k), tuple(ks),
@@ -464,18 +465,9 @@ def order_n_theorem1(session, trajectory, fast_term: bool, region=None):
     <= one encoder increment, z2(0) = 0, and z3(0) what the law makes of that with the
     initial estimates and zero current. ``region``: the |z_i| assumed (default: the bound's own)."""
     from motor_twin.control.general.apriori import order_n_apriori
-    from motor_twin.control.general.build import compiled_design, gains, parameter_names
 
-    m, c = session.motor, session.controller
-    names = parameter_names(session)
-    k, ks, gd, dm = gains(session)
-    if not fast_term:                     # IARC, DARC: no dc_hat, so neither (21) nor its bound
-        gd, dm = [0.0] * len(gd), [0.0] * len(dm)
-    lo, hi = c.bounds.as_lists(names)
-    truth = list(m.true_parameters) + (list(m.true_electrical) if m.model == "electrical" else [])
-    compiled = compiled_design(session, c.compensation)
-    n = compiled.derivation.parsed.system.n
-    delta = [0.0, design_delta_N(session)] + [0.0] * (n - 2)          # no voltage disturbance
+    c = session.controller
+    names, k, ks, gd, dm, lo, hi, truth, compiled, n, delta = _design_inputs(session, fast_term)
     res = session.encoder.resolution
     starts = [_initial_errors(compiled, session, trajectory, c.initial.as_list(names), s * res, 0.0)
               for s in (-1.0, 1.0)]
