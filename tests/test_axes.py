@@ -190,6 +190,16 @@ def test_the_xy_stage_tracks_a_circle_with_a_small_contour_error_and_reports_it(
     assert c["rms_m"] <= max(report["axes"][a]["metrics"]["e_rms_m"] for a in "xy") * 2
 
 
+def test_check_counts_every_axiss_node_in_the_bus_budget_as_the_run_does(capsys):
+    assert main(["check", str(CONFIGS / "xy.yaml")]) == 0
+    out = capsys.readouterr().out
+    for frame in ("RPDO1 0x201", "TPDO1 0x181", "RPDO1 0x202", "TPDO1 0x182"):
+        assert frame in out
+    assert main(["check", str(CONFIGS / "xy.yaml"), "--set", "rate_hz=2000"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "of 2 nodes" in err and len(err.splitlines()) == 1
+
+
 def test_over_the_bus_the_run_prints_the_shared_bus_and_each_nodes_share(capsys):
     """The gantry preset as shipped runs over the bus (its three nodes need CAN FD at 1 kHz),
     and the terminal shows the one bus's load and what each node put on it."""

@@ -5,7 +5,7 @@ the SDK is large and a check must not pay for it."""
 from __future__ import annotations
 
 from motor_twin.cli.shared import _hex
-from motor_twin.config import ConfigError, describe, load_session
+from motor_twin.config import ConfigError, axis_sessions, describe, load_session
 from motor_twin.control.trajectory import default_trajectory
 
 
@@ -25,11 +25,12 @@ def cmd_check(args) -> int:
     if session.motor.model == "rigid":  # the bus time its cyclic frames take; over the limit, refused
         from motor_twin.runtime.bus_budget import refusal, session_budget
 
-        budget = session_budget(session)
+        axes = axis_sessions(session)   # every axis's node on the one bus, as a run counts them
+        budget = session_budget(axes)
         for line in budget.lines():
             print(line)
         if not budget.fits:
-            raise ConfigError(refusal(session, budget))
+            raise ConfigError(refusal(axes[0], budget, len(axes), axes))
     print(f"{args.session}: valid")
     if args.drive:
         _check_live_drive(session)
