@@ -176,6 +176,9 @@ def test_compare_of_a_multi_axis_session_over_the_bus_records_each_controllers_a
     for kind in ("diarc", "iarc"):                    # each controller's path, contour line and axes
         assert f"{kind}: What the axes do together" in page and f"{kind}: contour error" in page
         assert f"Axis x ({kind}), node 1" in page and f"Axis y ({kind}), node 2" in page
+    # each axis stands against its own history, kept by name though a drive identity answered
+    assert page.count("axis x, session 1 of 1") == 2 and page.count("axis y, session 1 of 1") == 2
+    assert "no record of this run" not in page
     from motor_twin.health.store import HealthStore
 
     with HealthStore.create_or_open(str(store)) as db:
@@ -184,9 +187,14 @@ def test_compare_of_a_multi_axis_session_over_the_bus_records_each_controllers_a
 
 
 def test_a_multi_axis_run_over_the_bus_records_each_node_and_reads_back_the_same(tmp_path):
-    rrd = tmp_path / "bus.rrd"
-    code, out, err = _run(["run", str(CONFIGS / "xy.yaml"), "--set", "duration_s=0.2", "--rerun", f"save={rrd}"])
+    rrd, store, html = tmp_path / "bus.rrd", tmp_path / "h.db", tmp_path / "bus.html"
+    code, out, err = _run(["run", str(CONFIGS / "xy.yaml"), "--set", "duration_s=0.2", "--rerun", f"save={rrd}",
+                           "--health", str(store)])
     assert code == 0, err
+    code, _, err = _run(["report", str(rrd), "-o", str(html)])
+    assert code == 0, err
+    page = html.read_text()
+    assert "axis x, session 1 of 1" in page and "axis y, session 1 of 1" in page, "each axis against its history"
     entities = _entities(rrd)
     assert {"/axes/x/loop/bus_load_pct", "/axes/y/loop/bus_load_pct", "/axes/xy/contour_error_um"} <= entities
     code, back, err = _run(["inspect", str(rrd)])

@@ -47,10 +47,11 @@ def run_standing(run, report: dict):
 
     final = {n: float(v) for n, v in zip(params["names"], params["final"])}
     axis = health.get("axis") or ""
-    prefix = f"{AXES}/"
-    if run.label.startswith(prefix):        # an axis of a multi-axis run: its own history
-        axis = axis_key(axis, run.label[len(prefix):])
-    st = session_standing(store, axis, run.meta.get("controller", ""), run.summary, final)
+    parts = run.label.split("/")         # axes/NAME, or KIND/axes/NAME in a compare recording
+    by_name = len(parts) >= 2 and parts[-2] == AXES   # an axis of a multi-axis run: its history by name
+    if by_name:
+        axis = axis_key(axis, parts[-1])
+    st = session_standing(store, axis, run.meta.get("controller", ""), run.summary, final, by_name=by_name)
     if st.session is None:
         return f"health store {st.store}", [], [], st.note
     header = ["parameter", "state", "since", "baseline", "this session", "+-95 %", "change %"]

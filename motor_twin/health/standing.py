@@ -31,11 +31,13 @@ class Standing:
 
 
 def session_standing(store_path: str, axis_name: str, controller: str, summary: dict,
-                     final: dict[str, float]) -> Standing:
+                     final: dict[str, float], by_name: bool = False) -> Standing:
     """The standing of the run whose recording holds ``summary`` (its end: how it ended, the
-    drive's report with its 0x1018 identity) and ``final`` estimates."""
+    drive's report with its 0x1018 identity) and ``final`` estimates. ``by_name``: the
+    history is ``axis_name``'s whatever drive answered (an axis of a multi-axis run is kept
+    under its name, in-process and over the bus alike)."""
     out = Standing(shown(store_path), controller=controller)
-    ident = identity_of({"drive": (summary or {}).get("drive")})
+    ident = None if by_name else identity_of({"drive": (summary or {}).get("drive")})
     out.axis = ident[0] if ident is not None else axis_name
     if not out.axis:
         out.note = (f"health store {out.store}: the run has neither a drive identity (0x1018) nor a health.axis "
