@@ -12,7 +12,8 @@ from drivers.base import DriveFault
 from motor_twin.cli.axes_health import append_axes_health, check_axes_health
 from motor_twin.cli.errors import OutputError, UsageError
 from motor_twin.cli.session_runs import _missed_warning
-from motor_twin.cli.shared import _clock_line, _end_outputs, _loop_line, close_rerun, estimates_lines, format_table
+from motor_twin.cli.shared import (_clock_line, _end_outputs, _loop_line, bus_rates_text, close_rerun, estimates_lines,
+                                    format_table)
 from motor_twin.config import PARAMETER_NAMES, axis_sessions, parse_rerun_modes
 from motor_twin.telemetry.axes_recording import summary_lines
 from motor_twin.telemetry.schema import axis_label
@@ -273,8 +274,7 @@ def _shared_bus_line(names, reports) -> str | None:
     if not all(drives):
         return None                              # in-process: no bus
     d0 = drives[0]
-    rates = (f"CAN FD {d0['bitrate'] / 1e6:g} / {d0['data_bitrate'] / 1e6:g} Mbit/s (PDOs in FD frames)"
-             if d0.get("fd") else f"{d0['bitrate'] / 1e6:g} Mbit/s")
+    rates = bus_rates_text(d0)
     total = sum(d["bus_load_pct"] for d in drives)
     lines = [f"bus {d0['bus']} at {rates}, {len(drives)} nodes: load {total:.1f} %, "
              f"{d0['frames']['sync']} SYNC"]

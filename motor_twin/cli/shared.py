@@ -107,14 +107,19 @@ def _loop_line(r: dict, label: str | None = None) -> str:
             f"{sim_rate:.1f} simulated s per wall s")
 
 
+def bus_rates_text(d: dict) -> str:
+    """A drive report's bus speed: classical, or CAN FD's arbitration / data rates."""
+    return (f"CAN FD {d['bitrate'] / 1e6:g} / {d['data_bitrate'] / 1e6:g} Mbit/s (PDOs in FD frames)"
+            if d.get("fd") else f"{d['bitrate'] / 1e6:g} Mbit/s")
+
+
 def _bus_line(r: dict) -> str | None:
     d = r.get("drive")
     if not d:
         return None
     f = d["frames"]
     # two lines: a run's figures stay within 100 columns
-    rates = (f"CAN FD {d['bitrate'] / 1e6:g} / {d['data_bitrate'] / 1e6:g} Mbit/s (PDOs in FD frames)"
-             if d.get("fd") else f"{d['bitrate'] / 1e6:g} Mbit/s")
+    rates = bus_rates_text(d)
     line = (f"bus {d['bus']} at {rates}: load {d['bus_load_pct']:.1f} %, "
             f"{d['cycle_bus_time_us']:.0f} us of frames per cycle\n"
             f"  frames: {f['sync']} SYNC / {f['tpdo']} TPDO / {f['rpdo']} RPDO, {f['emcy']} EMCY, "
