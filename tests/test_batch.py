@@ -142,6 +142,29 @@ def test_electrical_batch_rows_match_scalar_runs(case):
             assert math.isfinite(row["pe_kappa_min"]) and math.isfinite(row["back_emf_informed"])
 
 
+@pytest.mark.parametrize("case", ["default", "estimator gradient"])
+def test_electrical_health_records_from_the_batch_engine_are_the_scalar_runs_records(case):
+    """A health record read off the derived loop's output (a sweep's, a simulated life's) is
+    the record of the session's scalar run, every field: the seven parameters by name with
+    their standard errors (least squares) and what the online monitor said at the end."""
+    from health_records import record_differences
+    from motor_twin.health.life import record_of_run, run_sessions
+
+    session = load_session(ELECTRICAL, ELECTRICAL_SHORT + ELECTRICAL_KINDS[case] + ["health.axis=coil"])
+    kinds = ("diarc", "iarc", "darc")
+    outputs = run_sessions([(session, k) for k in kinds])
+    assert [how for how, _ in outputs] == ["derived"] * 3
+    for kind, out in zip(kinds, outputs):
+        rb = record_of_run(session, kind, out, wall_s=0.0)
+        rs = record_of_run(session, kind, ("scalar", run_session(session, kind)), wall_s=0.0)
+        assert [e.name for e in rs.estimates] == ["mass", "viscous", "coulomb", "offset", "inductance",
+                                                  "resistance", "back_emf"]
+        assert record_differences(rb, rs, rel=AGREE) == [], f"{case} / {kind}"
+        with_se = kind != "darc" and case == "default"
+        assert all(math.isfinite(e.se) == with_se for e in rb.estimates), (case, kind)
+        assert all((e.informed is None) == (kind == "darc") for e in rb.estimates), (case, kind)
+
+
 def test_unsupported_sessions_run_in_the_scalar_loop():
     s = load_session(None, SHORT + ["controller.design=general"])
     assert supported(s, "diarc").startswith("controller.design general")

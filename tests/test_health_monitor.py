@@ -165,9 +165,7 @@ def test_a_simulated_session_gets_the_record_a_scalar_run_gets():
     s = load_session(None, ["duration_s=2.5", "trajectory.kind=sine", "trajectory.frequency_hz=2", "motor.viscous=12"])
     tr = default_trajectory(s)
     n = session_cycles(s, tr)
-    shares = cf.trajectory_shares(s, tr, n)
-    names = ["mass", "viscous", "coulomb", "offset"]
-    excitation = (cf.identified_flags(names, shares), cf.share_of(names, shares)) + commanded_speed(tr, n, s.period_s)
+    excitation = (cf.trajectory_shares(s, tr, n), *commanded_speed(tr, n, s.period_s))
     (batch,) = run_sessions([(s, "iarc")])
     assert batch[0] == "batch"
     rb = record_of(s, "iarc", batch, "a", None, n, excitation)

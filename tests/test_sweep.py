@@ -301,3 +301,37 @@ def test_a_sweep_over_the_electrical_motor_runs_in_the_batch_engine_with_the_sca
                 assert a == b or a == pytest.approx(b, rel=1e-12, abs=0.0), (kind, c, a, b)
             else:
                 assert a == b, (kind, c, a, b)
+
+
+def test_an_electrical_sweep_with_health_records_runs_in_the_batch_engine_with_the_scalar_records(tmp_path, capsys):
+    """Health records no longer send the electrical motor to the scalar loop: the sweep names
+    no run there, every row is the batch engine's, and each stored record is the record of
+    the session's scalar run, every field."""
+    from health_records import record_differences
+    from motor_twin.config import load_session
+    from motor_twin.health.life import record_of_run
+    from motor_twin.health.store import HealthStore
+    from motor_twin.runtime.session import run_session
+
+    base = tmp_path / "electrical.yaml"
+    base.write_text(open("configs/electrical.yaml").read() + "duration_s: 1.5\n")
+    path = tmp_path / "sweep.yaml"
+    path.write_text("base: electrical.yaml\nseed: 2\naxes:\n  motor.resistance: [3.5, 5.0]\n"
+                    "  controller.kind: [diarc, iarc, darc]\n")
+    out, store = tmp_path / "r.parquet", tmp_path / "h.db"
+    assert main(["sweep", str(path), "-o", str(out), "--no-progress", "--workers", "1", "--health", str(store),
+                 "--set", "health.axis=coil"]) == 0
+    printed = capsys.readouterr().out
+    assert "scalar loop" not in printed and "6 health records appended to" in printed
+    assert {r["engine"] for r in pq.read_table(out).to_pylist()} == {"batch"}
+    with HealthStore.open_existing(store) as s:
+        recs = s.records()
+    assert len(recs) == 6
+    for rec in recs:
+        resistance = rec.estimates[5].true
+        assert resistance in (3.5, 5.0)
+        session = load_session(str(base), [f"motor.resistance={resistance}", "health.axis=coil",
+                                           f"controller.kind={rec.controller}"])
+        ref = record_of_run(session, rec.controller, ("scalar", run_session(session, rec.controller)))
+        assert record_differences(rec, ref, rel=1e-12) == [], rec.controller
+        assert len(rec.estimates) == 7 and rec.source == "sweep" and rec.axis == "coil"

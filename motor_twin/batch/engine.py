@@ -180,11 +180,12 @@ def _batch_rows(items, threads: int | None, outputs: list | None = None) -> list
     return rows
 
 
-def _derived_rows(items, chunk: int = 64) -> list[dict]:
+def _derived_rows(items, chunk: int = 64, outputs: list | None = None) -> list[dict]:
     """Rows of electrical sessions from the derived design's generated loop
     (batch/pack_derived.py), ``chunk`` sessions at a time (each leaves its position and
     applied force per sample, from which the excitation of eq. (47) is replayed as the
-    scalar report replays it from its recording)."""
+    scalar report replays it from its recording). ``outputs``: also each session's
+    ``derived_output``, in order."""
     from motor_twin.batch.pack_derived import run_derived, tracking_metrics
     from motor_twin.control.trajectory import default_trajectory
     from motor_twin.telemetry.metrics import parameter_errors
@@ -215,7 +216,21 @@ def _derived_rows(items, chunk: int = 64) -> list[dict]:
                                          online["kappa_p"]))
             row.update(_pe_cells(exc))
             rows.append(row)
+            if outputs is not None:
+                outputs.append(derived_output(r, row))
     return rows
+
+
+def derived_output(result: dict, row: dict) -> dict:
+    """What a health record reads off one run of the derived loop: its parameters by name
+    (final, true), the tracking metrics of its row, the online monitor at the end, Gamma at
+    the recorder's last sample and each sample's prediction error and adapting flag (copies:
+    the loop's per-sample arrays of the whole chunk are not kept alive by them)."""
+    online = result["online"]
+    return {"n": result["n"], "names": list(result["names"]), "theta": list(result["theta"]),
+            "truth": list(result["truth"]), "e_rms_m": row["e_rms_m"], "e_final_max_m": row["e_final_max_m"],
+            "online": None if online is None else {k: online[k] for k in ("informed", "since", "kappa_p")},
+            "gamma": result["gamma"], "eps": result["eps"].copy(), "adapting": result["adapting"] > 0.5}
 
 
 def _verdict_over_all_parameters(session, names, online) -> dict:
@@ -272,20 +287,22 @@ def run_many(items, threads: int | None = None, batch: bool = True, raw: list | 
              scalar=None) -> list[dict]:
     """Rows for ``[(session, kind), ...]`` in order; kernel where supported (``batch``), the
     others through ``scalar(session, kind) -> RunResult`` (the scalar reference loop).
-    ``raw``, a list: also each run's own output, ("batch", the kernel's output row) or
-    ("scalar", its RunResult), in order (what a health record is built from)."""
+    ``raw``, a list: also each run's own output, ("batch", the kernel's output row),
+    ("derived", the derived loop's ``derived_output``) or ("scalar", its RunResult), in order
+    (what a health record is built from)."""
     from motor_twin.batch.pack import runs_derived, supported
 
     rows: list[dict | None] = [None] * len(items)
     outs: list = [None] * len(items)
     compiled = [i for i, (s, k) in enumerate(items) if batch and supported(s, k) is None]
-    # a health record (``raw``) is read off the kernel's output row or a scalar RunResult; the
-    # derived loop leaves neither, so with ``raw`` its sessions run in the scalar loop
-    derived = [i for i in compiled if runs_derived(*items[i])] if raw is None else []
+    derived = [i for i in compiled if runs_derived(*items[i])]
     fast = [i for i in compiled if not runs_derived(*items[i])]
     if derived:
-        for i, row in zip(derived, _derived_rows([items[i] for i in derived])):
+        derived_out: list | None = [] if raw is not None else None
+        for j, (i, row) in enumerate(zip(derived, _derived_rows([items[i] for i in derived], outputs=derived_out))):
             rows[i] = row
+            if derived_out is not None:
+                outs[i] = ("derived", derived_out[j])
     if fast:
         kernel_out: list | None = [] if raw is not None else None
         for j, (i, row) in enumerate(zip(fast, _batch_rows([items[i] for i in fast], threads, kernel_out))):

@@ -52,8 +52,9 @@ F_AP_LAM, F_AP_EPS, F_AP_V0, F_AP_C1M1, F_AP_C2M2 = range(15, 20)
 F_ON_DECAY, F_KAPPA_P = 20, 21
 NF = 22
 # ip[b, I_*]: integer parameters
-(I_N, I_EST, I_NRAND, I_TRAJ_KIND, I_NBREAK, I_NTERM, I_ON_HOP) = range(7)
-NI = 7                 # I_ON_HOP: samples per fold of the online monitor
+(I_N, I_EST, I_NRAND, I_TRAJ_KIND, I_NBREAK, I_NTERM, I_ON_HOP, I_GAMMA_AT) = range(8)
+NI = 8                 # I_ON_HOP: samples per fold of the online monitor; I_GAMMA_AT: the sample
+                       # whose Gamma the run leaves (the last one a scalar run's recorder samples)
 EST_LEAST_SQUARES, EST_GRADIENT = 0, 1
 # pv[b, V_*, :p] (theta_hat(0), bounds, the bounds' widths that scale the monitor's Gram matrix) and nv[b, W_*, :n] (per-channel fast-term settings)
 V_THETA0, V_LO, V_HI, V_WIDTH = range(4)
@@ -64,7 +65,13 @@ W_GAMMA_D, W_DC_MAX = range(2)
 # of V stayed under it (1.0) or not (0.0); both only where lambda_v > 0
 O_Z2MAX, O_AP_TOP, O_AP_WITHIN = 10, 11, 12
 O_THETA = 13           # p final estimates follow, then the online monitor at the end of the run:
-                       # its weak-direction count, p ``informed`` (N^2 s), p ``since`` (s, NaN: informed)
+                       # its weak-direction count, p ``informed`` (N^2 s), p ``since`` (s, NaN: informed),
+                       # then Gamma after sample ip[I_GAMMA_AT] (p x p, row-major; ``gamma_offset``)
+# signals[b, k, SIG_*]: what each sample leaves: the position read and the applied force (the
+# excitation of eq. (47) is replayed from them), row 0's prediction error (39) and whether the
+# estimator adapted (1.0) or not (0.0) (a health record's standard error is read from them)
+SIG_POSITION, SIG_FORCE, SIG_EPS, SIG_ADAPTING = range(4)
+NSIG = 4
 
 
 def _callee_modules():
@@ -192,6 +199,7 @@ def mt_derived_session(fp, ip, par, ripple, steps, sines, randoms, breaks, coeff
     on_count = 0
     on_folds = 0
     on_weak = {P}
+    gamma_at = ip[{I_GAMMA_AT}]
     for k in range(n):
         t = k * ts
         # drive.read(t): [t_(k-1), t_k) under the held command, then sample
@@ -202,8 +210,8 @@ def mt_derived_session(fp, ip, par, ripple, steps, sines, randoms, breaks, coeff
         active = target
         pos = _mt_counts(pstate[_MT_S_X], res) * res
         f_meas = pstate[_MT_S_APPLIED]
-        signals[k, 0] = pos
-        signals[k, 1] = f_meas
+        signals[k, {SIG_POSITION}] = pos
+        signals[k, {SIG_FORCE}] = f_meas
         # ctrl.step(t, pos, f_meas): tracking signals, then the law at the preview instant
         now = _mt_traj(tkind, t, breaks, coeffs, nb, tend, terms, nterm, ramp, cur)
         z1, dz1 = _mt_tracking(track, pos, now[0], c_track, inv_ts)
@@ -215,6 +223,10 @@ def mt_derived_session(fp, ip, par, ripple, steps, sines, randoms, breaks, coeff
         uh1 = uh0
         uh0 = u
         target = u                     # drive.write(u)
+        if k == gamma_at:
+            for i in range({P}):
+                for j in range({P}):
+                    out[{O_GAMMA} + {P} * i + j] = g[i, j]
         ez = lout[1]
         az1 = abs(ez)
         if az1 > e_max:
@@ -290,6 +302,8 @@ _INDIRECT = """        _mt_fast_terms(dc, lout, gamma_d, dc_max, ts, {N})
 {SHIFT}
         u1 = applied
         gate = count >= 3 and speed >= min_speed
+        if gate:
+            signals[k, {SIG_ADAPTING}] = 1.0
         # the online monitor (EstimatorBase._monitor): the used sample's sum over rows of
         # F_r F_r', then every on_hop samples a fold
         if gate:
@@ -306,6 +320,7 @@ _INDIRECT = """        _mt_fast_terms(dc, lout, gamma_d, dc_max, ts, {N})
             _mt_on_since(on_informed, on_since, kappa_p, on_folds * on_hop * ts)
         if est == {EST_LEAST_SQUARES}:
             eps_r, fro2, norm, zg, q = gen_rls_gain(g, values, theta, ts)
+            signals[k, {SIG_EPS}] = eps_r[0]
             if gate:
                 adapt_count += 1
                 for i in range({P}):
@@ -323,6 +338,7 @@ _INDIRECT = """        _mt_fast_terms(dc, lout, gamma_d, dc_max, ts, {N})
                         resets += 1
         else:
             eps_g, fro2_g, zgg = gen_gradient_gain(g, values, theta, 1.0)
+            signals[k, {SIG_EPS}] = eps_g[0]
             if gate:
                 adapt_count += 1
                 for i in range({P}):
@@ -337,7 +353,8 @@ _DIRECT = """        _mt_direct_gain(lout, {N}, {P}, g, tau, zeta)
                        yv)
 {COUNT2}"""
 
-_INDICES = {k: v for k, v in globals().items() if k[:2] in ("F_", "I_", "V_", "W_", "O_") or k.startswith("EST_")}
+_INDICES = {k: v for k, v in globals().items()
+            if k[:2] in ("F_", "I_", "V_", "W_", "O_") or k.startswith(("EST_", "SIG_"))}
 
 
 def loop_source(design, rows, n: int, p: int, direct: bool, functions) -> str:
@@ -362,7 +379,7 @@ def loop_source(design, rows, n: int, p: int, direct: bool, functions) -> str:
     args += [f"ff[{i}]" for i in range(n + 1)] + ["t + preview_s"]
     if reported:
         args += [f"now[{i}]" for i in range(n + 1)] + ["t"]
-    fields = dict(_INDICES, N=n, P=p, NPAIRS=p * (p + 1) // 2, HEAD="\n".join(head),
+    fields = dict(_INDICES, N=n, P=p, O_GAMMA=gamma_offset(p), NPAIRS=p * (p + 1) // 2, HEAD="\n".join(head),
                   LAW="gen_step_law_w" if direct else "gen_step_law", LAW_ARGS=", ".join(args),
                   NSAMPLED_OR_1=max(1, len(rows.sampled)), NVALUES=len(rows.entries) + 1)
     if direct:
@@ -376,6 +393,7 @@ def loop_source(design, rows, n: int, p: int, direct: bool, functions) -> str:
         for m, j in enumerate(rows.sampled):
             shift += [f"        hist[{m}, 1] = hist[{m}, 0]", f"        hist[{m}, 0] = smp{j}"]
         control = _INDIRECT.format(N=n, P=p, NPAIRS=p * (p + 1) // 2, ONLINE_ADD=_online_add(design, rows, p),
+                                   SIG_EPS=SIG_EPS, SIG_ADAPTING=SIG_ADAPTING,
                                    APPLIED="uh1" if reported else "f_meas",
                                    ROW_ARGS=", ".join(row_args), SHIFT="\n".join(shift) or "        pass",
                                    EST_LEAST_SQUARES=EST_LEAST_SQUARES, COUNT3=_COUNT.format(pad="                "))
@@ -412,8 +430,13 @@ def module_text(sources, loop: str) -> str:
     return "\n\n".join(src.text() for src in sources) + "\n" + loop
 
 
+def gamma_offset(p: int) -> int:
+    """Where Gamma (p x p) starts in a session's outputs: after the estimates and the monitor."""
+    return O_THETA + 3 * p + 1
+
+
 def empty_outputs(batch: int, p: int) -> np.ndarray:
-    return np.zeros((batch, O_THETA + 3 * p + 1))
+    return np.zeros((batch, gamma_offset(p) + p * p))
 
 
 def empty_grid(batch: int, p: int, folds: int) -> np.ndarray:

@@ -26,6 +26,7 @@ from motor_twin.control.robust import order_n_theorem1
 from motor_twin.control.trajectory import PiecewiseCubic, default_trajectory, session_cycles
 from motor_twin.control.trajectory_eval import KIND_PIECEWISE, KIND_SINUSOID
 from motor_twin.plant.disturbance import RandomStream, random_filters
+from motor_twin.telemetry.recorder import COV_EVERY
 from motor_twin.plant.layout import (
     NPAR, NSTATE, P_COUL, P_KE, P_L, P_R, P_VISC, S_MASS, S_TRUTH_OFFSET, disturbance_rows, fill_par, ripple_rows)
 
@@ -74,8 +75,9 @@ def _fill_trajectory(trajectory, fp, ip, breaks, coeffs, terms):
 def run_derived(items) -> list[dict]:
     """Run ``[(session, kind), ...]`` (derived design, kind diarc | iarc | darc) in the generated
     loop; per session: the metrics' sums, final estimates, true parameters, counters, the
-    online monitor at the end (None without an estimator) and each sample's position and
-    applied force (what the excitation of eq. (47) is replayed from)."""
+    online monitor at the end (None without an estimator), Gamma at ``last_sampled_cycle``,
+    and per sample the position and applied force (what the excitation of eq. (47) is
+    replayed from), row 0's prediction error and whether the estimator adapted (1.0)."""
     groups: dict = {}
     built = []
     for i, (s, kind) in enumerate(items):
@@ -91,6 +93,12 @@ def run_derived(items) -> list[dict]:
         for i, row in zip(members, _run_group(loop, [built[i] for i in members])):
             results[i] = row
     return results
+
+
+def last_sampled_cycle(n: int) -> int:
+    """The last of n samples whose Gamma a scalar run's recorder keeps (one every COV_EVERY),
+    the Gamma its health record reads: the loop leaves that one, for the same record."""
+    return COV_EVERY * ((n - 1) // COV_EVERY) if n > 0 else 0
 
 
 def tracking_metrics(r: dict) -> dict:
@@ -135,6 +143,7 @@ def _run_group(loop, members):
             randoms[b, :n - 1] = RandomStream(rands, s.seed).take(n - 1)
         _fill_trajectory(trajectory, fp[b], ip[b], breaks[b], coeffs[b], terms[b])
         ip[b, KD.I_N] = n
+        ip[b, KD.I_GAMMA_AT] = last_sampled_cycle(n)
         fp[b, KD.F_AP_LAM], fp[b, KD.F_AP_EPS], fp[b, KD.F_AP_V0] = th1.lambda_v, th1.eps_v, th1.v0
         fp[b, KD.F_AP_C1M1] = th1.weights[0] * th1.inertia[0]
         fp[b, KD.F_AP_C2M2] = th1.weights[1] * th1.inertia[1]
@@ -170,7 +179,7 @@ def _run_group(loop, members):
     out = KD.empty_outputs(B, p)
     state = np.zeros((B, NSTATE))
     grid = KD.empty_grid(B, p, max(n // max(1, h) for n, h in zip(n_of, ip[:, KD.I_ON_HOP])))
-    signals = np.zeros((B, max(n_of), 2))      # per sample: the position read, the applied force
+    signals = np.zeros((B, max(n_of), KD.NSIG))      # per sample: kernel_derived.SIG_*
     combos, ncombo = face_subsets(p)
     loop(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms, pv, nv, gam, out, state, combos,
          ncombo, grid, signals)
@@ -181,14 +190,16 @@ def _run_group(loop, members):
         if s.motor.model == "electrical":
             truth += [pr[P_L], pr[P_R], pr[P_KE]]
         k = len(ctrl.theta)
+        g0 = KD.gamma_offset(k)
         rows.append({"n": n, "e_max": o[KD.O_EMAX], "e_final": o[KD.O_EFINAL], "z1sq": o[KD.O_Z1SQ],
                      "usq": o[KD.O_USQ], "dusq": o[KD.O_DUSQ], "theta": list(o[KD.O_THETA:KD.O_THETA + k]),
                      "truth": truth, "resets": int(o[KD.O_RESETS]), "frozen": int(o[KD.O_FROZEN]),
                      "rate_limited": int(o[KD.O_RATE_LIMITED]), "no_kkt": int(o[KD.O_NO_KKT]),
                      "adapted": int(o[KD.O_ADAPT]), "theorem1": _theorem1_cells(s, th1, o),
                      "names": list(ctrl.parameter_names), "online": _online(ctrl, o, k, n, grid[b]),
-                     "position": signals[b, :n, 0],
-                     "force_applied": signals[b, :n, 1]})
+                     "gamma": o[g0:g0 + k * k].reshape(k, k).copy(),
+                     "position": signals[b, :n, KD.SIG_POSITION], "force_applied": signals[b, :n, KD.SIG_FORCE],
+                     "eps": signals[b, :n, KD.SIG_EPS], "adapting": signals[b, :n, KD.SIG_ADAPTING]})
     return rows
 
 

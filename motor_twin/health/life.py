@@ -22,8 +22,10 @@ Session s (1-based) has temperature T_s = mean + amplitude sin(2 pi s / period) 
 and, for each key, value = base (1 + nuisance_sd n_s) (1 + coefficient (T_s - mean)) + the scheduled
 changes (a drift adds per_session x base for every session from its start, a step its size
 from its session on). The sessions run in the batch engine where it supports the session
-(``motor_twin.batch``), in the scalar loop otherwise; both give the same record (the kernel
-returns the final Gamma and the prediction error's running sums for the standard error).
+(``motor_twin.batch``: the kernel, or the derived loop for the electrical motor), in the
+scalar loop otherwise; each gives the scalar run's record (the kernel returns the final Gamma
+and the prediction error's running sums for the standard error, the derived loop the Gamma
+the scalar run's recorder samples last and each sample's prediction error).
 """
 
 from __future__ import annotations
@@ -189,7 +191,7 @@ def day_values(life: Life, base: dict, s: int, rng) -> dict:
 
 
 def simulate_life(life: Life, store_path, progress=print) -> str:
-    from motor_twin.health.confidence import identified_flags, share_of, trajectory_shares
+    from motor_twin.health.confidence import trajectory_shares
     from motor_twin.health.record import commanded_speed
     from motor_twin.health.store import HealthStore, is_url, shown
     from motor_twin.control.trajectory import default_trajectory, session_cycles
@@ -219,8 +221,6 @@ def simulate_life(life: Life, store_path, progress=print) -> str:
     trajectory = default_trajectory(base_session)
     n = session_cycles(base_session, trajectory)
     shares = trajectory_shares(base_session, trajectory, n)      # the same trajectory every day
-    names = ["mass", "viscous", "coulomb", "offset"]
-    flags, share_list = identified_flags(names, shares), share_of(names, shares)
     vrms, vpeak = commanded_speed(trajectory, n, base_session.period_s)
     t0 = time.perf_counter()
     with HealthStore.create_or_open(store_path) as store:
@@ -236,7 +236,7 @@ def simulate_life(life: Life, store_path, progress=print) -> str:
                 recs = []
                 for c, kind in enumerate(life.controllers):
                     rec = record_of(s, kind, results[j * len(life.controllers) + c], life.axis, temp, n,
-                                    (flags, share_list, vrms, vpeak))
+                                    (shares, vrms, vpeak))
                     recs.append(rec)
                 store.append_session(recs)
             if progress:
@@ -248,8 +248,9 @@ def simulate_life(life: Life, store_path, progress=print) -> str:
 
 
 def run_sessions(items) -> list:
-    """Each (session, kind) run: ("batch", the kernel's output row) where the batch kernel
-    supports it, ("scalar", RunResult) otherwise (the batch engine's own outputs)."""
+    """Each (session, kind) run: ("batch", the kernel's output row) or ("derived", the derived
+    loop's output: the electrical motor) where a compiled loop of the batch engine runs it,
+    ("scalar", RunResult) otherwise (the batch engine's own outputs)."""
     from motor_twin.batch.engine import run_many
     from motor_twin.runtime.session import run_session
 
@@ -259,39 +260,66 @@ def run_sessions(items) -> list:
 
 
 def record_of(session, kind, result, axis, temp, n, excitation):
-    """The health record of one simulated session, from the kernel's outputs (the same
-    quantities ``record.from_run`` takes from a scalar run) or from a scalar run."""
+    """The health record of one simulated session, from the batch engine's outputs (the same
+    quantities ``record.from_run`` takes from a scalar run) or from a scalar run.
+    ``excitation``: (the desired trajectory's unexplained share per mechanical parameter,
+    rms and peak commanded speed), what the session's trajectory excites."""
     from motor_twin.batch import kernel as K
+    from motor_twin.config import PARAMETER_NAMES
     from motor_twin.health import confidence as cf
-    from motor_twin.health.record import Estimate, Record, from_run
+    from motor_twin.health.record import Estimate, Record, from_run, has_covariance, settled_standard_errors
 
-    how, value = result
+    how, o = result
     if how == "scalar":
-        rec = from_run(session, value, axis, temperature_C=temp, wall_s=time.time())
+        rec = from_run(session, o, axis, temperature_C=temp, wall_s=time.time())
         rec.source = "life"
         return rec
-    flags, shares, vrms, vpeak = excitation
-    o = value
-    names = ["mass", "viscous", "coulomb", "offset"]
-    se = [math.nan] * 4
-    if kind in ("diarc", "iarc") and session.controller.estimator.kind == "least_squares":
-        moments = cf.EpsMoments(int(o[K.O_EPS_N]), float(o[K.O_EPS_SUM]), float(o[K.O_EPS_SQ]),
-                                int(o[K.O_EPS_BLOCKS]), float(o[K.O_EPS_BLOCKSQ]))
-        se = cf.standard_errors(o[K.O_GAMMA:K.O_GAMMA + 16].reshape(4, 4), moments.long_run_variance(),
-                                session.period_s, 4)
-    informed, since = [None] * 4, [None] * 4
-    if kind in ("diarc", "iarc"):
-        # the estimator's online monitor at the end, as record.online_informed reads a report
-        kappa_p = session.controller.estimator.kappa_p
-        informed = [bool(o[K.O_INFORMED + i] >= kappa_p) for i in range(4)]
-        since = [None if ok else float(o[K.O_UNINFORMED_SINCE + i]) for i, ok in enumerate(informed)]
+    if how == "derived":
+        # the derived loop (the electrical motor): its parameters by name, Gamma at the
+        # recorder's last sample and each sample's prediction error, as a scalar run leaves them
+        names, theta, truth = o["names"], o["theta"], o["truth"]
+        se = [math.nan] * len(names)
+        if has_covariance(session, kind, n):
+            se = settled_standard_errors(o["gamma"], [(0, o["eps"], o["adapting"])], n, session.period_s,
+                                         len(names))
+        online = o["online"]
+        monitor = None if online is None else (online["informed"], online["since"], online["kappa_p"])
+        e_rms, e_final = o["e_rms_m"], o["e_final_max_m"]
+    else:
+        names = list(PARAMETER_NAMES)
+        theta, truth = o[K.O_THETA:K.O_THETA + 4], o[K.O_TRUTH:K.O_TRUTH + 4]
+        se = [math.nan] * 4
+        if kind in ("diarc", "iarc") and session.controller.estimator.kind == "least_squares":
+            moments = cf.EpsMoments(int(o[K.O_EPS_N]), float(o[K.O_EPS_SUM]), float(o[K.O_EPS_SQ]),
+                                    int(o[K.O_EPS_BLOCKS]), float(o[K.O_EPS_BLOCKSQ]))
+            se = cf.standard_errors(o[K.O_GAMMA:K.O_GAMMA + 16].reshape(4, 4), moments.long_run_variance(),
+                                    session.period_s, 4)
+        monitor = None
+        if kind in ("diarc", "iarc"):
+            monitor = (o[K.O_INFORMED:K.O_INFORMED + 4], o[K.O_UNINFORMED_SINCE:K.O_UNINFORMED_SINCE + 4],
+                       session.controller.estimator.kappa_p)
+        e_rms, e_final = math.sqrt(o[K.O_Z1SQ] / n), float(o[K.O_EFINAL])
+    informed, since = _informed_at_end(monitor, len(names))
+    shares, vrms, vpeak = excitation
+    flags, share_list = cf.identified_flags(names, shares), cf.share_of(names, shares)
     return Record(axis=axis, controller=kind, wall_s=time.time(), rate_hz=session.rate_hz,
                   trajectory=session.trajectory.kind, duration_s=n * session.period_s, ended="completed",
-                  e_rms_m=math.sqrt(o[K.O_Z1SQ] / n), e_final_m=float(o[K.O_EFINAL]), speed_rms_m_s=vrms,
-                  speed_peak_m_s=vpeak, temperature_C=temp, source="life",
-                  estimates=[Estimate(nm, float(o[K.O_THETA + i]), se[i], flags[i], shares[i], float(o[K.O_TRUTH + i]),
+                  e_rms_m=e_rms, e_final_m=e_final, speed_rms_m_s=vrms, speed_peak_m_s=vpeak, temperature_C=temp,
+                  source="life",
+                  estimates=[Estimate(nm, float(theta[i]), se[i], flags[i], share_list[i], float(truth[i]),
                                       informed[i], since[i])
                              for i, nm in enumerate(names)])
+
+
+def _informed_at_end(monitor, p: int) -> tuple[list, list]:
+    """Per parameter, what the estimator's online monitor said at the end, as
+    ``record.online_informed`` reads a report: informed unless below kappa_p, and since when
+    not (None while informed); (None, None) each without a monitor (DARC)."""
+    if monitor is None:
+        return [None] * p, [None] * p
+    values, since, kappa_p = monitor
+    informed = [not float(v) < kappa_p for v in values]
+    return informed, [None if ok or math.isnan(t) else float(t) for ok, t in zip(informed, since)]
 
 
 _EXCITATION: dict = {}          # per trajectory: what the session excites, its speeds (one process's)
@@ -302,7 +330,7 @@ def record_of_run(session, kind, result, wall_s: float | None = None):
     ``health.axis``, the temperature ``health.temperature_C``, the same record a simulated
     day gets (``record_of``); None for a controller without estimates (PID). The excitation
     depends on the trajectory alone, so runs that share one compute it once."""
-    from motor_twin.health.confidence import identified_flags, share_of, trajectory_shares
+    from motor_twin.health.confidence import trajectory_shares
     from motor_twin.health.record import commanded_speed
     from motor_twin.control.trajectory import default_trajectory, session_cycles
 
@@ -316,9 +344,7 @@ def record_of_run(session, kind, result, wall_s: float | None = None):
             _EXCITATION.clear()
         trajectory = default_trajectory(session)
         n = session_cycles(session, trajectory)
-        shares = trajectory_shares(session, trajectory, n)
-        names = ["mass", "viscous", "coulomb", "offset"]
-        _EXCITATION[key] = n, (identified_flags(names, shares), share_of(names, shares),
+        _EXCITATION[key] = n, (trajectory_shares(session, trajectory, n),
                                *commanded_speed(trajectory, n, session.period_s))
     n, excitation = _EXCITATION[key]
     rec = record_of(session, kind, result, session.health.axis, session.health.temperature_C, n, excitation)

@@ -4,8 +4,8 @@ conditions that move friction (speed, temperature).
 
 ``Record`` and ``Estimate`` are plain dataclasses (the store's rows, docs/health.md);
 ``from_run`` builds a record from what a finished scalar run reports (its report and
-recorder: nothing in the loop is added for it), the life simulator builds the same from the
-batch kernel's outputs (``life.record_of``).
+recorder: nothing in the loop is added for it), the life simulator and a sweep build the same
+from the batch engine's outputs (``life.record_of``: the kernel's, or the derived loop's).
 """
 
 from __future__ import annotations
@@ -116,15 +116,29 @@ def online_informed(report: dict, names) -> tuple[list, list]:
     return informed, [None if ok or since.get(n) is None else float(since[n]) for n, ok in zip(names, informed)]
 
 
+def has_covariance(session, kind: str, n: int) -> bool:
+    """Whether a run of n samples has a standard error: the least squares estimator of DIARC
+    or IARC keeps a covariance; DARC and the gradient estimator a fixed gain."""
+    return kind in ("diarc", "iarc") and session.controller.estimator.kind == "least_squares" and n >= 4
+
+
+def settled_standard_errors(gamma, chunks, n: int, ts: float, p: int) -> list[float]:
+    """The standard errors from Gamma and the prediction error (39) of the run's second half
+    where the estimator adapted; ``chunks``: (first sample, eps, adapting) in run order,
+    the whole run (a recording's chunks, or one array each from the derived batch loop)."""
+    moments, start_settled = cf.EpsMoments(), n // 2
+    for start, eps, adapting in chunks:
+        e, a = np.asarray(eps), np.asarray(adapting) > 0.5
+        a[: max(0, min(len(a), start_settled - start))] = False     # the second half only
+        moments.add(e[a])
+    return cf.standard_errors(gamma, moments.long_run_variance(), ts, p)
+
+
 def _standard_errors(session, kind: str, rec, n: int, ts: float, p: int) -> list[float]:
-    if kind not in ("diarc", "iarc") or session.controller.estimator.kind != "least_squares" or n < 4:
+    if not has_covariance(session, kind, n):
         return [math.nan] * p
     cycles, gammas = rec.covariance(max(0, n - 64), n)
     if not len(cycles):
         return [math.nan] * p
-    moments, start_settled = cf.EpsMoments(), n // 2
-    for start, cols in rec.chunks(("eps_N", "adapting")):
-        e, a = np.asarray(cols["eps_N"]), np.asarray(cols["adapting"]) > 0.5
-        a[: max(0, min(len(a), start_settled - start))] = False     # the second half only
-        moments.add(e[a])
-    return cf.standard_errors(gammas[-1], moments.long_run_variance(), ts, p)
+    chunks = ((start, cols["eps_N"], cols["adapting"]) for start, cols in rec.chunks(("eps_N", "adapting")))
+    return settled_standard_errors(gammas[-1], chunks, n, ts, p)

@@ -158,7 +158,7 @@ def execute(sweep: Sweep, out_path: str, cluster: str | None = None, progress=Tr
     todo = [r for r in runs if r.run not in done]
     by_id = {r.run: r for r in runs}
     scalar_reasons: dict = {}
-    batches = _batches(sweep, todo, scalar_reasons, with_records=record is not None)
+    batches = _batches(sweep, todo, scalar_reasons)
     tmp = f"{out_path}.partial"
     Path(out_path).parent.mkdir(parents=True, exist_ok=True)
     writer = pq.ParquetWriter(tmp, schema)
@@ -193,13 +193,11 @@ def execute(sweep: Sweep, out_path: str, cluster: str | None = None, progress=Tr
             "skipped": len(done), "scalar": scalar_reasons}
 
 
-def _batches(sweep: Sweep, todo, scalar_reasons: dict | None = None, with_records: bool = False) -> list[list]:
+def _batches(sweep: Sweep, todo, scalar_reasons: dict | None = None) -> list[list]:
     """Sessions resolved here (so every worker gets plain data), grouped: kernel-supported
     sessions in batches of ``sweep.batch``, scalar-loop ones in small batches of their own.
-    ``scalar_reasons``: filled with why each scalar-loop session is not in the kernel -> count.
-    ``with_records``: health records are built, which the derived loop's sessions cannot give
-    (the batch engine runs those in the scalar loop then)."""
-    from motor_twin.batch.pack import runs_derived, supported
+    ``scalar_reasons``: filled with why each scalar-loop session is not in the kernel -> count."""
+    from motor_twin.batch.pack import supported
 
     fast, slow = [], []
     for r in todo:
@@ -209,8 +207,6 @@ def _batches(sweep: Sweep, todo, scalar_reasons: dict | None = None, with_record
             slow.append((r.run, str(exc)))
             continue
         why = supported(s, s.controller.kind)
-        if why is None and with_records and runs_derived(s, s.controller.kind):
-            why = f"motor.model {s.motor.model} with health records (read off the kernel's output or a scalar run)"
         if why is None:
             fast.append((r.run, s))
         else:
