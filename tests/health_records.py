@@ -38,3 +38,12 @@ def record_differences(a, b, rel: float = 1e-12) -> list[str]:
             if _differs(va, vb, rel):
                 bad.append(f"{name}.{f.name}: {va!r} vs {vb!r}")
     return bad
+
+
+def record_of_day_differences(stored, session, kind, result, rel: float = 1e-12) -> list[str]:
+    """``record_differences`` between a stored record of a simulated life and the record
+    its day's scalar run ``result`` gives (the life's axis and that day's temperature)."""
+    from motor_twin.health.life import record_of
+
+    ref = record_of(session, kind, ("scalar", result), stored.axis, stored.temperature_C, 0, None)
+    return record_differences(stored, ref, rel)

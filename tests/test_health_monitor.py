@@ -177,6 +177,42 @@ def test_a_simulated_session_gets_the_record_a_scalar_run_gets():
     assert rb.e_rms_m == pytest.approx(rs.e_rms_m, rel=0.01)
 
 
+def test_a_simulated_life_of_an_electrical_axis_runs_in_the_batch_engine_with_the_scalar_records(tmp_path,
+                                                                                                monkeypatch):
+    """The electrical motor's days run in the batch engine's derived loop (no scalar run is
+    made), and each stored record is the scalar run's record of that day, every field, the
+    seven parameters by name."""
+    from health_records import record_of_day_differences
+    from motor_twin.health.life import life_sessions, load_life, simulate_life, temperature
+    from motor_twin.health.store import HealthStore
+    from motor_twin.runtime import session as runtime_session
+
+    base = tmp_path / "electrical.yaml"
+    base.write_text(open("configs/electrical.yaml").read() + "duration_s: 1.5\n")
+    path = tmp_path / "life.yaml"
+    path.write_text("base: electrical.yaml\naxis: coil\nsessions: 2\nseed: 4\ncontrollers: [diarc, darc]\n"
+                    "conditions:\n  temperature_C: {mean: 30, amplitude: 5, period_sessions: 4}\n"
+                    "nuisance: {motor.viscous: 0.03}\n")
+    life = load_life(path)
+    real_run = runtime_session.run_session
+
+    def no_scalar_run(session, kind):
+        raise AssertionError(f"a scalar run of {kind} in a life the batch engine runs")
+
+    monkeypatch.setattr(runtime_session, "run_session", no_scalar_run)
+    simulate_life(life, tmp_path / "life.db", progress=None)
+    monkeypatch.setattr(runtime_session, "run_session", real_run)
+    with HealthStore.open_existing(tmp_path / "life.db") as store:
+        recs = {(r.controller, r.session): r for r in store.records()}
+    _, days = life_sessions(life)
+    assert len(recs) == 4
+    for number, day in enumerate(days, start=1):
+        for kind in ("diarc", "darc"):
+            rec = recs[(kind, number)]
+            assert len(rec.estimates) == 7 and rec.temperature_C == temperature(life, number)
+            assert record_of_day_differences(rec, day, kind, real_run(day, kind)) == [], (kind, number)
+
+
 def test_a_known_temperature_coefficient_carries_a_baseline_from_spring_into_summer(tmp_path):
     path = tmp_path / "summer.db"
     # the baseline sees 24..26 C only (no slope can be learnt there); the summer runs at 38 C,

@@ -190,6 +190,26 @@ def day_values(life: Life, base: dict, s: int, rng) -> dict:
     return out
 
 
+def life_sessions(life: Life) -> tuple:
+    """(the base session, the session of each day 1..N with that day's true plant and seed)."""
+    data, base_dir = session_data(life.base)
+    base_session = session_from_data(data, base_dir)
+    base = {k: getattr(base_session.motor, k.split(".")[1]) for k in KEYS}
+    rng = np.random.default_rng(life.seed)
+    days = []
+    for s in range(1, life.sessions + 1):
+        values = day_values(life, base, s, rng)
+        d = _deep_copy(data)
+        for k, v in values.items():
+            set_value(d, k, v)
+        set_value(d, "seed", (life.seed * 100003 + s) % (2**32))
+        try:
+            days.append(session_from_data(d, base_dir))
+        except ConfigError as exc:
+            raise ConfigError(f"{life.path}: session {s}: {exc}") from None
+    return base_session, days
+
+
 def simulate_life(life: Life, store_path, progress=print) -> str:
     from motor_twin.health.confidence import trajectory_shares
     from motor_twin.health.record import commanded_speed
@@ -202,22 +222,7 @@ def simulate_life(life: Life, store_path, progress=print) -> str:
                 raise ConfigError(f"-o {shown(store_path)}: holds records; a simulated life goes into a new store")
     elif Path(store_path).exists():
         raise ConfigError(f"-o {store_path}: exists; a simulated life goes into a new store")
-    data, base_dir = session_data(life.base)
-    base_session = session_from_data(data, base_dir)
-    base = {k: getattr(base_session.motor, k.split(".")[1]) for k in KEYS}
-    rng = np.random.default_rng(life.seed)
-    days = []
-    for s in range(1, life.sessions + 1):
-        values = day_values(life, base, s, rng)
-        d = {**data}
-        d = _deep_copy(d)
-        for k, v in values.items():
-            set_value(d, k, v)
-        set_value(d, "seed", (life.seed * 100003 + s) % (2**32))
-        try:
-            days.append(session_from_data(d, base_dir))
-        except ConfigError as exc:
-            raise ConfigError(f"{life.path}: session {s}: {exc}") from None
+    base_session, days = life_sessions(life)
     trajectory = default_trajectory(base_session)
     n = session_cycles(base_session, trajectory)
     shares = trajectory_shares(base_session, trajectory, n)      # the same trajectory every day
