@@ -24,6 +24,8 @@ from motor_twin.control.general.build import build_general, compiled_design
 from motor_twin.control.general.sampled import sampled_rows
 from motor_twin.control.trajectory import default_trajectory
 
+from terminal import assert_within_columns
+
 CONFIG = str(Path(__file__).resolve().parents[1] / "configs" / "electrical.yaml")
 
 
@@ -134,4 +136,6 @@ def test_a_sweep_of_the_derived_design_on_the_rigid_motor_names_why_it_ran_in_th
     out = tmp_path / "r.parquet"
     assert main(["sweep", str(sweep), "-o", str(out), "--no-progress"]) == 0
     text = capsys.readouterr().out
-    assert "1 runs in the scalar loop, not the batch kernel: controller.design general on the rigid motor" in text
+    assert ("1 run in the scalar loop, one session at a time, as no compiled batch loop runs it:\n"
+            "  controller.design general on the rigid motor") in text
+    assert_within_columns(text, tmp_path)

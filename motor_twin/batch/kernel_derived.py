@@ -30,7 +30,9 @@ functions, its rank-one sums spelled out per row of F over the row's support, an
 cumulative sums at every fold are kept (``grid``) for the sliding verdict over all
 parameters. The offline Gram sums of eq. (47) are replayed after the run from the position
 and applied force each sample leaves in ``signals`` (batch/pack_derived.py), through the
-same function the scalar report calls.
+same function the scalar report calls. A health record's standard errors (health/record.py)
+are read, as from a scalar run's recording, off each sample's prediction error and adapting
+flag in ``signals`` and the Gamma of the sample the scalar recorder samples last.
 """
 
 from __future__ import annotations

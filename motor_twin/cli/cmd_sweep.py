@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import sys
+import textwrap
 
 from motor_twin.cli.errors import UsageError
 from motor_twin.telemetry.output_paths import output_path_problem, probe_output
@@ -74,7 +75,9 @@ def cmd_sweep(args) -> int:
     print(f"{res['new']} runs done on {where}, {res['skipped']} already in {args.output}; "
           f"{table.num_rows} of {res['total']} in the table")
     for why, count in sorted(res.get("scalar", {}).items()):
-        print(f"{count} runs in the scalar loop, not the batch kernel: {why}")
+        runs, them = ("1 run", "it") if count == 1 else (f"{count} runs", "them")
+        print(f"{runs} in the scalar loop, one session at a time, as no compiled batch loop runs {them}:")
+        print(textwrap.fill(why, 100, initial_indent="  ", subsequent_indent="  "))
     if health:
         print(health.line())
     if table.num_rows:
