@@ -26,9 +26,9 @@ from motor_twin.control.robust import order_n_theorem1
 from motor_twin.control.trajectory import PiecewiseCubic, default_trajectory, session_cycles
 from motor_twin.control.trajectory_eval import KIND_PIECEWISE, KIND_SINUSOID
 from motor_twin.plant.disturbance import RandomStream, random_filters
-from motor_twin.telemetry.recorder import COV_EVERY
 from motor_twin.plant.layout import (
     NPAR, NSTATE, P_COUL, P_KE, P_L, P_R, P_VISC, S_MASS, S_TRUTH_OFFSET, disturbance_rows, fill_par, ripple_rows)
+from motor_twin.telemetry.recorder import COV_EVERY
 
 _LOOPS: dict = {}         # (design, rows, direct) -> the compiled batch loop
 
