@@ -1,6 +1,6 @@
 """A SYNC-paced drive that times heartbeats by the wall clock, the way a HIL plant simulator does.
 
-Its plant moves one cycle period per SYNC (lockstep), but each SYNC costs it 5 ms of wall
+Its plant moves one cycle period per SYNC (lockstep), but each SYNC costs it 12 ms of wall
 time (a slow model), and its heartbeat consumer (0x1016, written by the master) runs on
 ``time.monotonic`` alone, as CiA 301 defines it: a SYNC does not count as a heartbeat. So
 a master that heartbeats by cycle time only starves it whenever a cycle takes longer than
@@ -25,7 +25,7 @@ from drivers.protocol import profile as p
 from drivers.twin.node import TwinNode
 from motor_twin.config import load_session
 
-SYNC_COST_S = 0.005
+SYNC_COST_S = 0.012
 
 
 class SlowWallClockDrive(TwinNode):

@@ -28,10 +28,11 @@ from motor_twin.runtime.timing import BusTiming
 from test_bus_processes import _across, _free_port, _master_process, _moving_tpdo, _remote_drive, _wait_for, _wait_port
 
 _EMCY_HEARTBEAT = b"\x30\x81"
-# the master's heartbeat every 20 ms (40 cycles at 2 kHz: at least 200 ms of the slow drive's
-# wall time), its consumer at 150 ms: a heartbeat by cycle time only starves it, one by the
-# wall clock as well meets it 7 times over, so a stall of the whole machine is not what is tested
-_SLOW_DRIVE_SESSION = ["master.heartbeat_ms=20", "drive.heartbeat_timeout_ms=150"]
+# the master's heartbeat every 20 ms (40 cycles at 2 kHz: at least 480 ms of the slow drive's
+# wall time), its consumer at 400 ms: a heartbeat by cycle time only starves it, one by the
+# wall clock as well meets it 20 times over, so a stall of a loaded machine (150 ms of silence
+# has been seen on a 2-core machine at load 8 with a core hogged) is not what is tested
+_SLOW_DRIVE_SESSION = ["master.heartbeat_ms=20", "drive.heartbeat_timeout_ms=400"]
 
 
 @pytest.fixture
@@ -95,12 +96,12 @@ def _kill_mid_move(url, sniffer, *settings) -> float:
 
 def test_a_slow_drive_timing_heartbeats_by_the_wall_clock_hears_a_live_master_and_loses_a_killed_one(
         tmp_path, cpu_hog):
-    """The drive takes 5 ms of wall time per SYNC at 2 kHz (10x slower than real time) and
-    times the master's heartbeat by its monotonic clock (0x1016: 150 ms). A lockstep session
-    of 2000 cycles (more than 10 s of wall time) completes with no heartbeat event: the
-    master heartbeats every 20 ms of wall time, not only every 40 cycles (at least 200 ms
+    """The drive takes 12 ms of wall time per SYNC at 2 kHz (24x slower than real time) and
+    times the master's heartbeat by its monotonic clock (0x1016: 400 ms). A lockstep session
+    of 1000 cycles (more than 12 s of wall time) completes with no heartbeat event: the
+    master heartbeats every 20 ms of wall time, not only every 40 cycles (at least 480 ms
     here). Then a master killed mid-move: the drive's wall-clock consumer fires, having
-    measured about its 150 ms of silence (at most 50 ms more, with slack for a loaded machine)."""
+    measured about its 400 ms of silence (with slack for a loaded machine)."""
     report_path = tmp_path / "slow_drive.json"
     with _server() as url:
         drive = subprocess.Popen([sys.executable, str(Path(__file__).parent / "slow_drive.py"), url,
@@ -109,9 +110,9 @@ def test_a_slow_drive_timing_heartbeats_by_the_wall_clock_hears_a_live_master_an
         try:
             _lines(drive.stdout, out)
             assert _until(out, "slow drive node 1 on ") is not None, drive.poll()
-            report = run_over_bus(_across(url, "duration_s=1.0", *_SLOW_DRIVE_SESSION)).report
+            report = run_over_bus(_across(url, "duration_s=0.5", *_SLOW_DRIVE_SESSION)).report
             assert report["ended"] == "completed", report.get("fault")
-            assert report["drive"]["frames"]["sync"] > 2001 and report["drive"]["frames"]["tpdo_missing"] == 0
+            assert report["drive"]["frames"]["sync"] >= 1001 and report["drive"]["frames"]["tpdo_missing"] == 0
             assert report["drive"]["frames"]["heartbeat_wall"] > 0           # the wall clock's own
             assert not [line for line in out if line.startswith("heartbeat event")], out
             sniffer = can.Bus(interface="remote", channel=url)
@@ -127,10 +128,10 @@ def test_a_slow_drive_timing_heartbeats_by_the_wall_clock_hears_a_live_master_an
             drive.wait(30)
     served = json.loads(report_path.read_text())
     (event,) = served["events"]                    # the kill's, and only it
-    assert event["node"] == 127 and event["timeout_s"] == pytest.approx(0.150)
+    assert event["node"] == 127 and event["timeout_s"] == pytest.approx(0.400)
     # noticed by the wall-clock timer (no SYNC came after the kill: without that timer it is
-    # never noticed) at 150 ms of silence; the upper bound leaves a loaded machine its stalls
-    assert 0.150 < event["silence_s"] < 1.5, event
+    # never noticed) at 400 ms of silence; the upper bound leaves a loaded machine its stalls
+    assert 0.400 < event["silence_s"] < 2.0, event
 
 
 def test_a_twin_served_in_lockstep_notices_its_master_killed_and_takes_the_next(tmp_path, cpu_hog):
