@@ -1,0 +1,186 @@
+"""An enclosure of the desired trajectory and its derivatives over time segments, for the
+a priori bound over Omega (control/general/apriori.py).
+
+Every instant t in [0, end] lies in some segment [t_lo, t_hi], and every derivative
+x_1d^(k)(t), k = 0..order, as ``trajectory.at`` computes it, lies in that segment's
+[lo_k, hi_k]. How the range over a segment is found depends on what is known of the
+trajectory:
+
+* piecewise cubic (the point-to-point move, a CSV profile): the segments never straddle a
+  break (the jerk, and so x_1d''', jumps there), and on each piece the polynomial's range
+  is exact: its values at the segment's ends and at the roots of its derivative inside;
+* a sum of sines faded in by a smoothstep: sampled every ``sample_s``, the range of a
+  derivative between two samples a and b is within [min(f(a), f(b)) - L (b - a) / 2,
+  max(f(a), f(b)) + L (b - a) / 2] for L >= sup |f'| (f cannot climb faster than L from
+  either end), with L the next derivative's bound over the whole trajectory (Leibniz's rule
+  over the fade-in, the smoothstep's derivatives at their exact extrema);
+* any other trajectory: sampled, each segment widened by its largest step between
+  neighbouring samples. That covers smooth motion, but it is not proven, and ``proven``
+  says so.
+
+After the trajectory's end it is held (``trajectory_eval.piecewise_at``): x at its end
+value, every derivative 0; the last segment covers [duration, end].
+
+Each range is widened by a few ulps of the largest term that enters it, so that the
+rounding of the evaluation in ``at`` stays inside.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from math import comb
+
+import numpy as np
+
+from motor_twin.control.trajectory import PiecewiseCubic, Sinusoid
+
+SEGMENT_SAMPLES = 5      # samples per time segment (the length of a segment: 5 sample_s)
+ROUNDING = 64 * 2.0 ** -52   # relative widening that covers the evaluation's rounding
+
+
+@dataclass
+class TrajectoryEnclosure:
+    """``lo``, ``hi``: (segments, order + 1), the range of x_1d^(k) over each segment;
+    ``t_lo``, ``t_hi``: the segments' times; ``stroke_m``: the range of x_1d over the motion;
+    ``proven``: whether every instant's values are inside by construction (see the module)."""
+    lo: np.ndarray
+    hi: np.ndarray
+    t_lo: np.ndarray
+    t_hi: np.ndarray
+    stroke_m: float
+    proven: bool
+
+
+def trajectory_enclosure(trajectory, order: int, sample_s: float, end_s: float | None = None) -> TrajectoryEnclosure:
+    """The enclosure of x_1d, ..., x_1d^(order) (order <= 3) over [0, ``end_s``] (default:
+    the trajectory's duration), in segments of about SEGMENT_SAMPLES * ``sample_s``."""
+    end = trajectory.duration_s if end_s is None else max(float(end_s), trajectory.duration_s)
+    if isinstance(trajectory, PiecewiseCubic):
+        out = _piecewise(trajectory, order, SEGMENT_SAMPLES * sample_s)
+    elif isinstance(trajectory, Sinusoid):
+        out = _sinusoid(trajectory, order, sample_s, end)
+    else:
+        out = _sampled(trajectory, order, sample_s, end)
+    if end > trajectory.duration_s and isinstance(trajectory, PiecewiseCubic):
+        # held after the end: the position where it stopped, at rest
+        x_end = trajectory.end_position_m
+        row = np.zeros(order + 1)
+        row[0] = x_end
+        pad = ROUNDING * abs(x_end)
+        out.lo = np.vstack([out.lo, row - pad])
+        out.hi = np.vstack([out.hi, row + pad])
+        out.t_lo = np.append(out.t_lo, trajectory.duration_s)
+        out.t_hi = np.append(out.t_hi, end)
+    return out
+
+
+def _cubic_range(c, a: float, b: float, order: int):
+    """(lo, hi) per derivative 0..order of c0 + c1 s + c2 s^2 + c3 s^3 over s in [a, b]:
+    at the ends and where the next derivative vanishes inside (its real roots)."""
+    poly = np.polynomial.Polynomial([float(v) for v in c])
+    lo, hi = np.empty(order + 1), np.empty(order + 1)
+    for k in range(order + 1):
+        p = poly.deriv(k) if k else poly
+        pts = [a, b]
+        dp = p.deriv()
+        if dp.degree() >= 1 and np.any(dp.coef != 0):
+            pts += [float(r.real) for r in dp.roots() if abs(r.imag) <= 1e-12 * max(1.0, abs(r)) and a < r.real < b]
+        vals = [float(p(s)) for s in pts]
+        # the size of the terms summed at the segment's far end: the rounding is relative to it
+        scale = float(np.sum(np.abs(p.coef) * max(abs(a), abs(b)) ** np.arange(len(p.coef))))
+        pad = ROUNDING * scale
+        lo[k], hi[k] = min(vals) - pad, max(vals) + pad
+    return lo, hi
+
+
+def _piecewise(tr: PiecewiseCubic, order: int, length_s: float) -> TrajectoryEnclosure:
+    los, his, tls, ths = [], [], [], []
+    for i, c in enumerate(tr.coeffs):
+        t0, t1 = tr.breaks[i], tr.breaks[i + 1]
+        pieces = max(1, int(math.ceil((t1 - t0) / length_s - 1e-9)))
+        for m in range(pieces):
+            a = (t1 - t0) * m / pieces
+            b = (t1 - t0) * (m + 1) / pieces
+            lo, hi = _cubic_range(c, a, b, order)
+            los.append(lo)
+            his.append(hi)
+            tls.append(t0 + a)
+            ths.append(t0 + b)
+    x_lo = min(v[0] for v in los)
+    x_hi = max(v[0] for v in his)
+    return TrajectoryEnclosure(np.array(los), np.array(his), np.array(tls), np.array(ths), float(x_hi - x_lo), True)
+
+
+def _fade_bounds(ramp_s: float, upto: int) -> list[float]:
+    """sup over [0, ramp] of |e^(j)(t)|, j = 0..upto, for the smoothstep fade-in e(u) = 35 u^4
+    - 84 u^5 + 70 u^6 - 20 u^7, u = t / ramp (control/trajectory_eval.sinusoid_at): each at
+    the ends of [0, 1] or a real root of the next derivative."""
+    e = np.polynomial.Polynomial([0, 0, 0, 0, 35.0, -84.0, 70.0, -20.0])
+    out = []
+    for j in range(upto + 1):
+        p = e.deriv(j) if j else e
+        pts = [0.0, 1.0] + [float(r.real) for r in p.deriv().roots() if abs(r.imag) < 1e-9 and 0.0 < r.real < 1.0]
+        out.append(max(abs(float(p(u))) for u in pts) * (1.0 + 1e-9) / ramp_s ** j)
+    return out
+
+
+def _sinusoid_slopes(tr: Sinusoid, order: int) -> list[float]:
+    """L_k >= sup_t |x_1d^(k + 1)(t)|, k = 0..order: after the fade-in sum_i A_i w_i^(k+1);
+    during it, by Leibniz's rule, sum_j C(k+1, j) sup|e^(j)| sum_i A_i w_i^(k+1-j)."""
+    amp = [abs(a) for a, _ in tr._terms]
+    w = [abs(v) for _, v in tr._terms]
+
+    def s(m):
+        return sum(a * wi ** m for a, wi in zip(amp, w))
+
+    fade = _fade_bounds(tr.ramp_s, order + 1)
+    out = []
+    for k in range(order + 1):
+        m = k + 1
+        during = sum(comb(m, j) * fade[j] * s(m - j) for j in range(m + 1))
+        out.append(max(s(m), during) * (1.0 + 1e-9))
+    return out
+
+
+def _samples(tr, order: int, sample_s: float, end_s: float):
+    steps = max(2, int(math.ceil(end_s / sample_s - 1e-9)) + 1)
+    ts = np.arange(steps) * sample_s
+    ts[-1] = max(ts[-1], end_s)
+    yd = np.array([list(tr.at(float(tk)))[: order + 1] for tk in ts])
+    return ts, yd
+
+
+def _sinusoid(tr: Sinusoid, order: int, sample_s: float, end_s: float) -> TrajectoryEnclosure:
+    ts, yd = _samples(tr, order, sample_s, end_s)
+    slopes = np.array(_sinusoid_slopes(tr, order))
+    scale = np.abs(yd).max(axis=0) + slopes * sample_s
+    los, his, tls, ths = [], [], [], []
+    for a in range(0, len(ts) - 1, SEGMENT_SAMPLES):
+        b = min(len(ts) - 1, a + SEGMENT_SAMPLES)
+        part = yd[a:b + 1]
+        gap = float(np.max(np.diff(ts[a:b + 1])))
+        pad = slopes * gap / 2.0 + ROUNDING * 16 * scale
+        los.append(part.min(axis=0) - pad)
+        his.append(part.max(axis=0) + pad)
+        tls.append(ts[a])
+        ths.append(ts[b])
+    stroke = float(yd[:, 0].max() - yd[:, 0].min())
+    return TrajectoryEnclosure(np.array(los), np.array(his), np.array(tls), np.array(ths), stroke, True)
+
+
+def _sampled(tr, order: int, sample_s: float, end_s: float) -> TrajectoryEnclosure:
+    ts, yd = _samples(tr, order, sample_s, end_s)
+    steps = len(ts)
+    edges = list(range(0, steps, SEGMENT_SAMPLES)) + [steps]
+    lo = np.empty((len(edges) - 1, order + 1))
+    hi = np.empty_like(lo)
+    for s, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+        a0, b1 = max(0, a - 1), min(steps, b + 1)          # the neighbours on both sides
+        part = yd[a0:b1]
+        step = np.abs(np.diff(part, axis=0)).max(axis=0) if len(part) > 1 else 0.0
+        lo[s], hi[s] = part.min(axis=0) - step, part.max(axis=0) + step
+    t_lo = ts[np.array(edges[:-1])] - sample_s
+    t_hi = ts[np.minimum(np.array(edges[1:]), steps - 1)] + sample_s
+    stroke = float(yd[:, 0].max() - yd[:, 0].min())
+    return TrajectoryEnclosure(lo, hi, t_lo, t_hi, stroke, False)

@@ -1,0 +1,78 @@
+"""The a priori bound over Omega takes the desired trajectory over time segments: every instant's
+position, velocity, acceleration and jerk must lie in the ranges of a segment that holds it,
+just before and just after the jerk's switch instants included."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from motor_twin.control.general import trajectory_enclosure as te
+from motor_twin.control.trajectory import Sinusoid, point_to_point
+
+ORDER = 3
+SAMPLE_S = 1e-3
+
+
+def _dense_times(trajectory, end_s, per_sample=17):
+    """A fine grid, and each break of a piecewise trajectory a hair before and after."""
+    ts = list(np.linspace(0.0, end_s, int(end_s / SAMPLE_S) * per_sample + 1))
+    for b in getattr(trajectory, "breaks", []):
+        for d in (-1e-9, -1e-7, 0.0, 1e-9, 1e-7):
+            if 0.0 <= b + d <= end_s:
+                ts.append(b + d)
+    return np.array(sorted(ts))
+
+
+def _outside(enc, trajectory, ts):
+    """The instants whose values lie in no segment that holds them (empty: enclosed)."""
+    missed = []
+    for t in ts:
+        y = np.array(trajectory.at(float(t))[: ORDER + 1])
+        holds = (enc.t_lo <= t) & (t <= enc.t_hi)
+        inside = holds & np.all((enc.lo <= y) & (y <= enc.hi), axis=1)
+        if not inside.any():
+            missed.append((float(t), y))
+    return missed
+
+
+# a move whose jerk pulses (a_max / j_max = 0.12 ms) are shorter than a sample
+SHORT_PULSES = dict(distance=0.01, v_max=0.5, a_max=12.0, j_max=1e5, dwell_s=0.01, cycles=1)
+DEFAULT_MOVE = dict(distance=0.4, v_max=1.0, a_max=12.0, j_max=1200.0, dwell_s=0.4, cycles=1)
+
+
+@pytest.mark.parametrize("move", [DEFAULT_MOVE, SHORT_PULSES], ids=["default", "short_pulses"])
+def test_every_instant_of_a_point_to_point_move_is_inside_the_enclosure(move):
+    tr = point_to_point(**move)
+    end = tr.duration_s + 0.05                      # the hold after the end too
+    enc = te.trajectory_enclosure(tr, ORDER, SAMPLE_S, end)
+    assert enc.proven
+    assert _outside(enc, tr, _dense_times(tr, end)) == []
+    # no segment straddles a switch of the jerk
+    for a, b in zip(enc.t_lo, enc.t_hi):
+        assert not any(a < br < b for br in tr.breaks)
+
+
+def test_the_sampled_margin_misses_jerk_pulses_shorter_than_a_sample():
+    """The margin the bound used before (each derivative over 5 samples, widened by its
+    largest step between neighbours) does not see a jerk pulse that falls between samples:
+    the exact ranges on the pieces do."""
+    tr = point_to_point(**SHORT_PULSES)
+    ts = _dense_times(tr, tr.duration_s)
+    missed = _outside(te._sampled(tr, ORDER, SAMPLE_S, tr.duration_s), tr, ts)
+    assert missed, "the sampled margin happened to cover every instant"
+    assert any(abs(y[3]) == pytest.approx(tr.coeffs[0][3] * 6.0) for _, y in missed)   # the jerk
+    assert _outside(te.trajectory_enclosure(tr, ORDER, SAMPLE_S), tr, ts) == []
+
+
+def test_a_faded_sine_is_inside_its_enclosure_with_a_proven_slope():
+    tr = Sinusoid([0.1, 0.03], [1.0, 2.9], 2.5)
+    enc = te.trajectory_enclosure(tr, ORDER, SAMPLE_S)
+    assert enc.proven
+    assert _outside(enc, tr, _dense_times(tr, tr.duration_s, per_sample=7)) == []
+    # the slope bounds are at least the largest next derivative seen on the grid
+    ts = np.linspace(0.0, tr.duration_s, 20001)
+    ys = np.array([tr.at(float(t)) for t in ts])
+    slopes = te._sinusoid_slopes(tr, ORDER)
+    for k in range(ORDER):
+        assert np.max(np.abs(ys[:, k + 1])) <= slopes[k]
