@@ -17,6 +17,7 @@ from motor_twin.batch.engine import compare_rows, run_many, scalar_row
 from motor_twin.batch.pack import supported
 from motor_twin.config import load_session
 from motor_twin.runtime.session import run_session
+from test_theorem1_order_n import NARROW
 
 SHORT = ["duration_s=2.5"]
 # one move, then at rest with a short window: the estimator's online monitor sees its window
@@ -121,6 +122,10 @@ ELECTRICAL_KINDS = {
                                                "bandwidth_hz: 20}, {kind: step, at_s: 1.1, value: 15}]"],
     "sine trajectory, winding parameters inside the box": ["trajectory.kind=sine", "trajectory.frequency_hz=1.5",
                                                            "motor.inductance=0.006", "motor.resistance=5.5"],
+    # (28) holds over this box, so the run-time check of V with z3 runs; the step above the
+    # design's delta trips it, after the payload's jump in V
+    "a box where (28) holds, a payload change and a step above delta": NARROW + [
+        "motor.payload_change={at_s: 0.6, mass: 2.85}", "motor.disturbances=[{kind: step, at_s: 1.5, value: 170}]"],
 }
 
 
@@ -140,6 +145,8 @@ def test_electrical_batch_rows_match_scalar_runs(case):
         assert math.isfinite(row["inductance_final"]) and math.isfinite(row["pe_move_cond"])
         if kind != "darc":
             assert math.isfinite(row["pe_kappa_min"]) and math.isfinite(row["back_emf_informed"])
+        if "delta" in case:
+            assert math.isfinite(row["t1_tripped_at_s"]) and row["t1_margin"] < 0
 
 
 def test_unsupported_sessions_run_in_the_scalar_loop():

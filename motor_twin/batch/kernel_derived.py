@@ -23,8 +23,9 @@ then the controller reads the encoder and the reported force. The module also ho
 digest of those callees' sources, so a change to any of them gives another file and no
 stale compilation is loaded.
 
-Theorem 1's a priori check (29) on z1, z2 runs as the loop goes (``control/robust.py``'s
-``_apriori_check`` on the recorded signals). The estimator's online excitation monitor
+Theorem 1's run-time check of (29) on V of z1, z2 and z3 runs as the loop goes, on
+control/theorem1_order_n_step.py's function, the one the scalar report runs over the
+recorded signals (``control/robust.py``'s ``_order_n_report``). The estimator's online excitation monitor
 (control/online_excitation.py) runs in the loop on control/online_excitation_step.py's
 functions, its rank-one sums spelled out per row of F over the row's support, and its
 cumulative sums at every fold are kept (``grid``) for the sliding verdict over all
@@ -41,6 +42,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from motor_twin.control.theorem1_order_n_step import A_MARGIN, A_TOP, A_TRIP, K_EPS, K_LAM, NA as _NA, NK as _NK
+
 # fp[b, F_*]: float parameters of one session
 (F_TS, F_RES, F_LIMIT, F_C_TRACK, F_PREVIEW_S, F_C_REG, F_RATE_LIMIT, F_MIN_SPEED, F_ALPHA, F_RHO0, F_RHO1,
  F_RHOMAX, F_LAST_CYCLE, F_TRAJ_END, F_TRAJ_RAMP) = range(15)
@@ -50,7 +53,9 @@ F_AP_LAM, F_AP_EPS, F_AP_V0, F_AP_C1M1, F_AP_C2M2 = range(15, 20)
 # the estimator's online excitation monitor (control/online_excitation.py): the decay of its
 # Gram matrix per fold and kappa_p (N^2 s)
 F_ON_DECAY, F_KAPPA_P = 20, 21
-NF = 22
+# the run-time check's constants (control/robust.order_n_check_constants), NK of them
+F_AP_K0 = 22
+NF = F_AP_K0 + _NK
 # ip[b, I_*]: integer parameters
 (I_N, I_EST, I_NRAND, I_TRAJ_KIND, I_NBREAK, I_NTERM, I_ON_HOP) = range(7)
 NI = 7                 # I_ON_HOP: samples per fold of the online monitor
@@ -65,18 +70,22 @@ W_GAMMA_D, W_DC_MAX = range(2)
 O_Z2MAX, O_AP_TOP, O_AP_WITHIN = 10, 11, 12
 O_THETA = 13           # p final estimates follow, then the online monitor at the end of the run:
                        # its weak-direction count, p ``informed`` (N^2 s), p ``since`` (s, NaN: informed)
+# after those (at ``extra_base(p)``): the run-time check's first time outside (s, -1: none),
+# its margin, and max |z3|
+X_AP_TRIP, X_AP_MARGIN, X_Z3MAX = range(3)
+NX = 3
 
 
 def _callee_modules():
     from motor_twin.batch import compiled_control
-    from motor_twin.control import law_step, online_excitation_step, projection, trajectory_eval
+    from motor_twin.control import law_step, online_excitation_step, projection, theorem1_order_n_step, trajectory_eval
     from motor_twin.control.general import step
     from motor_twin.plant import disturbance, electrical_step, layout, rigid_step, saturation, stiction_step
     from motor_twin.plant import step as plant_step
     import sys
 
-    return [compiled_control, law_step, online_excitation_step, projection, trajectory_eval, step, disturbance, electrical_step, layout,
-            rigid_step, saturation, stiction_step, plant_step, sys.modules[__name__]]
+    return [compiled_control, law_step, online_excitation_step, projection, theorem1_order_n_step, trajectory_eval, step,
+            disturbance, electrical_step, layout, rigid_step, saturation, stiction_step, plant_step, sys.modules[__name__]]
 
 
 @lru_cache(maxsize=1)
@@ -101,6 +110,8 @@ from motor_twin.batch.compiled_control import (negative_pivots_compiled as _mt_o
     as _mt_on_fold, online_since_compiled as _mt_on_since, schur_diagonal_compiled as _mt_on_schur)
 from motor_twin.control.law_step import NTRACK as _MT_NTRACK
 from motor_twin.control.projection import NO_KKT_POINT as _MT_NO_KKT, RATE_LIMITED as _MT_RATE_LIMITED
+from motor_twin.control.theorem1_order_n_step import (order_n_check as _mt_py_order_n_check, order_n_check_start
+    as _mt_py_order_n_start)
 from motor_twin.plant.layout import S_APPLIED as _MT_S_APPLIED, S_X as _MT_S_X, initial_state_compiled as _mt_state0
 from motor_twin.plant.rigid_step import encoder_counts_compiled as _mt_counts, limit as _mt_limit, update_truth as _mt_truth
 from motor_twin.plant.step import plant_advance as _mt_advance
@@ -110,6 +121,8 @@ _mt_fast_terms = _mt_njit(cache=True)(_mt_py_fast_terms)
 _mt_frozen = _mt_njit(cache=True)(_mt_py_frozen)
 _mt_resetting = _mt_njit(cache=True)(_mt_py_resetting)
 _mt_row_filter = _mt_njit(cache=True)(_mt_py_row_filter)
+_mt_order_n_check = _mt_njit(cache=True)(_mt_py_order_n_check)
+_mt_order_n_start = _mt_njit(cache=True)(_mt_py_order_n_start)
 """
 
 _SESSION = """
@@ -176,10 +189,11 @@ def mt_derived_session(fp, ip, par, ripple, steps, sines, randoms, breaks, coeff
     dusq = 0.0
     u_prev = 0.0
     z2max = 0.0
-    ap_lam, ap_eps, ap_v0 = fp[{F_AP_LAM}], fp[{F_AP_EPS}], fp[{F_AP_V0}]
-    ap_c1, ap_c2 = fp[{F_AP_C1M1}], fp[{F_AP_C2M2}]
-    ap_top = -_mt_np.inf
-    ap_within = True
+    z3max = 0.0
+    ap_k = fp[{F_AP_K0}:{F_AP_K0} + {NK}].copy()
+    ap_acc = _mt_np.zeros({NA})
+    _mt_order_n_start(ap_acc, ap_k)
+    ap_on = ap_k[{K_LAM}] > 0.0 and ap_k[{K_EPS}] < _mt_np.inf
     # the online monitor: no data yet, nothing informed
     on_hop, on_decay, kappa_p = ip[{I_ON_HOP}], fp[{F_ON_DECAY}], fp[{F_KAPPA_P}]
     on_widths = pv[{V_WIDTH}, :{P}].copy()
@@ -229,22 +243,22 @@ def mt_derived_session(fp, ip, par, ripple, steps, sines, randoms, breaks, coeff
             du = u - u_prev
             dusq += du * du
         u_prev = u
-        # Theorem 1 as control/robust._apriori_check runs it on the recorded z1, z2
+        # Theorem 1 as control/robust._order_n_report runs it on the recorded z1, z2, z3
         ez2 = lout[2]
+        ez3 = {Z3}
         az2 = abs(ez2)
         if az2 > z2max:
             z2max = az2
-        if ap_lam > 0.0:
-            ex = _mt_np.exp(-ap_lam * t)
-            bound = ex * ap_v0 + ap_eps / ap_lam * (1.0 - ex)                   # (29)
-            part = 0.5 * (ap_c1 * (ez * ez) + ap_c2 * (ez2 * ez2))
-            if bound > ap_top:
-                ap_top = bound
-            if not part <= bound * (1 + 1e-9):
-                ap_within = False
+        if abs(ez3) > z3max:
+            z3max = abs(ez3)
+        if ap_on:
+            _mt_order_n_check(ap_acc, ap_k, t, ez, ez2, ez3, t)
     out[{O_Z2MAX}] = z2max
-    out[{O_AP_TOP}] = ap_top
-    out[{O_AP_WITHIN}] = 1.0 if ap_within else 0.0
+    out[{O_AP_TOP}] = ap_acc[{A_TOP}]
+    out[{O_AP_WITHIN}] = 1.0 if ap_acc[{A_TRIP}] < 0.0 else 0.0
+    out[{XB} + {X_AP_TRIP}] = ap_acc[{A_TRIP}]
+    out[{XB} + {X_AP_MARGIN}] = ap_acc[{A_MARGIN}]
+    out[{XB} + {X_Z3MAX}] = z3max
     out[{O_EMAX}] = e_max
     out[{O_EFINAL}] = e_final if any_last else e_max
     out[{O_Z1SQ}] = z1sq
@@ -337,7 +351,8 @@ _DIRECT = """        _mt_direct_gain(lout, {N}, {P}, g, tau, zeta)
                        yv)
 {COUNT2}"""
 
-_INDICES = {k: v for k, v in globals().items() if k[:2] in ("F_", "I_", "V_", "W_", "O_") or k.startswith("EST_")}
+_INDICES = {k: v for k, v in globals().items() if k[:2] in ("F_", "I_", "V_", "W_", "O_", "X_", "A_", "K_")
+            or k.startswith("EST_")}
 
 
 def loop_source(design, rows, n: int, p: int, direct: bool, functions) -> str:
@@ -364,7 +379,8 @@ def loop_source(design, rows, n: int, p: int, direct: bool, functions) -> str:
         args += [f"now[{i}]" for i in range(n + 1)] + ["t"]
     fields = dict(_INDICES, N=n, P=p, NPAIRS=p * (p + 1) // 2, HEAD="\n".join(head),
                   LAW="gen_step_law_w" if direct else "gen_step_law", LAW_ARGS=", ".join(args),
-                  NSAMPLED_OR_1=max(1, len(rows.sampled)), NVALUES=len(rows.entries) + 1)
+                  NSAMPLED_OR_1=max(1, len(rows.sampled)), NVALUES=len(rows.entries) + 1,
+                  NK=_NK, NA=_NA, XB=extra_base(p), Z3="lout[3]" if n >= 3 else "0.0")
     if direct:
         control = _DIRECT.format(N=n, P=p, COUNT2=_COUNT.format(pad="        "))
     else:
@@ -412,8 +428,13 @@ def module_text(sources, loop: str) -> str:
     return "\n\n".join(src.text() for src in sources) + "\n" + loop
 
 
+def extra_base(p: int) -> int:
+    """Where the outputs after the online monitor's start (X_*)."""
+    return O_THETA + 3 * p + 1
+
+
 def empty_outputs(batch: int, p: int) -> np.ndarray:
-    return np.zeros((batch, O_THETA + 3 * p + 1))
+    return np.zeros((batch, extra_base(p) + NX))
 
 
 def empty_grid(batch: int, p: int, folds: int) -> np.ndarray:

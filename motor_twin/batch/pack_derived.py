@@ -22,7 +22,7 @@ from motor_twin.control.general.rls import rls_source
 from motor_twin.control.general.sampled import sampled_rows
 from motor_twin.control.assumptions import theorem1_coverage
 from motor_twin.control.projection import face_subsets
-from motor_twin.control.robust import order_n_theorem1
+from motor_twin.control.robust import order_n_check_constants, order_n_theorem1
 from motor_twin.control.trajectory import PiecewiseCubic, default_trajectory, session_cycles
 from motor_twin.control.trajectory_eval import KIND_PIECEWISE, KIND_SINUSOID
 from motor_twin.plant.disturbance import RandomStream, random_filters
@@ -138,6 +138,7 @@ def _run_group(loop, members):
         fp[b, KD.F_AP_LAM], fp[b, KD.F_AP_EPS], fp[b, KD.F_AP_V0] = th1.lambda_v, th1.eps_v, th1.v0
         fp[b, KD.F_AP_C1M1] = th1.weights[0] * th1.inertia[0]
         fp[b, KD.F_AP_C2M2] = th1.weights[1] * th1.inertia[1]
+        fp[b, KD.F_AP_K0:KD.NF] = order_n_check_constants(th1)
         tr = ctrl.track
         fp[b, KD.F_TS], fp[b, KD.F_RES], fp[b, KD.F_LIMIT] = s.period_s, s.encoder.resolution, ctrl.force_limit
         # the filters' gains as control/tracking.py and GeneralRegressor compute them
@@ -185,7 +186,7 @@ def _run_group(loop, members):
                      "usq": o[KD.O_USQ], "dusq": o[KD.O_DUSQ], "theta": list(o[KD.O_THETA:KD.O_THETA + k]),
                      "truth": truth, "resets": int(o[KD.O_RESETS]), "frozen": int(o[KD.O_FROZEN]),
                      "rate_limited": int(o[KD.O_RATE_LIMITED]), "no_kkt": int(o[KD.O_NO_KKT]),
-                     "adapted": int(o[KD.O_ADAPT]), "theorem1": _theorem1_cells(s, th1, o),
+                     "adapted": int(o[KD.O_ADAPT]), "theorem1": _theorem1_cells(s, th1, o, k),
                      "names": list(ctrl.parameter_names), "online": _online(ctrl, o, k, n, grid[b]),
                      "position": signals[b, :n, 0],
                      "force_applied": signals[b, :n, 1]})
@@ -204,21 +205,22 @@ def _online(ctrl, o, p: int, n: int, grid) -> dict | None:
             "hop": e.online.hop, "grid": grid[:n // e.online.hop + 1]}
 
 
-def _theorem1_cells(session, th1, o) -> dict:
+def _theorem1_cells(session, th1, o, p: int) -> dict:
     """The t1_* cells of a sweep row at n = 3, as control/robust._order_n_report builds them
-    from the recorded z1, z2 (here the loop's maxima and its (29) check)."""
+    from the recorded z1, z2, z3 (here the loop's maxima and its run-time check of (29))."""
     z1_max, z2_max = float(o[KD.O_EMAX]), float(o[KD.O_Z2MAX])
     covered, why = theorem1_coverage(session, 3)
     cells = {"t1_covered": bool(covered), "t1_not_covered_because": why, "t1_z1_max_m": z1_max,
              "t1_z2_max_m_s": z2_max}
     if th1.lambda_v <= 0 or not math.isfinite(th1.eps_v):             # (28) fails: no bound
-        return cells | {"t1_z1_bound_m": math.inf, "t1_z2_bound_m_s": math.inf, "t1_within_bound": False}
+        return cells | {"t1_z1_bound_m": math.inf, "t1_z2_bound_m_s": math.inf, "t1_within_bound": False,
+                        "t1_tripped_at_s": math.nan, "t1_margin": math.nan}
     top = float(o[KD.O_AP_TOP])
     c1m1, c2m2 = th1.weights[0] * th1.inertia[0], th1.weights[1] * th1.inertia[1]
-    within = bool(o[KD.O_AP_WITHIN])
-    region = list(th1.region)
-    if within and len(region) >= 2:
-        within = z1_max <= region[0] * (1 + 1e-9) and z2_max <= region[1] * (1 + 1e-9)
+    x = KD.extra_base(p)
+    trip, margin = float(o[x + KD.X_AP_TRIP]), float(o[x + KD.X_AP_MARGIN])
     return cells | {"t1_z1_bound_m": float(np.sqrt(2.0 * top / c1m1)), "t1_z2_bound_m_s": float(np.sqrt(2.0 * top / c2m2)),
-                    "t1_within_bound": within}
+                    "t1_within_bound": bool(o[KD.O_AP_WITHIN]),
+                    "t1_tripped_at_s": trip if trip >= 0.0 else math.nan,
+                    "t1_margin": margin if math.isfinite(margin) else math.nan}
 

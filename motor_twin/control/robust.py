@@ -60,6 +60,7 @@ import numpy as np
 from motor_twin.control.assumptions import design_delta_N
 from motor_twin.control.compensation import form_code, inertia_row_and_velocity, linear_difference_gain
 from motor_twin.control.lyapunov_bound import LyapunovBound
+from motor_twin.control.theorem1_order_n_step import Z3_CHANNEL
 from motor_twin.control.theorem1_step import (
     NRUN, R_H_MAX, R_MARGIN, R_STARTED, R_TRIP, R_Z1_0, R_Z2_0, lumped_uncertainty, run_time_bounds,
     run_time_check, run_time_constants, run_time_start)
@@ -104,7 +105,7 @@ def theorem1_report_chunked(session, trajectory, chunks, fast_term: bool) -> dic
     if session.motor.model == "electrical":
         report = _order_n_report(session, trajectory, chunks, fast_term)
         if report:
-            report["theorem1"] = _summary(session, 3, report, None)
+            report["theorem1"] = _summary(session, 3, report, report)
         return report
     report = _rigid_report(session, trajectory, chunks, fast_term)
     if report:
@@ -114,10 +115,11 @@ def theorem1_report_chunked(session, trajectory, chunks, fast_term: bool) -> dic
     return report
 
 
-def _summary(session, order: int, a_priori: dict, run_time: dict | None) -> dict:
+def _summary(session, order: int, a_priori: dict, run_time: dict) -> dict:
     """The ``theorem1`` section: whether the session is one the theorem covers
     (control/assumptions.py), the a priori bound on |z1|, and the run-time check's first
-    sample outside its bound and margin (n = 2; at n = 3 only the a priori bound exists)."""
+    sample outside its bound and margin (at n = 3 the check of V with z1, z2, z3 against the
+    a priori bound, the same report as ``a_priori``)."""
     from motor_twin.control.assumptions import design_delta_N, theorem1_coverage
 
     covered, why = theorem1_coverage(session, order)
@@ -130,10 +132,8 @@ def _summary(session, order: int, a_priori: dict, run_time: dict | None) -> dict
                      "within_bound": a_priori.get("within_bound"),
                      "region_closes": a_priori.get("region_closes"),
                      "region_dz1_m_s": a_priori.get("region_dz1_m_s")},
-        "run_time": {"tripped_at_s": None, "margin": None, "bound_m": None, "within_bound": None,
-                     "note": "no run-time bound at n = 3: the a priori one only"} if run_time is None else {
-            "tripped_at_s": run_time["tripped_at_s"], "margin": run_time["margin"],
-            "bound_m": run_time["z1_bound_m"], "within_bound": run_time["within_bound"]},
+        "run_time": {"tripped_at_s": run_time["tripped_at_s"], "margin": run_time["margin"],
+                     "bound_m": run_time["z1_bound_m"], "within_bound": run_time["within_bound"]},
     }
 
 
@@ -472,15 +472,24 @@ def order_n_theorem1(session, trajectory, fast_term: bool, region=None):
     starts = [_initial_errors(compiled, session, trajectory, c.initial.as_list(names), s * res, 0.0)
               for s in (-1.0, 1.0)]
     z0 = [max(abs(a), abs(b)) for a, b in zip(*starts)]
+    # the law reads the trajectory up to the run's last sample plus the preview
+    run_s = session.duration_s if session.duration_s is not None else trajectory.duration_s
+    end_s = run_s + c.preview_samples * session.period_s
+    pc = session.motor.payload_change
+    payload = None
+    if pc is not None and pc.at_s < run_s:
+        after = list(truth)
+        after[names.index("mass")] = pc.mass
+        payload = (pc.at_s, tuple(after))
     # a sweep asks for the same design's bound many times: everything it depends on is the key
     key = (id(compiled), session.trajectory, session.duration_s, c.compensation, tuple(truth), tuple(lo),
            tuple(hi), tuple(k), tuple(ks), tuple(gd), tuple(dm), tuple(delta), c.estimator.rate_limit,
-           tuple(z0), None if region is None else tuple(region))
+           tuple(z0), None if region is None else tuple(region), end_s, payload)
     got = _ORDER_N_CACHE.get(key)
     if got is not None and got[0] is compiled:
         return copy.deepcopy(got[1])
     out = order_n_apriori(compiled, c.compensation, truth, lo, hi, k, ks, gd, dm, delta, trajectory,
-                          c.estimator.rate_limit, z0, region=region)
+                          c.estimator.rate_limit, z0, region=region, end_s=end_s, payload=payload)
     if len(_ORDER_N_CACHE) > 256:
         _ORDER_N_CACHE.clear()
     _ORDER_N_CACHE[key] = (compiled, copy.deepcopy(out))
@@ -490,23 +499,74 @@ def order_n_theorem1(session, trajectory, fast_term: bool, region=None):
 _ORDER_N_CACHE: dict = {}
 
 
+def order_n_check_constants(th1) -> list:
+    """The constants of control/theorem1_order_n_step.py's check from an a priori bound:
+    lambda_v, eps_v, V(0), c_i m_i at the twin's inertias before and after a payload change,
+    its instant and the factor V may jump by there at these inertias, the state region."""
+    from motor_twin.control.theorem1_order_n_step import NK
+
+    k = [0.0] * NK
+    w = [c * m for c, m in zip(th1.weights, th1.inertia)] + [0.0] * 3
+    after = th1.inertia_after or th1.inertia
+    wa = [c * m for c, m in zip(th1.weights, after)] + [0.0] * 3
+    rho = max([1.0] + [b / a for a, b in zip(th1.inertia, after) if a > 0])
+    region = list(th1.region) + [math.inf] * 3 if th1.region else [math.inf] * 3
+    k[0:3] = [th1.lambda_v, th1.eps_v, th1.v0]
+    k[3:6], k[6:9] = w[:3], wa[:3]
+    k[9], k[10] = th1.jump_at_s, rho
+    k[11:14] = region[:3]
+    return k
+
+
 def _order_n_report(session, trajectory, chunks, fast_term: bool) -> dict:
     """Any n (the electrical motor): (28)-(29) a priori over Omega, checked on the recorded
-    z1, z2.
-
-    Only z1 and z2 are recorded, so the check is on their part of V at the twin's true
-    inertias, which V bounds from above (c_1 m_1 z1^2 / 2 + c_2 m_2 z2^2 / 2 <= V(t) <= bound
-    (29), V(0) the design's), and on the state region the bound was taken over (|z1|, |z2|).
+    z1, z2, z3 as the run goes (control/theorem1_order_n_step.py): V at the twin's inertias
+    against the bound from the design's V(0), its jump at a payload change, and the state
+    region the bound was taken over. A recording without z3 (``Z3_CHANNEL``) is checked on
+    z1, z2's part of V, which V bounds from above, and the report says so.
     """
+    from motor_twin.control.theorem1_order_n_step import (
+        A_MARGIN, A_TOP, A_TRIP, NA, order_n_check, order_n_check_start)
+
     if next(_errors(chunks), None) is None:
         return {}
     c = session.controller
     th1 = order_n_theorem1(session, trajectory, fast_term)
-    report = _apriori_check(th1, chunks, lambda z1_0, z2_0: th1.v0)
+    k = order_n_check_constants(th1)
+    acc = [0.0] * NA
+    order_n_check_start(acc, k)
+    z1_tops, z2_tops, z3_tops, z3_seen = [], [], [], True
+    for _, cols in chunks():
+        t = cols["t_s"]
+        if not len(t):
+            continue
+        z1, z2 = cols["z1_m"], cols["z2_m_s"]
+        z3 = cols.get(Z3_CHANNEL)
+        if z3 is None:
+            z3_seen = False
+            z3 = np.zeros(len(t))
+        z1_tops.append(np.max(np.abs(z1)))
+        z2_tops.append(np.max(np.abs(z2)))
+        z3_tops.append(np.max(np.abs(z3)))
+        if th1.lambda_v > 0 and math.isfinite(th1.eps_v):
+            for tk, a, b, e in zip(np.asarray(t, dtype=float).tolist(), np.asarray(z1, dtype=float).tolist(),
+                                   np.asarray(z2, dtype=float).tolist(), np.asarray(z3, dtype=float).tolist()):
+                order_n_check(acc, k, tk, a, b, e, tk)
+    report = {"lambda_v_1_s": th1.lambda_v, "eps_v_W": th1.eps_v, "h_max": list(th1.h),
+              "eps_c": list(th1.eps_c), "weights": list(th1.weights),
+              "z1_max_m": _peak(z1_tops), "z2_max_m_s": _peak(z2_tops),
+              "z3_max": _peak(z3_tops) if z3_seen else None}
+    if th1.lambda_v <= 0 or not math.isfinite(th1.eps_v):             # (28) fails: no bound
+        report |= {"z1_bound_m": math.inf, "z2_bound_m_s": math.inf, "z3_bound": math.inf,
+                   "within_bound": False, "tripped_at_s": None, "margin": None}
+    else:
+        top = acc[A_TOP]
+        trip = acc[A_TRIP]
+        report |= {"z1_bound_m": float(np.sqrt(2.0 * top / k[3])), "z2_bound_m_s": float(np.sqrt(2.0 * top / k[4])),
+                   "z3_bound": float(np.sqrt(2.0 * top / k[5])) if k[5] > 0 else math.inf,
+                   "within_bound": trip < 0.0, "tripped_at_s": None if trip < 0.0 else trip,
+                   "margin": acc[A_MARGIN] if math.isfinite(acc[A_MARGIN]) else None}
     region = list(th1.region)
-    if report["within_bound"] and len(region) >= 2:
-        report["within_bound"] = (report["z1_max_m"] <= region[0] * (1 + 1e-9)
-                                  and report["z2_max_m_s"] <= region[1] * (1 + 1e-9))
     # the rate-limited terms of P3 in h, shown rather than hidden; a bound as wide as the
     # motion itself guarantees nothing, and the report says so
     report["rate_terms"] = list(th1.rate_terms)
@@ -516,8 +576,11 @@ def _order_n_report(session, trajectory, chunks, fast_term: bool) -> dict:
     report["region_z"] = region
     report["region_closes"] = th1.region_closes
     report["v0"] = th1.v0
+    report["payload_jump"] = th1.jump
     report["compensation"] = c.compensation
     notes = list(th1.notes)
+    if not z3_seen:
+        notes.append("z3 is not in this recording: the run-time check is on z1, z2's part of V")
     if report["bound_m"] >= th1.stroke_m:
         notes.append(f"the z1 bound ({report['bound_m']:.3g} m) is at least the trajectory's stroke "
                      f"({th1.stroke_m:g} m): it says nothing")

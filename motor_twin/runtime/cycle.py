@@ -89,6 +89,8 @@ def run_cycles(axes: list[LoopAxis], cycles: int, period_s: float, conclude, clo
     for a, rec in zip(axes, recs):
         if hasattr(a.drive, "attach_recorder"):   # its own channels (bus load) and events (state, EMCY)
             a.drive.attach_recorder(rec)
+        if hasattr(a.ctrl, "attach_recorder"):    # signals of its own (the derived design's z3)
+            a.ctrl.attach_recorder(rec)
     pace = clock or LockstepClock()
     if hasattr(pace, "attach_recorder"):          # lateness and missed cycles as live channels
         pace.attach_recorder(recs[0])

@@ -25,7 +25,7 @@ def run_report(session, trajectory, rec, *, controller: str, parameter_names, co
     estimator's own recent window (47) said at the end (``control.online_excitation``), kept
     in the run's summary so a recording read back reports it too."""
     from motor_twin.control.excitation import excitation_chunked
-    from motor_twin.control.robust import theorem1_report_chunked
+    from motor_twin.control.robust import Z3_CHANNEL, theorem1_report_chunked
 
     n = rec.count
     p50, p99 = recorded_percentiles(rec, "compute_us", (50, 99))
@@ -45,8 +45,9 @@ def run_report(session, trajectory, rec, *, controller: str, parameter_names, co
                                                 [h - l for l, h in zip(lo, hi)])
     if controller in ARC_KINDS:
         # the bound next to what was measured, in two passes where a maximum comes first
-        report["robust"] = theorem1_report_chunked(session, trajectory,
-                                                   lambda: rec.chunks(("t_s", "z1_m", "z2_m_s")),
+        # z3 where the controller recorded it (the derived design at n = 3)
+        errors = ("t_s", "z1_m", "z2_m_s") + ((Z3_CHANNEL,) if Z3_CHANNEL in rec.channels else ())
+        report["robust"] = theorem1_report_chunked(session, trajectory, lambda: rec.chunks(errors),
                                                    fast_term=controller == "diarc")
     if drive_stats:
         report["drive"] = drive_stats

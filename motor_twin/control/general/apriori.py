@@ -19,8 +19,10 @@ exact expression and bounded over
 * |Delta_l| <= delta_l in every channel (the lower channels' Delta enter through x_l'),
   |dc_hat_l| <= d_cM,l (21);
 * the state region |z_l| <= Z_l, with x_1 = x_1d + z_1 and x_(l+1) = z_(l+1) + alpha_l;
-* the desired trajectory in time segments: each derivative of x_1d over a segment of
-  samples, widened by its largest change between neighbouring samples;
+* the desired trajectory in time segments (control/general/trajectory_enclosure.py): the
+  range of each derivative of x_1d over a segment, exact on the pieces of a piecewise cubic
+  (no segment straddles a jump of the jerk), from a proven slope bound for a faded sum of
+  sines;
 
 by interval arithmetic (control/general/interval.py: an enclosure of the range, so the
 bound is a bound, if a loose one). To it are added |Delta_i| <= delta_i, d_ciM, and the
@@ -35,6 +37,13 @@ lambda_min(D^-1/2 Q D^-1/2) (control/robust.py's Q), the least of its values at 
 of the inertias' box (``_lambda_inf`` says why that is the inf).
 V(0) <= 1/2 sum c_i m_i,max z_i(0)^2; |z_i| <= sqrt(2 Vbar / (c_i m_i,min)) with Vbar =
 max(V(0), eps_v / lambda_v).
+
+A payload change moves the mass inside its bounds at one instant. V is weighted by the true
+inertias, so it jumps there: V+ = V- + c_i (m_i' - m_i) z_i^2 / 2 <= (m_i' / m_i) V- for the
+mass channel i, and with both masses unknown in the box, m_i' / m_i <= m_i,max / m_i,min =:
+rho. Between changes (28) holds with the same lambda_v (the inf over the box), so after the
+change V(t) <= exp(-lambda_v (t - t_c)) rho Vbar + eps_v / lambda_v (1 - ...), and Vbar
+becomes rho max(V(0), eps_v / lambda_v): the region and the bound carry the factor.
 
 The state region is the bound's own: Z_(j+1) = the |z| the bound with h(Z_j) implies, from
 Z_0 = 0. The interval enclosure is inclusion isotone, so the map is increasing and the
@@ -52,10 +61,10 @@ import numpy as np
 import sympy as sp
 
 from motor_twin.control.general.interval import IntervalError, enclose, magnitude
+from motor_twin.control.general.trajectory_enclosure import trajectory_enclosure
 from motor_twin.control.lyapunov_bound import LyapunovBound
 
 ITERATIONS = 200                 # fixed-point steps before the region is declared open
-SEGMENT_SAMPLES = 5              # samples of the trajectory per time segment
 WEIGHTS = np.linspace(-4, 4, 81)  # log10 of the last channel's weight c_n tried
 
 
@@ -79,6 +88,11 @@ class OrderNApriori(LyapunovBound):
     over_omega: bool = True
     z1_bound_m: float = math.inf
     notes: list = field(default_factory=list)
+    # a payload change at jump_at_s: the inertias after it (at the truth), and the factor
+    # rho >= 1 by which V may jump there, over the box (1: no change)
+    jump_at_s: float = math.inf
+    inertia_after: list = field(default_factory=list)
+    jump: float = 1.0
 
 
 @dataclass
@@ -174,25 +188,6 @@ def _lumped(d, compensation: str, gamma_d, k_is1, k_is2) -> _Lumped:
     return out
 
 
-def _segments(trajectory, n: int, sample_s: float):
-    """(lo, hi) per derivative of x_1d and of t, one entry per time segment (see the docstring)."""
-    steps = max(2, int(trajectory.duration_s / sample_s) + 1)
-    ts = np.arange(steps) * sample_s
-    yd = np.array([list(trajectory.at(float(tk)))[: n + 1] for tk in ts])
-    edges = list(range(0, steps, SEGMENT_SAMPLES)) + [steps]
-    lo = np.empty((len(edges) - 1, n + 1))
-    hi = np.empty_like(lo)
-    for s, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
-        a0, b1 = max(0, a - 1), min(steps, b + 1)          # the neighbours on both sides
-        part = yd[a0:b1]
-        step = np.abs(np.diff(part, axis=0)).max(axis=0) if len(part) > 1 else 0.0
-        lo[s], hi[s] = part.min(axis=0) - step, part.max(axis=0) + step
-    t_lo = ts[np.array(edges[:-1])] - sample_s
-    t_hi = ts[np.minimum(np.array(edges[1:]), steps - 1)] + sample_s
-    stroke = float(yd[:, 0].max() - yd[:, 0].min())
-    return lo, hi, t_lo, t_hi, stroke
-
-
 def _inertia_corners(d, lo, hi):
     """(m_i, b_i) at every corner of the box of the parameters the inertias carry, or None
     when an inertia is not affine in them (the corners would then not bound lambda)."""
@@ -230,22 +225,40 @@ def _lambda_inf(corners, k_is1, gamma_d, c):
 
 
 def order_n_apriori(compiled, compensation, theta_true, lo, hi, k_is1, k_is2, gamma_d, dc_max, delta,
-                    trajectory, rate_limit, z0, sample_s: float = 1e-3, region=None) -> OrderNApriori:
+                    trajectory, rate_limit, z0, sample_s: float = 1e-3, region=None,
+                    end_s: float | None = None, payload=None) -> OrderNApriori:
     """The a priori bound over Omega (module docstring). ``z0``: |z_i(0)| the design assumes
     (from the initial estimates and the axis at rest); ``delta``: delta_i per channel;
     ``region``: |z_i| <= region_i assumed instead of the bound's own fixed point (h and the
-    bound are then over that region, ``region_closes`` false)."""
+    bound are then over that region, ``region_closes`` false); ``end_s``: the last instant
+    the law reads the trajectory at (default: its duration); ``payload``: (t_c, the true
+    parameters after the change) of a payload change within the run, or None."""
     d = compiled.derivation
     ps = d.parsed
     n, th = ps.system.n, list(d.theta)
     width = [b - a for a, b in zip(lo, hi)]
-    yd_lo, yd_hi, t_lo, t_hi, stroke = _segments(trajectory, n, sample_s)
+    traj = trajectory_enclosure(trajectory, n, sample_s, end_s)
+    yd_lo, yd_hi, t_lo, t_hi, stroke = traj.lo, traj.hi, traj.t_lo, traj.t_hi, traj.stroke_m
     m_box = enclose([ch.inertia for ch in ps.channels], {s: (a, b) for s, a, b in zip(th, lo, hi)})
     m_min = [float(np.min(a)) for a, _ in m_box]
     m_max = [float(np.max(b)) for _, b in m_box]
     m_true = [float(ch.inertia.subs(dict(zip(th, theta_true)))) for ch in ps.channels]
     out = OrderNApriori([math.inf] * n, [math.inf] * n, [1.0] * n, m_true, -math.inf, math.inf,
                         [0.0] * n, stroke, m_min, m_max)
+    if payload is not None:
+        at_s, theta_after = payload
+        m_after = [float(ch.inertia.subs(dict(zip(th, theta_after)))) for ch in ps.channels]
+        moved = [i for i in range(n) if m_after[i] != m_true[i]]
+        out.jump_at_s, out.inertia_after = float(at_s), m_after
+        out.jump = max([m_max[i] / m_min[i] for i in moved] or [1.0])
+        if moved:
+            out.notes.append(f"a payload change at {at_s:g} s: V may jump there by up to "
+                             f"m_max / m_min = {out.jump:.3g} (the box's inertia range), which the bound carries")
+    else:
+        out.inertia_after = list(m_true)
+    if not traj.proven:
+        out.notes.append("the desired trajectory is enclosed from samples (a margin that covers smooth "
+                         "motion, not proven for this kind of trajectory)")
     if any(ch.gain.free_symbols & set(th) for ch in ps.channels):
         out.over_omega = False
         out.notes.append("an input gain is unknown: the over-Omega bound is built for known gains only")
@@ -304,7 +317,7 @@ def order_n_apriori(compiled, compensation, theta_true, lo, hi, k_is1, k_is2, ga
     def implied(hs):
         eps_c = [hi_ * hi_ / (4.0 * k_is2[i]) if hi_ > 0 else 0.0 for i, hi_ in enumerate(hs)]
         eps_v = sum(ci * e for ci, e in zip(c, eps_c))
-        vbar = max(v0, eps_v / lam)
+        vbar = out.jump * max(v0, eps_v / lam)
         return eps_c, eps_v, vbar, [math.sqrt(2.0 * vbar / (ci * mi)) for ci, mi in zip(c, m_min)]
 
     try:

@@ -26,6 +26,7 @@ from motor_twin.control.base import Controller
 from motor_twin.control.general.estimator import GeneralRegressor
 from motor_twin.control.general.step import direct_gain, fast_terms_step
 from motor_twin.control.projection import adapt_step
+from motor_twin.control.theorem1_order_n_step import Z3_CHANNEL
 
 _TRAJECTORY_ORDER = 3    # control.trajectory gives x, v, a, j
 
@@ -64,6 +65,15 @@ class GeneralDIARC(Controller):
                 estimator.set_supports(self.regressor.supports)
         self._u_hist = [0.0, 0.0]                   # commands of steps k-1, k-2
         self._t_prev = 0.0
+        self._recorder = None
+        self._z3_buf = None                         # the recorder's z3 channel (n >= 3)
+
+    def attach_recorder(self, recorder) -> None:
+        """z3 as a recorder channel (Z3_CHANNEL, the current error in A for the electrical
+        motor), for Theorem 1's run-time check of V with every z_i (control/robust.py)."""
+        if self.n >= 3:
+            self._recorder = recorder
+            self._z3_buf = recorder.add_channel(Z3_CHANNEL)
 
     def _inputs(self, t, position_m, force_actual_N):
         """The step law's arguments (derive.py: step_law) and the sampled states for the estimator."""
@@ -119,6 +129,8 @@ class GeneralDIARC(Controller):
         self.z = list(out[1:1 + self.n])
         self.z1 = out[1]
         self.z2 = out[2] if self.n > 1 else 0.0
+        if self._z3_buf is not None:
+            self._z3_buf[self._recorder.slot] = out[3]
         self.u = u
         self.dc_hat = self.dc[1] if self.n > 1 else self.dc[0]
         self._u_hist[1], self._u_hist[0] = self._u_hist[0], u
