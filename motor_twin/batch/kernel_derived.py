@@ -48,7 +48,8 @@ from motor_twin.control.theorem1_order_n_step import A_MARGIN, A_TOP, A_TRIP, K_
 (F_TS, F_RES, F_LIMIT, F_C_TRACK, F_PREVIEW_S, F_C_REG, F_RATE_LIMIT, F_MIN_SPEED, F_ALPHA, F_RHO0, F_RHO1,
  F_RHOMAX, F_LAST_CYCLE, F_TRAJ_END, F_TRAJ_RAMP) = range(15)
 # Theorem 1's a priori bound (29) over Omega (control/robust.order_n_theorem1): lambda_v,
-# eps_v, V(0) and the weights c_1 m_1, c_2 m_2 of the part of V that z1, z2 give
+# eps_v, V(0) and the weights c_1 m_1, c_2 m_2 of V's z1, z2 part, for readers of fp (the
+# loop's check reads its constants at F_AP_K0)
 F_AP_LAM, F_AP_EPS, F_AP_V0, F_AP_C1M1, F_AP_C2M2 = range(15, 20)
 # the estimator's online excitation monitor (control/online_excitation.py): the decay of its
 # Gram matrix per fold and kappa_p (N^2 s)
