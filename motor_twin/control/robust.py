@@ -350,8 +350,9 @@ def theorem1(compiled, theta_true, lo, hi, k_is1, k_is2, gamma_d, dc_max, delta,
 def _initial_errors(compiled, session, trajectory, theta0, z1_0, z2_0):
     """z(0) of the derived law: the twin starts at rest with zero current, dc_hat = 0.
 
-    z1(0), z2(0) are recorded; z3 is not, so it is recomputed from the law's inputs at t = 0
-    exactly as controller.GeneralDIARC._states forms them (x_j = x_jd(t_p) + e_j).
+    z1(0), z2(0) are the design's assumption; z3(0) is what the law makes of them at t = 0,
+    from its inputs exactly as controller.GeneralDIARC forms them (x_j = x_jd(t_p) + e_j),
+    before any signal is seen.
     """
     from motor_twin.control.general.build import gains   # general.build imports the controllers
 
