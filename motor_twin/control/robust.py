@@ -60,7 +60,9 @@ import numpy as np
 from motor_twin.control.assumptions import design_delta_N
 from motor_twin.control.compensation import form_code, inertia_row_and_velocity, linear_difference_gain
 from motor_twin.control.lyapunov_bound import LyapunovBound
-from motor_twin.control.theorem1_order_n_step import Z3_CHANNEL
+from motor_twin.control.theorem1_order_n_step import (
+    A_MARGIN, A_TOP, A_TRIP, K_EPS, K_JUMP_AT, K_LAM, K_RHO, K_V0, K_W1, K_W1_AFTER, K_W2, K_W2_AFTER, K_W3,
+    K_W3_AFTER, K_Z1, K_Z2, K_Z3, NA, NK, Z3_CHANNEL, order_n_check, order_n_check_start)
 from motor_twin.control.theorem1_step import (
     NRUN, R_H_MAX, R_MARGIN, R_STARTED, R_TRIP, R_Z1_0, R_Z2_0, lumped_uncertainty, run_time_bounds,
     run_time_check, run_time_constants, run_time_start)
@@ -464,7 +466,9 @@ def order_n_theorem1(session, trajectory, fast_term: bool, region=None):
     session's motor (control/general/apriori.py), for its compensation form, before any
     signal is seen. The design assumes the axis at rest where the trajectory starts: |z1(0)|
     <= one encoder increment, z2(0) = 0, and z3(0) what the law makes of that with the
-    initial estimates and zero current. ``region``: the |z_i| assumed (default: the bound's own)."""
+    initial estimates and zero current. A payload change within the run enters as the jump
+    of V it may cause (control/general/apriori.py). ``region``: the |z_i| assumed (default:
+    the bound's own)."""
     from motor_twin.control.general.apriori import order_n_apriori
 
     c = session.controller
@@ -504,18 +508,17 @@ def order_n_check_constants(th1) -> list:
     """The constants of control/theorem1_order_n_step.py's check from an a priori bound:
     lambda_v, eps_v, V(0), c_i m_i at the twin's inertias before and after a payload change,
     its instant and the factor V may jump by there at these inertias, the state region."""
-    from motor_twin.control.theorem1_order_n_step import NK
-
     k = [0.0] * NK
     w = [c * m for c, m in zip(th1.weights, th1.inertia)] + [0.0] * 3
     after = th1.inertia_after or th1.inertia
     wa = [c * m for c, m in zip(th1.weights, after)] + [0.0] * 3
     rho = max([1.0] + [b / a for a, b in zip(th1.inertia, after) if a > 0])
     region = list(th1.region) + [math.inf] * 3 if th1.region else [math.inf] * 3
-    k[0:3] = [th1.lambda_v, th1.eps_v, th1.v0]
-    k[3:6], k[6:9] = w[:3], wa[:3]
-    k[9], k[10] = th1.jump_at_s, rho
-    k[11:14] = region[:3]
+    k[K_LAM], k[K_EPS], k[K_V0] = th1.lambda_v, th1.eps_v, th1.v0
+    k[K_W1], k[K_W2], k[K_W3] = w[:3]
+    k[K_W1_AFTER], k[K_W2_AFTER], k[K_W3_AFTER] = wa[:3]
+    k[K_JUMP_AT], k[K_RHO] = th1.jump_at_s, rho
+    k[K_Z1], k[K_Z2], k[K_Z3] = region[:3]
     return k
 
 
@@ -526,9 +529,6 @@ def _order_n_report(session, trajectory, chunks, fast_term: bool) -> dict:
     region the bound was taken over. A recording without z3 (``Z3_CHANNEL``) is checked on
     z1, z2's part of V, which V bounds from above, and the report says so.
     """
-    from motor_twin.control.theorem1_order_n_step import (
-        A_MARGIN, A_TOP, A_TRIP, NA, order_n_check, order_n_check_start)
-
     if next(_errors(chunks), None) is None:
         return {}
     c = session.controller
@@ -563,8 +563,9 @@ def _order_n_report(session, trajectory, chunks, fast_term: bool) -> dict:
     else:
         top = acc[A_TOP]
         trip = acc[A_TRIP]
-        report |= {"z1_bound_m": float(np.sqrt(2.0 * top / k[3])), "z2_bound_m_s": float(np.sqrt(2.0 * top / k[4])),
-                   "z3_bound": float(np.sqrt(2.0 * top / k[5])) if k[5] > 0 else math.inf,
+        report |= {"z1_bound_m": float(np.sqrt(2.0 * top / k[K_W1])),
+                   "z2_bound_m_s": float(np.sqrt(2.0 * top / k[K_W2])),
+                   "z3_bound": float(np.sqrt(2.0 * top / k[K_W3])) if k[K_W3] > 0 else math.inf,
                    "within_bound": trip < 0.0, "tripped_at_s": None if trip < 0.0 else trip,
                    "margin": acc[A_MARGIN] if math.isfinite(acc[A_MARGIN]) else None}
     region = list(th1.region)
