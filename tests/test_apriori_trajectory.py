@@ -76,3 +76,27 @@ def test_a_faded_sine_is_inside_its_enclosure_with_a_proven_slope():
     slopes = te._sinusoid_slopes(tr, ORDER)
     for k in range(ORDER):
         assert np.max(np.abs(ys[:, k + 1])) <= slopes[k]
+
+
+@pytest.mark.parametrize("config", ["default", "sine"])
+def test_the_rigid_bound_takes_h_over_every_instant_not_only_the_sampled_ones(config):
+    """At n = 2 the regressor part of h, |x1d''| dM + |x1d'| dB + |Sf(x1d')| dAf + dd over the
+    box's widths, is taken over the enclosure's segments: at least its sup over a grid 100x
+    finer than the 1 ms the bound samples at (the sine's peaks fall between those samples)."""
+    from pathlib import Path
+
+    from motor_twin.config import load_session
+    from motor_twin.control.apriori_rigid import rigid_apriori
+    from motor_twin.control.trajectory import default_trajectory
+    from motor_twin.plant.smooth_sign import smooth_sign
+
+    s = load_session(Path(__file__).parent.parent / "configs" / f"{config}.yaml", [])
+    tr = default_trajectory(s)
+    lo, hi = s.controller.bounds.as_lists()
+    w = [b - a for a, b in zip(lo, hi)]
+    sf = smooth_sign(s.motor.friction_shape, s.motor.friction_velocity)
+    dense = max(abs(f[2]) * w[0] + abs(f[1]) * w[1] + abs(sf(f[1])) * w[2] + w[3]
+                for f in (tr.at(k * 1e-5) for k in range(int(tr.duration_s / 1e-5))))
+    bound = rigid_apriori(s, tr, True)
+    assert bound.h_desired >= dense
+    assert not [n for n in bound.notes if "from samples" in n]      # enclosed, proven

@@ -202,9 +202,11 @@ def test_theorem1_a_priori_at_n2_and_a_case_that_violates_28():
                                         "trajectory.kind=sine"]])
 @pytest.mark.parametrize("fast_term", [True, False])
 def test_rigid_theorem1_written_out_equals_the_derived_design(overrides, fast_term):
-    """Along the desired trajectory (z = 0) the rigid a priori h is the derived design's; the
-    rigid bound then adds the state region and weights V by M_max (control/apriori_rigid.py),
-    which the derived design's walk at the true parameters does not."""
+    """Along the desired trajectory (z = 0) the rigid a priori h is the derived design's, up to
+    what the derived walk's 1 ms samples miss between them (the rigid one is over the
+    enclosure's segments, so at least the walk's and within 0.5 % of it here); the rigid bound
+    then adds the state region and weights V by M_max (control/apriori_rigid.py), which the
+    derived design's walk at the true parameters does not."""
     from motor_twin.control.robust import a_priori_theorem1, rigid_theorem1
     from motor_twin.control.trajectory import default_trajectory
 
@@ -214,7 +216,7 @@ def test_rigid_theorem1_written_out_equals_the_derived_design(overrides, fast_te
     from motor_twin.control.assumptions import design_delta_N
 
     extra = (s.controller.dc_max if fast_term else 0.0) + design_delta_N(s)
-    assert hand.h_desired + extra == pytest.approx(derived.h[1], rel=1e-9)
+    assert derived.h[1] <= hand.h_desired + extra <= derived.h[1] * (1.0 + 5e-3)
     assert hand.h[1] >= derived.h[1] and hand.inertia[1] == s.controller.bounds.mass[1]
 
 

@@ -55,6 +55,7 @@ import numpy as np
 
 from motor_twin.control.assumptions import design_delta_N
 from motor_twin.control.compensation import DESIRED_VELOCITY, STATE, form_code, linear_difference_gain
+from motor_twin.control.general.trajectory_enclosure import trajectory_enclosure
 from motor_twin.control.lyapunov_bound import LyapunovBound
 from motor_twin.plant.smooth_sign import smooth_sign
 
@@ -89,17 +90,21 @@ _DESIRED: dict = {}
 
 
 def _desired_samples(session, trajectory, sample_s: float):
-    """|x1d'|, |x1d''|, |Sf(x1d')| along the trajectory, once per trajectory."""
+    """Per time segment of the trajectory's enclosure (control/general/trajectory_enclosure.py),
+    sup |x1d'|, sup |x1d''| and |Sf| at that speed (Sf is odd and increasing, so its sup over
+    the segment is at the segment's largest speed), and whether the enclosure is proven: the
+    sup of h over the motion is then at most the largest segment's, every instant included,
+    not only the instants a sampling would see. Once per trajectory."""
     m = session.motor
     key = (session.trajectory, session.duration_s, m.friction_shape, m.friction_velocity, sample_s)
     if key not in _DESIRED:
         if len(_DESIRED) > 256:
             _DESIRED.clear()
         sf = smooth_sign(m.friction_shape, m.friction_velocity)
-        ff = [trajectory.at(s * sample_s) for s in range(max(2, int(trajectory.duration_s / sample_s)))]
-        vd = np.abs(np.array([f[1] for f in ff]))
-        ad = np.abs(np.array([f[2] for f in ff]))
-        _DESIRED[key] = (vd, ad, np.abs(np.array([sf(float(v)) for v in vd])))
+        enc = trajectory_enclosure(trajectory, 2, sample_s)
+        vd = np.maximum(np.abs(enc.lo[:, 1]), np.abs(enc.hi[:, 1]))
+        ad = np.maximum(np.abs(enc.lo[:, 2]), np.abs(enc.hi[:, 2]))
+        _DESIRED[key] = (vd, ad, np.abs(np.array([sf(float(v)) for v in vd])), enc.proven)
     return _DESIRED[key]
 
 
@@ -114,7 +119,7 @@ def rigid_apriori(session, trajectory, fast_term: bool, sample_s: float = 1e-3) 
     m_min, m_max = lo[0], hi[0]
     ratio = m_max / m_min
     sf = smooth_sign(m.friction_shape, m.friction_velocity)
-    vd, ad, sfd = _desired_samples(session, trajectory, sample_s)
+    vd, ad, sfd, proven = _desired_samples(session, trajectory, sample_s)
     base = ad * w[0] + vd * w[1] + sfd * w[2] + w[3]
     h_desired = float(base.max())
     extra = (c.dc_max if fast_term else 0.0) + design_delta_N(session)
@@ -149,6 +154,9 @@ def rigid_apriori(session, trajectory, fast_term: bool, sample_s: float = 1e-3) 
 
     out = RigidApriori([0.0, math.inf], [0.0, math.inf], [1.0, 1.0], [1.0, m_max], lam, math.inf,
                        h_desired=h_desired, v0=v0, compensation=c.compensation, k1=c.k1, m_min=m_min)
+    if not proven:
+        out.notes.append("the desired trajectory is enclosed from samples (a margin that covers smooth "
+                         "motion, not proven for this kind of trajectory)")
     if lam <= 0 or c.ks2 <= 0:
         out.notes.append("(28) does not hold for these gains" if lam <= 0 else "k_s2 = 0: no attenuation")
         return out
