@@ -44,6 +44,7 @@ from motor_twin.control.estimator_step import (
 from motor_twin.control.law_step import L_DC_HAT, NLAW, NTRACK
 from motor_twin.control.projection import NO_KKT_POINT, RATE_LIMITED
 from motor_twin.control.theorem1_step import NRUN, R_H_MAX, R_MARGIN, R_TRIP, R_Z1_0, R_Z2_0
+from motor_twin.plant.compile_cache import leaf
 from motor_twin.plant.layout import (
     P_COUL, P_VISC, S_APPLIED, S_MASS, S_TRUTH_OFFSET, S_X, initial_state_compiled)
 from motor_twin.plant.rigid_step import encoder_counts_compiled, limit, smooth_sign, update_truth
@@ -98,18 +99,12 @@ EPS_BLOCK = 256    # the same as motor_twin/health/confidence.EPS_BLOCK (a test 
 
 # ---- the online excitation monitor ------------------------------------------------------------
 
-@njit(cache=True)
-def _online_excitation_sample(on, gram, sums, widths, work, inv, informed, since, used, phi, ts, decay,
-                              kappa_p, hop):
-    """One sample of the estimator's online monitor, as ``EstimatorBase._monitor`` and
-    ``OnlineExcitation.tick`` / ``fold`` do it (the same step functions, compiled): the
-    sample's products when the gate let it through, and every ``hop`` samples a fold.
-    ``on``: [samples of the current hop, folds, weak count]."""
-    if used:
-        online_add4_compiled(sums, phi[0], phi[1], phi[2], phi[3])
-    on[0] += 1
-    if on[0] < hop:
-        return
+@leaf
+def _online_excitation_fold(on, gram, sums, widths, work, inv, informed, since, ts, decay, kappa_p, hop):
+    """The fold of the estimator's online monitor that ends a hop, as ``OnlineExcitation.fold``
+    does it (the same step functions, compiled); the kernel adds each sample's products and
+    counts the hop's samples itself (``on``: [samples of the current hop, folds, weak count]),
+    so that this call, with its eight arrays, is made once a hop and not once a sample."""
     on[0] = 0
     on[1] += 1
     online_fold_gram_compiled(gram, sums, widths, ts, decay)
@@ -132,7 +127,7 @@ def _online_excitation_new(lo, hi):
             np.zeros(4))
 
 
-@njit(cache=True)
+@leaf
 def _online_excitation_out(out, on, informed, since):
     out[O_ON_WEAK] = on[2]
     for i in range(4):
@@ -347,9 +342,14 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
                     limited_count += 1
                 if fl & NO_KKT_POINT:
                     no_kkt += 1
-            _online_excitation_sample(on_state, on_gram, on_sums, on_widths, on_work, on_inv, on_informed,
-                                      on_since, reg_ready and rspeed >= min_speed, phi, ts, on_decay,
-                                      on_kappa, on_hop)
+            # one sample of EstimatorBase._monitor / OnlineExcitation.tick: the sample's products
+            # when the gate let it through, and every on_hop samples a fold
+            if reg_ready and rspeed >= min_speed:
+                online_add4_compiled(on_sums, phi[0], phi[1], phi[2], phi[3])
+            on_state[0] += 1
+            if on_state[0] >= on_hop:
+                _online_excitation_fold(on_state, on_gram, on_sums, on_widths, on_work, on_inv, on_informed,
+                                        on_since, ts, on_decay, on_kappa, on_hop)
         # ====== drive.write(u)
         target = u
         # ====== what the recorder and the report would have computed
@@ -493,8 +493,8 @@ def _refresh_caches() -> None:
                                   stiction_step, step)
 
     compile_cache.refresh_when_sources_change(
-        "batch_kernel", [layout, disturbance, rigid_step, stiction_step, electrical_step, step, projection,
-                         estimator_step, law_step, compensation, online_excitation_step, theorem1_step,
+        "batch_kernel", [compile_cache, layout, disturbance, rigid_step, stiction_step, electrical_step, step,
+                         projection, estimator_step, law_step, compensation, online_excitation_step, theorem1_step,
                          trajectory_eval, compiled_control,
                          sys.modules[__name__]])
 

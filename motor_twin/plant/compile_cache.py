@@ -14,7 +14,22 @@ import hashlib
 import inspect
 from pathlib import Path
 
+from numba import njit
 from numba.core.dispatcher import Dispatcher
+
+
+def leaf(fn):
+    """``fn`` compiled (cached on disk) without numba's reference counting (``_nrt=False``).
+
+    A step function takes its state and tables as arrays, and indexes a matrix as
+    ``g[i][j]`` (so that the scalar path can run it on lists). Under numba's reference
+    counting each array handed to a function inlined at numba's level, and each row view
+    ``g[i]``, costs an atomic increment and a call to ``NRT_decref``: in the batch kernel's
+    sample loop about 35 such pairs a sample, 30-40 % of its time (perf and gdb, 2026-12-21).
+    A step function allocates nothing and keeps no view beyond its call, so the counts
+    protect nothing; numba refuses to compile one that would allocate. The arithmetic is
+    compiled as before, so the floats are the same."""
+    return njit(cache=True, _nrt=False)(fn)
 
 
 def refresh_when_sources_change(name: str, modules) -> None:

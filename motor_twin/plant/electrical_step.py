@@ -10,29 +10,29 @@ numba: ``ElectricalMotor`` (the scalar plant) and the batch kernel call this sam
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from motor_twin.plant.compile_cache import leaf
 from motor_twin.plant.layout import (
     P_CURRENT_RES, P_KE, P_KF, P_L, P_LIMIT, P_R, P_SUBSTEPS, S_APPLIED, S_I, S_MASS,
     S_NEXT_EVENT, S_T, S_V, S_VOLTAGE, S_X)
 from motor_twin.plant.rigid_step import acceleration, limit, update_truth
 
 
-@njit(cache=True)
+@leaf
 def measured_current(par, i):
     """The drive's current sensor: i rounded to its resolution (0: exact), A."""
     q = par[P_CURRENT_RES]
     return np.rint(i / q) * q if q > 0.0 else i
 
 
-@njit(cache=True)
+@leaf
 def _derivs(par, ripple, steps, sines, mass, held, t, x, v, i, u):
     di = (u - par[P_R] * i - par[P_KE] * v) / par[P_L]
     a = acceleration(par, ripple, steps, sines, mass, t, x, v, par[P_KF] * i, held)   # under Kf i
     return v, a, di
 
 
-@njit(cache=True)
+@leaf
 def electrical_advance(state, par, ripple, steps, sines, command, dt, held):
     """Hold ``command`` (a voltage, limited to the drive's) for dt s and integrate (x, v, i);
     the force the drive reports is Kf times the measured current. ``held``: the band-limited

@@ -14,6 +14,7 @@ import math
 from numba import njit
 
 from motor_twin.plant.saturation import clamp
+from motor_twin.plant.compile_cache import leaf
 from motor_twin.plant.disturbance import disturbance_at
 from motor_twin.plant.layout import (
     P_COUL, P_CONST_D, P_FAST, P_INV_VS, P_LIMIT, P_NRIPPLE, P_NSTEP, P_OFFSET,
@@ -33,7 +34,7 @@ def smooth_sign(shape, v, inv_vs):
     return TWO_OVER_PI * math.atan(v * inv_vs)
 
 
-@njit(cache=True)
+@leaf
 def update_truth(state, par, steps):
     """The mass and the offset an estimator can see now (dn plus the constant and step
     disturbances in force), and the time of the next payload change or step."""
@@ -56,7 +57,7 @@ def update_truth(state, par, steps):
     state[S_NEXT_EVENT] = nxt
 
 
-@njit(cache=True)
+@leaf
 def ripple_force(par, ripple, x):
     """Fr(x), the position-periodic force ripple, N."""
     f = 0.0

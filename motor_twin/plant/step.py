@@ -5,15 +5,14 @@ from __future__ import annotations
 
 import sys
 
-from numba import njit
-
+from motor_twin.plant.compile_cache import leaf
 from motor_twin.plant.electrical_step import electrical_advance
 from motor_twin.plant.layout import MODEL_ELECTRICAL, MODEL_STICK_SLIP, P_MODEL
 from motor_twin.plant.rigid_step import rigid_advance
 from motor_twin.plant.stiction_step import stick_slip_advance
 
 
-@njit(cache=True, inline="always")
+@leaf
 def plant_advance(state, par, ripple, steps, sines, command, dt, held):
     """Hold ``command`` for dt s and integrate the plant; ``held``: this sample's band-limited
     random disturbance, N."""
@@ -34,10 +33,11 @@ def _refresh_caches() -> None:
     import motor_twin.plant.layout as layout
     import motor_twin.plant.rigid_step as rigid_step
     import motor_twin.plant.stiction_step as stiction_step
+    import motor_twin.plant.compile_cache as compile_cache
     from motor_twin.plant.compile_cache import refresh_when_sources_change
 
     refresh_when_sources_change(
-        "plant", [layout, disturbance, rigid_step, stiction_step, electrical_step, sys.modules[__name__]])
+        "plant", [compile_cache, layout, disturbance, rigid_step, stiction_step, electrical_step, sys.modules[__name__]])
 
 
 _refresh_caches()

@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
+from motor_twin.plant.compile_cache import leaf
 from motor_twin.plant.disturbance import disturbance_at
 from motor_twin.plant.layout import (
     P_COUL, P_DFS, P_INV_STRIBECK, P_LIMIT, P_NRIPPLE, P_NSINE, P_OFFSET, P_STATIC, P_SUBSTEPS,
@@ -26,14 +25,14 @@ MAX_ITER = 100
 MAX_EVENTS = 1000     # zero crossings in one sample before the guard holds the axis
 
 
-@njit(cache=True)
+@leaf
 def sliding_friction(par, v, s):
     """Sliding friction in direction s at velocity v, viscous included, N."""
     y = v * par[P_INV_STRIBECK]
     return par[P_VISC] * v + s * (par[P_COUL] + par[P_DFS] * math.exp(-y * y))
 
 
-@njit(cache=True)
+@leaf
 def external_force(par, ripple, steps, sines, c, tv, held, t, x):
     """F_e: every force but friction (u + dn + d(t) + Fr(x)) for this sample's c = u + dn
     (+ d when d is constant over the sample, ``tv`` false), N."""
@@ -43,7 +42,7 @@ def external_force(par, ripple, steps, sines, c, tv, held, t, x):
     return f
 
 
-@njit(cache=True)
+@leaf
 def _acc(par, ripple, steps, sines, c, tv, held, mass, t, x, v, s):
     y = v * par[P_INV_STRIBECK]
     f = c - par[P_VISC] * v - s * (par[P_COUL] + par[P_DFS] * math.exp(-y * y))
@@ -54,7 +53,7 @@ def _acc(par, ripple, steps, sines, c, tv, held, mass, t, x, v, s):
     return f / mass
 
 
-@njit(cache=True)
+@leaf
 def _rk4(par, ripple, steps, sines, c, tv, held, mass, t, x, v, h, s):
     """One classical RK4 step of length h of the sliding equation with direction s."""
     hh = 0.5 * h
@@ -69,7 +68,7 @@ def _rk4(par, ripple, steps, sines, c, tv, held, mass, t, x, v, h, s):
             v + h * (a1 + 2.0 * a2 + 2.0 * a3 + a4) / 6.0)
 
 
-@njit(cache=True)
+@leaf
 def _crossing(par, ripple, steps, sines, c, tv, held, mass, t, x, v, h, s, v_end):
     """Step length in (0, h] at which the sliding velocity reaches 0, and x there.
 
@@ -99,7 +98,7 @@ def _crossing(par, ripple, steps, sines, c, tv, held, mass, t, x, v, h, s, v_end
     return hi, _rk4(par, ripple, steps, sines, c, tv, held, mass, t, x, v, hi, s)[0]
 
 
-@njit(cache=True)
+@leaf
 def _breakaway(par, ripple, steps, sines, c, held, t, h, x):
     """Time in (0, h] at which |F_e| first exceeds Fs during a stick (F_e varies in time)."""
     lo, hi = 0.0, h
@@ -112,7 +111,7 @@ def _breakaway(par, ripple, steps, sines, c, held, t, h, x):
     return hi
 
 
-@njit(cache=True)
+@leaf
 def stick_slip_advance(state, par, ripple, steps, sines, command, dt, held):
     """Hold ``command`` (limited to the drive's force) for dt s; integrate sliding phases by
     RK4 substeps, with sticking, breakaway and reversal as events inside the step.
