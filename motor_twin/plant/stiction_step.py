@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 
+from numba import njit
+
 from motor_twin.plant.compile_cache import leaf
 from motor_twin.plant.disturbance import disturbance_at
 from motor_twin.plant.layout import (
@@ -23,13 +25,25 @@ from motor_twin.plant.rigid_step import limit, update_truth
 EVENT_TOL_S = 1e-12
 MAX_ITER = 100
 MAX_EVENTS = 1000     # zero crossings in one sample before the guard holds the axis
+# exp(-y^2) is 0.0 in double precision from y^2 of about 745.2 (below half the least
+# subnormal); glibc's exp reaches that 0.0 through its underflow path (errno and the error
+# wrapper), several times a normal call, and a move faster than about 27 Stribeck velocities
+# takes it at every stage of every substep
+STRIBECK_ZERO = 750.0
+
+
+@njit(cache=True, inline="always")
+def stribeck_decay(y):
+    """exp(-y^2), the Stribeck curve's fall at y = v / v_s: 0.0 without the call where exp
+    gives 0.0 anyway (y^2 > STRIBECK_ZERO), so the floats are the same."""
+    y2 = y * y
+    return 0.0 if y2 > STRIBECK_ZERO else math.exp(-y2)
 
 
 @leaf
 def sliding_friction(par, v, s):
     """Sliding friction in direction s at velocity v, viscous included, N."""
-    y = v * par[P_INV_STRIBECK]
-    return par[P_VISC] * v + s * (par[P_COUL] + par[P_DFS] * math.exp(-y * y))
+    return par[P_VISC] * v + s * (par[P_COUL] + par[P_DFS] * stribeck_decay(v * par[P_INV_STRIBECK]))
 
 
 @leaf
@@ -44,8 +58,7 @@ def external_force(par, ripple, steps, sines, c, tv, held, t, x):
 
 @leaf
 def _acc(par, ripple, steps, sines, c, tv, held, mass, t, x, v, s):
-    y = v * par[P_INV_STRIBECK]
-    f = c - par[P_VISC] * v - s * (par[P_COUL] + par[P_DFS] * math.exp(-y * y))
+    f = c - par[P_VISC] * v - s * (par[P_COUL] + par[P_DFS] * stribeck_decay(v * par[P_INV_STRIBECK]))
     for q in range(int(par[P_NRIPPLE])):
         f += ripple[q, 0] * math.sin(ripple[q, 1] * x + ripple[q, 2])
     if tv:
