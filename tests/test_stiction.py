@@ -197,3 +197,26 @@ def test_closed_loop_under_stiction_what_the_readme_says():
     mass, viscous, coulomb, offset = rep["diarc"]["parameters"]["final"]
     assert abs(viscous / s.motor.viscous - 1) < 0.01 and abs(coulomb / s.motor.coulomb - 1) < 0.01
     assert abs(mass / s.motor.mass - 1) < 0.01 and abs(offset - s.motor.offset) < 0.05
+
+
+def test_the_stribeck_fall_is_exps_own_float_on_both_sides_of_the_skipped_call():
+    """The sliding friction takes exp(-(v / v_s)^2) without calling exp where exp gives 0.0
+    (a fast move): the friction a fast or a slow axis feels is the very float exp gives, so
+    skipping the call changes no position, on either side of where it is skipped."""
+    from motor_twin.plant.layout import P_COUL, P_DFS, P_INV_STRIBECK, P_VISC, plant_arrays
+    from motor_twin.plant.stiction_step import STRIBECK_ZERO, sliding_friction, stribeck_decay
+
+    edge = math.sqrt(STRIBECK_ZERO)
+    ys = np.concatenate([np.linspace(0.0, 2.0 * edge, 20001),        # rest to twice the edge
+                         np.linspace(edge - 2.0, edge + 0.5, 250001),  # where exp reaches 0.0
+                         [edge, np.nextafter(edge, 0.0), np.nextafter(edge, 99.0), 1e3, 1e200, math.inf]])
+    ys = np.concatenate([ys, -ys])
+    differ = [y for y in ys.tolist() if stribeck_decay(y) != math.exp(-y * y)]
+    assert differ == []
+    s = load_session(None, STICTION)
+    par = plant_arrays(s.motor, s.encoder)[0]
+    for v in (-1.0, -0.05, -0.004, 0.0, 0.003, 0.2735, 0.2736, 2.0):
+        for direction in (-1.0, 1.0):
+            y = v * par[P_INV_STRIBECK]
+            want = par[P_VISC] * v + direction * (par[P_COUL] + par[P_DFS] * math.exp(-y * y))
+            assert sliding_friction(par, v, direction) == want
