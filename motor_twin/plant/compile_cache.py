@@ -2,10 +2,10 @@
 
 numba checks only the source file of a cached function itself: a cached caller keeps the
 old body of a callee defined in another file after that file changed (``plant_advance``
-of plant/step.py inlines ``rigid_advance`` of plant/rigid_step.py; the batch kernel inlines
-both). The scalar plant and the batch kernel would then step different plants. So each
-group of compiled functions keeps a digest of all its source files beside its cache, and
-its caches are flushed when the digest changes.
+of plant/step.py inlines ``rigid_advance`` of plant/rigid_step.py; the batch kernel compiles
+both into its own code). The scalar plant and the batch kernel would then step different
+plants. So each group of compiled functions keeps a digest of all its source files beside its
+cache, and its caches are flushed when the digest changes.
 """
 
 from __future__ import annotations

@@ -13,8 +13,8 @@ import math
 
 from numba import njit
 
-from motor_twin.plant.saturation import clamp
 from motor_twin.plant.compile_cache import leaf
+from motor_twin.plant.saturation import clamp
 from motor_twin.plant.disturbance import disturbance_at
 from motor_twin.plant.layout import (
     P_COUL, P_CONST_D, P_FAST, P_INV_VS, P_LIMIT, P_NRIPPLE, P_NSTEP, P_OFFSET,
