@@ -151,8 +151,9 @@ def test_a_short_simulated_life_finds_its_payload_step(tmp_path, capsys):
 
 
 def test_a_simulated_session_gets_the_record_a_scalar_run_gets():
-    """The batch kernel's final Gamma and prediction-error sums give the scalar run's
-    standard errors: the same session, the same record."""
+    """The batch kernel's Gamma (at the last sample a scalar run's recorder keeps it) and its
+    prediction-error sums give the scalar run's standard errors: the same session, the same
+    record, to the last few bits (the sums are added in another order)."""
     from motor_twin.batch import kernel as K
     from motor_twin.config import load_session
     from motor_twin.health import confidence as cf
@@ -171,10 +172,10 @@ def test_a_simulated_session_gets_the_record_a_scalar_run_gets():
     rb = record_of(s, "iarc", batch, "a", None, n, excitation)
     rs = from_run(s, run_session(s, "iarc"), "a", wall_s=0.0)
     for eb, es in zip(rb.estimates, rs.estimates):
-        assert eb.value == pytest.approx(es.value, rel=1e-6) and eb.identified == es.identified
-        assert math.isfinite(es.se) and eb.se == pytest.approx(es.se, rel=0.01)
+        assert eb.value == pytest.approx(es.value, rel=1e-12) and eb.identified == es.identified
+        assert math.isfinite(es.se) and eb.se == pytest.approx(es.se, rel=1e-12)
         assert (eb.informed, eb.uninformed_since_s) == (es.informed, es.uninformed_since_s)
-    assert rb.e_rms_m == pytest.approx(rs.e_rms_m, rel=0.01)
+    assert rb.e_rms_m == pytest.approx(rs.e_rms_m, rel=1e-12)
 
 
 def test_a_simulated_life_of_an_electrical_axis_runs_in_the_batch_engine_with_the_scalar_records(tmp_path,

@@ -49,6 +49,7 @@ from motor_twin.plant.layout import (
     P_COUL, P_VISC, S_APPLIED, S_MASS, S_TRUTH_OFFSET, S_X, initial_state_compiled)
 from motor_twin.plant.rigid_step import encoder_counts_compiled, limit, smooth_sign, update_truth
 from motor_twin.plant.step import plant_advance
+from motor_twin.telemetry.recorder import COV_EVERY
 
 # ---- float parameters, fp[b, F_*] ---------------------------------------------------------
 (F_TS, F_FLIMIT, F_FVEL, F_RES, F_K1, F_K2, F_KS2, F_GAMMA_D, F_DC_MAX, F_PID_HZ, F_VEL_HZ,
@@ -82,7 +83,7 @@ O_TRUTH = 20       # 4 final true parameters
 O_AP_REQ = 24      # least eps_v / lambda_v for which every sample is inside (29)
 O_AP_V0 = 25       # V(0)
 O_AP_DZ1MAX = 26   # max |z1'| = |z2 - k1 z1|, against the a priori bound's state region
-O_GAMMA = 27       # 16 entries: the estimator's final Gamma (row-major)
+O_GAMMA = 27       # 16 entries: Gamma at the last sample a recorder keeps it (row-major)
 # prediction error (39) over the second half of the run where the estimator adapted: count,
 # sum, sum of squares, and the blocks of EPS_BLOCK samples (count, sum of squared block sums)
 # for the batch-means variance of motor_twin/health/confidence.py
@@ -263,6 +264,7 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
     blk_n = 0
     nblk = 0.0
     blk_sq = 0.0
+    gamma_at = COV_EVERY * ((n - 1) // COV_EVERY)
     for k in range(n):
         t = k * ts
         # ====== drive.read(t): the held command over [t_{k-1}, t_k), then sample
@@ -352,6 +354,10 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
                                         on_since, ts, on_decay, on_kappa, on_hop)
         # ====== drive.write(u)
         target = u
+        if k == gamma_at:     # the last Gamma a scalar run's recorder keeps (one every COV_EVERY)
+            for i in range(4):
+                for j in range(4):
+                    out[O_GAMMA + 4 * i + j] = g[i, j]
         # ====== what the recorder and the report would have computed
         az1 = abs(z1)
         if az1 > e_max:
@@ -453,8 +459,6 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
     _online_excitation_out(out, on_state, on_informed, on_since)
     for i in range(4):
         out[O_THETA + i] = theta[i]
-        for j in range(4):
-            out[O_GAMMA + 4 * i + j] = g[i, j]
     out[O_EPS_N] = eps_n
     out[O_EPS_SUM] = eps_s
     out[O_EPS_SQ] = eps_q

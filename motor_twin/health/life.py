@@ -23,9 +23,9 @@ and, for each key, value = base (1 + nuisance_sd n_s) (1 + coefficient (T_s - me
 changes (a drift adds per_session x base for every session from its start, a step its size
 from its session on). The sessions run in the batch engine where it supports the session
 (``motor_twin.batch``: the kernel, or the derived loop for the electrical motor), in the
-scalar loop otherwise; each gives the scalar run's record (the kernel returns the final Gamma
-and the prediction error's running sums for the standard error, the derived loop the Gamma
-the scalar run's recorder samples last and each sample's prediction error).
+scalar loop otherwise; each gives the scalar run's record (both loops return the Gamma the
+scalar run's recorder samples last; the kernel the prediction error's running sums for the
+standard error, the derived loop each sample's prediction error).
 """
 
 from __future__ import annotations
