@@ -3,7 +3,7 @@
 
     .venv/bin/python tools/bench_sweep.py [--c-reference PATH/diarc.c] [--sessions 1000]
                                           [--stiction-sessions 300] [--electrical-sessions 100]
-                                          [--no-split] [--against-scalar]
+                                          [--no-split] [--against-scalar] [--workers N]
 
 Prints
   * the C port's simulated s per wall s on one core (built with its header's gcc line into a
@@ -19,7 +19,10 @@ Prints
     process whose phases are timed: process start, imports, kernel compile or cache load (for
     the electrical motor: its design module's loop, batch/pack_derived.py),
     session building (config load and checks; packing into the kernel's arrays), kernel,
-    rows (metrics, excitation), table and Parquet, summary, exit.
+    rows (metrics, offline excitation, health records), table and Parquet, summary, exit;
+    with worker processes, the parent's wait for them, and what the workers spend inside
+    (each share timed in its worker: packing, kernel, rows, the hand-over, and the idle time
+    at the end while the last share runs).
 ``--against-scalar`` adds the batch engine against the in-process scalar loop (the figures of
 docs/campaigns.md). Targets: 1000 default sessions >= 1.6 x the C port (80 % of two cores),
 300 stiction sessions >= 1.0 x.
@@ -81,13 +84,18 @@ class CPort:
                 sim / cpu)
 
 
-def whole_sweep(path: Path, out: Path) -> tuple[float, float]:
+def sweep_args(path, out, workers: int | None) -> list[str]:
+    return ["sweep", str(path), "-o", str(out), "--no-progress"] + ([] if workers is None else
+                                                                     ["--workers", str(workers)])
+
+
+def whole_sweep(path: Path, out: Path, workers: int | None = None) -> tuple[float, float]:
     """(wall s of ``motor-twin sweep PATH`` from the process's start to its exit, the CPU s
     it used: their ratio is the cores it had)."""
     out.unlink(missing_ok=True)
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    done = subprocess.run(command() + ["sweep", str(path), "-o", str(out), "--no-progress"],
+    done = subprocess.run(command() + sweep_args(path, out, workers),
                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -112,12 +120,13 @@ def simulated_s(path: Path) -> float:
     return total
 
 
-def split(path: Path, out: Path) -> tuple[dict, float]:
+def split(path: Path, out: Path, workers: int | None = None) -> tuple[dict, float]:
     """The phases of one run of the command, timed in a child process, and its whole wall s."""
     out.unlink(missing_ok=True)
     launch = time.time()
     t0 = time.perf_counter()
-    done = subprocess.run([sys.executable, __file__, "--split-child", str(path), str(out), repr(launch)],
+    done = subprocess.run([sys.executable, __file__, "--split-child", str(path), str(out), repr(launch),
+                           "0" if workers is None else str(workers)],
                           capture_output=True, text=True)
     wall = time.perf_counter() - t0
     end = time.time()
@@ -131,30 +140,53 @@ def split(path: Path, out: Path) -> tuple[dict, float]:
 PHASES = (("start", "process start (interpreter)"), ("imports", "imports"),
           ("load", "kernel compile or cache load"), ("config", "session building: config load, checks"),
           ("pack", "session building: packing"), ("kernel", "kernel"),
-          ("workers", "worker processes: packing, kernel, rows"),
-          ("rows", "rows (metrics, excitation)"), ("table", "table and Parquet"),
+          ("workers", "worker processes: the parent waits"),
+          ("rows", "rows: metrics, Theorem 1, estimates"), ("excitation", "rows: offline excitation (47)"),
+          ("health", "rows: health records"), ("table", "table and Parquet"),
           ("summary", "summary"), ("other", "other"), ("exit", "exit"))
+# what the worker processes spend, each share timed inside its worker (summed over the workers)
+WORKER_PHASES = (("pack", "packing"), ("load", "kernel cache load"), ("kernel", "kernel"),
+                 ("rows", "rows: metrics, Theorem 1, estimates"), ("excitation", "rows: offline excitation (47)"),
+                 ("health", "rows: health records"), ("other", "other (imports, run_many, scalar-loop runs)"),
+                 ("transfer", "hand-over: fork, queue, rows back to the parent"),
+                 ("idle", "idle at the end (waiting for the last share)"))
 
 
 def print_split(phases: dict, wall: float) -> None:
     print(f"  split of a second run ({wall:.2f} s wall, phases timed):")
     for key, name in PHASES:
         v = phases.get(key, 0.0)
-        print(f"    {name:<40} {v:7.2f} s  {100.0 * v / wall:5.1f} %")
+        if v or key not in ("rows", "excitation", "health", "pack", "kernel", "workers"):
+            print(f"    {name:<40} {v:7.2f} s  {100.0 * v / wall:5.1f} %")
+    inside = phases.get("in_workers")
+    if inside:
+        total = inside["span"]
+        print(f"  inside the {inside['count']} worker processes ({total:.2f} s: each one's wall time from the "
+              f"fork to the last share's rows, summed):")
+        for key, name in WORKER_PHASES:
+            v = inside.get(key, 0.0)
+            print(f"    {name:<46} {v:7.2f} s  {100.0 * v / total:5.1f} %")
 
 
-def split_child(path: str, out: str, launch: float) -> int:
-    """Run the sweep command as `motor-twin` does, with its phases timed (stdout: one JSON line)."""
+def split_child(path: str, out: str, launch: float, workers: int) -> int:
+    """Run the sweep command as `motor-twin` does, with its phases timed (stdout: one JSON line).
+
+    The timers below wrap the engine's functions before the workers are forked, so each worker
+    times its own shares with them; a share's figures ride back on its first row (``_bench``)
+    and are taken off before the table sees the rows."""
     t_start = time.time()
     import motor_twin.cli as cli
     from motor_twin.batch import engine, pack
-    from motor_twin.runtime import session as _session  # noqa: F401  (imported by every batch)
     from motor_twin.sweep import local_pool, runner, spec, summary
 
     t_imported = time.time()
     spent = {k: 0.0 for k, _ in PHASES}
     spent["start"] = t_start - launch
     spent["imports"] = t_imported - t_start
+    parent = os.getpid()
+    inside = {k: 0.0 for k, _ in WORKER_PHASES}
+    shares: list = []                        # (pid, start, end) of every share a worker ran
+    pool = {}
 
     def timed(owner, name, phase):
         inner = getattr(owner, name)
@@ -165,6 +197,19 @@ def split_child(path: str, out: str, launch: float) -> int:
                 return inner(*a, **kw)
             finally:
                 spent[phase] += time.perf_counter() - t
+        setattr(owner, name, wrapper)
+
+    def timed_less(owner, name, phase, nested):
+        """``timed``, less the time of the phases ``nested`` timed inside it."""
+        inner = getattr(owner, name)
+
+        def wrapper(*a, **kw):
+            before = sum(spent[k] for k in nested)
+            t = time.perf_counter()
+            try:
+                return inner(*a, **kw)
+            finally:
+                spent[phase] += time.perf_counter() - t - (sum(spent[k] for k in nested) - before)
         setattr(owner, name, wrapper)
 
     loaded = []
@@ -212,43 +257,64 @@ def split_child(path: str, out: str, launch: float) -> int:
     pack_derived._new_loop = derived_loop
     timed(spec.Sweep, "session", "config")
     timed(pack.Packed, "__init__", "pack")
-    batch_rows = engine._batch_rows
+    timed(engine, "_excitation_cells", "excitation")
+    timed_less(engine, "_batch_rows", "rows", ("pack", "kernel", "load", "excitation"))
+    timed_less(engine, "_derived_rows", "rows", ("kernel", "load"))
+    task = runner.run_batch_task
+    measured = ("pack", "load", "kernel", "rows", "excitation", "health")
 
-    def rows(*a, **kw):
-        before = spent["pack"] + spent["kernel"] + spent["load"]
-        t = time.perf_counter()
-        try:
-            return batch_rows(*a, **kw)
-        finally:
-            spent["rows"] += time.perf_counter() - t - (spent["pack"] + spent["kernel"] + spent["load"] - before)
-    engine._batch_rows = rows
-    derived_rows = engine._derived_rows
+    def share_task(items, threads=None, record=None):
+        before = {k: spent[k] for k in measured}
+        t0, t = time.time(), time.perf_counter()
+        if record is not None:
+            inner_record = record
 
-    def electrical_rows(*a, **kw):
-        before = spent["kernel"] + spent["load"]
-        t = time.perf_counter()
-        try:
-            return derived_rows(*a, **kw)
-        finally:
-            spent["rows"] += time.perf_counter() - t - (spent["kernel"] + spent["load"] - before)
-    engine._derived_rows = electrical_rows
-    # in worker processes the phases above are timed in the worker, out of reach: the parent
-    # sees the wall time it waits for the workers' rows
+            def record(*a, **kw):
+                tr = time.perf_counter()
+                try:
+                    return inner_record(*a, **kw)
+                finally:
+                    spent["health"] += time.perf_counter() - tr
+        rows = task(items, threads) if record is None else task(items, threads, record)
+        if os.getpid() != parent and rows:
+            took = time.perf_counter() - t
+            d = {k: spent[k] - before[k] for k in measured}
+            d["other"] = took - sum(d.values())
+            rows[0]["_bench"] = {"phases": d, "pid": os.getpid(), "start": t0, "end": time.time()}
+        return rows
+    runner.run_batch_task = share_task
+    # the parent sees the wall time it waits for the workers' rows
     pooled = runner.run_batches
-    timed(local_pool, "_load_kernel", "load")        # before the fork, in this process
+    inner_load = local_pool._load_kernel
 
-    def workers(*a, **kw):
+    def load_kernel(*a, **kw):
+        t = time.perf_counter()
+        try:
+            return inner_load(*a, **kw)
+        finally:
+            spent["load"] += time.perf_counter() - t
+            pool["start"] = time.time()
+    local_pool._load_kernel = load_kernel
+
+    def workers_wait(*a, **kw):
         it = pooled(*a, **kw)
         while True:
             t, load = time.perf_counter(), spent["load"]
             try:
                 rows = next(it)
             except StopIteration:
+                pool["end"] = time.time()
                 return
             finally:
                 spent["workers"] += time.perf_counter() - t - (spent["load"] - load)
+            for row in rows:
+                b = row.pop("_bench", None)
+                if b:
+                    shares.append((b["pid"], b["start"], b["end"]))
+                    for k, v in b["phases"].items():
+                        inside[k] += v
             yield rows
-    runner.run_batches = workers
+    runner.run_batches = workers_wait
     timed(runner, "_to_table", "table")
     timed(runner.pq.ParquetWriter, "write_table", "table")
     timed(runner.pq.ParquetWriter, "close", "table")
@@ -256,15 +322,25 @@ def split_child(path: str, out: str, launch: float) -> int:
     timed(summary, "summarize", "summary")
     timed(summary, "format_summary", "summary")
     t = time.perf_counter()
+    args = ["sweep", path, "-o", out, "--no-progress"] + (["--workers", str(workers)] if workers else [])
     with open(os.devnull, "w") as sink:
         stdout, sys.stdout = sys.stdout, sink
         try:
-            rc = cli.main(["sweep", path, "-o", out, "--no-progress"])
+            rc = cli.main(args)
         finally:
             sys.stdout = stdout
     total = time.perf_counter() - t
-    spent["other"] = total - sum(spent[k] for k in ("load", "config", "pack", "kernel", "workers", "rows", "table",
-                                                     "summary"))
+    spent["other"] = total - sum(spent[k] for k in ("load", "config", "pack", "kernel", "workers", "rows",
+                                                     "excitation", "health", "table", "summary"))
+    if shares and "end" in pool:
+        pids = sorted({pid for pid, _, _ in shares})
+        last = {pid: max(e for p, _, e in shares if p == pid) for pid in pids}
+        busy = {pid: sum(e - b for p, b, e in shares if p == pid) for pid in pids}
+        inside["transfer"] = sum(last[pid] - pool["start"] - busy[pid] for pid in pids)
+        inside["idle"] = sum(pool["end"] - last[pid] for pid in pids)
+        inside["span"] = len(pids) * (pool["end"] - pool["start"])
+        inside["count"] = len(pids)
+        spent["in_workers"] = inside
     spent["_end"] = time.time()
     print(json.dumps(spent))
     if rc == 0 and "sweep" in cli.exit_codes.ENDS_WITHOUT_TEARDOWN:
@@ -331,9 +407,9 @@ def against_scalar(sessions: int, runs: int = 3) -> None:
 
 
 def main() -> int:
-    if len(sys.argv) == 5 and sys.argv[1] == "--split-child":
+    if len(sys.argv) == 6 and sys.argv[1] == "--split-child":
         sys.path.insert(0, str(ROOT))
-        return split_child(sys.argv[2], sys.argv[3], float(sys.argv[4]))
+        return split_child(sys.argv[2], sys.argv[3], float(sys.argv[4]), int(sys.argv[5]))
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--c-reference", metavar="PATH", type=Path,
                     help="the C port of the DIARC loop (diarc.c); built with gcc and timed here")
@@ -342,6 +418,9 @@ def main() -> int:
     ap.add_argument("--electrical-sessions", type=int, default=100,
                     help="electrical motor sessions (default %(default)s; 0: none)")
     ap.add_argument("--no-split", action="store_true", help="only the whole-process timings")
+    ap.add_argument("--workers", type=int, metavar="N",
+                    help="passed to motor-twin sweep (default: its own, one process per core); --workers 1 "
+                         "gives the per-CPU figure without the other core's share of the machine")
     ap.add_argument("--against-scalar", action="store_true", help="also the batch engine against the scalar loop")
     args = ap.parse_args()
     if args.c_reference is not None and not args.c_reference.is_file():
@@ -369,7 +448,7 @@ def main() -> int:
                   f"(median run {median:.1f}; {cpu_c:.1f} per CPU s)")
         for name, path, n in files:
             sim = simulated_s(path)
-            wall, cpu = whole_sweep(path, tmp / f"{name}.parquet")
+            wall, cpu = whole_sweep(path, tmp / f"{name}.parquet", args.workers)
             rate = sim / wall
             line = (f"motor-twin sweep, {n:5d} {name + ' sessions:':<18} {wall:6.2f} s wall ({cpu / wall:.2f} cores), "
                     f"{rate:7.1f} simulated s per wall s")
@@ -385,7 +464,7 @@ def main() -> int:
                 rate_c, cpu_c = rate_after, cpu_after
             print(line)
             if not args.no_split:
-                phases, split_wall = split(path, tmp / f"{name}-split.parquet")
+                phases, split_wall = split(path, tmp / f"{name}-split.parquet", args.workers)
                 print_split(phases, split_wall)
         print(f"load average at the end {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if args.against_scalar:

@@ -147,6 +147,7 @@ def _batch_rows(items, threads: int | None, outputs: list | None = None) -> list
         raise ArithmeticError(NO_KKT_MESSAGE)
     if outputs is not None:
         outputs.extend(packed.out[b].copy() for b in range(len(items)))
+    excitation = _excitation_cells(items, packed)
     rows = []
     for b, ((s, kind), (n, trajectory, wins, checks)) in enumerate(zip(items, packed.parts)):
         o = packed.out[b]
@@ -172,12 +173,21 @@ def _batch_rows(items, threads: int | None, outputs: list | None = None) -> list
                 row.update(_online_cells(PARAMETER_NAMES, o[K.O_ON_WEAK], o[K.O_INFORMED:K.O_INFORMED + 4],
                                          o[K.O_UNINFORMED_SINCE:K.O_UNINFORMED_SINCE + 4],
                                          c.estimator.kappa_p))
+        row.update(excitation[b])
+        rows.append(row)
+    return rows
+
+
+def _excitation_cells(items, packed) -> list[dict]:
+    """The pe_* cells of every session of a batch, from the Gram sums the kernel kept: the
+    per-cycle and per-move windows and the sliding verdict of (47)."""
+    cells = []
+    for b, ((s, _), (_, _, wins, checks)) in enumerate(zip(items, packed.parts)):
         exc = excitation_report(wins, checks, packed.gram[b, :len(checks)], s.period_s)
         sliding = SlidingExcitation(s)
         sliding.push_grid(packed.pe_grid[b, :packed.pe_points[b]])
-        row.update(_pe_cells(exc | sliding.report()))
-        rows.append(row)
-    return rows
+        cells.append(_pe_cells(exc | sliding.report()))
+    return cells
 
 
 def _derived_rows(items, chunk: int = 64) -> list[dict]:
