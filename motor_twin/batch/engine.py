@@ -21,7 +21,7 @@ import numpy as np
 
 from motor_twin.config import ELECTRICAL_NAMES, PARAMETER_NAMES
 from motor_twin.control.assumptions import theorem1_coverage
-from motor_twin.control.excitation import excitation_chunked, excitation_report
+from motor_twin.control.excitation import excitation_chunked, excitation_reports
 from motor_twin.control.online_excitation import VERDICT_KEYS
 from motor_twin.control.persistent_excitation import SlidingExcitation
 from motor_twin.control.projection import NO_KKT_MESSAGE
@@ -181,13 +181,17 @@ def _batch_rows(items, threads: int | None, outputs: list | None = None) -> list
 def _excitation_cells(items, packed) -> list[dict]:
     """The pe_* cells of every session of a batch, from the Gram sums the kernel kept: the
     per-cycle and per-move windows and the sliding verdict of (47)."""
-    cells = []
-    for b, ((s, _), (_, _, wins, checks)) in enumerate(zip(items, packed.parts)):
-        exc = excitation_report(wins, checks, packed.gram[b, :len(checks)], s.period_s)
-        sliding = SlidingExcitation(s)
-        sliding.push_grid(packed.pe_grid[b, :packed.pe_points[b]])
-        cells.append(_pe_cells(exc | sliding.report()))
-    return cells
+    windows: dict = {}                  # sessions that share their windows (the same object, cached)
+    for b, (_, _, wins, checks) in enumerate(packed.parts):
+        windows.setdefault(id(checks), (wins, checks, []))[2].append(b)
+    reports: list = [None] * len(items)
+    for wins, checks, idx in windows.values():
+        for b, rep in zip(idx, excitation_reports(wins, checks, packed.gram[idx, :len(checks)],
+                                                  [items[b][0].period_s for b in idx])):
+            reports[b] = rep
+    slidings = [SlidingExcitation(s) for s, _ in items]
+    SlidingExcitation.push_grids(slidings, [packed.pe_grid[b, :packed.pe_points[b]] for b in range(len(items))])
+    return [_pe_cells(rep | sliding.report()) for rep, sliding in zip(reports, slidings)]
 
 
 def _derived_rows(items, chunk: int = 64) -> list[dict]:

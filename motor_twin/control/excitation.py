@@ -184,6 +184,48 @@ def excitation_report(wins, checks: np.ndarray, sums: np.ndarray, ts: float) -> 
     return report
 
 
+def excitation_reports(wins, checks: np.ndarray, sums: np.ndarray, ts) -> list[dict]:
+    """``excitation_report`` of B runs that share their windows (the same trajectory, rate and
+    length), at once: ``sums`` B x checkpoints x 10, ``ts`` one period per run. The windows of
+    every run go to LAPACK as one stack, and each matrix gets ``excitation_report``'s
+    operations, so each run gets the same floats as alone; a run whose sums are not all finite
+    goes through ``excitation_report`` itself (its comparisons with NaN keep that order)."""
+    sums = np.asarray(sums, dtype=float)
+    ts = np.asarray(ts, dtype=float)
+    count = len(sums)
+    finite = np.isfinite(sums.reshape(count, -1)).all(axis=1)
+    clean = np.where(finite[:, None, None], sums, 0.0)
+    index = {int(k): i for i, k in enumerate(checks)}
+    reports: list[dict] = [{} for _ in range(count)]
+    for kind, ws in wins.items():
+        if not ws:
+            for rep in reports:
+                rep[f"{kind}_windows"] = 0
+                rep[f"{kind}_lambda_min"] = rep[f"{kind}_cond"] = rep[f"{kind}_kappa_p"] = math.nan
+            continue
+        ia = np.array([index[a] for a, _ in ws])
+        ib = np.array([index[b] for _, b in ws])
+        v = clean[:, ib] - clean[:, ia]
+        g = _grams(v.reshape(-1, 10)).reshape(count, len(ws), 4, 4) * ts[:, None, None, None]
+        d = np.sqrt(np.clip(np.diagonal(g, axis1=2, axis2=3), 1e-300, None))
+        ev = np.linalg.eigvalsh(g / (d[..., :, None] * d[..., None, :]))
+        plain = np.linalg.eigvalsh(g)[..., 0]
+        lo = np.where(0.0 > ev[..., 0], 0.0, ev[..., 0])        # max(lambda_min, 0.0) as window_values
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cond = np.where(lo > 0, ev[..., -1] / lo, math.inf)
+        worst = np.argmin(lo, axis=1)                            # the first of equal minima, as min()
+        top = cond.max(axis=1)
+        for b, rep in enumerate(reports):
+            w = worst[b]
+            rep[f"{kind}_windows"] = len(ws)
+            rep[f"{kind}_lambda_min"] = float(lo[b, w])
+            rep[f"{kind}_cond"] = float(top[b])
+            rep[f"{kind}_kappa_p"] = float(plain[b, w])
+    for b in np.flatnonzero(~finite):
+        reports[b] = excitation_report(wins, checks, sums[b], float(ts[b]))
+    return reports
+
+
 _WINDOWS: dict = {}
 
 

@@ -140,6 +140,12 @@ class SlidingExcitation:
         g = g * self.ts
         g = g * np.outer(self.width, self.width)
         lam = np.linalg.eigvalsh(g)[:, 0]
+        self._take_windows(rows, g, lam)
+
+    def _take_windows(self, rows: np.ndarray, g: np.ndarray, lam: np.ndarray) -> None:
+        """The state ``push`` leaves after every row of ``rows``, from the windows' scaled
+        Gram matrices ``g`` and their smallest eigenvalues ``lam``."""
+        h = self.hops
         if np.isnan(lam).any():                 # push's comparisons skip NaN; keep its order
             for r in rows:
                 self.push(r)
@@ -152,6 +158,29 @@ class SlidingExcitation:
             self._worst = (w * self.hop, g[w].copy())
         self._rows.extend(r.copy() for r in rows[-(h + 1):])
         self._grid = len(rows)
+
+    @staticmethod
+    def push_grids(slidings, grids) -> None:
+        """``push_grid`` of each fresh SlidingExcitation with its grid (rows of cumulative
+        sums), the windows of all that have the same number of grid points and hops in one
+        LAPACK call; each window gets ``push_grid``'s operations, so the same floats."""
+        groups: dict = {}
+        for i, (sl, rows) in enumerate(zip(slidings, grids)):
+            if sl._grid or len(rows) <= sl.hops or len(sl.width) != 4:
+                sl.push_grid(rows)
+            else:
+                groups.setdefault((len(rows), sl.hops), []).append(i)
+        for (_, h), idx in groups.items():
+            rows = np.stack([np.asarray(grids[i], dtype=float) for i in idx])
+            diff = rows[:, h:] - rows[:, :-h]
+            g = np.empty(diff.shape[:2] + (4, 4))
+            for m, (i, j) in enumerate(PAIRS):
+                g[..., i, j] = g[..., j, i] = diff[..., m]
+            g = g * np.array([slidings[i].ts for i in idx])[:, None, None, None]
+            g = g * np.stack([np.outer(slidings[i].width, slidings[i].width) for i in idx])[:, None]
+            lam = np.linalg.eigvalsh(g)[..., 0]
+            for k, i in enumerate(idx):
+                slidings[i]._take_windows(rows[k], g[k], lam[k])
 
     @property
     def worst_gram(self):

@@ -78,13 +78,12 @@ def run_batch_task(items, threads: int | None = None, record=None) -> list[dict]
     ``record(session, kind, output)``: each run's health record from its own output (the
     kernel's row or the scalar run), in its row as ``record`` (None: no record)."""
     from motor_twin.batch.engine import run_many
-    from motor_twin.runtime.session import run_session
 
     good = [(rid, s) for rid, s in items if not isinstance(s, str)]
     raw: list | None = [] if record is not None else None
     rows = dict(zip([rid for rid, _ in good],
                     run_many([(s, s.controller.kind) for _, s in good], threads=threads, raw=raw,
-                             scalar=run_session))) if good else {}
+                             scalar=_scalar_run))) if good else {}
     records = {rid: record(s, s.controller.kind, out) for (rid, s), out in zip(good, raw)} if raw is not None else {}
     out = []
     for rid, s in items:
@@ -93,6 +92,15 @@ def run_batch_task(items, threads: int | None = None, record=None) -> list[dict]
         else:
             out.append({"run": rid, **rows[rid], "error": None, **({"record": records[rid]} if records else {})})
     return out
+
+
+def _scalar_run(session, kind):
+    """The scalar reference loop for a session the kernel does not run. Imported on its
+    first use: it brings the bus path (drivers, python-can, canopen: most of a second), which
+    a worker whose sessions all run in the kernel never needs."""
+    from motor_twin.runtime.session import run_session
+
+    return run_session(session, kind)
 
 
 def existing(path: str, sweep: Sweep) -> pa.Table | None:
