@@ -8,10 +8,14 @@ after the sessions are built, the modules imported and the serial kernel loaded,
 starts in milliseconds with the batches and the kernel's machine code already in its memory
 (nothing but row dicts crosses a pipe).
 
-Each batch is cut into one contiguous share per worker, so a small last batch still keeps
-every core busy; its rows come back in the batch's own order, and a batch is handed on only
-when all of its shares are done: the table, the progress and an interruption see the same
-batches as the in-process path, with the same rows cell for cell.
+Each batch is cut into contiguous shares, at most one worker's part of it (``share_plan``),
+and the workers take the shares from one queue in order. Over the sweep's last sessions the
+shares shrink (each a fraction of what is left, down to a few sessions), so that the workers
+run out of work at about the same time even where sessions differ in cost (stick-slip
+friction, controllers): no core waits idle while another runs a long last share. A batch's
+rows come back in its own order, and a batch is handed on only when all of its shares are
+done: the table, the progress and an interruption see the same batches as the in-process
+path, with the same rows cell for cell.
 """
 
 from __future__ import annotations
@@ -50,6 +54,28 @@ def shares(items: list, workers: int) -> list[list]:
     return out
 
 
+SMALLEST_SHARE = 4          # sessions: a share's own cost (packing, one kernel call, pickled rows) stays small
+
+
+def share_plan(batches: list[list], workers: int, smallest: int = SMALLEST_SHARE) -> list[list[list]]:
+    """Each batch cut into contiguous shares for ``workers`` processes that take them from
+    one queue in order: a share is at most one worker's part of its batch (``shares``), and at
+    most 1 / (2 ``workers``) of the sessions still left in the sweep, though not below
+    ``smallest`` -- so the shares shrink over the last batches and the last ones are small."""
+    left = sum(len(items) for items in batches)
+    plan = []
+    for items in batches:
+        cap = max(1, -(-len(items) // max(1, workers)))
+        parts, start = [], 0
+        while start < len(items):
+            size = min(cap, max(smallest, -(-left // (2 * max(1, workers)))), len(items) - start)
+            parts.append(items[start:start + size])
+            start += size
+            left -= size
+        plan.append(parts)
+    return plan
+
+
 def _worker_start() -> None:
     # Ctrl-C reaches the whole process group: the parent alone handles it (it keeps the
     # finished batches and ends the workers); a worker's SIGTERM ends it at once
@@ -83,7 +109,7 @@ def run_batches(task, batches: list[list], workers: int, record=None):
     batch by batch in order, computed on ``workers`` forked processes."""
     global _SHARES
     _load_kernel(batches)
-    plan = [shares(items, workers) for items in batches]
+    plan = share_plan(batches, workers)
     _SHARES = [(task, part, record) for parts in plan for part in parts]
     ctx = multiprocessing.get_context("fork")
     pool = ProcessPoolExecutor(max_workers=min(workers, len(_SHARES)), mp_context=ctx,
