@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+import subprocess
+import sys
 
 import pyarrow.parquet as pq
 import pytest
@@ -131,3 +133,35 @@ def test_shares_are_contiguous_near_equal_and_cover_the_batch():
     assert local_pool.shares(items, 2) == [[0, 1, 2, 3], [4, 5, 6]]
     assert local_pool.shares(items, 3) == [[0, 1, 2], [3, 4], [5, 6]]
     assert local_pool.shares([5], 4) == [[5]]
+
+
+def test_the_last_shares_of_a_sweep_are_small_so_both_workers_finish_together():
+    # 1000 sessions in batches of 250 on 2 workers: a worker that takes the last share while
+    # the other has nothing left idles for that share's run, so the last shares must be a few
+    # sessions, not half a batch; the first batches stay one half each (few kernel calls)
+    batches = [list(range(i, i + 250)) for i in range(0, 1000, 250)]
+    plan = local_pool.share_plan(batches, 2)
+    assert [run for parts in plan for part in parts for run in part] == list(range(1000))
+    assert all(sum(parts, []) == items for parts, items in zip(plan, batches))
+    assert plan[0] == local_pool.shares(batches[0], 2)
+    sizes = [len(part) for part in plan[-1]]
+    assert max(sizes[-4:]) <= local_pool.SMALLEST_SHARE
+    assert sizes == sorted(sizes, reverse=True)
+    # a sweep smaller than the workers' parts of one batch: still one share per worker
+    assert local_pool.share_plan([[0, 1, 2]], 2) == [[[0, 1], [2]]]
+
+
+def test_a_sweep_run_in_the_kernel_imports_neither_the_bus_path_nor_what_it_does_not_use(sweep_file, tmp_path):
+    # what a worker runs (the in-process path runs the same batches): the scalar loop's bus
+    # path (python-can, canopen), Parquet's dataset layer, the health store without --health
+    # each cost a sweep's start a part of a second, in the command and in every worker
+    (tmp_path / "kernel.yaml").write_text("base: base.yaml\nsamples: 3\nseed: 2\n"
+                                          "axes:\n  motor.mass: {uniform: [2.0, 4.0]}\n")
+    code = ("import sys\nfrom motor_twin.cli import main\n"
+            f"rc = main(['sweep', {str(tmp_path / 'kernel.yaml')!r}, '-o', {str(tmp_path / 'k.parquet')!r}, "
+            "'--no-progress', '--workers', '1'])\n"
+            "print(rc, sorted(m for m in ('motor_twin.runtime.session', 'can', 'canopen', 'pyarrow.dataset', "
+            "'motor_twin.health.store') if m in sys.modules))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "0 []"

@@ -318,7 +318,7 @@ def split_child(path: str, out: str, launch: float, workers: int) -> int:
     timed(runner, "_to_table", "table")
     timed(runner.pq.ParquetWriter, "write_table", "table")
     timed(runner.pq.ParquetWriter, "close", "table")
-    timed(runner.pq, "read_table", "table")
+    timed(runner, "_read", "table")
     timed(summary, "summarize", "summary")
     timed(summary, "format_summary", "summary")
     t = time.perf_counter()

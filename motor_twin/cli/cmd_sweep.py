@@ -132,12 +132,12 @@ def _health_target(sweep, args) -> _HealthTarget | None:
     """``--health`` (else the base session's health.store): checked and opened before any
     run, so a foreign store or a missing axis name is refused at once (exit 2). With
     ``--cluster`` the records come back with their rows: only this process writes the store."""
-    from motor_twin.health.store import shown
-
     base = sweep.session({})
     path = args.health or base.health.store
     if not path:
         return None
+    from motor_twin.health.store import shown   # only a sweep that records pays for the store's import
+
     if not base.health.axis or "health.axis" in sweep.keys:
         raise UsageError(f"--health {shown(path)}: a sweep's runs are in-process, with no drive identity (0x1018) to "
                          f"key their records by; name the axis with --set health.axis=NAME (one axis for the "

@@ -103,12 +103,19 @@ def _scalar_run(session, kind):
     return run_session(session, kind)
 
 
+def _read(path: str) -> pa.Table:
+    """The table of one Parquet file (``ParquetFile``: ``pq.read_table`` would import the
+    dataset layer, about half a second of a sweep's start, to read a single file)."""
+    with pq.ParquetFile(path) as f:
+        return f.read()
+
+
 def existing(path: str, sweep: Sweep) -> pa.Table | None:
     """The table already at ``path`` when it holds this very sweep; else an error (or None)."""
     if not os.path.exists(path):
         return None
     try:
-        table = pq.read_table(path)
+        table = _read(path)
     except (pa.ArrowException, OSError) as exc:
         raise SweepError(f"-o {path}: exists but is not a readable Parquet table ({exc}); "
                          f"choose another file or remove it") from None
@@ -197,7 +204,7 @@ def execute(sweep: Sweep, out_path: str, cluster: str | None = None, progress=Tr
             bar.close()
         writer.close()
         os.replace(tmp, out_path)
-    return {"table": pq.read_table(out_path), "new": new, "total": len(runs), "interrupted": interrupted,
+    return {"table": _read(out_path), "new": new, "total": len(runs), "interrupted": interrupted,
             "skipped": len(done), "scalar": scalar_reasons}
 
 
