@@ -123,10 +123,24 @@ class Sweep:
         if self._base_data is None:
             self._base_data = session_data(self.base, list(self.overrides))
         data, base_dir = self._base_data
-        data = copy.deepcopy(data)
+        data = dict(data)
         for k, v in values.items():
+            _own_path(data, k)
             set_value(data, k, copy.deepcopy(v))
         return session_from_data(data, base_dir)
+
+
+def _own_path(data: dict, key: str) -> None:
+    """Copies of the mappings of ``data`` along the dotted ``key``, so that setting it leaves
+    the base session's data as it was; the other sections stay shared, read only (building a
+    session never writes to its data), instead of a deep copy of the whole tree per run."""
+    node = data
+    for part in key.split(".")[:-1]:
+        child = node.get(part)
+        if not isinstance(child, dict):
+            return
+        node[part] = child = dict(child)
+        node = child
 
 
 def override(key: str, value) -> str:
