@@ -301,3 +301,37 @@ def test_a_sweep_over_the_electrical_motor_runs_in_the_batch_engine_with_the_sca
                 assert a == b or a == pytest.approx(b, rel=1e-12, abs=0.0), (kind, c, a, b)
             else:
                 assert a == b, (kind, c, a, b)
+
+
+def test_a_run_of_plain_axes_is_the_session_built_from_its_data_and_refused_as_it_would_be(tmp_path):
+    # a run whose axes are plain fields replaces them in the base session (built once): it
+    # must be the very session --set builds, and a value that breaks a check between fields
+    # (the box of Assumption 1 against the nominal Coulomb force) is refused with its words
+    import copy
+
+    from motor_twin.config import ConfigError, session_from_data, set_value
+
+    (tmp_path / "base.yaml").write_text("duration_s: 0.4\n")
+    (tmp_path / "sweep.yaml").write_text(
+        "base: base.yaml\nsamples: 6\nseed: 4\naxes:\n  motor.coulomb: {uniform: [3.0, 9.0]}\n"
+        "  controller.kind: [diarc, pid]\n  controller.estimator.kind: [least_squares, gradient]\n"
+        "  seed: {randint: [1, 99]}\n")
+    sw = load_sweep(tmp_path / "sweep.yaml")
+
+    def from_data(values):
+        d = copy.deepcopy(sw._base_data[0])
+        for k, v in values.items():
+            set_value(d, k, copy.deepcopy(v))
+        return session_from_data(d, sw._base_data[1])
+
+    runs = sw.runs()
+    assert len(runs) == 24
+    for r in runs:
+        assert sw.session(r.values) == from_data(r.values)
+    outside = dict(runs[0].values, **{"motor.coulomb": 19.0})
+    with pytest.raises(ConfigError) as quick:
+        sw.session(outside)
+    with pytest.raises(ConfigError) as built:
+        from_data(outside)
+    assert str(quick.value) == str(built.value)
+    assert "does not contain the nominal motor.coulomb 19" in str(quick.value)

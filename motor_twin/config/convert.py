@@ -62,6 +62,13 @@ def build(cls: type, data: Any, path: str):
     return cls(**values)
 
 
+def field_value(cls: type, name: str, value: Any, path: str):
+    """Field ``name`` of config dataclass ``cls`` from plain YAML data at the dotted ``path``,
+    converted and checked as ``build`` does for that key (KeyError: ``cls`` has no such field)."""
+    hints, fields = _fields_of(cls)
+    return _convert(hints[name], value, path, fields[name].metadata)
+
+
 def _convert(tp: Any, value: Any, path: str, meta: Any):
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):

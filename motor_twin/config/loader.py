@@ -13,10 +13,10 @@ import yaml
 
 from motor_twin.config.axes import check_axes, merged_axes_data
 from motor_twin.config.checks import check_consistency
-from motor_twin.config.convert import build
+from motor_twin.config.convert import build, field_value
 from motor_twin.config.errors import ConfigError
 from motor_twin.config.safe_text import InputError, clip, load_yaml, quoted
-from motor_twin.config.schema import Session
+from motor_twin.config.schema import Disturbance, Session, Telemetry
 from motor_twin.config.yaml_file import read_yaml_file
 
 
@@ -55,6 +55,43 @@ def session_from_data(data: dict, base: Path = Path(".")) -> Session:
             session, axes=tuple(dataclasses.replace(a, trajectory=_with_base(a.trajectory, base))
                                 for a in session.axes),
             path=_with_base(session.path, base))
+    check_consistency(session)
+    check_axes(session)
+    return session
+
+
+# sections whose building does more than convert each key (relative files, merged axes, the
+# rerun modes' spelling): a key under them goes through session_from_data
+_REBUILT_SECTIONS = ("axes", "path", "trajectory", "telemetry")
+
+
+def session_with_values(session: Session, values: dict) -> Session | None:
+    """``session`` with the dotted keys of ``values`` set and the whole session checked again:
+    the session ``session_from_data`` builds from its data with those keys set, without
+    building the rest again. Only for keys naming a plain field (a number, a string, a flag)
+    through sections alone; None for any other key (then build it from the data)."""
+    for key, value in values.items():
+        parts = key.split(".")
+        if parts[0] in _REBUILT_SECTIONS or isinstance(value, (dict, list, tuple)):
+            return None
+        chain = [session]
+        for part in parts[:-1]:
+            owner = chain[-1]
+            if part not in {f.name for f in dataclasses.fields(owner)}:
+                return None
+            child = getattr(owner, part)
+            if not dataclasses.is_dataclass(child):
+                return None
+            chain.append(child)
+        if type(chain[-1]) in (Telemetry, Disturbance):
+            return None
+        try:
+            new = field_value(type(chain[-1]), parts[-1], value, key)
+        except KeyError:
+            return None
+        for owner, part in reversed(list(zip(chain, parts))):
+            new = dataclasses.replace(owner, **{part: new})
+        session = new
     check_consistency(session)
     check_axes(session)
     return session

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from motor_twin.config import ConfigError, load_session, session_data, session_from_data, set_value
+from motor_twin.config.loader import session_with_values
 from motor_twin.config.safe_text import clip, quoted, read_utf8
 from motor_twin.config.yaml_file import read_yaml_file
 
@@ -90,6 +91,7 @@ class Sweep:
     metric: str
     digest: str = field(default="")
     _base_data: tuple | None = field(default=None, repr=False)
+    _base_session: object = field(default=None, repr=False)
 
     @property
     def grid_axes(self) -> list[Axis]:
@@ -119,10 +121,24 @@ class Sweep:
 
     def session(self, values: dict):
         """The session of one run: base, --set, then the axis values (as --set would put
-        them, without the round trip through YAML text)."""
+        them, without the round trip through YAML text). An axis of plain fields (seed, a
+        mass, a gain, a controller kind) replaces them in the base session, built once, and
+        the session's checks run again; any other axis builds the session from its data."""
         if self._base_data is None:
             self._base_data = session_data(self.base, list(self.overrides))
         data, base_dir = self._base_data
+        if self._base_session is None:
+            try:
+                self._base_session = session_from_data(dict(data), base_dir)
+            except ConfigError:
+                self._base_session = False          # the base alone is refused: every run builds its own
+        if self._base_session:
+            try:
+                quick = session_with_values(self._base_session, values)
+            except ConfigError:
+                quick = None                        # the error as building from the data words it
+            if quick is not None:
+                return quick
         data = dict(data)
         for k, v in values.items():
             _own_path(data, k)
