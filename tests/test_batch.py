@@ -17,6 +17,7 @@ from motor_twin.batch.engine import compare_rows, run_many, scalar_row
 from motor_twin.batch.pack import supported
 from motor_twin.config import load_session
 from motor_twin.runtime.session import run_session
+from test_theorem1_order_n import NARROW
 
 SHORT = ["duration_s=2.5"]
 # one move, then at rest with a short window: the estimator's online monitor sees its window
@@ -121,6 +122,10 @@ ELECTRICAL_KINDS = {
                                                "bandwidth_hz: 20}, {kind: step, at_s: 1.1, value: 15}]"],
     "sine trajectory, winding parameters inside the box": ["trajectory.kind=sine", "trajectory.frequency_hz=1.5",
                                                            "motor.inductance=0.006", "motor.resistance=5.5"],
+    # (28) holds over this box, so the run-time check of V with z3 runs; the step above the
+    # design's delta trips it, after the payload's jump in V
+    "a box where (28) holds, a payload change and a step above delta": NARROW + [
+        "motor.payload_change={at_s: 0.6, mass: 2.85}", "motor.disturbances=[{kind: step, at_s: 1.5, value: 170}]"],
 }
 
 
@@ -140,6 +145,31 @@ def test_electrical_batch_rows_match_scalar_runs(case):
         assert math.isfinite(row["inductance_final"]) and math.isfinite(row["pe_move_cond"])
         if kind != "darc":
             assert math.isfinite(row["pe_kappa_min"]) and math.isfinite(row["back_emf_informed"])
+        if "delta" in case:
+            assert math.isfinite(row["t1_tripped_at_s"]) and row["t1_margin"] < 0
+
+
+@pytest.mark.parametrize("case", ["default", "estimator gradient"])
+def test_electrical_health_records_from_the_batch_engine_are_the_scalar_runs_records(case):
+    """A health record read off the derived loop's output (a sweep's, a simulated life's) is
+    the record of the session's scalar run, every field: the seven parameters by name with
+    their standard errors (least squares) and what the online monitor said at the end."""
+    from health_records import record_differences
+    from motor_twin.health.life import record_of_run, run_sessions
+
+    session = load_session(ELECTRICAL, ELECTRICAL_SHORT + ELECTRICAL_KINDS[case] + ["health.axis=coil"])
+    kinds = ("diarc", "iarc", "darc")
+    outputs = run_sessions([(session, k) for k in kinds])
+    assert [how for how, _ in outputs] == ["derived"] * 3
+    for kind, out in zip(kinds, outputs):
+        rb = record_of_run(session, kind, out, wall_s=0.0)
+        rs = record_of_run(session, kind, ("scalar", run_session(session, kind)), wall_s=0.0)
+        assert [e.name for e in rs.estimates] == ["mass", "viscous", "coulomb", "offset", "inductance",
+                                                  "resistance", "back_emf"]
+        assert record_differences(rb, rs, rel=AGREE) == [], f"{case} / {kind}"
+        with_se = kind != "darc" and case == "default"
+        assert all(math.isfinite(e.se) == with_se for e in rb.estimates), (case, kind)
+        assert all((e.informed is None) == (kind == "darc") for e in rb.estimates), (case, kind)
 
 
 def test_unsupported_sessions_run_in_the_scalar_loop():
@@ -172,9 +202,11 @@ def test_theorem1_a_priori_at_n2_and_a_case_that_violates_28():
                                         "trajectory.kind=sine"]])
 @pytest.mark.parametrize("fast_term", [True, False])
 def test_rigid_theorem1_written_out_equals_the_derived_design(overrides, fast_term):
-    """Along the desired trajectory (z = 0) the rigid a priori h is the derived design's; the
-    rigid bound then adds the state region and weights V by M_max (control/apriori_rigid.py),
-    which the derived design's walk at the true parameters does not."""
+    """Along the desired trajectory (z = 0) the rigid a priori h is the derived design's, up to
+    what the derived walk's 1 ms samples miss between them (the rigid one is over the
+    enclosure's segments, so at least the walk's and within 0.5 % of it here); the rigid bound
+    then adds the state region and weights V by M_max (control/apriori_rigid.py), which the
+    derived design's walk at the true parameters does not."""
     from motor_twin.control.robust import a_priori_theorem1, rigid_theorem1
     from motor_twin.control.trajectory import default_trajectory
 
@@ -184,7 +216,7 @@ def test_rigid_theorem1_written_out_equals_the_derived_design(overrides, fast_te
     from motor_twin.control.assumptions import design_delta_N
 
     extra = (s.controller.dc_max if fast_term else 0.0) + design_delta_N(s)
-    assert hand.h_desired + extra == pytest.approx(derived.h[1], rel=1e-9)
+    assert derived.h[1] <= hand.h_desired + extra <= derived.h[1] * (1.0 + 5e-3)
     assert hand.h[1] >= derived.h[1] and hand.inertia[1] == s.controller.bounds.mass[1]
 
 

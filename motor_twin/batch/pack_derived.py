@@ -22,12 +22,13 @@ from motor_twin.control.general.rls import rls_source
 from motor_twin.control.general.sampled import sampled_rows
 from motor_twin.control.assumptions import theorem1_coverage
 from motor_twin.control.projection import face_subsets
-from motor_twin.control.robust import order_n_theorem1
+from motor_twin.control.robust import order_n_check_constants, order_n_theorem1
 from motor_twin.control.trajectory import PiecewiseCubic, default_trajectory, session_cycles
 from motor_twin.control.trajectory_eval import KIND_PIECEWISE, KIND_SINUSOID
 from motor_twin.plant.disturbance import RandomStream, random_filters
 from motor_twin.plant.layout import (
     NPAR, NSTATE, P_COUL, P_KE, P_L, P_R, P_VISC, S_MASS, S_TRUTH_OFFSET, disturbance_rows, fill_par, ripple_rows)
+from motor_twin.telemetry.recorder import COV_EVERY
 
 _LOOPS: dict = {}         # (design, rows, direct) -> the compiled batch loop
 
@@ -74,8 +75,9 @@ def _fill_trajectory(trajectory, fp, ip, breaks, coeffs, terms):
 def run_derived(items) -> list[dict]:
     """Run ``[(session, kind), ...]`` (derived design, kind diarc | iarc | darc) in the generated
     loop; per session: the metrics' sums, final estimates, true parameters, counters, the
-    online monitor at the end (None without an estimator) and each sample's position and
-    applied force (what the excitation of eq. (47) is replayed from)."""
+    online monitor at the end (None without an estimator), Gamma at ``last_sampled_cycle``,
+    and per sample the position and applied force (what the excitation of eq. (47) is
+    replayed from), row 0's prediction error and whether the estimator adapted (1.0)."""
     groups: dict = {}
     built = []
     for i, (s, kind) in enumerate(items):
@@ -91,6 +93,12 @@ def run_derived(items) -> list[dict]:
         for i, row in zip(members, _run_group(loop, [built[i] for i in members])):
             results[i] = row
     return results
+
+
+def last_sampled_cycle(n: int) -> int:
+    """The last of n samples whose Gamma a scalar run's recorder keeps (one every COV_EVERY),
+    the Gamma its health record reads: the loop leaves that one, for the same record."""
+    return COV_EVERY * ((n - 1) // COV_EVERY) if n > 0 else 0
 
 
 def tracking_metrics(r: dict) -> dict:
@@ -135,9 +143,11 @@ def _run_group(loop, members):
             randoms[b, :n - 1] = RandomStream(rands, s.seed).take(n - 1)
         _fill_trajectory(trajectory, fp[b], ip[b], breaks[b], coeffs[b], terms[b])
         ip[b, KD.I_N] = n
+        ip[b, KD.I_GAMMA_AT] = last_sampled_cycle(n)
         fp[b, KD.F_AP_LAM], fp[b, KD.F_AP_EPS], fp[b, KD.F_AP_V0] = th1.lambda_v, th1.eps_v, th1.v0
         fp[b, KD.F_AP_C1M1] = th1.weights[0] * th1.inertia[0]
         fp[b, KD.F_AP_C2M2] = th1.weights[1] * th1.inertia[1]
+        fp[b, KD.F_AP_K0:KD.NF] = order_n_check_constants(th1)
         tr = ctrl.track
         fp[b, KD.F_TS], fp[b, KD.F_RES], fp[b, KD.F_LIMIT] = s.period_s, s.encoder.resolution, ctrl.force_limit
         # the filters' gains as control/tracking.py and GeneralRegressor compute them
@@ -170,7 +180,7 @@ def _run_group(loop, members):
     out = KD.empty_outputs(B, p)
     state = np.zeros((B, NSTATE))
     grid = KD.empty_grid(B, p, max(n // max(1, h) for n, h in zip(n_of, ip[:, KD.I_ON_HOP])))
-    signals = np.zeros((B, max(n_of), 2))      # per sample: the position read, the applied force
+    signals = np.zeros((B, max(n_of), KD.NSIG))      # per sample: kernel_derived.SIG_*
     combos, ncombo = face_subsets(p)
     loop(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms, pv, nv, gam, out, state, combos,
          ncombo, grid, signals)
@@ -181,14 +191,16 @@ def _run_group(loop, members):
         if s.motor.model == "electrical":
             truth += [pr[P_L], pr[P_R], pr[P_KE]]
         k = len(ctrl.theta)
+        g0 = KD.gamma_offset(k)
         rows.append({"n": n, "e_max": o[KD.O_EMAX], "e_final": o[KD.O_EFINAL], "z1sq": o[KD.O_Z1SQ],
                      "usq": o[KD.O_USQ], "dusq": o[KD.O_DUSQ], "theta": list(o[KD.O_THETA:KD.O_THETA + k]),
                      "truth": truth, "resets": int(o[KD.O_RESETS]), "frozen": int(o[KD.O_FROZEN]),
                      "rate_limited": int(o[KD.O_RATE_LIMITED]), "no_kkt": int(o[KD.O_NO_KKT]),
-                     "adapted": int(o[KD.O_ADAPT]), "theorem1": _theorem1_cells(s, th1, o),
+                     "adapted": int(o[KD.O_ADAPT]), "theorem1": _theorem1_cells(s, th1, o, k),
                      "names": list(ctrl.parameter_names), "online": _online(ctrl, o, k, n, grid[b]),
-                     "position": signals[b, :n, 0],
-                     "force_applied": signals[b, :n, 1]})
+                     "gamma": o[g0:g0 + k * k].reshape(k, k).copy(),
+                     "position": signals[b, :n, KD.SIG_POSITION], "force_applied": signals[b, :n, KD.SIG_FORCE],
+                     "eps": signals[b, :n, KD.SIG_EPS], "adapting": signals[b, :n, KD.SIG_ADAPTING]})
     return rows
 
 
@@ -204,21 +216,22 @@ def _online(ctrl, o, p: int, n: int, grid) -> dict | None:
             "hop": e.online.hop, "grid": grid[:n // e.online.hop + 1]}
 
 
-def _theorem1_cells(session, th1, o) -> dict:
+def _theorem1_cells(session, th1, o, p: int) -> dict:
     """The t1_* cells of a sweep row at n = 3, as control/robust._order_n_report builds them
-    from the recorded z1, z2 (here the loop's maxima and its (29) check)."""
+    from the recorded z1, z2, z3 (here the loop's maxima and its run-time check of (29))."""
     z1_max, z2_max = float(o[KD.O_EMAX]), float(o[KD.O_Z2MAX])
     covered, why = theorem1_coverage(session, 3)
     cells = {"t1_covered": bool(covered), "t1_not_covered_because": why, "t1_z1_max_m": z1_max,
              "t1_z2_max_m_s": z2_max}
     if th1.lambda_v <= 0 or not math.isfinite(th1.eps_v):             # (28) fails: no bound
-        return cells | {"t1_z1_bound_m": math.inf, "t1_z2_bound_m_s": math.inf, "t1_within_bound": False}
+        return cells | {"t1_z1_bound_m": math.inf, "t1_z2_bound_m_s": math.inf, "t1_within_bound": False,
+                        "t1_tripped_at_s": math.nan, "t1_margin": math.nan}
     top = float(o[KD.O_AP_TOP])
     c1m1, c2m2 = th1.weights[0] * th1.inertia[0], th1.weights[1] * th1.inertia[1]
-    within = bool(o[KD.O_AP_WITHIN])
-    region = list(th1.region)
-    if within and len(region) >= 2:
-        within = z1_max <= region[0] * (1 + 1e-9) and z2_max <= region[1] * (1 + 1e-9)
+    x = KD.extra_base(p)
+    trip, margin = float(o[x + KD.X_AP_TRIP]), float(o[x + KD.X_AP_MARGIN])
     return cells | {"t1_z1_bound_m": float(np.sqrt(2.0 * top / c1m1)), "t1_z2_bound_m_s": float(np.sqrt(2.0 * top / c2m2)),
-                    "t1_within_bound": within}
+                    "t1_within_bound": bool(o[KD.O_AP_WITHIN]),
+                    "t1_tripped_at_s": trip if trip >= 0.0 else math.nan,
+                    "t1_margin": margin if math.isfinite(margin) else math.nan}
 
