@@ -288,11 +288,12 @@ def split_child(path: str, out: str, launch: float, workers: int) -> int:
     inner_load = local_pool._load_kernel
 
     def load_kernel(*a, **kw):
-        t = time.perf_counter()
+        # the one session it packs to type the kernel's arguments counts as packing
+        t, packing = time.perf_counter(), spent["pack"]
         try:
             return inner_load(*a, **kw)
         finally:
-            spent["load"] += time.perf_counter() - t
+            spent["load"] += time.perf_counter() - t - (spent["pack"] - packing)
             pool["start"] = time.time()
     local_pool._load_kernel = load_kernel
 
