@@ -300,14 +300,14 @@ def split_child(path: str, out: str, launch: float, workers: int) -> int:
     def workers_wait(*a, **kw):
         it = pooled(*a, **kw)
         while True:
-            t, load = time.perf_counter(), spent["load"]
+            t, before = time.perf_counter(), spent["load"] + spent["pack"]
             try:
                 rows = next(it)
             except StopIteration:
                 pool["end"] = time.time()
                 return
             finally:
-                spent["workers"] += time.perf_counter() - t - (spent["load"] - load)
+                spent["workers"] += time.perf_counter() - t - (spent["load"] + spent["pack"] - before)
             for row in rows:
                 b = row.pop("_bench", None)
                 if b:
