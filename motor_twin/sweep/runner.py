@@ -78,13 +78,12 @@ def run_batch_task(items, threads: int | None = None, record=None) -> list[dict]
     ``record(session, kind, output)``: each run's health record from its own output (the
     kernel's row or the scalar run), in its row as ``record`` (None: no record)."""
     from motor_twin.batch.engine import run_many
-    from motor_twin.runtime.session import run_session
 
     good = [(rid, s) for rid, s in items if not isinstance(s, str)]
     raw: list | None = [] if record is not None else None
     rows = dict(zip([rid for rid, _ in good],
                     run_many([(s, s.controller.kind) for _, s in good], threads=threads, raw=raw,
-                             scalar=run_session))) if good else {}
+                             scalar=_scalar_run))) if good else {}
     records = {rid: record(s, s.controller.kind, out) for (rid, s), out in zip(good, raw)} if raw is not None else {}
     out = []
     for rid, s in items:
@@ -95,12 +94,28 @@ def run_batch_task(items, threads: int | None = None, record=None) -> list[dict]
     return out
 
 
+def _scalar_run(session, kind):
+    """The scalar reference loop for a session the kernel does not run. Imported on its
+    first use: it brings the bus path (drivers, python-can, canopen: most of a second), which
+    a worker whose sessions all run in the kernel never needs."""
+    from motor_twin.runtime.session import run_session
+
+    return run_session(session, kind)
+
+
+def _read(path: str) -> pa.Table:
+    """The table of one Parquet file (``ParquetFile``: ``pq.read_table`` would import the
+    dataset layer, about half a second of a sweep's start, to read a single file)."""
+    with pq.ParquetFile(path) as f:
+        return f.read()
+
+
 def existing(path: str, sweep: Sweep) -> pa.Table | None:
     """The table already at ``path`` when it holds this very sweep; else an error (or None)."""
     if not os.path.exists(path):
         return None
     try:
-        table = pq.read_table(path)
+        table = _read(path)
     except (pa.ArrowException, OSError) as exc:
         raise SweepError(f"-o {path}: exists but is not a readable Parquet table ({exc}); "
                          f"choose another file or remove it") from None
@@ -189,7 +204,7 @@ def execute(sweep: Sweep, out_path: str, cluster: str | None = None, progress=Tr
             bar.close()
         writer.close()
         os.replace(tmp, out_path)
-    return {"table": pq.read_table(out_path), "new": new, "total": len(runs), "interrupted": interrupted,
+    return {"table": _read(out_path), "new": new, "total": len(runs), "interrupted": interrupted,
             "skipped": len(done), "scalar": scalar_reasons}
 
 
