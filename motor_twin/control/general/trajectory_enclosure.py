@@ -77,21 +77,47 @@ def trajectory_enclosure(trajectory, order: int, sample_s: float, end_s: float |
 
 def _cubic_range(c, a: float, b: float, order: int):
     """(lo, hi) per derivative 0..order of c0 + c1 s + c2 s^2 + c3 s^3 over s in [a, b]:
-    at the ends and where the next derivative vanishes inside (its real roots)."""
-    poly = np.polynomial.Polynomial([float(v) for v in c])
+    at the ends and where the next derivative vanishes inside (its real roots, in closed
+    form: the derivative is at most quadratic; a sweep encloses thousands of pieces)."""
     lo, hi = np.empty(order + 1), np.empty(order + 1)
+    p = [float(v) for v in c]
+    far = max(abs(a), abs(b))
     for k in range(order + 1):
-        p = poly.deriv(k) if k else poly
-        pts = [a, b]
-        dp = p.deriv()
-        if dp.degree() >= 1 and np.any(dp.coef != 0):
-            pts += [float(r.real) for r in dp.roots() if abs(r.imag) <= 1e-12 * max(1.0, abs(r)) and a < r.real < b]
-        vals = [float(p(s)) for s in pts]
+        if k:
+            p = [i * p[i] for i in range(1, len(p))] or [0.0]
+        dp = [i * p[i] for i in range(1, len(p))]
+        while dp and dp[-1] == 0.0:
+            dp.pop()
+        pts = [a, b] + [r for r in _real_roots(dp) if a < r < b]
+        vals = [_horner(p, s) for s in pts]
         # the size of the terms summed at the segment's far end: the rounding is relative to it
-        scale = float(np.sum(np.abs(p.coef) * max(abs(a), abs(b)) ** np.arange(len(p.coef))))
+        scale = sum(abs(v) * far ** i for i, v in enumerate(p))
         pad = ROUNDING * scale
         lo[k], hi[k] = min(vals) - pad, max(vals) + pad
     return lo, hi
+
+
+def _horner(p, s: float) -> float:
+    acc = 0.0
+    for v in reversed(p):
+        acc = acc * s + v
+    return acc
+
+
+def _real_roots(d) -> list:
+    """The real roots of d[0] + d[1] s (+ d[2] s^2), highest coefficient nonzero."""
+    if len(d) == 2:
+        return [-d[0] / d[1]]
+    if len(d) == 3:
+        disc = d[1] * d[1] - 4.0 * d[2] * d[0]
+        if disc < 0.0:
+            return []
+        q = -0.5 * (d[1] + math.copysign(math.sqrt(disc), d[1]))   # no cancellation
+        roots = [q / d[2]]
+        if q != 0.0:
+            roots.append(d[0] / q)
+        return roots
+    return []
 
 
 def _piecewise(tr: PiecewiseCubic, order: int, length_s: float) -> TrajectoryEnclosure:
