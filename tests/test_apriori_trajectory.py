@@ -100,3 +100,79 @@ def test_the_rigid_bound_takes_h_over_every_instant_not_only_the_sampled_ones(co
     bound = rigid_apriori(s, tr, True)
     assert bound.h_desired >= dense
     assert not [n for n in bound.notes if "from samples" in n]      # enclosed, proven
+
+
+def _path(**keys):
+    """One XY path (control/path.py) from the path section's keys over its defaults."""
+    from motor_twin.config.schema import XYPath
+    from motor_twin.control.path import XYPathCurve
+
+    return XYPathCurve(XYPath(**keys))
+
+
+PATHS = {
+    "circle": dict(kind="circle"),
+    "line": dict(kind="line"),
+    "figure_eight": dict(kind="figure_eight"),
+    "fast_circle": dict(kind="circle", radius_m=0.01, center_m=(0.0, 0.01), speed_m_s=1.0, ramp_s=0.02,
+                        revolutions=3.0),
+}
+
+
+@pytest.mark.parametrize("keys", list(PATHS.values()), ids=list(PATHS))
+@pytest.mark.parametrize("axis", [0, 1], ids=["x", "y"])
+def test_every_instant_of_an_xy_path_coordinate_is_inside_a_proven_enclosure(keys, axis):
+    from motor_twin.control.general.path_slopes import path_slopes
+    from motor_twin.control.path import PathCoordinate
+
+    curve = _path(**keys)
+    tr = PathCoordinate(curve, axis)
+    end = tr.duration_s + 0.05                      # held after the end too
+    enc = te.trajectory_enclosure(tr, ORDER, SAMPLE_S, end)
+    assert enc.proven
+    assert _outside(enc, tr, _dense_times(tr, end, per_sample=5)) == []
+    # the slope bounds are at least the largest next derivative seen on the grid (x'''' by
+    # differences of x''')
+    ts = np.linspace(0.0, tr.duration_s, 40001)
+    ys = np.array([tr.at(float(t)) for t in ts])
+    slopes = path_slopes(curve, axis, ORDER)
+    for k in range(ORDER):
+        assert np.max(np.abs(ys[:, k + 1])) <= slopes[k]
+    assert np.max(np.abs(np.diff(ys[:, 3]) / np.diff(ts))) <= slopes[3]
+
+
+def test_a_halved_path_slope_lets_instants_out():
+    """The widening is what holds the instants between samples: with half the proven L a
+    line whose ramp lasts one sample has instants outside (its jerk peaks between samples)."""
+    from motor_twin.control.path import PathCoordinate
+
+    sample_s = 0.02
+    tr = PathCoordinate(_path(kind="line", speed_m_s=0.2, ramp_s=sample_s), 0)
+    ts = np.linspace(0.0, tr.duration_s, int(tr.duration_s / sample_s) * 40 + 1)
+    assert _outside(te.trajectory_enclosure(tr, ORDER, sample_s), tr, ts) == []
+    proven = te.path_slopes
+    try:
+        te.path_slopes = lambda *args: [0.5 * v for v in proven(*args)]
+        missed = _outside(te.trajectory_enclosure(tr, ORDER, sample_s), tr, ts)
+    finally:
+        te.path_slopes = proven
+    assert missed
+
+
+def test_a_csv_path_is_enclosed_on_its_spline_pieces(tmp_path):
+    from motor_twin.control.path import PathCoordinate
+
+    file = tmp_path / "path.csv"
+    ts = np.arange(0.0, 0.6001, 0.01)
+    xs = 0.03 * np.sin(2.0 * np.pi * ts / 0.6) ** 2
+    ys = 0.02 * np.sin(2.0 * np.pi * ts / 0.3) + 0.001 * np.sin(97.0 * ts)
+    file.write_text("t_s,x_m,y_m\n" + "".join(f"{t:.6f},{x:.9f},{y:.9f}\n" for t, x, y in zip(ts, xs, ys)))
+    curve = _path(kind="csv", file=str(file))
+    for axis in (0, 1):
+        tr = PathCoordinate(curve, axis)
+        end = tr.duration_s + 0.05
+        enc = te.trajectory_enclosure(tr, ORDER, SAMPLE_S, end)
+        assert enc.proven
+        dense = list(_dense_times(tr, end, per_sample=9))
+        dense += [b + d for b in ts for d in (-1e-9, 0.0, 1e-9) if 0.0 <= b + d <= end]   # the knots
+        assert _outside(enc, tr, np.array(dense)) == []

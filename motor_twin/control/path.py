@@ -70,6 +70,19 @@ class SmoothPhase:
         big, r, r1, r2 = _smoothstep((self.duration_s - t) / T)
         return self.span - w * T * big, w * r, -w * r1 / T, w * r2 / (T * T)
 
+    def derivative_bounds(self, upto: int) -> list[float]:
+        """sup over all t of |p^(i)(t)|, i = 1..``upto`` (index i - 1): p' <= W (r <= 1,
+        then the cruise); p^(i) = W r^(i-1)(s) / T^(i-1) on the ramps (the stop's only flips
+        signs), 0 while cruising, each r^(j) at the ends of [0, 1] or a real root of r^(j+1)."""
+        r = np.polynomial.Polynomial([0.0, 0.0, 0.0, 10.0, -15.0, 6.0])
+        out = []
+        for i in range(1, upto + 1):
+            q = r.deriv(i - 1) if i > 1 else r
+            pts = [0.0, 1.0] + [float(v.real) for v in q.deriv().roots()
+                                if abs(v.imag) < 1e-9 and 0.0 < v.real < 1.0]
+            out.append(self.rate * max(abs(float(q(u))) for u in pts) * (1.0 + 1e-9) / self.ramp_s ** (i - 1))
+        return out
+
     def phases(self, t: np.ndarray) -> np.ndarray:
         return np.array([self.at(float(v))[0] for v in np.asarray(t, dtype=float)])
 
@@ -86,6 +99,11 @@ class Circle:
         c, s, r = math.cos(a), math.sin(a), self.r
         return ((self.cx + r * c, self.cy + r * s), (-r * s, r * c), (-r * c, -r * s), (r * s, -r * c))
 
+    def derivative_bound(self, axis: int, j: int) -> float:
+        """sup over p of |d^j/dp^j| of coordinate ``axis``, j >= 1: R (a sine or cosine of
+        the angle times R)."""
+        return self.r
+
     def points(self, p: np.ndarray) -> np.ndarray:
         a = self.a0 + p
         return np.stack([self.cx + self.r * np.cos(a), self.cy + self.r * np.sin(a)], axis=-1)
@@ -100,6 +118,11 @@ class Line:
     def derivatives(self, p: float):
         return (self.ux * p, self.uy * p), (self.ux, self.uy), (0.0, 0.0), (0.0, 0.0)
 
+    def derivative_bound(self, axis: int, j: int) -> float:
+        """sup over p of |d^j/dp^j| of coordinate ``axis``, j >= 1: the direction's
+        component, then 0 (p is the arc length)."""
+        return abs((self.ux, self.uy)[axis]) if j == 1 else 0.0
+
     def points(self, p: np.ndarray) -> np.ndarray:
         return np.stack([self.ux * p, self.uy * p], axis=-1)
 
@@ -113,6 +136,11 @@ class FigureEight:
     def derivatives(self, p: float):
         a, s1, c1, s2, c2 = self.a, math.sin(p), math.cos(p), math.sin(2 * p), math.cos(2 * p)
         return ((a * s1, 0.5 * a * s2), (a * c1, a * c2), (-a * s1, -2.0 * a * s2), (-a * c1, -4.0 * a * c2))
+
+    def derivative_bound(self, axis: int, j: int) -> float:
+        """sup over p of |d^j/dp^j| of coordinate ``axis``, j >= 1: A for A sin p, and
+        (A / 2) 2^j for (A / 2) sin 2p."""
+        return self.a if axis == 0 else 0.5 * self.a * 2.0 ** j
 
     def points(self, p: np.ndarray) -> np.ndarray:
         return np.stack([self.a * np.sin(p), 0.5 * self.a * np.sin(2 * p)], axis=-1)
@@ -157,6 +185,13 @@ class XYPathCurve:
         p, p1, p2, p3 = self.phase.at(t)
         q0, q1, q2, q3 = (d[axis] for d in self.curve.derivatives(p))
         return q0, q1 * p1, q2 * p1 * p1 + q1 * p2, q3 * p1 ** 3 + 3.0 * q2 * p1 * p2 + q1 * p3
+
+    def spline_pieces(self, axis: int):
+        """A CSV path's coordinate ``axis`` as (breaks, coefficients): x(t) = c0 + c1 s + c2 s^2
+        + c3 s^3 on [t_i, t_(i+1)], s = t - t_i, the cubic spline's own pieces."""
+        spline = self._splines[axis]
+        coeffs = [tuple(float(spline.c[3 - d, i]) for d in range(4)) for i in range(spline.c.shape[1])]
+        return [float(v) for v in spline.x], coeffs
 
     def contour_error(self, t: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """The distance of each actual point (x[i], y[i]) at t[i] to the path, m."""

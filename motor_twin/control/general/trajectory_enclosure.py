@@ -14,12 +14,18 @@ trajectory:
   max(f(a), f(b)) + L (b - a) / 2] for L >= sup |f'| (f cannot climb faster than L from
   either end), with L the next derivative's bound over the whole trajectory (Leibniz's rule
   over the fade-in, the smoothstep's derivatives at their exact extrema);
+* one coordinate of an XY path along a circle, a line or a figure eight (control/path.py):
+  sampled and widened the same way, L from Faa di Bruno's formula over the curve's and the
+  phase's derivative bounds (control/general/path_slopes.py);
+* one coordinate of a CSV path: its cubic spline's pieces, exact as the piecewise cubic's,
+  and at t = 0, where the path is at rest, x(0) with every derivative 0;
 * any other trajectory: sampled, each segment widened by its largest step between
   neighbouring samples. That covers smooth motion, but it is not proven, and ``proven``
   says so.
 
-After the trajectory's end it is held (``trajectory_eval.piecewise_at``): x at its end
-value, every derivative 0; the last segment covers [duration, end].
+After its end a trajectory is held (``trajectory_eval.piecewise_at``, the path's phase): x
+at its end value, every derivative 0; for the piecewise kinds the last segment covers
+[duration, end], the sampled kinds are sampled up to end.
 
 Each range is widened by a few ulps of the largest term that enters it, so that the
 rounding of the evaluation in ``at`` stays inside.
@@ -33,6 +39,8 @@ from math import comb
 
 import numpy as np
 
+from motor_twin.control.general.path_slopes import path_slopes
+from motor_twin.control.path import PathCoordinate
 from motor_twin.control.trajectory import PiecewiseCubic, Sinusoid
 
 SEGMENT_SAMPLES = 5      # samples per time segment (the length of a segment: 5 sample_s)
@@ -56,23 +64,35 @@ def trajectory_enclosure(trajectory, order: int, sample_s: float, end_s: float |
     """The enclosure of x_1d, ..., x_1d^(order) (order <= 3) over [0, ``end_s``] (default:
     the trajectory's duration), in segments of about SEGMENT_SAMPLES * ``sample_s``."""
     end = trajectory.duration_s if end_s is None else max(float(end_s), trajectory.duration_s)
+    path = trajectory if isinstance(trajectory, PathCoordinate) else None
+    if isinstance(trajectory, Sinusoid):
+        return _widened_samples(trajectory, order, sample_s, end, _sinusoid_slopes(trajectory, order))
+    if path is not None and path.curve.phase is not None:
+        return _widened_samples(trajectory, order, sample_s, end, path_slopes(path.curve, path.axis, order))
     if isinstance(trajectory, PiecewiseCubic):
-        out = _piecewise(trajectory, order, SEGMENT_SAMPLES * sample_s)
-    elif isinstance(trajectory, Sinusoid):
-        out = _sinusoid(trajectory, order, sample_s, end)
-    else:
-        out = _sampled(trajectory, order, sample_s, end)
-    if end > trajectory.duration_s and isinstance(trajectory, PiecewiseCubic):
-        # held after the end: the position where it stopped, at rest
-        x_end = trajectory.end_position_m
-        row = np.zeros(order + 1)
-        row[0] = x_end
-        pad = ROUNDING * abs(x_end)
-        out.lo = np.vstack([out.lo, row - pad])
-        out.hi = np.vstack([out.hi, row + pad])
-        out.t_lo = np.append(out.t_lo, trajectory.duration_s)
-        out.t_hi = np.append(out.t_hi, end)
-    return out
+        out = _piecewise(trajectory.breaks, trajectory.coeffs, order, SEGMENT_SAMPLES * sample_s)
+        if end > trajectory.duration_s:
+            _append_rest(out, trajectory.duration_s, end, trajectory.end_position_m, order)  # held
+        return out
+    if path is not None:
+        breaks, coeffs = path.curve.spline_pieces(path.axis)
+        out = _piecewise(breaks, coeffs, order, SEGMENT_SAMPLES * sample_s)
+        # a CSV path is at rest at t = 0 and from its end on: every derivative 0 there
+        _append_rest(out, 0.0, 0.0, path.at(0.0)[0], order)
+        _append_rest(out, path.duration_s, end, path.at(path.duration_s)[0], order)
+        return out
+    return _sampled(trajectory, order, sample_s, end)
+
+
+def _append_rest(out: TrajectoryEnclosure, t_lo: float, t_hi: float, x: float, order: int) -> None:
+    """A segment [t_lo, t_hi] where the trajectory stands at x, every derivative 0."""
+    row = np.zeros(order + 1)
+    row[0] = x
+    pad = ROUNDING * abs(x)
+    out.lo = np.vstack([out.lo, row - pad])
+    out.hi = np.vstack([out.hi, row + pad])
+    out.t_lo = np.append(out.t_lo, t_lo)
+    out.t_hi = np.append(out.t_hi, t_hi)
 
 
 def _cubic_range(c, a: float, b: float, order: int):
@@ -94,10 +114,10 @@ def _cubic_range(c, a: float, b: float, order: int):
     return lo, hi
 
 
-def _piecewise(tr: PiecewiseCubic, order: int, length_s: float) -> TrajectoryEnclosure:
+def _piecewise(breaks, coeffs, order: int, length_s: float) -> TrajectoryEnclosure:
     los, his, tls, ths = [], [], [], []
-    for i, c in enumerate(tr.coeffs):
-        t0, t1 = tr.breaks[i], tr.breaks[i + 1]
+    for i, c in enumerate(coeffs):
+        t0, t1 = breaks[i], breaks[i + 1]
         pieces = max(1, int(math.ceil((t1 - t0) / length_s - 1e-9)))
         for m in range(pieces):
             a = (t1 - t0) * m / pieces
@@ -151,9 +171,11 @@ def _samples(tr, order: int, sample_s: float, end_s: float):
     return ts, yd
 
 
-def _sinusoid(tr: Sinusoid, order: int, sample_s: float, end_s: float) -> TrajectoryEnclosure:
+def _widened_samples(tr, order: int, sample_s: float, end_s: float, slopes: list[float]) -> TrajectoryEnclosure:
+    """Samples every ``sample_s`` over [0, ``end_s``], each segment's range widened by L_k h / 2
+    with ``slopes[k]`` = L_k >= sup |x^(k + 1)| over the whole motion."""
     ts, yd = _samples(tr, order, sample_s, end_s)
-    slopes = np.array(_sinusoid_slopes(tr, order))
+    slopes = np.array(slopes)
     scale = np.abs(yd).max(axis=0) + slopes * sample_s
     los, his, tls, ths = [], [], [], []
     for a in range(0, len(ts) - 1, SEGMENT_SAMPLES):
