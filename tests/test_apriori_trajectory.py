@@ -176,3 +176,26 @@ def test_a_csv_path_is_enclosed_on_its_spline_pieces(tmp_path):
         dense = list(_dense_times(tr, end, per_sample=9))
         dense += [b + d for b in ts for d in (-1e-9, 0.0, 1e-9) if 0.0 <= b + d <= end]   # the knots
         assert _outside(enc, tr, np.array(dense)) == []
+
+
+def test_the_rigid_bound_of_an_xy_stage_has_its_desired_trajectory_proven():
+    """Both axes of configs/xy.yaml follow a circle: the bound's h is taken over every instant
+    of each axis's coordinate, and no note says the trajectory was enclosed from samples."""
+    from pathlib import Path
+
+    from motor_twin.config import axis_sessions, load_session
+    from motor_twin.control.apriori_rigid import rigid_apriori
+    from motor_twin.control.trajectory import default_trajectory
+    from motor_twin.plant.smooth_sign import smooth_sign
+
+    stage = load_session(Path(__file__).parent.parent / "configs" / "xy.yaml", [])
+    for s in axis_sessions(stage):
+        tr = default_trajectory(s)
+        lo, hi = s.controller.bounds.as_lists()
+        w = [b - a for a, b in zip(lo, hi)]
+        sf = smooth_sign(s.motor.friction_shape, s.motor.friction_velocity)
+        dense = max(abs(f[2]) * w[0] + abs(f[1]) * w[1] + abs(sf(f[1])) * w[2] + w[3]
+                    for f in (tr.at(k * 1e-4) for k in range(int(tr.duration_s / 1e-4))))
+        bound = rigid_apriori(s, tr, True)
+        assert bound.h_desired >= dense
+        assert not [n for n in bound.notes if "from samples" in n]
