@@ -122,7 +122,6 @@ PATHS = {
 @pytest.mark.parametrize("keys", list(PATHS.values()), ids=list(PATHS))
 @pytest.mark.parametrize("axis", [0, 1], ids=["x", "y"])
 def test_every_instant_of_an_xy_path_coordinate_is_inside_a_proven_enclosure(keys, axis):
-    from motor_twin.control.general.path_slopes import path_slopes
     from motor_twin.control.path import PathCoordinate
 
     curve = _path(**keys)
@@ -133,6 +132,8 @@ def test_every_instant_of_an_xy_path_coordinate_is_inside_a_proven_enclosure(key
     assert _outside(enc, tr, _dense_times(tr, end, per_sample=5)) == []
     # the slope bounds are at least the largest next derivative seen on the grid (x'''' by
     # differences of x''')
+    from motor_twin.control.general.path_slopes import path_slopes
+
     ts = np.linspace(0.0, tr.duration_s, 40001)
     ys = np.array([tr.at(float(t)) for t in ts])
     slopes = path_slopes(curve, axis, ORDER)
