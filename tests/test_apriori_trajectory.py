@@ -4,6 +4,8 @@ just before and just after the jerk's switch instants included."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,7 @@ from motor_twin.control.general import trajectory_enclosure as te
 from motor_twin.control.trajectory import Sinusoid, point_to_point
 
 ORDER = 3
+CONFIGS = Path(__file__).parent.parent / "configs"
 SAMPLE_S = 1e-3
 
 
@@ -83,20 +86,24 @@ def test_the_rigid_bound_takes_h_over_every_instant_not_only_the_sampled_ones(co
     """At n = 2 the regressor part of h, |x1d''| dM + |x1d'| dB + |Sf(x1d')| dAf + dd over the
     box's widths, is taken over the enclosure's segments: at least its sup over a grid 100x
     finer than the 1 ms the bound samples at (the sine's peaks fall between those samples)."""
-    from pathlib import Path
-
     from motor_twin.config import load_session
+
+    _assert_rigid_h_covers_every_instant(load_session(CONFIGS / f"{config}.yaml", []), 1e-5)
+
+
+def _assert_rigid_h_covers_every_instant(s, step_s: float):
+    """The rigid bound's regressor part of h is at least its value at every instant of a grid
+    of ``step_s``, and the enclosure it used is proven (no note says "from samples")."""
     from motor_twin.control.apriori_rigid import rigid_apriori
     from motor_twin.control.trajectory import default_trajectory
     from motor_twin.plant.smooth_sign import smooth_sign
 
-    s = load_session(Path(__file__).parent.parent / "configs" / f"{config}.yaml", [])
     tr = default_trajectory(s)
     lo, hi = s.controller.bounds.as_lists()
     w = [b - a for a, b in zip(lo, hi)]
     sf = smooth_sign(s.motor.friction_shape, s.motor.friction_velocity)
     dense = max(abs(f[2]) * w[0] + abs(f[1]) * w[1] + abs(sf(f[1])) * w[2] + w[3]
-                for f in (tr.at(k * 1e-5) for k in range(int(tr.duration_s / 1e-5))))
+                for f in (tr.at(k * step_s) for k in range(int(tr.duration_s / step_s))))
     bound = rigid_apriori(s, tr, True)
     assert bound.h_desired >= dense
     assert not [n for n in bound.notes if "from samples" in n]      # enclosed, proven
@@ -182,21 +189,7 @@ def test_a_csv_path_is_enclosed_on_its_spline_pieces(tmp_path):
 def test_the_rigid_bound_of_an_xy_stage_has_its_desired_trajectory_proven():
     """Both axes of configs/xy.yaml follow a circle: the bound's h is taken over every instant
     of each axis's coordinate, and no note says the trajectory was enclosed from samples."""
-    from pathlib import Path
-
     from motor_twin.config import axis_sessions, load_session
-    from motor_twin.control.apriori_rigid import rigid_apriori
-    from motor_twin.control.trajectory import default_trajectory
-    from motor_twin.plant.smooth_sign import smooth_sign
 
-    stage = load_session(Path(__file__).parent.parent / "configs" / "xy.yaml", [])
-    for s in axis_sessions(stage):
-        tr = default_trajectory(s)
-        lo, hi = s.controller.bounds.as_lists()
-        w = [b - a for a, b in zip(lo, hi)]
-        sf = smooth_sign(s.motor.friction_shape, s.motor.friction_velocity)
-        dense = max(abs(f[2]) * w[0] + abs(f[1]) * w[1] + abs(sf(f[1])) * w[2] + w[3]
-                    for f in (tr.at(k * 1e-4) for k in range(int(tr.duration_s / 1e-4))))
-        bound = rigid_apriori(s, tr, True)
-        assert bound.h_desired >= dense
-        assert not [n for n in bound.notes if "from samples" in n]
+    for s in axis_sessions(load_session(CONFIGS / "xy.yaml", [])):
+        _assert_rigid_h_covers_every_instant(s, 1e-4)
