@@ -19,13 +19,13 @@ import math
 
 import numpy as np
 
+from motor_twin.batch.rigid_theorem1_cells import apriori_cells, run_time_cells
 from motor_twin.config import ELECTRICAL_NAMES, PARAMETER_NAMES
 from motor_twin.control.assumptions import theorem1_coverage
 from motor_twin.control.excitation import excitation_chunked, excitation_reports
 from motor_twin.control.online_excitation import VERDICT_KEYS
 from motor_twin.control.persistent_excitation import SlidingExcitation
 from motor_twin.control.projection import NO_KKT_MESSAGE
-from motor_twin.control.theorem1_step import run_time_bounds
 
 ROW_METRICS = ("e_max_m", "e_final_max_m", "e_rms_m", "u_rms", "c_u")
 ROW_THEOREM1 = ("h_max_N", "eps_c_W", "z1_bound_m", "z2_bound_m_s", "z1_max_m", "z2_max_m_s", "within_bound",
@@ -165,10 +165,11 @@ def _batch_rows(items, threads: int | None, outputs: list | None = None) -> list
             p = parameter_errors(PARAMETER_NAMES, truth, final, [h - l for l, h in zip(lo, hi)])
             _parameter_cells(row, p["names"], p["true"], p["final"], p["error_pct"])
             if c.ks2 > 0:
-                row.update(_theorem1_cells(o, K, c, lo, hi, n, s.period_s))
+                row.update(run_time_cells(c, o[K.O_HMAX], o[K.O_Z1_0], o[K.O_Z2_0], o[K.O_T1_TRIP],
+                                          o[K.O_T1_MARGIN], o[K.O_EMAX], o[K.O_Z2MAX], s.period_s))
                 row["t1_covered"], row["t1_not_covered_because"] = theorem1_coverage(s, 2)
             if packed.apriori[b] is not None:
-                row.update(_apriori_cells(o, K, packed.apriori[b], n, s.period_s))
+                row.update(apriori_cells(packed.apriori[b], o[K.O_AP_REQ], o[K.O_EMAX], o[K.O_AP_DZ1MAX]))
             if kind in ("diarc", "iarc"):
                 row.update(_online_cells(PARAMETER_NAMES, o[K.O_ON_WEAK], o[K.O_INFORMED:K.O_INFORMED + 4],
                                          o[K.O_UNINFORMED_SINCE:K.O_UNINFORMED_SINCE + 4],
@@ -195,7 +196,8 @@ def _excitation_cells(items, packed) -> list[dict]:
 
 
 def _derived_rows(items, chunk: int = 64, outputs: list | None = None) -> list[dict]:
-    """Rows of electrical sessions from the derived design's generated loop
+    """Rows of the derived design's sessions (the electrical motor, and the rigid motor under
+    ``controller.design: general``) from its generated loop
     (batch/pack_derived.py), ``chunk`` sessions at a time (each leaves its position and
     applied force per sample, from which the excitation of eq. (47) is replayed as the
     scalar report replays it from its recording). ``outputs``: also each session's
@@ -259,35 +261,6 @@ def _verdict_over_all_parameters(session, names, online) -> dict:
         sliding.push(cumulative)
     rep = sliding.report()
     return {k: rep[k] for k in VERDICT_KEYS if k in rep}
-
-
-def _theorem1_cells(o, K, c, lo, hi, n, ts) -> dict:
-    """control.robust._rigid_report from the kernel's running maxima and its per-sample check
-    (the bounds' sup over the run sits at the run's h_max)."""
-    h_max = float(o[K.O_HMAX])
-    eps_c, z2_sup, z1_sup = run_time_bounds(h_max, float(o[K.O_Z1_0]), float(o[K.O_Z2_0]), c.k1, c.k2, c.ks2,
-                                            hi[0] / lo[0])
-    trip = int(o[K.O_T1_TRIP])
-    margin = float(o[K.O_T1_MARGIN])
-    return {"t1_h_max_N": h_max, "t1_eps_c_W": eps_c, "t1_z2_bound_m_s": z2_sup,
-            "t1_z1_bound_m": z1_sup, "t1_z2_max_m_s": float(o[K.O_Z2MAX]),
-            "t1_z1_max_m": float(o[K.O_EMAX]), "t1_within_bound": trip < 0,
-            "t1_tripped_at_s": trip * ts if trip >= 0 else math.nan,
-            "t1_margin": margin if math.isfinite(margin) else math.nan}
-
-
-def _apriori_cells(o, K, th1, n, ts) -> dict:
-    """control.robust._apriori_check at n = 2 from the kernel's running maxima."""
-    lam, eps_v = th1.lambda_v, th1.eps_v
-    cells = {"t1ap_lambda_v_1_s": float(lam), "t1ap_eps_v_W": float(eps_v),
-             "t1ap_region_closes": bool(th1.region_closes)}
-    if lam <= 0 or not math.isfinite(eps_v):          # (28) fails: no bound
-        return cells | {"t1ap_z1_bound_m": math.inf, "t1ap_bound_m": math.inf, "t1ap_within_bound": False}
-    tol = 1.0 + 1e-9
-    within = (eps_v / lam >= o[K.O_AP_REQ] and o[K.O_EMAX] <= th1.z1_bound_m * tol
-              and o[K.O_AP_DZ1MAX] <= th1.region_m_s * tol)
-    return cells | {"t1ap_z1_bound_m": th1.z1_bound_m, "t1ap_bound_m": th1.z1_bound_m,
-                    "t1ap_within_bound": bool(within)}
 
 
 def _scalar_loop(scalar):
