@@ -23,9 +23,13 @@ then the controller reads the encoder and the reported force. The module also ho
 digest of those callees' sources, so a change to any of them gives another file and no
 stale compilation is loaded.
 
-Theorem 1's run-time check of (29) on V of z1, z2 and z3 runs as the loop goes, on
-control/theorem1_order_n_step.py's function, the one the scalar report runs over the
-recorded signals (``control/robust.py``'s ``_order_n_report``). The estimator's online excitation monitor
+Theorem 1's checks run as the loop goes, on the functions the scalar report runs over the
+recorded signals (``control/robust.py``): at n >= 3 the run-time check of (29) on V of z1, z2
+and z3 (control/theorem1_order_n_step.py, ``_order_n_report``); at n = 2, the rigid motor of
+``controller.design: general``, the hand kernel's block (batch/kernel.py): the lumped
+uncertainty h of each sample, the run-time check of control/theorem1_step.py
+(``_rigid_report``) and the a priori check of (29) over control/apriori_rigid.py's bound
+(``_apriori_check``). The estimator's online excitation monitor
 (control/online_excitation.py) runs in the loop on control/online_excitation_step.py's
 functions, its rank-one sums spelled out per row of F over the row's support, and its
 cumulative sums at every fold are kept (``grid``) for the sliding verdict over all
@@ -58,11 +62,20 @@ F_AP_LAM, F_AP_EPS, F_AP_V0, F_AP_C1M1, F_AP_C2M2 = range(15, 20)
 F_ON_DECAY, F_KAPPA_P = 20, 21
 # the run-time check's constants (control/robust.order_n_check_constants), NK of them
 F_AP_K0 = 22
-NF = F_AP_K0 + _NK
+# the rigid motor's (n = 2) run-time check of control/robust._rigid_report, from the session's
+# own gains and bounds (Assumption 1) as the hand kernel reads them: k1, k2, ks2, the fast
+# term's bound (DIARC's d_cM, else 0), the design's delta (N), the friction's velocity scale,
+# then the four lower and four upper bounds
+F_R_K1 = F_AP_K0 + _NK
+F_R_K2, F_R_KS2, F_R_FAST, F_R_DIST, F_R_FVEL = range(F_R_K1 + 1, F_R_K1 + 6)
+F_R_LO = F_R_K1 + 6
+F_R_HI = F_R_LO + 4
+NF = F_R_HI + 4
 # ip[b, I_*]: integer parameters
-(I_N, I_EST, I_NRAND, I_TRAJ_KIND, I_NBREAK, I_NTERM, I_ON_HOP, I_GAMMA_AT) = range(8)
-NI = 8                 # I_ON_HOP: samples per fold of the online monitor; I_GAMMA_AT: the sample
-                       # whose Gamma the run leaves (the last one a scalar run's recorder samples)
+(I_N, I_EST, I_NRAND, I_TRAJ_KIND, I_NBREAK, I_NTERM, I_ON_HOP, I_GAMMA_AT, I_R_COMP, I_R_SHAPE) = range(10)
+NI = 10                # I_ON_HOP: samples per fold of the online monitor; I_GAMMA_AT: the sample
+                       # whose Gamma the run leaves (the last one a scalar run's recorder samples);
+                       # I_R_COMP, I_R_SHAPE: the rigid check's compensation form and friction shape
 EST_LEAST_SQUARES, EST_GRADIENT = 0, 1
 # pv[b, V_*, :p] (theta_hat(0), bounds, the bounds' widths that scale the monitor's Gram matrix) and nv[b, W_*, :n] (per-channel fast-term settings)
 V_THETA0, V_LO, V_HI, V_WIDTH = range(4)
@@ -75,9 +88,13 @@ O_Z2MAX, O_AP_TOP, O_AP_WITHIN = 10, 11, 12
 O_THETA = 13           # p final estimates follow, then the online monitor at the end of the run:
                        # its weak-direction count, p ``informed`` (N^2 s), p ``since`` (s, NaN: informed);
 # after those (at ``extra_base(p)``): the run-time check's first time outside (s, -1: none),
-# its margin, and max |z3|; then Gamma after sample ip[I_GAMMA_AT] (p x p, row-major; ``gamma_offset``)
+# its margin, and max |z3|; at n = 2 instead the rigid check's h_max (N), first sample outside
+# (-1: none), margin, z1(0) and z2(0), and the a priori check's least eps_v / lambda_v for which
+# every sample is inside (29) and max |z1'|; then Gamma after sample ip[I_GAMMA_AT] (p x p,
+# row-major; ``gamma_offset``)
 X_AP_TRIP, X_AP_MARGIN, X_Z3MAX = range(3)
-NX = 3
+X_HMAX, X_T1_TRIP, X_T1_MARGIN, X_Z1_0, X_Z2_0, X_AP_REQ, X_AP_DZ1MAX = range(7)
+NX = 7
 # signals[b, k, SIG_*]: what each sample leaves: the position read and the applied force (the
 # excitation of eq. (47) is replayed from them), row 0's prediction error (39) and whether the
 # estimator adapted (1.0) or not (0.0) (a health record's standard error is read from them)
@@ -108,6 +125,7 @@ def callee_digest() -> str:
 
 _HEADER = """
 # the session loop of this design (motor_twin/batch/kernel_derived.py); callees' digest {digest}
+import math as _mt_math
 import numpy as _mt_np
 from numba import njit as _mt_njit, prange as _mt_prange
 from motor_twin.batch.compiled_control import (adapt_into_compiled as _mt_adapt, tracking_step_compiled as
@@ -121,6 +139,14 @@ from motor_twin.control.law_step import NTRACK as _MT_NTRACK
 from motor_twin.control.projection import NO_KKT_POINT as _MT_NO_KKT, RATE_LIMITED as _MT_RATE_LIMITED
 from motor_twin.control.theorem1_order_n_step import (order_n_check as _mt_py_order_n_check, order_n_check_start
     as _mt_py_order_n_start)
+from motor_twin.batch.compiled_control import (inertia_row_and_velocity_compiled as _mt_rows,
+    linear_difference_gain_compiled as _mt_diff_gain, lumped_uncertainty_compiled as _mt_lumped,
+    run_time_check_compiled as _mt_t1_check, run_time_constants_compiled as _mt_t1_constants,
+    run_time_start_compiled as _mt_t1_start)
+from motor_twin.control.compensation import STATE as _MT_STATE
+from motor_twin.control.theorem1_step import (NRUN as _MT_NRUN, R_H_MAX as _MT_R_H_MAX, R_MARGIN as _MT_R_MARGIN,
+    R_TRIP as _MT_R_TRIP, R_Z1_0 as _MT_R_Z1_0, R_Z2_0 as _MT_R_Z2_0)
+from motor_twin.plant.rigid_step import smooth_sign as _mt_sign
 from motor_twin.plant.layout import S_APPLIED as _MT_S_APPLIED, S_X as _MT_S_X, initial_state_compiled as _mt_state0
 from motor_twin.plant.rigid_step import encoder_counts_compiled as _mt_counts, limit as _mt_limit, update_truth as _mt_truth
 from motor_twin.plant.step import plant_advance as _mt_advance
@@ -198,11 +224,7 @@ def mt_derived_session(fp, ip, par, ripple, steps, sines, randoms, breaks, coeff
     dusq = 0.0
     u_prev = 0.0
     z2max = 0.0
-    z3max = 0.0
-    ap_k = fp[{F_AP_K0}:{F_AP_K0} + {NK}].copy()
-    ap_acc = _mt_np.zeros({NA})
-    _mt_order_n_start(ap_acc, ap_k)
-    ap_on = ap_k[{K_LAM}] > 0.0 and ap_k[{K_EPS}] < _mt_np.inf
+{T1_START}
     # the online monitor: no data yet, nothing informed
     on_hop, on_decay, kappa_p = ip[{I_ON_HOP}], fp[{F_ON_DECAY}], fp[{F_KAPPA_P}]
     on_widths = pv[{V_WIDTH}, :{P}].copy()
@@ -257,22 +279,13 @@ def mt_derived_session(fp, ip, par, ripple, steps, sines, randoms, breaks, coeff
             du = u - u_prev
             dusq += du * du
         u_prev = u
-        # Theorem 1 as control/robust._order_n_report runs it on the recorded z1, z2, z3
         ez2 = lout[2]
-        ez3 = {Z3}
         az2 = abs(ez2)
         if az2 > z2max:
             z2max = az2
-        if abs(ez3) > z3max:
-            z3max = abs(ez3)
-        if ap_on:
-            _mt_order_n_check(ap_acc, ap_k, t, ez, ez2, ez3, t)
+{T1_STEP}
     out[{O_Z2MAX}] = z2max
-    out[{O_AP_TOP}] = ap_acc[{A_TOP}]
-    out[{O_AP_WITHIN}] = 1.0 if ap_acc[{A_TRIP}] < 0.0 else 0.0
-    out[{XB} + {X_AP_TRIP}] = ap_acc[{A_TRIP}]
-    out[{XB} + {X_AP_MARGIN}] = ap_acc[{A_MARGIN}]
-    out[{XB} + {X_Z3MAX}] = z3max
+{T1_OUT}
     out[{O_EMAX}] = e_max
     out[{O_EFINAL}] = e_final if any_last else e_max
     out[{O_Z1SQ}] = z1sq
@@ -369,6 +382,86 @@ _DIRECT = """        _mt_direct_gain(lout, {N}, {P}, g, tau, zeta)
                        yv)
 {COUNT2}"""
 
+# Theorem 1 at n >= 3: the run-time check of V with z1, z2, z3 against the a priori bound, as
+# control/robust._order_n_report runs it on the recorded z1, z2, z3
+_ORDER_N_START = """    z3max = 0.0
+    ap_k = fp[{F_AP_K0}:{F_AP_K0} + {NK}].copy()
+    ap_acc = _mt_np.zeros({NA})
+    _mt_order_n_start(ap_acc, ap_k)
+    ap_on = ap_k[{K_LAM}] > 0.0 and ap_k[{K_EPS}] < _mt_np.inf"""
+_ORDER_N_STEP = """        ez3 = lout[3]
+        if abs(ez3) > z3max:
+            z3max = abs(ez3)
+        if ap_on:
+            _mt_order_n_check(ap_acc, ap_k, t, ez, ez2, ez3, t)"""
+_ORDER_N_OUT = """    out[{O_AP_TOP}] = ap_acc[{A_TOP}]
+    out[{O_AP_WITHIN}] = 1.0 if ap_acc[{A_TRIP}] < 0.0 else 0.0
+    out[{XB} + {X_AP_TRIP}] = ap_acc[{A_TRIP}]
+    out[{XB} + {X_AP_MARGIN}] = ap_acc[{A_MARGIN}]
+    out[{XB} + {X_Z3MAX}] = z3max"""
+
+# Theorem 1 at n = 2 (the rigid motor), the block of the hand kernel (batch/kernel.py) on the
+# same compiled step functions called the same way: h(t) of control/robust.lumped_uncertainty_N
+# from the sample's z1, z2 and the compensation form, the run-time check of
+# control/theorem1_step.py with h_max so far, and the a priori check of (29) with V(0) and the
+# state region of control/apriori_rigid.py
+_RIGID_START = """    r_k1, r_k2, r_ks2 = fp[{F_R_K1}], fp[{F_R_K2}], fp[{F_R_KS2}]
+    r_fast, r_dist = fp[{F_R_FAST}], fp[{F_R_DIST}]
+    r_inv_vs = 1.0 / fp[{F_R_FVEL}]
+    r_comp, r_shape = ip[{I_R_COMP}], ip[{I_R_SHAPE}]
+    r_lo = fp[{F_R_LO}:{F_R_LO} + 4].copy()
+    r_hi = fp[{F_R_HI}:{F_R_HI} + 4].copy()
+    r_diff_gain = _mt_diff_gain(r_comp, r_k1, r_lo, r_hi)
+    t1 = _mt_np.empty(_MT_NRUN)
+    _mt_t1_start(t1)
+    t1_lam, t1_ratio, t1_four = _mt_t1_constants(r_k2, r_ks2, r_lo, r_hi)
+    r_tol = 1.0 + 1e-9
+    e3 = 1.0
+    ap_lam, ap_c1m1, ap_c2m2, ap_v0 = fp[{F_AP_LAM}], fp[{F_AP_C1M1}], fp[{F_AP_C2M2}], fp[{F_AP_V0}]
+    ap_req = 0.0
+    dz1max = 0.0"""
+_RIGID_STEP = """        vd, ad = ff[1], ff[2]
+        dzr = ez2 - r_k1 * ez
+        r0, r1 = _mt_rows(r_comp, r_k1, ad, vd, dzr)
+        sf_vd = _mt_sign(r_shape, vd, r_inv_vs)
+        if r_comp == _MT_STATE:      # r1 = x1d' + dzr; Sf(x1d') and Sf(x1d' + dzr) are not used
+            sf_r = _mt_sign(r_shape, r1, r_inv_vs)
+            sf_x = sf_r
+        else:                        # r1 = x1d'
+            sf_r = sf_vd
+            sf_x = _mt_sign(r_shape, vd + dzr, r_inv_vs)
+        hk = _mt_lumped(r_comp, r0, r1, sf_r, dzr, sf_vd, sf_x, r_lo, r_hi, r_diff_gain, r_fast, r_dist)
+        if r_ks2 > 0.0:
+            _mt_t1_check(t1, t, az1, az2, hk, t1_lam, r_k1, t1_ratio, t1_four, float(k))
+        elif hk > t1[_MT_R_H_MAX]:
+            t1[_MT_R_H_MAX] = hk
+        adz = abs(ez2 - r_k1 * ez)
+        if adz > dz1max:
+            dz1max = adz
+        if ap_lam > 0.0:
+            # (29): 0.5 (c1 m1 z1^2 + c2 m2 z2^2) <= exp(-lam t) V0 + eps_v / lam (1 - exp(-lam t))
+            part = 0.5 * (ap_c1m1 * ez * ez + ap_c2m2 * ez2 * ez2)
+            if k == 0:
+                if part > ap_v0 * r_tol:          # the run did not start where the bound assumes
+                    ap_req = _mt_math.inf
+            else:
+                if e3 != 0.0:
+                    e3 = _mt_math.exp(-ap_lam * t)
+                    # with V0 = 0, e3 enters only as 1 - e3, which is 1.0 exactly once
+                    # e3 < 2^-54: holding it at 0.0 from there gives the same floats
+                    if ap_v0 == 0.0 and e3 < 1e-17:
+                        e3 = 0.0
+                need = (part / r_tol - e3 * ap_v0) / (1.0 - e3)
+                if need > ap_req:
+                    ap_req = need"""
+_RIGID_OUT = """    out[{XB} + {X_HMAX}] = t1[_MT_R_H_MAX]
+    out[{XB} + {X_T1_TRIP}] = t1[_MT_R_TRIP]
+    out[{XB} + {X_T1_MARGIN}] = t1[_MT_R_MARGIN]
+    out[{XB} + {X_Z1_0}] = t1[_MT_R_Z1_0]
+    out[{XB} + {X_Z2_0}] = t1[_MT_R_Z2_0]
+    out[{XB} + {X_AP_REQ}] = ap_req
+    out[{XB} + {X_AP_DZ1MAX}] = dz1max"""
+
 _INDICES = {k: v for k, v in globals().items() if k[:2] in ("F_", "I_", "V_", "W_", "O_", "X_", "A_", "K_")
             or k.startswith(("EST_", "SIG_"))}
 
@@ -398,7 +491,9 @@ def loop_source(design, rows, n: int, p: int, direct: bool, functions) -> str:
     fields = dict(_INDICES, N=n, P=p, O_GAMMA=gamma_offset(p), NPAIRS=p * (p + 1) // 2, HEAD="\n".join(head),
                   LAW="gen_step_law_w" if direct else "gen_step_law", LAW_ARGS=", ".join(args),
                   NSAMPLED_OR_1=max(1, len(rows.sampled)), NVALUES=len(rows.entries) + 1,
-                  NK=_NK, NA=_NA, XB=extra_base(p), Z3="lout[3]" if n >= 3 else "0.0")
+                  NK=_NK, NA=_NA, XB=extra_base(p))
+    blocks = (_RIGID_START, _RIGID_STEP, _RIGID_OUT) if n == 2 else (_ORDER_N_START, _ORDER_N_STEP, _ORDER_N_OUT)
+    fields.update(zip(("T1_START", "T1_STEP", "T1_OUT"), (b.format(**fields) for b in blocks)))
     if direct:
         control = _DIRECT.format(N=n, P=p, COUNT2=_COUNT.format(pad="        "))
     else:

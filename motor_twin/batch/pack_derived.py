@@ -20,9 +20,11 @@ from motor_twin.control.general.build import build_general
 from motor_twin.control.general.gradient import gradient_source
 from motor_twin.control.general.rls import rls_source
 from motor_twin.control.general.sampled import sampled_rows
-from motor_twin.control.assumptions import theorem1_coverage
+from motor_twin.batch.rigid_theorem1_cells import apriori_cells, run_time_cells
+from motor_twin.control.assumptions import design_delta_N, theorem1_coverage
+from motor_twin.control.compensation import form_code
 from motor_twin.control.projection import face_subsets
-from motor_twin.control.robust import order_n_check_constants, order_n_theorem1
+from motor_twin.control.robust import order_n_check_constants, order_n_theorem1, rigid_theorem1
 from motor_twin.control.trajectory import PiecewiseCubic, default_trajectory, session_cycles
 from motor_twin.control.trajectory_eval import KIND_PIECEWISE, KIND_SINUSOID
 from motor_twin.plant.disturbance import RandomStream, random_filters
@@ -86,13 +88,24 @@ def run_derived(items) -> list[dict]:
         direct = kind == "darc"
         rows = sampled_rows(ctrl.compiled, s.period_s)
         loop = _loop(ctrl, rows, direct)
-        built.append((s, kind, trajectory, ctrl, order_n_theorem1(s, trajectory, kind == "diarc")))
+        built.append((s, kind, trajectory, ctrl, _a_priori(s, trajectory, kind)))
         groups.setdefault(id(loop), (loop, []))[1].append(i)
     results: list = [None] * len(items)
     for loop, members in groups.values():
         for i, row in zip(members, _run_group(loop, [built[i] for i in members])):
             results[i] = row
     return results
+
+
+def _a_priori(session, trajectory, kind):
+    """Theorem 1's a priori bound (29) as the scalar report takes it: over Omega and the state
+    region of the compiled design at n = 3; at n = 2 the rigid motor's (control/apriori_rigid.py),
+    which the report has only with a robust gain (ks2 > 0; else None)."""
+    if session.motor.model == "electrical":
+        return order_n_theorem1(session, trajectory, kind == "diarc")
+    if session.controller.ks2 > 0:
+        return rigid_theorem1(session, trajectory, kind == "diarc")
+    return None
 
 
 def last_sampled_cycle(n: int) -> int:
@@ -144,10 +157,14 @@ def _run_group(loop, members):
         _fill_trajectory(trajectory, fp[b], ip[b], breaks[b], coeffs[b], terms[b])
         ip[b, KD.I_N] = n
         ip[b, KD.I_GAMMA_AT] = last_sampled_cycle(n)
-        fp[b, KD.F_AP_LAM], fp[b, KD.F_AP_EPS], fp[b, KD.F_AP_V0] = th1.lambda_v, th1.eps_v, th1.v0
-        fp[b, KD.F_AP_C1M1] = th1.weights[0] * th1.inertia[0]
-        fp[b, KD.F_AP_C2M2] = th1.weights[1] * th1.inertia[1]
-        fp[b, KD.F_AP_K0:KD.NF] = order_n_check_constants(th1)
+        if th1 is not None:
+            fp[b, KD.F_AP_LAM], fp[b, KD.F_AP_EPS], fp[b, KD.F_AP_V0] = th1.lambda_v, th1.eps_v, th1.v0
+            fp[b, KD.F_AP_C1M1] = th1.weights[0] * th1.inertia[0]
+            fp[b, KD.F_AP_C2M2] = th1.weights[1] * th1.inertia[1]
+        if s.motor.model == "electrical":
+            fp[b, KD.F_AP_K0:KD.F_R_K1] = order_n_check_constants(th1)
+        else:
+            _fill_rigid_check(s, kind, fp[b], ip[b])
         tr = ctrl.track
         fp[b, KD.F_TS], fp[b, KD.F_RES], fp[b, KD.F_LIMIT] = s.period_s, s.encoder.resolution, ctrl.force_limit
         # the filters' gains as control/tracking.py and GeneralRegressor compute them
@@ -204,6 +221,20 @@ def _run_group(loop, members):
     return rows
 
 
+def _fill_rigid_check(session, kind, fp, ip):
+    """The rigid check's settings (kernel_derived.F_R_*, I_R_*), from the session's controller
+    and motor as the hand kernel's are (batch/pack.py): the same gains, bounds and form."""
+    c, m = session.controller, session.motor
+    fp[KD.F_R_K1], fp[KD.F_R_K2], fp[KD.F_R_KS2] = c.k1, c.k2, c.ks2
+    fp[KD.F_R_FAST] = c.dc_max if kind == "diarc" else 0.0
+    fp[KD.F_R_DIST], fp[KD.F_R_FVEL] = design_delta_N(session), m.friction_velocity
+    lo, hi = c.bounds.as_lists()
+    fp[KD.F_R_LO:KD.F_R_LO + 4] = lo
+    fp[KD.F_R_HI:KD.F_R_HI + 4] = hi
+    ip[KD.I_R_COMP] = form_code(c.compensation)
+    ip[KD.I_R_SHAPE] = 0 if m.friction_shape == "tanh" else 1
+
+
 def _online(ctrl, o, p: int, n: int, grid) -> dict | None:
     """The online monitor at the end of the run (None without an estimator, as DARC): the
     weak count, informed and since per parameter, and the kept sums at each fold."""
@@ -217,6 +248,28 @@ def _online(ctrl, o, p: int, n: int, grid) -> dict | None:
 
 
 def _theorem1_cells(session, th1, o, p: int) -> dict:
+    """The t1_* (and at n = 2 the t1ap_*) cells of a sweep row: the rigid motor's as the hand
+    kernel's rows have them, the electrical motor's from V with z1, z2, z3."""
+    if session.motor.model != "electrical":
+        return _rigid_theorem1_cells(session, th1, o, p)
+    return _order_n_theorem1_cells(session, th1, o, p)
+
+
+def _rigid_theorem1_cells(session, th1, o, p: int) -> dict:
+    """control/robust._rigid_report and _apriori_check at n = 2 from the loop's running values
+    (nothing without a robust gain, as the scalar report has none)."""
+    c = session.controller
+    if c.ks2 <= 0:
+        return {}
+    x = KD.extra_base(p)
+    z1_max = o[KD.O_EMAX]
+    cells = run_time_cells(c, o[x + KD.X_HMAX], o[x + KD.X_Z1_0], o[x + KD.X_Z2_0], o[x + KD.X_T1_TRIP],
+                           o[x + KD.X_T1_MARGIN], z1_max, o[KD.O_Z2MAX], session.period_s)
+    cells["t1_covered"], cells["t1_not_covered_because"] = theorem1_coverage(session, 2)
+    return cells | apriori_cells(th1, o[x + KD.X_AP_REQ], z1_max, o[x + KD.X_AP_DZ1MAX])
+
+
+def _order_n_theorem1_cells(session, th1, o, p: int) -> dict:
     """The t1_* cells of a sweep row at n = 3, as control/robust._order_n_report builds them
     from the recorded z1, z2, z3 (here the loop's maxima and its run-time check of (29))."""
     z1_max, z2_max = float(o[KD.O_EMAX]), float(o[KD.O_Z2MAX])
