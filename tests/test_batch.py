@@ -172,12 +172,67 @@ def test_electrical_health_records_from_the_batch_engine_are_the_scalar_runs_rec
         assert all((e.informed is None) == (kind == "darc") for e in rb.estimates), (case, kind)
 
 
-def test_unsupported_sessions_run_in_the_scalar_loop():
+def test_only_a_realtime_clock_keeps_a_session_out_of_the_compiled_loops():
+    """A realtime session's result depends on the machine's timing, which no batch computing
+    ahead of the clock reproduces; the derived design on the rigid motor has a compiled loop."""
+    assert supported(load_session(None, SHORT + ["clock=realtime"]), "diarc") == "clock realtime"
     s = load_session(None, SHORT + ["controller.design=general"])
-    assert supported(s, "diarc").startswith("controller.design general")
-    (row,) = run_many([(s, "diarc")], scalar=run_session)
+    assert [supported(s, k) for k in ("diarc", "iarc", "darc", "pid")] == [None] * 4
+    (row,) = run_many([(s, "diarc")], batch=False, scalar=run_session)
     assert row["engine"] == "scalar"
-    assert compare_rows(row, scalar_row(s, "diarc", scalar=run_session), rel=1e-12) == []
+
+
+# the derived design on the rigid motor (controller.design: general, n = 2): its generated loop
+# with the n = 2 Theorem 1 section the hand kernel computes (the lumped uncertainty h of the
+# compensation form, the run-time check, the a priori check of (29))
+RIGID_DERIVED_KINDS = {
+    "default": [],
+    "stiction": SWEEP_KINDS["stiction"],
+    "state compensation": SWEEP_KINDS["state compensation"],
+    "full desired compensation with a payload": SWEEP_KINDS["full desired compensation with a payload"],
+}
+
+
+@pytest.mark.parametrize("case", list(RIGID_DERIVED_KINDS))
+def test_derived_design_rows_on_the_rigid_motor_match_scalar_runs(case):
+    """Every cell of a rigid session's row under ``controller.design: general`` from the batch
+    engine (no scalar loop handed in: none may be needed) is its scalar run's, the Theorem 1
+    section at n = 2, the online monitor and the excitation included; PID, the hand-written
+    law in both, runs in the kernel."""
+    from motor_twin.batch.pack import runs_derived
+
+    session = load_session(None, SHORT + ["controller.design=general"] + RIGID_DERIVED_KINDS[case])
+    kinds = ("diarc", "iarc", "darc", "pid")
+    raw: list = []
+    rows = run_many([(session, k) for k in kinds], raw=raw)
+    assert [how for how, _ in raw] == ["derived"] * 3 + ["batch"]
+    assert runs_derived(session, "diarc") and not runs_derived(session, "pid")
+    for kind, row in zip(kinds, rows):
+        assert row["engine"] == "batch"
+        ref = scalar_row(session, kind, scalar=run_session)
+        assert set(row) == set(ref)
+        assert compare_rows(row, ref, rel=AGREE) == [], f"{case} / {kind}"
+        if kind != "pid":
+            assert math.isfinite(row["t1_h_max_N"]) and row["t1ap_lambda_v_1_s"] > 0
+            assert row["t1_covered"] is not None and row["t1ap_within_bound"] is not None
+            assert math.isfinite(row["pe_move_cond"])
+
+
+def test_derived_design_health_records_on_the_rigid_motor_are_the_scalar_runs_records():
+    """A health record read off the derived loop's output for a rigid session is the record of
+    its scalar run, every field."""
+    from health_records import record_differences
+    from motor_twin.health.life import record_of_run, run_sessions
+
+    session = load_session(None, SHORT + ["controller.design=general", "health.axis=x"])
+    kinds = ("diarc", "iarc", "darc")
+    outputs = run_sessions([(session, k) for k in kinds])
+    assert [how for how, _ in outputs] == ["derived"] * 3
+    for kind, out in zip(kinds, outputs):
+        rb = record_of_run(session, kind, out, wall_s=0.0)
+        rs = record_of_run(session, kind, ("scalar", run_session(session, kind)), wall_s=0.0)
+        assert [e.name for e in rs.estimates] == ["mass", "viscous", "coulomb", "offset"]
+        assert record_differences(rb, rs, rel=AGREE) == [], kind
 
 
 def test_theorem1_a_priori_at_n2_and_a_case_that_violates_28():

@@ -142,3 +142,31 @@ def test_a_changed_session_changes_the_loops_results():
     (loop,) = run_derived([(b, "diarc")])
     bad = _mismatches(loop, a, "diarc", run_session(a, "diarc"))
     assert any(d.startswith("resistance_true") for d in bad) and any(d.startswith("e_rms_m") for d in bad)
+
+
+# the rigid motor under controller.design: general (n = 2): the same loop, with the rigid
+# Theorem 1 section (the run-time check from the lumped uncertainty h, the a priori check of (29))
+RIGID = SHORT + ["controller.design=general"]
+RIGID_KINDS = {
+    "default": [],
+    "estimator gradient": ["controller.estimator.kind=gradient"],
+    "stiction": ["motor.friction_model=stiction"],
+    "desired-velocity compensation": ["controller.compensation=desired_velocity"],
+}
+
+
+@pytest.mark.parametrize("case", list(RIGID_KINDS))
+def test_the_generated_loops_counters_and_theorem1_on_the_rigid_motor_match_the_scalar_runs(case, monkeypatch):
+    session = load_session(None, RIGID + RIGID_KINDS[case] + COUNTED)
+    loops = run_derived([(session, k) for k in KINDS])
+    counts = _ScalarCounts(monkeypatch)
+    seen = 0
+    for kind, loop in zip(KINDS, loops):
+        result = run_session(session, kind)
+        mine = (loop["resets"], loop["frozen"], loop["rate_limited"])
+        assert mine == counts.take(), f"{case} / {kind}: loop (resets, freezes, rate-limited) {mine}"
+        assert _mismatches(loop, session, kind, result) == [], f"{case} / {kind}"
+        assert len(loop["theta"]) == 4 and loop["no_kkt"] == 0
+        assert {"t1_h_max_N", "t1_margin", "t1ap_within_bound", "t1ap_z1_bound_m"} <= set(loop["theorem1"])
+        seen += sum(mine)
+    assert seen > 0                    # the comparison saw counters that moved

@@ -129,13 +129,17 @@ def test_the_scalar_derived_controller_runs_the_generated_module(session):
     assert "**" not in design.source.text()        # integer powers written as products
 
 
-def test_a_sweep_of_the_derived_design_on_the_rigid_motor_names_why_it_ran_in_the_scalar_loop(tmp_path, capsys):
+def test_a_sweep_of_the_derived_design_on_the_rigid_motor_runs_in_the_batch_engine(tmp_path, capsys):
+    """The derived design on the rigid motor has its compiled loop: the sweep names no run in
+    the scalar loop and every row says ``engine: batch``."""
+    import pyarrow.parquet as pq
+
     (tmp_path / "base.yaml").write_text("duration_s: 0.2\ncontroller: {design: general}\n")
     sweep = tmp_path / "sweep.yaml"
-    sweep.write_text("base: base.yaml\nsamples: 1\nseed: 1\naxes:\n  controller.kind: [diarc]\n")
+    sweep.write_text("base: base.yaml\nsamples: 1\nseed: 1\naxes:\n  controller.kind: [diarc, iarc, darc]\n")
     out = tmp_path / "r.parquet"
-    assert main(["sweep", str(sweep), "-o", str(out), "--no-progress"]) == 0
+    assert main(["sweep", str(sweep), "-o", str(out), "--no-progress", "--workers", "1"]) == 0
     text = capsys.readouterr().out
-    assert ("1 run in the scalar loop, one session at a time, as no compiled batch loop runs it:\n"
-            "  controller.design general on the rigid motor") in text
+    assert "scalar loop" not in text
+    assert [r["engine"] for r in pq.read_table(out).to_pylist()] == ["batch"] * 3
     assert_within_columns(text, tmp_path)

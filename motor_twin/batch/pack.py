@@ -1,10 +1,10 @@
 """Sessions to the kernel's arrays and the kernel's outputs back to result rows.
 
 ``supported(session, kind)`` says whether the batch engine runs a session in a compiled loop:
-the kernel here, or for the electrical motor (DIARC, IARC, DARC) the derived design's
-generated loop (``runs_derived``, batch/pack_derived.py); anything else (PID on the electrical
-motor, the derived design on the rigid motor, a realtime clock) runs through the scalar loop
-in the same sweep (``motor_twin.batch.engine``). The plant's parameters are filled by ``plant/layout.py``, the
+the kernel here, or for the derived design (the electrical motor, and ``controller.design:
+general`` on the rigid motor; DIARC, IARC, DARC) its generated loop (``runs_derived``,
+batch/pack_derived.py); anything else (PID on the electrical motor, a realtime clock) runs
+through the scalar loop in the same sweep (``motor_twin.batch.engine``). The plant's parameters are filled by ``plant/layout.py``, the
 same arrays the scalar plant steps.
 """
 
@@ -40,24 +40,22 @@ def supported(session, kind: str) -> str | None:
     """None when a compiled loop of the batch engine runs this session (the kernel, or the
     derived design's generated loop: ``runs_derived``), else why not (it then runs in the
     scalar loop)."""
-    m, c = session.motor, session.controller
+    m = session.motor
     if kind not in KINDS:
         return f"controller {kind}"
     if session.clock != "lockstep":
         return "clock realtime"
-    if m.model == "electrical":
-        if kind not in DERIVED_KINDS:
-            return f"motor.model electrical under {kind} (the derived design has no {kind} law)"
-        return None
-    if c.design != "hand":
-        return "controller.design general on the rigid motor (the derived loop runs the electrical motor only)"
+    if m.model == "electrical" and kind not in DERIVED_KINDS:
+        return f"motor.model electrical under {kind} (the derived design has no {kind} law)"
     return None
 
 
 def runs_derived(session, kind: str) -> bool:
     """Whether a session ``supported`` runs in the derived design's generated loop
     (batch/pack_derived.py) rather than the kernel."""
-    return session.motor.model == "electrical"
+    # the controller the scalar loop builds (control/registry.py): the derived design's for the
+    # electrical motor and for ``design: general``, except PID, whose law is the hand-written one
+    return session.motor.model == "electrical" or (session.controller.design != "hand" and kind != "pid")
 
 
 COMBOS, NCOMBO = face_subsets(4)    # the projection's subsets of faces, p = 4

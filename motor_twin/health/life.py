@@ -22,7 +22,7 @@ Session s (1-based) has temperature T_s = mean + amplitude sin(2 pi s / period) 
 and, for each key, value = base (1 + nuisance_sd n_s) (1 + coefficient (T_s - mean)) + the scheduled
 changes (a drift adds per_session x base for every session from its start, a step its size
 from its session on). The sessions run in the batch engine where it supports the session
-(``motor_twin.batch``: the kernel, or the derived loop for the electrical motor), in the
+(``motor_twin.batch``: the kernel, or the derived design's loop), in the
 scalar loop otherwise; each gives the scalar run's record (both loops return the Gamma the
 scalar run's recorder samples last; the kernel the prediction error's running sums for the
 standard error, the derived loop each sample's prediction error).
@@ -254,7 +254,7 @@ def simulate_life(life: Life, store_path, progress=print) -> str:
 
 def run_sessions(items) -> list:
     """Each (session, kind) run: ("batch", the kernel's output row) or ("derived", the derived
-    loop's output: the electrical motor) where a compiled loop of the batch engine runs it,
+    loop's output: the derived design) where a compiled loop of the batch engine runs it,
     ("scalar", RunResult) otherwise (the batch engine's own outputs)."""
     from motor_twin.batch.engine import run_many
     from motor_twin.runtime.session import run_session
@@ -280,7 +280,7 @@ def record_of(session, kind, result, axis, temp, n, excitation):
         rec.source = "life"
         return rec
     if how == "derived":
-        # the derived loop (the electrical motor): its parameters by name, Gamma at the
+        # the derived design's loop: its parameters by name, Gamma at the
         # recorder's last sample and each sample's prediction error, as a scalar run leaves them
         names, theta, truth = o["names"], o["theta"], o["truth"]
         se = [math.nan] * len(names)
