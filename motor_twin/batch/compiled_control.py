@@ -11,9 +11,11 @@ kernel's sample loop more than the arithmetic (that function says why they can g
 
 from __future__ import annotations
 
+import math
+
 from numba import njit
 
-from motor_twin.control.compensation import inertia_row_and_velocity, linear_difference_gain
+from motor_twin.control.compensation import STATE, inertia_row_and_velocity, linear_difference_gain
 from motor_twin.control.estimator_step import (
     filter_gain, gradient_gain, least_squares_covariance, least_squares_gain, prediction_error,
     regressor_differences, regressor_filter, regressor_reset)
@@ -23,9 +25,10 @@ from motor_twin.control.law_step import (
     arc_step, darc_gain, pid_step, tracking_step)
 from motor_twin.control.projection import adapt_into
 from motor_twin.control.theorem1_step import (
-    lumped_uncertainty, run_time_check, run_time_constants, run_time_start)
+    R_H_MAX, lumped_uncertainty, run_time_check, run_time_constants, run_time_start)
 from motor_twin.control.trajectory_eval import KIND_PIECEWISE, piecewise_at, sinusoid_at
 from motor_twin.plant.compile_cache import leaf
+from motor_twin.plant.rigid_step import smooth_sign
 
 
 adapt_into_compiled = leaf(adapt_into)
@@ -62,3 +65,62 @@ def trajectory_at(kind, t, breaks, coeffs, nb, end, terms, nterm, ramp, cursor):
     if kind == KIND_PIECEWISE:
         return piecewise_at_compiled(t, breaks, coeffs, nb, end, cursor)
     return sinusoid_at_compiled(t, terms, nterm, ramp)
+
+
+# ap[AP_*]: what the rigid a priori check of (29) carries from sample to sample: max |z1'|
+# (against the bound's state region), the least eps_v / lambda_v for which every sample so far
+# is inside (29), and exp(-lambda_v t) (held at 0.0 once it cannot change a float)
+AP_DZ1MAX, AP_REQ, AP_E3 = range(3)
+NAP = 3
+
+
+@leaf
+def rigid_theorem1_start(ap):
+    ap[AP_DZ1MAX] = 0.0
+    ap[AP_REQ] = 0.0
+    ap[AP_E3] = 1.0
+
+
+@leaf
+def rigid_theorem1_sample(t1, ap, k, t, z1, z2, vd, ad, sf_vd, comp, shape, inv_vs, k1, lo, hi, diff_gain,
+                          fast_N, delta_N, ks2, t1_lam, t1_ratio, t1_four, ap_lam, ap_c1m1, ap_c2m2, ap_v0, tol):
+    """One sample of the rigid (n = 2) Theorem 1 checks, run by the hand kernel and by the
+    derived design's loop on the rigid motor: h(t) of control.robust.lumped_uncertainty_N from
+    the sample's z1, z2 and the compensation form, the run-time check of
+    control/theorem1_step.py with h_max so far, and the a priori check of (29) with V(0) and
+    the state region of control/apriori_rigid.py (``ap``: AP_*)."""
+    az1, az2 = abs(z1), abs(z2)
+    dzr = z2 - k1 * z1
+    r0, r1 = inertia_row_and_velocity_compiled(comp, k1, ad, vd, dzr)
+    if comp == STATE:          # r1 = x1d' + dzr; Sf(x1d') and Sf(x1d' + dzr) are not used
+        sf_r = smooth_sign(shape, r1, inv_vs)
+        sf_x = sf_r
+    else:                      # r1 = x1d'
+        sf_r = sf_vd
+        sf_x = smooth_sign(shape, vd + dzr, inv_vs)
+    hk = lumped_uncertainty_compiled(comp, r0, r1, sf_r, dzr, sf_vd, sf_x, lo, hi, diff_gain, fast_N, delta_N)
+    if ks2 > 0.0:
+        run_time_check_compiled(t1, t, az1, az2, hk, t1_lam, k1, t1_ratio, t1_four, float(k))
+    elif hk > t1[R_H_MAX]:
+        t1[R_H_MAX] = hk
+    adz = abs(dzr)
+    if adz > ap[AP_DZ1MAX]:
+        ap[AP_DZ1MAX] = adz
+    if ap_lam > 0.0:
+        # (29): 0.5 (c1 m1 z1^2 + c2 m2 z2^2) <= exp(-lam t) V0 + eps_v / lam (1 - exp(-lam t))
+        part = 0.5 * (ap_c1m1 * z1 * z1 + ap_c2m2 * z2 * z2)
+        if k == 0:
+            if part > ap_v0 * tol:          # the run did not start where the bound assumes
+                ap[AP_REQ] = math.inf
+        else:
+            e3 = ap[AP_E3]
+            if e3 != 0.0:
+                e3 = math.exp(-ap_lam * t)
+                # with V0 = 0, e3 enters only as 1 - e3, which is 1.0 exactly once
+                # e3 < 2^-54: holding it at 0.0 from there gives the same floats
+                if ap_v0 == 0.0 and e3 < 1e-17:
+                    e3 = 0.0
+                ap[AP_E3] = e3
+            need = (part / tol - e3 * ap_v0) / (1.0 - e3)
+            if need > ap[AP_REQ]:
+                ap[AP_REQ] = need

@@ -31,13 +31,14 @@ import numpy as np
 from numba import njit, prange
 
 from motor_twin.batch.compiled_control import (
-    adapt_into_compiled, arc_step_compiled, darc_gain_compiled,
+    AP_DZ1MAX, AP_REQ, NAP, adapt_into_compiled, arc_step_compiled, darc_gain_compiled,
     filter_gain_compiled, gradient_gain_compiled, inertia_row_and_velocity_compiled,
     least_squares_covariance_compiled, least_squares_gain_compiled, linear_difference_gain_compiled,
-    lumped_uncertainty_compiled, negative_pivots_compiled, online_add4_compiled, online_fold_gram_compiled,
+    negative_pivots_compiled, online_add4_compiled, online_fold_gram_compiled,
     online_since_compiled, pid_step_compiled, prediction_error_compiled, regressor_differences_compiled,
-    regressor_filter_compiled, regressor_reset_compiled, run_time_check_compiled, run_time_constants_compiled,
-    run_time_start_compiled, schur_diagonal_compiled, tracking_step_compiled, trajectory_at)
+    regressor_filter_compiled, regressor_reset_compiled, rigid_theorem1_sample, rigid_theorem1_start,
+    run_time_constants_compiled, run_time_start_compiled, schur_diagonal_compiled, tracking_step_compiled,
+    trajectory_at)
 from motor_twin.control.compensation import STATE
 from motor_twin.control.estimator_step import (
     C_FORCE, C_VELOCITY, FROZEN, NCHANNEL, NHIST, RESET)
@@ -251,11 +252,10 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
     t1_lam, t1_ratio, t1_four = run_time_constants_compiled(k2, ks2, lo, hi)
     t1_fast = dc_max if kind == KIND_DIARC else 0.0
     tol = 1.0 + 1e-9
-    e3 = 1.0
     ap_lam, ap_c1m1, ap_c2m2 = fp[F_AP_LAM], fp[F_AP_C1M1], fp[F_AP_C2M2]
     ap_v0 = fp[F_AP_V0]
-    ap_req = 0.0
-    dz1max = 0.0
+    ap = np.empty(NAP)
+    rigid_theorem1_start(ap)
     half = n // 2
     eps_n = 0.0
     eps_s = 0.0
@@ -374,41 +374,10 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
         if az2 > z2max:
             z2max = az2
         if kind != KIND_PID:
-            # h(t) of control.robust.lumped_uncertainty_N from this sample's signals, and the
-            # sample against the run-time bound with h_max so far
-            dzr = z2 - k1 * z1
-            r0, r1 = inertia_row_and_velocity_compiled(comp, k1, ad, vd, dzr)
-            if comp == STATE:          # r1 = x1d' + dzr; Sf(x1d') and Sf(x1d' + dzr) are not used
-                sf_r = smooth_sign(shape, r1, inv_vs)
-                sf_x = sf_r
-            else:                      # r1 = x1d'
-                sf_r = sf_vd
-                sf_x = smooth_sign(shape, vd + dzr, inv_vs)
-            hk = lumped_uncertainty_compiled(comp, r0, r1, sf_r, dzr, sf_vd, sf_x, lo, hi, diff_gain, t1_fast,
-                                             fp[F_DIST_BOUND])
-            if ks2 > 0.0:
-                run_time_check_compiled(t1, t, az1, az2, hk, t1_lam, k1, t1_ratio, t1_four, float(k))
-            elif hk > t1[R_H_MAX]:
-                t1[R_H_MAX] = hk
-            adz = abs(z2 - k1 * z1)
-            if adz > dz1max:
-                dz1max = adz
-            if ap_lam > 0.0:
-                # (29): 0.5 (c1 m1 z1^2 + c2 m2 z2^2) <= exp(-lam t) V0 + eps_v / lam (1 - exp(-lam t))
-                part = 0.5 * (ap_c1m1 * z1 * z1 + ap_c2m2 * z2 * z2)
-                if k == 0:
-                    if part > ap_v0 * tol:          # the run did not start where the bound assumes
-                        ap_req = math.inf
-                else:
-                    if e3 != 0.0:
-                        e3 = math.exp(-ap_lam * t)
-                        # with V0 = 0, e3 enters only as 1 - e3, which is 1.0 exactly once
-                        # e3 < 2^-54: holding it at 0.0 from there gives the same floats
-                        if ap_v0 == 0.0 and e3 < 1e-17:
-                            e3 = 0.0
-                    need = (part / tol - e3 * ap_v0) / (1.0 - e3)
-                    if need > ap_req:
-                        ap_req = need
+            # h(t), the run-time check and the a priori check of (29) for this sample
+            rigid_theorem1_sample(t1, ap, k, t, z1, z2, vd, ad, sf_vd, comp, shape, inv_vs, k1, lo, hi, diff_gain,
+                                  t1_fast, fp[F_DIST_BOUND], ks2, t1_lam, t1_ratio, t1_four, ap_lam, ap_c1m1,
+                                  ap_c2m2, ap_v0, tol)
         # Gram sums of the filtered regressor (eq. 47), cumulative at the checkpoints
         while ci < ncheck and checks[ci] == k:
             for i in range(10):
@@ -448,9 +417,9 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
     out[O_Z2_0] = t1[R_Z2_0]
     out[O_Z2MAX] = z2max
     out[O_DC_FINAL] = law[L_DC_HAT]
-    out[O_AP_REQ] = ap_req
+    out[O_AP_REQ] = ap[AP_REQ]
     out[O_AP_V0] = ap_v0
-    out[O_AP_DZ1MAX] = dz1max
+    out[O_AP_DZ1MAX] = ap[AP_DZ1MAX]
     out[O_RESETS] = resets
     out[O_FROZEN] = frozen_count
     out[O_ADAPT] = adapt_count

@@ -139,11 +139,10 @@ from motor_twin.control.law_step import NTRACK as _MT_NTRACK
 from motor_twin.control.projection import NO_KKT_POINT as _MT_NO_KKT, RATE_LIMITED as _MT_RATE_LIMITED
 from motor_twin.control.theorem1_order_n_step import (order_n_check as _mt_py_order_n_check, order_n_check_start
     as _mt_py_order_n_start)
-from motor_twin.batch.compiled_control import (inertia_row_and_velocity_compiled as _mt_rows,
-    linear_difference_gain_compiled as _mt_diff_gain, lumped_uncertainty_compiled as _mt_lumped,
-    run_time_check_compiled as _mt_t1_check, run_time_constants_compiled as _mt_t1_constants,
+from motor_twin.batch.compiled_control import (AP_DZ1MAX as _MT_AP_DZ1MAX, AP_REQ as _MT_AP_REQ,
+    NAP as _MT_NAP, linear_difference_gain_compiled as _mt_diff_gain, rigid_theorem1_sample as _mt_t1_sample,
+    rigid_theorem1_start as _mt_ap_start, run_time_constants_compiled as _mt_t1_constants,
     run_time_start_compiled as _mt_t1_start)
-from motor_twin.control.compensation import STATE as _MT_STATE
 from motor_twin.control.theorem1_step import (NRUN as _MT_NRUN, R_H_MAX as _MT_R_H_MAX, R_MARGIN as _MT_R_MARGIN,
     R_TRIP as _MT_R_TRIP, R_Z1_0 as _MT_R_Z1_0, R_Z2_0 as _MT_R_Z2_0)
 from motor_twin.plant.rigid_step import smooth_sign as _mt_sign
@@ -416,51 +415,21 @@ _RIGID_START = """    r_k1, r_k2, r_ks2 = fp[{F_R_K1}], fp[{F_R_K2}], fp[{F_R_KS
     _mt_t1_start(t1)
     t1_lam, t1_ratio, t1_four = _mt_t1_constants(r_k2, r_ks2, r_lo, r_hi)
     r_tol = 1.0 + 1e-9
-    e3 = 1.0
     ap_lam, ap_c1m1, ap_c2m2, ap_v0 = fp[{F_AP_LAM}], fp[{F_AP_C1M1}], fp[{F_AP_C2M2}], fp[{F_AP_V0}]
-    ap_req = 0.0
-    dz1max = 0.0"""
+    ap = _mt_np.empty(_MT_NAP)
+    _mt_ap_start(ap)"""
 _RIGID_STEP = """        vd, ad = ff[1], ff[2]
-        dzr = ez2 - r_k1 * ez
-        r0, r1 = _mt_rows(r_comp, r_k1, ad, vd, dzr)
         sf_vd = _mt_sign(r_shape, vd, r_inv_vs)
-        if r_comp == _MT_STATE:      # r1 = x1d' + dzr; Sf(x1d') and Sf(x1d' + dzr) are not used
-            sf_r = _mt_sign(r_shape, r1, r_inv_vs)
-            sf_x = sf_r
-        else:                        # r1 = x1d'
-            sf_r = sf_vd
-            sf_x = _mt_sign(r_shape, vd + dzr, r_inv_vs)
-        hk = _mt_lumped(r_comp, r0, r1, sf_r, dzr, sf_vd, sf_x, r_lo, r_hi, r_diff_gain, r_fast, r_dist)
-        if r_ks2 > 0.0:
-            _mt_t1_check(t1, t, az1, az2, hk, t1_lam, r_k1, t1_ratio, t1_four, float(k))
-        elif hk > t1[_MT_R_H_MAX]:
-            t1[_MT_R_H_MAX] = hk
-        adz = abs(ez2 - r_k1 * ez)
-        if adz > dz1max:
-            dz1max = adz
-        if ap_lam > 0.0:
-            # (29): 0.5 (c1 m1 z1^2 + c2 m2 z2^2) <= exp(-lam t) V0 + eps_v / lam (1 - exp(-lam t))
-            part = 0.5 * (ap_c1m1 * ez * ez + ap_c2m2 * ez2 * ez2)
-            if k == 0:
-                if part > ap_v0 * r_tol:          # the run did not start where the bound assumes
-                    ap_req = _mt_math.inf
-            else:
-                if e3 != 0.0:
-                    e3 = _mt_math.exp(-ap_lam * t)
-                    # with V0 = 0, e3 enters only as 1 - e3, which is 1.0 exactly once
-                    # e3 < 2^-54: holding it at 0.0 from there gives the same floats
-                    if ap_v0 == 0.0 and e3 < 1e-17:
-                        e3 = 0.0
-                need = (part / r_tol - e3 * ap_v0) / (1.0 - e3)
-                if need > ap_req:
-                    ap_req = need"""
+        _mt_t1_sample(t1, ap, k, t, ez, ez2, vd, ad, sf_vd, r_comp, r_shape, r_inv_vs, r_k1, r_lo, r_hi,
+                      r_diff_gain, r_fast, r_dist, r_ks2, t1_lam, t1_ratio, t1_four, ap_lam, ap_c1m1, ap_c2m2,
+                      ap_v0, r_tol)"""
 _RIGID_OUT = """    out[{XB} + {X_HMAX}] = t1[_MT_R_H_MAX]
     out[{XB} + {X_T1_TRIP}] = t1[_MT_R_TRIP]
     out[{XB} + {X_T1_MARGIN}] = t1[_MT_R_MARGIN]
     out[{XB} + {X_Z1_0}] = t1[_MT_R_Z1_0]
     out[{XB} + {X_Z2_0}] = t1[_MT_R_Z2_0]
-    out[{XB} + {X_AP_REQ}] = ap_req
-    out[{XB} + {X_AP_DZ1MAX}] = dz1max"""
+    out[{XB} + {X_AP_REQ}] = ap[_MT_AP_REQ]
+    out[{XB} + {X_AP_DZ1MAX}] = ap[_MT_AP_DZ1MAX]"""
 
 _INDICES = {k: v for k, v in globals().items() if k[:2] in ("F_", "I_", "V_", "W_", "O_", "X_", "A_", "K_")
             or k.startswith(("EST_", "SIG_"))}
