@@ -149,21 +149,28 @@ def test_electrical_batch_rows_match_scalar_runs(case):
             assert math.isfinite(row["t1_tripped_at_s"]) and row["t1_margin"] < 0
 
 
+def _derived_and_scalar_records(session):
+    """(kind, the record read off the derived loop's output, the scalar run's record) for
+    DIARC, IARC and DARC, each of which the derived loop ran."""
+    from motor_twin.health.life import record_of_run, run_sessions
+
+    kinds = ("diarc", "iarc", "darc")
+    outputs = run_sessions([(session, k) for k in kinds])
+    assert [how for how, _ in outputs] == ["derived"] * 3
+    return [(kind, record_of_run(session, kind, out, wall_s=0.0),
+             record_of_run(session, kind, ("scalar", run_session(session, kind)), wall_s=0.0))
+            for kind, out in zip(kinds, outputs)]
+
+
 @pytest.mark.parametrize("case", ["default", "estimator gradient"])
 def test_electrical_health_records_from_the_batch_engine_are_the_scalar_runs_records(case):
     """A health record read off the derived loop's output (a sweep's, a simulated life's) is
     the record of the session's scalar run, every field: the seven parameters by name with
     their standard errors (least squares) and what the online monitor said at the end."""
     from health_records import record_differences
-    from motor_twin.health.life import record_of_run, run_sessions
 
     session = load_session(ELECTRICAL, ELECTRICAL_SHORT + ELECTRICAL_KINDS[case] + ["health.axis=coil"])
-    kinds = ("diarc", "iarc", "darc")
-    outputs = run_sessions([(session, k) for k in kinds])
-    assert [how for how, _ in outputs] == ["derived"] * 3
-    for kind, out in zip(kinds, outputs):
-        rb = record_of_run(session, kind, out, wall_s=0.0)
-        rs = record_of_run(session, kind, ("scalar", run_session(session, kind)), wall_s=0.0)
+    for kind, rb, rs in _derived_and_scalar_records(session):
         assert [e.name for e in rs.estimates] == ["mass", "viscous", "coulomb", "offset", "inductance",
                                                   "resistance", "back_emf"]
         assert record_differences(rb, rs, rel=AGREE) == [], f"{case} / {kind}"
@@ -222,15 +229,9 @@ def test_derived_design_health_records_on_the_rigid_motor_are_the_scalar_runs_re
     """A health record read off the derived loop's output for a rigid session is the record of
     its scalar run, every field."""
     from health_records import record_differences
-    from motor_twin.health.life import record_of_run, run_sessions
 
     session = load_session(None, SHORT + ["controller.design=general", "health.axis=x"])
-    kinds = ("diarc", "iarc", "darc")
-    outputs = run_sessions([(session, k) for k in kinds])
-    assert [how for how, _ in outputs] == ["derived"] * 3
-    for kind, out in zip(kinds, outputs):
-        rb = record_of_run(session, kind, out, wall_s=0.0)
-        rs = record_of_run(session, kind, ("scalar", run_session(session, kind)), wall_s=0.0)
+    for kind, rb, rs in _derived_and_scalar_records(session):
         assert [e.name for e in rs.estimates] == ["mass", "viscous", "coulomb", "offset"]
         assert record_differences(rb, rs, rel=AGREE) == [], kind
 

@@ -120,9 +120,9 @@ def test_the_generated_loop_gives_the_scalar_runs_results(case):
         assert loop["z1sq"] > 0 and math.isfinite(loop["z1sq"])
 
 
-@pytest.mark.parametrize("case", ["default", "estimator gradient", "gains"])
-def test_the_generated_loops_counters_match_the_scalar_estimators(case, monkeypatch):
-    session = load_session(ELECTRICAL, SHORT + ELECTRICAL_KINDS[case] + COUNTED)
+def _counters_and_rows_match(session, case, monkeypatch) -> list:
+    """Each kind's loop against its scalar run: the counters (resets, freezes, rate-limited
+    steps) counted on the scalar estimators, and every compared field; the loops."""
     loops = run_derived([(session, k) for k in KINDS])
     counts = _ScalarCounts(monkeypatch)
     seen = 0
@@ -133,6 +133,12 @@ def test_the_generated_loops_counters_match_the_scalar_estimators(case, monkeypa
         assert _mismatches(loop, session, kind, result) == [], f"{case} / {kind}"
         seen += sum(mine)
     assert seen > 0                    # the comparison saw counters that moved
+    return loops
+
+
+@pytest.mark.parametrize("case", ["default", "estimator gradient", "gains"])
+def test_the_generated_loops_counters_match_the_scalar_estimators(case, monkeypatch):
+    _counters_and_rows_match(load_session(ELECTRICAL, SHORT + ELECTRICAL_KINDS[case] + COUNTED), case, monkeypatch)
 
 
 def test_a_changed_session_changes_the_loops_results():
@@ -157,16 +163,6 @@ RIGID_KINDS = {
 
 @pytest.mark.parametrize("case", list(RIGID_KINDS))
 def test_the_generated_loops_counters_and_theorem1_on_the_rigid_motor_match_the_scalar_runs(case, monkeypatch):
-    session = load_session(None, RIGID + RIGID_KINDS[case] + COUNTED)
-    loops = run_derived([(session, k) for k in KINDS])
-    counts = _ScalarCounts(monkeypatch)
-    seen = 0
-    for kind, loop in zip(KINDS, loops):
-        result = run_session(session, kind)
-        mine = (loop["resets"], loop["frozen"], loop["rate_limited"])
-        assert mine == counts.take(), f"{case} / {kind}: loop (resets, freezes, rate-limited) {mine}"
-        assert _mismatches(loop, session, kind, result) == [], f"{case} / {kind}"
+    for loop in _counters_and_rows_match(load_session(None, RIGID + RIGID_KINDS[case] + COUNTED), case, monkeypatch):
         assert len(loop["theta"]) == 4 and loop["no_kkt"] == 0
         assert {"t1_h_max_N", "t1_margin", "t1ap_within_bound", "t1ap_z1_bound_m"} <= set(loop["theorem1"])
-        seen += sum(mine)
-    assert seen > 0                    # the comparison saw counters that moved
