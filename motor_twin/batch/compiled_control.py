@@ -67,28 +67,45 @@ def trajectory_at(kind, t, breaks, coeffs, nb, end, terms, nterm, ramp, cursor):
     return sinusoid_at_compiled(t, terms, nterm, ramp)
 
 
-# ap[AP_*]: what the rigid a priori check of (29) carries from sample to sample: max |z1'|
-# (against the bound's state region), the least eps_v / lambda_v for which every sample so far
-# is inside (29), and exp(-lambda_v t) (held at 0.0 once it cannot change a float)
-AP_DZ1MAX, AP_REQ, AP_E3 = range(3)
-NAP = 3
+# ap[AP_*]: what the rigid Theorem 1 checks carry from sample to sample: max |z1'| (against the
+# a priori bound's state region), the least eps_v / lambda_v for which every sample so far is
+# inside (29), exp(-lambda_v t) (held at 0.0 once it cannot change a float); then the session's
+# constants, set once by ``rigid_theorem1_start`` (one array: a call per sample passes fewer words)
+(AP_DZ1MAX, AP_REQ, AP_E3, AP_K1, AP_INV_VS, AP_DIFF_GAIN, AP_FAST, AP_DIST, AP_KS2, AP_T1_LAM, AP_T1_RATIO,
+ AP_T1_FOUR, AP_LAM, AP_C1M1, AP_C2M2, AP_V0, AP_TOL) = range(17)
+NAP = 17
 
 
 @leaf
-def rigid_theorem1_start(ap):
+def rigid_theorem1_start(ap, k1, inv_vs, diff_gain, fast_N, delta_N, ks2, t1_lam, t1_ratio, t1_four, ap_lam,
+                         ap_c1m1, ap_c2m2, ap_v0, tol):
     ap[AP_DZ1MAX] = 0.0
     ap[AP_REQ] = 0.0
     ap[AP_E3] = 1.0
+    ap[AP_K1] = k1
+    ap[AP_INV_VS] = inv_vs
+    ap[AP_DIFF_GAIN] = diff_gain
+    ap[AP_FAST] = fast_N
+    ap[AP_DIST] = delta_N
+    ap[AP_KS2] = ks2
+    ap[AP_T1_LAM] = t1_lam
+    ap[AP_T1_RATIO] = t1_ratio
+    ap[AP_T1_FOUR] = t1_four
+    ap[AP_LAM] = ap_lam
+    ap[AP_C1M1] = ap_c1m1
+    ap[AP_C2M2] = ap_c2m2
+    ap[AP_V0] = ap_v0
+    ap[AP_TOL] = tol
 
 
 @leaf
-def rigid_theorem1_sample(t1, ap, k, t, z1, z2, vd, ad, sf_vd, comp, shape, inv_vs, k1, lo, hi, diff_gain,
-                          fast_N, delta_N, ks2, t1_lam, t1_ratio, t1_four, ap_lam, ap_c1m1, ap_c2m2, ap_v0, tol):
+def rigid_theorem1_sample(t1, ap, k, t, z1, z2, vd, ad, sf_vd, comp, shape, lo, hi):
     """One sample of the rigid (n = 2) Theorem 1 checks, run by the hand kernel and by the
     derived design's loop on the rigid motor: h(t) of control.robust.lumped_uncertainty_N from
     the sample's z1, z2 and the compensation form, the run-time check of
     control/theorem1_step.py with h_max so far, and the a priori check of (29) with V(0) and
     the state region of control/apriori_rigid.py (``ap``: AP_*)."""
+    k1, inv_vs, ks2 = ap[AP_K1], ap[AP_INV_VS], ap[AP_KS2]
     az1, az2 = abs(z1), abs(z2)
     dzr = z2 - k1 * z1
     r0, r1 = inertia_row_and_velocity_compiled(comp, k1, ad, vd, dzr)
@@ -98,17 +115,19 @@ def rigid_theorem1_sample(t1, ap, k, t, z1, z2, vd, ad, sf_vd, comp, shape, inv_
     else:                      # r1 = x1d'
         sf_r = sf_vd
         sf_x = smooth_sign(shape, vd + dzr, inv_vs)
-    hk = lumped_uncertainty_compiled(comp, r0, r1, sf_r, dzr, sf_vd, sf_x, lo, hi, diff_gain, fast_N, delta_N)
+    hk = lumped_uncertainty_compiled(comp, r0, r1, sf_r, dzr, sf_vd, sf_x, lo, hi, ap[AP_DIFF_GAIN], ap[AP_FAST],
+                                     ap[AP_DIST])
     if ks2 > 0.0:
-        run_time_check_compiled(t1, t, az1, az2, hk, t1_lam, k1, t1_ratio, t1_four, float(k))
+        run_time_check_compiled(t1, t, az1, az2, hk, ap[AP_T1_LAM], k1, ap[AP_T1_RATIO], ap[AP_T1_FOUR], float(k))
     elif hk > t1[R_H_MAX]:
         t1[R_H_MAX] = hk
     adz = abs(dzr)
     if adz > ap[AP_DZ1MAX]:
         ap[AP_DZ1MAX] = adz
+    ap_lam, ap_v0, tol = ap[AP_LAM], ap[AP_V0], ap[AP_TOL]
     if ap_lam > 0.0:
         # (29): 0.5 (c1 m1 z1^2 + c2 m2 z2^2) <= exp(-lam t) V0 + eps_v / lam (1 - exp(-lam t))
-        part = 0.5 * (ap_c1m1 * z1 * z1 + ap_c2m2 * z2 * z2)
+        part = 0.5 * (ap[AP_C1M1] * z1 * z1 + ap[AP_C2M2] * z2 * z2)
         if k == 0:
             if part > ap_v0 * tol:          # the run did not start where the bound assumes
                 ap[AP_REQ] = math.inf

@@ -255,7 +255,8 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
     ap_lam, ap_c1m1, ap_c2m2 = fp[F_AP_LAM], fp[F_AP_C1M1], fp[F_AP_C2M2]
     ap_v0 = fp[F_AP_V0]
     ap = np.empty(NAP)
-    rigid_theorem1_start(ap)
+    rigid_theorem1_start(ap, k1, inv_vs, diff_gain, t1_fast, fp[F_DIST_BOUND], ks2, t1_lam, t1_ratio, t1_four,
+                         ap_lam, ap_c1m1, ap_c2m2, ap_v0, tol)
     half = n // 2
     eps_n = 0.0
     eps_s = 0.0
@@ -375,9 +376,7 @@ def _run_one(fp, ip, par, ripple, steps, sines, randoms, breaks, coeffs, terms,
             z2max = az2
         if kind != KIND_PID:
             # h(t), the run-time check and the a priori check of (29) for this sample
-            rigid_theorem1_sample(t1, ap, k, t, z1, z2, vd, ad, sf_vd, comp, shape, inv_vs, k1, lo, hi, diff_gain,
-                                  t1_fast, fp[F_DIST_BOUND], ks2, t1_lam, t1_ratio, t1_four, ap_lam, ap_c1m1,
-                                  ap_c2m2, ap_v0, tol)
+            rigid_theorem1_sample(t1, ap, k, t, z1, z2, vd, ad, sf_vd, comp, shape, lo, hi)
         # Gram sums of the filtered regressor (eq. 47), cumulative at the checkpoints
         while ci < ncheck and checks[ci] == k:
             for i in range(10):

@@ -417,12 +417,11 @@ _RIGID_START = """    r_k1, r_k2, r_ks2 = fp[{F_R_K1}], fp[{F_R_K2}], fp[{F_R_KS
     r_tol = 1.0 + 1e-9
     ap_lam, ap_c1m1, ap_c2m2, ap_v0 = fp[{F_AP_LAM}], fp[{F_AP_C1M1}], fp[{F_AP_C2M2}], fp[{F_AP_V0}]
     ap = _mt_np.empty(_MT_NAP)
-    _mt_ap_start(ap)"""
+    _mt_ap_start(ap, r_k1, r_inv_vs, r_diff_gain, r_fast, r_dist, r_ks2, t1_lam, t1_ratio, t1_four, ap_lam,
+                 ap_c1m1, ap_c2m2, ap_v0, r_tol)"""
 _RIGID_STEP = """        vd, ad = ff[1], ff[2]
         sf_vd = _mt_sign(r_shape, vd, r_inv_vs)
-        _mt_t1_sample(t1, ap, k, t, ez, ez2, vd, ad, sf_vd, r_comp, r_shape, r_inv_vs, r_k1, r_lo, r_hi,
-                      r_diff_gain, r_fast, r_dist, r_ks2, t1_lam, t1_ratio, t1_four, ap_lam, ap_c1m1, ap_c2m2,
-                      ap_v0, r_tol)"""
+        _mt_t1_sample(t1, ap, k, t, ez, ez2, vd, ad, sf_vd, r_comp, r_shape, r_lo, r_hi)"""
 _RIGID_OUT = """    out[{XB} + {X_HMAX}] = t1[_MT_R_H_MAX]
     out[{XB} + {X_T1_TRIP}] = t1[_MT_R_TRIP]
     out[{XB} + {X_T1_MARGIN}] = t1[_MT_R_MARGIN]
