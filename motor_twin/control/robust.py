@@ -380,53 +380,37 @@ def rigid_theorem1(session, trajectory, fast_term: bool, sample_s: float = 1e-3)
     return rigid_apriori(session, trajectory, fast_term, sample_s)
 
 
-def _apriori_check(th1, chunks, v0_of=None) -> dict:
-    """The (29) check on the recorded z1, z2 (``chunks`` as for ``theorem1_report_chunked``),
-    in one pass; ``v0_of(z1(0), z2(0))`` = V(0) (default: V of the recorded z1, z2).
-
-    At n = 2 (``RigidApriori``) V(0) is the design's assumption (the axis at rest where the
-    trajectory starts), and the run must also stay inside the state region the bound was
-    taken over (|z1'| = |z2 - k1 z1| <= E) and inside the |z1| bound."""
-    rigid = hasattr(th1, "region_m_s")
+def _apriori_check(th1, chunks) -> dict:
+    """The (29) check of the rigid a priori bound (``RigidApriori``) on the recorded z1, z2
+    (``chunks`` as for ``theorem1_report_chunked``), in one pass. V(0) is the design's
+    assumption (the axis at rest where the trajectory starts), and the run must also stay
+    inside the state region the bound was taken over (|z1'| = |z2 - k1 z1| <= E) and inside
+    the |z1| bound."""
     report = {"lambda_v_1_s": th1.lambda_v, "eps_v_W": th1.eps_v, "h_max": list(th1.h),
               "eps_c": list(th1.eps_c), "weights": list(th1.weights)}
     c1m1, c2m2 = th1.weights[0] * th1.inertia[0], th1.weights[1] * th1.inertia[1]
-    z1_tops, z2_tops, bound_tops, dz1_tops, within, v0 = [], [], [], [], True, None
-    k1 = getattr(th1, "k1", None)
+    z1_tops, z2_tops, dz1_tops, within = [], [], [], True
     for t, z1, z2 in _errors(chunks):
         z1_tops.append(np.max(np.abs(z1)))
         z2_tops.append(np.max(np.abs(z2)))
-        if rigid:
-            dz1_tops.append(np.max(np.abs(np.asarray(z2) - k1 * np.asarray(z1))))
+        dz1_tops.append(np.max(np.abs(np.asarray(z2) - th1.k1 * np.asarray(z1))))
         if th1.lambda_v <= 0:
             continue
-        if v0 is None:
-            v0 = th1.v0 if rigid else (v0_of or (lambda a, b: th1.V([a, b])))(float(z1[0]), float(z2[0]))
         e = np.exp(-th1.lambda_v * np.asarray(t))
-        bound = e * v0 + th1.eps_v / th1.lambda_v * (1.0 - e)        # (29)
+        bound = e * th1.v0 + th1.eps_v / th1.lambda_v * (1.0 - e)        # (29)
         part = 0.5 * (c1m1 * np.asarray(z1) ** 2 + c2m2 * np.asarray(z2) ** 2)
-        bound_tops.append(bound.max())
         within = within and bool(np.all(part <= bound * (1 + 1e-9)))
-    report |= {"z2_max_m_s": _peak(z2_tops), "z1_max_m": _peak(z1_tops)}
-    if rigid:
-        report |= {"over_omega": True, "bound_m": th1.z1_bound_m, "region_dz1_m_s": th1.region_m_s,
-                   "region_closes": th1.region_closes, "loop_gain": th1.loop_gain,
-                   "dz1_max_m_s": _peak(dz1_tops), "v0": th1.v0, "mass_ratio": th1.inertia[1] / th1.m_min,
-                   "compensation": th1.compensation, "notes": list(th1.notes)}
+    report |= {"z2_max_m_s": _peak(z2_tops), "z1_max_m": _peak(z1_tops),
+               "over_omega": True, "bound_m": th1.z1_bound_m, "region_dz1_m_s": th1.region_m_s,
+               "region_closes": th1.region_closes, "loop_gain": th1.loop_gain,
+               "dz1_max_m_s": _peak(dz1_tops), "v0": th1.v0, "mass_ratio": th1.inertia[1] / th1.m_min,
+               "compensation": th1.compensation, "notes": list(th1.notes)}
     if th1.lambda_v <= 0 or not math.isfinite(th1.eps_v):             # (28) fails: no bound
         return report | {"z1_bound_m": math.inf, "z2_bound_m_s": math.inf, "bound_m": math.inf,
                          "within_bound": False}
-    top = _peak(bound_tops)
-    if rigid:
-        within = (within and report["z1_max_m"] <= th1.z1_bound_m * (1 + 1e-9)
-                  and report["dz1_max_m_s"] <= th1.region_m_s * (1 + 1e-9))
-        return report | {"z1_bound_m": th1.z1_bound_m, "z2_bound_m_s": th1.z2_bound_m_s,
-                         "within_bound": within}
-    return report | {
-        "z1_bound_m": float(np.sqrt(2.0 * top / c1m1)),
-        "z2_bound_m_s": float(np.sqrt(2.0 * top / c2m2)),
-        "within_bound": within,
-    }
+    within = (within and report["z1_max_m"] <= th1.z1_bound_m * (1 + 1e-9)
+              and report["dz1_max_m_s"] <= th1.region_m_s * (1 + 1e-9))
+    return report | {"z1_bound_m": th1.z1_bound_m, "z2_bound_m_s": th1.z2_bound_m_s, "within_bound": within}
 
 
 def _design_inputs(session, fast_term: bool):
