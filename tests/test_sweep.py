@@ -369,3 +369,61 @@ def test_a_run_of_plain_axes_is_the_session_built_from_its_data_and_refused_as_i
         from_data(outside)
     assert str(quick.value) == str(built.value)
     assert "does not contain the nominal motor.coulomb 19" in str(quick.value)
+
+
+@pytest.mark.parametrize("config", ["default", "electrical", "stiction", "xy", "gantry"])
+def test_every_key_the_quick_path_takes_gives_the_session_built_from_its_data(config):
+    """``session_with_values`` replaces a plain field in a built session; ``session_from_data``
+    builds the session from its data. For every plain field of these sessions that the quick
+    path accepts, set to another value (a number 3 % up, a flag flipped), both give the same
+    session or the same refusal: a section whose building does more than convert its keys, or a
+    check the quick path skips, shows up here, not as a sweep that silently ran another session."""
+    import copy
+    import dataclasses
+    import enum
+    from pathlib import Path
+
+    from motor_twin.config import ConfigError, session_data, session_from_data, set_value
+    from motor_twin.config.loader import session_with_values
+
+    data, base_dir = session_data(Path(__file__).parent.parent / "configs" / f"{config}.yaml", [])
+    session = session_from_data(copy.deepcopy(data), base_dir)
+
+    def leaves(obj, prefix):
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            if dataclasses.is_dataclass(value):
+                yield from leaves(value, prefix + f.name + ".")
+            elif isinstance(value, (bool, int, float, str, enum.Enum)) or value is None:
+                yield prefix + f.name, value.value if isinstance(value, enum.Enum) else value
+
+    def other(value):
+        if isinstance(value, bool):
+            return not value
+        if isinstance(value, int):
+            return value + 1
+        if isinstance(value, float):
+            return value * 1.03 if value else 0.01
+        return value
+
+    def outcome(build):
+        try:
+            return build()
+        except ConfigError as exc:
+            return f"refused: {exc}"
+
+    compared = refused = 0
+    for key, value in leaves(session, ""):
+        new = other(value)
+        quick = outcome(lambda: session_with_values(session, {key: new}))
+        if quick is None:
+            continue
+        d = copy.deepcopy(data)
+        set_value(d, key, new)
+        assert quick == outcome(lambda: session_from_data(d, base_dir)), key
+        compared += 1
+        refused += isinstance(quick, str)
+    if session.axes:     # shared keys are merged into every axis by the build: all left to it
+        assert compared == 0
+    else:
+        assert compared >= 20 and compared > refused

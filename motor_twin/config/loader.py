@@ -69,7 +69,10 @@ def session_with_values(session: Session, values: dict) -> Session | None:
     """``session`` with the dotted keys of ``values`` set and the whole session checked again:
     the session ``session_from_data`` builds from its data with those keys set, without
     building the rest again. Only for keys naming a plain field (a number, a string, a flag)
-    through sections alone; None for any other key (then build it from the data)."""
+    through sections alone, of a one-axis session; None for any other key, or a session with
+    ``axes`` (whose shared keys the build merges into every axis): then build it from the data."""
+    if session.axes:
+        return None
     for key, value in values.items():
         parts = key.split(".")
         if parts[0] in _REBUILT_SECTIONS or isinstance(value, (dict, list, tuple)):
