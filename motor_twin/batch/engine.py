@@ -253,7 +253,6 @@ def _verdict_over_all_parameters(session, names, online) -> dict:
     """The sliding verdict of (47) over the monitor's kept sums, every parameter the derived
     design estimates (OnlineExcitation.sliding, fed the same grid)."""
     from motor_twin.control.online_excitation import HOPS_PER_WINDOW
-    from motor_twin.control.persistent_excitation import SlidingExcitation
 
     sliding = SlidingExcitation(session, names)
     sliding.hop, sliding.hops = online["hop"], HOPS_PER_WINDOW

@@ -2,8 +2,8 @@
 values: control/robust._rigid_report and _apriori_check at n = 2, as both compiled loops (the
 hand kernel, batch/kernel.py, and the derived design's, batch/kernel_derived.py) leave them.
 
-Both loops run the same per-sample check (control/theorem1_step.py) and keep the same maxima,
-so the cells are built here once for both.
+Both loops run the same per-sample check (batch/compiled_control.rigid_theorem1_sample, over
+control/theorem1_step.py) and keep the same maxima, so the cells are built here once for both.
 """
 
 from __future__ import annotations

@@ -294,7 +294,7 @@ def record_of(session, kind, result, axis, temp, n, excitation):
         names = list(PARAMETER_NAMES)
         theta, truth = o[K.O_THETA:K.O_THETA + 4], o[K.O_TRUTH:K.O_TRUTH + 4]
         se = [math.nan] * 4
-        if kind in ("diarc", "iarc") and session.controller.estimator.kind == "least_squares":
+        if has_covariance(session, kind, n):
             moments = cf.EpsMoments(int(o[K.O_EPS_N]), float(o[K.O_EPS_SUM]), float(o[K.O_EPS_SQ]),
                                     int(o[K.O_EPS_BLOCKS]), float(o[K.O_EPS_BLOCKSQ]))
             se = cf.standard_errors(o[K.O_GAMMA:K.O_GAMMA + 16].reshape(4, 4), moments.long_run_variance(),
