@@ -26,7 +26,8 @@ stale compilation is loaded.
 Theorem 1's checks run as the loop goes, on the functions the scalar report runs over the
 recorded signals (``control/robust.py``): at n >= 3 the run-time check of (29) on V of z1, z2
 and z3 (control/theorem1_order_n_step.py, ``_order_n_report``); at n = 2, the rigid motor of
-``controller.design: general``, the hand kernel's block (batch/kernel.py): the lumped
+``controller.design: general``, the hand kernel's per-sample check
+(batch/compiled_control.rigid_theorem1_sample): the lumped
 uncertainty h of each sample, the run-time check of control/theorem1_step.py
 (``_rigid_report``) and the a priori check of (29) over control/apriori_rigid.py's bound
 (``_apriori_check``). The estimator's online excitation monitor
